@@ -1,0 +1,139 @@
+import numpy as np
+import pytest
+
+from tissue_env.sim import CellType, SimulationError, Tissue
+
+from conftest import MUT, RES
+
+
+def test_energy_non_increasing_without_activity():
+    t = Tissue.random(256, types=[CellType(p0=3.8, v0=0.0), CellType(a0=0.9, p0=3.6, K=2.0, v0=0.0)],
+                      fractions=[0.5, 0.5], seed=2)
+    e = [t.energy()]
+    for _ in range(1000):
+        t.step(1, 0.01)
+        e.append(t.energy())
+    e = np.array(e)
+    assert np.all(np.diff(e) <= 1e-12 * e[0])
+    assert e[-1] < 0.5 * e[0]
+
+
+def test_abp_mean_squared_displacement():
+    v0, Dr, dt = 1.0, 1.0, 0.01
+    t = Tissue.random(2000, types=[CellType(K=0.0, gamma=0.0, v0=v0, Dr=Dr)], seed=4)
+    L = t.box
+    prev = t.positions
+    disp = np.zeros_like(prev)
+    lags, msd = [], []
+    for k in range(1, 301):
+        t.step(2, dt)
+        cur = t.positions
+        d = cur - prev
+        d -= L * np.round(d / L)
+        disp += d
+        prev = cur
+        if k % 50 == 0:
+            lags.append(2 * k * dt)
+            msd.append(np.mean(np.sum(disp ** 2, 1)))
+    lags = np.array(lags)
+    theory = 2 * v0 ** 2 / Dr * (lags - (1 - np.exp(-Dr * lags)) / Dr)
+    np.testing.assert_allclose(msd, theory, rtol=0.08)
+
+
+def test_seeded_runs_are_bitwise_reproducible(hetero):
+    a = hetero(300, seed=9)
+    b = hetero(300, seed=9)
+    a.step(300, 0.01)
+    b.step(100, 0.01).step(200, 0.01)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.angles, b.angles)
+    c = hetero(300, seed=10)
+    c.step(300, 0.01)
+    assert not np.array_equal(a.positions, c.positions)
+
+
+def test_save_load_round_trip_then_step(hetero, tmp_path):
+    a = hetero(250, seed=1)
+    a.step(123, 0.01)
+    a.save(tmp_path / "t.npz")
+    b = type(a).load(tmp_path / "t.npz")
+    assert b.n == a.n and b.types == a.types and b.time_steps == a.time_steps
+    np.testing.assert_array_equal(a.positions, b.positions)
+    a.step(200, 0.01)
+    b.step(200, 0.01)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.angles, b.angles)
+    np.testing.assert_array_equal(a.forces(), b.forces())
+
+
+def test_copy_is_independent(hetero):
+    a = hetero(100)
+    b = a.copy()
+    b.step(50, 0.01)
+    assert a.time_steps == 0 and b.time_steps == 50
+    assert not np.array_equal(a.positions, b.positions)
+
+
+def test_blow_up_raises_and_restores_state():
+    t = Tissue.random(200, types=[CellType(v0=500.0)], seed=0)
+    t.step(3, 1e-4)
+    before = (t.positions, t.angles, t.time_steps, t.stats["steps"])
+    with pytest.raises(SimulationError) as ei:
+        t.step(10, 0.01)
+    err = ei.value
+    assert err.step == 0 and 0 <= err.cell < t.n and "spacing" in err.bound
+    assert f"cell {err.cell}" in str(err)
+    np.testing.assert_array_equal(t.positions, before[0])
+    np.testing.assert_array_equal(t.angles, before[1])
+    assert (t.time_steps, t.stats["steps"]) == before[2:]
+    t.step(3, 1e-4)  # still usable
+
+
+def test_step_size_guard_refuses_names_bound_and_substeps():
+    stiff = [CellType(K=100.0, gamma=1.0, p0=3.8, v0=0.0)]
+    t = Tissue.random(200, types=stiff, seed=1)
+    dt_max = t.max_stable_dt()
+    assert dt_max < 0.01
+    with pytest.raises(ValueError, match="stability bound") as ei:
+        t.step(5, 0.01)
+    assert f"{dt_max:.4g}" in str(ei.value)
+    assert t.time_steps == 0
+    a = t.copy()
+    a.step(5, 0.01, substep=True)
+    k = int(np.ceil(0.01 / dt_max))
+    assert a.time_steps == 5 * k
+    b = t.copy()
+    b.step(5 * k, 0.01 / k)
+    np.testing.assert_array_equal(a.positions, b.positions)
+
+
+def test_guard_bound_is_meaningful():
+    """At the guard's dt a stiff tissue runs; far above it, it blows up."""
+    t = Tissue.random(200, types=[CellType(K=100.0, gamma=1.0, p0=3.8, v0=0.0)], seed=1)
+    dt_max = t.max_stable_dt()
+    ok = t.copy()
+    ok.step(500, dt_max)
+    assert np.isfinite(ok.energy()) and ok.energy() < t.energy()
+    with pytest.raises(SimulationError):
+        t.copy()._advance(500, 20 * dt_max)
+
+
+def test_stiff_mutant_sets_the_guard():
+    soft = CellType(K=1.0, v0=0.0)
+    stiff = CellType(K=200.0, v0=0.0)
+    a = Tissue.random(300, types=[soft, stiff], fractions=[0.9, 0.1], seed=2)
+    b = Tissue.random(300, types=[soft, soft], fractions=[0.9, 0.1], seed=2)
+    assert a.max_stable_dt() < 0.2 * b.max_stable_dt()
+    assert a.stiffness()[1] == 1
+
+
+def test_bad_step_arguments():
+    t = Tissue.random(50)
+    for bad in (np.nan, -0.01, 0.0, np.inf):
+        with pytest.raises(ValueError, match="dt"):
+            t.step(1, bad)
+    with pytest.raises(ValueError, match="n_steps"):
+        t.step(-1, 0.01)
+    with pytest.raises(ValueError, match="n_steps"):
+        t.step(1.5, 0.01)
+    assert t.time_steps == 0

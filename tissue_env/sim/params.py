@@ -1,0 +1,103 @@
+"""Per-type cell parameters.
+
+A :class:`CellType` is a frozen, validated dataclass.  Its fields follow the
+paper's dimensionless model (lengths in units of ``L / sqrt(N0)``):
+
+energy of one cell  ``K/2 (a - a0)^2 + gamma/2 (p - p0)^2``
+
+Energy convention: this project (and the paper's text) writes the 1/2.  cellGPU
+and Bi et al. (PRX 2016) write ``KA (A - A0)^2 + KP (P - P0)^2`` with no 1/2, so
+cellGPU's ``KA = 1`` is ``K = 2`` here (and ``KP = 1`` is ``gamma = 2``).
+
+The growth fields (``lam``, ``r0``, ``beta``) are validated here and used by the
+growth layer; the mechanics ignores them.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+# Column order of the packed per-type table handed to the kernels.
+FIELDS = ("K", "a0", "gamma", "p0", "v0", "Dr", "lam", "r0", "beta")
+COL = {name: i for i, name in enumerate(FIELDS)}
+
+# (lower bound, lower bound inclusive?) for each field; every field must be finite.
+_RANGES = {
+    "K": (0.0, True),
+    "a0": (0.0, False),
+    "gamma": (0.0, True),
+    "p0": (0.0, False),
+    "v0": (0.0, True),
+    "Dr": (0.0, True),
+    "lam": (0.0, True),
+    "r0": (0.0, True),
+    "beta": (-math.inf, False),
+}
+
+
+def describe_range(name: str) -> str:
+    lo, inclusive = _RANGES[name]
+    if lo == -math.inf:
+        return "any finite number"
+    return f"{'[' if inclusive else '('}{lo:g}, inf), finite"
+
+
+def check_field(owner: str, name: str, value) -> float:
+    """Return ``value`` as float or raise ``ValueError`` naming field, value and range."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner}.{name} = {value!r} is not a number; allowed: {describe_range(name)}") from None
+    lo, inclusive = _RANGES[name]
+    ok = math.isfinite(v) and (v >= lo if inclusive else v > lo)
+    if not ok:
+        raise ValueError(f"{owner}.{name} = {value!r} is out of range; allowed: {describe_range(name)}")
+    return v
+
+
+@dataclass(frozen=True)
+class CellType:
+    """Mechanical (and growth) parameters shared by all cells of one type.
+
+    Defaults are the paper's resident: ``a0 = 1, K = 1, gamma = 1, v0 = 0.05,
+    Dr = 1, lam = 1, r0 = 0, beta = 0``; ``p0 = 3.8`` sits at the rigidity
+    transition (paper presets: solid-like 3.3, liquid-like 4.0).
+    """
+
+    a0: float = 1.0
+    p0: float = 3.8
+    K: float = 1.0
+    gamma: float = 1.0
+    v0: float = 0.05
+    Dr: float = 1.0
+    lam: float = 1.0
+    r0: float = 0.0
+    beta: float = 0.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            object.__setattr__(self, f.name, check_field("CellType", f.name, getattr(self, f.name)))
+
+    def replace(self, **changes) -> "CellType":
+        unknown = set(changes) - set(FIELDS)
+        if unknown:
+            raise ValueError(f"CellType has no parameter(s) {sorted(unknown)}; known: {list(FIELDS)}")
+        d = {f: getattr(self, f) for f in FIELDS}
+        d.update(changes)
+        return CellType(**d)
+
+    def as_row(self) -> np.ndarray:
+        return np.array([getattr(self, f) for f in FIELDS], dtype=np.float64)
+
+
+def pack_types(types) -> np.ndarray:
+    """Contiguous ``(n_types, len(FIELDS))`` float64 table for the kernels."""
+    types = list(types)
+    if not types:
+        raise ValueError("types must hold at least one CellType")
+    for i, t in enumerate(types):
+        if not isinstance(t, CellType):
+            raise ValueError(f"types[{i}] = {t!r} is not a CellType")
+    return np.ascontiguousarray(np.stack([t.as_row() for t in types]))

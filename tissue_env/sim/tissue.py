@@ -1,0 +1,673 @@
+"""The :class:`Tissue`: state of an SPV tissue on a periodic box."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import mechanics as mech
+from . import triangulation as tg
+from .dynamics import BLOWUP, GUARD_SCALE, ensure_delaunay, run_steps
+from .errors import SimulationError
+from .params import COL, FIELDS, CellType, pack_types
+from .rng import key_from_seed
+
+MIN_CELLS = 8           # fewest cells accepted (tests/test_triangulation.py builds and runs it)
+MIN_SEPARATION = 1e-8   # in units of the mean cell spacing sqrt(box area / n)
+MAX_DISP = 1.0          # largest displacement of one cell in one step, in cell spacings
+_RING_MAX = 64
+
+
+def _box_pair(box):
+    b = np.atleast_1d(np.asarray(box, dtype=np.float64))
+    if b.shape == (1,):
+        b = np.array([b[0], b[0]])
+    if b.shape != (2,) or not np.all(np.isfinite(b)) or np.any(b <= 0):
+        raise ValueError(f"box = {box!r} is invalid; allowed: a positive finite side L or a pair (Lx, Ly)")
+    return float(b[0]), float(b[1])
+
+
+def _morton_order(xy, Lx, Ly):
+    """Order points along a Z curve (locality for the kernels)."""
+    q = np.empty((len(xy), 2), dtype=np.uint64)
+    q[:, 0] = np.clip(xy[:, 0] / Lx * 65535, 0, 65535).astype(np.uint64)
+    q[:, 1] = np.clip(xy[:, 1] / Ly * 65535, 0, 65535).astype(np.uint64)
+    code = np.zeros(len(xy), dtype=np.uint64)
+    for b in range(16):
+        code |= ((q[:, 0] >> np.uint64(b)) & np.uint64(1)) << np.uint64(2 * b)
+        code |= ((q[:, 1] >> np.uint64(b)) & np.uint64(1)) << np.uint64(2 * b + 1)
+    return np.argsort(code, kind="stable")
+
+
+class Tissue:
+    """A confluent tissue of Voronoi cells in a periodic rectangular box.
+
+    Construct with :meth:`random`, :meth:`from_positions` or
+    :meth:`hexagonal`.  Observables are computed on demand from the current
+    positions; :meth:`step` advances the overdamped active dynamics.  All
+    array attributes return fresh copies.
+
+    Units: lengths in units of the initial mean cell spacing (so a box of side
+    ``sqrt(n)`` has mean cell area 1), time in units of ``1 / (mu K_r)``.
+    """
+
+    # ------------------------------------------------------------------ build
+    def __init__(self, positions, box, cell_types, types, seed=0, angles=None, mu=1.0, _triangulation=None):
+        Lx, Ly = _box_pair(box)
+        types = tuple(types)
+        table = pack_types(types)
+        xy = np.asarray(positions, dtype=np.float64)
+        if xy.ndim != 2 or xy.shape[1] != 2:
+            raise ValueError(f"positions must have shape (n, 2); got {xy.shape}")
+        n = len(xy)
+        if n < MIN_CELLS:
+            raise ValueError(f"n = {n} cells is too few; allowed: n >= {MIN_CELLS} (periodic triangulation)")
+        if not np.all(np.isfinite(xy)):
+            bad = int(np.nonzero(~np.isfinite(xy).all(1))[0][0])
+            raise ValueError(f"positions[{bad}] = {xy[bad].tolist()} is not finite; allowed: finite coordinates")
+        ct = np.asarray(cell_types)
+        if ct.shape != (n,):
+            raise ValueError(f"cell_types must have shape ({n},); got {ct.shape}")
+        if not np.issubdtype(ct.dtype, np.integer):
+            if not np.all(np.isfinite(ct)) or np.any(ct != np.round(ct)):
+                raise ValueError("cell_types must be integer indices into types")
+        ct = ct.astype(np.int64)
+        if ct.min() < 0 or ct.max() >= len(types):
+            raise ValueError(f"cell_types hold {int(ct.min())}..{int(ct.max())}; allowed: 0..{len(types) - 1}")
+        if angles is None:
+            ang = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0]).uniform(0, 2 * np.pi, n)
+        else:
+            ang = np.asarray(angles, dtype=np.float64)
+            if ang.shape != (n,) or not np.all(np.isfinite(ang)):
+                raise ValueError(f"angles must be {n} finite numbers")
+        mu = float(mu)
+        if not (math.isfinite(mu) and mu > 0):
+            raise ValueError(f"mu = {mu!r} is invalid; allowed: (0, inf), finite")
+        xy = xy.copy()
+        xy[:, 0] = np.mod(xy[:, 0], Lx)
+        xy[:, 1] = np.mod(xy[:, 1], Ly)
+        xy[xy[:, 0] >= Lx, 0] = 0.0
+        xy[xy[:, 1] >= Ly, 1] = 0.0
+        spacing = math.sqrt(Lx * Ly / n)
+        if _triangulation is None:
+            tree = cKDTree(xy, boxsize=[Lx, Ly])
+            dmin, _ = tree.query(xy, k=2)
+            i = int(np.argmin(dmin[:, 1]))
+            if dmin[i, 1] < MIN_SEPARATION * spacing:
+                raise ValueError(
+                    f"positions[{i}] is {dmin[i, 1]:.3g} from its nearest neighbour; allowed: separation >= "
+                    f"{MIN_SEPARATION:g} x mean spacing = {MIN_SEPARATION * spacing:.3g}")
+        self._Lx, self._Ly = Lx, Ly
+        self._types = types
+        self._table = table
+        self._mu = mu
+        self._key = key_from_seed(seed)
+        self._step = 0
+        self._n = n
+        self._alloc(n)
+        self._pos[:n] = xy
+        self._ang[:n] = ang
+        self._ctype[:n] = ct
+        self._stats = {"flips": 0, "rebuilds": 0, "steps": 0, "refined_steps": 0, "rebuild_reasons": []}
+        if _triangulation is None:
+            self._rebuild("initial")
+            self._stats["rebuilds"] = 0
+            self._stats["rebuild_reasons"] = []
+        self._geom_ok = False
+
+    def _alloc(self, cap):
+        old = getattr(self, "_pos", None)
+        self._cap = cap
+        tcap = 2 * cap
+        fields = {
+            "_pos": ((cap, 2), np.float64), "_ang": ((cap,), np.float64), "_ctype": ((cap,), np.int32),
+            "_tri": ((tcap, 3), np.int32), "_off": ((tcap, 3, 2), np.int32), "_adj": ((tcap, 3), np.int32),
+            "_cc": ((cap,), np.int32),
+            "_dvec": ((tcap, 3, 2), np.float64), "_area": ((cap,), np.float64), "_perim": ((cap,), np.float64),
+            "_ka": ((cap,), np.float64), "_gp": ((cap,), np.float64),
+            "_evec": ((tcap, 3, 2), np.float64), "_il": ((tcap, 3), np.float64),
+            "_force": ((cap, 2), np.float64), "_shift": ((cap, 2), np.int64),
+            "_pos_prev": ((cap, 2), np.float64), "_pos_euler": ((cap, 2), np.float64),
+        }
+        for name, (shape, dt) in fields.items():
+            new = np.zeros(shape, dtype=dt)
+            if old is not None:
+                cur = getattr(self, name)
+                m = min(len(cur), shape[0])
+                new[:m] = cur[:m]
+            setattr(self, name, new)
+        self._stack = np.zeros(6 * cap + 64, dtype=np.int32)
+        self._touched = np.zeros(4 * cap + 64, dtype=np.int32)
+        self._counts = np.zeros(4, dtype=np.int64)
+        self._ringbuf = np.zeros(_RING_MAX, dtype=np.int32)
+
+    @classmethod
+    def random(cls, n, types=None, fractions=None, seed=0, box=None, mu=1.0, min_separation=0.3, lloyd=3):
+        """``n`` cells at random positions in a box of side ``sqrt(n)`` (or
+        ``box``); cell types drawn in exact proportions ``fractions``.
+
+        Positions are uniform, re-drawn until no two cells are closer than
+        ``min_separation`` mean spacings (default 0.3, a hard-core packing
+        fraction of 0.07), then moved ``lloyd`` times to the centroids of
+        their Voronoi cells (default 3).  Voronoi forces grow like 1/distance
+        for nearly coincident cells and the Hessian's largest eigenvalue of a
+        hard-core random start is ~50 K + ~500 gamma, so a plain uniform start
+        (``min_separation=0, lloyd=0``) fails the step-size guard at
+        dt = 0.01 until relaxed; three Lloyd steps bring it to ~10 K + ~40 gamma.
+        """
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+            raise ValueError(f"n = {n!r} must be an integer >= {MIN_CELLS}")
+        n = int(n)
+        if n < MIN_CELLS:
+            raise ValueError(f"n = {n} cells is too few; allowed: n >= {MIN_CELLS} (periodic triangulation)")
+        types = [CellType()] if types is None else list(types)
+        if fractions is None:
+            fractions = [1.0] + [0.0] * (len(types) - 1)
+        fr = np.asarray(fractions, dtype=np.float64)
+        if fr.shape != (len(types),):
+            raise ValueError(f"fractions has {fr.size} entries for {len(types)} types")
+        if not np.all(np.isfinite(fr)) or np.any(fr < 0) or abs(fr.sum() - 1.0) > 1e-9:
+            raise ValueError(f"fractions = {fr.tolist()} are invalid; allowed: non-negative, summing to 1")
+        Lx, Ly = _box_pair(math.sqrt(n) if box is None else box)
+        ms = float(min_separation)
+        if not (math.isfinite(ms) and 0 <= ms <= 0.6):
+            raise ValueError(f"min_separation = {min_separation!r} is invalid; allowed: [0, 0.6] mean spacings")
+        rng = np.random.default_rng(seed)
+        xy = rng.uniform(0, 1, (n, 2)) * [Lx, Ly]
+        r = ms * math.sqrt(Lx * Ly / n)
+        for _ in range(1000):
+            if r == 0:
+                break
+            pairs = cKDTree(xy, boxsize=[Lx, Ly]).query_pairs(r, output_type="ndarray")
+            if len(pairs) == 0:
+                break
+            redo = np.unique(pairs[:, 1])
+            xy[redo] = rng.uniform(0, 1, (len(redo), 2)) * [Lx, Ly]
+            xy[xy[:, 0] >= Lx, 0] = 0.0
+            xy[xy[:, 1] >= Ly, 1] = 0.0
+        xy = xy[_morton_order(xy, Lx, Ly)]
+        counts = np.floor(fr * n).astype(int)
+        rest = n - counts.sum()
+        order = np.argsort(-(fr * n - counts), kind="stable")
+        counts[order[:rest]] += 1
+        ct = rng.permutation(np.repeat(np.arange(len(types)), counts))
+        if isinstance(lloyd, bool) or not isinstance(lloyd, (int, np.integer)) or lloyd < 0:
+            raise ValueError(f"lloyd = {lloyd!r} is invalid; allowed: an integer >= 0")
+        t = cls(xy, (Lx, Ly), ct, types, seed=seed, mu=mu)
+        for _ in range(int(lloyd)):
+            t._lloyd_step()
+        t._stats["rebuilds"] = 0
+        t._stats["rebuild_reasons"] = []
+        return t
+
+    def _lloyd_step(self):
+        """Move every cell to the centroid of its Voronoi cell (construction only)."""
+        self._geometry()
+        n = self._n
+        c = np.empty((n, 2))
+        mech.centroids(self._tri, self._adj, 2 * n, n, self._dvec, self._area, c)
+        self._pos[:n] += c
+        self._rebuild("lloyd")
+
+    @classmethod
+    def from_positions(cls, xy, box, cell_types=None, types=None, seed=0, angles=None, mu=1.0):
+        """Cells at given positions (wrapped into the box)."""
+        types = [CellType()] if types is None else list(types)
+        n = len(np.asarray(xy))
+        if cell_types is None:
+            cell_types = np.zeros(n, dtype=np.int64)
+        return cls(xy, box, cell_types, types, seed=seed, angles=angles, mu=mu)
+
+    @classmethod
+    def hexagonal(cls, nx, ny, types=None, cell_types=None, seed=0, area=1.0, mu=1.0):
+        """A perfect hexagonal lattice of ``nx * ny`` cells of area ``area``
+        (``ny`` even) in a rectangular box ``nx d x ny d sqrt(3)/2``."""
+        for name, v in (("nx", nx), ("ny", ny)):
+            if not isinstance(v, (int, np.integer)) or v < 3:
+                raise ValueError(f"{name} = {v!r} is invalid; allowed: an integer >= 3")
+        if ny % 2:
+            raise ValueError(f"ny = {ny} is invalid; allowed: an even integer (rows alternate)")
+        area = float(area)
+        if not (math.isfinite(area) and area > 0):
+            raise ValueError(f"area = {area!r} is invalid; allowed: (0, inf)")
+        d = math.sqrt(2.0 * area / math.sqrt(3.0))
+        h = d * math.sqrt(3.0) / 2.0
+        ii, jj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy")
+        x = (ii + 0.5 * (jj % 2) + 0.25) * d
+        y = (jj + 0.5) * h
+        xy = np.stack([x.ravel(), y.ravel()], 1)
+        return cls.from_positions(xy, (nx * d, ny * h), cell_types, types, seed=seed, mu=mu)
+
+    # ------------------------------------------------------------- topology
+    def _rebuild(self, reason):
+        n = self._n
+        tg.wrap(self._pos, self._tri, self._off, n, 2 * n, self._Lx, self._Ly, self._shift)
+        try:
+            tri, off, adj, cc, _ = tg.build(self._pos[:n].copy(), self._Lx, self._Ly)
+        except tg.TriangulationError as exc:
+            raise ValueError(str(exc)) from None
+        self._tri[: 2 * n] = tri
+        self._off[: 2 * n] = off
+        self._adj[: 2 * n] = adj
+        self._cc[:n] = cc
+        self._stats["rebuilds"] += 1
+        self._stats["rebuild_reasons"].append((self._step, reason))
+        # a jittered build may leave a few edges to flip for the true points
+        self._check_topology(allow_rebuild=False)
+        self._geom_ok = False
+
+    def _check_topology(self, allow_rebuild=True):
+        n = self._n
+        self._counts[:] = 0
+        st = ensure_delaunay(self._pos, self._tri, self._off, self._adj, self._cc, n, self._Lx, self._Ly,
+                             self._dvec, self._stack, self._touched, self._counts, 10 * n + 1000)
+        self._stats["flips"] += int(self._counts[0])
+        if st != tg.OK:
+            if not allow_rebuild:
+                raise SimulationError("triangulation could not be repaired after a rebuild", bound="Delaunay")
+            self._rebuild(tg.REASONS.get(int(self._counts[2]), "unknown"))
+
+    def _geometry(self):
+        if not self._geom_ok:
+            self._check_topology()
+            n = self._n
+            use_perim = bool(np.any(self._table[:, COL["gamma"]] != 0))
+            bad = mech.compute_all(self._pos, self._tri, self._off, self._adj, self._cc, n, self._ctype,
+                                   self._table, self._Lx, self._Ly, use_perim, self._dvec, self._evec,
+                                   self._il, self._area, self._perim, self._ka, self._gp, self._force)
+            if bad >= 0:
+                self._rebuild("orientation")
+                return self._geometry()
+            self._geom_ok = True
+
+    # ------------------------------------------------------------ properties
+    @property
+    def n(self):
+        return self._n
+
+    @property
+    def box(self):
+        """Box sides ``array([Lx, Ly])``."""
+        return np.array([self._Lx, self._Ly])
+
+    @property
+    def mu(self):
+        return self._mu
+
+    @property
+    def positions(self):
+        p = self._pos[: self._n].copy()
+        p[:, 0] = np.mod(p[:, 0], self._Lx)
+        p[:, 1] = np.mod(p[:, 1], self._Ly)
+        p[p[:, 0] >= self._Lx, 0] = 0.0
+        p[p[:, 1] >= self._Ly, 1] = 0.0
+        return p
+
+    @property
+    def cell_types(self):
+        return self._ctype[: self._n].astype(np.int64)
+
+    @property
+    def angles(self):
+        return self._ang[: self._n].copy()
+
+    @property
+    def types(self):
+        return self._types
+
+    @property
+    def time_steps(self):
+        """Number of integration steps taken so far (the RNG counter)."""
+        return self._step
+
+    @property
+    def stats(self):
+        """Counters: flips, rebuilds (global fallbacks after construction, with
+        their steps and reasons), steps, refined_steps (steps redone as
+        substeps because the plain Euler move inverted a triangle)."""
+        s = dict(self._stats)
+        s["rebuild_reasons"] = list(s["rebuild_reasons"])
+        return s
+
+    def triangles(self):
+        """(tri, off): corner cells and image offsets of the 2n Delaunay
+        triangles; corner k of triangle t sits at
+        ``positions[tri[t, k]] + off[t, k] * box``."""
+        self._geometry()
+        n = self._n
+        wrapped = self.positions
+        shift = np.rint((self._pos[:n] - wrapped) / self.box).astype(np.int32)
+        tri = self._tri[: 2 * n].copy()
+        return tri, self._off[: 2 * n] + shift[tri]
+
+    # ----------------------------------------------------------- observables
+    def areas(self):
+        self._geometry()
+        return self._area[: self._n].copy()
+
+    def perimeters(self):
+        self._geometry()
+        return self._perim[: self._n].copy()
+
+    def energy(self):
+        """``sum K/2 (a - a0)^2 + gamma/2 (p - p0)^2`` (paper's convention)."""
+        self._geometry()
+        return float(mech.energy(self._n, self._ctype, self._table, self._area, self._perim))
+
+    def forces(self):
+        """``F_i = -dE/dr_i``, shape (n, 2)."""
+        self._geometry()
+        return self._force[: self._n].copy()
+
+    def pressures(self):
+        """``P = -K (a - a0) - gamma p (p - p0) / (2 a)`` per cell."""
+        self._geometry()
+        t = self._table[self._ctype[: self._n]]
+        a = self._area[: self._n]
+        p = self._perim[: self._n]
+        return -t[:, COL["K"]] * (a - t[:, COL["a0"]]) - t[:, COL["gamma"]] * p * (p - t[:, COL["p0"]]) / (2 * a)
+
+    def shape_index(self):
+        """Mean ``p / sqrt(a)`` over cells."""
+        self._geometry()
+        return float(np.mean(self._perim[: self._n] / np.sqrt(self._area[: self._n])))
+
+    def neighbors(self):
+        """List of arrays: the Voronoi neighbours of each cell, counter-clockwise."""
+        self._geometry()
+        out = []
+        buf = np.zeros(_RING_MAX, dtype=np.int32)
+        for v in range(self._n):
+            m = tg.ring(v, self._cc, self._adj, self._tri, buf)
+            c = buf[:m]
+            out.append(self._tri[c // 3, (c % 3 + 1) % 3].astype(np.int64))
+        return out
+
+    def polygons(self):
+        """List of (m, 2) arrays: the Voronoi polygon of each cell,
+        counter-clockwise, unwrapped around the cell centre in ``positions``."""
+        self._geometry()
+        out = []
+        buf = np.zeros(_RING_MAX, dtype=np.int32)
+        pos = self.positions
+        for v in range(self._n):
+            m = tg.ring(v, self._cc, self._adj, self._tri, buf)
+            c = buf[:m]
+            out.append(pos[v] + self._dvec[c // 3, c % 3])
+        return out
+
+    # -------------------------------------------------------------- dynamics
+    def stiffness(self):
+        """(lambda, type): the step-size guard's bulk stiffness and the cell
+        type that sets it.
+
+        ``lambda = GUARD_SCALE * max over types of the median over that type's
+        cells of mechanics.local_stiffness``.  The median measures the bulk:
+        isolated stiff pockets (a near-coincident pair in the fluid) exceed
+        their local limit at the paper's dt without blowing up, since their
+        overshoot saturates; the displacement bound in :meth:`step` catches a
+        real blow-up.  Calibrated by scripts/calibrate_guard.py: the guard's
+        dt is below the measured blow-up dt by a factor 2 or more.
+        """
+        self._geometry()
+        n = self._n
+        work = np.empty(n)
+        mech.local_stiffness(self._tri, 2 * n, n, self._ctype, self._table, self._dvec, self._evec,
+                             self._il, self._ka, self._gp, work)
+        ct = self._ctype[:n]
+        best, arg = 0.0, 0
+        for ty in range(len(self._types)):
+            sel = work[ct == ty]
+            if len(sel):
+                m = float(np.median(sel))
+                if m > best:
+                    best, arg = m, ty
+        return GUARD_SCALE * best, arg
+
+    def max_stable_dt(self):
+        """Largest dt the step-size guard accepts: ``2 / (mu * lambda_est)``."""
+        lam, _ = self.stiffness()
+        if lam <= 0:
+            return math.inf
+        return 2.0 / (self._mu * lam)
+
+    def hessian_lambda_max(self, iters=60, eps=1e-6, seed=0):
+        """Largest eigenvalue of the energy Hessian at the current positions,
+        by power iteration on Hessian-vector products (central differences
+        of the analytic force, topology held fixed).  For checking the
+        step-size guard; costs ``2 * iters`` force evaluations."""
+        n = self._n
+        self._geometry()
+        base = self._pos[:n].copy()
+        use_perim = bool(np.any(self._table[:, COL["gamma"]] != 0))
+        rng = np.random.default_rng(seed)
+        x = rng.standard_normal((n, 2))
+        x /= np.linalg.norm(x)
+        lam = 0.0
+
+        def force_at(p):
+            self._pos[:n] = p
+            mech.compute_all(self._pos, self._tri, self._off, self._adj, self._cc, n, self._ctype, self._table,
+                             self._Lx, self._Ly, use_perim, self._dvec, self._evec, self._il, self._area,
+                             self._perim, self._ka, self._gp, self._force)
+            return self._force[:n].copy()
+
+        try:
+            for _ in range(iters):
+                hx = -(force_at(base + eps * x) - force_at(base - eps * x)) / (2 * eps)
+                lam = float(np.sum(hx * x))
+                nrm = np.linalg.norm(hx)
+                if nrm == 0:
+                    break
+                x = hx / nrm
+        finally:
+            self._pos[:n] = base
+            self._geom_ok = False
+        return abs(lam)
+
+    def step(self, n_steps=1, dt=0.01, substep=False):
+        """Advance ``n_steps`` steps of length ``dt``.
+
+        The step-size guard refuses a ``dt`` above :meth:`max_stable_dt`
+        (``ValueError`` naming the bound) unless ``substep=True``, in which case
+        each step is split into equal substeps under the bound.  A step that
+        produces a non-finite value or moves a cell more than ``MAX_DISP``
+        mean spacings raises :class:`SimulationError` and leaves the tissue as
+        it was before this call.
+        """
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
+            raise ValueError(f"n_steps = {n_steps!r} is invalid; allowed: an integer >= 0")
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt = {dt!r} is invalid; allowed: (0, inf), finite")
+        if n_steps == 0:
+            return self
+        lam, ty = self.stiffness()
+        dt_max = math.inf if lam <= 0 else 2.0 / (self._mu * lam)
+        k = 1
+        if dt > dt_max:
+            if not substep:
+                tp = self._types[ty]
+                raise ValueError(
+                    f"dt = {dt:g} exceeds the stability bound dt_max = 2/(mu*lambda) = {dt_max:.4g} "
+                    f"(lambda = {lam:.4g} from the current geometry and type {ty}: K = {tp.K:g}, "
+                    f"gamma = {tp.gamma:g}); lower dt or pass substep=True")
+            k = int(math.ceil(dt / dt_max))
+        self._advance(int(n_steps) * k, dt / k)
+        return self
+
+    def _snapshot(self):
+        n = self._n
+        return (self._pos[:n].copy(), self._ang[:n].copy(), self._tri[: 2 * n].copy(), self._off[: 2 * n].copy(),
+                self._adj[: 2 * n].copy(), self._cc[:n].copy(), self._step, dict(self._stats,
+                rebuild_reasons=list(self._stats["rebuild_reasons"])))
+
+    def _restore(self, snap):
+        n = self._n
+        (self._pos[:n], self._ang[:n], self._tri[: 2 * n], self._off[: 2 * n], self._adj[: 2 * n],
+         self._cc[:n], self._step, self._stats) = snap
+        self._geom_ok = False
+
+    def _advance(self, total, dt):
+        n = self._n
+        snap = self._snapshot()
+        spacing = math.sqrt(self._Lx * self._Ly / n)
+        use_perim = bool(np.any(self._table[:, COL["gamma"]] != 0))
+        use_motility = bool(np.any(self._table[:, COL["v0"]] != 0))
+        use_noise = use_motility and bool(np.any(self._table[:, COL["Dr"]] != 0))
+        done = 0
+        rebuilds = 0
+        last_rebuild = -1
+        self._geom_ok = False
+        while done < total:
+            self._counts[:] = 0
+            s, st, cell = run_steps(total - done, dt, self._mu, np.uint64(self._key), self._step, self._pos,
+                                    self._ang, self._ctype, self._table, self._tri, self._off, self._adj, self._cc,
+                                    n, self._Lx, self._Ly, self._dvec, self._evec, self._il, self._area,
+                                    self._perim, self._ka, self._gp, self._force, self._stack, self._touched,
+                                    self._counts, self._shift, self._pos_prev, self._pos_euler, use_perim,
+                                    use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000)
+            self._stats["flips"] += int(self._counts[0])
+            self._stats["refined_steps"] += int(self._counts[3])
+            done += s
+            self._step += s
+            self._stats["steps"] += s
+            if st == tg.OK:
+                break
+            if st == tg.NEED_REBUILD:
+                if s == 0 and rebuilds and last_rebuild == done:
+                    self._restore(snap)
+                    raise SimulationError(f"step {done} of this call: the triangulation is invalid right after a "
+                                          f"global rebuild", step=done, bound="valid Delaunay after rebuild")
+                rebuilds += 1
+                last_rebuild = done
+                reason = tg.REASONS.get(int(self._counts[2]), "unknown")
+                try:
+                    self._rebuild(reason)
+                except (ValueError, SimulationError) as exc:
+                    self._restore(snap)
+                    raise SimulationError(f"step {done} of this call: global rebuild after '{reason}' failed: {exc}",
+                                          step=done, bound="valid periodic triangulation") from None
+                continue
+            if st == BLOWUP:
+                pos = self._pos[cell].copy()
+                self._restore(snap)
+                raise SimulationError(
+                    f"step {done} of this call: cell {cell} at {pos.tolist()} moved more than "
+                    f"{MAX_DISP:g} mean spacings in one step (or to a non-finite position); "
+                    f"lower dt (stability bound {self.max_stable_dt():.4g}) or the activity v0",
+                    step=done, cell=int(cell), bound=f"|dr| <= {MAX_DISP:g} * spacing per step")
+        self._geom_ok = False
+
+    # ---------------------------------------------------- local insert/remove
+    def add_cell(self, near, offset, cell_type=None, angle=0.0):
+        """Insert a cell at ``positions[near] + offset`` (local update of the
+        triangulation).  Returns the new cell's index (``n - 1`` after)."""
+        self._geometry()
+        off = np.asarray(offset, dtype=np.float64)
+        if off.shape != (2,) or not np.all(np.isfinite(off)):
+            raise ValueError(f"offset = {offset!r} must be two finite numbers")
+        near = int(near)
+        if not 0 <= near < self._n:
+            raise ValueError(f"near = {near} is out of range; allowed: 0..{self._n - 1}")
+        ct = int(self._ctype[near] if cell_type is None else cell_type)
+        if not 0 <= ct < len(self._types):
+            raise ValueError(f"cell_type = {cell_type} is out of range; allowed: 0..{len(self._types) - 1}")
+        if self._n + 1 > self._cap:
+            self._alloc(max(self._n + 1, int(self._cap * 1.5) + 8))
+        n = self._n
+        self._counts[:] = 0
+        st = tg.insert(self._pos, self._tri, self._off, self._adj, self._cc, n, self._Lx, self._Ly, near,
+                       off[0], off[1], self._stack, self._touched, self._counts, 10 * n + 1000)
+        self._stats["flips"] += int(self._counts[0])
+        self._ang[n] = float(angle)
+        self._ctype[n] = ct
+        self._n = n + 1
+        if st != tg.OK:
+            self._pos[n] = self._pos[near] + off
+            self._rebuild("insert")
+        self._geom_ok = False
+        return n
+
+    def remove_cell(self, i):
+        """Remove cell ``i``; the last cell takes index ``i``.  Local update."""
+        self._geometry()
+        i = int(i)
+        n = self._n
+        if not 0 <= i < n:
+            raise ValueError(f"cell index {i} is out of range; allowed: 0..{n - 1}")
+        if n - 1 < MIN_CELLS:
+            raise ValueError(f"removing a cell would leave {n - 1} < {MIN_CELLS} cells")
+        self._counts[:] = 0
+        st = tg.remove(self._pos, self._tri, self._off, self._adj, self._cc, n, self._Lx, self._Ly, i,
+                       self._stack, self._touched, self._counts, 10 * n + 1000, self._ringbuf)
+        self._stats["flips"] += int(self._counts[0])
+        self._ang[i] = self._ang[n - 1]
+        self._ctype[i] = self._ctype[n - 1]
+        if st != tg.OK:
+            self._pos[i] = self._pos[n - 1]
+            self._n = n - 1
+            self._rebuild("remove")
+        else:
+            self._n = n - 1
+        self._geom_ok = False
+
+    # -------------------------------------------------------------- save/load
+    def copy(self):
+        return Tissue._from_state(self._state())
+
+    def _state(self):
+        n = self._n
+        meta = {"box": [self._Lx, self._Ly], "mu": self._mu, "key": str(self._key), "step": self._step,
+                "types": [{f: getattr(t, f) for f in FIELDS} for t in self._types],
+                "stats": self._stats, "version": 1}
+        arrays = {"pos": self._pos[:n].copy(), "ang": self._ang[:n].copy(), "ctype": self._ctype[:n].copy(),
+                  "tri": self._tri[: 2 * n].copy(), "off": self._off[: 2 * n].copy(),
+                  "adj": self._adj[: 2 * n].copy(), "cc": self._cc[:n].copy()}
+        return meta, arrays
+
+    @classmethod
+    def _from_state(cls, state):
+        meta, a = state
+        types = [CellType(**t) for t in meta["types"]]
+        t = cls.__new__(cls)
+        t._Lx, t._Ly = meta["box"]
+        t._types = tuple(types)
+        t._table = pack_types(types)
+        t._mu = float(meta["mu"])
+        t._key = int(meta["key"])
+        t._step = int(meta["step"])
+        n = len(a["pos"])
+        t._n = n
+        t._alloc(n)
+        t._pos[:n] = a["pos"]
+        t._ang[:n] = a["ang"]
+        t._ctype[:n] = a["ctype"]
+        t._tri[: 2 * n] = a["tri"]
+        t._off[: 2 * n] = a["off"]
+        t._adj[: 2 * n] = a["adj"]
+        t._cc[:n] = a["cc"]
+        st = dict(meta["stats"])
+        st["rebuild_reasons"] = [tuple(r) for r in st["rebuild_reasons"]]
+        t._stats = st
+        t._geom_ok = False
+        return t
+
+    def save(self, path):
+        """Write the whole state (positions, angles, triangulation, RNG counter) to ``path`` (.npz)."""
+        meta, arrays = self._state()
+        with open(path, "wb") as fh:
+            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+
+    @classmethod
+    def load(cls, path):
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            arrays = {k: z[k] for k in ("pos", "ang", "ctype", "tri", "off", "adj", "cc")}
+        return cls._from_state((meta, arrays))
+
+    def __repr__(self):
+        return f"Tissue(n={self._n}, box=({self._Lx:g}, {self._Ly:g}), types={len(self._types)}, step={self._step})"
