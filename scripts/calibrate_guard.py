@@ -1,6 +1,6 @@
 """Calibrate the step-size guard: local stiffness estimate vs power iteration.
 
-    python scripts/calibrate_guard.py [--quick]
+    python scripts/calibrate_guard.py [--quick]     (writes results/guard_calibration.md)
 
 For random, relaxed and hexagonal configurations over K, gamma and p0:
 the Hessian's largest eigenvalue (power iteration), the guard's bulk
@@ -11,6 +11,7 @@ The guard is right when its dt = 2/lambda_guard stays below the blow-up dt.
 import argparse
 import itertools
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -46,9 +47,14 @@ def main():
     args = ap.parse_args()
     scale = dynamics.GUARD_SCALE
     worst = math.inf
+    lines = ["# Step-size guard calibration", "",
+             f"Command: `python scripts/calibrate_guard.py{' --quick' if args.quick else ''}`; N = 256; "
+             f"GUARD_SCALE = {scale}. lambda_pow: largest Hessian eigenvalue by power iteration; "
+             "lambda_guard: Tissue.stiffness(); last column: smallest multiple of the guard's dt at which "
+             "2000 Euler steps raise SimulationError (relaxed stiff cases only).", "",
+             "| start | K | gamma | p0 | lambda_pow | lambda_guard | guard/pow | blow-up dt / guard dt |",
+             "|---|---|---|---|---|---|---|---|"]
     print(f"GUARD_SCALE = {scale}")
-    print(f"{'start':8s} {'K':>7s} {'gamma':>7s} {'p0':>4s} {'lambda_pow':>11s} {'lambda_guard':>12s} "
-          f"{'guard/pow':>9s} {'blowup dt / guard dt':>20s}")
     for start, K, g, p0 in configs(args.quick):
         t = build(start, K, g, p0)
         lam = t.hessian_lambda_max(iters=80)
@@ -66,8 +72,12 @@ def main():
                     break
             else:
                 blow = "> 32"
-        print(f"{start:8s} {K:7g} {g:7g} {p0:4g} {lam:11.4g} {est:12.4g} {est / lam:9.3f} {blow:>20s}")
+        print(f"{start:8s} {K:7g} {g:7g} {p0:4g} {lam:11.4g} {est:12.4g} {est / lam:9.3f} {blow:>20s}", flush=True)
+        lines.append(f"| {start} | {K:g} | {g:g} | {p0:g} | {lam:.4g} | {est:.4g} | {est / lam:.3f} | {blow} |")
     print(f"smallest blow-up dt / guard dt: {worst:g}")
+    lines += ["", f"Smallest blow-up dt / guard dt over the stiff relaxed cases: {worst:g}."]
+    Path("results").mkdir(exist_ok=True)
+    Path("results/guard_calibration.md").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -137,3 +137,32 @@ def test_bad_step_arguments():
     with pytest.raises(ValueError, match="n_steps"):
         t.step(1.5, 0.01)
     assert t.time_steps == 0
+
+
+def test_threaded_step_is_deterministic_and_matches_serial(hetero):
+    import numba
+    a = hetero(3000, seed=8)
+    b = a.copy()
+    c = a.copy()
+    a.step(200, 0.01)
+    b.threads = min(2, numba.config.NUMBA_NUM_THREADS)
+    b.step(200, 0.01)
+    np.testing.assert_allclose(b.positions, a.positions, rtol=0, atol=1e-9)
+    c.threads = b.threads
+    c.step(120, 0.01).step(80, 0.01)
+    np.testing.assert_array_equal(b.positions, c.positions)
+    with pytest.raises(ValueError, match="threads"):
+        a.threads = 0
+
+
+def test_counter_rng_normals_and_rotation():
+    from tissue_env.sim.rng import normal_pair, sincos_small
+    z = np.array([normal_pair(np.uint64(12345), 7, i) for i in range(100_000)]).ravel()
+    assert abs(z.mean()) < 0.01 and abs(z.var() - 1) < 0.01
+    assert abs(np.mean(z ** 4) - 3) < 0.06
+    assert abs(np.corrcoef(z[0::2], z[1::2])[0, 1]) < 0.01
+    assert np.array_equal(normal_pair(np.uint64(1), 2, 3), normal_pair(np.uint64(1), 2, 3))
+    d = np.linspace(-1.5, 1.5, 2001)
+    sc = np.array([sincos_small(x) for x in d])
+    np.testing.assert_allclose(sc[:, 0], np.sin(d), rtol=0, atol=3e-16)
+    np.testing.assert_allclose(sc[:, 1], np.cos(d), rtol=0, atol=3e-16)

@@ -13,7 +13,8 @@ import numpy as np
 
 from .mechanics import _circ, coefficients, edge_pass, force_pass
 from .params import COL
-from .rng import normal_pair
+from .rng import normal_pair, rotate
+from .parallel import circ_par, edge_pass_par, force_pass_par, move_par, noise_par, pretest_par
 from .triangulation import NEED_REBUILD, OK, lawson, wrap
 
 BLOWUP = 2
@@ -57,14 +58,34 @@ def circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack):
 
 
 @nb.njit(cache=True)
-def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips):
+def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par, flags):
     """Make the kept triangulation Delaunay for the current positions and
     leave fresh circumcentres in dvec.  The same routine runs at the start of
     every step and before any observable, so splitting a run into several
     calls gives bitwise the same trajectory.  Returns OK or NEED_REBUILD
-    (reason in counts[2])."""
+    (reason in counts[2]).  ``par``: use the threaded pre-test (same result)."""
     ntri = 2 * n
-    sp, bad = circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack)
+    if par:
+        circ_par(pos, tri, off, ntri, Lx, Ly, dvec, flags)
+        bad = -1
+        for t in range(ntri):
+            if flags[t] != 0:
+                bad = t
+                break
+        sp = 0
+        if bad < 0:
+            pretest_par(adj, ntri, dvec, PRETEST_TOL, flags)
+            cap = stack.shape[0]
+            for t in range(ntri):
+                f = flags[t]
+                if f != 0:
+                    for j in range(3):
+                        if f & (1 << j):
+                            if sp < cap:
+                                stack[sp] = 3 * t + j
+                            sp += 1
+    else:
+        sp, bad = circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack)
     if bad >= 0 or sp > stack.shape[0]:
         counts[2] = 3 if bad >= 0 else 4
         return NEED_REBUILD
@@ -84,24 +105,36 @@ def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, cou
 
 
 @nb.njit(cache=True)
-def _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim):
+def _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par, abuf, pbuf, fbuf):
     ntri = 2 * n
-    edge_pass(tri, adj, ntri, n, dvec, evec, il, area, perim)
+    if par:
+        edge_pass_par(tri, adj, ntri, n, dvec, evec, il, area, perim, abuf, pbuf)
+    else:
+        edge_pass(tri, adj, ntri, n, dvec, evec, il, area, perim)
     coefficients(n, ctype, table, area, perim, ka, gp)
-    force_pass(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force)
+    if par:
+        force_pass_par(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force, fbuf)
+    else:
+        force_pass(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force)
 
 
 @nb.njit(cache=True)
-def _move(n, pos, force, ang, ctype, table, dt, mu, use_motility, max_disp):
+def _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par, flags):
     """Euler move; returns the first cell that breaks the displacement bound, or -1."""
+    if par:
+        move_par(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, flags)
+        for v in range(n):
+            if flags[v] != 0:
+                return v
+        return -1
     for v in range(n):
         dx = dt * mu * force[v, 0]
         dy = dt * mu * force[v, 1]
         if use_motility:
             v0 = table[ctype[v], _V0]
             if v0 != 0.0:
-                dx += dt * v0 * math.cos(ang[v])
-                dy += dt * v0 * math.sin(ang[v])
+                dx += dt * v0 * pol[v, 0]
+                dy += dt * v0 * pol[v, 1]
         if not (abs(dx) <= max_disp and abs(dy) <= max_disp):
             return v
         pos[v, 0] += dx
@@ -109,13 +142,25 @@ def _move(n, pos, force, ang, ctype, table, dt, mu, use_motility, max_disp):
     return -1
 
 
+@nb.njit(cache=True)
+def noise(n, pol, ctype, sq, key, gstep):
+    """Polarity diffusion theta += sqrt(2 Dr dt) xi (xi from the counter-based
+    RNG), applied to the unit vector n = (cos theta, sin theta) as a rotation."""
+    for i in range(0, n, 2):
+        z1, z2 = normal_pair(key, gstep, i >> 1)
+        rotate(pol, i, sq[ctype[i]] * z1)
+        if i + 1 < n:
+            rotate(pol, i + 1, sq[ctype[i + 1]] * z2)
+
+
 MAX_REFINE = 4  # an inverting step is retried as 2, 4, 8, 16 substeps
 
 
 @nb.njit(cache=True)
-def run_steps(n_steps, dt, mu, key, step0, pos, ang, ctype, table, tri, off, adj, cc, n, Lx, Ly,
+def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly,
               dvec, evec, il, area, perim, ka, gp, force, stack, touched, counts, shift,
-              pos_prev, pos_euler, use_perim, use_motility, use_noise, max_disp, max_flips):
+              pos_prev, pos_euler, use_perim, use_motility, use_noise, max_disp, max_flips,
+              par, flags, abuf, pbuf, fbuf):
     """Advance up to ``n_steps``.  Returns ``(steps_done, status, cell)``.
 
     Each step: dual edges, areas, perimeters and forces on the (valid) kept
@@ -130,18 +175,21 @@ def run_steps(n_steps, dt, mu, key, step0, pos, ang, ctype, table, tri, off, adj
     sq = np.empty(table.shape[0])
     for ty in range(table.shape[0]):
         sq[ty] = math.sqrt(2.0 * table[ty, _DR] * dt)
-    st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips)
+    st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
+                             par, flags)
     if st != OK:
         return 0, st, -1
     for s in range(n_steps):
         for v in range(n):
             pos_prev[v, 0] = pos[v, 0]
             pos_prev[v, 1] = pos[v, 1]
-        _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim)
-        bad = _move(n, pos, force, ang, ctype, table, dt, mu, use_motility, max_disp)
+        _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim,
+                    par, abuf, pbuf, fbuf)
+        bad = _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par, flags)
         if bad >= 0:
             return s, BLOWUP, bad
-        st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips)
+        st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
+                             par, flags)
         if st != OK and counts[2] == 3:
             for v in range(n):
                 pos_euler[v, 0] = pos[v, 0]
@@ -152,16 +200,19 @@ def run_steps(n_steps, dt, mu, key, step0, pos, ang, ctype, table, tri, off, adj
                 for v in range(n):
                     pos[v, 0] = pos_prev[v, 0]
                     pos[v, 1] = pos_prev[v, 1]
-                st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips)
+                st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
+                             par, flags)
                 if st != OK:
                     break
                 for _j in range(k):
-                    _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim)
-                    bad = _move(n, pos, force, ang, ctype, table, dt / k, mu, use_motility, max_disp)
+                    _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim,
+                    par, abuf, pbuf, fbuf)
+                    bad = _move(n, pos, force, pol, ctype, table, dt / k, mu, use_motility, max_disp, par,
+                                flags)
                     if bad >= 0:
                         return s, BLOWUP, bad
                     st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts,
-                                         max_flips)
+                                         max_flips, par, flags)
                     if st != OK:
                         break
                 if st == OK:
@@ -171,17 +222,18 @@ def run_steps(n_steps, dt, mu, key, step0, pos, ang, ctype, table, tri, off, adj
                 for v in range(n):
                     pos[v, 0] = pos_euler[v, 0]
                     pos[v, 1] = pos_euler[v, 1]
-        if use_noise:
-            gstep = step0 + s
-            for i in range(0, n, 2):
-                z1, z2 = normal_pair(key, gstep, i >> 1)
-                ang[i] += sq[ctype[i]] * z1
-                if i + 1 < n:
-                    ang[i + 1] += sq[ctype[i + 1]] * z2
+        if use_noise and par:
+            noise_par(n, pol, ctype, sq, key, step0 + s)
+        elif use_noise:
+            noise(n, pol, ctype, sq, key, step0 + s)
         if st != OK:
             return s + 1, st, -1
         if (step0 + s + 1) % WRAP_EVERY == 0:
             wrap(pos, tri, off, n, ntri, Lx, Ly, shift)
+            for v in range(n):  # keep |pol| = 1 against round-off drift
+                r = 1.0 / math.sqrt(pol[v, 0] ** 2 + pol[v, 1] ** 2)
+                pol[v, 0] *= r
+                pol[v, 1] *= r
             for t in range(ntri):
                 _circ(pos, tri, off, t, Lx, Ly, dvec)
     return n_steps, OK, -1

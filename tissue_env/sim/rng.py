@@ -39,13 +39,50 @@ def hash3(key, step, index):
 
 @nb.njit(cache=True, inline="always")
 def normal_pair(key, step, index):
-    """Two independent standard normals for counter ``(key, step, index)``."""
-    h = hash3(key, step, index)
-    u1 = (float(h >> _S32) + 0.5) * _INV32  # in (0, 1)
+    """Two independent standard normals for counter ``(key, step, index)``.
+
+    Marsaglia's polar method (no trigonometry): attempt ``a`` hashes
+    ``(key, step, 8 index + a)`` into a point of the square, accepted inside
+    the unit disk (probability pi/4); after 8 rejections (p ~ 5e-6) the
+    last hash goes through Box-Muller instead.  Deterministic either way.
+    """
+    base = np.uint64(index) * np.uint64(8)
+    for a in range(8):
+        h = hash3(key, step, base + np.uint64(a))
+        x = float(h >> _S32) * (2.0 * _INV32) - 1.0
+        y = float(h & _MASK32) * (2.0 * _INV32) - 1.0
+        s = x * x + y * y
+        if 0.0 < s < 1.0:
+            f = math.sqrt(-2.0 * math.log(s) / s)
+            return x * f, y * f
+    u1 = (float(h >> _S32) + 0.5) * _INV32
     u2 = float(h & _MASK32) * _INV32
     r = math.sqrt(-2.0 * math.log(u1))
-    phi = _TWO_PI * u2
-    return r * math.cos(phi), r * math.sin(phi)
+    return r * math.cos(_TWO_PI * u2), r * math.sin(_TWO_PI * u2)
+
+
+@nb.njit(cache=True, inline="always")
+def sincos_small(d):
+    """(sin d, cos d): Taylor polynomials to 1 ulp for |d| <= 1, libm beyond."""
+    if d > 1.0 or d < -1.0:
+        return math.sin(d), math.cos(d)
+    x = d * d
+    s = d * (1.0 + x * (-1.0 / 6 + x * (1.0 / 120 + x * (-1.0 / 5040 + x * (1.0 / 362880 + x * (
+        -1.0 / 39916800 + x * (1.0 / 6227020800 + x * (-1.0 / 1307674368000 + x * (1.0 / 355687428096000)))))))))
+    c = 1.0 + x * (-0.5 + x * (1.0 / 24 + x * (-1.0 / 720 + x * (1.0 / 40320 + x * (-1.0 / 3628800 + x * (
+        1.0 / 479001600 + x * (-1.0 / 87178291200 + x * (1.0 / 20922789888000 + x * (
+            -1.0 / 6402373705728000)))))))))
+    return s, c
+
+
+@nb.njit(cache=True, inline="always")
+def rotate(pol, i, d):
+    """Turn the unit polarity vector pol[i] by the angle d."""
+    s, c = sincos_small(d)
+    x = pol[i, 0]
+    y = pol[i, 1]
+    pol[i, 0] = c * x - s * y
+    pol[i, 1] = s * x + c * y
 
 
 @nb.njit(cache=True, inline="always")

@@ -5,6 +5,7 @@ import json
 import math
 from pathlib import Path
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -109,7 +110,8 @@ class Tissue:
         self._n = n
         self._alloc(n)
         self._pos[:n] = xy
-        self._ang[:n] = ang
+        self._pol[:n, 0] = np.cos(ang)
+        self._pol[:n, 1] = np.sin(ang)
         self._ctype[:n] = ct
         self._stats = {"flips": 0, "rebuilds": 0, "steps": 0, "refined_steps": 0, "rebuild_reasons": []}
         if _triangulation is None:
@@ -123,8 +125,8 @@ class Tissue:
         self._cap = cap
         tcap = 2 * cap
         fields = {
-            "_pos": ((cap, 2), np.float64), "_ang": ((cap,), np.float64), "_ctype": ((cap,), np.int32),
-            "_tri": ((tcap, 3), np.int32), "_off": ((tcap, 3, 2), np.int32), "_adj": ((tcap, 3), np.int32),
+            "_pos": ((cap, 2), np.float64), "_pol": ((cap, 2), np.float64), "_ctype": ((cap,), np.int32),
+            "_tri": ((tcap, 3), np.int32), "_off": ((tcap, 3, 2), np.int8), "_adj": ((tcap, 3), np.int32),
             "_cc": ((cap,), np.int32),
             "_dvec": ((tcap, 3, 2), np.float64), "_area": ((cap,), np.float64), "_perim": ((cap,), np.float64),
             "_ka": ((cap,), np.float64), "_gp": ((cap,), np.float64),
@@ -143,6 +145,9 @@ class Tissue:
         self._touched = np.zeros(4 * cap + 64, dtype=np.int32)
         self._counts = np.zeros(4, dtype=np.int64)
         self._ringbuf = np.zeros(_RING_MAX, dtype=np.int32)
+        self._flags_dummy = np.zeros(1, dtype=np.int32)
+        self._abuf_dummy = np.zeros((1, 1))
+        self._fbuf_dummy = np.zeros((1, 1, 2))
 
     @classmethod
     def random(cls, n, types=None, fractions=None, seed=0, box=None, mu=1.0, min_separation=0.3, lloyd=3):
@@ -263,7 +268,8 @@ class Tissue:
         n = self._n
         self._counts[:] = 0
         st = ensure_delaunay(self._pos, self._tri, self._off, self._adj, self._cc, n, self._Lx, self._Ly,
-                             self._dvec, self._stack, self._touched, self._counts, 10 * n + 1000)
+                             self._dvec, self._stack, self._touched, self._counts, 10 * n + 1000, False,
+                             self._flags_dummy)
         self._stats["flips"] += int(self._counts[0])
         if st != tg.OK:
             if not allow_rebuild:
@@ -312,7 +318,13 @@ class Tissue:
 
     @property
     def angles(self):
-        return self._ang[: self._n].copy()
+        """Polarity angles theta in (-pi, pi] (the state holds n = (cos, sin))."""
+        return np.arctan2(self._pol[: self._n, 1], self._pol[: self._n, 0])
+
+    @property
+    def polarities(self):
+        """Unit polarity vectors n_i, shape (n, 2)."""
+        return self._pol[: self._n].copy()
 
     @property
     def types(self):
@@ -501,18 +513,49 @@ class Tissue:
 
     def _snapshot(self):
         n = self._n
-        return (self._pos[:n].copy(), self._ang[:n].copy(), self._tri[: 2 * n].copy(), self._off[: 2 * n].copy(),
+        return (self._pos[:n].copy(), self._pol[:n].copy(), self._tri[: 2 * n].copy(), self._off[: 2 * n].copy(),
                 self._adj[: 2 * n].copy(), self._cc[:n].copy(), self._step, dict(self._stats,
                 rebuild_reasons=list(self._stats["rebuild_reasons"])))
 
     def _restore(self, snap):
         n = self._n
-        (self._pos[:n], self._ang[:n], self._tri[: 2 * n], self._off[: 2 * n], self._adj[: 2 * n],
+        (self._pos[:n], self._pol[:n], self._tri[: 2 * n], self._off[: 2 * n], self._adj[: 2 * n],
          self._cc[:n], self._step, self._stats) = snap
         self._geom_ok = False
 
+    @property
+    def threads(self):
+        """Threads used by :meth:`step` (default 1).  With more than one, the
+        scatter passes run in fixed chunks (deterministic, independent of the
+        thread count; round-off differs from the single-thread kernels)."""
+        return getattr(self, "_threads", 1)
+
+    @threads.setter
+    def threads(self, k):
+        mx = numba.config.NUMBA_NUM_THREADS
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= mx:
+            raise ValueError(f"threads = {k!r} is invalid; allowed: an integer in 1..{mx}")
+        self._threads = int(k)
+
+    def _buffers(self, par):
+        from .parallel import NCHUNK
+        if not par:
+            return (self._flags_dummy, self._abuf_dummy, self._abuf_dummy, self._fbuf_dummy)
+        cap = self._cap
+        if getattr(self, "_par_cap", 0) != cap:
+            self._flags = np.zeros(2 * cap, dtype=np.int32)
+            self._abuf = np.zeros((NCHUNK, cap))
+            self._pbuf = np.zeros((NCHUNK, cap))
+            self._fbuf = np.zeros((NCHUNK, cap, 2))
+            self._par_cap = cap
+        return (self._flags, self._abuf, self._pbuf, self._fbuf)
+
     def _advance(self, total, dt):
         n = self._n
+        par = self.threads > 1
+        bufs = self._buffers(par)
+        if par:
+            numba.set_num_threads(self.threads)
         snap = self._snapshot()
         spacing = math.sqrt(self._Lx * self._Ly / n)
         use_perim = bool(np.any(self._table[:, COL["gamma"]] != 0))
@@ -525,11 +568,11 @@ class Tissue:
         while done < total:
             self._counts[:] = 0
             s, st, cell = run_steps(total - done, dt, self._mu, np.uint64(self._key), self._step, self._pos,
-                                    self._ang, self._ctype, self._table, self._tri, self._off, self._adj, self._cc,
+                                    self._pol, self._ctype, self._table, self._tri, self._off, self._adj, self._cc,
                                     n, self._Lx, self._Ly, self._dvec, self._evec, self._il, self._area,
                                     self._perim, self._ka, self._gp, self._force, self._stack, self._touched,
                                     self._counts, self._shift, self._pos_prev, self._pos_euler, use_perim,
-                                    use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000)
+                                    use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000, par, *bufs)
             self._stats["flips"] += int(self._counts[0])
             self._stats["refined_steps"] += int(self._counts[3])
             done += s
@@ -583,7 +626,7 @@ class Tissue:
         st = tg.insert(self._pos, self._tri, self._off, self._adj, self._cc, n, self._Lx, self._Ly, near,
                        off[0], off[1], self._stack, self._touched, self._counts, 10 * n + 1000)
         self._stats["flips"] += int(self._counts[0])
-        self._ang[n] = float(angle)
+        self._pol[n] = (math.cos(float(angle)), math.sin(float(angle)))
         self._ctype[n] = ct
         self._n = n + 1
         if st != tg.OK:
@@ -605,7 +648,7 @@ class Tissue:
         st = tg.remove(self._pos, self._tri, self._off, self._adj, self._cc, n, self._Lx, self._Ly, i,
                        self._stack, self._touched, self._counts, 10 * n + 1000, self._ringbuf)
         self._stats["flips"] += int(self._counts[0])
-        self._ang[i] = self._ang[n - 1]
+        self._pol[i] = self._pol[n - 1]
         self._ctype[i] = self._ctype[n - 1]
         if st != tg.OK:
             self._pos[i] = self._pos[n - 1]
@@ -617,14 +660,16 @@ class Tissue:
 
     # -------------------------------------------------------------- save/load
     def copy(self):
-        return Tissue._from_state(self._state())
+        t = Tissue._from_state(self._state())
+        t.threads = self.threads
+        return t
 
     def _state(self):
         n = self._n
         meta = {"box": [self._Lx, self._Ly], "mu": self._mu, "key": str(self._key), "step": self._step,
                 "types": [{f: getattr(t, f) for f in FIELDS} for t in self._types],
                 "stats": self._stats, "version": 1}
-        arrays = {"pos": self._pos[:n].copy(), "ang": self._ang[:n].copy(), "ctype": self._ctype[:n].copy(),
+        arrays = {"pos": self._pos[:n].copy(), "pol": self._pol[:n].copy(), "ctype": self._ctype[:n].copy(),
                   "tri": self._tri[: 2 * n].copy(), "off": self._off[: 2 * n].copy(),
                   "adj": self._adj[: 2 * n].copy(), "cc": self._cc[:n].copy()}
         return meta, arrays
@@ -644,7 +689,7 @@ class Tissue:
         t._n = n
         t._alloc(n)
         t._pos[:n] = a["pos"]
-        t._ang[:n] = a["ang"]
+        t._pol[:n] = a["pol"]
         t._ctype[:n] = a["ctype"]
         t._tri[: 2 * n] = a["tri"]
         t._off[: 2 * n] = a["off"]
@@ -666,7 +711,7 @@ class Tissue:
     def load(cls, path):
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            arrays = {k: z[k] for k in ("pos", "ang", "ctype", "tri", "off", "adj", "cc")}
+            arrays = {k: z[k] for k in ("pos", "pol", "ctype", "tri", "off", "adj", "cc")}
         return cls._from_state((meta, arrays))
 
     def __repr__(self):

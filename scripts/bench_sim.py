@@ -1,0 +1,270 @@
+"""Speed of the SPV core: cell-steps per second, split by phase, threads,
+compile time and memory.  Not a test.
+
+    python scripts/bench_sim.py [--sizes 256 1024 4096 16384 65536] [--repeats 5] [--quick]
+
+For each N and p0 in {3.8, 4.0} (v0 = 0.05, Dr = 1, dt = 0.01), a tissue is
+equilibrated once and saved; each measurement runs in a fresh subprocess that
+loads it, warms up, and times `repeats` blocks of steps (median reported).
+Measured: single thread; 2 threads with numba's 'omp' and 'workqueue'
+layers; the same with the other core kept busy by a spinning process; the
+split of one step into force, topology check, flips, move and noise (kernels
+timed one by one over the same steps); global rebuild cost; numba cold
+compile (empty cache) and warm start (cached) of `import + Tissue.random(1024)
++ step(1)`; memory (state arrays per cell, and RSS growth per cell).
+Writes results/bench_sim.md.
+"""
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cpu_name():
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def rss_kib():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS"):
+            return int(line.split()[1])
+    return 0
+
+
+# --------------------------------------------------------------------- worker
+def worker(args):
+    from tissue_env.sim import Tissue
+    from tissue_env.sim import dynamics as dyn
+    from tissue_env.sim import triangulation as tg
+
+    t = Tissue.load(args.state)
+    t.threads = args.threads
+    n = t.n
+    steps = max(20, int(args.work / n))
+    t.step(steps, 0.01)  # warm-up (and compile)
+    times, flips, refined, rebuilds = [], [], [], []
+    for _ in range(args.repeats):
+        s0 = t.stats
+        c = time.perf_counter()
+        t.step(steps, 0.01)
+        times.append(time.perf_counter() - c)
+        s1 = t.stats
+        flips.append(s1["flips"] - s0["flips"])
+        refined.append(s1["refined_steps"] - s0["refined_steps"])
+        rebuilds.append(s1["rebuilds"] - s0["rebuilds"])
+    med = float(np.median(times))
+    out = {"n": n, "threads": args.threads, "steps": steps, "median_s": med, "us_per_step": med / steps * 1e6,
+           "cell_steps_per_s": n * steps / med, "flips_per_step": float(np.mean(flips)) / steps,
+           "refined_per_step": float(np.mean(refined)) / steps, "rebuilds": int(np.sum(rebuilds)),
+           "layer": None}
+    if args.threads > 1:
+        import numba
+        out["layer"] = numba.threading_layer()
+    if args.split:
+        out["split"] = split_phases(t, steps)
+        c = time.perf_counter()
+        for _ in range(3):
+            tg.build(t.positions, *t.box)
+        out["rebuild_ms"] = (time.perf_counter() - c) / 3 * 1e3
+        nbytes = sum(v.nbytes for v in vars(t).values() if isinstance(v, np.ndarray))
+        out["state_bytes_per_cell"] = nbytes / n
+    print(json.dumps(out))
+
+
+def split_phases(t, steps):
+    """Time the kernels of the step loop one by one (same order as run_steps).
+    Each timing includes one Python-to-numba call (~1-3 us), which matters
+    only at small N."""
+    from tissue_env.sim import dynamics as dyn
+    from tissue_env.sim import triangulation as tg
+    from tissue_env.sim.params import COL
+
+    t._geometry()
+    n = t.n
+    Lx, Ly = t.box
+    acc = {"force": 0.0, "move": 0.0, "noise": 0.0, "topology check": 0.0, "flips": 0.0}
+    sq = np.sqrt(2.0 * t._table[:, COL["Dr"]] * 0.01)
+    key = np.uint64(t._key)
+    fl, ab, fb = t._flags_dummy, t._abuf_dummy, t._fbuf_dummy
+    mf = 10 * n + 1000
+    for s in range(steps):
+        c0 = time.perf_counter()
+        dyn._forces(t._tri, t._adj, n, t._ctype, t._table, t._dvec, t._evec, t._il, t._area, t._perim, t._ka,
+                    t._gp, t._force, True, False, ab, ab, fb)
+        c1 = time.perf_counter()
+        dyn._move(n, t._pos, t._force, t._pol, t._ctype, t._table, 0.01, 1.0, True, 1.0, False, fl)
+        c2 = time.perf_counter()
+        sp, bad = dyn.circ_and_pretest(t._pos, t._tri, t._off, t._adj, 2 * n, Lx, Ly, t._dvec, t._stack)
+        c3 = time.perf_counter()
+        if sp:
+            t._counts[1] = 0
+            tg.lawson(t._pos, t._tri, t._off, t._adj, t._cc, Lx, Ly, t._stack, sp, t._touched, t._counts, mf)
+            dyn.ensure_delaunay(t._pos, t._tri, t._off, t._adj, t._cc, n, Lx, Ly, t._dvec, t._stack, t._touched,
+                                t._counts, mf, False, fl)
+        c4 = time.perf_counter()
+        dyn.noise(n, t._pol, t._ctype, sq, key, t._step + s)
+        c5 = time.perf_counter()
+        acc["force"] += c1 - c0
+        acc["move"] += c2 - c1
+        acc["topology check"] += c3 - c2
+        acc["flips"] += c4 - c3
+        acc["noise"] += c5 - c4
+    return {k: v / steps / n * 1e9 for k, v in acc.items()}  # ns per cell-step
+
+
+# --------------------------------------------------------------------- driver
+def run_worker(state, threads, repeats, work, layer=None, split=False):
+    env = dict(os.environ)
+    if layer:
+        env["NUMBA_THREADING_LAYER"] = layer
+    cmd = [sys.executable, __file__, "--worker", "--state", state, "--threads", str(threads),
+           "--repeats", str(repeats), "--work", str(work)] + (["--split"] if split else [])
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if r.returncode != 0:
+        return {"failed": f"exit code {r.returncode}", "cell_steps_per_s": float("nan"), "us_per_step": float("nan")}
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def startup(cache_dir):
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    code = ("import time; c=time.perf_counter(); from tissue_env.sim import Tissue; "
+            "t=Tissue.random(1024, seed=0); t.step(1, 0.01); print(time.perf_counter()-c)")
+    c = time.perf_counter()
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    return time.perf_counter() - c, float(r.stdout.strip())
+
+
+def rss_per_cell(n):
+    code = ("import numpy as np, sys; sys.path.insert(0, %r); from bench_sim import rss_kib; "
+            "from tissue_env.sim import Tissue; t=Tissue.random(64, seed=0); t.step(2, 0.01); a=rss_kib(); "
+            "t=Tissue.random(%d, seed=0); t.step(20, 0.01); print(rss_kib()-a)") % (str(ROOT / "scripts"), n)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return int(r.stdout.strip()) * 1024 / n
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", type=int, nargs="+", default=[256, 1024, 4096, 16384, 65536])
+    ap.add_argument("--p0", type=float, nargs="+", default=[3.8, 4.0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--work", type=float, default=4e6, help="cell-steps per timed block")
+    ap.add_argument("--equil", type=int, default=2000)
+    ap.add_argument("--out", default=str(ROOT / "results"))
+    ap.add_argument("--worker", action="store_true")
+    ap.add_argument("--state")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--split", action="store_true")
+    args = ap.parse_args()
+    if args.worker:
+        return worker(args)
+
+    from tissue_env.sim import CellType, Tissue
+    import numba
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_sim_"))
+    lines = []
+    say = lambda s="": (print(s, flush=True), lines.append(s))  # noqa: E731
+    say("# Benchmark of the SPV core")
+    say()
+    say(f"Command: `python scripts/bench_sim.py {' '.join(sys.argv[1:])}`  ")
+    say(f"Machine: {cpu_name()}, {os.cpu_count()} cores, Python {platform.python_version()}, numba "
+        f"{numba.__version__}, numpy {np.__version__}. Nothing else ran during the measurements except the "
+        f"deliberate spinning process of the 'loaded' columns.  ")
+    say(f"Scene: one cell type, K = gamma = 1, v0 = 0.05, Dr = 1, dt = 0.01, after {args.equil} steps of "
+        f"equilibration from `Tissue.random`; median of {args.repeats} blocks of ~{args.work:.0e} cell-steps, each "
+        f"in a fresh process after a warm-up block.")
+    say()
+    results = {}
+    for p0 in args.p0:
+        for n in args.sizes:
+            t = Tissue.random(n, types=[CellType(p0=p0)], seed=1)
+            t.step(args.equil if n <= 16384 else args.equil // 2, 0.01)
+            path = str(tmp / f"s_{n}_{p0}.npz")
+            t.save(path)
+            r1 = run_worker(path, 1, args.repeats, args.work, split=True)
+            r2o = run_worker(path, 2, args.repeats, args.work, layer="omp")
+            r2w = run_worker(path, 2, args.repeats, args.work, layer="workqueue")
+            results[(p0, n)] = {"1": r1, "2omp": r2o, "2wq": r2w}
+            print(p0, n, f"{r1['cell_steps_per_s']:.3g}", f"{r2o['cell_steps_per_s']:.3g}",
+                  f"{r2w['cell_steps_per_s']:.3g}", flush=True)
+    # loaded: the other core spins
+    spin = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)
+        for p0 in args.p0[:1]:
+            for n in args.sizes:
+                path = str(tmp / f"s_{n}_{p0}.npz")
+                results[(p0, n)]["1L"] = run_worker(path, 1, args.repeats, args.work)
+                results[(p0, n)]["2ompL"] = run_worker(path, 2, args.repeats, args.work, layer="omp")
+                results[(p0, n)]["2wqL"] = run_worker(path, 2, args.repeats, args.work, layer="workqueue")
+    finally:
+        spin.kill()
+    say("## Throughput (million cell-steps / s; median)")
+    say()
+    say("| p0 | N | us/step | 1 thread | 2 thr omp | 2 thr workqueue | speed-up (best 2 thr) | flips/step | "
+        "refined steps/step | rebuilds |")
+    say("|---|---|---|---|---|---|---|---|---|---|")
+    for (p0, n), r in results.items():
+        one = r["1"]["cell_steps_per_s"]
+        best = np.nanmax([r["2omp"]["cell_steps_per_s"], r["2wq"]["cell_steps_per_s"]])
+        say(f"| {p0} | {n} | {r['1']['us_per_step']:.1f} | {one / 1e6:.2f} | {r['2omp']['cell_steps_per_s'] / 1e6:.2f} "
+            f"| {r['2wq']['cell_steps_per_s'] / 1e6:.2f} | {best / one:.2f} | {r['1']['flips_per_step']:.2f} | "
+            f"{r['1']['refined_per_step']:.4f} | {r['1']['rebuilds']} |")
+    say()
+    say(f"## With the other core busy (p0 = {args.p0[0]}; million cell-steps / s)")
+    say()
+    say("| N | 1 thread | 2 thr omp | 2 thr workqueue |")
+    say("|---|---|---|---|")
+    for (p0, n), r in results.items():
+        if "1L" in r:
+            say(f"| {n} | {r['1L']['cell_steps_per_s'] / 1e6:.2f} | {r['2ompL']['cell_steps_per_s'] / 1e6:.2f} | "
+                f"{r['2wqL']['cell_steps_per_s'] / 1e6:.2f} |")
+    say()
+    say("## Split of one step (ns per cell-step, single thread, kernels timed one by one)")
+    say()
+    keys = ["force", "topology check", "flips", "move", "noise"]
+    say("| p0 | N | " + " | ".join(keys) + " | global rebuild (ms, once) |")
+    say("|---|---|" + "---|" * (len(keys) + 1))
+    for (p0, n), r in results.items():
+        sp = r["1"]["split"]
+        say(f"| {p0} | {n} | " + " | ".join(f"{sp[k]:.1f}" for k in keys) + f" | {r['1']['rebuild_ms']:.1f} |")
+    say()
+    cold = startup(str(tmp / "empty_cache"))
+    warm = startup(str(tmp / "empty_cache"))
+    say("## Compile and start-up")
+    say()
+    say("`import tissue_env.sim; Tissue.random(1024); step(1)` in a fresh process (seconds, whole process / "
+        "after interpreter start):")
+    say()
+    say(f"- cold (empty numba cache, everything compiled): {cold[0]:.1f} / {cold[1]:.1f}")
+    say(f"- warm (cache filled by the cold run): {warm[0]:.2f} / {warm[1]:.2f}")
+    say()
+    say("## Memory")
+    say()
+    n_big = max(args.sizes)
+    r = results[(args.p0[0], n_big)]["1"]
+    say(f"- state and work arrays of a Tissue (single thread): {r['state_bytes_per_cell']:.0f} bytes per cell")
+    say(f"- resident memory growth for N = {n_big} (build, 20 steps): {rss_per_cell(n_big):.0f} bytes per cell")
+    out = Path(args.out)
+    out.mkdir(exist_ok=True)
+    (out / "bench_sim.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {out / 'bench_sim.md'}")
+
+
+if __name__ == "__main__":
+    main()

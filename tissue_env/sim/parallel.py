@@ -1,0 +1,155 @@
+"""Multi-threaded variants of the step's passes (numba ``parallel=True``).
+
+Scatter passes (edge and force) split the triangles into ``NCHUNK`` fixed
+chunks, each accumulating into its own buffer; the buffers are summed in a
+fixed order.  So a parallel run is deterministic and independent of the
+number of threads (it differs from the serial kernels only in the order of
+floating-point sums, i.e. at round-off).  Each function here is compiled
+only with ``parallel=True`` (a function cached in both flavours can load
+the wrong machine code).
+"""
+import math
+
+import numba as nb
+import numpy as np
+
+from .mechanics import EDGE_EPS, _circ, triangle_force
+from .params import COL
+from .rng import normal_pair, rotate
+
+NCHUNK = 4
+_V0 = COL["v0"]
+
+
+@nb.njit(cache=True, parallel=True)
+def circ_par(pos, tri, off, ntri, Lx, Ly, dvec, flags):
+    """Circumcentres; flags[t] = 1 for a non-positively oriented triangle."""
+    for t in nb.prange(ntri):
+        d = _circ(pos, tri, off, t, Lx, Ly, dvec)
+        flags[t] = 0 if d > 0.0 else 1
+
+
+@nb.njit(cache=True, parallel=True)
+def pretest_par(adj, ntri, dvec, tol, flags):
+    """flags[t] bit j set when edge j of t (neighbour index below t) may fail."""
+    for t in nb.prange(ntri):
+        r2 = dvec[t, 0, 0] ** 2 + dvec[t, 0, 1] ** 2
+        lim = r2 * (1.0 + tol)
+        f = 0
+        for j in range(3):
+            a = adj[t, j]
+            nn = a // 3
+            if nn < t:
+                m = a % 3
+                m2 = (m + 2) % 3
+                j1 = (j + 1) % 3
+                x = dvec[nn, m2, 0] - dvec[nn, m, 0] - dvec[t, j1, 0]
+                y = dvec[nn, m2, 1] - dvec[nn, m, 1] - dvec[t, j1, 1]
+                if x * x + y * y < lim:
+                    f |= 1 << j
+        flags[t] = f
+
+
+@nb.njit(cache=True, parallel=True)
+def edge_pass_par(tri, adj, ntri, n, dvec, evec, il, area, perim, abuf, pbuf):
+    for c in nb.prange(NCHUNK):
+        for v in range(n):
+            abuf[c, v] = 0.0
+            pbuf[c, v] = 0.0
+        lo = (ntri * c) // NCHUNK
+        hi = (ntri * (c + 1)) // NCHUNK
+        for t in range(lo, hi):
+            for j in range(3):
+                a = adj[t, j]
+                nn = a // 3
+                if nn < t:
+                    m = a % 3
+                    j1 = (j + 1) % 3
+                    j2 = (j + 2) % 3
+                    m2 = (m + 2) % 3
+                    qx = dvec[t, j1, 0]
+                    qy = dvec[t, j1, 1]
+                    x = dvec[nn, m2, 0] - qx
+                    y = dvec[nn, m2, 1] - qy
+                    ln = np.sqrt(x * x + y * y)
+                    inv = 1.0 / ln if ln > EDGE_EPS else 0.0
+                    evec[t, j, 0] = x
+                    evec[t, j, 1] = y
+                    evec[nn, m, 0] = -x
+                    evec[nn, m, 1] = -y
+                    il[t, j] = inv
+                    il[nn, m] = inv
+                    q = tri[t, j1]
+                    r = tri[t, j2]
+                    pbuf[c, q] += ln
+                    pbuf[c, r] += ln
+                    abuf[c, q] += 0.5 * (x * qy - y * qx)
+                    rx = dvec[t, j2, 0]
+                    ry = dvec[t, j2, 1]
+                    abuf[c, r] += 0.5 * (rx * y - ry * x)
+    for v in nb.prange(n):
+        s = 0.0
+        p = 0.0
+        for c in range(NCHUNK):
+            s += abuf[c, v]
+            p += pbuf[c, v]
+        area[v] = s
+        perim[v] = p
+
+
+@nb.njit(cache=True, parallel=True)
+def force_pass_par(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force, fbuf):
+    for c in nb.prange(NCHUNK):
+        for v in range(n):
+            fbuf[c, v, 0] = 0.0
+            fbuf[c, v, 1] = 0.0
+        lo = (ntri * c) // NCHUNK
+        hi = (ntri * (c + 1)) // NCHUNK
+        for t in range(lo, hi):
+            fax, fay, fbx, fby, fcx, fcy = triangle_force(t, tri, dvec, evec, il, ka, gp, use_perim)
+            a = tri[t, 0]
+            b = tri[t, 1]
+            cc = tri[t, 2]
+            fbuf[c, a, 0] += fax
+            fbuf[c, a, 1] += fay
+            fbuf[c, b, 0] += fbx
+            fbuf[c, b, 1] += fby
+            fbuf[c, cc, 0] += fcx
+            fbuf[c, cc, 1] += fcy
+    for v in nb.prange(n):
+        fx = 0.0
+        fy = 0.0
+        for c in range(NCHUNK):
+            fx += fbuf[c, v, 0]
+            fy += fbuf[c, v, 1]
+        force[v, 0] = fx
+        force[v, 1] = fy
+
+
+@nb.njit(cache=True, parallel=True)
+def move_par(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, bad):
+    """Euler move; bad[v] = 1 where the displacement bound breaks (that cell is not moved)."""
+    for v in nb.prange(n):
+        dx = dt * mu * force[v, 0]
+        dy = dt * mu * force[v, 1]
+        if use_motility:
+            v0 = table[ctype[v], _V0]
+            if v0 != 0.0:
+                dx += dt * v0 * pol[v, 0]
+                dy += dt * v0 * pol[v, 1]
+        if abs(dx) <= max_disp and abs(dy) <= max_disp:
+            pos[v, 0] += dx
+            pos[v, 1] += dy
+            bad[v] = 0
+        else:
+            bad[v] = 1
+
+
+@nb.njit(cache=True, parallel=True)
+def noise_par(n, pol, ctype, sq, key, gstep):
+    for h in nb.prange((n + 1) // 2):
+        i = 2 * h
+        z1, z2 = normal_pair(key, gstep, h)
+        rotate(pol, i, sq[ctype[i]] * z1)
+        if i + 1 < n:
+            rotate(pol, i + 1, sq[ctype[i + 1]] * z2)
