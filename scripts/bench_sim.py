@@ -114,8 +114,7 @@ def split_phases(t, steps):
         if sp:
             t._counts[1] = 0
             tg.lawson(t._pos, t._tri, t._off, t._adj, t._cc, Lx, Ly, t._stack, sp, t._touched, t._counts, mf)
-            dyn.ensure_delaunay(t._pos, t._tri, t._off, t._adj, t._cc, n, Lx, Ly, t._dvec, t._stack, t._touched,
-                                t._counts, mf, False, fl)
+            dyn.refresh_touched(t._pos, t._tri, t._off, 2 * n, Lx, Ly, t._dvec, t._touched, t._counts)
         c4 = time.perf_counter()
         dyn.noise(n, t._pol, t._ctype, sq, key, t._step + s)
         c5 = time.perf_counter()

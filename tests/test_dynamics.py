@@ -74,19 +74,30 @@ def test_copy_is_independent(hetero):
     assert not np.array_equal(a.positions, b.positions)
 
 
-def test_blow_up_raises_and_restores_state():
+def test_activity_too_large_for_dt_is_refused():
     t = Tissue.random(200, types=[CellType(v0=500.0)], seed=0)
+    with pytest.raises(ValueError, match="v0 \\* dt"):
+        t.step(10, 0.01)
+    assert t.time_steps == 0
     t.step(3, 1e-4)
+
+
+def test_blow_up_raises_and_restores_state():
+    """Bypassing the guard (private _advance) at 1e5 x its dt: even 1024
+    substeps cannot save the explicit step; the error names step, cell and
+    bound, and the tissue is left as before the call."""
+    t = Tissue.random(200, types=[CellType(K=1e4, v0=0.0)], seed=0)
+    dt = 1e5 * t.max_stable_dt()
     before = (t.positions, t.angles, t.time_steps, t.stats["steps"])
     with pytest.raises(SimulationError) as ei:
-        t.step(10, 0.01)
+        t._advance(10, dt)
     err = ei.value
     assert err.step == 0 and 0 <= err.cell < t.n and "spacing" in err.bound
     assert f"cell {err.cell}" in str(err)
     np.testing.assert_array_equal(t.positions, before[0])
     np.testing.assert_array_equal(t.angles, before[1])
     assert (t.time_steps, t.stats["steps"]) == before[2:]
-    t.step(3, 1e-4)  # still usable
+    t.step(3, t.max_stable_dt())  # still usable
 
 
 def test_step_size_guard_refuses_names_bound_and_substeps():
@@ -108,14 +119,18 @@ def test_step_size_guard_refuses_names_bound_and_substeps():
 
 
 def test_guard_bound_is_meaningful():
-    """At the guard's dt a stiff tissue runs; far above it, it blows up."""
+    """At the guard's dt a stiff tissue relaxes with plain Euler steps; at
+    twice that dt plain Euler is already unstable (the energy after the same
+    time stays far above the relaxed one)."""
     t = Tissue.random(200, types=[CellType(K=100.0, gamma=1.0, p0=3.8, v0=0.0)], seed=1)
     dt_max = t.max_stable_dt()
     ok = t.copy()
     ok.step(500, dt_max)
     assert np.isfinite(ok.energy()) and ok.energy() < t.energy()
-    with pytest.raises(SimulationError):
-        t.copy()._advance(500, 20 * dt_max)
+    assert ok.stats["refined_steps"] == 0 and ok.stats["rebuilds"] == 0
+    bad = t.copy()
+    bad._advance(250, 2 * dt_max)  # bypasses the guard on purpose
+    assert bad.energy() > 2 * ok.energy()
 
 
 def test_stiff_mutant_sets_the_guard():
@@ -166,3 +181,13 @@ def test_counter_rng_normals_and_rotation():
     sc = np.array([sincos_small(x) for x in d])
     np.testing.assert_allclose(sc[:, 0], np.sin(d), rtol=0, atol=3e-16)
     np.testing.assert_allclose(sc[:, 1], np.cos(d), rtol=0, atol=3e-16)
+
+
+def test_auto_threads_stay_single_for_small_tissues():
+    t = Tissue.random(200, seed=0)
+    t.threads = "auto"
+    assert t._thread_count() == 1
+    t.step(10, 0.01)
+    u = Tissue.random(200, seed=0)
+    u.step(10, 0.01)
+    np.testing.assert_array_equal(t.positions, u.positions)

@@ -14,10 +14,14 @@ import numpy as np
 from .mechanics import _circ, coefficients, edge_pass, force_pass
 from .params import COL
 from .rng import normal_pair, rotate
-from .parallel import circ_par, edge_pass_par, force_pass_par, move_par, noise_par, pretest_par
+from .parallel import (circ_par, coefficients_par, edge_pass_par, force_pass_par, move_par, noise_par,
+                       pretest_par)
+from .growth import NEED_GROW, TOO_FEW, apply_events, rates, sample_bernoulli, sample_exact
 from .triangulation import NEED_REBUILD, OK, lawson, wrap
 
 BLOWUP = 2
+TOO_MANY = 6   # growth: cell number above max_cells
+TOO_MANY_EVENTS = 8
 _V0 = COL["v0"]
 _DR = COL["Dr"]
 WRAP_EVERY = 256
@@ -26,7 +30,7 @@ WRAP_EVERY = 256
 PRETEST_TOL = 1e-8  # relative slack of the circumcircle pre-test
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack):
     """Circumcentres of all triangles, and a cheap in-circle pre-test of every
     edge from the circumcentres just computed: an edge whose far vertex is
@@ -57,7 +61,7 @@ def circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack):
     return sp, bad
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par, flags):
     """Make the kept triangulation Delaunay for the current positions and
     leave fresh circumcentres in dvec.  The same routine runs at the start of
@@ -66,15 +70,14 @@ def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, cou
     (reason in counts[2]).  ``par``: use the threaded pre-test (same result)."""
     ntri = 2 * n
     if par:
-        circ_par(pos, tri, off, ntri, Lx, Ly, dvec, flags)
         bad = -1
-        for t in range(ntri):
-            if flags[t] != 0:
-                bad = t
-                break
+        if circ_par(pos, tri, off, ntri, Lx, Ly, dvec, flags) > 0:
+            for t in range(ntri):
+                if flags[t] != 0:
+                    bad = t
+                    break
         sp = 0
-        if bad < 0:
-            pretest_par(adj, ntri, dvec, PRETEST_TOL, flags)
+        if bad < 0 and pretest_par(adj, ntri, dvec, PRETEST_TOL, flags) > 0:
             cap = stack.shape[0]
             for t in range(ntri):
                 f = flags[t]
@@ -94,38 +97,47 @@ def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, cou
         st = lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips)
         if st != OK:
             return st
-        k = counts[1]
-        if k > touched.shape[0]:
-            for t in range(ntri):
-                _circ(pos, tri, off, t, Lx, Ly, dvec)
-        else:
-            for i in range(k):
-                _circ(pos, tri, off, touched[i], Lx, Ly, dvec)
+        refresh_touched(pos, tri, off, ntri, Lx, Ly, dvec, touched, counts)
     return OK
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
+def refresh_touched(pos, tri, off, ntri, Lx, Ly, dvec, touched, counts):
+    """Circumcentres of the triangles the last Lawson pass flipped."""
+    k = counts[1]
+    if k > touched.shape[0]:
+        for t in range(ntri):
+            _circ(pos, tri, off, t, Lx, Ly, dvec)
+    else:
+        for i in range(k):
+            _circ(pos, tri, off, touched[i], Lx, Ly, dvec)
+
+
+@nb.njit(cache=True, error_model="numpy")
 def _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par, abuf, pbuf, fbuf):
     ntri = 2 * n
     if par:
         edge_pass_par(tri, adj, ntri, n, dvec, evec, il, area, perim, abuf, pbuf)
     else:
         edge_pass(tri, adj, ntri, n, dvec, evec, il, area, perim)
-    coefficients(n, ctype, table, area, perim, ka, gp)
+    if par:
+        coefficients_par(n, ctype, table, area, perim, ka, gp)
+    else:
+        coefficients(n, ctype, table, area, perim, ka, gp)
     if par:
         force_pass_par(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force, fbuf)
     else:
         force_pass(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par, flags):
     """Euler move; returns the first cell that breaks the displacement bound, or -1."""
     if par:
-        move_par(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, flags)
-        for v in range(n):
-            if flags[v] != 0:
-                return v
+        if move_par(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, flags) > 0:
+            for v in range(n):
+                if flags[v] != 0:
+                    return v
         return -1
     for v in range(n):
         dx = dt * mu * force[v, 0]
@@ -142,7 +154,7 @@ def _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par,
     return -1
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def noise(n, pol, ctype, sq, key, gstep):
     """Polarity diffusion theta += sqrt(2 Dr dt) xi (xi from the counter-based
     RNG), applied to the unit vector n = (cos theta, sin theta) as a rotation."""
@@ -153,24 +165,34 @@ def noise(n, pol, ctype, sq, key, gstep):
             rotate(pol, i + 1, sq[ctype[i + 1]] * z2)
 
 
-MAX_REFINE = 4  # an inverting step is retried as 2, 4, 8, 16 substeps
+MAX_REFINE = 10  # an inverting step is retried as 2, 4, ..., 1024 substeps
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly,
               dvec, evec, il, area, perim, ka, gp, force, stack, touched, counts, shift,
               pos_prev, pos_euler, use_perim, use_motility, use_noise, max_disp, max_flips,
-              par, flags, abuf, pbuf, fbuf):
-    """Advance up to ``n_steps``.  Returns ``(steps_done, status, cell)``.
+              par, flags, abuf, pbuf, fbuf,
+              growth_on, law, P_h, sampler, div_dist, min_cells, max_cells, rb, rd, vrb, vrd, ev_kind, ev_cell,
+              dead, ring_buf):
+    """Advance up to ``n_steps``.  Returns ``(steps_done, status, cell, n)``.
 
     Each step: dual edges, areas, perimeters and forces on the (valid) kept
     triangulation; Euler move; Delaunay repair at the new positions (pre-test,
     exact test and Lawson flips); polarity noise.  A move that inverts a
-    triangle (a near-coincident pair overshooting) is redone from the old
-    positions as 2, 4, 8 or 16 substeps with the polarity held, counted in
-    ``counts[3]``; only if that fails is a global rebuild requested, after
-    the plain Euler step.  counts[0] accumulates flips.
+    triangle or breaks the displacement bound (a near-coincident pair
+    overshooting) is redone from the old positions as 2, 4, ..., 1024 substeps
+    with the polarity held, counted in ``counts[3]``; if that fails, an
+    inversion falls back to the plain Euler step and a global rebuild, a
+    displacement still above the bound is reported as BLOWUP.  counts[0] accumulates flips.
+
+    With ``growth_on``, after the polarity noise each step samples births and
+    deaths from the rates at the step's start geometry (growth.py), applies
+    them with local insertions and removals, and repairs the triangulation.
+    The arrays need room for ``n + n // 8 + 16`` cells at every step start
+    (else NEED_GROW is returned before the step).
     """
+    cap_cells = pos.shape[0]
     ntri = 2 * n
     sq = np.empty(table.shape[0])
     for ty in range(table.shape[0]):
@@ -178,8 +200,10 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
     st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
                              par, flags)
     if st != OK:
-        return 0, st, -1
+        return 0, st, -1, n
     for s in range(n_steps):
+        if growth_on and n + n // 8 + 16 > cap_cells:
+            return s, NEED_GROW, -1, n
         for v in range(n):
             pos_prev[v, 0] = pos[v, 0]
             pos_prev[v, 1] = pos[v, 1]
@@ -187,47 +211,110 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
                     par, abuf, pbuf, fbuf)
         bad = _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par, flags)
         if bad >= 0:
-            return s, BLOWUP, bad
-        st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
-                             par, flags)
-        if st != OK and counts[2] == 3:
-            for v in range(n):
-                pos_euler[v, 0] = pos[v, 0]
-                pos_euler[v, 1] = pos[v, 1]
+            refine = True
+            st = BLOWUP
+        else:
+            st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
+                                 par, flags)
+            refine = st != OK and counts[2] == 3
+            if refine:
+                for v in range(n):
+                    pos_euler[v, 0] = pos[v, 0]
+                    pos_euler[v, 1] = pos[v, 1]
+        partial = False
+        if refine:
+            first_bad = bad
+            # the kept triangulation, valid at the old positions (rare path: copies are fine)
+            tri_s = tri[:ntri].copy()
+            off_s = off[:ntri].copy()
+            adj_s = adj[:ntri].copy()
+            cc_s = cc[:n].copy()
             k = 1
             for _ in range(MAX_REFINE):
                 k *= 2
                 for v in range(n):
                     pos[v, 0] = pos_prev[v, 0]
                     pos[v, 1] = pos_prev[v, 1]
+                tri[:ntri] = tri_s
+                off[:ntri] = off_s
+                adj[:ntri] = adj_s
+                cc[:n] = cc_s
                 st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
-                             par, flags)
+                                     par, flags)
                 if st != OK:
                     break
+                # the finest level accepts any finite move below a quarter box (what an
+                # unguarded Euler code does); coarser levels keep the one-spacing bound
+                lim = max_disp if k < (1 << MAX_REFINE) else 0.25 * min(Lx, Ly)
                 for _j in range(k):
                     _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim,
-                    par, abuf, pbuf, fbuf)
-                    bad = _move(n, pos, force, pol, ctype, table, dt / k, mu, use_motility, max_disp, par,
+                            par, abuf, pbuf, fbuf)
+                    bad = _move(n, pos, force, pol, ctype, table, dt / k, mu, use_motility, lim, par,
                                 flags)
                     if bad >= 0:
-                        return s, BLOWUP, bad
+                        st = BLOWUP
+                        break
                     st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts,
                                          max_flips, par, flags)
                     if st != OK:
+                        if k == (1 << MAX_REFINE) and counts[2] == 3:
+                            # still inverting at the finest level: end the step here
+                            # (mechanics advanced by (j+1)/k of dt) and rebuild
+                            partial = True
                         break
-                if st == OK:
+                if st == OK or partial:
                     counts[3] += 1
                     break
-            if st != OK:
+            if partial:
+                counts[2] = 14
+                st = NEED_REBUILD
+            elif st != OK:
+                if first_bad >= 0 or st == BLOWUP:
+                    return s, BLOWUP, first_bad if first_bad >= 0 else bad, n
                 for v in range(n):
                     pos[v, 0] = pos_euler[v, 0]
                     pos[v, 1] = pos_euler[v, 1]
+                tri[:ntri] = tri_s
+                off[:ntri] = off_s
+                adj[:ntri] = adj_s
+                cc[:n] = cc_s
+                st = NEED_REBUILD
         if use_noise and par:
             noise_par(n, pol, ctype, sq, key, step0 + s)
         elif use_noise:
             noise(n, pol, ctype, sq, key, step0 + s)
         if st != OK:
-            return s + 1, st, -1
+            return s + 1, st, -1, n
+        if growth_on:
+            tot = rates(n, ctype, table, area, perim, law, P_h, rb, rd)
+            if tot > 0.0:
+                if sampler == 0:
+                    m = sample_bernoulli(n, rb, rd, dt, key, step0 + s, ev_kind, ev_cell)
+                else:
+                    m = sample_exact(n, rb, rd, dt, key, step0 + s, ev_kind, ev_cell, vrb, vrd)
+                nb_ = 0
+                for e in range(min(m, ev_kind.shape[0])):
+                    if ev_kind[e] == 1:
+                        nb_ += 1
+                if m > ev_kind.shape[0] or n + nb_ + 1 > cap_cells:
+                    return s + 1, TOO_MANY_EVENTS, m, n
+                if m > 0:
+                    n, st = apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx, Ly, area,
+                                         div_dist, key, step0 + s, stack, touched, counts, max_flips, ring_buf,
+                                         dead, min_cells)
+                    if st == TOO_FEW:
+                        return s + 1, TOO_FEW, -1, n
+                    ntri = 2 * n
+                    if st == OK:
+                        st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts,
+                                             max_flips, par, flags)
+                    if st != OK:
+                        counts[2] += 10  # reason + 10: raised by the division/death updates
+                        return s + 1, st, -1, n
+            if n > max_cells:
+                return s + 1, TOO_MANY, -1, n
+            if n < min_cells:
+                return s + 1, TOO_FEW, -1, n
         if (step0 + s + 1) % WRAP_EVERY == 0:
             wrap(pos, tri, off, n, ntri, Lx, Ly, shift)
             for v in range(n):  # keep |pol| = 1 against round-off drift
@@ -236,7 +323,7 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
                 pol[v, 1] *= r
             for t in range(ntri):
                 _circ(pos, tri, off, t, Lx, Ly, dvec)
-    return n_steps, OK, -1
+    return n_steps, OK, -1, n
 
 
 # Step-size guard -----------------------------------------------------------

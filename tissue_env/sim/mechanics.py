@@ -33,7 +33,7 @@ _G = COL["gamma"]
 _P0 = COL["p0"]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def _circ(pos, tri, off, t, Lx, Ly, dvec):
     v0 = tri[t, 0]
     v1 = tri[t, 1]
@@ -59,7 +59,7 @@ def _circ(pos, tri, off, t, Lx, Ly, dvec):
     return d
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def circumcentres(pos, tri, off, ntri, Lx, Ly, dvec):
     """Fill dvec; return the index of the first non-positively oriented triangle or -1."""
     bad = -1
@@ -70,7 +70,7 @@ def circumcentres(pos, tri, off, ntri, Lx, Ly, dvec):
     return bad
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def edge_pass(tri, adj, ntri, n, dvec, evec, il, area, perim):
     """Per Delaunay edge, once: the dual Voronoi edge ``e = h_n - h_t``
     (stored on both sides), its inverse length, and its share of the two
@@ -110,7 +110,7 @@ def edge_pass(tri, adj, ntri, n, dvec, evec, il, area, perim):
                 area[r] += 0.5 * (rx * y - ry * x)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def coefficients(n, ctype, table, area, perim, ka, gp):
     """ka = dE/da = K (a - a0), gp = dE/dp = gamma (p - p0) per cell."""
     for v in range(n):
@@ -119,7 +119,7 @@ def coefficients(n, ctype, table, area, perim, ka, gp):
         gp[v] = table[ty, _G] * (perim[v] - table[ty, _P0])
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def energy(n, ctype, table, area, perim):
     e = 0.0
     for v in range(n):
@@ -130,7 +130,7 @@ def energy(n, ctype, table, area, perim):
     return e
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def triangle_force(t, tri, dvec, evec, il, ka, gp, use_perim):
     """dE/dh_t from the three dual edges, then (dh_t/dr_k)^T dE/dh_t for the
     three corners.  Returns the six components of -(J_k^T g)."""
@@ -176,7 +176,7 @@ def triangle_force(t, tri, dvec, evec, il, ka, gp, use_perim):
     return fax, fay, fbx, fby, fcx, fcy
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def force_pass(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force):
     for v in range(n):
         force[v, 0] = 0.0
@@ -194,7 +194,7 @@ def force_pass(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force):
         force[c, 1] += fcy
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def compute_all(pos, tri, off, adj, cc, n, ctype, table, Lx, Ly, use_perim,
                 dvec, evec, il, area, perim, ka, gp, force):
     """Geometry and forces for the current (valid) triangulation.  Returns the
@@ -207,7 +207,7 @@ def compute_all(pos, tri, off, adj, cc, n, ctype, table, Lx, Ly, use_perim,
     return bad
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def local_stiffness(tri, ntri, n, ctype, table, dvec, evec, il, ka, gp, lam_cell):
     """Per-cell estimate of the Hessian's largest eigenvalue near that cell.
 
@@ -272,7 +272,7 @@ def local_stiffness(tri, ntri, n, ctype, table, dvec, evec, il, ka, gp, lam_cell
     return best, arg
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def centroids(tri, adj, ntri, n, dvec, area, out):
     """Centroid of each Voronoi cell relative to its centre (for Lloyd steps)."""
     for v in range(n):

@@ -19,19 +19,30 @@ from .rng import normal_pair, rotate
 
 NCHUNK = 4
 _V0 = COL["v0"]
+_K = COL["K"]
+_A0 = COL["a0"]
+_G = COL["gamma"]
+_P0 = COL["p0"]
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def circ_par(pos, tri, off, ntri, Lx, Ly, dvec, flags):
-    """Circumcentres; flags[t] = 1 for a non-positively oriented triangle."""
+    """Circumcentres; flags[t] = 1 for a non-positively oriented triangle.
+    Returns the number of such triangles."""
+    nbad = 0
     for t in nb.prange(ntri):
         d = _circ(pos, tri, off, t, Lx, Ly, dvec)
-        flags[t] = 0 if d > 0.0 else 1
+        b = 0 if d > 0.0 else 1
+        flags[t] = b
+        nbad += b
+    return nbad
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def pretest_par(adj, ntri, dvec, tol, flags):
-    """flags[t] bit j set when edge j of t (neighbour index below t) may fail."""
+    """flags[t] bit j set when edge j of t (neighbour index below t) may fail.
+    Returns the number of triangles flagged."""
+    nflag = 0
     for t in nb.prange(ntri):
         r2 = dvec[t, 0, 0] ** 2 + dvec[t, 0, 1] ** 2
         lim = r2 * (1.0 + tol)
@@ -48,9 +59,12 @@ def pretest_par(adj, ntri, dvec, tol, flags):
                 if x * x + y * y < lim:
                     f |= 1 << j
         flags[t] = f
+        if f != 0:
+            nflag += 1
+    return nflag
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def edge_pass_par(tri, adj, ntri, n, dvec, evec, il, area, perim, abuf, pbuf):
     for c in nb.prange(NCHUNK):
         for v in range(n):
@@ -97,7 +111,7 @@ def edge_pass_par(tri, adj, ntri, n, dvec, evec, il, area, perim, abuf, pbuf):
         perim[v] = p
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def force_pass_par(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force, fbuf):
     for c in nb.prange(NCHUNK):
         for v in range(n):
@@ -126,9 +140,11 @@ def force_pass_par(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force, fbuf)
         force[v, 1] = fy
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def move_par(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, bad):
-    """Euler move; bad[v] = 1 where the displacement bound breaks (that cell is not moved)."""
+    """Euler move; bad[v] = 1 where the displacement bound breaks (that cell
+    is not moved).  Returns the number of such cells."""
+    nbad = 0
     for v in nb.prange(n):
         dx = dt * mu * force[v, 0]
         dy = dt * mu * force[v, 1]
@@ -143,9 +159,19 @@ def move_par(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, b
             bad[v] = 0
         else:
             bad[v] = 1
+            nbad += 1
+    return nbad
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, error_model="numpy")
+def coefficients_par(n, ctype, table, area, perim, ka, gp):
+    for v in nb.prange(n):
+        ty = ctype[v]
+        ka[v] = table[ty, _K] * (area[v] - table[ty, _A0])
+        gp[v] = table[ty, _G] * (perim[v] - table[ty, _P0])
+
+
+@nb.njit(cache=True, parallel=True, error_model="numpy")
 def noise_par(n, pol, ctype, sq, key, gstep):
     for h in nb.prange((n + 1) // 2):
         i = 2 * h

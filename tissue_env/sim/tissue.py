@@ -1,8 +1,10 @@
 """The :class:`Tissue`: state of an SPV tissue on a periodic box."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import os
 from pathlib import Path
 
 import numba
@@ -11,7 +13,8 @@ from scipy.spatial import cKDTree
 
 from . import mechanics as mech
 from . import triangulation as tg
-from .dynamics import BLOWUP, GUARD_SCALE, ensure_delaunay, run_steps
+from .dynamics import BLOWUP, GUARD_SCALE, TOO_FEW, TOO_MANY, TOO_MANY_EVENTS, ensure_delaunay, run_steps
+from .growth import LAWS, NEED_GROW, SAMPLERS, Growth
 from .errors import SimulationError
 from .params import COL, FIELDS, CellType, pack_types
 from .rng import key_from_seed
@@ -20,6 +23,7 @@ MIN_CELLS = 8           # fewest cells accepted (tests/test_triangulation.py bui
 MIN_SEPARATION = 1e-8   # in units of the mean cell spacing sqrt(box area / n)
 MAX_DISP = 1.0          # largest displacement of one cell in one step, in cell spacings
 _RING_MAX = 64
+PAR_MIN_CELLS = 4096    # below this, threads="auto" runs single-threaded (scripts/bench_sim.py)
 
 
 def _box_pair(box):
@@ -113,7 +117,8 @@ class Tissue:
         self._pol[:n, 0] = np.cos(ang)
         self._pol[:n, 1] = np.sin(ang)
         self._ctype[:n] = ct
-        self._stats = {"flips": 0, "rebuilds": 0, "steps": 0, "refined_steps": 0, "rebuild_reasons": []}
+        self._stats = {"flips": 0, "rebuilds": 0, "steps": 0, "refined_steps": 0, "births": 0, "deaths": 0,
+                       "rebuild_reasons": []}
         if _triangulation is None:
             self._rebuild("initial")
             self._stats["rebuilds"] = 0
@@ -143,7 +148,7 @@ class Tissue:
             setattr(self, name, new)
         self._stack = np.zeros(6 * cap + 64, dtype=np.int32)
         self._touched = np.zeros(4 * cap + 64, dtype=np.int32)
-        self._counts = np.zeros(4, dtype=np.int64)
+        self._counts = np.zeros(6, dtype=np.int64)
         self._ringbuf = np.zeros(_RING_MAX, dtype=np.int32)
         self._flags_dummy = np.zeros(1, dtype=np.int32)
         self._abuf_dummy = np.zeros((1, 1))
@@ -339,7 +344,8 @@ class Tissue:
     def stats(self):
         """Counters: flips, rebuilds (global fallbacks after construction, with
         their steps and reasons), steps, refined_steps (steps redone as
-        substeps because the plain Euler move inverted a triangle)."""
+        substeps because the plain Euler move inverted a triangle or broke the
+        displacement bound), births, deaths."""
         s = dict(self._stats)
         s["rebuild_reasons"] = list(s["rebuild_reasons"])
         return s
@@ -497,6 +503,11 @@ class Tissue:
             raise ValueError(f"dt = {dt!r} is invalid; allowed: (0, inf), finite")
         if n_steps == 0:
             return self
+        v0max = float(self._table[:, COL["v0"]].max())
+        spacing = math.sqrt(self._Lx * self._Ly / self._n)
+        if v0max * dt > MAX_DISP * spacing:
+            raise ValueError(f"v0 * dt = {v0max:g} * {dt:g} = {v0max * dt:.3g} exceeds {MAX_DISP:g} mean cell "
+                             f"spacing ({spacing:.3g}) per step; allowed: dt < {MAX_DISP * spacing / v0max:.3g}")
         lam, ty = self.stiffness()
         dt_max = math.inf if lam <= 0 else 2.0 / (self._mu * lam)
         k = 1
@@ -513,29 +524,66 @@ class Tissue:
 
     def _snapshot(self):
         n = self._n
-        return (self._pos[:n].copy(), self._pol[:n].copy(), self._tri[: 2 * n].copy(), self._off[: 2 * n].copy(),
-                self._adj[: 2 * n].copy(), self._cc[:n].copy(), self._step, dict(self._stats,
-                rebuild_reasons=list(self._stats["rebuild_reasons"])))
+        return (n, self._pos[:n].copy(), self._pol[:n].copy(), self._ctype[:n].copy(), self._tri[: 2 * n].copy(),
+                self._off[: 2 * n].copy(), self._adj[: 2 * n].copy(), self._cc[:n].copy(), self._step,
+                dict(self._stats, rebuild_reasons=list(self._stats["rebuild_reasons"])))
 
     def _restore(self, snap):
-        n = self._n
-        (self._pos[:n], self._pol[:n], self._tri[: 2 * n], self._off[: 2 * n], self._adj[: 2 * n],
-         self._cc[:n], self._step, self._stats) = snap
+        n = snap[0]
+        self._n = n
+        (_, self._pos[:n], self._pol[:n], self._ctype[:n], self._tri[: 2 * n], self._off[: 2 * n],
+         self._adj[: 2 * n], self._cc[:n], self._step, self._stats) = snap
         self._geom_ok = False
 
     @property
+    def growth(self):
+        """The :class:`~tissue_env.sim.growth.Growth` in force, or None (no birth or death)."""
+        return getattr(self, "_growth", None)
+
+    @growth.setter
+    def growth(self, g):
+        if g is not None and not isinstance(g, Growth):
+            raise ValueError(f"growth = {g!r} must be a Growth or None")
+        self._growth = g
+
+    @property
     def threads(self):
-        """Threads used by :meth:`step` (default 1).  With more than one, the
-        scatter passes run in fixed chunks (deterministic, independent of the
-        thread count; round-off differs from the single-thread kernels)."""
+        """Threads used by :meth:`step`: an integer (default 1) or ``"auto"``.
+
+        With more than one thread the scatter passes run in fixed chunks:
+        deterministic and independent of the thread count, but different
+        from the single-thread kernels at round-off, so bitwise
+        reproducibility holds per setting.  ``"auto"`` uses all of numba's
+        threads when ``n >= PAR_MIN_CELLS`` and no other process is running
+        (``/proc/loadavg``), else one: scripts/bench_sim.py measured two
+        threads slower than one below 4096 cells and whenever the other core
+        was busy.
+        """
         return getattr(self, "_threads", 1)
 
     @threads.setter
     def threads(self, k):
         mx = numba.config.NUMBA_NUM_THREADS
+        if k == "auto":
+            self._threads = "auto"
+            return
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= mx:
-            raise ValueError(f"threads = {k!r} is invalid; allowed: an integer in 1..{mx}")
+            raise ValueError(f"threads = {k!r} is invalid; allowed: an integer in 1..{mx} or 'auto'")
         self._threads = int(k)
+
+    def _thread_count(self):
+        k = self.threads
+        if k != "auto":
+            return k
+        mx = numba.config.NUMBA_NUM_THREADS
+        if self._n < PAR_MIN_CELLS or mx < 2:
+            return 1
+        try:
+            running = int(open("/proc/loadavg").read().split()[3].split("/")[0])
+        except (OSError, ValueError, IndexError):
+            running = int(os.getloadavg()[0]) + 1
+        free = (os.cpu_count() or 1) - (running - 1)
+        return max(1, min(mx, free))
 
     def _buffers(self, par):
         from .parallel import NCHUNK
@@ -550,14 +598,32 @@ class Tissue:
             self._par_cap = cap
         return (self._flags, self._abuf, self._pbuf, self._fbuf)
 
+    def _growth_buffers(self, g):
+        cap = self._cap
+        if g is None:
+            z = self._abuf_dummy[0]
+            zi = self._flags_dummy
+            return (z, z, z, z, zi, zi, zi, self._ringbuf)
+        if getattr(self, "_gcap", 0) != cap:
+            ecap = cap // 8 + 16
+            self._rb = np.zeros(cap)
+            self._rd = np.zeros(cap)
+            self._vrb = np.zeros(cap + ecap)
+            self._vrd = np.zeros(cap + ecap)
+            self._ev_kind = np.zeros(ecap, dtype=np.int32)
+            self._ev_cell = np.zeros(ecap, dtype=np.int32)
+            self._dead = np.zeros(ecap, dtype=np.int32)
+            self._gcap = cap
+        return (self._rb, self._rd, self._vrb, self._vrd, self._ev_kind, self._ev_cell, self._dead, self._ringbuf)
+
     def _advance(self, total, dt):
         n = self._n
-        par = self.threads > 1
+        nth = self._thread_count()
+        par = nth > 1
         bufs = self._buffers(par)
         if par:
-            numba.set_num_threads(self.threads)
+            numba.set_num_threads(nth)
         snap = self._snapshot()
-        spacing = math.sqrt(self._Lx * self._Ly / n)
         use_perim = bool(np.any(self._table[:, COL["gamma"]] != 0))
         use_motility = bool(np.any(self._table[:, COL["v0"]] != 0))
         use_noise = use_motility and bool(np.any(self._table[:, COL["Dr"]] != 0))
@@ -565,21 +631,44 @@ class Tissue:
         rebuilds = 0
         last_rebuild = -1
         self._geom_ok = False
+        g = self.growth
+        ev = self._growth_buffers(g)
         while done < total:
+            if g is not None and self._n + self._n // 8 + 16 > self._cap:
+                self._alloc(int(self._cap * 1.5) + 64)
+                bufs = self._buffers(par)
+                ev = self._growth_buffers(g)
+            n = self._n
+            spacing = math.sqrt(self._Lx * self._Ly / n)
             self._counts[:] = 0
-            s, st, cell = run_steps(total - done, dt, self._mu, np.uint64(self._key), self._step, self._pos,
+            s, st, cell, n_new = run_steps(total - done, dt, self._mu, np.uint64(self._key), self._step, self._pos,
                                     self._pol, self._ctype, self._table, self._tri, self._off, self._adj, self._cc,
                                     n, self._Lx, self._Ly, self._dvec, self._evec, self._il, self._area,
                                     self._perim, self._ka, self._gp, self._force, self._stack, self._touched,
                                     self._counts, self._shift, self._pos_prev, self._pos_euler, use_perim,
-                                    use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000, par, *bufs)
+                                    use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000, par, *bufs,
+                                    g is not None, LAWS[g.law] if g else 0, g.P_h if g else 0.0,
+                                    SAMPLERS[g.sampler] if g else 0, g.division_distance if g else 0.1,
+                                    MIN_CELLS, g.max_cells if g else 0, *ev)
+            self._n = n_new
             self._stats["flips"] += int(self._counts[0])
             self._stats["refined_steps"] += int(self._counts[3])
+            self._stats["births"] = self._stats.get("births", 0) + int(self._counts[4])
+            self._stats["deaths"] = self._stats.get("deaths", 0) + int(self._counts[5])
             done += s
             self._step += s
             self._stats["steps"] += s
             if st == tg.OK:
                 break
+            if st == NEED_GROW:
+                continue
+            if st in (TOO_MANY, TOO_FEW, TOO_MANY_EVENTS):
+                self._geom_ok = False
+                what = {TOO_MANY: f"the tissue grew to {self._n} cells, above max_cells = {g.max_cells}",
+                        TOO_FEW: f"a death would take the tissue ({self._n} cells) below the minimum {MIN_CELLS}",
+                        TOO_MANY_EVENTS: f"{cell} birth/death events in one step: rate * dt is far from small"}[st]
+                raise SimulationError(f"step {done} of this call: {what}; the tissue is kept as it is after that "
+                                      f"step (save it with .save())", step=done, bound=what)
             if st == tg.NEED_REBUILD:
                 if s == 0 and rebuilds and last_rebuild == done:
                     self._restore(snap)
@@ -668,7 +757,8 @@ class Tissue:
         n = self._n
         meta = {"box": [self._Lx, self._Ly], "mu": self._mu, "key": str(self._key), "step": self._step,
                 "types": [{f: getattr(t, f) for f in FIELDS} for t in self._types],
-                "stats": self._stats, "version": 1}
+                "stats": self._stats, "version": 1,
+                "growth": None if self.growth is None else dataclasses.asdict(self.growth)}
         arrays = {"pos": self._pos[:n].copy(), "pol": self._pol[:n].copy(), "ctype": self._ctype[:n].copy(),
                   "tri": self._tri[: 2 * n].copy(), "off": self._off[: 2 * n].copy(),
                   "adj": self._adj[: 2 * n].copy(), "cc": self._cc[:n].copy()}
@@ -699,6 +789,8 @@ class Tissue:
         st["rebuild_reasons"] = [tuple(r) for r in st["rebuild_reasons"]]
         t._stats = st
         t._geom_ok = False
+        if meta.get("growth") is not None:
+            t._growth = Growth(**meta["growth"])
         return t
 
     def save(self, path):

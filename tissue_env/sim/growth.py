@@ -1,0 +1,294 @@
+"""Mechanically coupled birth and death (paper eqs. birthrate-general ...
+deathrate-pressure) and their event samplers.
+
+Rates per cell, with the type's ``r0, lam, beta``:
+
+``x = a - a0 + beta (p - p0)``   (law "area"; beta = 0 is pure area coupling)
+``x = P - P_h``                  (law "pressure"; P = -K (a - a0) - gamma p (p - p0) / (2 a))
+``rb = r0 + lam max(0, x)``,  ``rd = r0 - lam min(0, x)``  (so rb - rd = lam x).
+
+``lam = 0`` leaves pure demographic noise at rate r0.  Rates are frozen over
+one mechanics step and computed from the areas and perimeters at the start of
+that step.  Two samplers, both driven by the counter-based RNG:
+
+``"bernoulli"``  each cell has one event with probability 1 - exp(-(rb+rd) dt),
+                 a birth with probability rb / (rb + rd).  Cost O(N) per step.
+``"exact"``      the continuous-time branching process with frozen rates over
+                 [0, dt] (Gillespie): daughters born inside the step inherit
+                 their mother's rates and may themselves divide or die before
+                 the step ends.  Cost O(N) per step plus O(N) per event.
+                 The two agree to O(rate dt); they differ when rate dt is not
+                 small (Bernoulli allows one event per cell and step).
+
+Division (paper Fig. 1b): a line through the centre at a uniform random
+angle; the two daughters sit at ``+- d/2`` along its normal, with
+``d/2 = min(division_distance/2 * sqrt(a_mother), 0.45 * nearest-neighbour
+distance)`` (default division_distance 0.4).  The second bound keeps both
+daughters inside the disk inscribed in the mother's Voronoi cell, so always
+inside the mother cell; the first keeps them apart enough that the new
+Voronoi edge between them is not singular (forces grow like 1/separation:
+d = 0.1 blew up at dt = 0.01).  Both inherit the type, the daughter gets a
+fresh polarity.
+Death removes the centre.  Both update the kept triangulation locally.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from .params import COL
+from .rng import hash3, uniform
+from .triangulation import NEED_REBUILD, OK, insert, remove
+
+LAWS = {"area": 0, "pressure": 1}
+SAMPLERS = {"bernoulli": 0, "exact": 1}
+NEED_GROW = 5           # status: arrays must grow before the events fit
+TOO_FEW = 7             # status: a death would leave fewer cells than the triangulation supports
+_GROWTH_STREAM = np.uint64(0x6A09E667F3BCC909)
+_K, _A0, _G, _P0 = COL["K"], COL["a0"], COL["gamma"], COL["p0"]
+_LAM, _R0, _BETA = COL["lam"], COL["r0"], COL["beta"]
+
+
+@dataclass(frozen=True)
+class Growth:
+    """How cells divide and die (validated, frozen).
+
+    law: "area" (x = a - a0 + beta (p - p0)) or "pressure" (x = P - P_h).
+    P_h: homeostatic pressure for the pressure law (see :func:`homeostatic_pressure`).
+    sampler: "exact" or "bernoulli".
+    division_distance: daughter separation in units of sqrt(mother's area), in (0, 0.8]
+        (capped by 0.9 x the mother's nearest-neighbour distance).
+    max_cells: a tissue growing past this stops with an error (state kept).
+    """
+
+    law: str = "area"
+    P_h: float = 0.0
+    sampler: str = "exact"
+    division_distance: float = 0.4
+    max_cells: int = 1_000_000
+
+    def __post_init__(self):
+        if self.law not in LAWS:
+            raise ValueError(f"Growth.law = {self.law!r} is invalid; allowed: {sorted(LAWS)}")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"Growth.sampler = {self.sampler!r} is invalid; allowed: {sorted(SAMPLERS)}")
+        if not (isinstance(self.P_h, (int, float)) and math.isfinite(self.P_h)):
+            raise ValueError(f"Growth.P_h = {self.P_h!r} is invalid; allowed: a finite number")
+        d = self.division_distance
+        if not (isinstance(d, (int, float)) and 0.0 < d <= 0.8):
+            raise ValueError(f"Growth.division_distance = {d!r} is invalid; allowed: (0, 0.8]")
+        if isinstance(self.max_cells, bool) or not isinstance(self.max_cells, int) or self.max_cells < 16:
+            raise ValueError(f"Growth.max_cells = {self.max_cells!r} is invalid; allowed: an integer >= 16")
+
+
+@nb.njit(cache=True, error_model="numpy")
+def rates(n, ctype, table, area, perim, law, P_h, rb, rd):
+    """Birth and death rates of every cell; returns their total."""
+    tot = 0.0
+    for v in range(n):
+        ty = ctype[v]
+        lam = table[ty, _LAM]
+        r0 = table[ty, _R0]
+        if lam == 0.0:
+            rb[v] = r0
+            rd[v] = r0
+        else:
+            a = area[v]
+            p = perim[v]
+            if law == 0:
+                x = a - table[ty, _A0] + table[ty, _BETA] * (p - table[ty, _P0])
+            else:
+                x = (-table[ty, _K] * (a - table[ty, _A0])
+                     - table[ty, _G] * p * (p - table[ty, _P0]) / (2.0 * a) - P_h)
+            if x > 0.0:
+                rb[v] = r0 + lam * x
+                rd[v] = r0
+            else:
+                rb[v] = r0
+                rd[v] = r0 - lam * x
+        tot += rb[v] + rd[v]
+    return tot
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def _u2(key, step, index):
+    h = hash3(key ^ _GROWTH_STREAM, step, index)
+    return (float(h >> np.uint64(32)) + 0.5) * (1.0 / 4294967296.0), float(h & np.uint64(0xFFFFFFFF)) * (
+        1.0 / 4294967296.0)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def sample_bernoulli(n, rb, rd, dt, key, gstep, ev_kind, ev_cell):
+    """Events as (kind, cell), kind 1 birth / -1 death; returns their number."""
+    m = 0
+    for v in range(n):
+        r = rb[v] + rd[v]
+        if r > 0.0:
+            u1, u2 = _u2(key, gstep, v)
+            if u1 < -math.expm1(-r * dt):
+                if m < ev_kind.shape[0]:
+                    ev_kind[m] = 1 if u2 * r < rb[v] else -1
+                    ev_cell[m] = v
+                m += 1
+    return m
+
+
+@nb.njit(cache=True, error_model="numpy")
+def sample_exact(n, rb, rd, dt, key, gstep, ev_kind, ev_cell, vrb, vrd):
+    """Gillespie over [0, dt] with frozen rates; daughters (virtual indices
+    n, n+1, ...) inherit their mother's rates; the dead stop.  Returns the
+    number of events (capped by the buffers: a return above the cap means
+    the buffers were too small)."""
+    tot = 0.0
+    for v in range(n):
+        vrb[v] = rb[v]
+        vrd[v] = rd[v]
+        tot += rb[v] + rd[v]
+    cap = min(ev_kind.shape[0], vrb.shape[0] - n)
+    m = 0
+    t = 0.0
+    nv = n
+    k = 0
+    while tot > 0.0:
+        u1, u2 = _u2(key, gstep, 2 * k)
+        k += 1
+        t += -math.log(u1) / tot
+        if t > dt:
+            break
+        if m >= cap:
+            return cap + 1
+        target = u2 * tot
+        acc = 0.0
+        chosen = nv - 1
+        kind = 1
+        for v in range(nv):
+            acc += vrb[v]
+            if target < acc:
+                chosen = v
+                kind = 1
+                break
+            acc += vrd[v]
+            if target < acc:
+                chosen = v
+                kind = -1
+                break
+        ev_kind[m] = kind
+        ev_cell[m] = chosen
+        m += 1
+        if kind == 1:
+            vrb[nv] = vrb[chosen]
+            vrd[nv] = vrd[chosen]
+            tot += vrb[nv] + vrd[nv]
+            nv += 1
+        else:
+            tot -= vrb[chosen] + vrd[chosen]
+            vrb[chosen] = 0.0
+            vrd[chosen] = 0.0
+        if tot < 1e-300:
+            break
+    return m
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _nearest(i, pos, tri, off, adj, cc, Lx, Ly):
+    """Distance from cell i to its nearest Delaunay neighbour (from positions)."""
+    c0 = cc[i]
+    t = c0 // 3
+    k = c0 % 3
+    best = np.inf
+    for _ in range(64):
+        k1 = (k + 1) % 3
+        j = tri[t, k1]
+        dx = pos[j, 0] + off[t, k1, 0] * Lx - pos[i, 0] - off[t, k, 0] * Lx
+        dy = pos[j, 1] + off[t, k1, 1] * Ly - pos[i, 1] - off[t, k, 1] * Ly
+        best = min(best, math.sqrt(dx * dx + dy * dy))
+        a = adj[t, k1]
+        t = a // 3
+        k = (a % 3 + 1) % 3
+        if 3 * t + k == c0:
+            break
+    return best
+
+
+@nb.njit(cache=True, error_model="numpy")
+def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx, Ly, area, div_dist,
+                 key, gstep, stack, touched, counts, max_flips, ring_buf, dead, min_cells):
+    """Divisions first (the new daughter takes index n, the other daughter
+    keeps the mother's index), then deaths in decreasing index order
+    (swap-with-last keeps the others).  Returns (new n, status); a death
+    that would leave fewer than ``min_cells`` is not applied (status
+    TOO_FEW), so the triangulation stays valid."""
+    n0 = n
+    two_pi = 2.0 * math.pi
+    nd = 0
+    for e in range(m):
+        if ev_kind[e] == 1:
+            i = ev_cell[e]
+            u1, u2 = _u2(key, gstep, 1 << 40 | e)
+            phi = two_pi * u1
+            # a daughter born earlier in this step has about half its mother's area
+            half = 0.5 * div_dist * math.sqrt(area[i] if i < n0 else 0.5)
+            half = min(half, 0.45 * _nearest(i, pos, tri, off, adj, cc, Lx, Ly))
+            nx = math.cos(phi) * half
+            ny = math.sin(phi) * half
+            # daughter 1 is inserted at +h, the mother removed (daughter 1 takes
+            # her index), daughter 2 inserted at -h: all local, and never three
+            # collinear centres (mother between her daughters) in one triangulation
+            st = insert(pos, tri, off, adj, cc, n, Lx, Ly, i, nx, ny, stack, touched, counts, max_flips)
+            if st != OK:
+                return n, st
+            st = remove(pos, tri, off, adj, cc, n + 1, Lx, Ly, i, stack, touched, counts, max_flips, ring_buf)
+            if st != OK:
+                return n, st
+            st = insert(pos, tri, off, adj, cc, n, Lx, Ly, i, -2.0 * nx, -2.0 * ny, stack, touched, counts,
+                        max_flips)
+            if st != OK:
+                return n, st
+            ctype[n] = ctype[i]
+            th = two_pi * u2
+            pol[n, 0] = math.cos(th)
+            pol[n, 1] = math.sin(th)
+            th = two_pi * (u1 + u2 - math.floor(u1 + u2))
+            pol[i, 0] = math.cos(th)
+            pol[i, 1] = math.sin(th)
+            n += 1
+            counts[4] += 1
+    for e in range(m):
+        if ev_kind[e] == -1:
+            dead[nd] = ev_cell[e]
+            nd += 1
+    if nd:
+        dsort = np.sort(dead[:nd])
+        prev = -1
+        for q in range(nd - 1, -1, -1):
+            i = dsort[q]
+            if i == prev:
+                continue
+            prev = i
+            if n - 1 < min_cells:
+                return n, TOO_FEW
+            st = remove(pos, tri, off, adj, cc, n, Lx, Ly, i, stack, touched, counts, max_flips, ring_buf)
+            if st != OK:
+                return n, st
+            ctype[i] = ctype[n - 1]
+            pol[i, 0] = pol[n - 1, 0]
+            pol[i, 1] = pol[n - 1, 1]
+            n -= 1
+            counts[5] += 1
+    return n, OK
+
+
+def homeostatic_pressure(tissue, n_steps=2000, dt=0.01, every=20):
+    """P_h for the pressure law: the time-averaged mean pressure of the
+    tissue without growth at its current cell number.  Since rb - rd =
+    lam (P - P_h) exactly, this P_h makes the mean growth rate vanish at that
+    N, so the steady-state cell number is N0."""
+    t = tissue.copy()
+    ps = []
+    for _ in range(n_steps // every):
+        t.step(every, dt)
+        ps.append(float(np.mean(t.pressures())))
+    return float(np.mean(ps))
