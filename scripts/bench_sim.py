@@ -55,9 +55,11 @@ def worker(args):
     t = Tissue.load(args.state)
     t.threads = args.threads
     n = t.n
+    if t.growth is not None:
+        t.step(200, 0.01)  # growth changes n: size the blocks on the steady state
     steps = max(20, int(args.work / n))
     t.step(steps, 0.01)  # warm-up (and compile)
-    times, flips, refined, rebuilds = [], [], [], []
+    times, flips, refined, rebuilds, events = [], [], [], [], []
     for _ in range(args.repeats):
         s0 = t.stats
         c = time.perf_counter()
@@ -65,12 +67,14 @@ def worker(args):
         times.append(time.perf_counter() - c)
         s1 = t.stats
         flips.append(s1["flips"] - s0["flips"])
+        events.append(s1.get("births", 0) + s1.get("deaths", 0) - s0.get("births", 0) - s0.get("deaths", 0))
         refined.append(s1["refined_steps"] - s0["refined_steps"])
         rebuilds.append(s1["rebuilds"] - s0["rebuilds"])
     med = float(np.median(times))
     out = {"n": n, "threads": args.threads, "steps": steps, "median_s": med, "us_per_step": med / steps * 1e6,
            "cell_steps_per_s": n * steps / med, "flips_per_step": float(np.mean(flips)) / steps,
            "refined_per_step": float(np.mean(refined)) / steps, "rebuilds": int(np.sum(rebuilds)),
+           "events_per_step": float(np.mean(events)) / steps,
            "layer": None}
     if args.threads > 1:
         import numba
@@ -201,6 +205,19 @@ def main():
             results[(p0, n)] = {"1": r1, "2omp": r2o, "2wq": r2w}
             print(p0, n, f"{r1['cell_steps_per_s']:.3g}", f"{r2o['cell_steps_per_s']:.3g}",
                   f"{r2w['cell_steps_per_s']:.3g}", flush=True)
+    # growth: area-coupled birth and death at N0 = 1024 in steady state (a0 = 1, lam = 1, r0 = 0)
+    from tissue_env.sim import Growth
+    growth_rows = []
+    for p0 in args.p0:
+        t = Tissue.random(1024, types=[CellType(p0=p0, lam=1.0, r0=0.0)], seed=1)
+        t.growth = Growth(law="area", sampler="exact")
+        t.step(args.equil, 0.01)
+        path = str(tmp / f"g_1024_{p0}.npz")
+        t.save(path)
+        rg = run_worker(path, 1, args.repeats, args.work)
+        r0 = results[(p0, 1024)]["1"] if (p0, 1024) in results else None
+        growth_rows.append((p0, rg, r0))
+        print("growth", p0, f"{rg['cell_steps_per_s']:.3g}", flush=True)
     # loaded: the other core spins
     spin = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
@@ -233,6 +250,15 @@ def main():
         if "1L" in r:
             say(f"| {n} | {r['1L']['cell_steps_per_s'] / 1e6:.2f} | {r['2ompL']['cell_steps_per_s'] / 1e6:.2f} | "
                 f"{r['2wqL']['cell_steps_per_s'] / 1e6:.2f} |")
+    say()
+    say("## With area-coupled growth (N0 = 1024, a0 = 1, lam = 1, r0 = 0, exact sampler, steady state)")
+    say()
+    say("| p0 | N | million cell-steps/s | births+deaths per step | no growth | ratio no-growth / growth |")
+    say("|---|---|---|---|---|---|")
+    for p0, rg, r0 in growth_rows:
+        base = r0["cell_steps_per_s"] if r0 else float("nan")
+        say(f"| {p0} | {rg['n']} | {rg['cell_steps_per_s'] / 1e6:.2f} | {rg['events_per_step']:.2f} | "
+            f"{base / 1e6:.2f} | {base / rg['cell_steps_per_s']:.2f} |")
     say()
     say("## Split of one step (ns per cell-step, single thread, kernels timed one by one)")
     say()

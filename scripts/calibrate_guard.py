@@ -5,8 +5,8 @@
 For random, relaxed and hexagonal configurations over K, gamma and p0:
 the Hessian's largest eigenvalue (power iteration), the guard's bulk
 stiffness lambda_guard (Tissue.stiffness), and -- for a subset -- the
-smallest dt (in units of 2/lambda_pow) at which 2000 Euler steps blow up.
-The guard is right when its dt = 2/lambda_guard stays below the blow-up dt.
+smallest multiple of the guard's dt at which plain Euler fails.  The guard
+is right when that multiple is above 1 and not far above (tight).
 """
 import argparse
 import itertools
@@ -50,9 +50,12 @@ def main():
     lines = ["# Step-size guard calibration", "",
              f"Command: `python scripts/calibrate_guard.py{' --quick' if args.quick else ''}`; N = 256; "
              f"GUARD_SCALE = {scale}. lambda_pow: largest Hessian eigenvalue by power iteration; "
-             "lambda_guard: Tissue.stiffness(); last column: smallest multiple of the guard's dt at which "
-             "2000 Euler steps raise SimulationError (relaxed stiff cases only).", "",
-             "| start | K | gamma | p0 | lambda_pow | lambda_guard | guard/pow | blow-up dt / guard dt |",
+             "lambda_guard: Tissue.stiffness(); last column (relaxed stiff cases): smallest multiple of the "
+             "guard's dt at which plain Euler fails over the same time (needs refined substeps, blows up, or "
+             "ends above twice the energy reached at the guard's dt). lambda_pow is unreliable where "
+             "Voronoi edges are near zero length (the perimeter is not differentiable: huge spurious "
+             "values, e.g. relaxed p0 = 6).", "",
+             "| start | K | gamma | p0 | lambda_pow | lambda_guard | guard/pow | plain Euler fails at x guard dt |",
              "|---|---|---|---|---|---|---|---|"]
     print(f"GUARD_SCALE = {scale}")
     for start, K, g, p0 in configs(args.quick):
@@ -61,12 +64,19 @@ def main():
         est = t.stiffness()[0]
         blow = ""
         if start == "relaxed" and (K >= 100 or g >= 100):
+            # plain Euler over the same time at f x the guard's dt: it has failed
+            # once the run needs refined substeps or ends at over twice the energy
             dt_guard = 2.0 / est
-            for f in (1, 1.5, 2, 3, 4, 6, 8, 12, 16, 32):
+            ref = t.copy()
+            ref._advance(400, dt_guard)
+            for f in (2, 4, 8, 16, 32):
                 tt = t.copy()
                 try:
-                    tt._advance(2000, f * dt_guard)
+                    tt._advance(max(1, 400 // f), f * dt_guard)
+                    failed = tt.stats["refined_steps"] > 0 or tt.energy() > 2 * ref.energy()
                 except SimulationError:
+                    failed = True
+                if failed:
                     blow = f"{f:g}"
                     worst = min(worst, f)
                     break
@@ -74,8 +84,8 @@ def main():
                 blow = "> 32"
         print(f"{start:8s} {K:7g} {g:7g} {p0:4g} {lam:11.4g} {est:12.4g} {est / lam:9.3f} {blow:>20s}", flush=True)
         lines.append(f"| {start} | {K:g} | {g:g} | {p0:g} | {lam:.4g} | {est:.4g} | {est / lam:.3f} | {blow} |")
-    print(f"smallest blow-up dt / guard dt: {worst:g}")
-    lines += ["", f"Smallest blow-up dt / guard dt over the stiff relaxed cases: {worst:g}."]
+    print(f"smallest failing multiple of the guard dt: {worst:g}")
+    lines += ["", f"Smallest failing multiple of the guard's dt over the stiff relaxed cases: {worst:g}."]
     Path("results").mkdir(exist_ok=True)
     Path("results/guard_calibration.md").write_text("\n".join(lines) + "\n")
 

@@ -11,10 +11,10 @@ import math
 import numba as nb
 import numpy as np
 
-from .mechanics import _circ, coefficients, edge_pass, force_pass
+from .mechanics import _circ, coefficients, edge_pass, force_pass, may_fail
 from .params import COL
 from .rng import normal_pair, rotate
-from .parallel import (circ_par, coefficients_par, edge_pass_par, force_pass_par, move_par, noise_par,
+from .parallel import (circ_par, displacement, coefficients_par, edge_pass_par, force_pass_par, move_par, noise_par,
                        pretest_par)
 from .growth import NEED_GROW, TOO_FEW, apply_events, rates, sample_bernoulli, sample_exact
 from .triangulation import NEED_REBUILD, OK, lawson, wrap
@@ -43,21 +43,12 @@ def circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack):
         d = _circ(pos, tri, off, t, Lx, Ly, dvec)
         if not d > 0.0 and bad < 0:
             bad = t
-        r2 = dvec[t, 0, 0] ** 2 + dvec[t, 0, 1] ** 2
-        lim = r2 * (1.0 + PRETEST_TOL)
+        lim = (dvec[t, 0, 0] ** 2 + dvec[t, 0, 1] ** 2) * (1.0 + PRETEST_TOL)
         for j in range(3):
-            a = adj[t, j]
-            nn = a // 3
-            if nn < t:
-                m = a % 3
-                m2 = (m + 2) % 3
-                j1 = (j + 1) % 3
-                x = dvec[nn, m2, 0] - dvec[nn, m, 0] - dvec[t, j1, 0]
-                y = dvec[nn, m2, 1] - dvec[nn, m, 1] - dvec[t, j1, 1]
-                if x * x + y * y < lim:
-                    if sp < cap:
-                        stack[sp] = 3 * t + j
-                    sp += 1
+            if may_fail(t, j, adj, dvec, lim):
+                if sp < cap:
+                    stack[sp] = 3 * t + j
+                sp += 1
     return sp, bad
 
 
@@ -140,13 +131,7 @@ def _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par,
                     return v
         return -1
     for v in range(n):
-        dx = dt * mu * force[v, 0]
-        dy = dt * mu * force[v, 1]
-        if use_motility:
-            v0 = table[ctype[v], _V0]
-            if v0 != 0.0:
-                dx += dt * v0 * pol[v, 0]
-                dy += dt * v0 * pol[v, 1]
+        dx, dy = displacement(v, force, pol, ctype, table, dt, mu, use_motility)
         if not (abs(dx) <= max_disp and abs(dy) <= max_disp):
             return v
         pos[v, 0] += dx

@@ -59,6 +59,24 @@ def _circ(pos, tri, off, t, Lx, Ly, dvec):
     return d
 
 
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def may_fail(t, j, adj, dvec, lim):
+    """Circumcircle pre-test of edge j of t, done once per edge (from the
+    triangle with the larger index): True when the neighbour's far vertex is
+    inside t's circumcircle or within the pre-test's slack (``lim`` is
+    R_t^2 (1 + tol))."""
+    a = adj[t, j]
+    nn = a // 3
+    if nn >= t:
+        return False
+    m = a % 3
+    m2 = (m + 2) % 3
+    j1 = (j + 1) % 3
+    x = dvec[nn, m2, 0] - dvec[nn, m, 0] - dvec[t, j1, 0]
+    y = dvec[nn, m2, 1] - dvec[nn, m, 1] - dvec[t, j1, 1]
+    return x * x + y * y < lim
+
+
 @nb.njit(cache=True, error_model="numpy")
 def circumcentres(pos, tri, off, ntri, Lx, Ly, dvec):
     """Fill dvec; return the index of the first non-positively oriented triangle or -1."""
@@ -68,6 +86,33 @@ def circumcentres(pos, tri, off, ntri, Lx, Ly, dvec):
         if not d > 0.0 and bad < 0:
             bad = t
     return bad
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def dual_edge(t, j, a, tri, dvec, evec, il):
+    """The Voronoi edge dual to Delaunay edge j of triangle t (neighbour
+    corner id ``a``): stores ``e = h_n - h_t`` and ``1/|e|`` on both sides and
+    returns ``(q, r, |e|, share of q's area, share of r's area)``."""
+    nn = a // 3
+    m = a % 3
+    j1 = (j + 1) % 3
+    j2 = (j + 2) % 3
+    m2 = (m + 2) % 3
+    qx = dvec[t, j1, 0]
+    qy = dvec[t, j1, 1]
+    x = dvec[nn, m2, 0] - qx
+    y = dvec[nn, m2, 1] - qy
+    ln = np.sqrt(x * x + y * y)
+    inv = 1.0 / ln if ln > EDGE_EPS else 0.0
+    evec[t, j, 0] = x
+    evec[t, j, 1] = y
+    evec[nn, m, 0] = -x
+    evec[nn, m, 1] = -y
+    il[t, j] = inv
+    il[nn, m] = inv
+    rx = dvec[t, j2, 0]
+    ry = dvec[t, j2, 1]
+    return tri[t, j1], tri[t, j2], ln, 0.5 * (x * qy - y * qx), 0.5 * (rx * y - ry * x)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -81,33 +126,12 @@ def edge_pass(tri, adj, ntri, n, dvec, evec, il, area, perim):
     for t in range(ntri):
         for j in range(3):
             a = adj[t, j]
-            nn = a // 3
-            if nn < t:
-                m = a % 3
-                j1 = (j + 1) % 3
-                j2 = (j + 2) % 3
-                m1 = (m + 1) % 3
-                m2 = (m + 2) % 3
-                qx = dvec[t, j1, 0]
-                qy = dvec[t, j1, 1]
-                x = dvec[nn, m2, 0] - qx
-                y = dvec[nn, m2, 1] - qy
-                ln = np.sqrt(x * x + y * y)
-                inv = 1.0 / ln if ln > EDGE_EPS else 0.0
-                evec[t, j, 0] = x
-                evec[t, j, 1] = y
-                evec[nn, m, 0] = -x
-                evec[nn, m, 1] = -y
-                il[t, j] = inv
-                il[nn, m] = inv
-                q = tri[t, j1]
-                r = tri[t, j2]
+            if a // 3 < t:
+                q, r, ln, aq, ar = dual_edge(t, j, a, tri, dvec, evec, il)
                 perim[q] += ln
                 perim[r] += ln
-                area[q] += 0.5 * (x * qy - y * qx)
-                rx = dvec[t, j2, 0]
-                ry = dvec[t, j2, 1]
-                area[r] += 0.5 * (rx * y - ry * x)
+                area[q] += aq
+                area[r] += ar
 
 
 @nb.njit(cache=True, error_model="numpy")

@@ -13,7 +13,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .mechanics import EDGE_EPS, _circ, triangle_force
+from .mechanics import _circ, dual_edge, may_fail, triangle_force
 from .params import COL
 from .rng import normal_pair, rotate
 
@@ -44,20 +44,11 @@ def pretest_par(adj, ntri, dvec, tol, flags):
     Returns the number of triangles flagged."""
     nflag = 0
     for t in nb.prange(ntri):
-        r2 = dvec[t, 0, 0] ** 2 + dvec[t, 0, 1] ** 2
-        lim = r2 * (1.0 + tol)
+        lim = (dvec[t, 0, 0] ** 2 + dvec[t, 0, 1] ** 2) * (1.0 + tol)
         f = 0
         for j in range(3):
-            a = adj[t, j]
-            nn = a // 3
-            if nn < t:
-                m = a % 3
-                m2 = (m + 2) % 3
-                j1 = (j + 1) % 3
-                x = dvec[nn, m2, 0] - dvec[nn, m, 0] - dvec[t, j1, 0]
-                y = dvec[nn, m2, 1] - dvec[nn, m, 1] - dvec[t, j1, 1]
-                if x * x + y * y < lim:
-                    f |= 1 << j
+            if may_fail(t, j, adj, dvec, lim):
+                f |= 1 << j
         flags[t] = f
         if f != 0:
             nflag += 1
@@ -75,32 +66,12 @@ def edge_pass_par(tri, adj, ntri, n, dvec, evec, il, area, perim, abuf, pbuf):
         for t in range(lo, hi):
             for j in range(3):
                 a = adj[t, j]
-                nn = a // 3
-                if nn < t:
-                    m = a % 3
-                    j1 = (j + 1) % 3
-                    j2 = (j + 2) % 3
-                    m2 = (m + 2) % 3
-                    qx = dvec[t, j1, 0]
-                    qy = dvec[t, j1, 1]
-                    x = dvec[nn, m2, 0] - qx
-                    y = dvec[nn, m2, 1] - qy
-                    ln = np.sqrt(x * x + y * y)
-                    inv = 1.0 / ln if ln > EDGE_EPS else 0.0
-                    evec[t, j, 0] = x
-                    evec[t, j, 1] = y
-                    evec[nn, m, 0] = -x
-                    evec[nn, m, 1] = -y
-                    il[t, j] = inv
-                    il[nn, m] = inv
-                    q = tri[t, j1]
-                    r = tri[t, j2]
+                if a // 3 < t:
+                    q, r, ln, aq, ar = dual_edge(t, j, a, tri, dvec, evec, il)
                     pbuf[c, q] += ln
                     pbuf[c, r] += ln
-                    abuf[c, q] += 0.5 * (x * qy - y * qx)
-                    rx = dvec[t, j2, 0]
-                    ry = dvec[t, j2, 1]
-                    abuf[c, r] += 0.5 * (rx * y - ry * x)
+                    abuf[c, q] += aq
+                    abuf[c, r] += ar
     for v in nb.prange(n):
         s = 0.0
         p = 0.0
@@ -140,19 +111,26 @@ def force_pass_par(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force, fbuf)
         force[v, 1] = fy
 
 
+@nb.njit(cache=True, inline="always", error_model="numpy")
+def displacement(v, force, pol, ctype, table, dt, mu, use_motility):
+    """Euler displacement of cell v: dt (mu F + v0 n)."""
+    dx = dt * mu * force[v, 0]
+    dy = dt * mu * force[v, 1]
+    if use_motility:
+        v0 = table[ctype[v], _V0]
+        if v0 != 0.0:
+            dx += dt * v0 * pol[v, 0]
+            dy += dt * v0 * pol[v, 1]
+    return dx, dy
+
+
 @nb.njit(cache=True, parallel=True, error_model="numpy")
 def move_par(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, bad):
     """Euler move; bad[v] = 1 where the displacement bound breaks (that cell
     is not moved).  Returns the number of such cells."""
     nbad = 0
     for v in nb.prange(n):
-        dx = dt * mu * force[v, 0]
-        dy = dt * mu * force[v, 1]
-        if use_motility:
-            v0 = table[ctype[v], _V0]
-            if v0 != 0.0:
-                dx += dt * v0 * pol[v, 0]
-                dy += dt * v0 * pol[v, 1]
+        dx, dy = displacement(v, force, pol, ctype, table, dt, mu, use_motility)
         if abs(dx) <= max_disp and abs(dy) <= max_disp:
             pos[v, 0] += dx
             pos[v, 1] += dy
