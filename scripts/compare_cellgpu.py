@@ -2,7 +2,7 @@
 
     python scripts/compare_cellgpu.py [--equil 100000] [--avg 300000]
 
-Reads ../shared/reference/cellgpu_spv_n1024.csv (N = 1024, box 32, v0 = 0.05,
+Reads tests/data/cellgpu_spv_n1024.csv (a copy of shared/reference/) (N = 1024, box 32, v0 = 0.05,
 Dr = 1, dt = 0.01, uniform random start, 1e5 steps of equilibration, averages
 over 3e5 steps sampled every 100) and runs the same protocol here.  Writes
 results/cellgpu_comparison.md.
@@ -17,7 +17,7 @@ import numpy as np
 
 from tissue_env.sim import CellType, Tissue
 
-REF = Path(__file__).resolve().parents[1].parent / "shared" / "reference" / "cellgpu_spv_n1024.csv"
+REF = Path(__file__).resolve().parents[1] / "tests" / "data" / "cellgpu_spv_n1024.csv"
 
 
 def read_reference(path=REF):

@@ -7,7 +7,8 @@ import pytest
 
 from tissue_env.sim import CellType, Tissue
 
-REF = Path(__file__).resolve().parents[2] / "shared" / "reference" / "cellgpu_spv_n1024.csv"
+# copy of shared/reference/cellgpu_spv_n1024.csv (cellGPU at matched units), kept with the tests
+REF = Path(__file__).resolve().parent / "data" / "cellgpu_spv_n1024.csv"
 
 
 def mean_q_e(t, n_avg, every=100, dt=0.01):
@@ -36,7 +37,7 @@ def test_shape_index_solid_plateau_and_fluid_rise():
 
 def reference_rows():
     if not REF.exists():
-        raise FileNotFoundError(f"reference table {REF} is missing (shared/ must sit beside the checkout)")
+        raise FileNotFoundError(f"reference table {REF} is missing")
     lines = [ln for ln in open(REF) if not ln.startswith("#")]
     return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(lines)]
 
