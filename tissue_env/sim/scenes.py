@@ -1,0 +1,124 @@
+"""Scenes: validated, frozen descriptions of a simulation that build a
+:class:`Tissue` with only the components they need.
+
+- :class:`HomogeneousGrowth`: one cell type, birth and death on.
+- :class:`Invasion`: resident + mutant (a droplet at the box centre, or
+  scattered), birth and death on.
+- :class:`NoGrowthMixture`: resident + mutant at a given fraction, no growth
+  code constructed at all.
+
+Presets follow the paper: resident ``a0 = 1, K = 1, gamma = 1, v0 = 0.05,
+Dr = 1, lam = 1, r0 = 0``, ``dt = 0.01``; solid-like ``p0 = 3.3`` (Fig. 5:
+3.63), liquid-like ``p0 = 4.0``.  ``convention="paper"`` takes K and gamma as
+written (energy with 1/2); ``convention="cellgpu"`` doubles them, since the
+paper ran cellGPU, whose energy has no 1/2 (its K = 1 is K = 2 here).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .growth import Growth
+from .params import CellType
+from .tissue import MIN_CELLS, Tissue
+
+CONVENTIONS = ("paper", "cellgpu")
+PHASES = {"solid": 3.3, "fig5": 3.63, "liquid": 4.0}
+DT = 0.01
+
+
+def resident(phase="solid", **changes) -> CellType:
+    """The paper's resident cell type for a phase ("solid", "fig5", "liquid")."""
+    if phase not in PHASES:
+        raise ValueError(f"phase = {phase!r} is invalid; allowed: {sorted(PHASES)}")
+    base = CellType(a0=1.0, p0=PHASES[phase], K=1.0, gamma=1.0, v0=0.05, Dr=1.0, lam=1.0, r0=0.0, beta=0.0)
+    return base.replace(**changes) if changes else base
+
+
+def _convert(ct: CellType, convention: str) -> CellType:
+    if convention not in CONVENTIONS:
+        raise ValueError(f"convention = {convention!r} is invalid; allowed: {list(CONVENTIONS)}")
+    return ct if convention == "paper" else ct.replace(K=2 * ct.K, gamma=2 * ct.gamma)
+
+
+def _check_n0(n0):
+    if isinstance(n0, bool) or not isinstance(n0, (int, np.integer)) or n0 < MIN_CELLS:
+        raise ValueError(f"n0 = {n0!r} is invalid; allowed: an integer >= {MIN_CELLS}")
+
+
+def _check_fraction(name, f):
+    if not (isinstance(f, (int, float)) and 0.0 < f < 1.0):
+        raise ValueError(f"{name} = {f!r} is invalid; allowed: (0, 1)")
+
+
+@dataclass(frozen=True)
+class HomogeneousGrowth:
+    n0: int = 1024
+    cell: CellType = field(default_factory=resident)
+    growth: Growth = field(default_factory=Growth)
+    convention: str = "paper"
+
+    def __post_init__(self):
+        _check_n0(self.n0)
+        _convert(self.cell, self.convention)
+
+    def build(self, seed=0) -> Tissue:
+        t = Tissue.random(self.n0, types=[_convert(self.cell, self.convention)], seed=seed)
+        t.growth = self.growth
+        return t
+
+
+@dataclass(frozen=True)
+class NoGrowthMixture:
+    n0: int = 1024
+    resident: CellType = field(default_factory=resident)
+    mutant: CellType = field(default_factory=lambda: resident(a0=0.9))
+    fraction: float = 0.5
+    convention: str = "paper"
+
+    def __post_init__(self):
+        _check_n0(self.n0)
+        _check_fraction("fraction", self.fraction)
+        _convert(self.resident, self.convention)
+
+    def build(self, seed=0) -> Tissue:
+        types = [_convert(self.resident, self.convention), _convert(self.mutant, self.convention)]
+        return Tissue.random(self.n0, types=types, fractions=[1 - self.fraction, self.fraction], seed=seed)
+
+
+@dataclass(frozen=True)
+class Invasion:
+    n0: int = 1024
+    resident: CellType = field(default_factory=resident)
+    mutant: CellType = field(default_factory=lambda: resident(a0=0.9))
+    f0: float = 0.1
+    geometry: str = "droplet"
+    growth: Growth = field(default_factory=Growth)
+    convention: str = "paper"
+
+    def __post_init__(self):
+        _check_n0(self.n0)
+        _check_fraction("f0", self.f0)
+        if self.geometry not in ("droplet", "scattered"):
+            raise ValueError(f"geometry = {self.geometry!r} is invalid; allowed: ['droplet', 'scattered']")
+        if round(self.f0 * self.n0) < 1:
+            raise ValueError(f"f0 * n0 = {self.f0 * self.n0:g} gives no mutant cell; allowed: f0 * n0 >= 0.5")
+        _convert(self.resident, self.convention)
+
+    def build(self, seed=0) -> Tissue:
+        types = [_convert(self.resident, self.convention), _convert(self.mutant, self.convention)]
+        if self.geometry == "scattered":
+            t = Tissue.random(self.n0, types=types, fractions=[1 - self.f0, self.f0], seed=seed)
+        else:
+            t = Tissue.random(self.n0, types=types, seed=seed)
+            pos = t.positions
+            d = pos - t.box / 2
+            r = np.hypot(d[:, 0], d[:, 1])
+            m = int(round(self.f0 * self.n0))
+            ct = np.zeros(self.n0, dtype=np.int64)
+            ct[np.argsort(r, kind="stable")[:m]] = 1
+            t = Tissue.from_positions(pos, t.box, ct, types, seed=seed, angles=t.angles)
+        t.growth = self.growth
+        return t
