@@ -125,3 +125,17 @@ def test_area_coupling_steady_state_is_n0_over_a0():
         t.step(100, 0.01)
         ns.append(t.n)
     assert np.mean(ns) == pytest.approx(1.25 * 400, rel=0.05)
+
+
+@pytest.mark.slow
+def test_pressure_coupling_holds_n0_with_the_homeostatic_pressure():
+    from tissue_env.sim.growth import homeostatic_pressure
+    ct = CellType(lam=1.0, r0=0.0, a0=0.8, p0=3.3)
+    t = Tissue.random(300, types=[ct], seed=5)
+    P_h = homeostatic_pressure(t, n_steps=1000)
+    t.growth = Growth(law="pressure", P_h=P_h)
+    ns = []
+    for _ in range(40):
+        t.step(100, 0.01)
+        ns.append(t.n)
+    assert np.mean(ns[10:]) == pytest.approx(300, rel=0.05)

@@ -4,8 +4,16 @@ deathrate-pressure) and their event samplers.
 Rates per cell, with the type's ``r0, lam, beta``:
 
 ``x = a - a0 + beta (p - p0)``   (law "area"; beta = 0 is pure area coupling)
-``x = P - P_h``                  (law "pressure"; P = -K (a - a0) - gamma p (p - p0) / (2 a))
+``x = P_h - P``                  (law "pressure"; P = -K (a - a0) - gamma p (p - p0) / (2 a))
 ``rb = r0 + lam max(0, x)``,  ``rd = r0 - lam min(0, x)``  (so rb - rd = lam x).
+
+Sign of the pressure law: the paper writes ``max(0, P - P_h)`` for births,
+but also says the law is the general one with ``beta = gamma p0 / (2 a0)``.
+Linearising, ``P - P_h = -[(a - a0) + beta (p - p0)] + const``, so only
+``x = P_h - P`` is that law; the literal sign makes compressed cells divide
+and stretched ones die, which runs away (N grew without bound here,
+scripts/fig2_growth.py).  Cells below the homeostatic pressure grow, as in
+Basan et al. (2009).
 
 ``lam = 0`` leaves pure demographic noise at rate r0.  Rates are frozen over
 one mechanics step and computed from the areas and perimeters at the start of
@@ -56,7 +64,7 @@ _LAM, _R0, _BETA = COL["lam"], COL["r0"], COL["beta"]
 class Growth:
     """How cells divide and die (validated, frozen).
 
-    law: "area" (x = a - a0 + beta (p - p0)) or "pressure" (x = P - P_h).
+    law: "area" (x = a - a0 + beta (p - p0)) or "pressure" (x = P_h - P; see the module note on the sign).
     P_h: homeostatic pressure for the pressure law (see :func:`homeostatic_pressure`).
     sampler: "exact" or "bernoulli".
     division_distance: daughter separation in units of sqrt(mother's area), in (0, 0.8]
@@ -101,8 +109,8 @@ def rates(n, ctype, table, area, perim, law, P_h, rb, rd):
             if law == 0:
                 x = a - table[ty, _A0] + table[ty, _BETA] * (p - table[ty, _P0])
             else:
-                x = (-table[ty, _K] * (a - table[ty, _A0])
-                     - table[ty, _G] * p * (p - table[ty, _P0]) / (2.0 * a) - P_h)
+                x = P_h - (-table[ty, _K] * (a - table[ty, _A0])
+                           - table[ty, _G] * p * (p - table[ty, _P0]) / (2.0 * a))
             if x > 0.0:
                 rb[v] = r0 + lam * x
                 rd[v] = r0
@@ -284,9 +292,10 @@ def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx,
 def homeostatic_pressure(tissue, n_steps=2000, dt=0.01, every=20):
     """P_h for the pressure law: the time-averaged mean pressure of the
     tissue without growth at its current cell number.  Since rb - rd =
-    lam (P - P_h) exactly, this P_h makes the mean growth rate vanish at that
+    lam (P_h - P) exactly, this P_h makes the mean growth rate vanish at that
     N, so the steady-state cell number is N0."""
     t = tissue.copy()
+    t.growth = None  # at fixed N
     ps = []
     for _ in range(n_steps // every):
         t.step(every, dt)
