@@ -11,9 +11,10 @@ Sign of the pressure law: the paper writes ``max(0, P - P_h)`` for births,
 but also says the law is the general one with ``beta = gamma p0 / (2 a0)``.
 Linearising, ``P - P_h = -[(a - a0) + beta (p - p0)] + const``, so only
 ``x = P_h - P`` is that law; the literal sign makes compressed cells divide
-and stretched ones die, which runs away (N grew without bound here,
-scripts/fig2_growth.py).  Cells below the homeostatic pressure grow, as in
-Basan et al. (2009).
+and stretched ones die, a positive feedback with no stable cell number.
+Cells below the homeostatic pressure grow, as in Basan et al. (2009); with
+this sign and P_h from :func:`homeostatic_pressure`, N stays at N0
+(tests/test_growth.py, scripts/fig2_growth.py).
 
 ``lam = 0`` leaves pure demographic noise at rate r0.  Rates are frozen over
 one mechanics step and computed from the areas and perimeters at the start of
