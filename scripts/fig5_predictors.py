@@ -31,12 +31,17 @@ from tissue_env.sim.scenes import DT, Invasion, NoGrowthMixture, resident
 def invasion_slopes(scene, reps, n_steps, every=100):
     times = np.arange(0, n_steps + 1, every) * DT
     F = []
+    gaps = []  # lam (<a - a0>_m - <a - a0>_r) measured inside the growing tissue
+    res, mut = scene.resident, scene.mutant
     for r in range(reps):
         t = scene.build(seed=r)
         fs = [obs.mutant_fraction(t)]
         for _ in range(n_steps // every):
             t.step(every, DT)
             fs.append(obs.mutant_fraction(t))
+            if 0.05 < fs[-1] < 0.95:
+                a, ct = t.areas(), t.cell_types
+                gaps.append(res.lam * ((a[ct == 1] - mut.a0).mean() - (a[ct == 0] - res.a0).mean()))
             if fs[-1] in (0.0, 1.0):
                 break
         fs += [fs[-1]] * (len(times) - len(fs))
@@ -51,7 +56,7 @@ def invasion_slopes(scene, reps, n_steps, every=100):
     slopes = np.array(slopes)
     from scipy import stats
     hw = stats.t.ppf(0.975, len(slopes) - 1) * slopes.std(ddof=1) / np.sqrt(len(slopes))
-    return times, F, float(slopes.mean()), float(hw)
+    return times, F, float(slopes.mean()), float(hw), float(np.mean(gaps))
 
 
 def mixture(scene, equil, samples, every=100):
@@ -88,20 +93,21 @@ def main():
     for name, (mut, f0, geo) in mutants.items():
         sc = Invasion(n0=args.n0, resident=res, mutant=mut, f0=f0, geometry=geo,
                       growth=Growth(law="area", sampler="exact"))
-        times, F, s_inv, hw = invasion_slopes(sc, args.reps, n_steps)
+        times, F, s_inv, hw, gap = invasion_slopes(sc, args.reps, n_steps)
         curves[name] = (times, F)
         s_mix, se_mix, c = mixture(NoGrowthMixture(n0=args.n0, resident=res, mutant=mut), 2000, args.mix_samples)
         d_a0, d_p0 = mut.a0 - res.a0, mut.p0 - res.p0
         s_mf = obs.mean_field_s(res.lam, res.gamma, c, d_a0, d_p0)
         s_mf_hex = obs.mean_field_s(res.lam, res.gamma, obs.hexagon_c(), d_a0, d_p0)
-        rows.append((name, s_inv, hw, s_mix, se_mix, c, s_mf, s_mf_hex))
-        print(name, f"invasion {s_inv:+.4f} +- {hw:.4f}; mixture {s_mix:+.4f} +- {se_mix:.4f}; "
+        rows.append((name, s_inv, hw, s_mix, se_mix, c, s_mf, s_mf_hex, gap))
+        print(name, f"invasion {s_inv:+.4f} +- {hw:.4f} (area gap in it {gap:+.4f}); mixture {s_mix:+.4f} +- {se_mix:.4f}; "
               f"mean field {s_mf:+.4f} (c = {c:.3f}), hexagon c {s_mf_hex:+.4f}", flush=True)
     el = time.perf_counter() - c0
     out = Path(args.out)
     out.mkdir(exist_ok=True)
     with open(out / "fig5_predictors.csv", "w") as fh:
-        fh.write("mutant,s_invasion,ci95,s_mixture,se_mixture,c_fit,s_meanfield_fit_c,s_meanfield_hex_c\n")
+        fh.write("mutant,s_invasion,ci95,s_mixture,se_mixture,c_fit,s_meanfield_fit_c,s_meanfield_hex_c,"
+                 "area_gap_in_invasion\n")
         for r in rows:
             fh.write(",".join([r[0]] + [f"{x:.5f}" for x in r[1:]]) + "\n")
     lines = ["# Fig. 5: invasion against the no-growth-mixture and mean-field predictions", "",
@@ -109,10 +115,11 @@ def main():
              f"p0 = 3.63 (paper convention, K = gamma = 1), area coupling, {args.reps} invasion replicates "
              f"up to t = {args.time:g}, mixture {args.mix_samples} samples every 100 steps; {el:.0f} s.", "",
              "| mutant | s invasion (95 % CI) | s mixture (+- s.e.) | c fitted | s mean field (fitted c) | "
-             "s mean field (hexagon c = 1.861) |", "|---|---|---|---|---|---|"]
+             "s mean field (hexagon c = 1.861) | lam (<a-a0>_m - <a-a0>_r) inside the invasion |",
+             "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r[0]} | {r[1]:+.4f} +- {r[2]:.4f} | {r[3]:+.4f} +- {r[4]:.4f} | {r[5]:.3f} | "
-                     f"{r[6]:+.4f} | {r[7]:+.4f} |")
+                     f"{r[6]:+.4f} | {r[7]:+.4f} | {r[8]:+.4f} |")
     lines += ["", "![Fig. 5](fig5_predictors.png)"]
     (out / "fig5_predictors.md").write_text("\n".join(lines) + "\n")
     import matplotlib
