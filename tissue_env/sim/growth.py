@@ -49,7 +49,7 @@ import numba as nb
 import numpy as np
 
 from .params import COL
-from .rng import hash3, uniform
+from .rng import hash3
 from .triangulation import NEED_REBUILD, OK, insert, remove
 
 LAWS = {"area": 0, "pressure": 1}

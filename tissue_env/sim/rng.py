@@ -85,13 +85,6 @@ def rotate(pol, i, d):
     pol[i, 1] = s * x + c * y
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
-def uniform(key, step, index):
-    """One uniform in [0, 1) with 53 random bits."""
-    h = hash3(key, step, index)
-    return float(h >> np.uint64(11)) * (1.0 / 9007199254740992.0)
-
-
 def key_from_seed(seed) -> int:
     """A 64-bit stream key from any seed numpy's SeedSequence accepts."""
     ss = np.random.SeedSequence(seed)

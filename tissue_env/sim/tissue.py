@@ -60,7 +60,7 @@ class Tissue:
     """
 
     # ------------------------------------------------------------------ build
-    def __init__(self, positions, box, cell_types, types, seed=0, angles=None, mu=1.0, _triangulation=None):
+    def __init__(self, positions, box, cell_types, types, seed=0, angles=None, mu=1.0):
         Lx, Ly = _box_pair(box)
         types = tuple(types)
         table = pack_types(types)
@@ -97,14 +97,13 @@ class Tissue:
         xy[xy[:, 0] >= Lx, 0] = 0.0
         xy[xy[:, 1] >= Ly, 1] = 0.0
         spacing = math.sqrt(Lx * Ly / n)
-        if _triangulation is None:
-            tree = cKDTree(xy, boxsize=[Lx, Ly])
-            dmin, _ = tree.query(xy, k=2)
-            i = int(np.argmin(dmin[:, 1]))
-            if dmin[i, 1] < MIN_SEPARATION * spacing:
-                raise ValueError(
-                    f"positions[{i}] is {dmin[i, 1]:.3g} from its nearest neighbour; allowed: separation >= "
-                    f"{MIN_SEPARATION:g} x mean spacing = {MIN_SEPARATION * spacing:.3g}")
+        tree = cKDTree(xy, boxsize=[Lx, Ly])
+        dmin, _ = tree.query(xy, k=2)
+        i = int(np.argmin(dmin[:, 1]))
+        if dmin[i, 1] < MIN_SEPARATION * spacing:
+            raise ValueError(
+                f"positions[{i}] is {dmin[i, 1]:.3g} from its nearest neighbour; allowed: separation >= "
+                f"{MIN_SEPARATION:g} x mean spacing = {MIN_SEPARATION * spacing:.3g}")
         self._Lx, self._Ly = Lx, Ly
         self._types = types
         self._table = table
@@ -119,10 +118,9 @@ class Tissue:
         self._ctype[:n] = ct
         self._stats = {"flips": 0, "rebuilds": 0, "steps": 0, "refined_steps": 0, "births": 0, "deaths": 0,
                        "rebuild_reasons": []}
-        if _triangulation is None:
-            self._rebuild("initial")
-            self._stats["rebuilds"] = 0
-            self._stats["rebuild_reasons"] = []
+        self._rebuild("initial")
+        self._stats["rebuilds"] = 0
+        self._stats["rebuild_reasons"] = []
         self._geom_ok = False
 
     def _alloc(self, cap):

@@ -367,29 +367,6 @@ def lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips
 
 
 @nb.njit(cache=True, error_model="numpy")
-def check_all(pos, tri, off, adj, cc, ntri, Lx, Ly, stack, touched, counts, max_flips):
-    """Exact in-circle test on every edge, then Lawson repair.  Returns status."""
-    sp = 0
-    cap = stack.shape[0]
-    for t in range(ntri):
-        ax, ay = corner_xy(pos, off, tri, t, 0, Lx, Ly)
-        bx, by = corner_xy(pos, off, tri, t, 1, Lx, Ly)
-        cx, cy = corner_xy(pos, off, tri, t, 2, Lx, Ly)
-        if orient(ax, ay, bx, by, cx, cy) <= 0.0:
-            return NEED_REBUILD
-        for j in range(3):
-            if adj[t, j] // 3 > t:
-                if edge_incircle(pos, tri, off, adj, t, j, Lx, Ly) > 0.0:
-                    if sp >= cap:
-                        return NEED_REBUILD
-                    stack[sp] = 3 * t + j
-                    sp += 1
-    if sp == 0:
-        return OK
-    return lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips)
-
-
-@nb.njit(cache=True, error_model="numpy")
 def wrap(pos, tri, off, n, ntri, Lx, Ly, shift):
     """Bring every position into [0, L) and shift the corner offsets to match."""
     moved = False
