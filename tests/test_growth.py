@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from tissue_env.sim import CellType, SimulationError, Tissue
+from tissue_env.sim import CellType, RateWarning, SimulationError, Tissue
 from tissue_env.sim.growth import Growth
 
 from test_triangulation import assert_topology, edges, fresh
@@ -98,9 +98,9 @@ def test_collapse_stops_with_a_clear_error():
     # an all-death tissue: large a0 deficit means big death rates
     t2 = Tissue.random(30, types=[CellType(lam=50.0, a0=5.0, r0=0.0)], seed=0)
     t2.growth = Growth()
-    with pytest.raises(SimulationError, match="below the minimum"):
-        t2.step(2000, 0.01)
-    assert t2.n >= 8
+    with pytest.raises(SimulationError, match="below the minimum") as err, pytest.warns(RateWarning):
+        t2.step(2000, 0.01)  # rate * dt = 2: warned, and then the tissue collapses
+    assert t2.n >= 8 and err.value.kind == "too_few"
     t2.growth = None
     t2.step(10, min(0.01, t2.max_stable_dt()))  # the kept state is valid
     t.step(10, 0.01)
@@ -110,9 +110,10 @@ def test_collapse_stops_with_a_clear_error():
 def test_max_cells_stops_growth():
     t = Tissue.random(50, types=[CellType(lam=0.0, r0=3.0)], seed=0)
     t.growth = Growth(max_cells=60, sampler="bernoulli")
-    with pytest.raises(SimulationError, match="max_cells"):
+    with pytest.raises(SimulationError, match="max_cells") as err:
         for _ in range(200):
             t.step(50, 0.01)
+    assert err.value.kind == "too_many"
 
 
 @pytest.mark.slow

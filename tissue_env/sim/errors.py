@@ -6,11 +6,18 @@ class SimulationError(RuntimeError):
 
     Attributes name where it happened: ``step`` (index within the call),
     ``cell`` (cell index, or -1), ``bound`` (text of the bound that failed).
-    The tissue is left as it was before the failing ``step`` call.
+    ``kind``: "blowup" (non-finite or too-large move), "rebuild" (the
+    triangulation could not be repaired), "too_many" / "too_few" (the cell
+    number left its allowed range), "events" (rate * dt far from small).
+    The tissue is left as it was before the failing ``step`` call (for
+    "too_many" / "too_few" / "events": as it was after the last good step).
     """
 
-    def __init__(self, message, step=-1, cell=-1, bound=""):
+    KINDS = ("blowup", "rebuild", "too_many", "too_few", "events", "other")
+
+    def __init__(self, message, step=-1, cell=-1, bound="", kind="other"):
         super().__init__(message)
+        self.kind = kind
         self.step = step
         self.cell = cell
         self.bound = bound

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import SimulationError
 from .growth import Growth
 from .params import CellType
 from .tissue import MIN_CELLS, Tissue
@@ -122,3 +123,57 @@ class Invasion:
             t = Tissue.from_positions(pos, t.box, ct, types, seed=seed, angles=t.angles)
         t.growth = self.growth
         return t
+
+
+def run_invasion(tissue, t_end, every=1.0, dt=DT, mutant=1, failed_state=None, substep=True):
+    """Run an invasion until ``t_end`` (time units) or until the mutant is
+    extinct or fixed, recording every ``every`` time units.
+
+    Returns a dict of arrays ``t, f, n, area_r, area_m, perim_r, perim_m``
+    (per-type means; NaN where a type is absent), ``substeps`` (steps the
+    stability guard or the rate guard split; see :meth:`Tissue.step`, whose
+    ``substep`` this passes on) and ``end``: "horizon",
+    "extinct", "fixed" or "error" (then ``error`` holds the message and, if
+    ``failed_state`` is a path, the tissue is saved there).
+    """
+    k = int(round(every / dt))
+    if k < 1 or not math.isfinite(t_end) or t_end <= 0:
+        raise ValueError(f"every = {every!r}, t_end = {t_end!r} are invalid; allowed: every >= dt, t_end > 0")
+    rec = {key: [] for key in ("t", "f", "n", "area_r", "area_m", "perim_r", "perim_m")}
+
+    t0 = tissue.time_steps * dt
+
+    def record(i):
+        ct, a, p = tissue.cell_types, tissue.areas(), tissue.perimeters()
+        m = ct == mutant
+        rec["t"].append(t0 + i * k * dt)
+        rec["f"].append(float(m.mean()))
+        rec["n"].append(tissue.n)
+        for name, sel in (("r", ~m), ("m", m)):
+            rec[f"area_{name}"].append(float(a[sel].mean()) if sel.any() else math.nan)
+            rec[f"perim_{name}"].append(float(p[sel].mean()) if sel.any() else math.nan)
+
+    record(0)
+    end, err = "horizon", None
+    steps0 = tissue.time_steps
+    for i in range(1, int(round(t_end / every)) + 1):
+        try:
+            tissue.step(k, dt, substep=substep)
+        except SimulationError as e:
+            end, err = "error", str(e)
+            if failed_state is not None:
+                tissue.save(failed_state)
+            break
+        record(i)
+        if rec["f"][-1] == 0.0:
+            end = "extinct"
+            break
+        if rec["f"][-1] == 1.0:
+            end = "fixed"
+            break
+    out = {key: np.array(v) for key, v in rec.items()}
+    out["substeps"] = int(tissue.time_steps - steps0 - (len(rec["t"]) - 1) * k)
+    out["end"] = end
+    if err is not None:
+        out["error"] = err
+    return out

@@ -5,6 +5,7 @@ import dataclasses
 import json
 import math
 import os
+import warnings
 from pathlib import Path
 
 import numba
@@ -15,6 +16,7 @@ from . import mechanics as mech
 from . import triangulation as tg
 from .dynamics import BLOWUP, GUARD_SCALE, TOO_FEW, TOO_MANY, TOO_MANY_EVENTS, ensure_delaunay, run_steps
 from .growth import LAWS, NEED_GROW, SAMPLERS, Growth
+from .growth import rates as grates
 from .errors import SimulationError
 from .params import COL, FIELDS, CellType, pack_types
 from .rng import key_from_seed
@@ -23,6 +25,7 @@ MIN_CELLS = 8           # fewest cells accepted (tests/test_triangulation.py bui
 MIN_SEPARATION = 1e-8   # in units of the mean cell spacing sqrt(box area / n)
 MAX_DISP = 1.0          # largest displacement of one cell in one step, in cell spacings
 _RING_MAX = 64
+RATE_DT_MAX = 0.1       # (rb + rd) dt above this warns, or substeps with substep=True
 PAR_MIN_CELLS = 4096    # below this, threads="auto" runs single-threaded (scripts/bench_sim.py)
 
 
@@ -45,6 +48,10 @@ def _morton_order(xy, Lx, Ly):
         code |= ((q[:, 0] >> np.uint64(b)) & np.uint64(1)) << np.uint64(2 * b)
         code |= ((q[:, 1] >> np.uint64(b)) & np.uint64(1)) << np.uint64(2 * b + 1)
     return np.argsort(code, kind="stable")
+
+
+class RateWarning(RuntimeWarning):
+    """Birth/death rate times dt is not small: the event samplers' frozen-rate error is not negligible."""
 
 
 class Tissue:
@@ -276,7 +283,8 @@ class Tissue:
         self._stats["flips"] += int(self._counts[0])
         if st != tg.OK:
             if not allow_rebuild:
-                raise SimulationError("triangulation could not be repaired after a rebuild", bound="Delaunay")
+                raise SimulationError("triangulation could not be repaired after a rebuild", bound="Delaunay",
+                                      kind="rebuild")
             self._rebuild(tg.REASONS.get(int(self._counts[2]), "unknown"))
 
     def _geometry(self):
@@ -331,7 +339,20 @@ class Tissue:
 
     @property
     def types(self):
+        """The cell types (a tuple of :class:`CellType`); assign a tuple of the
+        same length to change their parameters (e.g. a therapy): validated
+        before anything changes, takes effect from the next step."""
         return self._types
+
+    @types.setter
+    def types(self, types):
+        types = tuple(types)
+        if len(types) != len(self._types):
+            raise ValueError(f"types: {len(types)} given; allowed: exactly {len(self._types)} (one per type index)")
+        table = pack_types(types)
+        self._types = types
+        self._table = table
+        self._geom_ok = False
 
     @property
     def time_steps(self):
@@ -385,6 +406,19 @@ class Tissue:
         a = self._area[: self._n]
         p = self._perim[: self._n]
         return -t[:, COL["K"]] * (a - t[:, COL["a0"]]) - t[:, COL["gamma"]] * p * (p - t[:, COL["p0"]]) / (2 * a)
+
+    def rates(self, growth=None):
+        """Birth and death rates ``(rb, rd)`` per cell under ``growth`` (default:
+        the tissue's own), from the current geometry."""
+        g = self.growth if growth is None else growth
+        if g is None:
+            raise ValueError("rates: the tissue has no growth; pass growth=Growth(...)")
+        self._geometry()
+        n = self._n
+        rb = np.empty(n)
+        rd = np.empty(n)
+        grates(n, self._ctype, self._table, self._area, self._perim, LAWS[g.law], g.P_h, rb, rd)
+        return rb, rd
 
     def shape_index(self):
         """Mean ``p / sqrt(a)`` over cells."""
@@ -489,7 +523,10 @@ class Tissue:
 
         The step-size guard refuses a ``dt`` above :meth:`max_stable_dt`
         (``ValueError`` naming the bound) unless ``substep=True``, in which case
-        each step is split into equal substeps under the bound.  A step that
+        each step is split into equal substeps under the bound.  With growth,
+        a largest ``(rb + rd) dt`` above ``RATE_DT_MAX`` (rates at the start of
+        the call) warns with :class:`RateWarning`, or with ``substep=True``
+        splits the steps until it is below.  A step that
         produces a non-finite value or moves a cell more than ``MAX_DISP``
         mean spacings raises :class:`SimulationError` and leaves the tissue as
         it was before this call.
@@ -517,6 +554,19 @@ class Tissue:
                     f"(lambda = {lam:.4g} from the current geometry and type {ty}: K = {tp.K:g}, "
                     f"gamma = {tp.gamma:g}); lower dt or pass substep=True")
             k = int(math.ceil(dt / dt_max))
+        if self.growth is not None:
+            rb, rd = self.rates()
+            tot = rb + rd
+            i = int(np.argmax(tot))
+            rdt = float(tot[i]) * dt / k
+            if rdt > RATE_DT_MAX:
+                if substep:
+                    k = int(math.ceil(k * rdt / RATE_DT_MAX))
+                else:
+                    warnings.warn(
+                        f"rate * dt = {tot[i]:.3g} * {dt / k:g} = {rdt:.3g} at cell {i} exceeds {RATE_DT_MAX:g}: "
+                        f"events are sampled with rates frozen over a step, so this step size biases them; "
+                        f"lower dt or pass substep=True", RateWarning, stacklevel=2)
         self._advance(int(n_steps) * k, dt / k)
         return self
 
@@ -666,12 +716,14 @@ class Tissue:
                         TOO_FEW: f"a death would take the tissue ({self._n} cells) below the minimum {MIN_CELLS}",
                         TOO_MANY_EVENTS: f"{cell} birth/death events in one step: rate * dt is far from small"}[st]
                 raise SimulationError(f"step {done} of this call: {what}; the tissue is kept as it is after that "
-                                      f"step (save it with .save())", step=done, bound=what)
+                                      f"step (save it with .save())", step=done, bound=what,
+                                      kind={TOO_MANY: "too_many", TOO_FEW: "too_few", TOO_MANY_EVENTS: "events"}[st])
             if st == tg.NEED_REBUILD:
                 if s == 0 and rebuilds and last_rebuild == done:
                     self._restore(snap)
                     raise SimulationError(f"step {done} of this call: the triangulation is invalid right after a "
-                                          f"global rebuild", step=done, bound="valid Delaunay after rebuild")
+                                          f"global rebuild", step=done, bound="valid Delaunay after rebuild",
+                                          kind="rebuild")
                 rebuilds += 1
                 last_rebuild = done
                 reason = tg.REASONS.get(int(self._counts[2]), "unknown")
@@ -680,7 +732,7 @@ class Tissue:
                 except (ValueError, SimulationError) as exc:
                     self._restore(snap)
                     raise SimulationError(f"step {done} of this call: global rebuild after '{reason}' failed: {exc}",
-                                          step=done, bound="valid periodic triangulation") from None
+                                          step=done, bound="valid periodic triangulation", kind="rebuild") from None
                 continue
             if st == BLOWUP:
                 pos = self._pos[cell].copy()
@@ -689,7 +741,7 @@ class Tissue:
                     f"step {done} of this call: cell {cell} at {pos.tolist()} moved more than "
                     f"{MAX_DISP:g} mean spacings in one step (or to a non-finite position); "
                     f"lower dt (stability bound {self.max_stable_dt():.4g}) or the activity v0",
-                    step=done, cell=int(cell), bound=f"|dr| <= {MAX_DISP:g} * spacing per step")
+                    step=done, cell=int(cell), bound=f"|dr| <= {MAX_DISP:g} * spacing per step", kind="blowup")
         self._geom_ok = False
 
     # ---------------------------------------------------- local insert/remove
