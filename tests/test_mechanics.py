@@ -103,3 +103,19 @@ def test_gamma_zero_skips_perimeter_term():
     t = Tissue.random(100, types=types, seed=2)
     t2 = Tissue.random(100, types=[CellType(gamma=0.0, p0=5.0)], seed=2)
     np.testing.assert_array_equal(t.forces(), t2.forces())
+
+
+def test_type_summary_matches_numpy():
+    from tissue_env.sim import scenes
+
+    t = scenes.NoGrowthMixture(n0=100, mutant=scenes.resident(p0=3.9, K=2.0)).build(seed=3)
+    t.step(30, 0.01)
+    s = t.type_summary()
+    a, p, P, ct = t.areas(), t.perimeters(), t.pressures(), t.cell_types
+    for k in (0, 1):
+        m = ct == k
+        assert s[k, 0] == m.sum()
+        np.testing.assert_allclose(s[k, 1:], [a[m].mean(), p[m].mean(), (p[m] / np.sqrt(a[m])).mean(), P[m].mean()],
+                                   rtol=1e-12)
+    t.cell_types = np.zeros(t.n, dtype=int)  # a type with no cell: count 0, means 0
+    assert t.type_summary()[1].tolist() == [0, 0, 0, 0, 0]

@@ -59,7 +59,7 @@ def _dd_mul(ah, al, bh, bl):
     return _two_sum(p, e)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _incircle_dd(ax, ay, bx, by, cx, cy, dx, dy, perm):
     adx, adxl = _two_sum(ax, -dx)
     ady, adyl = _two_sum(ay, -dy)
@@ -98,7 +98,7 @@ def _incircle_dd(ax, ay, bx, by, cx, cy, dx, dy, perm):
     return val
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def incircle(ax, ay, bx, by, cx, cy, dx, dy):
     """> 0 if d lies inside the circle through counter-clockwise a, b, c;
     < 0 outside; 0 when cocircular to within double-double precision."""

@@ -114,13 +114,12 @@ class Invasion:
             t = Tissue.random(self.n0, types=types, fractions=[1 - self.f0, self.f0], seed=seed)
         else:
             t = Tissue.random(self.n0, types=types, seed=seed)
-            pos = t.positions
-            d = pos - t.box / 2
+            d = t.positions - t.box / 2
             r = np.hypot(d[:, 0], d[:, 1])
             m = int(round(self.f0 * self.n0))
             ct = np.zeros(self.n0, dtype=np.int64)
             ct[np.argsort(r, kind="stable")[:m]] = 1
-            t = Tissue.from_positions(pos, t.box, ct, types, seed=seed, angles=t.angles)
+            t.cell_types = ct
         t.growth = self.growth
         return t
 

@@ -325,7 +325,19 @@ class Tissue:
 
     @property
     def cell_types(self):
+        """Type index of every cell (a copy); assign an array of n indices to
+        change types in place (e.g. to seed a mutant clone), validated first."""
         return self._ctype[: self._n].astype(np.int64)
+
+    @cell_types.setter
+    def cell_types(self, ct):
+        c = np.asarray(ct)
+        if c.shape != (self._n,) or not np.issubdtype(c.dtype, np.integer):
+            raise ValueError(f"cell_types: shape {c.shape}, dtype {c.dtype}; allowed: ({self._n},) integers")
+        if c.min() < 0 or c.max() >= len(self._types):
+            raise ValueError(f"cell_types hold {int(c.min())}..{int(c.max())}; allowed: 0..{len(self._types) - 1}")
+        self._ctype[: self._n] = c
+        self._geom_ok = False
 
     @property
     def angles(self):
@@ -420,6 +432,14 @@ class Tissue:
         grates(n, self._ctype, self._table, self._area, self._perim, LAWS[g.law], g.P_h, rb, rd)
         return rb, rd
 
+    def type_summary(self):
+        """Per cell type (rows): count, mean area, mean perimeter, mean shape
+        index p / sqrt(a), mean pressure (means 0 for an absent type)."""
+        self._geometry()
+        out = np.empty((len(self._types), 5))
+        mech.type_summary(self._n, self._ctype, self._table, self._area, self._perim, out)
+        return out
+
     def shape_index(self):
         """Mean ``p / sqrt(a)`` over cells."""
         self._geometry()
@@ -467,14 +487,12 @@ class Tissue:
         work = np.empty(n)
         mech.local_stiffness(self._tri, 2 * n, n, self._ctype, self._table, self._dvec, self._evec,
                              self._il, self._ka, self._gp, work)
-        ct = self._ctype[:n]
+        med = np.empty(len(self._types))
+        mech.type_medians(work, self._ctype, n, len(self._types), med)
         best, arg = 0.0, 0
         for ty in range(len(self._types)):
-            sel = work[ct == ty]
-            if len(sel):
-                m = float(np.median(sel))
-                if m > best:
-                    best, arg = m, ty
+            if np.isfinite(med[ty]) and med[ty] > best:
+                best, arg = float(med[ty]), ty
         return GUARD_SCALE * best, arg
 
     def max_stable_dt(self):

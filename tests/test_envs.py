@@ -1,0 +1,263 @@
+"""The therapy environments against the official checkers, and what a user
+of env.step relies on: spaces, seeding, bad input, failure handling."""
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from pettingzoo.test import parallel_api_test, parallel_seed_test, render_test
+from pettingzoo.utils.conversions import parallel_to_aec
+
+import tissue_env  # noqa: F401  (registers the ids)
+from tissue_env.envs import ENV_IDS, Shift, Therapy, TherapyConfig, preset
+from tissue_env.envs.parallel_env import TherapyParallelEnv
+from tissue_env.envs.therapy_env import TherapyEnv
+from tissue_env.sim import SimulationError
+
+SMALL = dict(n0=40, horizon=12, control_interval=0.5, warmup=0.5)
+
+
+@pytest.mark.parametrize("mode", ["box", "symmetric", "discrete"])
+@pytest.mark.parametrize("obs", ["vector", "image", "dict"])
+def test_gymnasium_checker(mode, obs):
+    env = gym.make("tissue_env/Therapy-v0", action=mode, observation=obs, **SMALL).unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(env, skip_render_check=False)
+
+
+@pytest.mark.parametrize("obs", ["vector", "image", "dict"])
+def test_sb3_checker_without_warnings(obs):
+    from stable_baselines3.common.env_checker import check_env
+
+    env = TherapyEnv(preset("symmetric", observation=obs, **SMALL))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, warn=True)
+
+
+def test_registered_ids_make_and_vectorise():
+    for env_id in ENV_IDS:
+        env = gym.make(env_id, **SMALL)
+        obs, info = env.reset(seed=1)
+        assert env.observation_space.contains(obs)
+        env.close()
+    env = gym.make("tissue_env:tissue_env/Therapy-v0")
+    assert env.spec.max_episode_steps == TherapyConfig().horizon
+    for mode in ("sync", "async"):
+        venv = gym.make_vec("tissue_env/Therapy-v0", num_envs=2, vectorization_mode=mode, **SMALL)
+        obs, _ = venv.reset(seed=[5, 6])
+        assert obs.shape == (2, venv.single_observation_space.shape[0])
+        for _ in range(3):
+            obs, r, term, trunc, info = venv.step(np.full((2, 2), 0.5, np.float32))
+        assert np.all(np.isfinite(obs)) and r.shape == (2,)
+        assert not np.array_equal(obs[0], obs[1])  # different seeds, different tissues
+        venv.close()
+
+
+def rollout(env, actions, seed):
+    obs, info = env.reset(seed=seed)
+    out = [obs]
+    for a in actions:
+        obs, r, term, trunc, info = env.step(a)
+        out.append((obs, r, term, trunc, info["n"], info["f"], info["flips"], info["births"]))
+        if term or trunc:
+            break
+    return out
+
+
+def test_multistep_determinism_gym():
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(0, 1, (12, 2)).astype(np.float32)
+    a = rollout(TherapyEnv(preset(**SMALL)), acts, seed=11)
+    b = rollout(TherapyEnv(preset(**SMALL)), acts, seed=11)
+    c = rollout(TherapyEnv(preset(**SMALL)), acts, seed=12)
+    assert len(a) == len(b) > 5
+    for x, y in zip(a, b):
+        for u, v in zip(x if isinstance(x, tuple) else (x,), y if isinstance(y, tuple) else (y,)):
+            assert np.array_equal(u, v)
+    assert not np.array_equal(a[-1][0], c[-1][0])
+
+
+def test_observations_are_fresh_and_documented():
+    env = TherapyEnv(preset(**SMALL))
+    o1, i1 = env.reset(seed=0)
+    o1_copy = o1.copy()
+    o2, *_ = env.step(np.array([1.0, 0.0], np.float32))
+    assert o1 is not o2 and np.array_equal(o1, o1_copy)
+    assert o2[10] == 1.0 and o2[11] == 0.0  # doses
+    assert o2[-1] == pytest.approx(1 / SMALL["horizon"])
+    assert o2[0] == pytest.approx(env.core.tissue.cell_types.mean())
+    assert o2[1] == pytest.approx(env.core.tissue.n / SMALL["n0"])
+
+
+def test_discrete_action_maps_to_dose_grid():
+    env = TherapyEnv(preset("discrete", dose_levels=3, **SMALL))
+    assert env.action_space.n == 9
+    assert env.doses_from_action(0).tolist() == [0, 0]
+    assert env.doses_from_action(5).tolist() == [1.0, 0.5]  # 5 = 2 + 1 * 3
+    with pytest.raises(ValueError, match="action"):
+        env.doses_from_action(9)
+
+
+def test_therapy_changes_the_mutant_only_as_configured():
+    cfg = preset(**SMALL, therapies=(Therapy("a", {"a0": 0.4}, selectivity=0.75),
+                                     Therapy("g", (Shift("gamma", 1.0, mode="scale"),))))
+    r, m = cfg.cell_types([1.0, 0.5])
+    assert m.a0 == pytest.approx(0.8 + 0.4) and r.a0 == pytest.approx(1.0 + 0.1)
+    assert m.gamma == pytest.approx(1.5) and r.gamma == pytest.approx(1.0)
+    env = TherapyEnv(cfg)
+    env.reset(seed=0)
+    env.step(np.array([1.0, 0.5], np.float32))
+    assert env.core.tissue.types[1].a0 == pytest.approx(1.2)
+
+
+@pytest.mark.parametrize("bad, match", [
+    (np.array([np.nan, 0.0]), r"action\[0\].*raise_a0.*nan"),
+    (np.array([0.0, 1.5]), r"action\[1\].*lower_p0.*1.5.*\[0, 1\]"),
+    (np.array([0.5]), r"shape"),
+])
+def test_bad_actions_raise_before_anything_changes(bad, match):
+    env = TherapyEnv(preset(**SMALL))
+    env.reset(seed=0)
+    before = env.core.tissue.positions
+    with pytest.raises(ValueError, match=match):
+        env.step(bad)
+    assert np.array_equal(before, env.core.tissue.positions) and env.core.t == 0
+    env.step(np.array([1.0 + 5e-7, 0.0]))  # float32 rounding: clipped, documented
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"n0": 5}, "n0"), ({"f0": 1.5}, "f0"), ({"dt": -0.01}, "dt"), ({"horizon": 0}, "horizon"),
+    ({"control_interval": 0.015}, "control_interval"), ({"observation": "pixels"}, "observation"),
+    ({"therapies": (Therapy("x", {"a0": -0.9}),)}, "invalid cell type.*a0"),
+    ({"tumour_shifts": {"colour": 0.1}}, "tumour_shifts"),
+])
+def test_bad_config_names_the_field(kw, match):
+    with pytest.raises(ValueError, match=match):
+        preset(**kw)
+
+
+def test_unknown_names_are_refused():
+    with pytest.raises(ValueError, match="Shift.param = 'stiffness'"):
+        Therapy("t", {"stiffness": 1.0})
+    with pytest.raises(ValueError, match="no field"):
+        preset(n_cells=100)
+    with pytest.raises(ValueError, match="no field"):
+        gym.make("tissue_env/Therapy-v0", n_cells=100)
+
+
+def test_numerical_failure_truncates_with_error(monkeypatch):
+    env = TherapyEnv(preset(**SMALL))
+    env.reset(seed=0)
+
+    def boom(*a, **k):
+        raise SimulationError("step 3 of this call: cell 7 moved too far", step=3, cell=7, kind="blowup")
+
+    monkeypatch.setattr(env.core.tissue, "step", boom)
+    obs, r, term, trunc, info = env.step(np.array([0.0, 0.0]))
+    assert trunc and not term and info["reason"] == "error" and "cell 7" in info["error"]
+    assert np.all(np.isfinite(obs))
+
+
+def test_collapse_and_extinction_terminate():
+    env = TherapyEnv(preset(**{**SMALL, "horizon": 400}, n_bounds=(0.97, 1.03)))
+    env.reset(seed=0)
+    for _ in range(400):
+        obs, r, term, trunc, info = env.step(np.zeros(2))
+        if term or trunc:
+            break
+    assert term and info["reason"] == "collapse"
+    assert not (0.97 * 40 <= info["n"] <= 1.03 * 40)
+    # full dose of the right therapy on a tiny droplet: extinction, with its bonus
+    env = TherapyEnv(preset(n0=40, f0=0.05, horizon=400, warmup=0.5))
+    env.reset(seed=1)
+    for _ in range(400):
+        obs, r, term, trunc, info = env.step(np.array([1.0, 0.0]))
+        if term or trunc:
+            break
+    assert term and info["reason"] == "extinct" and obs[0] == 0.0
+    assert r > 0  # bonus 10 outweighs the step's cost
+
+
+def test_render_rgb_array():
+    env = TherapyEnv(preset(**SMALL), render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(np.array([0.5, 1.0]))
+    fr = env.render()
+    assert fr.dtype == np.uint8 and fr.ndim == 3 and fr.shape[2] == 3
+    assert len(np.unique(fr.reshape(-1, 3), axis=0)) >= 3  # two cell colours and edges
+    with pytest.raises(ValueError, match="render_mode"):
+        TherapyEnv(preset(**SMALL), render_mode="ansi")
+
+
+def par_env(tumour=False, render_mode=None):
+    return TherapyParallelEnv(preset(**SMALL), tumour=tumour, render_mode=render_mode)
+
+
+@pytest.mark.parametrize("tumour", [False, True])
+def test_pettingzoo_checkers(tumour):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parallel_api_test(par_env(tumour), num_cycles=40)
+        parallel_seed_test(lambda: par_env(tumour), num_cycles=40)
+        render_test(lambda render_mode=None: parallel_to_aec(par_env(tumour, render_mode)))
+
+
+def test_pettingzoo_zero_sum_and_multistep_determinism():
+    def run(seed):
+        env = par_env(tumour=True)
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng(3)
+        trace = []
+        while env.agents:
+            acts = {a: env.action_space(a).sample() * 0 + rng.uniform(-1, 1, env.action_space(a).shape)
+                    .clip(env.action_space(a).low, 1).astype(np.float32) for a in env.agents}
+            obs, rew, term, trunc, info = env.step(acts)
+            trace.append((obs, rew, term, trunc))
+            assert rew["tumour"] == -rew["clinician_raise_a0"] == -rew["clinician_lower_p0"]
+        return trace
+
+    a, b = run(4), run(4)
+    assert len(a) == SMALL["horizon"] or a[-1][2]["tumour"]
+    for (o1, r1, *_), (o2, r2, *_) in zip(a, b):
+        assert all(np.array_equal(o1[k], o2[k]) for k in o1) and r1 == r2
+    env = par_env(tumour=True)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="tumour.*shape"):
+        env.step({"tumour": np.zeros(3)})
+    with pytest.raises(ValueError, match="not live agents"):
+        env.step({"referee": np.zeros(1)})
+
+
+def test_native_vector_env_matches_single_envs_and_autoresets():
+    from tissue_env.envs.vector_env import TherapyVectorEnv
+
+    venv = gym.make_vec("tissue_env/Therapy-v0", num_envs=3, **SMALL)
+    assert isinstance(venv.unwrapped, TherapyVectorEnv)
+    obs, info = venv.reset(seed=20)
+    singles = [TherapyEnv(preset(**SMALL)) for _ in range(3)]
+    ref = [e.reset(seed=20 + i)[0] for i, e in enumerate(singles)]
+    assert np.array_equal(obs, np.stack(ref))
+    rng = np.random.default_rng(1)
+    ended = np.zeros(3, bool)
+    resets = 0
+    for step in range(SMALL["horizon"] + 2):
+        acts = rng.uniform(0, 1, (3, 2)).astype(np.float32)
+        obs, r, term, trunc, info = venv.step(acts)
+        for i, e in enumerate(singles):
+            if ended[i]:  # NEXT_STEP autoreset: this step reset env i (its own RNG stream, as a single env's)
+                o, _ = e.reset()
+                resets += 1
+                assert r[i] == 0.0 and not (term[i] or trunc[i]) and np.array_equal(obs[i], o)
+                continue
+            o, ri, te, tr, inf = e.step(acts[i])
+            assert np.array_equal(obs[i], o) and r[i] == ri and te == term[i]
+            assert tr == trunc[i] or (step + 1 == SMALL["horizon"] and trunc[i])
+            assert info["n"][i] == inf["n"] and info["_n"][i]
+        ended = term | trunc
+    assert resets >= 3  # every env reached its horizon (or ended earlier) and was reset
+    with pytest.raises(ValueError, match=r"action\[1\]"):
+        venv.step(np.array([[0, 0], [0, 2.0], [0, 0]], np.float32))
+    venv.close()

@@ -1,0 +1,150 @@
+"""``TherapyParallelEnv``: the therapy problem with one clinician per therapy
+and, optionally, an adaptive tumour (PettingZoo Parallel API).
+
+Agents: ``clinician_<therapy name>`` for each therapy, each with action
+``Box(0, 1, (1,), float32)`` (its dose; ``action="symmetric"`` gives
+``Box(-1, 1)`` and dose = (a + 1) / 2) and, with ``tumour=True``, ``tumour``
+with action ``Box(-1, 1, (m,), float32)``: each control step the mutant's
+parameters in ``config.tumour_shifts`` are offset by ``a_j * bound_j``
+(within the bounds, not cumulative).  Every agent observes the same vector as
+:class:`TherapyEnv` (plus, for all, the tumour's current offsets appended when
+the tumour plays).  Clinicians share the reward of :class:`TherapyEnv`; the
+tumour gets its negative (zero-sum): extinction is its loss, fixation its
+win.  An agent missing from an action dict keeps its previous action.  At the
+end of an episode (termination or truncation, for everyone at once) the agent
+list is emptied.  AEC: ``pettingzoo.utils.conversions.parallel_to_aec``.
+"""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from .config import TherapyConfig
+from .core import TherapyCore, obs_bounds, obs_size
+from .rendering import FrameRenderer
+from .therapy_env import ACTION_TOL, _seed_from
+
+
+class TherapyParallelEnv(ParallelEnv):
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10, "name": "tissue_env_therapy_v0",
+                "is_parallelizable": True}
+
+    def __init__(self, config: TherapyConfig | None = None, tumour=False, render_mode=None):
+        if config is None:
+            config = TherapyConfig()
+        if not isinstance(config, TherapyConfig):
+            raise ValueError(f"config = {config!r} is invalid; allowed: a TherapyConfig")
+        if config.observation != "vector":
+            raise ValueError(f"config.observation = {config.observation!r} is invalid for TherapyParallelEnv; "
+                             f"allowed: 'vector'")
+        if config.action not in ("box", "symmetric"):
+            raise ValueError(f"config.action = {config.action!r} is invalid for TherapyParallelEnv; "
+                             f"allowed: 'box', 'symmetric'")
+        if not isinstance(tumour, bool):
+            raise ValueError(f"tumour = {tumour!r} is invalid; allowed: True or False")
+        if tumour and not config.tumour_shifts:
+            raise ValueError("tumour = True needs config.tumour_shifts (a mapping {param: bound}); it is empty")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"render_mode = {render_mode!r} is invalid; allowed: {self.metadata['render_modes']} "
+                             f"or None")
+        self.config = config
+        self.render_mode = render_mode
+        self.with_tumour = tumour
+        self.core = TherapyCore(config, tumour=tumour)
+        self.clinicians = [f"clinician_{t.name}" for t in config.therapies]
+        self.possible_agents = self.clinicians + (["tumour"] if tumour else [])
+        self.agents = []
+        n_obs = obs_size(config) + (len(config.tumour_shifts) if tumour else 0)
+        lo, hi = obs_bounds(config)
+        if tumour:
+            b = np.array(list(config.tumour_shifts.values()), np.float32)
+            lo, hi = np.concatenate([lo, -b]), np.concatenate([hi, b])
+        self._obs_space = spaces.Box(lo, hi, (n_obs,), np.float32)
+        lo = -1.0 if config.action == "symmetric" else 0.0
+        self._act = {a: spaces.Box(lo, 1.0, (1,), np.float32) for a in self.clinicians}
+        if tumour:
+            self._act["tumour"] = spaces.Box(-1.0, 1.0, (len(config.tumour_shifts),), np.float32)
+        self._last = {}
+        self._env_rng = None
+        self._renderer = FrameRenderer(self.metadata["render_fps"])
+
+    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent):
+        self._check_agent(agent)
+        return self._obs_space
+
+    @functools.lru_cache(maxsize=None)
+    def action_space(self, agent):
+        self._check_agent(agent)
+        return self._act[agent]
+
+    def _check_agent(self, agent):
+        if agent not in self.possible_agents:
+            raise ValueError(f"agent = {agent!r} is invalid; allowed: {self.possible_agents}")
+
+    def _observe(self):
+        v = self.core.vector()
+        if self.with_tumour:
+            v = np.concatenate([v, np.array([self.core.tumour[p] for p in self.config.tumour_shifts], np.float32)])
+        return {a: v.copy() for a in self.agents}
+
+    def reset(self, seed=None, options=None):
+        if seed is not None or self._env_rng is None:
+            self._env_rng = np.random.default_rng(seed)
+        info = self.core.reset(_seed_from(self._env_rng))
+        self.agents = list(self.possible_agents)
+        self._last = {a: np.zeros(self._act[a].shape) if a == "tumour" else
+                      np.array([self._act[a].low[0]]) for a in self.agents}
+        obs = self._observe()
+        if self.render_mode == "human":
+            self.render()
+        return obs, {a: dict(info) for a in self.agents}
+
+    def _validated(self, agent, action):
+        sp = self._act[agent]
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != sp.shape:
+            raise ValueError(f"action of {agent!r} has shape {a.shape}; allowed: {sp.shape}")
+        for j, v in enumerate(a):
+            if not np.isfinite(v) or v < sp.low[j] - ACTION_TOL or v > sp.high[j] + ACTION_TOL:
+                raise ValueError(f"action of {agent!r}[{j}] = {v!r} is invalid; allowed: "
+                                 f"[{sp.low[j]:g}, {sp.high[j]:g}]")
+        return np.clip(a, sp.low, sp.high)
+
+    def step(self, actions):
+        if not self.agents:
+            raise RuntimeError("step() after the episode ended; call reset()")
+        unknown = set(actions) - set(self.agents)
+        if unknown:
+            raise ValueError(f"actions for {sorted(unknown)}: not live agents; allowed: {self.agents}")
+        new = {a: self._validated(a, act) for a, act in actions.items()}  # all checked before anything changes
+        self._last.update(new)
+        doses = np.array([self._last[a][0] for a in self.clinicians])
+        if self.config.action == "symmetric":
+            doses = (doses + 1.0) / 2.0
+        tumour = None
+        if self.with_tumour:
+            tumour = {p: float(self._last["tumour"][j]) * b for j, (p, b) in enumerate(self.config.tumour_shifts.items())}
+        reward, terminated, truncated, reason, err = self.core.step(doses, tumour)
+        obs = self._observe()
+        info = self.core.info(reason, err)
+        rewards = {a: (-reward if a == "tumour" else reward) for a in self.agents}
+        terms = {a: terminated for a in self.agents}
+        truncs = {a: truncated for a in self.agents}
+        infos = {a: dict(info) for a in self.agents}
+        if terminated or truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terms, truncs, infos
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        return self._renderer.render(self.core, self.render_mode)
+
+    def close(self):
+        self._renderer.close()

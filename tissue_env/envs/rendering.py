@@ -1,0 +1,45 @@
+"""Rendering shared by the environments: an RGB frame of the tissue, shown
+in a matplotlib window for render_mode "human"."""
+from __future__ import annotations
+
+_NON_INTERACTIVE = ("agg", "pdf", "ps", "svg", "cairo", "template", "pgf")
+
+
+class FrameRenderer:
+    def __init__(self, fps):
+        self.fps = fps
+        self._fig = None
+        self._im = None
+
+    def render(self, core, mode):
+        """"rgb_array": the frame (H, W, 3) uint8; "human": draw it, return None."""
+        if core.tissue is None:
+            raise RuntimeError("render() before reset()")
+        frame = core.frame()
+        if mode == "rgb_array":
+            return frame
+        self.show(frame)
+        return None
+
+    def show(self, frame):
+        """Draw in a matplotlib window; on a non-interactive backend (no
+        display) it draws off-screen and returns at once."""
+        import matplotlib
+        import matplotlib.pyplot as plt
+
+        if self._fig is None:
+            self._fig, ax = plt.subplots(figsize=(4, 4.3))
+            self._im = ax.imshow(frame)
+            ax.set_axis_off()
+        else:
+            self._im.set_data(frame)
+        self._fig.canvas.draw_idle()
+        if not any(matplotlib.get_backend().lower().endswith(b) for b in _NON_INTERACTIVE):
+            plt.pause(1.0 / self.fps)
+
+    def close(self):
+        if self._fig is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._fig)
+            self._fig = None
