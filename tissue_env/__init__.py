@@ -13,12 +13,13 @@ def _register():
     except ImportError:  # the simulator alone does not need Gymnasium
         return
     from .envs import ENV_IDS
-    from .envs.config import TherapyConfig
 
-    for env_id, kw in ENV_IDS.items():
+    from .envs.config import preset
+
+    for env_id, name in ENV_IDS.items():
         if env_id in gymnasium.registry:
             continue
-        horizon = TherapyConfig.__dataclass_fields__["horizon"].default
+        horizon = preset(name).horizon
         gymnasium.register(id=env_id, entry_point="tissue_env.envs.therapy_env:make_registered",
                            vector_entry_point="tissue_env.envs.vector_env:make_vector",
                            max_episode_steps=horizon, kwargs={"preset": env_id})

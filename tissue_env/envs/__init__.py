@@ -12,6 +12,7 @@ ENV_IDS = {
     "tissue_env/TherapyDiscrete-v0": "discrete",
     "tissue_env/TherapyImage-v0": "image",
     "tissue_env/TherapyLiquid-v0": "liquid",
+    "tissue_env/TherapyEasy-v0": "easy",
 }
 
 

@@ -248,8 +248,13 @@ def _presets():
         "default": {},
         "symmetric": {"action": "symmetric"},
         "discrete": {"action": "discrete"},
-        "image": {"observation": "image", "action": "symmetric"},
+        "image": {"observation": "dict", "action": "symmetric"},  # image + vector: CNN policies and scripted agents
         "liquid": {"resident": resident("liquid"), "mutant": resident("liquid", a0=0.8)},
+        # small and quick, for smoke tests and tutorials: one helpful and one harmful therapy, so that a
+        # learner has to find out which is which (an untrained policy doses both by half)
+        "easy": {"n0": 40, "f0": 0.25, "horizon": 40, "warmup": 1.0, "action": "symmetric",
+                 "therapies": (Therapy("raise_a0", {"a0": 0.5}, selectivity=1.0, cost=0.02),
+                               Therapy("feed_mutant", {"a0": -0.3}, selectivity=1.0, cost=0.02))},
     }
 
 

@@ -70,8 +70,14 @@ def hexagon_c(a=1.0):
     return float(math.sqrt(8 * math.sqrt(3)) / (2 * math.sqrt(a)))
 
 
-def mean_field_s(lam, gamma, c, d_a0=0.0, d_p0=0.0):
+def mean_field_s(lam, gamma, c, d_a0=0.0, d_p0=0.0, K=1.0):
     """Mean-field selection (DESIGN.md section 2): s_A + s_P with
-    s_A = -lam d_a0 gamma c^2 / (1 + gamma c^2), s_P = lam d_p0 gamma c / (1 + gamma c^2)."""
-    g = gamma * c * c
-    return float(-lam * d_a0 * g / (1 + g) + lam * d_p0 * gamma * c / (1 + g))
+    s_A = -lam d_a0 gamma c^2 / (K + gamma c^2), s_P = lam d_p0 gamma c / (K + gamma c^2).
+
+    The paper writes K = 1; minimising the two-type energy
+    f [K/2 (a_m - a0_m)^2 + gamma/2 (p_m - p0_m)^2] + (1 - f) [...]_r with
+    p = pbar + c delta_a under the area constraint gives the K above.
+    Array arguments broadcast."""
+    g = gamma * np.asarray(c) ** 2
+    out = -lam * np.asarray(d_a0) * g / (K + g) + lam * np.asarray(d_p0) * gamma * np.asarray(c) / (K + g)
+    return float(out) if np.ndim(out) == 0 else out

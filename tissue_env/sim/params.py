@@ -88,6 +88,9 @@ class CellType:
         d.update(changes)
         return CellType(**d)
 
+    def as_dict(self) -> dict:
+        return {f: float(getattr(self, f)) for f in FIELDS}
+
     def as_row(self) -> np.ndarray:
         return np.array([getattr(self, f) for f in FIELDS], dtype=np.float64)
 

@@ -1,0 +1,105 @@
+"""The no-growth-mixture predictor: the paper's way of reading a mutant's
+fate off a static tissue, turned into a controller.
+
+For each candidate dose vector it simulates, once, a 50-50 mixture of the
+dosed resident and mutant without birth or death and turns the mean areas
+into ``s(dose) = lam_m (<a_m> - a0_m) - lam_r (<a_r> - a0_r)`` (the mean
+of ``rb - rd = lam x`` per type).  Results are cached on disk (one JSON per
+candidate, keyed by a hash of everything the simulation depends on), so a
+second agent for the same scene starts at once.  The policy doses the
+cheapest candidate with ``s <= -margin``; if none, the one with the least s.
+Known bias (docs/report.md): the static mixture overestimates |s| by 3-4.6x
+in a growing tissue; the sign is right, which is what the policy needs.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tissue_env.envs.config import TherapyConfig
+from tissue_env.sim import Tissue
+from tissue_env.sweep import Run, run_sweep
+
+from .base import Agent
+from .scripted import cheapest_below, dose_grid
+
+
+def default_cache_dir() -> Path:
+    return Path(os.environ.get("TISSUE_ENV_CACHE", Path.home() / ".cache" / "tissue_env")) / "mixture"
+
+
+def mixture_s(cfg, seed):
+    """One candidate: cfg holds the two cell types (dicts), n, equil, samples, reps, dt."""
+    from tissue_env.sim import CellType
+
+    c0 = time.perf_counter()
+    r, m = CellType(**cfg["resident"]), CellType(**cfg["mutant"])
+    vals = []
+    for rep in range(cfg["reps"]):
+        t = Tissue.random(cfg["n"], types=[r, m], fractions=[0.5, 0.5], seed=seed + rep)
+        steps = int(round(1.0 / cfg["dt"]))
+        t.step(int(round(cfg["equil"] / cfg["dt"])), cfg["dt"], substep=True)
+        ct = t.cell_types
+        g = []
+        for _ in range(cfg["samples"]):
+            t.step(steps, cfg["dt"], substep=True)
+            a = t.areas()
+            g.append(m.lam * (a[ct == 1].mean() - m.a0) - r.lam * (a[ct == 0].mean() - r.a0))
+        vals.append(float(np.mean(g)))
+    v = np.array(vals)
+    se = float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else math.inf
+    return {"s": float(v.mean()), "se": se, "wall_s": time.perf_counter() - c0}
+
+
+class MixturePredictor(Agent):
+    """See the module note.  ``levels`` candidate doses per therapy; each
+    candidate: ``reps`` tissues of ``n`` cells, ``equil`` time units of
+    relaxation, ``samples`` one time unit apart."""
+
+    name = "mixture"
+
+    def __init__(self, config: TherapyConfig, margin=0.1, levels=5, n=100, equil=10.0, samples=20, reps=2,
+                 cache_dir=None, workers=1, progress=False):
+        super().__init__(config)
+        for nm, v, lo in (("n", n, 16), ("samples", samples, 1), ("reps", reps, 1), ("levels", levels, 2)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"{nm} = {v!r} is invalid; allowed: an integer >= {lo}")
+        if not (isinstance(margin, (int, float)) and math.isfinite(margin) and margin >= 0):
+            raise ValueError(f"margin = {margin!r} is invalid; allowed: a finite number >= 0")
+        self.margin = float(margin)
+        self.grid = dose_grid(self.k, levels)
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+        runs = []
+        for d in self.grid:
+            r, m = config.cell_types(d)
+            if config.convention == "cellgpu":
+                r, m = r.replace(K=2 * r.K, gamma=2 * r.gamma), m.replace(K=2 * m.K, gamma=2 * m.gamma)
+            cfg = {"resident": r.as_dict(), "mutant": m.as_dict(), "n": n, "equil": float(equil),
+                   "samples": samples, "reps": reps, "dt": config.dt, "version": 1}
+            key = hashlib.sha1(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:20]
+            runs.append(Run(key, cfg, seed=12345))
+        c0 = time.perf_counter()
+        res = run_sweep(runs, mixture_s, self.cache_dir, workers=workers, progress=progress,
+                        desc="mixture predictor")
+        self.build_seconds = time.perf_counter() - c0
+        bad = [k for k in (r.key for r in runs) if not res[k]["ok"]]
+        if bad:
+            raise RuntimeError(f"mixture runs failed: {res[bad[0]]['error']}")
+        self.s_pred = np.array([res[r.key]["result"]["s"] for r in runs])
+        self.s_se = np.array([res[r.key]["result"]["se"] for r in runs])
+        self.sim_seconds = float(sum(res[r.key]["result"]["wall_s"] for r in runs))
+        self._choice, self._index = cheapest_below(config, self.grid, self.s_pred, self.margin)
+
+    @property
+    def table(self):
+        """[(doses, predicted s, its standard error)] for every candidate."""
+        return [(tuple(d.tolist()), float(s), float(e)) for d, s, e in zip(self.grid, self.s_pred, self.s_se)]
+
+    def doses(self, obs):
+        return self._choice.copy()

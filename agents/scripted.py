@@ -1,0 +1,134 @@
+"""Scripted controllers: no therapy, constant dose, threshold (bang-bang),
+and the mean-field predictor."""
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+from tissue_env.envs.config import TherapyConfig
+from tissue_env.sim import observables as obs_mod
+
+from .base import AREA_M, AREA_R, F, Q_M, Q_R, Agent
+
+
+class NoTherapy(Agent):
+    name = "no_therapy"
+
+    def doses(self, obs):
+        return np.zeros(self.k)
+
+
+class ConstantDose(Agent):
+    """The same doses every step (default: full dose of every therapy)."""
+
+    name = "constant"
+
+    def __init__(self, config: TherapyConfig, doses=None):
+        super().__init__(config)
+        d = np.ones(self.k) if doses is None else np.asarray(doses, dtype=np.float64)
+        if d.shape != (self.k,) or not np.all(np.isfinite(d)) or d.min() < 0 or d.max() > 1:
+            raise ValueError(f"doses = {doses!r} is invalid; allowed: {self.k} numbers in [0, 1]")
+        self._d = d
+
+    def doses(self, obs):
+        return self._d.copy()
+
+
+class Threshold(Agent):
+    """Bang-bang on the mutant fraction with hysteresis: full dose of the
+    chosen therapies once f > f_on, off again once f < f_off."""
+
+    name = "threshold"
+
+    def __init__(self, config: TherapyConfig, f_on=0.15, f_off=0.05, therapies=(0,)):
+        super().__init__(config)
+        if not (0 <= f_off <= f_on <= 1):
+            raise ValueError(f"f_on = {f_on!r}, f_off = {f_off!r} are invalid; allowed: 0 <= f_off <= f_on <= 1")
+        bad = [j for j in therapies if not (isinstance(j, int) and 0 <= j < self.k)]
+        if bad or not therapies:
+            raise ValueError(f"therapies = {therapies!r} is invalid; allowed: indices in 0..{self.k - 1}")
+        self.f_on, self.f_off, self.which = f_on, f_off, list(therapies)
+
+    def doses(self, obs):
+        on = bool(self._state) if self._state is not None else False
+        f = obs[F]
+        on = f > self.f_on or (on and f >= self.f_off)
+        self._state = on
+        d = np.zeros(self.k)
+        if on:
+            d[self.which] = 1.0
+        return d
+
+
+def dose_grid(k, levels=None):
+    """Candidate dose vectors: levels per therapy (default 11 for k <= 2, 5 for k <= 4, else 3)."""
+    if levels is None:
+        levels = 11 if k <= 2 else (5 if k <= 4 else 3)
+    g = np.linspace(0.0, 1.0, levels)
+    return np.array(list(itertools.product(g, repeat=k)))
+
+
+def cheapest_below(cfg, grid, s_pred, margin):
+    """The dose vector of least cost whose predicted s <= -margin; if none,
+    the one of least s (ties: least cost)."""
+    cost = grid @ np.array([t.cost for t in cfg.therapies])
+    ok = s_pred <= -margin
+    if ok.any():
+        i = np.flatnonzero(ok)[np.argmin(cost[ok])]
+    else:
+        i = np.lexsort((cost, s_pred))[0]
+    return grid[i].copy(), int(i)
+
+
+class MeanField(Agent):
+    """Doses so that the mean-field selection coefficient is below
+    ``-margin`` at least cost (DESIGN.md section 2):
+    ``s = -lam d_a0 gamma c^2 / (K + gamma c^2) + lam d_p0 gamma c / (K + gamma c^2)``
+    with d_a0, d_p0 the mutant-minus-resident preferred area and perimeter
+    under the candidate doses (side effects on residents included), lam of
+    the mutant, K and gamma of the resident.  ``c = dp/da`` is estimated from
+    what the agent observes: at a fixed shape ``p = q sqrt(a)``, so
+    ``c = q / (2 sqrt(a))`` from the observed mean shape index and area,
+    averaged over the two types (the hexagon value, 1.861, if a type is
+    absent).  ``c="hexagon"`` fixes it to the hexagon value."""
+
+    name = "mean_field"
+
+    def __init__(self, config: TherapyConfig, margin=0.1, c="observed", levels=None):
+        super().__init__(config)
+        if c not in ("observed", "hexagon"):
+            raise ValueError(f"c = {c!r} is invalid; allowed: 'observed', 'hexagon'")
+        if not (isinstance(margin, (int, float)) and math.isfinite(margin) and margin >= 0):
+            raise ValueError(f"margin = {margin!r} is invalid; allowed: a finite number >= 0")
+        self.margin, self.c_mode = float(margin), c
+        self.grid = dose_grid(self.k, levels)
+        d_a0, d_p0, lam, K, gamma = [], [], [], [], []
+        for d in self.grid:
+            r, m = config.cell_types(d)
+            d_a0.append(m.a0 - r.a0)
+            d_p0.append(m.p0 - r.p0)
+            lam.append(m.lam)
+            K.append(r.K)
+            gamma.append(r.gamma)
+        self._d_a0, self._d_p0 = np.array(d_a0), np.array(d_p0)
+        self._lam, self._K, self._gamma = np.array(lam), np.array(K), np.array(gamma)
+        if config.convention == "cellgpu":
+            self._K, self._gamma = 2 * self._K, 2 * self._gamma
+        self.last_c = obs_mod.hexagon_c()
+
+    def c_from(self, obs):
+        if self.c_mode == "hexagon" or obs[F] <= 0 or obs[F] >= 1:
+            return obs_mod.hexagon_c()
+        cs = [obs[q] / (2 * math.sqrt(obs[a])) for q, a in ((Q_R, AREA_R), (Q_M, AREA_M))]
+        return float(np.mean(cs))
+
+    def s_table(self, c):
+        """Predicted s for every candidate dose vector in ``self.grid``."""
+        return obs_mod.mean_field_s(self._lam, self._gamma, c, self._d_a0, self._d_p0, K=self._K)
+
+    def doses(self, obs):
+        self.last_c = self.c_from(obs)
+        d, _ = cheapest_below(self.config, self.grid, self.s_table(self.last_c), self.margin)
+        return d

@@ -1,0 +1,122 @@
+"""Train a Stable-Baselines3 agent on a registered therapy environment.
+
+    python scripts/train_sb3.py --algo PPO --env tissue_env/TherapySymmetric-v0 --timesteps 200000 \
+        [--n-envs 2] [--vec subproc|dummy] [--eval-freq 5000] [--eval-episodes 5] [--checkpoint-freq 20000]
+        [--env-kwargs '{"n0": 100}'] [--algo-kwargs '{"n_steps": 256}'] [--seed 0] [--out models/NAME]
+        [--resume models/NAME/checkpoints/rl_model_20000_steps.zip] [--no-progress]
+
+Any SB3 algorithm by name (PPO, SAC, A2C, TD3, DDPG; DQN needs a Discrete id
+such as TherapyDiscrete-v0).  Vectorised with SB3's own vec envs
+(``subproc`` = one process per env).  Writes, under ``--out``:
+``tb/`` (TensorBoard logs: ``tensorboard --logdir models/NAME/tb``),
+``checkpoints/`` (every ``--checkpoint-freq`` steps, with the replay buffer for
+off-policy algorithms), ``eval/`` (EvalCallback: mean return every
+``--eval-freq`` steps; the best model as ``best_model.zip``), and
+``final.zip`` with ``final.json`` (algorithm, env id, kwargs, timesteps,
+wall time, evaluation), which ``agents.load_sb3("models/NAME/final.zip")``
+loads.  ``--resume`` continues from a checkpoint: the step counter, the
+optimiser state and (off-policy) the replay buffer carry on.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def build(args):
+    import gymnasium as gym
+    import stable_baselines3 as sb3
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    import tissue_env  # noqa: F401
+
+    if not hasattr(sb3, args.algo):
+        raise SystemExit(f"--algo {args.algo!r}: not an algorithm of stable_baselines3 (PPO, SAC, A2C, TD3, DDPG, DQN)")
+    env_kwargs = json.loads(args.env_kwargs)
+    gym.spec(args.env)  # fails early, with gymnasium's message, on an unknown id
+    vec_cls = SubprocVecEnv if (args.vec == "subproc" and args.n_envs > 1) else DummyVecEnv
+    venv = make_vec_env(args.env, n_envs=args.n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_cls)
+    eval_env = make_vec_env(args.env, n_envs=1, seed=args.seed + 10_000, env_kwargs=env_kwargs)
+    return getattr(sb3, args.algo), venv, eval_env, env_kwargs
+
+
+def train(args):
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    Algo, venv, eval_env, env_kwargs = build(args)
+    out = Path(args.out)
+    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+    algo_kwargs = json.loads(args.algo_kwargs)
+    if args.resume:
+        model = Algo.load(args.resume, env=venv, device="cpu", tensorboard_log=str(out / "tb"))
+        rb = Path(args.resume).with_name(Path(args.resume).name.replace("model_", "model_replay_buffer_")).with_suffix(".pkl")
+        if hasattr(model, "load_replay_buffer") and rb.exists():
+            model.load_replay_buffer(rb)
+        print(f"resumed from {args.resume} at {model.num_timesteps} steps")
+    else:
+        policy = {"Dict": "MultiInputPolicy"}.get(type(venv.observation_space).__name__,
+                                                  "CnnPolicy" if len(venv.observation_space.shape) == 3 else "MlpPolicy")
+        model = Algo(policy, venv, seed=args.seed, device="cpu",
+                     tensorboard_log=str(out / "tb"), verbose=0, **algo_kwargs)
+    cbs = [CheckpointCallback(save_freq=max(1, args.checkpoint_freq // args.n_envs), save_path=str(out / "checkpoints"),
+                              save_replay_buffer=True)]
+    if args.eval_freq > 0:
+        cbs.append(EvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
+                                eval_freq=max(1, args.eval_freq // args.n_envs), log_path=str(out / "eval"),
+                                best_model_save_path=str(out / "eval"), deterministic=True, verbose=0))
+    c0 = time.perf_counter()
+    model.learn(total_timesteps=args.timesteps, callback=CallbackList(cbs), progress_bar=not args.no_progress,
+                reset_num_timesteps=not args.resume, tb_log_name=args.algo)
+    wall = time.perf_counter() - c0
+    model.save(out / "final.zip")
+    mean, std = evaluate_policy(model, eval_env, n_eval_episodes=args.eval_episodes, deterministic=True)
+    meta = {"algo": args.algo, "env": args.env, "env_kwargs": env_kwargs, "algo_kwargs": algo_kwargs,
+            "timesteps": int(model.num_timesteps), "n_envs": args.n_envs, "seed": args.seed, "wall_s": wall,
+            "eval_mean_return": float(mean), "eval_std_return": float(std), "eval_episodes": args.eval_episodes,
+            "command": "python scripts/train_sb3.py " + " ".join(sys.argv[1:])}
+    (out / "final.json").write_text(json.dumps(meta, indent=1))
+    venv.close()
+    eval_env.close()
+    print(f"{args.algo} on {args.env}: {model.num_timesteps} steps in {wall:.0f} s; eval return {mean:.2f} +- {std:.2f}; "
+          f"saved {out / 'final.zip'}")
+    return meta
+
+
+def parser():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--algo", default="PPO")
+    ap.add_argument("--env", default="tissue_env/TherapySymmetric-v0")
+    ap.add_argument("--timesteps", type=int, default=200_000)
+    ap.add_argument("--n-envs", type=int, default=2)
+    ap.add_argument("--vec", choices=["subproc", "dummy"], default="subproc")
+    ap.add_argument("--eval-freq", type=int, default=5000)
+    ap.add_argument("--eval-episodes", type=int, default=5)
+    ap.add_argument("--checkpoint-freq", type=int, default=20_000)
+    ap.add_argument("--env-kwargs", default="{}")
+    ap.add_argument("--algo-kwargs", default="{}")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--resume", default=None)
+    ap.add_argument("--no-progress", action="store_true")
+    return ap
+
+
+def main(argv=None):
+    args = parser().parse_args(argv)
+    if args.out is None:
+        args.out = f"models/{args.algo.lower()}_{args.env.split('/')[-1].lower()}"
+    if args.n_envs < 1 or args.timesteps < 1:
+        raise SystemExit("--n-envs and --timesteps must be >= 1")
+    np.set_printoptions(precision=4)
+    return train(args)
+
+
+if __name__ == "__main__":
+    main()
