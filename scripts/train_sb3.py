@@ -40,9 +40,11 @@ def build(args):
         raise SystemExit(f"--algo {args.algo!r}: not an algorithm of stable_baselines3 (PPO, SAC, A2C, TD3, DDPG, DQN)")
     env_kwargs = json.loads(args.env_kwargs)
     gym.spec(args.env)  # fails early, with gymnasium's message, on an unknown id
+    # "module:id" makes each SubprocVecEnv worker import tissue_env (and so register the ids) itself
+    env_id = args.env if ":" in args.env else f"tissue_env:{args.env}"
     vec_cls = SubprocVecEnv if (args.vec == "subproc" and args.n_envs > 1) else DummyVecEnv
-    venv = make_vec_env(args.env, n_envs=args.n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_cls)
-    eval_env = make_vec_env(args.env, n_envs=1, seed=args.seed + 10_000, env_kwargs=env_kwargs)
+    venv = make_vec_env(env_id, n_envs=args.n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_cls)
+    eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, env_kwargs=env_kwargs)
     return getattr(sb3, args.algo), venv, eval_env, env_kwargs
 
 

@@ -167,3 +167,22 @@ def test_ppo_learns_on_the_easy_scene_and_resumes(tmp_path):
 
 def test_scripted_registry_is_complete():
     assert set(SCRIPTED) == {"no_therapy", "constant", "threshold", "mean_field", "mixture"}
+
+
+def test_supersuit_truncation_is_restored_for_sb3():
+    import supersuit as ss
+
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from train_multiagent import RestoreTruncation
+
+    env = ss.agent_indicator_v0(TherapyParallelEnv(preset(action="symmetric", **{**FAST, "horizon": 3}),
+                                                   tumour=True), type_only=False)
+    venv = RestoreTruncation(ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), 1, num_cpus=0,
+                                                   base_class="stable_baselines3"))
+    venv.seed(3)
+    venv.reset()
+    for step in range(3):
+        obs, rew, dones, infos = venv.step(np.zeros((venv.num_envs, 1), np.float32))
+    assert dones.all() and all(i["TimeLimit.truncated"] for i in infos)  # the horizon: bootstrap, not an end
+    assert all("terminal_observation" in i for i in infos)
+    assert rew[-1] == -rew[0]  # the tumour (last agent) is zero-sum against the clinicians

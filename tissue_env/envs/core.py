@@ -205,6 +205,8 @@ class TherapyCore:
         out = {"reason": reason, "n": t.n, "f": float(np.mean(t.cell_types == 1)), "sim_time": self.cfg.warmup + self.t * self.cfg.control_interval,
                "control_step": self.t, "flips": st["flips"], "rebuilds": st["rebuilds"], "births": st["births"],
                "deaths": st["deaths"], "doses": self.doses.copy()}
+        if reason not in ("running",):
+            out["end"] = reason  # only on the last step: survives merging with a reset's info (SuperSuit does that)
         if self.use_tumour:
             out["tumour"] = dict(self.tumour)
         if error is not None:

@@ -22,7 +22,8 @@ f >= f_max, minus ``w.collapse`` when N / n0 leaves ``n_bounds``.
 horizon or when the simulation fails numerically (then ``info["error"]``
 holds the simulator's message and the observation is the last valid state).
 ``info``: reason ("running", "extinct", "fixed", "collapse", "horizon",
-"error"), n, f, sim_time, control_step, flips, rebuilds, births, deaths, doses.
+"error"), n, f, sim_time, control_step, flips, rebuilds, births, deaths, doses;
+on the last step of an episode also ``end`` (= the reason).
 """
 from __future__ import annotations
 
