@@ -43,7 +43,7 @@ import numpy as np
 
 from tissue_env.envs import Therapy, preset
 from tissue_env.sim.scenes import resident
-from tissue_env.sweep import Run, run_sweep
+from tissue_env.sweep import Run, add_arguments, backend_kwargs, run_sweep
 
 THERAPIES = {"raise_a0": Therapy("raise_a0", {"a0": 0.4}, selectivity=0.9, cost=0.05),
              "lower_p0": Therapy("lower_p0", {"p0": -0.4}, selectivity=0.9, cost=0.05)}
@@ -139,7 +139,7 @@ def part_agents(args, out):
                 key = f"{scene}__{label.split(' ')[0]}_{Path(spec.get('path', spec.get('name'))).parent.name}__{s}"
                 key = "".join(ch if ch.isalnum() or ch in "_.-=+" else "_" for ch in key)
                 runs.append(Run(key, {"scene": scene, "agent": spec, "action": action, "label": label}, seed=1000 + s))
-    res = run_sweep(runs, episode, out / "benchmark_runs", workers=args.workers, desc="therapy episodes")
+    res = run_sweep(runs, episode, out / "benchmark_runs", workers=args.workers, desc="therapy episodes", **backend_kwargs(args))
     rows, traces = [], {}
     for scene in SCENES:
         for label, spec, action in specs:
@@ -238,7 +238,7 @@ def part_screen(args, out):
     runs = [Run(f"screen_{'_'.join(f'{x:g}' for x in d)}_r{r}", {"doses": list(d), "t_end": 100.0}, seed=500 + r)
             for _, _, d in points for r in range(args.screen_reps)]
     c0 = time.perf_counter()
-    res = run_sweep(runs, screen_invasion, out / "screen_runs", workers=args.workers, desc="screen invasions")
+    res = run_sweep(runs, screen_invasion, out / "screen_runs", workers=args.workers, desc="screen invasions", **backend_kwargs(args))
     # predictors
     mf = agents.MeanField(cfg, levels=5)
     c1 = time.perf_counter()
@@ -323,6 +323,7 @@ def main():
     ap.add_argument("--part", choices=["agents", "screen", "all"], default="all")
     ap.add_argument("--screen-reps", type=int, default=10)
     ap.add_argument("--out", default="results")
+    add_arguments(ap)
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(exist_ok=True)

@@ -29,7 +29,7 @@ import numpy as np
 from tissue_env.sim import Growth
 from tissue_env.sim import observables as obs
 from tissue_env.sim.scenes import Invasion, resident, run_invasion
-from tissue_env.sweep import Run, run_sweep
+from tissue_env.sweep import Run, add_arguments, backend_kwargs, run_sweep
 
 # name -> (parameter, how the mutant's value is made from the resident's)
 MUTANTS = {
@@ -80,6 +80,7 @@ def main():
     ap.add_argument("--time", type=float, default=100.0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default="results")
+    add_arguments(ap)
     args = ap.parse_args()
     out = Path(args.out)
     groups = []
@@ -91,7 +92,7 @@ def main():
                 groups.append(dict(convention=conv, phase=phase, mutant=m, n0=args.n0, time=args.time))
     runs = [Run(key(g, r), g, seed=r) for g in groups for r in range(args.reps)]
     c0 = time.perf_counter()
-    res = run_sweep(runs, one_run, out / "fig3_runs", workers=args.workers, desc="fig3 invasions")
+    res = run_sweep(runs, one_run, out / "fig3_runs", workers=args.workers, desc="fig3 invasions", **backend_kwargs(args))
     el = time.perf_counter() - c0
     rows, curves, failed = [], {}, []
     wall = []

@@ -38,10 +38,11 @@ import numpy as np
 from tissue_env.sim import CellType, Growth, Tissue
 from tissue_env.sim import observables as obs
 from tissue_env.sim.scenes import Invasion, NoGrowthMixture, resident, run_invasion
-from tissue_env.sweep import Run, run_sweep
+from tissue_env.sweep import Run, add_arguments, backend_kwargs, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = [ROOT / "results" / "wp_runs"]  # set from --out in main()
+BACKEND = [{}]  # set from --backend/--address in main()
 CT = CellType(a0=1.0, p0=3.8, K=1.0, gamma=1.0, v0=0.05, Dr=1.0)
 
 
@@ -101,7 +102,7 @@ def part_active(quick, workers):
     dts = [0.05, 0.02, 0.01, 0.005, 0.002] if not quick else [0.02, 0.01]
     reps = 4
     runs = [Run(f"active_dt{dt:g}_r{r}", {"dt": dt}, seed=r) for dt in dts + [0.001] for r in range(reps)]
-    res = run_sweep(runs, active_run, RUNS[0], workers=workers, desc="active dt")
+    res = run_sweep(runs, active_run, RUNS[0], workers=workers, desc="active dt", **BACKEND[0])
     get = lambda dt: [res[f"active_dt{dt:g}_r{r}"]["result"] for r in range(reps)]  # noqa: E731
     ref = get(0.001)
     msd_ref, q_ref = np.mean([x["msd"] for x in ref]), np.mean([x["q"] for x in ref])
@@ -155,13 +156,13 @@ def part_sampler(quick, workers):
     for smp in ("exact", "bernoulli"):
         for dt in dts:
             runs += [Run(f"steadyN_{smp}_dt{dt:g}_r{r}", {"dt": dt, "sampler": smp}, seed=r) for r in range(3)]
-    res_n = run_sweep(runs, steady_n, RUNS[0], workers=workers, desc="sampler: steady N")
+    res_n = run_sweep(runs, steady_n, RUNS[0], workers=workers, desc="sampler: steady N", **BACKEND[0])
     runs2 = []
     for smp in ("exact", "bernoulli"):
         for dt in dts:
             runs2 += [Run(f"samplerS_{smp}_dt{dt:g}_r{r}", {"dt": dt, "sampler": smp, "n0": 256}, seed=r)
                       for r in range(8)]
-    res_s = run_sweep(runs2, invasion_s, RUNS[0], workers=workers, desc="sampler: s")
+    res_s = run_sweep(runs2, invasion_s, RUNS[0], workers=workers, desc="sampler: s", **BACKEND[0])
     rows = []
     for smp in ("exact", "bernoulli"):
         for dt in dts:
@@ -230,7 +231,7 @@ def part_predictors(quick, workers):
     windows = [5, 20, 80] if not quick else [5]
     runs = [Run(f"mix_n{n}_w{w}_r{r}", {"n": n, "samples": w}, seed=100 + r) for n in sizes for w in windows
             for r in range(3)]
-    res = run_sweep(runs, mixture_run, RUNS[0], workers=workers, desc="predictors: mixture")
+    res = run_sweep(runs, mixture_run, RUNS[0], workers=workers, desc="predictors: mixture", **BACKEND[0])
     lam, gamma = 1.0, 1.0
     c0 = time.perf_counter()
     s_hex = obs.mean_field_s(lam, gamma, obs.hexagon_c(), d_a0=-0.1)
@@ -248,7 +249,7 @@ def part_predictors(quick, workers):
             rows.append(dict(part="predictors", knob=f"mean field, c fitted on mixture N={n}, {w} samples",
                              s=s_mf, err_s=abs(s_mf - s_best), wall_s=wall, n=n, window=w, c=c_fit))
     inv_runs = [Run(f"inv_n256_r{r}", {"n0": 256}, seed=200 + r) for r in range(10)]
-    res_i = run_sweep(inv_runs, invasion_s, RUNS[0], workers=workers, desc="predictors: invasions")
+    res_i = run_sweep(inv_runs, invasion_s, RUNS[0], workers=workers, desc="predictors: invasions", **BACKEND[0])
     s256 = [(res_i[f"inv_n256_r{r}"]["result"]["s"], res_i[f"inv_n256_r{r}"]["result"]["wall_s"]) for r in range(10)]
     for label, pool, ks in (("invasions N0=256", s256, (2, 5, 10)), ("invasions N0=1024", best, (2, 5))):
         for k in ks:
@@ -265,9 +266,9 @@ def part_predictors(quick, workers):
 def part_size(quick, workers):
     sizes = [64, 256, 1024, 4096] if not quick else [64, 256]
     runs = [Run(f"q_n{n}_r{r}", {"n": n}, seed=r) for n in sizes for r in range(3)]
-    res_q = run_sweep(runs, q_run, RUNS[0], workers=workers, desc="size: q")
+    res_q = run_sweep(runs, q_run, RUNS[0], workers=workers, desc="size: q", **BACKEND[0])
     inv = [Run(f"inv_n{n}_r{r}", {"n0": n}, seed=200 + r) for n in sizes if n != 1024 for r in range(6 if n < 4096 else 4)]
-    res_s = run_sweep(inv, invasion_s, RUNS[0], workers=workers, desc="size: s")
+    res_s = run_sweep(inv, invasion_s, RUNS[0], workers=workers, desc="size: s", **BACKEND[0])
     best = fig3_runs()
     rows = []
     for n in sizes:
@@ -379,10 +380,12 @@ def main():
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default="results")
+    add_arguments(ap)
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     RUNS[0] = out / "wp_runs"
+    BACKEND[0] = backend_kwargs(args)
     path = out / "work_precision.json"
     saved = json.loads(path.read_text()) if path.exists() else {"rows": [], "meta": {}}
     parts = ["dt", "active", "sampler", "predictors", "size"] if args.part == "all" else [args.part]

@@ -9,8 +9,10 @@ that raises as ``{"error": ...}`` without stopping the others.  An
 interrupted sweep therefore resumes by calling it again.
 
 Backend ``"local"``: a process pool on this machine (``workers`` processes,
-default: the CPU count), with a progress bar.  Results do not depend on the
-backend or on the number of workers: each run is seeded by its own seed.
+default: the CPU count), with a progress bar.  Backend ``"ray"``: Ray tasks,
+on a local Ray or a cluster (``address``); Ray is an optional extra.  Results
+do not depend on the backend or on the number of workers: each run is seeded
+by its own seed.  Only the calling process writes result files.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ import json
 import math
 import os
 import re
+import sys
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -60,15 +63,37 @@ def _write_atomic(path: Path, obj):
     os.replace(tmp, path)
 
 
-def _call(fn, run: Run, out_dir: str):
-    path = Path(out_dir) / f"{run.key}.json"
+def _call(fn, run: Run):
+    """Run one study point; never raises (a failure is recorded as a result).
+    Returns JSON-able data: the driver, not the worker, writes the file, so a
+    cluster needs no shared file system and two workers never write one file."""
     try:
         result = {"ok": True, "key": run.key, "seed": run.seed, "config": run.config, "result": fn(run.config, run.seed)}
     except Exception as e:  # a failing run is a result, not the end of the sweep
         result = {"ok": False, "key": run.key, "seed": run.seed, "config": run.config,
                   "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()}
-    _write_atomic(path, result)
-    return run.key, result
+    return run.key, _jsonable(result)
+
+
+def _ray_map(fn, todo, finished, address, workers, cpus_per_run):
+    try:
+        import ray
+    except ImportError:
+        raise ImportError("backend 'ray' needs Ray: pip install 'tissue_env[ray]' (or pip install 'ray[tune]')") from None
+    if not ray.is_initialized():
+        if address is None:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    mod = sys.modules.get(getattr(fn, "__module__", ""), None)
+    if mod is not None and mod.__name__ != "__main__" and mod.__name__.split(".")[0] not in ("tissue_env", "agents"):
+        # a study script or test imported as a module is not importable on Ray's workers: ship it by value
+        ray.cloudpickle.register_pickle_by_value(mod)
+    task = ray.remote(num_cpus=cpus_per_run, max_retries=0)(_call)
+    pending = [task.remote(fn, r) for r in todo]
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1)
+        finished(*ray.get(ready[0]))
 
 
 def load_results(out_dir) -> dict:
@@ -90,17 +115,25 @@ def _done(path: Path, retry_failed: bool) -> bool:
         return False
 
 
+BACKENDS = ("local", "ray")
+
+
 def run_sweep(runs, fn, out_dir, backend="local", workers=None, progress=True, desc="runs",
-              retry_failed=True) -> dict:
+              retry_failed=True, address=None, cpus_per_run=1) -> dict:
     """Run what is not yet done (and, with ``retry_failed``, what failed
-    before); return every result (old and new) by key."""
+    before); return every result (old and new) by key.
+
+    ``backend="ray"``: each run is a Ray task with ``cpus_per_run`` CPUs, on
+    the cluster at ``address`` (``ray.init(address=...)``; None starts a local
+    Ray with ``workers`` CPUs, or joins the one already initialised).
+    """
     runs = list(runs)
     keys = [r.key for r in runs]
     if len(set(keys)) != len(keys):
         dup = sorted({k for k in keys if keys.count(k) > 1})
         raise ValueError(f"runs: duplicate keys {dup[:5]}; allowed: unique keys")
-    if backend != "local":
-        raise ValueError(f"backend = {backend!r} is invalid; allowed: ['local']")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r} is invalid; allowed: {list(BACKENDS)}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     todo = [r for r in runs if not _done(out / f"{r.key}.json", retry_failed)]
@@ -113,22 +146,38 @@ def run_sweep(runs, fn, out_dir, backend="local", workers=None, progress=True, d
         from tqdm import tqdm
 
         bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc=desc, unit="run")
+    def finished(key, result):
+        _write_atomic(out / f"{key}.json", result)
+        if bar:
+            bar.update()
+
     try:
-        if workers == 1 or len(todo) <= 1:
+        if backend == "ray":
+            _ray_map(fn, todo, finished, address, workers, cpus_per_run)
+        elif workers == 1 or len(todo) <= 1:
             for r in todo:
-                _call(fn, r, str(out))
-                if bar:
-                    bar.update()
+                finished(*_call(fn, r))
         else:
             # spawn: workers import the package fresh (numba's threads are not fork-safe)
             with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn")) as ex:
-                futs = [ex.submit(_call, fn, r, str(out)) for r in todo]
+                futs = [ex.submit(_call, fn, r) for r in todo]
                 for f in as_completed(futs):
-                    f.result()
-                    if bar:
-                        bar.update()
+                    finished(*f.result())
     finally:
         if bar:
             bar.close()
     done = load_results(out)
     return {k: done[k] for k in keys if k in done}
+
+
+def add_arguments(ap):
+    """--backend / --address / --cpus-per-run for a study script's argparse parser."""
+    ap.add_argument("--backend", choices=BACKENDS, default="local",
+                    help="local: a process pool here; ray: Ray tasks (pip install 'tissue_env[ray]')")
+    ap.add_argument("--address", default=None, help="Ray cluster address (ray backend; default: a local Ray)")
+    ap.add_argument("--cpus-per-run", type=int, default=1, help="CPUs reserved per run (ray backend)")
+    return ap
+
+
+def backend_kwargs(args) -> dict:
+    return {"backend": args.backend, "address": args.address, "cpus_per_run": args.cpus_per_run}
