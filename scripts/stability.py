@@ -172,7 +172,7 @@ EXPECTED = {
     "p0 = 2.5": ("holds", "holds", "holds"),
     "p0 = 3.0": ("holds", "holds", "holds"),
     "p0 = 5.0": ("holds", "holds", "holds"),
-    "p0 = 6.0": ("holds", "holds", "holds"),
+    "p0 = 6.0": ("stops", "stops", "stops"),  # rebuild storm: cells become slivers
     "a0 = 0.2": ("holds", "holds", "holds"),
     "a0 = 5.0": ("holds", "holds", "holds"),
     "v0 = 0.5": ("holds", "holds", "holds"),
@@ -190,7 +190,7 @@ EXPECTED = {
     "two neighbours dividing in one step": ("holds", "holds", "holds"),
     "growth lam = 10": ("holds", "holds", "holds"),
     "growth lam = 100": ("holds", "holds", "holds"),
-    "growth r0 = 50 (rate * dt = 1)": ("stops", "stops", "holds"),
+    "growth r0 = 50 (rate * dt = 1)": ("stops", "stops", "stops"),  # events; events; rebuild storm
     "runaway: lam = 0, r0 = 1": ("stops", "stops", "stops"),
     "collapse: a0 = 12, lam = 5": ("stops", "stops", "stops"),
 }

@@ -32,3 +32,28 @@ def test_soak_with_growth_keeps_the_box_area_and_the_triangulation():
     assert r["max_rel_area_error"] < 1e-10
     assert r["rebuilds"] <= 2 and r["births"] > 100
     assert 200 < r["n_min"] <= r["n_max"] < 320
+
+
+def test_a_call_that_stiffens_past_the_guard_warns():
+    import warnings
+
+    from tissue_env.sim import GuardWarning
+
+    t = stability.random_tissue(64, p0=5.0)  # starts below the guard's bound, ends far above it
+    assert t.max_stable_dt() > 0.01
+    with pytest.warns(GuardWarning, match="stiffened during this call"):
+        t.step(300, 0.01)
+    t = stability.random_tissue(64, p0=5.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        t.step(300, 0.01, substep=True)  # re-checks the guard every GUARD_EVERY steps instead
+
+
+def test_a_rebuild_storm_stops_with_the_tissue_as_before():
+    from tissue_env.sim import SimulationError
+
+    t = stability.random_tissue(64, p0=6.0)
+    before = t.positions
+    with pytest.raises(SimulationError, match="rebuild storm") as e:
+        t.step(300, 0.01, substep=True)
+    assert e.value.kind == "rebuild" and (t.positions == before).all()

@@ -37,6 +37,6 @@ _numba_cache_guard()
 from .errors import SimulationError  # noqa: E402
 from .growth import Growth  # noqa: E402
 from .params import FIELDS, CellType  # noqa: E402
-from .tissue import MIN_CELLS, RateWarning, Tissue  # noqa: E402
+from .tissue import MIN_CELLS, GuardWarning, RateWarning, Tissue  # noqa: E402
 
-__all__ = ["CellType", "Tissue", "Growth", "SimulationError", "FIELDS", "MIN_CELLS", "RateWarning"]
+__all__ = ["CellType", "Tissue", "Growth", "SimulationError", "FIELDS", "MIN_CELLS", "RateWarning", "GuardWarning"]

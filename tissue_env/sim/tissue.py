@@ -25,6 +25,8 @@ MIN_CELLS = 8           # fewest cells accepted (tests/test_triangulation.py bui
 MIN_SEPARATION = 1e-8   # in units of the mean cell spacing sqrt(box area / n)
 MAX_DISP = 1.0          # largest displacement of one cell in one step, in cell spacings
 _RING_MAX = 64
+REBUILD_STORM = 50      # more global rebuilds than this in one call, and more than 1 per 2 steps: stop
+GUARD_EVERY = 200       # with substep=True, the guard is re-evaluated every this many steps within a call
 RATE_DT_MAX = 0.1       # (rb + rd) dt above this warns, or substeps with substep=True
 PAR_MIN_CELLS = 4096    # below this, threads="auto" runs single-threaded (scripts/bench_sim.py)
 
@@ -52,6 +54,10 @@ def _morton_order(xy, Lx, Ly):
 
 class RateWarning(RuntimeWarning):
     """Birth/death rate times dt is not small: the event samplers' frozen-rate error is not negligible."""
+
+
+class GuardWarning(RuntimeWarning):
+    """The geometry stiffened within a step() call beyond the step-size guard's bound."""
 
 
 class Tissue:
@@ -544,10 +550,13 @@ class Tissue:
         each step is split into equal substeps under the bound.  With growth,
         a largest ``(rb + rd) dt`` above ``RATE_DT_MAX`` (rates at the start of
         the call) warns with :class:`RateWarning`, or with ``substep=True``
-        splits the steps until it is below.  A step that
-        produces a non-finite value or moves a cell more than ``MAX_DISP``
-        mean spacings raises :class:`SimulationError` and leaves the tissue as
-        it was before this call.
+        splits the steps until it is below.  With ``substep=True`` both guards
+        are re-evaluated every ``GUARD_EVERY`` steps (the geometry, and so the
+        stiffness, changes within a call); without it, a call whose geometry
+        ended above the guard's bound warns with :class:`GuardWarning`.  A
+        step that produces a non-finite value or moves a cell more than
+        ``MAX_DISP`` mean spacings raises :class:`SimulationError` and leaves
+        the tissue as it was before this call.
         """
         if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
             raise ValueError(f"n_steps = {n_steps!r} is invalid; allowed: an integer >= 0")
@@ -556,6 +565,40 @@ class Tissue:
             raise ValueError(f"dt = {dt!r} is invalid; allowed: (0, inf), finite")
         if n_steps == 0:
             return self
+        k = self._substeps(dt, substep)  # refuses (ValueError) before anything changes
+        if not substep or n_steps <= GUARD_EVERY:
+            self._advance(int(n_steps) * k, dt / k)
+            if not substep:
+                self._warn_if_stiffened(dt)
+            return self
+        # substep=True over many steps: re-check the guard every GUARD_EVERY steps, since the geometry (and so
+        # the stiffness) can change within a call; on a blow-up the whole call is undone, as documented
+        snap = self._snapshot()
+        done = 0
+        try:
+            while done < n_steps:
+                m = min(GUARD_EVERY, int(n_steps) - done)
+                if done:
+                    k = self._substeps(dt, True)
+                self._advance(m * k, dt / k)
+                done += m
+        except SimulationError as e:
+            if e.kind in ("blowup", "rebuild"):
+                self._restore(snap)
+                self._geom_ok = False
+            raise
+        return self
+
+    def _warn_if_stiffened(self, dt):
+        lam, ty = self.stiffness()
+        if lam > 0 and dt > 2.0 / (self._mu * lam):
+            warnings.warn(f"the geometry stiffened during this call: dt = {dt:g} is now above the step-size guard's "
+                          f"bound {2.0 / (self._mu * lam):.3g} (type {ty}); steps were kept stable by refinement and "
+                          f"rebuilds ({self._stats['rebuilds']} so far), which is slow: lower dt or pass substep=True",
+                          GuardWarning, stacklevel=3)
+
+    def _substeps(self, dt, substep):
+        """Substeps per step the guards ask for (1 if none), or ValueError."""
         v0max = float(self._table[:, COL["v0"]].max())
         spacing = math.sqrt(self._Lx * self._Ly / self._n)
         if v0max * dt > MAX_DISP * spacing:
@@ -584,9 +627,8 @@ class Tissue:
                     warnings.warn(
                         f"rate * dt = {tot[i]:.3g} * {dt / k:g} = {rdt:.3g} at cell {i} exceeds {RATE_DT_MAX:g}: "
                         f"events are sampled with rates frozen over a step, so this step size biases them; "
-                        f"lower dt or pass substep=True", RateWarning, stacklevel=2)
-        self._advance(int(n_steps) * k, dt / k)
-        return self
+                        f"lower dt or pass substep=True", RateWarning, stacklevel=3)
+        return k
 
     def _snapshot(self):
         n = self._n
@@ -695,6 +737,7 @@ class Tissue:
         use_noise = use_motility and bool(np.any(self._table[:, COL["Dr"]] != 0))
         done = 0
         rebuilds = 0
+        mech_rebuilds = 0
         last_rebuild = -1
         self._geom_ok = False
         g = self.growth
@@ -745,6 +788,16 @@ class Tissue:
                 rebuilds += 1
                 last_rebuild = done
                 reason = tg.REASONS.get(int(self._counts[2]), "unknown")
+                if not 10 <= int(self._counts[2]) <= 13:  # a division/death's local update is not the geometry's fault
+                    mech_rebuilds += 1
+                if mech_rebuilds > REBUILD_STORM and mech_rebuilds * 2 > done:
+                    self._restore(snap)
+                    raise SimulationError(
+                        f"step {done} of this call: rebuild storm, {mech_rebuilds} global rebuilds in {done} steps (last: "
+                        f"'{reason}'): the geometry is degenerate (cells near slivers or near-coincident: e.g. p0 >= 5, "
+                        f"or births and deaths far faster than mechanical relaxation), so local updates cannot keep "
+                        f"up; the tissue is as it was before this call", step=done, bound=f"<= {REBUILD_STORM} rebuilds, or 1 per 2 steps",
+                        kind="rebuild")
                 try:
                     self._rebuild(reason)
                 except (ValueError, SimulationError) as exc:
