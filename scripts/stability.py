@@ -149,13 +149,14 @@ def cases(size):
     c["hexagonal lattice"] = (lambda: Tissue.hexagonal(8, 8, types=[CellType(**BASE)]), steps)
     c["two cells 1e-12 apart"] = (lambda: near_pair(n, 1e-12), steps)
     c["two cells 1e-6 apart"] = (lambda: near_pair(n, 1e-6), steps)
+    c["two cells 1e-4 apart"] = (lambda: near_pair(n, 1e-4), steps)
     c["two neighbours dividing in one step"] = (lambda: two_dividing(n), 3)
     for lam in (10.0, 100.0):
         c[f"growth lam = {lam:g}"] = (lambda lam=lam: random_tissue(n, a0=0.9, lam=lam, growth=g), steps)
     c["growth r0 = 50 (rate * dt = 1)"] = (lambda: random_tissue(n, lam=0.0, r0=50.0, growth=g), 50)
     c["runaway: lam = 0, r0 = 1"] = (lambda: random_tissue(n, lam=0.0, r0=1.0, growth=Growth(max_cells=n + 8)),
                                        steps * 10)
-    c["collapse: a0 = 12, lam = 5"] = (lambda: random_tissue(n, a0=12.0, lam=5.0, growth=g), steps * 10)
+    c["collapse: a0 = n / 5"] = (lambda: random_tissue(n, a0=n / 5.0, lam=0.5, growth=g), steps * 10)
     return c
 
 
@@ -186,13 +187,14 @@ EXPECTED = {
     "square lattice, p0 = 3.8, active": ("holds", "holds", "holds"),
     "hexagonal lattice": ("holds", "holds", "holds"),
     "two cells 1e-12 apart": ("refused", "refused", "refused"),
-    "two cells 1e-6 apart": ("holds", "holds", "holds"),
+    "two cells 1e-6 apart": ("refused", "refused", "refused"),  # below MIN_SEPARATION = 1e-5 spacings
+    "two cells 1e-4 apart": ("holds", "holds", "holds"),
     "two neighbours dividing in one step": ("holds", "holds", "holds"),
     "growth lam = 10": ("holds", "holds", "holds"),
     "growth lam = 100": ("holds", "holds", "holds"),
     "growth r0 = 50 (rate * dt = 1)": ("stops", "stops", "stops"),  # events; events; rebuild storm
     "runaway: lam = 0, r0 = 1": ("stops", "stops", "stops"),
-    "collapse: a0 = 12, lam = 5": ("stops", "stops", "stops"),
+    "collapse: a0 = n / 5": ("stops", "stops", "stops"),
 }
 
 

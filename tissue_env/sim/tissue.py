@@ -22,7 +22,8 @@ from .params import COL, FIELDS, CellType, pack_types
 from .rng import key_from_seed
 
 MIN_CELLS = 8           # fewest cells accepted (tests/test_triangulation.py builds and runs it)
-MIN_SEPARATION = 1e-8   # in units of the mean cell spacing sqrt(box area / n)
+MIN_SEPARATION = 1e-5   # in mean cell spacings sqrt(box area / n): closer pairs repel harder than 1024
+                        # substeps resolve (scripts/stability.py: 1e-6 blew up in 1 of 3 starts, 1e-5 never)
 MAX_DISP = 1.0          # largest displacement of one cell in one step, in cell spacings
 _RING_MAX = 64
 REBUILD_STORM = 50      # more global rebuilds than this in one call, and more than 1 per 2 steps: stop
@@ -829,6 +830,14 @@ class Tissue:
         ct = int(self._ctype[near] if cell_type is None else cell_type)
         if not 0 <= ct < len(self._types):
             raise ValueError(f"cell_type = {cell_type} is out of range; allowed: 0..{len(self._types) - 1}")
+        spacing = math.sqrt(self._Lx * self._Ly / self._n)
+        d = self._pos[: self._n] - (self._pos[near] + off)
+        d[:, 0] -= self._Lx * np.round(d[:, 0] / self._Lx)
+        d[:, 1] -= self._Ly * np.round(d[:, 1] / self._Ly)
+        j = int(np.argmin(np.hypot(d[:, 0], d[:, 1])))
+        if math.hypot(*d[j]) < MIN_SEPARATION * spacing:
+            raise ValueError(f"the new cell would be {math.hypot(*d[j]):.3g} from cell {j}; allowed: separation >= "
+                             f"{MIN_SEPARATION:g} x mean spacing = {MIN_SEPARATION * spacing:.3g}")
         if self._n + 1 > self._cap:
             self._alloc(max(self._n + 1, int(self._cap * 1.5) + 8))
         n = self._n
