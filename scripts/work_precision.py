@@ -20,7 +20,8 @@
    N0 = 256 with 2, 5, 10 replicates and at N0 = 1024 with 2, 5 (subsets of the
    Fig. 3 runs).
 5. Tissue size: q (p0 = 3.8, no growth) and s (as in 4) for N = 64 ... 4096.
-Wall times are single-process medians (parts 1-2) or sums over runs (3-5);
+Wall times exclude loading the compiled kernels (each worker warms up first);
+they are single-process medians (parts 1-2) or sums over runs (3-5);
 2-core AMD EPYC VM, nothing else running.  Writes results/work_precision.md,
 .csv and .png.
 """
@@ -44,6 +45,19 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNS = [ROOT / "results" / "wp_runs"]  # set from --out in main()
 BACKEND = [{}]  # set from --backend/--address in main()
 CT = CellType(a0=1.0, p0=3.8, K=1.0, gamma=1.0, v0=0.05, Dr=1.0)
+
+
+_WARM = []
+
+
+def warm():
+    """Load the compiled kernels once per worker process before any timer starts
+    (the first call in a fresh process reads numba's cache: ~1 s)."""
+    if not _WARM:
+        t = Invasion(n0=64).build(seed=0)
+        t.step(20, 0.01)
+        NoGrowthMixture(n0=64).build(seed=0).step(20, 0.01)
+        _WARM.append(True)
 
 
 def min_image(d, L):
@@ -83,6 +97,7 @@ def part_dt(quick):
 
 # ------------------------------------------------------------------ part 2
 def active_run(cfg, seed):
+    warm()
     dt = cfg["dt"]
     t = Tissue.random(256, types=[CT], seed=seed)
     c0 = time.perf_counter()
@@ -103,13 +118,17 @@ def part_active(quick, workers):
     reps = 4
     runs = [Run(f"active_dt{dt:g}_r{r}", {"dt": dt}, seed=r) for dt in dts + [0.001] for r in range(reps)]
     res = run_sweep(runs, active_run, RUNS[0], workers=workers, desc="active dt", **BACKEND[0])
-    get = lambda dt: [res[f"active_dt{dt:g}_r{r}"]["result"] for r in range(reps)]  # noqa: E731
+    get = lambda dt: [res[f"active_dt{dt:g}_r{r}"].get("result") for r in range(reps)]  # noqa: E731
     ref = get(0.001)
     msd_ref, q_ref = np.mean([x["msd"] for x in ref]), np.mean([x["q"] for x in ref])
     se_ref = np.std([x["msd"] for x in ref], ddof=1) / math.sqrt(reps)
     rows = []
     for dt in dts:
         x = get(dt)
+        if any(y is None for y in x):
+            err = next(res[f"active_dt{dt:g}_r{r}"]["error"] for r in range(reps) if x[r] is None)
+            rows.append(dict(part="active", knob=f"dt={dt:g}", dt=dt, note="refused by the guard: " + err[:60]))
+            continue
         m = np.array([y["msd"] for y in x])
         q = np.array([y["q"] for y in x])
         rows.append(dict(part="active", knob=f"dt={dt:g}", dt=dt, err_msd=abs(m.mean() - msd_ref) / msd_ref,
@@ -121,6 +140,7 @@ def part_active(quick, workers):
 
 # ------------------------------------------------------------------ part 3
 def steady_n(cfg, seed):
+    warm()
     dt = cfg["dt"]
     t = Tissue.random(256, types=[CT.replace(a0=0.8, p0=3.3)], seed=seed)
     t.growth = Growth(law="area", sampler=cfg["sampler"])
@@ -134,6 +154,7 @@ def steady_n(cfg, seed):
 
 
 def invasion_s(cfg, seed):
+    warm()
     res = resident("solid")
     sc = Invasion(n0=cfg["n0"], resident=res, mutant=res.replace(a0=0.9), f0=0.1,
                   growth=Growth(law="area", sampler=cfg.get("sampler", "exact")))
@@ -182,6 +203,7 @@ def part_sampler(quick, workers):
 
 # ------------------------------------------------------------------ part 4, 5
 def mixture_run(cfg, seed):
+    warm()
     res = resident("solid")
     mut = res.replace(a0=0.9)
     c0 = time.perf_counter()
@@ -200,6 +222,7 @@ def mixture_run(cfg, seed):
 
 
 def q_run(cfg, seed):
+    warm()
     c0 = time.perf_counter()
     t = Tissue.random(cfg["n"], types=[CT], seed=seed)
     t.step(2000, 0.01)
@@ -301,7 +324,7 @@ def plot(rows, path, meta):
         ax.set_title("dt, deterministic (ref dt = 1e-5)")
         ax.set_xlabel("wall time [s]")
         ax.legend(fontsize=7)
-    r = [x for x in rows if x["part"] == "active"]
+    r = [x for x in rows if x["part"] == "active" and "err_msd" in x]
     if r:
         ax = axs[1]
         ax.errorbar([x["wall_s"] for x in r], [x["err_msd"] for x in r], yerr=[x["se_msd"] for x in r], fmt="o-",
@@ -410,7 +433,7 @@ def main():
     lines += table(rows, "dt", ["knob", "err_pos", "err_energy", "wall_s", "note"])
     lines += [f"## 2. dt, active (v0 = 0.05; reference dt = 0.001: MSD(10) = {meta.get('msd_ref', float('nan')):.4f}, "
               f"q = {meta.get('q_ref', float('nan')):.4f})", ""]
-    lines += table(rows, "active", ["knob", "err_msd", "se_msd", "err_q", "se_q", "wall_s"])
+    lines += table(rows, "active", ["knob", "err_msd", "se_msd", "err_q", "se_q", "wall_s", "note"])
     lines += ["## 3. Event sampler (steady N expected 320; s of a0 x0.9 at N0 = 256)", ""]
     lines += table(rows, "sampler", ["knob", "n", "se_n", "err_n", "s", "se_s", "wall_s", "note"])
     lines += [f"## 4. Predictors of s (reference: Fig. 3 invasions, s = {meta.get('s_best', float('nan')):.4f})", ""]
