@@ -81,17 +81,18 @@ def main():
     ap.add_argument("--out", default="results")
     args = ap.parse_args()
     load = os.getloadavg()
-    modes = [("single", 1), ("sync", 2), ("async", 2), ("vector_entry_point", 2)]
+    modes = [("single", 1), ("sync", 2), ("async", 2), ("vector_entry_point", 2), ("vector_entry_point", 4)]
     rows = []
     for env_id in args.ids:
-        blocks = {m: Block(env_id, m, n, **NEUTRAL) for m, n in modes}
-        rates = {m: [] for m, _ in modes}
+        name = lambda m, n: m if (m, n) != ("vector_entry_point", 4) else "native4"  # noqa: E731
+        blocks = {name(m, n): Block(env_id, m, n, **NEUTRAL) for m, n in modes}
+        rates = {name(m, n): [] for m, n in modes}
         for _ in range(args.repeats):  # interleaved, so drift of the shared machine hits every mode alike
-            for m, _ in modes:
-                rates[m].append(blocks[m].run(args.steps))
+            for m, n in modes:
+                rates[name(m, n)].append(blocks[name(m, n)].run(args.steps))
         for b in blocks.values():
             b.close()
-        ratio = {m: float(np.median(np.array(rates[m]) / np.array(rates["single"]))) for m, _ in modes}
+        ratio = {m: float(np.median(np.array(rates[m]) / np.array(rates["single"]))) for m in rates}
         rnd = {m: Block(env_id, m, n) for m, n in (("single", 1), ("vector_entry_point", 2))}
         rnd_rates = {m: float(np.median([b.run(args.steps, random=True) for _ in range(3)])) for m, b in rnd.items()}
         for b in rnd.values():
@@ -107,13 +108,15 @@ def main():
              f"{args.repeats} blocks; speed-up = median of the per-round ratios to the single env. 'native' is "
              f"make_vec's default here (the ids' vector_entry_point: one process, a thread per env, the "
              f"simulator's step loop runs without the GIL); sync/async are Gymnasium's vectorizers.", "",
-             "| id | single env steps/s | make_vec sync, 2 envs | make_vec async, 2 workers | make_vec native, 2 threads |"
-             " speed-up sync / async / native | random actions incl. resets: single / native | reset |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| id | single env steps/s | make_vec sync, 2 envs | make_vec async, 2 workers | make_vec native, 2 envs "
+             "on 2 threads | native, 4 envs on 2 threads | speed-up sync / async / native 2 / native 4 | random "
+             "actions incl. resets: single / native 2 | reset |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for env_id, rates, ratio, rnd_rates, rt in rows:
         lines.append(f"| {env_id} | {med(rates['single'])} | {med(rates['sync'])} | {med(rates['async'])} | "
-                     f"{med(rates['vector_entry_point'])} | {ratio['sync']:.2f} / {ratio['async']:.2f} / "
-                     f"{ratio['vector_entry_point']:.2f} | {rnd_rates['single']:.0f} / "
+                     f"{med(rates['vector_entry_point'])} | {med(rates['native4'])} | {ratio['sync']:.2f} / "
+                     f"{ratio['async']:.2f} / {ratio['vector_entry_point']:.2f} / {ratio['native4']:.2f} | "
+                     f"{rnd_rates['single']:.0f} / "
                      f"{rnd_rates['vector_entry_point']:.0f} | {rt * 1e3:.1f} ms |")
     out = Path(args.out)
     out.mkdir(exist_ok=True)
