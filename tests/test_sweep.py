@@ -51,3 +51,11 @@ def test_bad_runs_are_refused():
         run_sweep([Run("a"), Run("a")], square, "/tmp/never")
     with pytest.raises(ValueError, match="backend"):
         run_sweep([Run("a", {"x": 1})], square, "/tmp/never", backend="slurm")
+
+
+def test_ray_backend_without_ray_says_how_to_install(tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    with pytest.raises(ImportError, match=r"pip install 'tissue_env\[ray\]'"):
+        run_sweep([Run("a", {"x": 1})], square, tmp_path, backend="ray", progress=False)
