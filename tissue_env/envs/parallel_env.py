@@ -16,8 +16,6 @@ list is emptied.  AEC: ``pettingzoo.utils.conversions.parallel_to_aec``.
 """
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -71,12 +69,10 @@ class TherapyParallelEnv(ParallelEnv):
         self._env_rng = None
         self._renderer = FrameRenderer(self.metadata["render_fps"])
 
-    @functools.lru_cache(maxsize=None)
-    def observation_space(self, agent):
+    def observation_space(self, agent):  # the same object every call (PettingZoo's test checks identity)
         self._check_agent(agent)
         return self._obs_space
 
-    @functools.lru_cache(maxsize=None)
     def action_space(self, agent):
         self._check_agent(agent)
         return self._act[agent]
