@@ -71,6 +71,7 @@ class TherapyCore:
         self.t = 0
         self.n_last = cfg.n0
         self._types_key = None
+        self._summary = None
         self._bounds = obs_bounds(cfg)
 
     # --------------------------------------------------------------- episode
@@ -100,6 +101,7 @@ class TherapyCore:
         self.doses = np.zeros(len(cfg.therapies))
         self.tumour = {p: 0.0 for p in cfg.tumour_shifts}
         self._types_key = None
+        self._summary = None
         self.t = 0
         self.n_last = t.n
         return self.info(reason="running")
@@ -118,6 +120,7 @@ class TherapyCore:
         """Advance one control interval; doses already validated.
         Returns (reward, terminated, truncated, reason, error)."""
         cfg = self.cfg
+        self._summary = None
         self.doses = np.asarray(doses, dtype=np.float64).copy()
         if tumour is not None:
             self.tumour = dict(tumour)
@@ -134,7 +137,8 @@ class TherapyCore:
                 reason, err = "error", str(e)
         self.t += 1
         n = self.tissue.n
-        f = float(np.mean(self.tissue.cell_types == 1))
+        self._summary = self.tissue.type_summary()  # one compiled pass, reused by vector() and info()
+        f = float(self._summary[1, 0] / n)
         w = cfg.reward
         reward = -w.fraction * f - w.dose * float(sum(th.cost * d for th, d in zip(cfg.therapies, self.doses)))
         if reason == "running":
@@ -155,7 +159,7 @@ class TherapyCore:
     def vector(self):
         cfg = self.cfg
         t = self.tissue
-        summ = t.type_summary()  # one compiled pass: count, area, perimeter, q, pressure per type
+        summ = self._summary if self._summary is not None else t.type_summary()
         out = np.zeros(obs_size(cfg), dtype=np.float32)
         out[0] = summ[1, 0] / t.n
         out[1] = t.n / cfg.n0
@@ -201,8 +205,9 @@ class TherapyCore:
 
     def info(self, reason, error=None):
         t = self.tissue
-        st = t.stats
-        out = {"reason": reason, "n": t.n, "f": float(np.mean(t.cell_types == 1)), "sim_time": self.cfg.warmup + self.t * self.cfg.control_interval,
+        st = t._stats  # read-only here; the public t.stats copies the rebuild log every call
+        summ = self._summary if self._summary is not None else t.type_summary()
+        out = {"reason": reason, "n": t.n, "f": float(summ[1, 0] / t.n), "sim_time": self.cfg.warmup + self.t * self.cfg.control_interval,
                "control_step": self.t, "flips": st["flips"], "rebuilds": st["rebuilds"], "births": st["births"],
                "deaths": st["deaths"], "doses": self.doses.copy()}
         if reason not in ("running",):

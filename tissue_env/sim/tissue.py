@@ -733,9 +733,10 @@ class Tissue:
         if par:
             numba.set_num_threads(nth)
         snap = self._snapshot()
-        use_perim = bool(np.any(self._table[:, COL["gamma"]] != 0))
-        use_motility = bool(np.any(self._table[:, COL["v0"]] != 0))
-        use_noise = use_motility and bool(np.any(self._table[:, COL["Dr"]] != 0))
+        tab = self._table
+        use_perim = bool((tab[:, COL["gamma"]] != 0).any())
+        use_motility = bool((tab[:, COL["v0"]] != 0).any())
+        use_noise = use_motility and bool((tab[:, COL["Dr"]] != 0).any())
         done = 0
         rebuilds = 0
         mech_rebuilds = 0
