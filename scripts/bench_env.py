@@ -81,10 +81,11 @@ def main():
     ap.add_argument("--out", default="results")
     args = ap.parse_args()
     load = os.getloadavg()
-    modes = [("single", 1), ("sync", 2), ("async", 2), ("vector_entry_point", 2), ("vector_entry_point", 4)]
+    modes = [("single", 1), ("sync", 2), ("async", 2), ("vector_entry_point", 2), ("vector_entry_point", 4),
+             ("vector_entry_point", 8)]
     rows = []
     for env_id in args.ids:
-        name = lambda m, n: m if (m, n) != ("vector_entry_point", 4) else "native4"  # noqa: E731
+        name = lambda m, n: f"native{n}" if m == "vector_entry_point" and n > 2 else m  # noqa: E731
         blocks = {name(m, n): Block(env_id, m, n, **NEUTRAL) for m, n in modes}
         rates = {name(m, n): [] for m, n in modes}
         for _ in range(args.repeats):  # interleaved, so drift of the shared machine hits every mode alike
@@ -109,13 +110,14 @@ def main():
              f"make_vec's default here (the ids' vector_entry_point: one process, a thread per env, the "
              f"simulator's step loop runs without the GIL); sync/async are Gymnasium's vectorizers.", "",
              "| id | single env steps/s | make_vec sync, 2 envs | make_vec async, 2 workers | make_vec native, 2 envs "
-             "on 2 threads | native, 4 envs on 2 threads | speed-up sync / async / native 2 / native 4 | random "
+             "on 2 threads | native, 4 / 8 envs on 2 threads | speed-up sync / async / native 2 / 4 / 8 | random "
              "actions incl. resets: single / native 2 | reset |",
              "|---|---|---|---|---|---|---|---|---|"]
     for env_id, rates, ratio, rnd_rates, rt in rows:
         lines.append(f"| {env_id} | {med(rates['single'])} | {med(rates['sync'])} | {med(rates['async'])} | "
-                     f"{med(rates['vector_entry_point'])} | {med(rates['native4'])} | {ratio['sync']:.2f} / "
-                     f"{ratio['async']:.2f} / {ratio['vector_entry_point']:.2f} / {ratio['native4']:.2f} | "
+                     f"{med(rates['vector_entry_point'])} | {med(rates['native4'])} / {med(rates['native8'])} | "
+                     f"{ratio['sync']:.2f} / {ratio['async']:.2f} / {ratio['vector_entry_point']:.2f} / "
+                     f"{ratio['native4']:.2f} / {ratio['native8']:.2f} | "
                      f"{rnd_rates['single']:.0f} / "
                      f"{rnd_rates['vector_entry_point']:.0f} | {rt * 1e3:.1f} ms |")
     out = Path(args.out)
