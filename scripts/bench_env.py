@@ -57,6 +57,67 @@ class Block:
         self.env.close()
 
 
+def python_share(env_id, steps):
+    """Time per env step and the part of it outside the compiled kernels
+    (those release the GIL; the rest is Python holding it)."""
+    import tissue_env.sim.mechanics as M
+    import tissue_env.sim.tissue as T
+
+    env = gym.make(env_id, **NEUTRAL).unwrapped
+    env.reset(seed=0)
+    a = np.array([0.5, 0.0], np.float32)
+    for _ in range(20):
+        env.step(a)
+    acc = [0.0]
+    saved = []
+    for mod, name in ((T, "run_steps"), (T, "grates"), (M, "compute_all"), (M, "local_stiffness"),
+                      (M, "type_summary"), (M, "type_medians")):
+        f = getattr(mod, name)
+        saved.append((mod, name, f))
+
+        def timed(*x, _f=f, **k):
+            c = time.perf_counter()
+            r = _f(*x, **k)
+            acc[0] += time.perf_counter() - c
+            return r
+        setattr(mod, name, timed)
+    try:
+        c = time.perf_counter()
+        for _ in range(steps):
+            env.step(a)
+        tot = time.perf_counter() - c
+    finally:
+        for mod, name, f in saved:
+            setattr(mod, name, f)
+    return tot / steps, (tot - acc[0]) / steps
+
+
+def free_threads(env_id, steps):
+    """Two envs stepped by two threads with no barrier between steps: the
+    ceiling for a vector env on this machine."""
+    import threading
+
+    from tissue_env.envs.therapy_env import make_registered
+
+    envs = [make_registered(env_id, **NEUTRAL) for _ in range(2)]
+    a = np.array([0.5, 0.0], np.float32)
+    for e in envs:
+        e.reset(seed=0)
+        for _ in range(10):
+            e.step(a)
+    c = time.perf_counter()
+    for _ in range(steps):
+        envs[0].step(a)
+    single = steps / (time.perf_counter() - c)
+    th = [threading.Thread(target=lambda e=e: [e.step(a) for _ in range(steps)]) for e in envs]
+    c = time.perf_counter()
+    for t in th:
+        t.start()
+    for t in th:
+        t.join()
+    return 2 * steps / (time.perf_counter() - c) / single
+
+
 def reset_time(env_id, k=10):
     env = gym.make(env_id)
     ts = []
@@ -120,6 +181,14 @@ def main():
                      f"{ratio['native4']:.2f} / {ratio['native8']:.2f} | "
                      f"{rnd_rates['single']:.0f} / "
                      f"{rnd_rates['vector_entry_point']:.0f} | {rt * 1e3:.1f} ms |")
+    step_s, py_s = zip(*[python_share("tissue_env/Therapy-v0", args.steps) for _ in range(3)])
+    free = [free_threads("tissue_env/Therapy-v0", args.steps) for _ in range(args.repeats)]
+    lines += ["", f"Where the 2-env speed-up goes (default scene): an env step takes {np.median(step_s) * 1e6:.0f} us, "
+              f"of which {np.median(py_s) * 1e6:.0f} us ({np.median(py_s) / np.median(step_s) * 100:.0f} %) is outside "
+              f"the compiled kernels, i.e. Python holding the GIL (median of 3 x {args.steps} steps, kernels timed by "
+              f"wrapping them); two threads stepping two envs with no barrier between steps reach "
+              f"{np.median(free):.2f}x ({min(free):.2f}-{max(free):.2f}, {args.repeats} rounds) a single env, the "
+              f"ceiling for a vector env here."]
     out = Path(args.out)
     out.mkdir(exist_ok=True)
     (out / "bench_env.md").write_text("\n".join(lines) + "\n")
