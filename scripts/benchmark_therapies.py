@@ -122,8 +122,11 @@ def agent_specs(models):
         action = gym.spec(meta["env"]).kwargs.get("preset", "")
         action = {"tissue_env/TherapySymmetric-v0": "symmetric", "tissue_env/TherapyImage-v0": "symmetric",
                   "tissue_env/TherapyDiscrete-v0": "discrete"}.get(action, "box")
+        import agents
+
+        k = int(agents.load_sb3(m).action_space.shape[0])  # a model acts only on scenes with its action size
         specs.append((f"{meta['algo']} ({Path(m).parent.name}, {meta['timesteps']} steps)",
-                      {"kind": "sb3", "path": str(m), "n_therapies": 2}, action))
+                      {"kind": "sb3", "path": str(m), "n_therapies": k}, action))
     return specs
 
 

@@ -25,7 +25,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 
 def build(args):
@@ -116,7 +115,6 @@ def main(argv=None):
         args.out = f"models/{args.algo.lower()}_{args.env.split('/')[-1].lower()}"
     if args.n_envs < 1 or args.timesteps < 1:
         raise SystemExit("--n-envs and --timesteps must be >= 1")
-    np.set_printoptions(precision=4)
     return train(args)
 
 

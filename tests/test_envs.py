@@ -86,10 +86,16 @@ def test_observations_are_fresh_and_documented():
     o1_copy = o1.copy()
     o2, *_ = env.step(np.array([1.0, 0.0], np.float32))
     assert o1 is not o2 and np.array_equal(o1, o1_copy)
-    assert o2[10] == 1.0 and o2[11] == 0.0  # doses
-    assert o2[-1] == pytest.approx(1 / SMALL["horizon"])
-    assert o2[0] == pytest.approx(env.core.tissue.cell_types.mean())
-    assert o2[1] == pytest.approx(env.core.tissue.n / SMALL["n0"])
+    ix = {name: i for i, name in enumerate(env.observation_names)}
+    assert len(ix) == env.observation_space.shape[0]
+    assert o2[ix["dose_raise_a0"]] == 1.0 and o2[ix["dose_lower_p0"]] == 0.0
+    assert o2[ix["time_fraction"]] == pytest.approx(1 / SMALL["horizon"])
+    assert o2[ix["f"]] == pytest.approx(env.core.tissue.cell_types.mean())
+    assert o2[ix["n_over_n0"]] == pytest.approx(env.core.tissue.n / SMALL["n0"])
+    t = env.core.tissue
+    mut = t.cell_types == 1
+    assert o2[ix["area_m"]] == pytest.approx(t.areas()[mut].mean(), rel=1e-6)
+    assert o2[ix["pressure_r"]] == pytest.approx(t.pressures()[~mut].mean(), rel=1e-5)
 
 
 def test_discrete_action_maps_to_dose_grid():

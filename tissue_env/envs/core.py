@@ -69,7 +69,6 @@ class TherapyCore:
         self.doses = np.zeros(len(cfg.therapies))
         self.tumour = {p: 0.0 for p in cfg.tumour_shifts}
         self.t = 0
-        self.n_last = cfg.n0
         self._types_key = None
         self._summary = None
         self._bounds = obs_bounds(cfg)
@@ -103,7 +102,6 @@ class TherapyCore:
         self._types_key = None
         self._summary = None
         self.t = 0
-        self.n_last = t.n
         return self.info(reason="running")
 
     def _apply_types(self):

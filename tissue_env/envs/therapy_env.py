@@ -34,7 +34,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .config import TherapyConfig
-from .core import TherapyCore, obs_bounds, obs_size
+from .core import TherapyCore, obs_bounds, obs_names, obs_size
 from .rendering import FrameRenderer
 
 ACTION_TOL = 1e-6
@@ -69,6 +69,7 @@ class TherapyEnv(gym.Env):
         self.core = TherapyCore(config)
         self.action_space = action_space(config)
         self.observation_space = observation_space(config)
+        self.observation_names = obs_names(config)  # what each element of the vector observation is
         self._renderer = FrameRenderer(self.metadata["render_fps"])
 
     # ------------------------------------------------------------- spaces
