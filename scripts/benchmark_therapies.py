@@ -43,7 +43,7 @@ import numpy as np
 
 from tissue_env.envs import Therapy, preset
 from tissue_env.sim.scenes import resident
-from tissue_env.sweep import Run, add_arguments, backend_kwargs, run_sweep
+from tissue_env.sweep import Run, add_arguments, backend_kwargs, run_sweep, write_csv
 
 THERAPIES = {"raise_a0": Therapy("raise_a0", {"a0": 0.4}, selectivity=0.9, cost=0.05),
              "lower_p0": Therapy("lower_p0", {"p0": -0.4}, selectivity=0.9, cost=0.05)}
@@ -166,10 +166,7 @@ def part_agents(args, out):
                              fixed=sum(x["reason"] == "fixed" for x in e)))
             traces[(scene, label)] = e
     hdr = list(rows[0])
-    with open(out / "benchmark_therapies.csv", "w") as fh:
-        fh.write(",".join(hdr) + "\n")
-        for r in rows:
-            fh.write(",".join(f"{r[h]:.5g}" if isinstance(r[h], float) else str(r[h]) for h in hdr) + "\n")
+    write_csv(rows, out / "benchmark_therapies.csv", hdr)
     lines = ["# Benchmark of therapies", "",
              f"Command: `python scripts/benchmark_therapies.py {' '.join(sys.argv[1:])}`; {args.seeds} seeds per agent "
              f"and scene (seeds 1000...), scenes and agents as in the script's docstring; wall time per episode "

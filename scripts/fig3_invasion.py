@@ -29,7 +29,7 @@ import numpy as np
 from tissue_env.sim import Growth
 from tissue_env.sim import observables as obs
 from tissue_env.sim.scenes import Invasion, resident, run_invasion
-from tissue_env.sweep import Run, add_arguments, backend_kwargs, run_sweep
+from tissue_env.sweep import Run, add_arguments, backend_kwargs, run_sweep, write_csv
 
 # name -> (parameter, how the mutant's value is made from the resident's)
 MUTANTS = {
@@ -129,10 +129,7 @@ def main():
     hdr = ["convention", "phase", "mutant", "resident_value", "mutant_value", "s", "ci95", "p", "significant",
            "bonferroni", "n_fit", "extinct", "fixed", "substeps"]
     out.mkdir(exist_ok=True)
-    with open(out / "fig3_invasion.csv", "w") as fh:
-        fh.write(",".join(hdr) + "\n")
-        for r in rows:
-            fh.write(",".join(f"{r[h]:.5g}" if isinstance(r[h], float) else str(r[h]) for h in hdr) + "\n")
+    write_csv(rows, out / "fig3_invasion.csv", hdr)
     med_wall = float(np.median(wall)) if wall else math.nan
     lines = ["# Fig. 3: invasion by single-parameter mutants (and the paper's parameter table)", "",
              f"Command: `python scripts/fig3_invasion.py {' '.join(sys.argv[1:])}`; N0 = {args.n0}, droplet f0 = 0.1, "

@@ -26,6 +26,7 @@ import numpy as np
 
 from tissue_env.sim import observables as obs
 from tissue_env.sim.scenes import DT, NoGrowthMixture, resident
+from tissue_env.sweep import write_csv
 
 C6 = 8 * np.sqrt(3)  # a = p^2 / c6 for a regular hexagon
 
@@ -96,10 +97,7 @@ def main():
     out = Path(args.out)
     out.mkdir(exist_ok=True)
     hdr = list(rows[0])
-    with open(out / "fig4_mixtures.csv", "w") as fh:
-        fh.write(",".join(hdr) + "\n")
-        for r in rows:
-            fh.write(",".join(f"{r[h]:.5g}" if isinstance(r[h], float) else str(r[h]) for h in hdr) + "\n")
+    write_csv(rows, out / "fig4_mixtures.csv", hdr)
     lines = ["# Fig. 4: area-perimeter distributions of 50-50 no-growth mixtures", "",
              f"Command: `python scripts/fig4_mixtures.py {' '.join(sys.argv[1:])}`; N = {args.n}, no growth, "
              f"{args.reps} independent tissues, each equilibrated {args.equil:g} time units, then "

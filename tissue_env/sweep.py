@@ -181,3 +181,13 @@ def add_arguments(ap):
 
 def backend_kwargs(args) -> dict:
     return {"backend": args.backend, "address": args.address, "cpus_per_run": args.cpus_per_run}
+
+
+def write_csv(rows, path, columns=None):
+    """A study's table: one line per dict in ``rows`` (floats to 5 significant digits)."""
+    rows = list(rows)
+    cols = list(columns or (rows[0] if rows else []))
+    with open(path, "w") as fh:
+        fh.write(",".join(cols) + "\n")
+        for r in rows:
+            fh.write(",".join(f"{r[c]:.5g}" if isinstance(r[c], float) else str(r[c]) for c in cols) + "\n")
