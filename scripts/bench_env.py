@@ -5,10 +5,12 @@ Not a test.
 
 For each id (default scene: about 100 cells, one control step = 1 time
 unit = 100 mechanics steps, growth on): env steps per second of a single
-env and of `gymnasium.make_vec` with 2 envs in "sync", "async" and the
-native threaded mode (steps of the vector env x 2 = env steps), interleaved
-round by round; the same with random actions, episode ends and resets
-included; and `reset()` time.  Nothing else should run on the machine meanwhile; the output says
+env and of `gymnasium.make_vec` with 2 envs in "sync", "async", the
+native mode (this process + worker processes, the default) and its threads
+backend, and native with 4 and 8 envs on 2 workers (vector steps x envs =
+env steps), interleaved round by round; the same with random actions,
+episode ends and resets included; `reset()` time; and where the 2-env
+vector env loses against 2x (GIL share, free-running ceilings, barrier).  Nothing else should run on the machine meanwhile; the output says
 what ran and the load average before it started.  Writes results/bench_env.md.
 """
 import argparse
@@ -26,6 +28,7 @@ from bench_sim import cpu_name  # scripts/ is on the path when run as a script
 
 
 NEUTRAL = dict(horizon=10 ** 6, f_max=1.0)  # throughput blocks: no episode ends, no resets
+DOSE = np.array([0.5, 0.0], np.float32)  # raise_a0 0.5: a0_m = 1.0, a neutral mutant
 
 
 class Block:
@@ -35,6 +38,8 @@ class Block:
         self.mode, self.n = mode, n_envs
         if mode == "single":
             self.env = gym.make(env_id, **kw)
+        elif mode == "threads":
+            self.env = gym.make_vec(env_id, num_envs=n_envs, backend="threads", **kw)
         else:
             self.env = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode=mode, **kw)
         self.env.reset(seed=seed)
@@ -92,30 +97,86 @@ def python_share(env_id, steps):
     return tot / steps, (tot - acc[0]) / steps
 
 
-def free_threads(env_id, steps):
-    """Two envs stepped by two threads with no barrier between steps: the
-    ceiling for a vector env on this machine."""
-    import threading
-
+def _two_envs(env_id):
     from tissue_env.envs.therapy_env import make_registered
 
     envs = [make_registered(env_id, **NEUTRAL) for _ in range(2)]
-    a = np.array([0.5, 0.0], np.float32)
-    for e in envs:
-        e.reset(seed=0)
+    for i, e in enumerate(envs):
+        e.reset(seed=i)
         for _ in range(10):
-            e.step(a)
+            e.step(DOSE)
+    return envs
+
+
+def _single_rate(env, steps):
     c = time.perf_counter()
     for _ in range(steps):
-        envs[0].step(a)
-    single = steps / (time.perf_counter() - c)
-    th = [threading.Thread(target=lambda e=e: [e.step(a) for _ in range(steps)]) for e in envs]
+        env.step(DOSE)
+    return steps / (time.perf_counter() - c)
+
+
+def barrier_ceiling(env_id, steps):
+    """Two envs stepped in turn by one thread, each step timed: a vector env
+    that waits for the slower of the two every step can at best reach
+    sum(t0 + t1) / sum(max(t0, t1)) a single env, even with free cores."""
+    envs = _two_envs(env_id)
+    t = np.zeros((steps, 2))
+    for k in range(steps):
+        for i, e in enumerate(envs):
+            c = time.perf_counter()
+            e.step(DOSE)
+            t[k, i] = time.perf_counter() - c
+    return float(t.sum() / t.max(1).sum()), float(np.mean(t.std(0) / t.mean(0)))
+
+
+def free_threads(env_id, steps):
+    """Two envs stepped by two threads with no barrier between steps: the
+    threads' ceiling (their Python parts share one GIL)."""
+    import threading
+
+    envs = _two_envs(env_id)
+    single = _single_rate(envs[0], steps)
+    th = [threading.Thread(target=lambda e=e: [e.step(DOSE) for _ in range(steps)]) for e in envs]
     c = time.perf_counter()
     for t in th:
         t.start()
     for t in th:
         t.join()
     return 2 * steps / (time.perf_counter() - c) / single
+
+
+def _free_worker(env_id, steps, go, out):
+    from tissue_env.envs.therapy_env import make_registered
+
+    env = make_registered(env_id, **NEUTRAL)
+    env.reset(seed=1)
+    for _ in range(10):
+        env.step(DOSE)
+    out.put("ready")
+    go.wait()
+    c = time.perf_counter()
+    for _ in range(steps):
+        env.step(DOSE)
+    out.put(time.perf_counter() - c)
+
+
+def free_processes(env_id, steps):
+    """This process and a forked one each step an env with no barrier: the
+    machine's ceiling for two envs on two cores (no GIL, no waiting)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    env = _two_envs(env_id)[0]
+    single = _single_rate(env, steps)
+    go, out = ctx.Event(), ctx.Queue()
+    p = ctx.Process(target=_free_worker, args=(env_id, steps, go, out))
+    p.start()
+    out.get()
+    go.set()
+    mine = 1.0 / _single_rate(env, steps) * steps
+    other = out.get()
+    p.join()
+    return 2 * steps / max(mine, other) / single
 
 
 def reset_time(env_id, k=10):
@@ -133,6 +194,18 @@ def med(xs):
     return f"{np.median(xs):.0f} ({min(xs):.0f}-{max(xs):.0f})"
 
 
+MODES = [  # (name, vectorization mode, envs, what it is)
+    ("single", "single", 1, "`gym.make`, one env"),
+    ("sync", "sync", 2, "Gymnasium SyncVectorEnv, 2 envs"),
+    ("async", "async", 2, "Gymnasium AsyncVectorEnv, 2 envs in 2 worker processes"),
+    ("native2", "vector_entry_point", 2, "native (default `make_vec`), 2 envs on 2 workers: this process + 1 worker "
+                                         "process"),
+    ("threads2", "threads", 2, "native, `backend=\"threads\"`, 2 envs on 2 threads"),
+    ("native4", "vector_entry_point", 4, "native, 4 envs on 2 workers"),
+    ("native8", "vector_entry_point", 8, "native, 8 envs on 2 workers"),
+]
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=400)
@@ -142,53 +215,56 @@ def main():
     ap.add_argument("--out", default="results")
     args = ap.parse_args()
     load = os.getloadavg()
-    modes = [("single", 1), ("sync", 2), ("async", 2), ("vector_entry_point", 2), ("vector_entry_point", 4),
-             ("vector_entry_point", 8)]
     rows = []
     for env_id in args.ids:
-        name = lambda m, n: f"native{n}" if m == "vector_entry_point" and n > 2 else m  # noqa: E731
-        blocks = {name(m, n): Block(env_id, m, n, **NEUTRAL) for m, n in modes}
-        rates = {name(m, n): [] for m, n in modes}
+        blocks = {name: Block(env_id, mode, n, **NEUTRAL) for name, mode, n, _ in MODES}
+        rates = {name: [] for name in blocks}
         for _ in range(args.repeats):  # interleaved, so drift of the shared machine hits every mode alike
-            for m, n in modes:
-                rates[name(m, n)].append(blocks[name(m, n)].run(args.steps))
+            for name in blocks:
+                rates[name].append(blocks[name].run(args.steps))
         for b in blocks.values():
             b.close()
-        ratio = {m: float(np.median(np.array(rates[m]) / np.array(rates["single"]))) for m in rates}
+        ratio = {m: np.array(rates[m]) / np.array(rates["single"]) for m in rates}
         rnd = {m: Block(env_id, m, n) for m, n in (("single", 1), ("vector_entry_point", 2))}
         rnd_rates = {m: float(np.median([b.run(args.steps, random=True) for _ in range(3)])) for m, b in rnd.items()}
         for b in rnd.values():
             b.close()
         rt = reset_time(env_id)
         rows.append((env_id, rates, ratio, rnd_rates, rt))
-        print(env_id, {m: med(v) for m, v in rates.items()}, ratio, rnd_rates, f"reset {rt * 1e3:.1f} ms", flush=True)
+        print(env_id, {m: med(v) for m, v in rates.items()}, {m: f"{np.median(r):.2f}" for m, r in ratio.items()},
+              rnd_rates, f"reset {rt * 1e3:.1f} ms", flush=True)
     lines = ["# Therapy environment speed", "",
              f"Command: `python scripts/bench_env.py {' '.join(sys.argv[1:])}`; {cpu_name()}, {os.cpu_count()} cores, "
              f"Python {platform.python_version()}; load average before start {load[0]:.2f}; nothing else ran. "
              f"One env step = 1 time unit = 100 mechanics steps with growth. Throughput: constant neutral dose "
-             f"(no episode ends), {args.steps} env steps per block, the four modes interleaved, median (min-max) of "
-             f"{args.repeats} blocks; speed-up = median of the per-round ratios to the single env. 'native' is "
-             f"make_vec's default here (the ids' vector_entry_point: one process, a thread per env, the "
-             f"simulator's step loop runs without the GIL); sync/async are Gymnasium's vectorizers.", "",
-             "| id | single env steps/s | make_vec sync, 2 envs | make_vec async, 2 workers | make_vec native, 2 envs "
-             "on 2 threads | native, 4 / 8 envs on 2 threads | speed-up sync / async / native 2 / 4 / 8 | random "
-             "actions incl. resets: single / native 2 | reset |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             f"(no episode ends), {args.steps} env steps per block, all modes interleaved round by round, median "
+             f"(min-max) of {args.repeats} blocks; speed-up = median (min-max) of the per-round ratios to the single "
+             f"env. A vector env's rate counts env steps (vector steps x envs).", "",
+             "| id | mode | env steps/s | speed-up |", "|---|---|---|---|"]
     for env_id, rates, ratio, rnd_rates, rt in rows:
-        lines.append(f"| {env_id} | {med(rates['single'])} | {med(rates['sync'])} | {med(rates['async'])} | "
-                     f"{med(rates['vector_entry_point'])} | {med(rates['native4'])} / {med(rates['native8'])} | "
-                     f"{ratio['sync']:.2f} / {ratio['async']:.2f} / {ratio['vector_entry_point']:.2f} / "
-                     f"{ratio['native4']:.2f} / {ratio['native8']:.2f} | "
-                     f"{rnd_rates['single']:.0f} / "
-                     f"{rnd_rates['vector_entry_point']:.0f} | {rt * 1e3:.1f} ms |")
-    step_s, py_s = zip(*[python_share("tissue_env/Therapy-v0", args.steps) for _ in range(3)])
-    free = [free_threads("tissue_env/Therapy-v0", args.steps) for _ in range(args.repeats)]
-    lines += ["", f"Where the 2-env speed-up goes (default scene): an env step takes {np.median(step_s) * 1e6:.0f} us, "
+        for name, _, _, what in MODES:
+            r = ratio[name]
+            lines.append(f"| {env_id} | {what} | {med(rates[name])} | {np.median(r):.2f} ({r.min():.2f}-{r.max():.2f}) |")
+    lines += ["", "Random actions, episode ends and resets included (median of 3 blocks), and `reset()`:", "",
+              "| id | single env steps/s | native, 2 envs | reset |", "|---|---|---|---|"]
+    for env_id, rates, ratio, rnd_rates, rt in rows:
+        lines.append(f"| {env_id} | {rnd_rates['single']:.0f} | {rnd_rates['vector_entry_point']:.0f} | "
+                     f"{rt * 1e3:.1f} ms |")
+    dflt = "tissue_env/Therapy-v0"
+    step_s, py_s = zip(*[python_share(dflt, args.steps) for _ in range(3)])
+    bar, cv = zip(*[barrier_ceiling(dflt, args.steps) for _ in range(3)])
+    free_p = [free_processes(dflt, args.steps) for _ in range(args.repeats)]
+    free_t = [free_threads(dflt, args.steps) for _ in range(args.repeats)]
+    lines += ["", f"Where a 2-env vector env's time goes ({dflt}): an env step takes {np.median(step_s) * 1e6:.0f} us, "
               f"of which {np.median(py_s) * 1e6:.0f} us ({np.median(py_s) / np.median(step_s) * 100:.0f} %) is outside "
               f"the compiled kernels, i.e. Python holding the GIL (median of 3 x {args.steps} steps, kernels timed by "
-              f"wrapping them); two threads stepping two envs with no barrier between steps reach "
-              f"{np.median(free):.2f}x ({min(free):.2f}-{max(free):.2f}, {args.repeats} rounds) a single env, the "
-              f"ceiling for a vector env here."]
+              f"wrapping them).  Two envs stepping freely, no barrier between steps: in two processes "
+              f"{np.median(free_p):.2f}x ({min(free_p):.2f}-{max(free_p):.2f}, {args.repeats} rounds) a single env, "
+              f"in two threads {np.median(free_t):.2f}x ({min(free_t):.2f}-{max(free_t):.2f}): the machine's "
+              f"ceiling (two cores running at once run slower than one alone).  A vector env also waits for the "
+              f"slower env each step: env step times vary by {np.median(cv) * 100:.0f} % (coefficient of variation), "
+              f"which alone caps 2 envs at {np.median(bar):.2f}x on ideal cores (per-step times of two envs stepped "
+              f"in turn, 3 x {args.steps} steps)."]
     out = Path(args.out)
     out.mkdir(exist_ok=True)
     (out / "bench_env.md").write_text("\n".join(lines) + "\n")

@@ -237,11 +237,13 @@ def test_pettingzoo_zero_sum_and_multistep_determinism():
         env.step({"referee": np.zeros(1)})
 
 
-def test_native_vector_env_matches_single_envs_and_autoresets():
+@pytest.mark.parametrize("backend", ["processes", "threads"])
+def test_native_vector_env_matches_single_envs_and_autoresets(backend):
     from tissue_env.envs.vector_env import TherapyVectorEnv
 
-    venv = gym.make_vec("tissue_env/Therapy-v0", num_envs=3, **SMALL)
-    assert isinstance(venv.unwrapped, TherapyVectorEnv)
+    # 3 envs on 2 lanes: env 0 and 2 in this process, env 1 in a worker process (or thread)
+    venv = gym.make_vec("tissue_env/Therapy-v0", num_envs=3, workers=2, backend=backend, **SMALL)
+    assert isinstance(venv.unwrapped, TherapyVectorEnv) and venv.unwrapped.backend == backend
     obs, info = venv.reset(seed=20)
     singles = [TherapyEnv(preset(**SMALL)) for _ in range(3)]
     ref = [e.reset(seed=20 + i)[0] for i, e in enumerate(singles)]
@@ -264,6 +266,89 @@ def test_native_vector_env_matches_single_envs_and_autoresets():
             assert info["n"][i] == inf["n"] and info["_n"][i]
         ended = term | trunc
     assert resets >= 3  # every env reached its horizon (or ended earlier) and was reset
-    with pytest.raises(ValueError, match=r"action\[1\]"):
-        venv.step(np.array([[0, 0], [0, 2.0], [0, 0]], np.float32))
+    with pytest.raises(ValueError, match=r"actions\[1\] \(env 1\): action\[0\] \(therapy 'raise_a0'\) = nan"):
+        venv.step(np.array([[0, 0], [np.nan, 0], [0, 0]], np.float32))
+    with pytest.raises(ValueError, match=r"actions\[2\] \(env 2\): action\[1\]"):
+        venv.step(np.array([[0, 0], [0, 0], [0, 2.0]], np.float32))
+    with pytest.raises(ValueError, match=r"actions: 2 given; allowed: one per env \(3\)"):
+        venv.step(np.zeros((2, 2), np.float32))
+    # refused actions moved nothing: the next step still matches the single envs
+    acts = np.full((3, 2), 0.25, np.float32)
+    obs, *_ = venv.step(acts)
+    for i, e in enumerate(singles):
+        o = e.reset()[0] if ended[i] else e.step(acts[i])[0]
+        assert np.array_equal(obs[i], o)
     venv.close()
+
+
+def test_vector_env_worker_death_is_named_and_close_stops_workers():
+    import os
+    import signal
+
+    venv = gym.make_vec("tissue_env/Therapy-v0", num_envs=2, **SMALL).unwrapped
+    venv.reset(seed=0)
+    assert venv.backend == "processes" and len(venv.worker_pids) == venv.workers - 1
+    acts = np.full((2, 2), 0.5, np.float32)
+    venv.step(acts)
+    if venv.workers == 1:  # a one-CPU machine: no worker to lose
+        venv.close()
+        return
+    lane = venv._lanes[0]
+    os.kill(lane.proc.pid, signal.SIGKILL)
+    lane.proc.join(5)
+    with pytest.raises(RuntimeError, match=rf"lane 1 \(worker pid {lane.proc.pid}, envs \[1\]\) died"):
+        venv.step(acts)
+    with pytest.raises(RuntimeError, match="unusable after an earlier failure"):
+        venv.step(acts)
+    venv.close()
+    # spawn (macOS's and Windows' only start method): the config travels pickled
+    other = gym.make_vec("tissue_env/Therapy-v0", num_envs=2, workers=2, context="spawn", **SMALL).unwrapped
+    procs = [lane.proc for lane in other._lanes]
+    obs, _ = other.reset(seed=1)
+    ref = TherapyEnv(preset(**SMALL))
+    assert np.array_equal(obs[1], ref.reset(seed=2)[0])
+    other.close()
+    assert procs and not any(p.is_alive() for p in procs)
+    with pytest.raises(RuntimeError, match="closed"):
+        other.step(acts)
+
+
+def test_vector_env_render_matches_single_envs_and_bad_arguments_are_named():
+    from tissue_env.envs.vector_env import TherapyVectorEnv
+
+    venv = TherapyVectorEnv(2, preset="tissue_env/Therapy-v0", render_mode="rgb_array", workers=2, **SMALL)
+    venv.reset(seed=3)
+    venv.step(np.full((2, 2), 0.5, np.float32))
+    frames = venv.render()
+    for i in range(2):
+        e = TherapyEnv(preset(**SMALL), render_mode="rgb_array")
+        e.reset(seed=3 + i)
+        e.step(np.full(2, 0.5, np.float32))
+        assert np.array_equal(frames[i], e.render())
+    venv.close()
+    for kw, match in ((dict(workers=0), r"workers = 0 .*1\.\.num_envs = 2"), (dict(workers=3), "workers = 3"),
+                      (dict(backend="mpi"), r"backend = 'mpi' .*'processes', 'threads'"),
+                      (dict(spin=-1.0), r"spin = -1\.0 .*\[0, 1\] seconds"), (dict(n0=3), "n0")):
+        with pytest.raises(ValueError, match=match):
+            TherapyVectorEnv(2, **kw)
+
+
+def _vector_backend_in_pool_worker(_):
+    from tissue_env.envs.vector_env import TherapyVectorEnv
+
+    venv = TherapyVectorEnv(2, workers=2, **SMALL)
+    obs, _ = venv.reset(seed=0)
+    obs, *_ = venv.step(np.full((2, 2), 0.5, np.float32))
+    venv.close()
+    return venv.backend, obs
+
+
+def test_vector_env_in_a_daemonic_process_falls_back_to_threads():
+    import multiprocessing as mp
+
+    with mp.get_context("fork").Pool(1) as pool:  # pool workers are daemonic: they may not start processes
+        backend, obs = pool.map(_vector_backend_in_pool_worker, [0])[0]
+    assert backend == "threads"
+    ref = TherapyEnv(preset(**SMALL))
+    ref.reset(seed=1)
+    assert np.array_equal(obs[1], ref.step(np.full(2, 0.5, np.float32))[0])

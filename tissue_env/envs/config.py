@@ -224,6 +224,13 @@ class TherapyConfig:
                     raise ValueError(f"TherapyConfig.therapies: doses {dict(zip([t.name for t in th], doses))} "
                                      f"(tumour shifts {dict(zip(tum, signs))}) give an invalid cell type: {e}") from None
 
+    def __reduce__(self):
+        # pickles (spawned vector-env workers, Ray) as its fields, rebuilt and re-validated by the constructor;
+        # the read-only tumour_shifts view itself cannot be pickled
+        kw = {f: getattr(self, f) for f in self.__dataclass_fields__}
+        kw["tumour_shifts"] = dict(kw["tumour_shifts"])
+        return (_config_from_fields, (kw,))
+
     @property
     def steps_per_control(self) -> int:
         return int(round(self.control_interval / self.dt))
@@ -270,3 +277,7 @@ def preset(name="default", **overrides) -> TherapyConfig:
     if unknown:
         raise ValueError(f"TherapyConfig has no field(s) {unknown}; allowed: {list(TherapyConfig.__dataclass_fields__)}")
     return TherapyConfig(**{**p[name], **overrides})
+
+
+def _config_from_fields(kw):
+    return TherapyConfig(**kw)

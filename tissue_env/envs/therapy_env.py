@@ -158,7 +158,7 @@ def doses_from_action(cfg, space, action):
         raise ValueError(f"action has shape {a.shape}; allowed: ({k},), one dose per therapy "
                          f"{[t.name for t in cfg.therapies]}")
     lo, hi = float(space.low[0]), float(space.high[0])
-    for j, v in enumerate(a):
+    for j, v in enumerate(a.tolist()):  # plain floats: the message says nan, not np.float64(nan)
         if not math.isfinite(v) or v < lo - ACTION_TOL or v > hi + ACTION_TOL:
             raise ValueError(f"action[{j}] (therapy {cfg.therapies[j].name!r}) = {v!r} is invalid; allowed: "
                              f"[{lo:g}, {hi:g}]")

@@ -1,73 +1,297 @@
-"""``TherapyVectorEnv``: several therapy episodes in one process, stepped in
-parallel threads.
+"""``TherapyVectorEnv``: several therapy episodes stepped in parallel lanes.
 
-The simulator's step loop is compiled with ``nogil=True``, so the tissues of
-a batch advance at the same time on different cores without the pipes and
-pickling of :class:`gymnasium.vector.AsyncVectorEnv`; only the thin Python
-parts (validation, observation) take turns.  It is the ``vector_entry_point``
-of every registered id: ``gymnasium.make_vec(id, num_envs)`` builds it by
-default (``vectorization_mode="sync"`` / ``"async"`` still give Gymnasium's).
+The envs are dealt over ``workers`` lanes (default: one per usable CPU, at
+most ``num_envs``); env i runs on lane ``i % workers``.  Lane 0 is the
+calling process itself, which steps its share instead of waiting idle;
+lanes 1, 2, ... are worker processes (``backend="processes"``, the default)
+or threads of this process (``backend="threads"``, also what a daemonic
+process, which may not start children, gets).  It is the
+``vector_entry_point`` of every registered id: ``gymnasium.make_vec(id,
+num_envs)`` builds it by default (``vectorization_mode="sync"`` /
+``"async"`` still give Gymnasium's).
+
+Why processes with polling (``scripts/bench_env.py``, results/bench_env.md):
+on a 2-core VM an env step is ~1.5 ms, and two things cost a vector step
+more than its share: the Python parts of two envs taking turns on one GIL
+(threads), and waking a process that sleeps in the kernel, ~70 us each way
+(a pipe round trip between two sleeping processes is ~145 us, between two
+polling ones a few us).  So a lane that waits, for a command or for a result,
+polls its pipe for ``spin`` seconds (default 5 ms: longer than an env step
+and than a small policy's forward pass between steps) before it sleeps;
+after a long pause (a policy update) it sleeps, costing one slow wake.
+``spin=0`` never polls.
+
 Same spaces, rewards and infos as :class:`TherapyEnv`; autoreset mode
 NEXT_STEP (the step after an episode ends resets that env and returns reward
 0, like Gymnasium's own vector envs); ``reset(seed=s)`` seeds env i with
 ``s + i`` (or a list of seeds), so env i reproduces ``TherapyEnv`` reset with
-that seed.  Episodes time out at ``max_episode_steps`` (the registered
-horizon) with ``truncated = True``.
+that seed bitwise, whatever the backend or lane count.  Episodes time out at
+``max_episode_steps`` (the registered horizon) with ``truncated = True``.
+Actions are validated in the calling process before any env moves.  A worker
+that dies or fails raises ``RuntimeError`` naming its lane, pid and envs;
+the vector env is then unusable (close it).
 """
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
+import pickle
+import signal
+import time
+import traceback
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space, concatenate, create_empty_array
+from gymnasium.vector.utils import batch_space
 
 from .config import TherapyConfig
-from .therapy_env import TherapyEnv
+from .therapy_env import ACTION_TOL, TherapyEnv
+
+SPIN = 0.005          # seconds a waiting lane polls its pipe before sleeping in the kernel
+BACKENDS = ("processes", "threads")
+_PROTO = pickle.HIGHEST_PROTOCOL
+
+
+def usable_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+class _Group:
+    """The envs of one lane and the commands a lane runs on them (the same
+    code in the calling process, a thread or a worker process)."""
+
+    def __init__(self, envs):
+        self.envs = envs
+
+    def run(self, cmd, arg):
+        if cmd == "step":
+            return [self._step(e, d) for e, d in zip(self.envs, arg)]
+        if cmd == "reset":
+            seeds, options = arg
+            return [e.reset(seed=s, options=options) for e, s in zip(self.envs, seeds)]
+        if cmd == "render":
+            return [e.render() for e in self.envs]
+        if cmd == "close":
+            for e in self.envs:
+                e.close()
+            return None
+        raise ValueError(f"unknown lane command {cmd!r}")
+
+    @staticmethod
+    def _step(env, doses):
+        if doses is None:  # NEXT_STEP autoreset of an env whose episode ended on the previous step
+            obs, info = env.reset()
+            return obs, 0.0, False, False, info
+        reward, term, trunc, reason, err = env.core.step(doses)
+        return env._obs(), reward, term, trunc, env.core.info(reason, err)
+
+
+def _wait(conn, spin, alive):
+    """Block until ``conn`` has data: poll for ``spin`` seconds, then sleep in
+    the kernel, checking ``alive()`` once a second."""
+    if spin > 0:
+        end = time.perf_counter() + spin
+        while not conn.poll(0):
+            if time.perf_counter() > end:
+                break
+        else:
+            return
+    while not conn.poll(1.0):
+        alive()
+
+
+def _serve(conn, parent_end, config, render_mode, count, spin, parent_pid):
+    """A worker process: build ``count`` envs, then run commands until "close"
+    or until the parent is gone."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes us
+    parent_end.close()
+
+    def alive():
+        if os.getppid() != parent_pid:
+            raise EOFError("parent gone")
+
+    try:
+        group = _Group([TherapyEnv(config, render_mode=render_mode) for _ in range(count)])
+        conn.send_bytes(pickle.dumps(("ok", os.getpid()), _PROTO))
+    except BaseException:
+        conn.send_bytes(pickle.dumps(("error", traceback.format_exc()), _PROTO))
+        return
+    while True:
+        try:
+            _wait(conn, spin, alive)
+            cmd, arg = pickle.loads(conn.recv_bytes())
+        except (EOFError, OSError):
+            return
+        try:
+            out = ("ok", group.run(cmd, arg))
+        except BaseException:
+            out = ("error", traceback.format_exc())
+        conn.send_bytes(pickle.dumps(out, _PROTO))
+        if cmd == "close":
+            return
+
+
+class _ProcessLane:
+    def __init__(self, ctx, index, env_ids, config, render_mode, spin):
+        self.index, self.env_ids, self.spin = index, env_ids, spin
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_serve, args=(child, self.conn, config, render_mode, len(env_ids), spin,
+                                                     os.getpid()),
+                                name=f"tissue_env-lane{index}", daemon=True)
+        self.proc.start()
+        child.close()
+
+    def _what(self):
+        return f"vector env lane {self.index} (worker pid {self.proc.pid}, envs {self.env_ids})"
+
+    def _alive(self):
+        if not self.proc.is_alive():
+            raise RuntimeError(f"{self._what()} died (exit code {self.proc.exitcode})")
+
+    def submit(self, cmd, arg):
+        try:
+            self.conn.send_bytes(pickle.dumps((cmd, arg), _PROTO))
+        except OSError:
+            self._alive()
+            raise
+
+    def result(self):
+        try:
+            _wait(self.conn, self.spin, self._alive)
+            status, payload = pickle.loads(self.conn.recv_bytes())
+        except (EOFError, OSError):
+            self.proc.join(1.0)
+            raise RuntimeError(f"{self._what()} died (exit code {self.proc.exitcode})") from None
+        if status == "error":
+            raise RuntimeError(f"{self._what()} failed:\n{payload}")
+        return payload
+
+    def stop(self, timeout=5.0):
+        if self.proc.is_alive():
+            try:
+                self.submit("close", None)
+                if self.conn.poll(timeout):
+                    self.conn.recv_bytes()
+            except (OSError, EOFError, RuntimeError):
+                pass
+            self.proc.join(timeout)
+            if self.proc.is_alive():
+                self.proc.terminate()
+                self.proc.join(timeout)
+        self.conn.close()
+
+
+class _ThreadLane:
+    def __init__(self, index, env_ids, config, render_mode):
+        self.index, self.env_ids = index, env_ids
+        self.group = _Group([TherapyEnv(config, render_mode=render_mode) for _ in env_ids])
+        self.pool = ThreadPoolExecutor(1, thread_name_prefix=f"tissue_env-lane{index}")
+        self.future = None
+
+    def submit(self, cmd, arg):
+        self.future = self.pool.submit(self.group.run, cmd, arg)
+
+    def result(self):
+        f, self.future = self.future, None
+        return f.result()
+
+    def stop(self, timeout=5.0):
+        self.group.run("close", None)
+        self.pool.shutdown(wait=True)
 
 
 class TherapyVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs=2, config: TherapyConfig | None = None, preset="tissue_env/Therapy-v0",
-                 render_mode=None, max_episode_steps=None, threads=None, **overrides):
+                 render_mode=None, max_episode_steps=None, workers=None, backend="processes", spin=SPIN,
+                 context=None, **overrides):
         from .therapy_env import make_registered
 
+        self._lanes = []
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs = {num_envs!r} is invalid; allowed: an integer >= 1")
-        if config is not None:
-            self.envs = [TherapyEnv(config, render_mode=render_mode, **overrides) for _ in range(num_envs)]
-        else:
-            self.envs = [make_registered(preset, render_mode=render_mode, **overrides) for _ in range(num_envs)]
-        if threads is None:
-            threads = min(num_envs, os.cpu_count() or 1)
-        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-            raise ValueError(f"threads = {threads!r} is invalid; allowed: an integer >= 1")
-        self.config = self.envs[0].config
+        if workers is None:
+            workers = min(num_envs, usable_cpus())
+        if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= num_envs:
+            raise ValueError(f"workers = {workers!r} is invalid; allowed: an integer in 1..num_envs = {num_envs}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend = {backend!r} is invalid; allowed: {BACKENDS}")
+        spin = float(spin)
+        if not (np.isfinite(spin) and 0 <= spin <= 1):
+            raise ValueError(f"spin = {spin!r} is invalid; allowed: [0, 1] seconds")
+        # the first env validates the configuration here, before any worker starts
+        first = (TherapyEnv(config, render_mode=render_mode, **overrides) if config is not None
+                 else make_registered(preset, render_mode=render_mode, **overrides))
+        if backend == "processes" and mp.current_process().daemon:
+            backend = "threads"  # a daemonic process (e.g. a multiprocessing pool's) may not start children
+        self.config = cfg = first.config
         self.num_envs = num_envs
+        self.workers = workers
+        self.backend = backend
         self.render_mode = render_mode
         self.max_episode_steps = max_episode_steps
-        self.single_observation_space = self.envs[0].observation_space
-        self.single_action_space = self.envs[0].action_space
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self._threads = threads
-        self._pool = ThreadPoolExecutor(threads - 1) if threads > 1 else None
+        self._lane_envs = [list(range(j, num_envs, workers)) for j in range(workers)]
+        self.worker_pids = []
+        try:
+            if backend == "processes":
+                ctx = mp.get_context(context)
+                for j in range(1, workers):  # start the workers first: they build their envs meanwhile
+                    self._lanes.append(_ProcessLane(ctx, j, self._lane_envs[j], cfg, render_mode, spin))
+            else:
+                for j in range(1, workers):
+                    self._lanes.append(_ThreadLane(j, self._lane_envs[j], cfg, render_mode))
+            self._local = _Group([first] + [TherapyEnv(cfg, render_mode=render_mode)
+                                            for _ in self._lane_envs[0][1:]])
+            if backend == "processes":
+                self.worker_pids = [lane.result() for lane in self._lanes]
+        except BaseException:
+            self._stop_lanes()
+            raise
         self._autoreset = np.zeros(num_envs, dtype=bool)
         self._elapsed = np.zeros(num_envs, dtype=np.int64)
-        self._obs = create_empty_array(self.single_observation_space, num_envs)
+        self._broken = None
 
-    def _map(self, fn, items):
-        items = list(items)
-        if self._pool is None or len(items) == 1:
-            return [fn(x) for x in items]
-        groups = [items[g::self._threads] for g in range(self._threads)]  # env i on thread i % threads
-        futs = [self._pool.submit(lambda grp: [fn(x) for x in grp], grp) for grp in groups[1:]]
-        mine = [fn(x) for x in groups[0]]  # the calling thread does a share instead of waiting idle
-        per = [mine] + [f.result() for f in futs]
-        return [per[i % self._threads][i // self._threads] for i in range(len(items))]
+    # ------------------------------------------------------------- lanes
+    def _run(self, cmd, lane_arg):
+        """Run ``cmd`` on every lane, the calling process taking lane 0;
+        ``lane_arg(env_ids)`` makes a lane's argument.  Results in env order."""
+        if self._broken is not None:
+            raise RuntimeError(f"this vector env is unusable after an earlier failure ({self._broken}); close it")
+        if self.closed:
+            raise RuntimeError("the vector env is closed")
+        try:
+            for lane, ids in zip(self._lanes, self._lane_envs[1:]):
+                lane.submit(cmd, lane_arg(ids))
+            per_lane = [self._local.run(cmd, lane_arg(self._lane_envs[0]))]
+            per_lane += [lane.result() for lane in self._lanes]
+        except BaseException as e:  # a lane failed, or e.g. Ctrl-C left a reply in flight: lanes out of step
+            self._broken = (str(e).splitlines() or [type(e).__name__])[0]
+            raise
+        out = [None] * self.num_envs
+        for ids, res in zip(self._lane_envs, per_lane):
+            for i, r in zip(ids, res):
+                out[i] = r
+        return out
 
+    def _stop_lanes(self):
+        for lane in self._lanes:
+            try:
+                lane.stop()
+            except Exception:  # closing must not raise over a worker that is already gone
+                pass
+        self._lanes = []
+
+    # ----------------------------------------------------------- gym API
     def reset(self, *, seed=None, options=None):
         if seed is None:
             seeds = [None] * self.num_envs
@@ -77,58 +301,20 @@ class TherapyVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed: {len(seeds)} seeds for {self.num_envs} envs; allowed: one per env")
-        res = self._map(lambda i: self.envs[i].reset(seed=seeds[i], options=options), range(self.num_envs))
+        res = self._run("reset", lambda ids: ([seeds[i] for i in ids], options))
         infos = self._infos([info for _, info in res])
         self._autoreset[:] = False
         self._elapsed[:] = 0
-        self._obs = concatenate(self.single_observation_space, [o for o, _ in res], self._obs)
-        return self._copy_obs(), infos
-
-    def _infos(self, infos):
-        """Gymnasium's vector info layout (key -> array over envs, "_key" -> mask), built in one pass."""
-        if any(set(i) != set(infos[0]) for i in infos):
-            out = {}
-            for k, info in enumerate(infos):
-                out = self._add_info(out, info, k)
-            return out
-        out = {}
-        mask = np.ones(self.num_envs, dtype=bool)
-        for key, v in infos[0].items():
-            vals = [i[key] for i in infos]
-            if isinstance(v, dict):
-                out[key] = self._infos(vals)
-            elif isinstance(v, np.ndarray):
-                out[key] = np.stack(vals)
-            elif type(v) in (int, float, bool):
-                out[key] = np.array(vals, dtype=type(v))
-            else:
-                arr = np.empty(self.num_envs, dtype=object)
-                arr[:] = vals
-                out[key] = arr
-            out[f"_{key}"] = mask.copy()
-        return out
-
-    def _copy_obs(self):
-        if isinstance(self._obs, dict):
-            return {k: v.copy() for k, v in self._obs.items()}
-        return self._obs.copy()
+        return self._batch_obs([o for o, _ in res]), infos
 
     def step(self, actions):
-        acts = [actions[i] for i in range(self.num_envs)] if not isinstance(actions, dict) else None
-        if acts is None:
+        if isinstance(actions, dict):
             raise ValueError("actions: a dict is invalid; allowed: a batch with one action per env")
-        # validate every action before any env moves
-        doses = [None if self._autoreset[i] else self.envs[i].doses_from_action(acts[i]) for i in range(self.num_envs)]
-
-        def one(i):
-            env = self.envs[i]
-            if self._autoreset[i]:
-                obs, info = env.reset()
-                return obs, 0.0, False, False, info
-            reward, term, trunc, reason, err = env.core.step(doses[i])
-            return env._obs(), reward, term, trunc, env.core.info(reason, err)
-
-        res = self._map(one, range(self.num_envs))
+        if len(actions) != self.num_envs:
+            raise ValueError(f"actions: {len(actions)} given; allowed: one per env ({self.num_envs})")
+        doses = self._doses(actions)  # every action validated before any env moves
+        doses = [None if self._autoreset[i] else doses[i] for i in range(self.num_envs)]
+        res = self._run("step", lambda ids: [doses[i] for i in ids])
         rewards = np.zeros(self.num_envs)
         terms = np.zeros(self.num_envs, dtype=bool)
         truncs = np.zeros(self.num_envs, dtype=bool)
@@ -142,20 +328,82 @@ class TherapyVectorEnv(VectorEnv):
             rewards[i], terms[i], truncs[i] = r, te, tr
         infos = self._infos([x[4] for x in res])
         self._autoreset = terms | truncs
-        self._obs = concatenate(self.single_observation_space, [x[0] for x in res], self._obs)
-        return self._copy_obs(), rewards, terms, truncs, infos
+        return self._batch_obs([x[0] for x in res]), rewards, terms, truncs, infos
 
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        return tuple(env.render() for env in self.envs)
+        return tuple(self._run("render", lambda ids: None))
 
     def close_extras(self, **kwargs):
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
-        for env in self.envs:
+        self._stop_lanes()
+        for env in getattr(self, "_local", _Group([])).envs:
             env.close()
+
+    def __del__(self):
+        try:
+            if getattr(self, "_lanes", None):
+                self._stop_lanes()
+        except Exception:  # at interpreter exit multiprocessing may be torn down; its atexit stops daemons
+            pass
+
+    # ------------------------------------------------------------ helpers
+    def _doses(self, actions):
+        """The doses of every env as lists (they pickle ~5x faster than arrays),
+        the batch checked at once; the same values, bit for bit, as
+        ``TherapyEnv.doses_from_action`` per env, and its message (prefixed by
+        the env) for a bad one."""
+        check = self._local.envs[0].doses_from_action
+        space = self.single_action_space
+        if not isinstance(space, spaces.Box):
+            return [check(actions[i]).tolist() for i in range(self.num_envs)]
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs,) + space.shape:
+            raise ValueError(f"actions have shape {a.shape}; allowed: {(self.num_envs,) + space.shape}, one row "
+                             f"of doses per env")
+        lo, hi = float(space.low[0]), float(space.high[0])
+        bad = ~np.isfinite(a) | (a < lo - ACTION_TOL) | (a > hi + ACTION_TOL)
+        if bad.any():
+            i = int(np.argwhere(bad)[0][0])
+            try:
+                check(actions[i])
+            except ValueError as e:
+                raise ValueError(f"actions[{i}] (env {i}): {e}") from None
+        a = np.clip(a, lo, hi)
+        return ((a + 1.0) / 2.0 if lo < 0 else a).tolist()
+
+    def _infos(self, infos):
+        """Gymnasium's vector info layout (key -> array over envs, "_key" -> mask), built in one pass."""
+        keys = infos[0].keys()
+        if any(i.keys() != keys for i in infos):
+            out = {}
+            for k, info in enumerate(infos):
+                out = self._add_info(out, info, k)
+            return out
+        out = {}
+        n = self.num_envs
+        for key, v in infos[0].items():
+            vals = [i[key] for i in infos]
+            t = type(v)
+            if t is int or t is float or t is bool:
+                out[key] = np.array(vals, dtype=t)
+            elif t is np.ndarray:
+                out[key] = np.stack(vals)
+            elif t is dict:
+                out[key] = self._infos(vals)
+            else:
+                arr = np.empty(n, dtype=object)
+                arr[:] = vals
+                out[key] = arr
+            out["_" + key] = np.ones(n, dtype=bool)
+        return out
+
+    @staticmethod
+    def _batch_obs(obs):
+        """A fresh batch (every call: Gymnasium's checker asks for that)."""
+        if isinstance(obs[0], dict):
+            return {k: np.stack([o[k] for o in obs]) for k in obs[0]}
+        return np.stack(obs)
 
 
 def make_vector(num_envs=2, preset="tissue_env/Therapy-v0", **kwargs):
