@@ -40,9 +40,23 @@ class Block:
             self.env = gym.make(env_id, **kw)
         elif mode == "threads":
             self.env = gym.make_vec(env_id, num_envs=n_envs, backend="threads", **kw)
+        elif mode.startswith("sb3"):  # SB3's step() returns (obs, rewards, dones, infos) and resets by itself
+            from stable_baselines3.common.env_util import make_vec_env
+            from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+            from tissue_env.envs.sb3 import make_sb3_vec_env
+
+            if mode == "sb3_native":
+                self.env = make_sb3_vec_env(env_id, n_envs, seed=seed, env_kwargs=kw)
+            else:
+                cls = SubprocVecEnv if mode == "sb3_subproc" else DummyVecEnv
+                self.env = make_vec_env(f"tissue_env:{env_id}", n_envs, seed=seed, env_kwargs=kw, vec_env_cls=cls)
         else:
             self.env = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode=mode, **kw)
-        self.env.reset(seed=seed)
+        if mode.startswith("sb3"):
+            self.env.reset()
+        else:
+            self.env.reset(seed=seed)
         self.env.action_space.seed(seed)
         self.dose = np.tile(np.array([0.5, 0.0], np.float32), (n_envs, 1)) if mode != "single" else \
             np.array([0.5, 0.0], np.float32)  # raise_a0 0.5: a0_m = 1.0, a neutral mutant
@@ -53,8 +67,8 @@ class Block:
         c = time.perf_counter()
         for _ in range(k // self.n):
             a = env.action_space.sample() if random else self.dose
-            obs, r, term, trunc, info = env.step(a)
-            if self.mode == "single" and (term or trunc):
+            out = env.step(a)
+            if self.mode == "single" and (out[2] or out[3]):
                 env.reset()
         return (k // self.n) * self.n / (time.perf_counter() - c)
 
@@ -203,6 +217,9 @@ MODES = [  # (name, vectorization mode, envs, what it is)
     ("threads2", "threads", 2, "native, `backend=\"threads\"`, 2 envs on 2 threads"),
     ("native4", "vector_entry_point", 4, "native, 4 envs on 2 workers"),
     ("native8", "vector_entry_point", 8, "native, 8 envs on 2 workers"),
+    ("sb3_dummy", "sb3_dummy", 2, "SB3 DummyVecEnv, 2 envs"),
+    ("sb3_subproc", "sb3_subproc", 2, "SB3 SubprocVecEnv, 2 envs"),
+    ("sb3_native", "sb3_native", 2, "SB3 `tissue_env.envs.sb3.NativeVecEnv`, 2 envs on 2 workers"),
 ]
 
 

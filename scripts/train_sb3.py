@@ -1,13 +1,16 @@
 """Train a Stable-Baselines3 agent on a registered therapy environment.
 
     python scripts/train_sb3.py --algo PPO --env tissue_env/TherapySymmetric-v0 --timesteps 200000 \
-        [--n-envs 2] [--vec subproc|dummy] [--eval-freq 5000] [--eval-episodes 5] [--checkpoint-freq 20000]
+        [--n-envs 2] [--vec native|subproc|dummy] [--eval-freq 5000] [--eval-episodes 5] [--checkpoint-freq 20000]
         [--env-kwargs '{"n0": 100}'] [--algo-kwargs '{"n_steps": 256}'] [--seed 0] [--out models/NAME]
         [--resume models/NAME/checkpoints/rl_model_20000_steps.zip] [--no-progress]
 
 Any SB3 algorithm by name (PPO, SAC, A2C, TD3, DDPG; DQN needs a Discrete id
-such as TherapyDiscrete-v0).  Vectorised with SB3's own vec envs
-(``subproc`` = one process per env).  Writes, under ``--out``:
+such as TherapyDiscrete-v0).  Vectorised by default with
+``tissue_env.envs.sb3.NativeVecEnv`` (``native``: the package's own vector env,
+this process plus worker processes, 1.6-1.7x a single env on 2 cores against
+SubprocVecEnv's ~1.3x: results/bench_env.md), or SB3's own vec envs
+(``subproc`` = one process per env, ``dummy`` = all in this process).  Writes, under ``--out``:
 ``tb/`` (TensorBoard logs: ``tensorboard --logdir models/NAME/tb``),
 ``checkpoints/`` (every ``--checkpoint-freq`` steps, with the replay buffer for
 off-policy algorithms), ``eval/`` (EvalCallback: mean return every
@@ -41,8 +44,13 @@ def build(args):
     gym.spec(args.env)  # fails early, with gymnasium's message, on an unknown id
     # "module:id" makes each SubprocVecEnv worker import tissue_env (and so register the ids) itself
     env_id = args.env if ":" in args.env else f"tissue_env:{args.env}"
-    vec_cls = SubprocVecEnv if (args.vec == "subproc" and args.n_envs > 1) else DummyVecEnv
-    venv = make_vec_env(env_id, n_envs=args.n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_cls)
+    if args.vec == "native":
+        from tissue_env.envs.sb3 import make_sb3_vec_env
+
+        venv = make_sb3_vec_env(args.env.split(":")[-1], n_envs=args.n_envs, seed=args.seed, env_kwargs=env_kwargs)
+    else:
+        vec_cls = SubprocVecEnv if (args.vec == "subproc" and args.n_envs > 1) else DummyVecEnv
+        venv = make_vec_env(env_id, n_envs=args.n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_cls)
     eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, env_kwargs=env_kwargs)
     return getattr(sb3, args.algo), venv, eval_env, env_kwargs
 
@@ -96,7 +104,7 @@ def parser():
     ap.add_argument("--env", default="tissue_env/TherapySymmetric-v0")
     ap.add_argument("--timesteps", type=int, default=200_000)
     ap.add_argument("--n-envs", type=int, default=2)
-    ap.add_argument("--vec", choices=["subproc", "dummy"], default="subproc")
+    ap.add_argument("--vec", choices=["native", "subproc", "dummy"], default="native")
     ap.add_argument("--eval-freq", type=int, default=5000)
     ap.add_argument("--eval-episodes", type=int, default=5)
     ap.add_argument("--checkpoint-freq", type=int, default=20_000)

@@ -138,7 +138,7 @@ def test_constant_right_therapy_beats_no_therapy():
 def test_ppo_learns_on_the_easy_scene_and_resumes(tmp_path):
     out = tmp_path / "ppo"
     cmd = [sys.executable, str(ROOT / "scripts" / "train_sb3.py"), "--algo", "PPO", "--env", "tissue_env/TherapyEasy-v0",
-           "--timesteps", "4096", "--n-envs", "2", "--vec", "dummy", "--eval-freq", "2048", "--eval-episodes", "2",
+           "--timesteps", "4096", "--n-envs", "2", "--vec", "native", "--eval-freq", "2048", "--eval-episodes", "2",
            "--checkpoint-freq", "2048", "--algo-kwargs", '{"n_steps": 256, "batch_size": 128, "learning_rate": 0.001}',
            "--out", str(out), "--no-progress"]
     subprocess.run(cmd, check=True, cwd=ROOT, capture_output=True)

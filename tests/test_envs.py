@@ -352,3 +352,43 @@ def test_vector_env_in_a_daemonic_process_falls_back_to_threads():
     ref = TherapyEnv(preset(**SMALL))
     ref.reset(seed=1)
     assert np.array_equal(obs[1], ref.step(np.full(2, 0.5, np.float32))[0])
+
+
+def test_sb3_native_vec_env_matches_dummy_vec_env_and_trains():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from tissue_env.envs.sb3 import NativeVecEnv, make_sb3_vec_env
+
+    native = NativeVecEnv("tissue_env/Therapy-v0", 3, workers=2, **SMALL)
+    dummy = make_vec_env("tissue_env/Therapy-v0", n_envs=3, env_kwargs=SMALL)
+    native.seed(7)
+    dummy.seed(7)
+    o1, o2 = native.reset(), dummy.reset()
+    assert np.array_equal(o1, o2)
+    rng = np.random.default_rng(0)
+    ends = 0
+    for _ in range(2 * SMALL["horizon"] + 3):
+        acts = rng.uniform(0, 1, (3, 2)).astype(np.float32)
+        (o1, r1, d1, i1), (o2, r2, d2, i2) = native.step(acts), dummy.step(acts)
+        assert np.array_equal(o1, o2) and np.array_equal(r1, r2) and np.array_equal(d1, d2)
+        assert r1.dtype == np.float32
+        for a, b in zip(i1, i2):
+            assert a["TimeLimit.truncated"] == b["TimeLimit.truncated"] and a["n"] == b["n"]
+            assert ("terminal_observation" in a) == ("terminal_observation" in b)
+            if "terminal_observation" in a:
+                ends += 1
+                assert np.array_equal(a["terminal_observation"], b["terminal_observation"])
+    assert ends >= 3
+    assert native.get_attr("config")[0] == dummy.get_attr("config")[0]
+    with pytest.raises(NotImplementedError, match="set_attr"):
+        native.set_attr("config", None)
+    with pytest.raises(ValueError, match=r"actions\[0\]"):
+        native.step(np.full((3, 2), np.nan, np.float32))
+    native.close()
+    dummy.close()
+    venv = make_sb3_vec_env("tissue_env/Therapy-v0", n_envs=2, seed=0, env_kwargs=SMALL)
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=16, n_epochs=1, seed=0, device="cpu")
+    model.learn(64)
+    assert model.num_timesteps == 64 and len(model.ep_info_buffer) >= 1  # VecMonitor saw whole episodes
+    venv.close()

@@ -71,9 +71,14 @@ class _Group:
     def run(self, cmd, arg):
         if cmd == "step":
             return [self._step(e, d) for e, d in zip(self.envs, arg)]
-        if cmd == "reset":
-            seeds, options = arg
-            return [e.reset(seed=s, options=options) for e, s in zip(self.envs, seeds)]
+        if cmd == "step_reset":  # SB3's convention: an env whose episode ends is reset in the same step
+            out = []
+            for e, d in zip(self.envs, arg):
+                r = self._step(e, d)
+                out.append(r + (e.reset() if r[2] or r[3] else None,))
+            return out
+        if cmd == "reset":  # arg: (seed, options) per env
+            return [e.reset(seed=s, options=o) for e, (s, o) in zip(self.envs, arg)]
         if cmd == "render":
             return [e.render() for e in self.envs]
         if cmd == "close":
@@ -301,7 +306,7 @@ class TherapyVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed: {len(seeds)} seeds for {self.num_envs} envs; allowed: one per env")
-        res = self._run("reset", lambda ids: ([seeds[i] for i in ids], options))
+        res = self._run("reset", lambda ids: [(seeds[i], options) for i in ids])
         infos = self._infos([info for _, info in res])
         self._autoreset[:] = False
         self._elapsed[:] = 0
