@@ -392,3 +392,29 @@ def test_sb3_native_vec_env_matches_dummy_vec_env_and_trains():
     model.learn(64)
     assert model.num_timesteps == 64 and len(model.ep_info_buffer) >= 1  # VecMonitor saw whole episodes
     venv.close()
+
+
+def test_vector_infos_have_gymnasiums_layout():
+    from gymnasium.vector import VectorEnv
+
+    from tissue_env.envs.vector_env import TherapyVectorEnv
+
+    venv = TherapyVectorEnv(3, workers=1, **SMALL)
+    infos = [{"reason": r, "n": n, "f": n / 10, "ok": n > 40, "doses": np.array([n, 0.5]), "sub": {"a": n}}
+             for r, n in (("running", 40), ("extinct", 41), ("running", 42))]
+    ref = {}
+    for k, info in enumerate(infos):
+        ref = VectorEnv._add_info(venv, ref, info, k)
+    fast = venv._infos(infos)
+
+    def same(a, b):
+        assert a.keys() == b.keys()
+        for k in a:
+            if isinstance(a[k], dict):
+                same(a[k], b[k])
+            else:
+                assert a[k].dtype == b[k].dtype and np.array_equal(a[k], b[k]), k
+    same(fast, ref)
+    mixed = venv._infos([{"n": 1}, {"n": 2, "end": "fixed"}, {"n": 3}])  # an ended env's extra key
+    assert mixed["_end"].tolist() == [False, True, False] and mixed["end"][1] == "fixed"
+    venv.close()

@@ -110,6 +110,60 @@ def _wait(conn, spin, alive):
         alive()
 
 
+# Step results cross the pipe with their arrays as raw bytes: pickling a small ndarray costs ~5 us each way
+# and the reply is on the vector step's critical path (results/bench_env.md).  Other replies pickle as is.
+_ND = "\x00nd"
+
+
+def _enc_array(a):
+    return (_ND, a.dtype.str, a.shape, a.tobytes())
+
+
+def _dec_array(t):
+    return np.frombuffer(t[3], dtype=t[1]).reshape(t[2]).copy()
+
+
+def _enc_obs(obs):
+    if type(obs) is dict:
+        return {k: _enc_array(v) for k, v in obs.items()}
+    return _enc_array(obs)
+
+
+def _dec_obs(obs):
+    if type(obs) is dict:
+        return {k: _dec_array(v) for k, v in obs.items()}
+    return _dec_array(obs)
+
+
+def _enc_info(info):
+    return {k: _enc_array(v) if type(v) is np.ndarray else v for k, v in info.items()}
+
+
+def _dec_info(info):
+    for k, v in info.items():
+        if type(v) is tuple and len(v) == 4 and v[0] == _ND:
+            info[k] = _dec_array(v)
+    return info
+
+
+def _enc_step(r):
+    """(obs, reward, terminated, truncated, info[, (obs, info) after a same-step reset or None])"""
+    out = (_enc_obs(r[0]), r[1], r[2], r[3], _enc_info(r[4]))
+    if len(r) == 6:
+        out += (None if r[5] is None else (_enc_obs(r[5][0]), _enc_info(r[5][1])),)
+    return out
+
+
+def _dec_step(r):
+    out = (_dec_obs(r[0]), r[1], r[2], r[3], _dec_info(r[4]))
+    if len(r) == 6:
+        out += (None if r[5] is None else (_dec_obs(r[5][0]), _dec_info(r[5][1])),)
+    return out
+
+
+_CODEC = {"step": (_enc_step, _dec_step), "step_reset": (_enc_step, _dec_step)}
+
+
 def _serve(conn, parent_end, config, render_mode, count, spin, parent_pid):
     """A worker process: build ``count`` envs, then run commands until "close"
     or until the parent is gone."""
@@ -133,7 +187,11 @@ def _serve(conn, parent_end, config, render_mode, count, spin, parent_pid):
         except (EOFError, OSError):
             return
         try:
-            out = ("ok", group.run(cmd, arg))
+            out = group.run(cmd, arg)
+            if cmd in _CODEC:
+                enc = _CODEC[cmd][0]
+                out = [enc(r) for r in out]
+            out = ("ok", out)
         except BaseException:
             out = ("error", traceback.format_exc())
         conn.send_bytes(pickle.dumps(out, _PROTO))
@@ -144,6 +202,7 @@ def _serve(conn, parent_end, config, render_mode, count, spin, parent_pid):
 class _ProcessLane:
     def __init__(self, ctx, index, env_ids, config, render_mode, spin):
         self.index, self.env_ids, self.spin = index, env_ids, spin
+        self._cmd = None  # the command whose reply is awaited (the first reply: "ready")
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(target=_serve, args=(child, self.conn, config, render_mode, len(env_ids), spin,
                                                      os.getpid()),
@@ -159,6 +218,7 @@ class _ProcessLane:
             raise RuntimeError(f"{self._what()} died (exit code {self.proc.exitcode})")
 
     def submit(self, cmd, arg):
+        self._cmd = cmd
         try:
             self.conn.send_bytes(pickle.dumps((cmd, arg), _PROTO))
         except OSError:
@@ -174,6 +234,9 @@ class _ProcessLane:
             raise RuntimeError(f"{self._what()} died (exit code {self.proc.exitcode})") from None
         if status == "error":
             raise RuntimeError(f"{self._what()} failed:\n{payload}")
+        if self._cmd in _CODEC:
+            dec = _CODEC[self._cmd][1]
+            payload = [dec(r) for r in payload]
         return payload
 
     def stop(self, timeout=5.0):
@@ -262,8 +325,8 @@ class TherapyVectorEnv(VectorEnv):
         except BaseException:
             self._stop_lanes()
             raise
-        self._autoreset = np.zeros(num_envs, dtype=bool)
-        self._elapsed = np.zeros(num_envs, dtype=np.int64)
+        self._autoreset = [False] * num_envs  # env i's episode ended on the last step: reset it on the next
+        self._elapsed = [0] * num_envs         # steps in env i's current episode
         self._broken = None
 
     # ------------------------------------------------------------- lanes
@@ -308,8 +371,8 @@ class TherapyVectorEnv(VectorEnv):
                 raise ValueError(f"seed: {len(seeds)} seeds for {self.num_envs} envs; allowed: one per env")
         res = self._run("reset", lambda ids: [(seeds[i], options) for i in ids])
         infos = self._infos([info for _, info in res])
-        self._autoreset[:] = False
-        self._elapsed[:] = 0
+        self._autoreset = [False] * self.num_envs
+        self._elapsed = [0] * self.num_envs
         return self._batch_obs([o for o, _ in res]), infos
 
     def step(self, actions):
@@ -318,22 +381,18 @@ class TherapyVectorEnv(VectorEnv):
         if len(actions) != self.num_envs:
             raise ValueError(f"actions: {len(actions)} given; allowed: one per env ({self.num_envs})")
         doses = self._doses(actions)  # every action validated before any env moves
-        doses = [None if self._autoreset[i] else doses[i] for i in range(self.num_envs)]
+        auto = self._autoreset
+        doses = [None if a else d for a, d in zip(auto, doses)]
         res = self._run("step", lambda ids: [doses[i] for i in ids])
-        rewards = np.zeros(self.num_envs)
-        terms = np.zeros(self.num_envs, dtype=bool)
-        truncs = np.zeros(self.num_envs, dtype=bool)
-        for i, (obs, r, te, tr, info) in enumerate(res):
-            if self._autoreset[i]:
-                self._elapsed[i] = 0
-            else:
-                self._elapsed[i] += 1
-                if self.max_episode_steps is not None and self._elapsed[i] >= self.max_episode_steps:
-                    tr = True
-            rewards[i], terms[i], truncs[i] = r, te, tr
-        infos = self._infos([x[4] for x in res])
-        self._autoreset = terms | truncs
-        return self._batch_obs([x[0] for x in res]), rewards, terms, truncs, infos
+        # plain lists until the end: numpy's per-element access costs ~0.1-0.3 us a time on the critical path
+        cap = self.max_episode_steps
+        elapsed = [0 if a else e + 1 for a, e in zip(auto, self._elapsed)]
+        terms = [x[2] for x in res]
+        truncs = [x[3] or (not a and cap is not None and e >= cap) for x, a, e in zip(res, auto, elapsed)]
+        self._elapsed = elapsed
+        self._autoreset = [te or tr for te, tr in zip(terms, truncs)]
+        return (self._batch_obs([x[0] for x in res]), np.array([float(x[1]) for x in res]),
+                np.array(terms, dtype=bool), np.array(truncs, dtype=bool), self._infos([x[4] for x in res]))
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -387,20 +446,26 @@ class TherapyVectorEnv(VectorEnv):
             return out
         out = {}
         n = self.num_envs
-        for key, v in infos[0].items():
-            vals = [i[key] for i in infos]
+        first = infos[0]
+        groups = {}  # scalar keys by type: one array per type, its rows the keys (fewer numpy calls)
+        for key, v in first.items():
             t = type(v)
+            out[key] = None  # keeps the env's key order
             if t is int or t is float or t is bool:
-                out[key] = np.array(vals, dtype=t)
+                groups.setdefault(t, []).append(key)
             elif t is np.ndarray:
-                out[key] = np.stack(vals)
+                out[key] = np.stack([i[key] for i in infos])
             elif t is dict:
-                out[key] = self._infos(vals)
+                out[key] = self._infos([i[key] for i in infos])
             else:
                 arr = np.empty(n, dtype=object)
-                arr[:] = vals
+                arr[:] = [i[key] for i in infos]
                 out[key] = arr
-            out["_" + key] = np.ones(n, dtype=bool)
+        for t, keys in groups.items():
+            for key, row in zip(keys, np.array([[i[k] for i in infos] for k in keys], dtype=t)):
+                out[key] = row
+        for key, mask in zip(list(first), np.ones((len(first), n), dtype=bool)):
+            out["_" + key] = mask
         return out
 
     @staticmethod
