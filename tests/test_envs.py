@@ -237,12 +237,21 @@ def test_pettingzoo_zero_sum_and_multistep_determinism():
         env.step({"referee": np.zeros(1)})
 
 
-@pytest.mark.parametrize("backend", ["processes", "threads"])
-def test_native_vector_env_matches_single_envs_and_autoresets(backend):
+@pytest.mark.parametrize("backend, channel", [("processes", "shared memory"), ("processes", "pipe"),
+                                              ("processes", "oversized messages"), ("threads", None)])
+def test_native_vector_env_matches_single_envs_and_autoresets(backend, channel, monkeypatch):
+    from tissue_env.envs import vector_env
     from tissue_env.envs.vector_env import TherapyVectorEnv
 
+    if channel == "pipe":  # what a machine other than x86 uses
+        monkeypatch.setattr(vector_env, "_SHARED_MEMORY", False)
+    elif channel == "oversized messages":  # every message larger than the shared buffer: the pipe carries it
+        monkeypatch.setattr(vector_env, "SHM_BYTES", 64)
     # 3 envs on 2 lanes: env 0 and 2 in this process, env 1 in a worker process (or thread)
     venv = gym.make_vec("tissue_env/Therapy-v0", num_envs=3, workers=2, backend=backend, **SMALL)
+    if channel is not None:
+        end = venv.unwrapped._lanes[0].end
+        assert end.shm == (channel != "pipe") and (channel != "oversized messages" or len(end.out_buf) == 64)
     assert isinstance(venv.unwrapped, TherapyVectorEnv) and venv.unwrapped.backend == backend
     obs, info = venv.reset(seed=20)
     singles = [TherapyEnv(preset(**SMALL)) for _ in range(3)]

@@ -33,8 +33,10 @@ the vector env is then unusable (close it).
 """
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
 import os
+import platform
 import pickle
 import signal
 import time
@@ -96,21 +98,84 @@ class _Group:
         return env._obs(), reward, term, trunc, env.core.info(reason, err)
 
 
-def _wait(conn, spin, alive):
-    """Block until ``conn`` has data: poll for ``spin`` seconds, then sleep in
-    the kernel, checking ``alive()`` once a second."""
-    if spin > 0:
-        end = time.perf_counter() + spin
-        while not conn.poll(0):
-            if time.perf_counter() > end:
-                break
+# A lane's channel: one message in flight each way (a command, then its reply).  On x86 a message goes
+# through shared memory: the sender copies it into its buffer and then bumps a counter the receiver watches,
+# a round trip of ~10 us against ~28 us through a pipe (x86 keeps stores in order, so the counter is never
+# seen before the bytes).  Elsewhere, and for a message larger than the buffer, the pipe carries the bytes.
+_SHARED_MEMORY = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686", "x86")
+SHM_BYTES = 1 << 22     # per direction and lane; a larger message (e.g. many rendered frames) goes by pipe
+_SLEEP_MAX = 0.01       # after `spin`, a waiting side checks every 0.1 ms, backing off to this
+
+
+class _Channel:
+    """What a lane's two ends share: the pipe, a header [sent to worker, its
+    length, sent to main, its length] (length -1: in the pipe) and a buffer
+    each way.  Made in the parent and handed to the worker at its start."""
+
+    def __init__(self, ctx):
+        self.parent_conn, self.child_conn = ctx.Pipe()
+        if _SHARED_MEMORY:
+            self.header = ctx.RawArray(ctypes.c_int64, 4)
+            self.buffers = (ctx.RawArray(ctypes.c_uint8, SHM_BYTES), ctx.RawArray(ctypes.c_uint8, SHM_BYTES))
         else:
+            self.header = self.buffers = None
+
+
+class _End:
+    """One end of a lane's channel (``side`` 0: the worker's, 1: main's)."""
+
+    def __init__(self, conn, header, buffers, side):
+        self.conn = conn
+        self.shm = header is not None
+        if self.shm:
+            self.h = np.frombuffer(header, dtype=np.int64)
+            self.o, self.i = (2, 0) if side == 0 else (0, 2)  # header slots: what this end sends / receives
+            self.out_buf = np.frombuffer(buffers[1 - side], dtype=np.uint8)
+            self.in_buf = np.frombuffer(buffers[side], dtype=np.uint8)
+        self.sent = self.got = 0
+
+    def send(self, data: bytes):
+        if not self.shm:
+            self.conn.send_bytes(data)
             return
-    while not conn.poll(1.0):
-        alive()
+        self.sent += 1
+        n = len(data)
+        if n <= len(self.out_buf):
+            self.out_buf[:n] = np.frombuffer(data, dtype=np.uint8)
+            self.h[self.o + 1] = n
+            self.h[self.o] = self.sent  # published after the bytes
+        else:  # announce first: the pipe blocks the sender until the receiver reads
+            self.h[self.o + 1] = -1
+            self.h[self.o] = self.sent
+            self.conn.send_bytes(data)
+
+    def ready(self):
+        return self.h[self.i] != self.got if self.shm else self.conn.poll(0)
+
+    def recv(self) -> bytes:
+        if not self.shm:
+            return self.conn.recv_bytes()
+        n = int(self.h[self.i + 1])
+        self.got += 1
+        return self.conn.recv_bytes() if n < 0 else self.in_buf[:n].tobytes()
+
+    def wait(self, spin, alive):
+        """Until a message is there: check for ``spin`` seconds, then sleep
+        in short naps (the pipe wakes a nap at once), calling ``alive()``."""
+        if self.ready():
+            return
+        end = time.perf_counter() + spin
+        while time.perf_counter() < end:
+            if self.ready():
+                return
+        nap = 1e-4
+        while not self.ready():
+            self.conn.poll(nap if self.shm else 1.0)
+            alive()
+            nap = min(2 * nap, _SLEEP_MAX)
 
 
-# Step results cross the pipe with their arrays as raw bytes: pickling a small ndarray costs ~5 us each way
+# Step results cross the channel with their arrays as raw bytes: pickling a small ndarray costs ~5 us each way
 # and the reply is on the vector step's critical path (results/bench_env.md).  Other replies pickle as is.
 _ND = "\x00nd"
 
@@ -164,11 +229,12 @@ def _dec_step(r):
 _CODEC = {"step": (_enc_step, _dec_step), "step_reset": (_enc_step, _dec_step)}
 
 
-def _serve(conn, parent_end, config, render_mode, count, spin, parent_pid):
+def _serve(channel, config, render_mode, count, spin, parent_pid):
     """A worker process: build ``count`` envs, then run commands until "close"
     or until the parent is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it closes us
-    parent_end.close()
+    channel.parent_conn.close()
+    end = _End(channel.child_conn, channel.header, channel.buffers, side=0)
 
     def alive():
         if os.getppid() != parent_pid:
@@ -176,14 +242,14 @@ def _serve(conn, parent_end, config, render_mode, count, spin, parent_pid):
 
     try:
         group = _Group([TherapyEnv(config, render_mode=render_mode) for _ in range(count)])
-        conn.send_bytes(pickle.dumps(("ok", os.getpid()), _PROTO))
+        end.send(pickle.dumps(("ok", os.getpid()), _PROTO))
     except BaseException:
-        conn.send_bytes(pickle.dumps(("error", traceback.format_exc()), _PROTO))
+        end.send(pickle.dumps(("error", traceback.format_exc()), _PROTO))
         return
     while True:
         try:
-            _wait(conn, spin, alive)
-            cmd, arg = pickle.loads(conn.recv_bytes())
+            end.wait(spin, alive)
+            cmd, arg = pickle.loads(end.recv())
         except (EOFError, OSError):
             return
         try:
@@ -194,7 +260,7 @@ def _serve(conn, parent_end, config, render_mode, count, spin, parent_pid):
             out = ("ok", out)
         except BaseException:
             out = ("error", traceback.format_exc())
-        conn.send_bytes(pickle.dumps(out, _PROTO))
+        end.send(pickle.dumps(out, _PROTO))
         if cmd == "close":
             return
 
@@ -203,12 +269,13 @@ class _ProcessLane:
     def __init__(self, ctx, index, env_ids, config, render_mode, spin):
         self.index, self.env_ids, self.spin = index, env_ids, spin
         self._cmd = None  # the command whose reply is awaited (the first reply: "ready")
-        self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_serve, args=(child, self.conn, config, render_mode, len(env_ids), spin,
-                                                     os.getpid()),
+        ch = _Channel(ctx)
+        self.proc = ctx.Process(target=_serve, args=(ch, config, render_mode, len(env_ids), spin, os.getpid()),
                                 name=f"tissue_env-lane{index}", daemon=True)
         self.proc.start()
-        child.close()
+        ch.child_conn.close()
+        self.conn = ch.parent_conn
+        self.end = _End(ch.parent_conn, ch.header, ch.buffers, side=1)
 
     def _what(self):
         return f"vector env lane {self.index} (worker pid {self.proc.pid}, envs {self.env_ids})"
@@ -220,15 +287,15 @@ class _ProcessLane:
     def submit(self, cmd, arg):
         self._cmd = cmd
         try:
-            self.conn.send_bytes(pickle.dumps((cmd, arg), _PROTO))
+            self.end.send(pickle.dumps((cmd, arg), _PROTO))
         except OSError:
             self._alive()
             raise
 
     def result(self):
         try:
-            _wait(self.conn, self.spin, self._alive)
-            status, payload = pickle.loads(self.conn.recv_bytes())
+            self.end.wait(self.spin, self._alive)
+            status, payload = pickle.loads(self.end.recv())
         except (EOFError, OSError):
             self.proc.join(1.0)
             raise RuntimeError(f"{self._what()} died (exit code {self.proc.exitcode})") from None
@@ -243,8 +310,11 @@ class _ProcessLane:
         if self.proc.is_alive():
             try:
                 self.submit("close", None)
-                if self.conn.poll(timeout):
-                    self.conn.recv_bytes()
+                deadline = time.perf_counter() + timeout
+                while not self.end.ready() and self.proc.is_alive() and time.perf_counter() < deadline:
+                    self.conn.poll(0.01)
+                if self.end.ready():
+                    self.end.recv()
             except (OSError, EOFError, RuntimeError):
                 pass
             self.proc.join(timeout)
