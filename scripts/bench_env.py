@@ -1,7 +1,7 @@
 """Speed of the therapy environment: env steps per second and reset time.
 Not a test.
 
-    python scripts/bench_env.py [--steps 400] [--repeats 5] [--ids tissue_env/Therapy-v0 ...]
+    python scripts/bench_env.py [--steps 200] [--repeats 21] [--ids tissue_env/Therapy-v0 ...]
 
 For each id (default scene: about 100 cells, one control step = 1 time
 unit = 100 mechanics steps, growth on): env steps per second of a single
@@ -225,8 +225,8 @@ MODES = [  # (name, vectorization mode, envs, what it is)
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=400)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--repeats", type=int, default=21)
     ap.add_argument("--ids", nargs="*", default=["tissue_env/Therapy-v0", "tissue_env/TherapyLiquid-v0",
                                                 "tissue_env/TherapyImage-v0"])
     ap.add_argument("--out", default="results")
@@ -236,8 +236,8 @@ def main():
     for env_id in args.ids:
         blocks = {name: Block(env_id, mode, n, **NEUTRAL) for name, mode, n, _ in MODES}
         rates = {name: [] for name in blocks}
-        for _ in range(args.repeats):  # interleaved, so drift of the shared machine hits every mode alike
-            for name in blocks:
+        for r in range(args.repeats):  # interleaved, so drift of the shared machine hits every mode alike,
+            for name in (list(blocks) if r % 2 == 0 else list(blocks)[::-1]):  # in alternating order
                 rates[name].append(blocks[name].run(args.steps))
         for b in blocks.values():
             b.close()
@@ -254,7 +254,8 @@ def main():
              f"Command: `python scripts/bench_env.py {' '.join(sys.argv[1:])}`; {cpu_name()}, {os.cpu_count()} cores, "
              f"Python {platform.python_version()}; load average before start {load[0]:.2f}; nothing else ran. "
              f"One env step = 1 time unit = 100 mechanics steps with growth. Throughput: constant neutral dose "
-             f"(no episode ends), {args.steps} env steps per block, all modes interleaved round by round, median "
+             f"(no episode ends), {args.steps} env steps per block, all modes interleaved round by round (order "
+             f"reversed every other round), median "
              f"(min-max) of {args.repeats} blocks; speed-up = median (min-max) of the per-round ratios to the single "
              f"env. A vector env's rate counts env steps (vector steps x envs).", "",
              "| id | mode | env steps/s | speed-up |", "|---|---|---|---|"]

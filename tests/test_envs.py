@@ -427,3 +427,35 @@ def test_vector_infos_have_gymnasiums_layout():
     mixed = venv._infos([{"n": 1}, {"n": 2, "end": "fixed"}, {"n": 3}])  # an ended env's extra key
     assert mixed["_end"].tolist() == [False, True, False] and mixed["end"][1] == "fixed"
     venv.close()
+
+
+def test_vector_env_sleeping_worker_is_woken_by_the_doorbell():
+    import os
+    import time
+
+    from tissue_env.envs import vector_env
+
+    venv = vector_env.TherapyVectorEnv(2, workers=2, spin=0.001, **SMALL)
+    venv.reset(seed=0)
+    acts = np.full((2, 2), 0.5, np.float32)
+    end = venv._lanes[0].end  # workers=2: a worker process even on one CPU
+    times = []
+    for _ in range(5):
+        venv.step(acts)
+        time.sleep(0.03)  # > spin: the worker gave up checking and sleeps on the pipe
+        assert not end.shm or end.h[end.peer] == 1  # (off x86 the pipe itself wakes the worker)
+        c = time.perf_counter()
+        venv.step(acts)
+        times.append(time.perf_counter() - c)
+    # a step is ~1 ms at this size; a missed doorbell would leave the worker asleep for up to _NAP = 0.1 s
+    assert np.median(times) < 0.5 * vector_env._NAP, times
+
+    def cpu_seconds(pid):  # user + system time of a process (Linux)
+        fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+    if os.path.exists(f"/proc/{venv.worker_pids[0]}/stat"):  # an idle worker sleeps: it does not poll
+        before = cpu_seconds(venv.worker_pids[0])
+        time.sleep(1.0)
+        assert cpu_seconds(venv.worker_pids[0]) - before < 0.1
+    venv.close()

@@ -39,6 +39,7 @@ import os
 import platform
 import pickle
 import signal
+import threading
 import time
 import traceback
 from concurrent.futures import ThreadPoolExecutor
@@ -102,20 +103,31 @@ class _Group:
 # through shared memory: the sender copies it into its buffer and then bumps a counter the receiver watches,
 # a round trip of ~10 us against ~28 us through a pipe (x86 keeps stores in order, so the counter is never
 # seen before the bytes).  Elsewhere, and for a message larger than the buffer, the pipe carries the bytes.
+# A receiver that has checked for `spin` seconds in vain raises its "asleep" flag and blocks on the pipe;
+# a sender that sees the flag rings it (an empty message).  Flag and counter are each written by one side
+# and read by the other, so both sides put a full barrier between their store and their load (any locked
+# instruction is one on x86: a lock's acquire), and a sleeper re-checks every _NAP seconds regardless.
 _SHARED_MEMORY = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686", "x86")
 SHM_BYTES = 1 << 22     # per direction and lane; a larger message (e.g. many rendered frames) goes by pipe
-_SLEEP_MAX = 0.01       # after `spin`, a waiting side checks every 0.1 ms, backing off to this
+_NAP = 0.1              # a sleeping side's longest block before it re-checks (and checks its peer is alive)
+_BARRIER = threading.Lock()
+
+
+def _full_barrier():
+    _BARRIER.acquire()
+    _BARRIER.release()
 
 
 class _Channel:
     """What a lane's two ends share: the pipe, a header [sent to worker, its
-    length, sent to main, its length] (length -1: in the pipe) and a buffer
-    each way.  Made in the parent and handed to the worker at its start."""
+    length, sent to main, its length, worker asleep, main asleep] (length
+    -1: the bytes are in the pipe) and a buffer each way.  Made in the
+    parent and handed to the worker at its start."""
 
     def __init__(self, ctx):
         self.parent_conn, self.child_conn = ctx.Pipe()
         if _SHARED_MEMORY:
-            self.header = ctx.RawArray(ctypes.c_int64, 4)
+            self.header = ctx.RawArray(ctypes.c_int64, 6)
             self.buffers = (ctx.RawArray(ctypes.c_uint8, SHM_BYTES), ctx.RawArray(ctypes.c_uint8, SHM_BYTES))
         else:
             self.header = self.buffers = None
@@ -130,6 +142,7 @@ class _End:
         if self.shm:
             self.h = np.frombuffer(header, dtype=np.int64)
             self.o, self.i = (2, 0) if side == 0 else (0, 2)  # header slots: what this end sends / receives
+            self.me, self.peer = 4 + side, 5 - side           # the asleep flags
             self.out_buf = np.frombuffer(buffers[1 - side], dtype=np.uint8)
             self.in_buf = np.frombuffer(buffers[side], dtype=np.uint8)
         self.sent = self.got = 0
@@ -144,7 +157,10 @@ class _End:
             self.out_buf[:n] = np.frombuffer(data, dtype=np.uint8)
             self.h[self.o + 1] = n
             self.h[self.o] = self.sent  # published after the bytes
-        else:  # announce first: the pipe blocks the sender until the receiver reads
+            _full_barrier()
+            if self.h[self.peer]:
+                self.conn.send_bytes(b"")  # the doorbell
+        else:  # announce first (the pipe blocks the sender until the receiver reads): that wakes a sleeper too
             self.h[self.o + 1] = -1
             self.h[self.o] = self.sent
             self.conn.send_bytes(data)
@@ -157,22 +173,35 @@ class _End:
             return self.conn.recv_bytes()
         n = int(self.h[self.i + 1])
         self.got += 1
-        return self.conn.recv_bytes() if n < 0 else self.in_buf[:n].tobytes()
+        if n >= 0:
+            return self.in_buf[:n].tobytes()
+        while True:  # the message's bytes, after any doorbells rung before it
+            data = self.conn.recv_bytes()
+            if data:
+                return data
 
     def wait(self, spin, alive):
-        """Until a message is there: check for ``spin`` seconds, then sleep
-        in short naps (the pipe wakes a nap at once), calling ``alive()``."""
+        """Until a message is there: check for ``spin`` seconds, then sleep on
+        the pipe (woken by the doorbell), calling ``alive()`` every ``_NAP``."""
         if self.ready():
             return
         end = time.perf_counter() + spin
         while time.perf_counter() < end:
             if self.ready():
                 return
-        nap = 1e-4
-        while not self.ready():
-            self.conn.poll(nap if self.shm else 1.0)
-            alive()
-            nap = min(2 * nap, _SLEEP_MAX)
+        if not self.shm:
+            while not self.conn.poll(1.0):
+                alive()
+            return
+        self.h[self.me] = 1
+        try:
+            _full_barrier()
+            while not self.ready():
+                if self.conn.poll(_NAP) and not self.ready():
+                    self.conn.recv_bytes()  # nothing announced, so the pipe holds a doorbell (or the peer is gone)
+                alive()
+        finally:
+            self.h[self.me] = 0
 
 
 # Step results cross the channel with their arrays as raw bytes: pickling a small ndarray costs ~5 us each way
