@@ -64,6 +64,12 @@ def usable_cpus() -> int:
         return os.cpu_count() or 1
 
 
+def _stack(arrays):
+    """``np.stack`` for arrays of one shape, in ~1 us instead of ~4.6 (np.array
+    of equal-shape arrays stacks them; a ragged batch raises)."""
+    return np.array(arrays)
+
+
 class _Group:
     """The envs of one lane and the commands a lane runs on them (the same
     code in the calling process, a thread or a worker process)."""
@@ -553,7 +559,7 @@ class TherapyVectorEnv(VectorEnv):
             if t is int or t is float or t is bool:
                 groups.setdefault(t, []).append(key)
             elif t is np.ndarray:
-                out[key] = np.stack([i[key] for i in infos])
+                out[key] = _stack([i[key] for i in infos])
             elif t is dict:
                 out[key] = self._infos([i[key] for i in infos])
             else:
@@ -571,8 +577,8 @@ class TherapyVectorEnv(VectorEnv):
     def _batch_obs(obs):
         """A fresh batch (every call: Gymnasium's checker asks for that)."""
         if isinstance(obs[0], dict):
-            return {k: np.stack([o[k] for o in obs]) for k in obs[0]}
-        return np.stack(obs)
+            return {k: _stack([o[k] for o in obs]) for k in obs[0]}
+        return _stack(obs)
 
 
 def make_vector(num_envs=2, preset="tissue_env/Therapy-v0", **kwargs):
