@@ -251,7 +251,7 @@ def main():
         print(env_id, {m: med(v) for m, v in rates.items()}, {m: f"{np.median(r):.2f}" for m, r in ratio.items()},
               rnd_rates, f"reset {rt * 1e3:.1f} ms", flush=True)
     lines = ["# Therapy environment speed", "",
-             f"Command: `python scripts/bench_env.py {' '.join(sys.argv[1:])}`; {cpu_name()}, {os.cpu_count()} cores, "
+             f"Command: `{' '.join(['python scripts/bench_env.py'] + sys.argv[1:])}`; {cpu_name()}, {os.cpu_count()} cores, "
              f"Python {platform.python_version()}; load average before start {load[0]:.2f}; nothing else ran. "
              f"One env step = 1 time unit = 100 mechanics steps with growth. Throughput: constant neutral dose "
              f"(no episode ends), {args.steps} env steps per block, all modes interleaved round by round (order "

@@ -10,16 +10,17 @@ process, which may not start children, gets).  It is the
 num_envs)`` builds it by default (``vectorization_mode="sync"`` /
 ``"async"`` still give Gymnasium's).
 
-Why processes with polling (``scripts/bench_env.py``, results/bench_env.md):
-on a 2-core VM an env step is ~1.5 ms, and two things cost a vector step
-more than its share: the Python parts of two envs taking turns on one GIL
-(threads), and waking a process that sleeps in the kernel, ~70 us each way
-(a pipe round trip between two sleeping processes is ~145 us, between two
-polling ones a few us).  So a lane that waits, for a command or for a result,
-polls its pipe for ``spin`` seconds (default 5 ms: longer than an env step
-and than a small policy's forward pass between steps) before it sleeps;
-after a long pause (a policy update) it sleeps, costing one slow wake.
-``spin=0`` never polls.
+Why processes, shared memory and polling (``scripts/bench_env.py``,
+results/bench_env.md): on a 2-core VM an env step is ~1.5 ms, and what costs
+a vector step more than its share is the Python parts of two envs taking
+turns on one GIL (threads: 1.35x a single env for 2 envs), waking a process
+that sleeps in the kernel (~70 us each way here) and moving the messages
+(a polled pipe round trip ~28 us, shared memory ~10 us).  So a lane's
+command and reply go through shared memory (x86; a pipe elsewhere), and a
+side that waits checks for ``spin`` seconds (default 5 ms: longer than an
+env step and than a small policy's forward pass between steps) before it
+sleeps on the pipe, to be woken by a doorbell; after a long pause (a policy
+update) a step costs one slow wake.  ``spin=0`` sleeps at once.
 
 Same spaces, rewards and infos as :class:`TherapyEnv`; autoreset mode
 NEXT_STEP (the step after an episode ends resets that env and returns reward
