@@ -459,3 +459,22 @@ def test_vector_env_sleeping_worker_is_woken_by_the_doorbell():
         time.sleep(1.0)
         assert cpu_seconds(venv.worker_pids[0]) - before < 0.1
     venv.close()
+
+
+def test_vector_env_dict_observations_and_symmetric_actions_match_single_envs():
+    from tissue_env.envs.therapy_env import make_registered
+    from tissue_env.envs.vector_env import TherapyVectorEnv
+
+    # the image preset: dict observations (uint8 image + vector) and actions in [-1, 1]
+    venv = TherapyVectorEnv(2, preset="tissue_env/TherapyImage-v0", workers=2, **SMALL)
+    obs, _ = venv.reset(seed=4)
+    singles = [make_registered("tissue_env/TherapyImage-v0", **SMALL) for _ in range(2)]
+    ref = [e.reset(seed=4 + i)[0] for i, e in enumerate(singles)]
+    rng = np.random.default_rng(2)
+    for _ in range(4):
+        for k in ("image", "vector"):
+            assert obs[k].dtype == ref[0][k].dtype and np.array_equal(obs[k], np.stack([r[k] for r in ref]))
+        acts = rng.uniform(-1, 1, (2, 2)).astype(np.float32)
+        obs, *_ = venv.step(acts)
+        ref = [e.step(a)[0] for e, a in zip(singles, acts)]
+    venv.close()
