@@ -117,12 +117,6 @@ class _Group:
 _SHARED_MEMORY = platform.machine().lower() in ("x86_64", "amd64", "i386", "i686", "x86")
 SHM_BYTES = 1 << 22     # per direction and lane; a larger message (e.g. many rendered frames) goes by pipe
 _NAP = 0.1              # a sleeping side's longest block before it re-checks (and checks its peer is alive)
-_BARRIER = threading.Lock()
-
-
-def _full_barrier():
-    _BARRIER.acquire()
-    _BARRIER.release()
 
 
 class _Channel:
@@ -146,6 +140,7 @@ class _End:
     def __init__(self, conn, header, buffers, side):
         self.conn = conn
         self.shm = header is not None
+        self._barrier = threading.Lock()  # this end's own (a module-wide one could be inherited held by a fork)
         if self.shm:
             self.h = np.frombuffer(header, dtype=np.int64)
             self.o, self.i = (2, 0) if side == 0 else (0, 2)  # header slots: what this end sends / receives
@@ -164,13 +159,17 @@ class _End:
             self.out_buf[:n] = np.frombuffer(data, dtype=np.uint8)
             self.h[self.o + 1] = n
             self.h[self.o] = self.sent  # published after the bytes
-            _full_barrier()
+            self._full_barrier()
             if self.h[self.peer]:
                 self.conn.send_bytes(b"")  # the doorbell
         else:  # announce first (the pipe blocks the sender until the receiver reads): that wakes a sleeper too
             self.h[self.o + 1] = -1
             self.h[self.o] = self.sent
             self.conn.send_bytes(data)
+
+    def _full_barrier(self):  # a lock's acquire is a locked instruction: a full barrier on x86
+        self._barrier.acquire()
+        self._barrier.release()
 
     def ready(self):
         return self.h[self.i] != self.got if self.shm else self.conn.poll(0)
@@ -202,7 +201,7 @@ class _End:
             return
         self.h[self.me] = 1
         try:
-            _full_barrier()
+            self._full_barrier()
             while not self.ready():
                 if self.conn.poll(_NAP) and not self.ready():
                     self.conn.recv_bytes()  # nothing announced, so the pipe holds a doorbell (or the peer is gone)
