@@ -337,7 +337,8 @@ def test_vector_env_render_matches_single_envs_and_bad_arguments_are_named():
     venv.close()
     for kw, match in ((dict(workers=0), r"workers = 0 .*1\.\.num_envs = 2"), (dict(workers=3), "workers = 3"),
                       (dict(backend="mpi"), r"backend = 'mpi' .*'processes', 'threads'"),
-                      (dict(spin=-1.0), r"spin = -1\.0 .*\[0, 1\] seconds"), (dict(n0=3), "n0")):
+                      (dict(spin=-1.0), r"spin = -1\.0 .*\[0, 1\] seconds"), (dict(n0=3), "n0"),
+                      (dict(render_mode="human"), r"render_mode = 'human' is invalid for a vector env")):
         with pytest.raises(ValueError, match=match):
             TherapyVectorEnv(2, **kw)
 

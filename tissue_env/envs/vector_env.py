@@ -395,6 +395,9 @@ class TherapyVectorEnv(VectorEnv):
             raise ValueError(f"workers = {workers!r} is invalid; allowed: an integer in 1..num_envs = {num_envs}")
         if backend not in BACKENDS:
             raise ValueError(f"backend = {backend!r} is invalid; allowed: {BACKENDS}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode = {render_mode!r} is invalid for a vector env; allowed: None or "
+                             f"'rgb_array' (render() returns one frame per env)")
         spin = float(spin)
         if not (np.isfinite(spin) and 0 <= spin <= 1):
             raise ValueError(f"spin = {spin!r} is invalid; allowed: [0, 1] seconds")
