@@ -68,7 +68,7 @@ def usable_cpus() -> int:
 def _stack(arrays):
     """``np.stack`` for arrays of one shape, in ~1 us instead of ~4.6 (np.array
     of equal-shape arrays stacks them; a ragged batch raises)."""
-    return np.array(arrays)
+    return np.array(list(arrays))
 
 
 class _Group:
@@ -545,34 +545,37 @@ class TherapyVectorEnv(VectorEnv):
         return ((a + 1.0) / 2.0 if lo < 0 else a).tolist()
 
     def _infos(self, infos):
-        """Gymnasium's vector info layout (key -> array over envs, "_key" -> mask), built in one pass."""
-        keys = infos[0].keys()
-        if any(i.keys() != keys for i in infos):
+        """Gymnasium's vector info layout (key -> array over envs, "_key" -> mask),
+        as ``VectorEnv._add_info`` builds it env by env (tests/test_envs.py
+        checks they agree), built column-wise when every env has the same keys
+        in the same order (the usual case: only a last step adds "end")."""
+        first = infos[0]
+        keys = tuple(first)
+        if any(tuple(i) != keys for i in infos):
             out = {}
             for k, info in enumerate(infos):
                 out = self._add_info(out, info, k)
             return out
-        out = {}
         n = self.num_envs
-        first = infos[0]
-        groups = {}  # scalar keys by type: one array per type, its rows the keys (fewer numpy calls)
-        for key, v in first.items():
+        cols = list(zip(*[tuple(i.values()) for i in infos]))  # cols[j]: key j's value in every env
+        out = dict.fromkeys(keys)  # keeps the env's key order
+        groups = {}  # scalar columns by type: one numpy call per type, its rows the keys
+        for j, (key, v) in enumerate(first.items()):
             t = type(v)
-            out[key] = None  # keeps the env's key order
             if t is int or t is float or t is bool:
-                groups.setdefault(t, []).append(key)
+                groups.setdefault(t, []).append(j)
             elif t is np.ndarray:
-                out[key] = _stack([i[key] for i in infos])
+                out[key] = _stack(cols[j])
             elif t is dict:
-                out[key] = self._infos([i[key] for i in infos])
+                out[key] = self._infos(cols[j])
             else:
                 arr = np.empty(n, dtype=object)
-                arr[:] = [i[key] for i in infos]
+                arr[:] = cols[j]
                 out[key] = arr
-        for t, keys in groups.items():
-            for key, row in zip(keys, np.array([[i[k] for i in infos] for k in keys], dtype=t)):
-                out[key] = row
-        for key, mask in zip(list(first), np.ones((len(first), n), dtype=bool)):
+        for t, js in groups.items():
+            for j, row in zip(js, np.array([cols[j] for j in js], dtype=t)):
+                out[keys[j]] = row
+        for key, mask in zip(keys, np.ones((len(keys), n), dtype=bool)):
             out["_" + key] = mask
         return out
 
