@@ -261,7 +261,7 @@ def _dec_step(r):
     return out
 
 
-_CODEC = {"step": (_enc_step, _dec_step), "step_reset": (_enc_step, _dec_step)}
+_ENCODED = ("step", "step_reset")  # the commands whose replies go through _enc_step / _dec_step
 
 
 def _serve(channel, config, render_mode, count, spin, parent_pid):
@@ -289,9 +289,8 @@ def _serve(channel, config, render_mode, count, spin, parent_pid):
             return
         try:
             out = group.run(cmd, arg)
-            if cmd in _CODEC:
-                enc = _CODEC[cmd][0]
-                out = [enc(r) for r in out]
+            if cmd in _ENCODED:
+                out = [_enc_step(r) for r in out]
             out = ("ok", out)
         except BaseException:
             out = ("error", traceback.format_exc())
@@ -336,9 +335,8 @@ class _ProcessLane:
             raise RuntimeError(f"{self._what()} died (exit code {self.proc.exitcode})") from None
         if status == "error":
             raise RuntimeError(f"{self._what()} failed:\n{payload}")
-        if self._cmd in _CODEC:
-            dec = _CODEC[self._cmd][1]
-            payload = [dec(r) for r in payload]
+        if self._cmd in _ENCODED:
+            payload = [_dec_step(r) for r in payload]
         return payload
 
     def stop(self, timeout=5.0):
