@@ -40,6 +40,14 @@ class Block:
             self.env = gym.make(env_id, **kw)
         elif mode == "threads":
             self.env = gym.make_vec(env_id, num_envs=n_envs, backend="threads", **kw)
+        elif mode == "pipe":  # the native vector env with the channel non-x86 machines get
+            from tissue_env.envs import vector_env
+
+            saved, vector_env._SHARED_MEMORY = vector_env._SHARED_MEMORY, False
+            try:
+                self.env = gym.make_vec(env_id, num_envs=n_envs, **kw)
+            finally:
+                vector_env._SHARED_MEMORY = saved
         elif mode.startswith("sb3"):  # SB3's step() returns (obs, rewards, dones, infos) and resets by itself
             from stable_baselines3.common.env_util import make_vec_env
             from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -193,6 +201,33 @@ def free_processes(env_id, steps):
     return 2 * steps / max(mine, other) / single
 
 
+def channel_round_trips(k=2000):
+    """Median round trip (us) of a no-work command between this process and a
+    worker: shared memory and pipe, both ends polling (spin 5 ms), and the pipe
+    with both ends sleeping at once (spin 0: each message wakes a sleeper)."""
+    from tissue_env.envs import vector_env
+
+    out = {}
+    for name, shm, spin in (("shared memory, polling", True, vector_env.SPIN), ("pipe, polling", False, vector_env.SPIN),
+                            ("pipe, sleeping", False, 0.0)):
+        saved, vector_env._SHARED_MEMORY = vector_env._SHARED_MEMORY, shm
+        try:
+            venv = vector_env.TherapyVectorEnv(2, workers=2, spin=spin, **NEUTRAL)
+        finally:
+            vector_env._SHARED_MEMORY = saved
+        lane = venv._lanes[0]
+        lane.spin = spin
+        ts = []
+        for _ in range(k):
+            c = time.perf_counter()
+            lane.submit("ping", None)
+            lane.result()
+            ts.append(time.perf_counter() - c)
+        venv.close()
+        out[name] = float(np.median(ts)) * 1e6
+    return out
+
+
 def reset_time(env_id, k=10):
     env = gym.make(env_id)
     ts = []
@@ -215,6 +250,7 @@ MODES = [  # (name, vectorization mode, envs, what it is)
     ("native2", "vector_entry_point", 2, "native (default `make_vec`), 2 envs on 2 workers: this process + 1 worker "
                                          "process"),
     ("threads2", "threads", 2, "native, `backend=\"threads\"`, 2 envs on 2 threads"),
+    ("pipe2", "pipe", 2, "native, 2 envs on 2 workers, pipe channel (what non-x86 machines use)"),
     ("native4", "vector_entry_point", 4, "native, 4 envs on 2 workers"),
     ("native8", "vector_entry_point", 8, "native, 8 envs on 2 workers"),
     ("sb3_dummy", "sb3_dummy", 2, "SB3 DummyVecEnv, 2 envs"),
@@ -273,6 +309,7 @@ def main():
     bar, cv = zip(*[barrier_ceiling(dflt, args.steps) for _ in range(3)])
     free_p = [free_processes(dflt, args.steps) for _ in range(args.repeats)]
     free_t = [free_threads(dflt, args.steps) for _ in range(args.repeats)]
+    rtt = channel_round_trips()
     lines += ["", f"Where a 2-env vector env's time goes ({dflt}): an env step takes {np.median(step_s) * 1e6:.0f} us, "
               f"of which {np.median(py_s) * 1e6:.0f} us ({np.median(py_s) / np.median(step_s) * 100:.0f} %) is outside "
               f"the compiled kernels, i.e. Python holding the GIL (median of 3 x {args.steps} steps, kernels timed by "
@@ -282,7 +319,9 @@ def main():
               f"ceiling (two cores running at once run slower than one alone).  A vector env also waits for the "
               f"slower env each step: env step times vary by {np.median(cv) * 100:.0f} % (coefficient of variation), "
               f"which alone caps 2 envs at {np.median(bar):.2f}x on ideal cores (per-step times of two envs stepped "
-              f"in turn, 3 x {args.steps} steps)."]
+              f"in turn, 3 x {args.steps} steps).  Each step also pays a command/reply round trip to the worker: "
+              + ", ".join(f"{k} {v:.0f} us" for k, v in rtt.items())
+              + " (median of 2000 no-work round trips)."]
     out = Path(args.out)
     out.mkdir(exist_ok=True)
     (out / "bench_env.md").write_text("\n".join(lines) + "\n")

@@ -294,14 +294,11 @@ def test_vector_env_worker_death_is_named_and_close_stops_workers():
     import os
     import signal
 
-    venv = gym.make_vec("tissue_env/Therapy-v0", num_envs=2, **SMALL).unwrapped
+    venv = gym.make_vec("tissue_env/Therapy-v0", num_envs=2, workers=2, **SMALL).unwrapped  # a worker even on 1 CPU
     venv.reset(seed=0)
-    assert venv.backend == "processes" and len(venv.worker_pids) == venv.workers - 1
+    assert venv.backend == "processes" and len(venv.worker_pids) == 1
     acts = np.full((2, 2), 0.5, np.float32)
     venv.step(acts)
-    if venv.workers == 1:  # a one-CPU machine: no worker to lose
-        venv.close()
-        return
     lane = venv._lanes[0]
     os.kill(lane.proc.pid, signal.SIGKILL)
     lane.proc.join(5)

@@ -13,9 +13,9 @@ num_envs)`` builds it by default (``vectorization_mode="sync"`` /
 Why processes, shared memory and polling (``scripts/bench_env.py``,
 results/bench_env.md): on a 2-core VM an env step is ~1.5 ms, and what costs
 a vector step more than its share is the Python parts of two envs taking
-turns on one GIL (threads: 1.35x a single env for 2 envs), waking a process
-that sleeps in the kernel (~70 us each way here) and moving the messages
-(a polled pipe round trip ~28 us, shared memory ~10 us).  So a lane's
+turns on one GIL (the threads backend), waking a process that sleeps in the
+kernel and moving the messages (the file lists a no-work round trip through
+shared memory, a polled pipe and a sleeping pipe).  So a lane's
 command and reply go through shared memory (x86; a pipe elsewhere), and a
 side that waits checks for ``spin`` seconds (default 5 ms: longer than an
 env step and than a small policy's forward pass between steps) before it
@@ -89,6 +89,8 @@ class _Group:
             return out
         if cmd == "reset":  # arg: (seed, options) per env
             return [e.reset(seed=s, options=o) for e, (s, o) in zip(self.envs, arg)]
+        if cmd == "ping":  # a round trip with no work (scripts/bench_env.py times the channel with it)
+            return None
         if cmd == "render":
             return [e.render() for e in self.envs]
         if cmd == "close":
@@ -107,9 +109,9 @@ class _Group:
 
 
 # A lane's channel: one message in flight each way (a command, then its reply).  On x86 a message goes
-# through shared memory: the sender copies it into its buffer and then bumps a counter the receiver watches,
-# a round trip of ~10 us against ~28 us through a pipe (x86 keeps stores in order, so the counter is never
-# seen before the bytes).  Elsewhere, and for a message larger than the buffer, the pipe carries the bytes.
+# through shared memory: the sender copies it into its buffer and then bumps a counter the receiver watches
+# (a round trip ~3x shorter than through a polled pipe: results/bench_env.md; x86 keeps stores in order, so
+# the counter is never seen before the bytes).  Elsewhere, and for a message larger than the buffer, the pipe carries the bytes.
 # A receiver that has checked for `spin` seconds in vain raises its "asleep" flag and blocks on the pipe;
 # a sender that sees the flag rings it (an empty message).  Flag and counter are each written by one side
 # and read by the other, so both sides put a full barrier between their store and their load (any locked
