@@ -159,7 +159,7 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
               pos_prev, pos_euler, use_perim, use_motility, use_noise, max_disp, max_flips,
               par, flags, abuf, pbuf, fbuf,
               growth_on, law, P_h, sampler, div_dist, min_cells, max_cells, rb, rd, vrb, vrd, ev_kind, ev_cell,
-              dead, ring_buf):
+              dead, ring_buf, mut):
     """Advance up to ``n_steps``.  Returns ``(steps_done, status, cell, n)``.
 
     Each step: dual edges, areas, perimeters and forces on the (valid) kept
@@ -175,7 +175,9 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
     deaths from the rates at the step's start geometry (growth.py), applies
     them with local insertions and removals, and repairs the triangulation.
     The arrays need room for ``n + n // 8 + 16`` cells at every step start
-    (else NEED_GROW is returned before the step).
+    (else NEED_GROW is returned before the step).  ``mut`` (one row per cell
+    type: target type or -1, probability) mutates the new daughter of a
+    division (growth.py).
     """
     cap_cells = pos.shape[0]
     ntri = 2 * n
@@ -286,7 +288,7 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
                 if m > 0:
                     n, st = apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx, Ly, area,
                                          div_dist, key, step0 + s, stack, touched, counts, max_flips, ring_buf,
-                                         dead, min_cells)
+                                         dead, min_cells, mut)
                     if st == TOO_FEW:
                         return s + 1, TOO_FEW, -1, n
                     ntri = 2 * n

@@ -57,6 +57,7 @@ SAMPLERS = {"bernoulli": 0, "exact": 1}
 NEED_GROW = 5           # status: arrays must grow before the events fit
 TOO_FEW = 7             # status: a death would leave fewer cells than the triangulation supports
 _GROWTH_STREAM = np.uint64(0x6A09E667F3BCC909)
+_MUTATION_STREAM = np.uint64(0xBB67AE8584CAA73B)
 _K, _A0, _G, _P0 = COL["K"], COL["a0"], COL["gamma"], COL["p0"]
 _LAM, _R0, _BETA = COL["lam"], COL["r0"], COL["beta"]
 
@@ -71,6 +72,12 @@ class Growth:
     division_distance: daughter separation in units of sqrt(mother's area), in (0, 0.8]
         (capped by 0.9 x the mother's nearest-neighbour distance).
     max_cells: a tissue growing past this stops with an error (state kept).
+    mutation: ``((from_type, to_type, probability), ...)``: when a cell of
+        ``from_type`` divides, its new daughter is of ``to_type`` with that
+        probability (drawn from the tissue's counter-based RNG, so
+        reproducible with the seed; e.g. drug resistance arising at
+        division).  Empty (the default) costs nothing.  Type indices are
+        checked against the tissue's types when the growth is set.
     """
 
     law: str = "area"
@@ -78,6 +85,7 @@ class Growth:
     sampler: str = "exact"
     division_distance: float = 0.4
     max_cells: int = 1_000_000
+    mutation: tuple = ()
 
     def __post_init__(self):
         if self.law not in LAWS:
@@ -91,6 +99,37 @@ class Growth:
             raise ValueError(f"Growth.division_distance = {d!r} is invalid; allowed: (0, 0.8]")
         if isinstance(self.max_cells, bool) or not isinstance(self.max_cells, int) or self.max_cells < 16:
             raise ValueError(f"Growth.max_cells = {self.max_cells!r} is invalid; allowed: an integer >= 16")
+        try:
+            rules = tuple(tuple(r) for r in self.mutation)
+        except TypeError:
+            rules = None
+        if rules is None or any(len(r) != 3 for r in rules):
+            raise ValueError(f"Growth.mutation = {self.mutation!r} is invalid; allowed: a tuple of "
+                             f"(from_type, to_type, probability) triples")
+        seen = set()
+        for i, (a, b, p) in enumerate(rules):
+            for nm, v in (("from_type", a), ("to_type", b)):
+                if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+                    raise ValueError(f"Growth.mutation[{i}].{nm} = {v!r} is invalid; allowed: a type index >= 0")
+            if a == b:
+                raise ValueError(f"Growth.mutation[{i}]: from_type = to_type = {a}; allowed: two different types")
+            if a in seen:
+                raise ValueError(f"Growth.mutation[{i}]: from_type {a} has a rule already; allowed: one per type")
+            seen.add(a)
+            if isinstance(p, bool) or not isinstance(p, (int, float)) or not (0.0 <= p <= 1.0):
+                raise ValueError(f"Growth.mutation[{i}].probability = {p!r} is invalid; allowed: a number in [0, 1]")
+        object.__setattr__(self, "mutation", tuple((int(a), int(b), float(p)) for a, b, p in rules))
+
+    def mutation_table(self, n_types: int) -> np.ndarray:
+        """The kernels' form of :attr:`mutation`: one row per type, (target type or -1, probability)."""
+        tab = np.zeros((n_types, 2))
+        tab[:, 0] = -1.0
+        for a, b, p in self.mutation:
+            if a >= n_types or b >= n_types:
+                raise ValueError(f"Growth.mutation = {self.mutation!r} names type {max(a, b)}; allowed: types "
+                                 f"0..{n_types - 1} of this tissue")
+            tab[a] = (b, p)
+        return tab
 
 
 @nb.njit(cache=True, error_model="numpy", nogil=True)
@@ -224,9 +263,10 @@ def _nearest(i, pos, tri, off, adj, cc, Lx, Ly):
 
 @nb.njit(cache=True, error_model="numpy", nogil=True)
 def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx, Ly, area, div_dist,
-                 key, gstep, stack, touched, counts, max_flips, ring_buf, dead, min_cells):
+                 key, gstep, stack, touched, counts, max_flips, ring_buf, dead, min_cells, mut):
     """Divisions first (the new daughter takes index n, the other daughter
-    keeps the mother's index), then deaths in decreasing index order
+    keeps the mother's index; the new one changes type to ``mut[type, 0]``
+    with probability ``mut[type, 1]``, see :class:`Growth`), then deaths in decreasing index order
     (swap-with-last keeps the others).  Returns (new n, status); a death
     that would leave fewer than ``min_cells`` is not applied (status
     TOO_FEW), so the triangulation stays valid."""
@@ -256,7 +296,13 @@ def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx,
                         max_flips)
             if st != OK:
                 return n, st
-            ctype[n] = ctype[i]
+            ty = ctype[i]
+            ctype[n] = ty
+            if mut[ty, 1] > 0.0:
+                um, _ = _u2(key ^ _MUTATION_STREAM, gstep, e)
+                if um < mut[ty, 1]:
+                    ctype[n] = int(mut[ty, 0])
+                    counts[6] += 1
             th = two_pi * u2
             pol[n, 0] = math.cos(th)
             pol[n, 1] = math.sin(th)

@@ -131,7 +131,7 @@ class Tissue:
         self._pol[:n, 1] = np.sin(ang)
         self._ctype[:n] = ct
         self._stats = {"flips": 0, "rebuilds": 0, "steps": 0, "refined_steps": 0, "births": 0, "deaths": 0,
-                       "rebuild_reasons": []}
+                       "mutations": 0, "rebuild_reasons": []}
         self._rebuild("initial")
         self._stats["rebuilds"] = 0
         self._stats["rebuild_reasons"] = []
@@ -160,7 +160,7 @@ class Tissue:
             setattr(self, name, new)
         self._stack = np.zeros(6 * cap + 64, dtype=np.int32)
         self._touched = np.zeros(4 * cap + 64, dtype=np.int32)
-        self._counts = np.zeros(6, dtype=np.int64)
+        self._counts = np.zeros(7, dtype=np.int64)  # flips, touched, reason, refined, births, deaths, mutations
         self._ringbuf = np.zeros(_RING_MAX, dtype=np.int32)
         self._flags_dummy = np.zeros(1, dtype=np.int32)
         self._abuf_dummy = np.zeros((1, 1))
@@ -653,6 +653,8 @@ class Tissue:
     def growth(self, g):
         if g is not None and not isinstance(g, Growth):
             raise ValueError(f"growth = {g!r} must be a Growth or None")
+        if g is not None:
+            g.mutation_table(len(self._types))  # its type indices must exist here
         self._growth = g
 
     @property
@@ -712,7 +714,7 @@ class Tissue:
         if g is None:
             z = self._abuf_dummy[0]
             zi = self._flags_dummy
-            return (z, z, z, z, zi, zi, zi, self._ringbuf)
+            return (z, z, z, z, zi, zi, zi, self._ringbuf, self._abuf_dummy)
         if getattr(self, "_gcap", 0) != cap:
             ecap = cap // 8 + 16
             self._rb = np.zeros(cap)
@@ -723,7 +725,8 @@ class Tissue:
             self._ev_cell = np.zeros(ecap, dtype=np.int32)
             self._dead = np.zeros(ecap, dtype=np.int32)
             self._gcap = cap
-        return (self._rb, self._rd, self._vrb, self._vrd, self._ev_kind, self._ev_cell, self._dead, self._ringbuf)
+        return (self._rb, self._rd, self._vrb, self._vrd, self._ev_kind, self._ev_cell, self._dead, self._ringbuf,
+                g.mutation_table(len(self._types)))
 
     def _advance(self, total, dt):
         n = self._n
@@ -766,6 +769,7 @@ class Tissue:
             self._stats["refined_steps"] += int(self._counts[3])
             self._stats["births"] = self._stats.get("births", 0) + int(self._counts[4])
             self._stats["deaths"] = self._stats.get("deaths", 0) + int(self._counts[5])
+            self._stats["mutations"] = self._stats.get("mutations", 0) + int(self._counts[6])
             done += s
             self._step += s
             self._stats["steps"] += s
