@@ -13,23 +13,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from tissue_env.envs.codec import ActionCodec
 from tissue_env.envs.config import TherapyConfig
-from tissue_env.envs.core import N_STATS, obs_size
-
-# indices into the observation vector (tissue_env/envs/core.py)
-F, N_OVER_N0, AREA_R, AREA_M, PERIM_R, PERIM_M, Q_R, Q_M, PRESS_R, PRESS_M = range(N_STATS)
+from tissue_env.envs.layout import obs_layout
 
 
 def action_from_doses(cfg: TherapyConfig, doses):
-    """Doses in [0, 1] (k,) -> an action of the env's action space."""
-    d = np.clip(np.asarray(doses, dtype=np.float64), 0.0, 1.0)
-    if cfg.action == "box":
-        return d.astype(np.float32)
-    if cfg.action == "symmetric":
-        return (2.0 * d - 1.0).astype(np.float32)
-    lv = cfg.dose_levels
-    digits = np.rint(d * (lv - 1)).astype(int)
-    return int(sum(int(x) * lv ** j for j, x in enumerate(digits)))
+    """Doses in [0, 1] (k,) -> an action of the env's action space (the env's own codec)."""
+    return ActionCodec(cfg).action(doses)
 
 
 class Agent:
@@ -47,7 +38,10 @@ class Agent:
                              "allowed: 'vector' or 'dict' (they use obs['vector'])")
         self.config = config
         self.k = len(config.therapies)
-        self.obs_dim = obs_size(config)
+        self.layout = obs_layout(config)
+        self.ix = self.layout.index          # observation entry by name, e.g. self.ix["f"]
+        self.obs_dim = len(self.layout)
+        self.codec = ActionCodec(config)
 
     def doses(self, obs) -> np.ndarray:  # one observation vector -> k doses in [0, 1]
         raise NotImplementedError
@@ -75,7 +69,7 @@ class Agent:
             if starts[i]:
                 state[i] = None
             self._state = state[i]
-            acts.append(action_from_doses(self.config, self.doses(o)))
+            acts.append(self.codec.action(self.doses(o)))
             new_state.append(self._state)
         out = np.array(acts) if obs.ndim == 2 else acts[0]
         return out, (new_state if any(s is not None for s in new_state) else None)

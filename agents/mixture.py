@@ -77,9 +77,7 @@ class MixturePredictor(Agent):
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         runs = []
         for d in self.grid:
-            r, m = config.cell_types(d)
-            if config.convention == "cellgpu":
-                r, m = r.replace(K=2 * r.K, gamma=2 * r.gamma), m.replace(K=2 * m.K, gamma=2 * m.gamma)
+            r, m = config.cell_types(d, kernel=True)[:2]
             cfg = {"resident": r.as_dict(), "mutant": m.as_dict(), "n": n, "equil": float(equil),
                    "samples": samples, "reps": reps, "dt": config.dt, "version": 1}
             key = hashlib.sha1(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:20]

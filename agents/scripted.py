@@ -10,7 +10,7 @@ import numpy as np
 from tissue_env.envs.config import TherapyConfig
 from tissue_env.sim import observables as obs_mod
 
-from .base import AREA_M, AREA_R, F, Q_M, Q_R, Agent
+from .base import Agent
 
 
 class NoTherapy(Agent):
@@ -53,7 +53,7 @@ class Threshold(Agent):
 
     def doses(self, obs):
         on = bool(self._state) if self._state is not None else False
-        f = obs[F]
+        f = obs[self.ix["f"]] if "f" in self.ix else obs[self.ix["marker"]]
         on = f > self.f_on or (on and f >= self.f_off)
         self._state = on
         d = np.zeros(self.k)
@@ -104,9 +104,11 @@ class MeanField(Agent):
             raise ValueError(f"margin = {margin!r} is invalid; allowed: a finite number >= 0")
         self.margin, self.c_mode = float(margin), c
         self.grid = dose_grid(self.k, levels)
+        if config.observation == "biopsy":
+            raise ValueError("MeanField reads exact per-type means; allowed: observation 'vector' or 'dict'")
         d_a0, d_p0, lam, K, gamma = [], [], [], [], []
         for d in self.grid:
-            r, m = config.cell_types(d)
+            r, m = config.cell_types(d, kernel=True)[:2]
             d_a0.append(m.a0 - r.a0)
             d_p0.append(m.p0 - r.p0)
             lam.append(m.lam)
@@ -114,14 +116,13 @@ class MeanField(Agent):
             gamma.append(r.gamma)
         self._d_a0, self._d_p0 = np.array(d_a0), np.array(d_p0)
         self._lam, self._K, self._gamma = np.array(lam), np.array(K), np.array(gamma)
-        if config.convention == "cellgpu":
-            self._K, self._gamma = 2 * self._K, 2 * self._gamma
         self.last_c = obs_mod.hexagon_c()
 
     def c_from(self, obs):
-        if self.c_mode == "hexagon" or obs[F] <= 0 or obs[F] >= 1:
+        ix = self.ix
+        if self.c_mode == "hexagon" or obs[ix["f"]] <= 0 or obs[ix["f"]] >= 1:
             return obs_mod.hexagon_c()
-        cs = [obs[q] / (2 * math.sqrt(obs[a])) for q, a in ((Q_R, AREA_R), (Q_M, AREA_M))]
+        cs = [obs[ix[f"q_{t}"]] / (2 * math.sqrt(obs[ix[f"area_{t}"]])) for t in ("r", "m")]
         return float(np.mean(cs))
 
     def s_table(self, c):

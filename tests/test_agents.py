@@ -21,7 +21,8 @@ MIX = dict(levels=2, n=40, equil=1.0, samples=3, reps=2)  # a cheap mixture pred
 
 
 def make_agents(cfg, cache):
-    return [NoTherapy(cfg), ConstantDose(cfg), Threshold(cfg, f_on=0.0, f_off=0.0), MeanField(cfg),
+    exact = [MeanField(cfg)] if cfg.observation != "biopsy" else []  # it reads exact per-type means
+    return [NoTherapy(cfg), ConstantDose(cfg), Threshold(cfg, f_on=0.0, f_off=0.0), *exact,
             MixturePredictor(cfg, cache_dir=cache, **MIX)]
 
 
@@ -43,7 +44,8 @@ def test_every_agent_runs_the_same_loop_on_every_env(env_id, tmp_path):
     cfg = env.unwrapped.config
     for agent in make_agents(cfg, tmp_path):
         ret, info = run_episode(env, agent, seed=0)
-        assert np.isfinite(ret) and info["reason"] in ("horizon", "extinct", "fixed", "collapse")
+        assert np.isfinite(ret) and info["reason"] in ("horizon", "extinct", "fixed", "collapse", "progression",
+                                                       "toxicity")
     # a batch of observations (a vector env's) gives a batch of actions
     venv = gym.make_vec(env_id, num_envs=2, **FAST)
     obs, _ = venv.reset(seed=0)

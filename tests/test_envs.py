@@ -176,7 +176,10 @@ def test_collapse_and_extinction_terminate():
             break
     assert term and info["reason"] == "collapse"
     assert not (0.97 * 40 <= info["n"] <= 1.03 * 40)
-    # full dose of the right therapy on a tiny droplet: extinction, with its bonus
+    # the collapse is charged the worst per-step payment (f + all doses' cost) for every step left
+    worst = 1.0 + 0.05 + 0.05
+    assert r <= -worst * (400 - info["control_step"]) + 1e-9
+    # full dose of the right therapy on a tiny droplet: extinction; the last step pays only its own cost
     env = TherapyEnv(preset(n0=40, f0=0.05, horizon=400, warmup=0.5))
     env.reset(seed=1)
     for _ in range(400):
@@ -184,7 +187,9 @@ def test_collapse_and_extinction_terminate():
         if term or trunc:
             break
     assert term and info["reason"] == "extinct" and obs[0] == 0.0
-    assert r > 0  # bonus 10 outweighs the step's cost
+    assert r == pytest.approx(-0.05)  # f = 0 now, one therapy's dose cost; nothing is charged for the steps left
+    with pytest.raises(RuntimeError, match="after the episode ended .'extinct'"):
+        env.step(np.array([1.0, 0.0]))
 
 
 def test_render_rgb_array():

@@ -1,9 +1,20 @@
 """Therapy environments: :class:`TherapyEnv` (Gymnasium) and
-:class:`TherapyParallelEnv` (PettingZoo), on one simulation core."""
-from .config import PRESETS, RewardWeights, Shift, Therapy, TherapyConfig, default_therapies, preset
+:class:`TherapyParallelEnv` (PettingZoo), on one simulation core.
 
-__all__ = ["TherapyEnv", "TherapyParallelEnv", "TherapyConfig", "Therapy", "Shift", "RewardWeights",
-           "default_therapies", "ENV_IDS", "PRESETS", "preset"]
+``TASKS`` lists every registered id with one line on what it asks of an
+agent; the ids marked "sanity" are tasks where a constant dose is optimal
+(for smoke tests and debugging), the others are built so that timing,
+selection or inference decide (their cards: :mod:`tissue_env.envs.tasks`).
+"""
+from .config import (PK, Biopsy, RewardWeights, Shift, Therapy, TherapyConfig, Toxicity, Variant, Variation,
+                     default_therapies, preset, preset_names)
+from .tasks import TASK_CARDS
+
+__all__ = ["TherapyEnv", "TherapyParallelEnv", "TherapyConfig", "Therapy", "Shift", "RewardWeights", "PK",
+           "Toxicity", "Biopsy", "Variant", "Variation", "default_therapies", "ENV_IDS", "PRESETS", "TASKS",
+           "preset"]
+
+PRESETS = preset_names()
 
 # Gymnasium id -> preset name (registered in tissue_env/__init__.py)
 ENV_IDS = {
@@ -13,7 +24,20 @@ ENV_IDS = {
     "tissue_env/TherapyImage-v0": "image",
     "tissue_env/TherapyLiquid-v0": "liquid",
     "tissue_env/TherapyEasy-v0": "easy",
+    **{f"tissue_env/{card.id}": name for name, card in TASK_CARDS.items()},
 }
+
+_SANITY = {
+    "default": "sanity: 100 cells, an a0 mutant, two selective therapies; full dose of both is optimal",
+    "symmetric": "sanity: the default task with actions in [-1, 1]",
+    "discrete": "sanity: the default task with 3 dose levels per therapy (9 actions)",
+    "image": "sanity: the default task with an image of the tissue beside the vector",
+    "liquid": "sanity: the default task in a liquid-like resident tissue (p0 = 4.0)",
+    "easy": "sanity: 40 cells, one helpful and one harmful therapy (smoke tests, tutorials)",
+}
+
+# id -> one line (sanity tasks marked as such)
+TASKS = {env_id: (_SANITY[name] if name in _SANITY else TASK_CARDS[name].line) for env_id, name in ENV_IDS.items()}
 
 
 def __getattr__(name):  # import the Gymnasium/PettingZoo classes on first use

@@ -1,17 +1,35 @@
 """Validated configuration of the therapy environments.
 
-A :class:`Therapy` shifts one or more parameters of the mutant by
-``dose * max_shift`` (mode "add") or multiplies them by
-``1 + dose * max_shift`` (mode "scale"); residents get the same change times
-``1 - selectivity``.  Doses are in [0, 1].  Several therapies acting on one
-parameter add up.  :class:`TherapyConfig` holds the scene, the therapies, the
-control interval, horizon, reward weights and the observation and action
-modes; every field is checked on construction, including that every corner of
-the dose box (each dose 0 or 1, and the tumour's shifts at their bounds)
-gives valid cell types.
+A :class:`Therapy` shifts one or more parameters of the cells it acts on by
+``effect * max_shift`` (mode "add") or multiplies them by
+``1 + effect * max_shift`` (mode "scale").  Without pharmacokinetics the
+effect is the dose in [0, 1]; with a :class:`PK` it is the saturating
+``C / (C + ec50)`` of a drug concentration ``C`` that the doses fill and that
+decays between them.  Which cells feel how much of the effect:
+
+- ``acts_on="mutant"`` (default): the drug-sensitive mutant fully, the
+  residents by ``1 - selectivity``, a resistant clone by
+  ``resistant_response`` (default 0: resistance means the drug does not move it);
+- ``acts_on="resident"``: the residents fully, the tumour cells by
+  ``1 - selectivity``.
+
+A targeted therapy (``target="a0"``) is selective only against patients whose
+mutant carries that :class:`Variant`; for the others it acts with
+``off_target_selectivity`` (default 0: on every cell alike, a pure side
+effect).  Several therapies acting on one parameter add up.
+
+:class:`TherapyConfig` holds the scene (two or three cell types), the
+therapies, the clinic (:class:`PK`, :class:`Toxicity`, :class:`Biopsy`,
+:class:`Variation` between patients), the control interval, horizon, reward
+weights and the observation and action modes.  Every field is checked on
+construction, including that every corner of the dose box (each effect 0 or 1,
+every variant and patient factor at its bounds, the tumour's shifts at their
+bounds) gives valid cell types, and that neither a reset nor a control step
+exceeds :data:`WORK_BUDGET`.
 """
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -21,8 +39,13 @@ from ..sim.params import CellType
 from ..sim.scenes import CONVENTIONS, resident
 
 THERAPY_PARAMS = ("a0", "p0", "gamma", "K", "lam", "r0", "v0", "Dr")
-OBS_MODES = ("vector", "image", "dict")
+OBS_MODES = ("vector", "image", "dict", "biopsy")
 ACTION_MODES = ("box", "symmetric", "discrete")
+TYPE_NAMES = ("r", "m", "x")      # resident, (drug-sensitive) mutant, resistant mutant: suffixes in observation names
+MAX_TYPES = len(TYPE_NAMES)
+MAX_N0 = 20_000                   # cells at the start of an episode
+WORK_BUDGET = 2e8                 # cell-steps (cells x mechanics steps, substeps included) per reset or control step
+# (about 30 s on one core at the simulator's ~7 M cell-steps/s): a larger configuration is refused at construction
 
 
 def _finite(name, v, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False):
@@ -31,7 +54,8 @@ def _finite(name, v, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False):
     if not ok:
         lb = "(" if lo_open else "["
         rb = ")" if hi_open else "]"
-        raise ValueError(f"{name} = {v!r} is invalid; allowed: a finite number in {lb}{lo:g}, {hi:g}{rb}")
+        what = "a real number" if not isinstance(v, (int, float)) or isinstance(v, bool) else "a finite number"
+        raise ValueError(f"{name} = {v!r} is invalid; allowed: {what} in {lb}{lo:g}, {hi:g}{rb}")
 
 
 def _int(name, v, lo, hi=None):
@@ -40,9 +64,21 @@ def _int(name, v, lo, hi=None):
         raise ValueError(f"{name} = {v!r} is invalid; allowed: an integer {rng}")
 
 
+def _range_pair(name, v, lo=-math.inf, hi=math.inf):
+    try:
+        a, b = v
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {v!r} is invalid; allowed: a pair (low, high)") from None
+    _finite(f"{name}[0]", a, lo, hi)
+    _finite(f"{name}[1]", b, lo, hi)
+    if a > b:
+        raise ValueError(f"{name} = {v!r} is invalid; allowed: low <= high")
+    return (float(a), float(b))
+
+
 @dataclass(frozen=True)
 class Shift:
-    """One parameter change of a therapy at full dose."""
+    """One parameter change of a therapy at full effect."""
 
     param: str
     max_shift: float
@@ -55,21 +91,30 @@ class Shift:
         if self.mode not in ("add", "scale"):
             raise ValueError(f"Shift({self.param}).mode = {self.mode!r} is invalid; allowed: ['add', 'scale']")
 
-    def apply(self, value, dose):
-        return value + dose * self.max_shift if self.mode == "add" else value * (1.0 + dose * self.max_shift)
+    def apply(self, value, effect):
+        return value + effect * self.max_shift if self.mode == "add" else value * (1.0 + effect * self.max_shift)
 
 
 @dataclass(frozen=True)
 class Therapy:
     """A named therapy.  ``shifts``: a tuple of :class:`Shift`, or a mapping
     ``{param: max_shift}`` (mode "add").  ``selectivity`` in [0, 1]: 1 leaves
-    residents untouched, 0 shifts them as much as mutants.  ``cost``: reward
-    cost per unit dose per control step (times ``RewardWeights.dose``)."""
+    the other population untouched, 0 shifts it as much (see the module note
+    for ``acts_on``, ``resistant_response``, ``target`` and
+    ``off_target_selectivity``).  ``cost``: reward cost per unit dose per
+    control step (times ``RewardWeights.dose``).  ``toxicity``: toxicity
+    added per unit concentration (or dose, without PK) per time unit (times
+    the patient's sensitivity; see :class:`Toxicity`)."""
 
     name: str
     shifts: tuple = ()
     selectivity: float = 1.0
     cost: float = 0.1
+    acts_on: str = "mutant"
+    resistant_response: float = 0.0
+    target: str | None = None
+    off_target_selectivity: float = 0.0
+    toxicity: float = 0.0
 
     def __post_init__(self):
         if not (isinstance(self.name, str) and self.name.isidentifier()):
@@ -77,35 +122,192 @@ class Therapy:
         sh = self.shifts
         if hasattr(sh, "items"):
             sh = tuple(Shift(k, v) for k, v in sh.items())
-        sh = tuple(sh)
+        try:
+            sh = tuple(sh)
+        except TypeError:
+            sh = ()
         if not sh or not all(isinstance(s, Shift) for s in sh):
             raise ValueError(f"Therapy({self.name}).shifts = {self.shifts!r} is invalid; allowed: a non-empty "
                              f"mapping {{param: max_shift}} or tuple of Shift")
         object.__setattr__(self, "shifts", sh)
         _finite(f"Therapy({self.name}).selectivity", self.selectivity, 0.0, 1.0)
         _finite(f"Therapy({self.name}).cost", self.cost, 0.0)
+        if self.acts_on not in ("mutant", "resident"):
+            raise ValueError(f"Therapy({self.name}).acts_on = {self.acts_on!r} is invalid; allowed: "
+                             f"['mutant', 'resident']")
+        _finite(f"Therapy({self.name}).resistant_response", self.resistant_response, 0.0, 1.0)
+        if self.target is not None and not isinstance(self.target, str):
+            raise ValueError(f"Therapy({self.name}).target = {self.target!r} is invalid; allowed: None or the "
+                             f"name of a Variant")
+        _finite(f"Therapy({self.name}).off_target_selectivity", self.off_target_selectivity, 0.0, 1.0)
+        _finite(f"Therapy({self.name}).toxicity", self.toxicity, 0.0)
+
+    def weights(self, variant=None):
+        """How much of the effect each type feels: (resident, mutant, resistant)."""
+        sel = self.selectivity
+        if self.target is not None and variant != self.target:
+            sel = self.off_target_selectivity
+        if self.acts_on == "resident":
+            return (1.0, 1.0 - sel, 1.0 - sel)
+        return (1.0 - sel, 1.0, self.resistant_response)
+
+
+@dataclass(frozen=True)
+class PK:
+    """Pharmacokinetics, one compartment per therapy: each control step
+    ``C <- C * exp(-control_interval / tau) + dose``; the effect during the
+    step is ``C / (C + ec50)`` (after the step's dose), so a dose acts
+    partly at once, builds up over about ``tau`` and lingers after the
+    last dose.  At a constant dose d the concentration tends to
+    ``d / (1 - exp(-control_interval / tau))``."""
+
+    tau: float = 5.0
+    ec50: float = 1.0
+
+    def __post_init__(self):
+        _finite("PK.tau", self.tau, 0.0, 1e4, lo_open=True)
+        _finite("PK.ec50", self.ec50, 0.0, 1e4, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Toxicity:
+    """Toxicity ``T`` accumulates from the concentrations and recovers:
+    each control step ``T <- T * exp(-control_interval / tau) + gain *
+    sum_i toxicity_i C_i * control_interval`` (``gain``: the patient's
+    sensitivity, 1 unless :class:`Variation` draws it).  ``T > limit`` ends
+    the episode: dose-limiting toxicity, a failure."""
+
+    limit: float = 1.0
+    tau: float = 10.0
+
+    def __post_init__(self):
+        _finite("Toxicity.limit", self.limit, 0.0, 1e6, lo_open=True)
+        _finite("Toxicity.tau", self.tau, 0.0, 1e4, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Biopsy:
+    """Partial observation (``observation="biopsy"``): every ``every``
+    control steps (the first at reset) a biopsy samples ``cells`` cells
+    uniformly; its result, available ``delay`` control steps later, gives
+    the fraction of each tumour type among the sampled cells and the mean
+    area, perimeter and shape index of each type's sampled cells, each
+    cell's value times ``1 + morphology_noise * N(0, 1)``.  Every step the
+    agent also sees a total-burden marker, ``(tumour cells / n0) *
+    exp(marker_noise * N(0, 1))`` (PSA-like), its own doses, the
+    concentrations and the toxicity.  The sampling draws from its own
+    generator, so it never changes the tissue's trajectory."""
+
+    every: int = 5
+    cells: int = 30
+    delay: int = 0
+    morphology_noise: float = 0.05
+    marker_noise: float = 0.1
+
+    def __post_init__(self):
+        _int("Biopsy.every", self.every, 1)
+        _int("Biopsy.cells", self.cells, 1)
+        _int("Biopsy.delay", self.delay, 0)
+        _finite("Biopsy.morphology_noise", self.morphology_noise, 0.0, 1.0)
+        _finite("Biopsy.marker_noise", self.marker_noise, 0.0, 2.0)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A mutant phenotype: additive shifts of the mutant's parameters, each
+    drawn uniformly from ``{param: (low, high)}`` per patient."""
+
+    name: str
+    shifts: object = field(default_factory=dict)
+    weight: float = 1.0
+
+    def __post_init__(self):
+        if not (isinstance(self.name, str) and self.name.isidentifier()):
+            raise ValueError(f"Variant.name = {self.name!r} is invalid; allowed: a Python identifier")
+        if not hasattr(self.shifts, "items"):
+            raise ValueError(f"Variant({self.name}).shifts = {self.shifts!r} is invalid; allowed: a mapping "
+                             f"{{param: (low, high)}}")
+        sh = {}
+        for p, r in self.shifts.items():
+            if p not in THERAPY_PARAMS:
+                raise ValueError(f"Variant({self.name}).shifts: parameter {p!r} is invalid; allowed: "
+                                 f"{list(THERAPY_PARAMS)}")
+            sh[p] = _range_pair(f"Variant({self.name}).shifts[{p!r}]", r)
+        object.__setattr__(self, "shifts", MappingProxyType(sh))
+        _finite(f"Variant({self.name}).weight", self.weight, 0.0, lo_open=True)
+
+    def __reduce__(self):
+        return (Variant, (self.name, dict(self.shifts), self.weight))
+
+
+@dataclass(frozen=True)
+class Variation:
+    """Patient variation, drawn per episode from the seed: one of
+    ``variants`` (by weight) with its shift sizes; a patient factor
+    ``1 + U(-spread, spread)`` per parameter in ``params`` that multiplies
+    it in every cell type (the patient's tissue); and a toxicity
+    sensitivity ``gain`` drawn uniformly from ``toxicity_gain``."""
+
+    variants: tuple = ()
+    spread: float = 0.0
+    params: tuple = ("a0", "p0")
+    toxicity_gain: tuple = (1.0, 1.0)
+
+    def __post_init__(self):
+        v = tuple(self.variants)
+        if not all(isinstance(x, Variant) for x in v):
+            raise ValueError(f"Variation.variants = {self.variants!r} is invalid; allowed: a tuple of Variant")
+        if len({x.name for x in v}) != len(v):
+            raise ValueError(f"Variation.variants: names {[x.name for x in v]} repeat; allowed: unique names")
+        object.__setattr__(self, "variants", v)
+        _finite("Variation.spread", self.spread, 0.0, 0.5)
+        ps = tuple(self.params)
+        bad = [p for p in ps if p not in THERAPY_PARAMS]
+        if bad:
+            raise ValueError(f"Variation.params: {bad} invalid; allowed: {list(THERAPY_PARAMS)}")
+        object.__setattr__(self, "params", ps)
+        object.__setattr__(self, "toxicity_gain", _range_pair("Variation.toxicity_gain", self.toxicity_gain, 0.0))
 
 
 @dataclass(frozen=True)
 class RewardWeights:
-    """reward = -fraction * f - dose * sum_i cost_i dose_i per step;
-    + extinction on mutant extinction, - fixation on f >= f_max,
-    - collapse when the tissue leaves its cell-number bounds."""
+    """Per control step the agent pays ``fraction * burden + dose * sum_i
+    cost_i dose_i + resident_loss * max(0, 1 - N_r / N_r0) + solidity *
+    fluidity`` (burden: tumour cells / all cells; N_r0: residents at the
+    start; fluidity: ``min(1, max(0, (q_r - solidity_q) / 0.05))`` of the
+    residents' mean shape index q_r, i.e. the resident tissue pushed across
+    the rigidity transition), and the reward is minus that.  A failure
+    (fixation, progression, dose-limiting toxicity, collapse) is charged
+    ``failure`` per remaining step up to the horizon (default: the largest
+    per-step payment possible), so no policy gains by failing early.
+    Extinction of every tumour cell ends the episode with a one-off
+    ``extinction`` bonus (the remaining steps cost nothing)."""
 
     fraction: float = 1.0
     dose: float = 1.0
-    extinction: float = 10.0
-    fixation: float = 10.0
-    collapse: float = 10.0
+    resident_loss: float = 0.0
+    solidity: float = 0.0
+    extinction: float = 0.0
+    failure: float | None = None
 
     def __post_init__(self):
-        for k in ("fraction", "dose", "extinction", "fixation", "collapse"):
+        for k in ("fraction", "dose", "resident_loss", "solidity", "extinction"):
             _finite(f"RewardWeights.{k}", getattr(self, k), 0.0)
+        if self.failure is not None:
+            _finite("RewardWeights.failure", self.failure, 0.0)
 
 
 def default_therapies():
     return (Therapy("raise_a0", {"a0": 0.4}, selectivity=0.9, cost=0.05),
             Therapy("lower_p0", {"p0": -0.4}, selectivity=0.9, cost=0.05))
+
+
+@functools.lru_cache(maxsize=256)
+def _guard_dt(ct: CellType) -> float:
+    """The step-size guard's bound for a relaxed tissue of one type (a 6x6 hexagonal patch)."""
+    from ..sim.tissue import Tissue
+
+    return Tissue.hexagonal(6, 6, types=[ct.replace(v0=0.0)]).max_stable_dt()
 
 
 @dataclass(frozen=True)
@@ -114,14 +316,21 @@ class TherapyConfig:
 
     Scene: ``n0`` cells, ``resident`` and ``mutant`` cell types (defaults: the
     paper's solid-like resident p0 = 3.3 and a mutant with a0 = 0.8, which
-    invades), a droplet (or "scattered") of mutants at fraction ``f0``, area-
-    or pressure-coupled growth with the "exact" or "bernoulli" sampler, in the
-    "paper" or "cellgpu" convention.  Control: the agent sets doses every
+    invades), optionally a ``resistant`` type making up ``f_resistant`` of
+    the initial tumour and arising from dividing mutants with probability
+    ``mutation_rate``; a droplet (or "scattered") tumour at fraction ``f0``,
+    area- or pressure-coupled growth with the "exact" or "bernoulli"
+    sampler, in the "paper" or "cellgpu" convention; ``variation`` between
+    patients.  Clinic: ``pk``, ``toxicity``, ``biopsy`` (with
+    ``observation="biopsy"``).  Control: the agent sets doses every
     ``control_interval`` time units (``control_interval / dt`` mechanics
     steps), for at most ``horizon`` control steps, after ``warmup`` time
-    units of relaxation without growth.  The episode ends when f = 0
-    (extinct), f >= ``f_max`` (fixed), or N / n0 leaves ``n_bounds``
-    (collapse).
+    units of relaxation without growth.  The episode ends when no tumour
+    cell is left (extinct), the tumour fraction reaches ``f_max`` (fixed)
+    or ``progression`` (progression), the toxicity passes its limit
+    (toxicity), or N / n0 leaves ``n_bounds`` (collapse).  ``privileged``
+    appends the hidden patient draws to the vector observation (for oracle
+    policies).
     """
 
     n0: int = 100
@@ -146,17 +355,35 @@ class TherapyConfig:
     action: str = "box"
     dose_levels: int = 3
     tumour_shifts: object = field(default_factory=lambda: {"a0": 0.1})
+    resistant: CellType | None = None
+    f_resistant: float = 0.0
+    mutation_rate: float = 0.0
+    pk: PK | None = None
+    toxicity: Toxicity | None = None
+    biopsy: Biopsy | None = None
+    variation: Variation | None = None
+    progression: float | None = None
+    solidity_q: float = 3.81
+    privileged: bool = False
 
     def __post_init__(self):
         from ..sim.tissue import MIN_CELLS
 
-        _int("TherapyConfig.n0", self.n0, 2 * MIN_CELLS)
+        _int("TherapyConfig.n0", self.n0, 2 * MIN_CELLS, MAX_N0)
         for k in ("resident", "mutant"):
             if not isinstance(getattr(self, k), CellType):
                 raise ValueError(f"TherapyConfig.{k} = {getattr(self, k)!r} is invalid; allowed: a CellType")
+        if self.resistant is not None and not isinstance(self.resistant, CellType):
+            raise ValueError(f"TherapyConfig.resistant = {self.resistant!r} is invalid; allowed: None or a CellType")
         _finite("TherapyConfig.f0", self.f0, 0.0, 1.0, lo_open=True, hi_open=True)
         if round(self.f0 * self.n0) < 1:
             raise ValueError(f"TherapyConfig.f0 * n0 = {self.f0 * self.n0:g} gives no mutant; allowed: >= 0.5")
+        _finite("TherapyConfig.f_resistant", self.f_resistant, 0.0, 1.0, hi_open=True)
+        _finite("TherapyConfig.mutation_rate", self.mutation_rate, 0.0, 1.0)
+        if self.resistant is None and (self.f_resistant > 0 or self.mutation_rate > 0):
+            raise ValueError(f"TherapyConfig.f_resistant = {self.f_resistant!r}, mutation_rate = "
+                             f"{self.mutation_rate!r} need a resistant cell type; allowed: 0 without "
+                             f"TherapyConfig.resistant")
         if self.geometry not in ("droplet", "scattered"):
             raise ValueError(f"TherapyConfig.geometry = {self.geometry!r} is invalid; allowed: ['droplet', 'scattered']")
         if self.growth_law not in ("area", "pressure"):
@@ -165,7 +392,10 @@ class TherapyConfig:
             raise ValueError(f"TherapyConfig.sampler = {self.sampler!r} is invalid; allowed: ['exact', 'bernoulli']")
         if self.convention not in CONVENTIONS:
             raise ValueError(f"TherapyConfig.convention = {self.convention!r} is invalid; allowed: {list(CONVENTIONS)}")
-        th = tuple(self.therapies)
+        try:
+            th = tuple(self.therapies)
+        except TypeError:
+            th = ()
         if not th or not all(isinstance(t, Therapy) for t in th):
             raise ValueError(f"TherapyConfig.therapies = {self.therapies!r} is invalid; allowed: a non-empty "
                              f"tuple of Therapy")
@@ -180,22 +410,51 @@ class TherapyConfig:
         if abs(k - round(k)) > 1e-9 * k:
             raise ValueError(f"TherapyConfig.control_interval = {self.control_interval!r} is invalid; allowed: a "
                              f"whole number of steps dt = {self.dt:g}")
-        _int("TherapyConfig.horizon", self.horizon, 1)
+        _int("TherapyConfig.horizon", self.horizon, 1, 100_000)
         _finite("TherapyConfig.warmup", self.warmup, 0.0, 1000.0)
         _finite("TherapyConfig.f_max", self.f_max, self.f0, 1.0, lo_open=True)
-        nb = tuple(self.n_bounds)
+        if self.progression is not None:
+            _finite("TherapyConfig.progression", self.progression, self.f0, 1.0, lo_open=True)
+        try:
+            nb = tuple(self.n_bounds)
+        except TypeError:
+            nb = ()
         if len(nb) != 2:
             raise ValueError(f"TherapyConfig.n_bounds = {self.n_bounds!r} is invalid; allowed: (low, high)")
         _finite("TherapyConfig.n_bounds[0]", nb[0], 0.0, 1.0, lo_open=True, hi_open=True)
         _finite("TherapyConfig.n_bounds[1]", nb[1], 1.0, 100.0, lo_open=True)
         if nb[0] * self.n0 < MIN_CELLS:
             raise ValueError(f"TherapyConfig.n_bounds[0] * n0 = {nb[0] * self.n0:g} is below the triangulation's "
-                             f"minimum; allowed: >= {MIN_CELLS}")
+                             f"minimum {MIN_CELLS}; allowed: n_bounds[0] >= {MIN_CELLS / self.n0:.3g} for n0 = "
+                             f"{self.n0}")
         object.__setattr__(self, "n_bounds", nb)
         if not isinstance(self.reward, RewardWeights):
             raise ValueError(f"TherapyConfig.reward = {self.reward!r} is invalid; allowed: a RewardWeights")
         if self.observation not in OBS_MODES:
             raise ValueError(f"TherapyConfig.observation = {self.observation!r} is invalid; allowed: {list(OBS_MODES)}")
+        for nm, cls in (("pk", PK), ("toxicity", Toxicity), ("biopsy", Biopsy), ("variation", Variation)):
+            v = getattr(self, nm)
+            if v is not None and not isinstance(v, cls):
+                raise ValueError(f"TherapyConfig.{nm} = {v!r} is invalid; allowed: None or a {cls.__name__}")
+        if (self.observation == "biopsy") != (self.biopsy is not None):
+            raise ValueError(f"TherapyConfig.observation = {self.observation!r} with biopsy = {self.biopsy!r}; "
+                             f"allowed: observation 'biopsy' together with a Biopsy, and no Biopsy otherwise")
+        if self.biopsy is not None and self.biopsy.cells > self.n0:
+            raise ValueError(f"Biopsy.cells = {self.biopsy.cells} is invalid; allowed: 1..n0 = {self.n0}")
+        if any(t.toxicity > 0 for t in th) and self.toxicity is None:
+            raise ValueError("TherapyConfig: a therapy has toxicity > 0 but TherapyConfig.toxicity is None; allowed: "
+                             "a Toxicity (its limit and recovery) or therapies without toxicity")
+        names = {v.name for v in self.variation.variants} if self.variation is not None else set()
+        for t in th:
+            if t.target is not None and t.target not in names:
+                raise ValueError(f"Therapy({t.name}).target = {t.target!r} is invalid; allowed: one of the "
+                                 f"variants {sorted(names)}")
+        _finite("TherapyConfig.solidity_q", self.solidity_q, 3.0, 6.0)
+        if not isinstance(self.privileged, bool):
+            raise ValueError(f"TherapyConfig.privileged = {self.privileged!r} is invalid; allowed: True/False")
+        if self.privileged and self.observation not in ("vector", "dict"):
+            raise ValueError(f"TherapyConfig.privileged = True with observation = {self.observation!r}; allowed: "
+                             f"'vector' or 'dict'")
         _int("TherapyConfig.image_size", self.image_size, 8, 256)
         if not isinstance(self.channels_first, bool):
             raise ValueError(f"TherapyConfig.channels_first = {self.channels_first!r} is invalid; allowed: True/False")
@@ -214,15 +473,60 @@ class TherapyConfig:
                                  f"{list(THERAPY_PARAMS)}")
             _finite(f"TherapyConfig.tumour_shifts[{p!r}]", b, 0.0)
         object.__setattr__(self, "tumour_shifts", MappingProxyType(dict(ts)))
-        # every corner of the dose box (and of the tumour's shifts) must give valid cell types
-        tum = list(ts)
-        for doses in itertools.product((0.0, 1.0), repeat=len(th)):
-            for signs in itertools.product((-1.0, 1.0), repeat=len(tum)) if tum else [()]:
-                try:
-                    self.cell_types(doses, dict(zip(tum, (s * ts[p] for s, p in zip(signs, tum)))))
-                except ValueError as e:
-                    raise ValueError(f"TherapyConfig.therapies: doses {dict(zip([t.name for t in th], doses))} "
-                                     f"(tumour shifts {dict(zip(tum, signs))}) give an invalid cell type: {e}") from None
+        self._check_corners()
+        self._check_work()
+
+    # ----------------------------------------------------------- validation
+    def _patients(self):
+        """Every extreme patient: (variant name, {param: shift}, {param: factor})."""
+        var = self.variation
+        if var is None:
+            return [(None, {}, {})]
+        factors = [dict(zip(var.params, c)) for c in
+                   itertools.product(*[(1.0 - var.spread, 1.0 + var.spread)] * len(var.params))] if var.spread else [{}]
+        out = []
+        for v in var.variants or [None]:
+            sh = v.shifts if v is not None else {}
+            for ends in itertools.product(*[sh[p] for p in sh]):
+                for fac in factors:
+                    out.append((v.name if v is not None else None, dict(zip(sh, ends)), fac))
+        return out
+
+    def _check_corners(self):
+        tum = list(self.tumour_shifts)
+        ts = self.tumour_shifts
+        names = [t.name for t in self.therapies]
+        corners = list(itertools.product((0.0, 1.0), repeat=len(self.therapies)))
+        for variant, shifts, fac in self._patients():
+            for eff in corners:
+                for signs in itertools.product((-1.0, 1.0), repeat=len(tum)) if tum else [()]:
+                    try:
+                        self.cell_types(eff, dict(zip(tum, (s * ts[p] for s, p in zip(signs, tum)))),
+                                        variant=variant, variant_shifts=shifts, factors=fac)
+                    except ValueError as e:
+                        who = f" for patient (variant {variant!r}, shifts {shifts}, factors {fac})" if variant or fac else ""
+                        raise ValueError(f"TherapyConfig.therapies: effects {dict(zip(names, eff))}"
+                                         f"{' (tumour shifts ' + str(dict(zip(tum, signs))) + ')' if tum else ''}"
+                                         f"{who} give an invalid cell type: {e}") from None
+
+    def _check_work(self):
+        """Refuse a configuration whose reset or control step would exceed WORK_BUDGET cell-steps."""
+        cells = self.n0 * self.n_bounds[1]
+        steps = {"reset (warm-up)": self.warmup / self.dt, "control step": self.steps_per_control}
+        # substeps the step-size guard will ask for, from the stiffest type of a relaxed tissue (corners of the box)
+        k = 1
+        for variant, shifts, fac in self._patients():
+            for eff in itertools.product((0.0, 1.0), repeat=len(self.therapies)):
+                for ct in self.cell_types(eff, variant=variant, variant_shifts=shifts, factors=fac, kernel=True):
+                    k = max(k, math.ceil(self.dt / _guard_dt(ct) - 1e-12))
+        for what, n in steps.items():
+            work = cells * n * k
+            if work > WORK_BUDGET:
+                raise ValueError(
+                    f"TherapyConfig: a {what} would take {work:.3g} cell-steps ({cells:g} cells x {n:g} steps"
+                    f"{f' x {k} substeps the stability guard needs at dt = {self.dt:g}' if k > 1 else ''}); "
+                    f"allowed: <= WORK_BUDGET = {WORK_BUDGET:.3g} (raise dt, lower n0 or warmup, soften K/gamma, or "
+                    f"raise tissue_env.envs.config.WORK_BUDGET)")
 
     def __reduce__(self):
         # pickles (spawned vector-env workers, Ray) as its fields, rebuilt and re-validated by the constructor;
@@ -231,23 +535,58 @@ class TherapyConfig:
         kw["tumour_shifts"] = dict(kw["tumour_shifts"])
         return (_config_from_fields, (kw,))
 
+    # -------------------------------------------------------------- derived
     @property
     def steps_per_control(self) -> int:
         return int(round(self.control_interval / self.dt))
 
-    def cell_types(self, doses, tumour=None):
-        """(resident, mutant) under ``doses`` (one per therapy) and the
-        tumour's phenotype offsets ``{param: shift}`` (mutant only)."""
-        r = {p: getattr(self.resident, p) for p in THERAPY_PARAMS}
-        m = {p: getattr(self.mutant, p) for p in THERAPY_PARAMS}
-        r0, m0 = dict(r), dict(m)
-        for t, d in zip(self.therapies, doses):
-            for s in t.shifts:
-                m[s.param] += s.apply(m0[s.param], d) - m0[s.param]
-                r[s.param] += s.apply(r0[s.param], d * (1.0 - t.selectivity)) - r0[s.param]
+    @property
+    def n_types(self) -> int:
+        return 3 if self.resistant is not None else 2
+
+    @property
+    def type_names(self) -> tuple:
+        return TYPE_NAMES[: self.n_types]
+
+    @property
+    def worst_step(self) -> float:
+        """The largest per-step payment (the default failure charge per remaining step)."""
+        w = self.reward
+        return (w.fraction + w.dose * sum(t.cost for t in self.therapies) + w.resident_loss + w.solidity)
+
+    @property
+    def failure_rate(self) -> float:
+        return self.worst_step if self.reward.failure is None else self.reward.failure
+
+    def cell_types(self, effects, tumour=None, variant=None, variant_shifts=None, factors=None, kernel=False):
+        """The cell types (resident, mutant[, resistant]) under therapy
+        ``effects`` (one per therapy, in [0, 1]), the tumour's offsets
+        ``{param: shift}`` (mutant only) and a patient (``variant`` name,
+        its drawn ``variant_shifts`` of the mutant, patient ``factors`` per
+        parameter on every type).  ``kernel=True`` applies the convention
+        (cellGPU's K and gamma are twice this project's), as the simulator
+        gets them: the one place the convention is applied."""
+        base = [self.resident, self.mutant] + ([self.resistant] if self.resistant is not None else [])
+        vals = [{p: getattr(c, p) for p in THERAPY_PARAMS} for c in base]
+        for d in vals:
+            for p, f in (factors or {}).items():
+                d[p] *= f
+        for p, s in (variant_shifts or {}).items():
+            vals[1][p] += s
+        v0 = [dict(d) for d in vals]
+        for t, e in zip(self.therapies, effects):
+            w = t.weights(variant)
+            for j in range(len(vals)):
+                if w[j] == 0.0:
+                    continue
+                for s in t.shifts:
+                    vals[j][s.param] += s.apply(v0[j][s.param], e * w[j]) - v0[j][s.param]
         for p, v in (tumour or {}).items():
-            m[p] += v
-        return self.resident.replace(**r), self.mutant.replace(**m)
+            vals[1][p] += v
+        out = tuple(c.replace(**d) for c, d in zip(base, vals))
+        if kernel and self.convention == "cellgpu":
+            out = tuple(c.replace(K=2 * c.K, gamma=2 * c.gamma) for c in out)
+        return out
 
 
 def _presets():
@@ -265,12 +604,19 @@ def _presets():
     }
 
 
-PRESETS = tuple(_presets())
+def _all_presets():
+    from .tasks import task_presets
+
+    return {**_presets(), **task_presets()}
+
+
+def preset_names():
+    return tuple(_all_presets())
 
 
 def preset(name="default", **overrides) -> TherapyConfig:
     """The named preset (see ``PRESETS``) with ``overrides`` applied."""
-    p = _presets()
+    p = _all_presets()
     if name not in p:
         raise ValueError(f"preset = {name!r} is invalid; allowed: {list(p)}")
     unknown = sorted(set(overrides) - set(TherapyConfig.__dataclass_fields__))

@@ -1,28 +1,16 @@
-"""The simulation behind both therapy environments (no Gymnasium or
-PettingZoo here): build an episode, apply doses, advance, observe, reward.
+"""The simulation behind every therapy environment (no Gymnasium or
+PettingZoo here): draw a patient, build the episode's tissue, turn doses into
+effects (pharmacokinetics) and cell types, advance, track toxicity, observe
+(exact or biopsy), reward and end.
 
-Observation vector (float32), element by element:
-
-====  =====================================================================
-0     mutant fraction f
-1     N / n0
-2, 3  mean area of residents, mutants (0 for an absent type)
-4, 5  mean perimeter of residents, mutants
-6, 7  mean shape index p / sqrt(a) of residents, mutants
-8, 9  mean pressure -K (a - a0) - gamma p (p - p0) / (2 a) of residents, mutants
-10..  current dose of each therapy, in config order
-last  elapsed fraction of the horizon, t / horizon
-====  =====================================================================
-
-Bounds (:func:`obs_bounds`): f, doses and time in [0, 1]; N / n0 in
-[0, n_bounds[1] + 1]; areas, perimeters and shape indices in [0, 1e6];
-pressures in [-1e6, 1e6].  A valid tissue is far inside them (a cell's area
-is below the box area); the vector is clipped into them all the same.
+The observation vector is described in :mod:`tissue_env.envs.layout`; the
+reward and the ends of an episode in :class:`~tissue_env.envs.config.RewardWeights`
+and :class:`~tissue_env.envs.config.TherapyConfig`.
 
 Image: the tissue rasterised on an ``image_size`` square grid over the box
 (each pixel takes the type of the nearest cell centre, i.e. of the Voronoi
-cell it lies in, periodic): 0 resident, 255 mutant, uint8, shape (1, S, S)
-channel-first or (S, S, 1) channel-last.
+cell it lies in, periodic): 0 resident, 255 mutant, 128 resistant, uint8,
+shape (1, S, S) channel-first or (S, S, 1) channel-last.
 """
 from __future__ import annotations
 
@@ -33,95 +21,178 @@ from scipy.spatial import cKDTree
 
 from ..sim.errors import SimulationError
 from ..sim.growth import Growth
-from ..sim.scenes import HomogeneousGrowth, Invasion
+from ..sim.scenes import HomogeneousGrowth
+from ..sim.tissue import Tissue
 from .config import TherapyConfig
+from .layout import obs_layout
 
-N_STATS = 10
-COLOURS = np.array([[140, 190, 240], [235, 110, 85]], dtype=np.uint8)
+COLOURS = np.array([[140, 190, 240], [235, 110, 85], [150, 80, 170]], dtype=np.uint8)
+IMAGE_LEVELS = np.array([0, 255, 128], dtype=np.uint8)
+FAILURES = ("fixed", "progression", "toxicity", "collapse")
+OUTCOMES = ("running", "extinct", *FAILURES, "horizon", "error")
 
 
 def obs_size(cfg: TherapyConfig) -> int:
-    return N_STATS + len(cfg.therapies) + 1
-
-
-BIG = 1e6
+    return len(obs_layout(cfg))
 
 
 def obs_bounds(cfg: TherapyConfig):
-    k = len(cfg.therapies)
-    lo = np.array([0, 0, 0, 0, 0, 0, 0, 0, -BIG, -BIG] + [0] * k + [0], dtype=np.float32)
-    hi = np.array([1, cfg.n_bounds[1] + 1] + [BIG] * 8 + [1] * k + [1], dtype=np.float32)
-    return lo, hi
+    lay = obs_layout(cfg)
+    return lay.low, lay.high
 
 
 def obs_names(cfg: TherapyConfig):
-    return (["f", "n_over_n0", "area_r", "area_m", "perim_r", "perim_m", "q_r", "q_m", "pressure_r", "pressure_m"]
-            + [f"dose_{t.name}" for t in cfg.therapies] + ["time_fraction"])
+    return list(obs_layout(cfg).names)
+
+
+class Patient:
+    """One episode's draws (see :class:`~tissue_env.envs.config.Variation`)."""
+
+    def __init__(self, cfg: TherapyConfig, rng):
+        var = cfg.variation
+        self.variant, self.shifts, self.factors, self.tox_gain = None, {}, {}, 1.0
+        if var is None:
+            return
+        if var.variants:
+            w = np.array([v.weight for v in var.variants])
+            v = var.variants[int(rng.choice(len(w), p=w / w.sum()))]
+            self.variant = v.name
+            self.shifts = {p: float(rng.uniform(lo, hi)) for p, (lo, hi) in v.shifts.items()}
+        if var.spread:
+            self.factors = {p: 1.0 + float(rng.uniform(-var.spread, var.spread)) for p in var.params}
+        lo, hi = var.toxicity_gain
+        self.tox_gain = float(rng.uniform(lo, hi)) if hi > lo else lo
+
+    def as_dict(self):
+        return {"variant": self.variant, "shifts": dict(self.shifts), "factors": dict(self.factors),
+                "tox_gain": self.tox_gain}
 
 
 class TherapyCore:
-    """One episode of a therapy on an invading mutant."""
+    """One episode of a therapy on an invading tumour."""
 
     def __init__(self, cfg: TherapyConfig, tumour=False):
         self.cfg = cfg
         self.use_tumour = tumour
+        self.layout = obs_layout(cfg)
+        self._index = self.layout.index
         self.tissue = None
-        self.doses = np.zeros(len(cfg.therapies))
+        self.k = len(cfg.therapies)
+        self.doses = np.zeros(self.k)
         self.tumour = {p: 0.0 for p in cfg.tumour_shifts}
         self.t = 0
+        self.ended = None
         self._types_key = None
         self._summary = None
-        self._bounds = obs_bounds(cfg)
+        self._pk_decay = math.exp(-cfg.control_interval / cfg.pk.tau) if cfg.pk is not None else 0.0
+        self._tox_decay = math.exp(-cfg.control_interval / cfg.toxicity.tau) if cfg.toxicity is not None else 0.0
+        self._tox_rate = np.array([t.toxicity for t in cfg.therapies])
 
     # --------------------------------------------------------------- episode
     def reset(self, seed: int):
         cfg = self.cfg
-        growth = Growth(law=cfg.growth_law, sampler=cfg.sampler, max_cells=int(math.ceil(cfg.n_bounds[1] * cfg.n0)) + 16)
-        scene = Invasion(n0=cfg.n0, resident=cfg.resident, mutant=cfg.mutant, f0=cfg.f0, geometry=cfg.geometry,
-                         growth=growth, convention=cfg.convention)
-        t = scene.build(seed=seed)
-        if cfg.warmup > 0:
-            t.growth = None
-            t.step(int(round(cfg.warmup / cfg.dt)), cfg.dt)
-            t.growth = growth
-        if cfg.growth_law == "pressure":
-            from ..sim.growth import homeostatic_pressure
-
-            # P_h of the resident at n0 (a property of the scene: cached per config)
-            key = (cfg.n0, cfg.resident, cfg.convention, cfg.dt)
-            ph = _PH_CACHE.get(key)
-            if ph is None:
-                hom = HomogeneousGrowth(n0=cfg.n0, cell=cfg.resident, convention=cfg.convention)
-                ph = homeostatic_pressure(hom.build(seed=0), n_steps=1000, dt=cfg.dt)
-                _PH_CACHE[key] = ph
-            t.growth = Growth(law="pressure", P_h=ph, sampler=cfg.sampler, max_cells=growth.max_cells)
-        self._base_types = t.types  # convention already applied
-        self.tissue = t
-        self.doses = np.zeros(len(cfg.therapies))
+        prng = np.random.default_rng([seed, 1])        # the patient's draws: never the tissue's stream
+        self.patient = Patient(cfg, prng)
+        self._bio_rng = np.random.default_rng([seed, 2])
+        mutation = ((1, 2, cfg.mutation_rate),) if cfg.mutation_rate > 0 else ()
+        growth = Growth(law=cfg.growth_law, sampler=cfg.sampler,
+                        max_cells=int(math.ceil(cfg.n_bounds[1] * cfg.n0)) + 16, mutation=mutation)
+        self.doses = np.zeros(self.k)
+        self.conc = np.zeros(self.k)
+        self.effects = np.zeros(self.k)
+        self.tox = 0.0
         self.tumour = {p: 0.0 for p in cfg.tumour_shifts}
-        self._types_key = None
+        types = self._cell_types()
+        t = self._build(types, seed, prng)
+        if cfg.warmup > 0:
+            try:  # substep: the guard splits steps a stiff type needs (the config's work budget bounds them)
+                t.step(int(round(cfg.warmup / cfg.dt)), cfg.dt, substep=True)
+            except SimulationError as e:
+                raise SimulationError(f"reset(seed={seed}): the warm-up ({cfg.warmup:g} time units without growth) "
+                                      f"failed: {e}", step=e.step, cell=e.cell, bound=e.bound, kind=e.kind) from None
+        t.growth = growth
+        if cfg.growth_law == "pressure":
+            t.growth = Growth(law="pressure", P_h=self._homeostatic_pressure(types[0]), sampler=cfg.sampler,
+                              max_cells=growth.max_cells, mutation=mutation)
+        self.tissue = t
+        self._types_key = (tuple(self.effects.tolist()), tuple(self.tumour.values()))
         self._summary = None
         self.t = 0
+        self.ended = None
+        summ = self.summary()
+        self.n_res0 = max(1.0, float(summ[0, 0]))
+        self._pending = []           # biopsies taken, not yet available: (available at, taken at, values)
+        self._biopsy = None          # the latest available: (taken at, values)
+        self._biopsy_new = False
+        self._marker = 0.0
+        if cfg.biopsy is not None:
+            self._observe_clinic()
         return self.info(reason="running")
 
+    def _build(self, types, seed, prng):
+        cfg = self.cfg
+        if cfg.geometry == "scattered":
+            tis = Tissue.random(cfg.n0, types=types, fractions=[1 - cfg.f0, cfg.f0] + [0.0] * (len(types) - 2),
+                                seed=seed)
+            tum = np.flatnonzero(tis.cell_types == 1)
+            ct = tis.cell_types.copy()
+        else:
+            tis = Tissue.random(cfg.n0, types=types, seed=seed)
+            d = tis.positions - tis.box / 2
+            r = np.hypot(d[:, 0], d[:, 1])
+            m = int(round(cfg.f0 * cfg.n0))
+            ct = np.zeros(cfg.n0, dtype=np.int64)
+            tum = np.argsort(r, kind="stable")[:m]
+            ct[tum] = 1
+        if cfg.resistant is not None and cfg.f_resistant > 0:
+            nres = max(1, int(round(cfg.f_resistant * len(tum))))
+            ct[prng.choice(tum, size=min(nres, len(tum)), replace=False)] = 2
+        tis.cell_types = ct
+        return tis
+
+    def _homeostatic_pressure(self, res_type):
+        from ..sim.growth import homeostatic_pressure
+
+        cfg = self.cfg
+        key = (cfg.n0, res_type, cfg.dt)     # P_h of the resident at n0: a property of the scene, cached
+        ph = _PH_CACHE.get(key)
+        if ph is None:
+            hom = HomogeneousGrowth(n0=cfg.n0, cell=res_type)
+            ph = homeostatic_pressure(hom.build(seed=0), n_steps=1000, dt=cfg.dt)
+            _PH_CACHE[key] = ph
+        return ph
+
+    def _cell_types(self):
+        p = self.patient
+        return self.cfg.cell_types(self.effects, self.tumour, variant=p.variant, variant_shifts=p.shifts,
+                                   factors=p.factors, kernel=True)
+
     def _apply_types(self):
-        key = (tuple(self.doses.tolist()), tuple(self.tumour.values()))
+        key = (tuple(self.effects.tolist()), tuple(self.tumour.values()))
         if key == self._types_key:
             return
-        r, m = self.cfg.cell_types(self.doses, self.tumour)
-        if self.cfg.convention == "cellgpu":
-            r, m = r.replace(K=2 * r.K, gamma=2 * r.gamma), m.replace(K=2 * m.K, gamma=2 * m.gamma)
-        self.tissue.types = (r, m)
+        self.tissue.types = self._cell_types()
         self._types_key = key
 
     def step(self, doses, tumour=None):
         """Advance one control interval; doses already validated.
         Returns (reward, terminated, truncated, reason, error)."""
         cfg = self.cfg
+        if self.tissue is None:
+            raise RuntimeError("step() before reset()")
+        if self.ended is not None:
+            raise RuntimeError(f"step() after the episode ended ({self.ended!r} at control step {self.t}); "
+                               f"call reset()")
         self._summary = None
-        self.doses = np.asarray(doses, dtype=np.float64).copy()
+        self.doses = np.array(doses, dtype=np.float64)
         if tumour is not None:
             self.tumour = dict(tumour)
+        if cfg.pk is not None:
+            self.conc = self.conc * self._pk_decay + self.doses
+            self.effects = self.conc / (self.conc + cfg.pk.ec50)
+        else:
+            self.conc = self.doses
+            self.effects = self.doses
         self._apply_types()
         err = None
         reason = "running"
@@ -134,41 +205,138 @@ class TherapyCore:
             else:
                 reason, err = "error", str(e)
         self.t += 1
+        if cfg.toxicity is not None:
+            self.tox = self.tox * self._tox_decay + self.patient.tox_gain * float(
+                self._tox_rate @ self.conc) * cfg.control_interval
+        summ = self.summary()
         n = self.tissue.n
-        self._summary = self.tissue.type_summary()  # one compiled pass, reused by vector() and info()
-        f = float(self._summary[1, 0] / n)
+        tum = float(summ[1:, 0].sum())
+        f = tum / n
         w = cfg.reward
-        reward = -w.fraction * f - w.dose * float(sum(th.cost * d for th, d in zip(cfg.therapies, self.doses)))
+        pay = w.fraction * f + w.dose * float(sum(th.cost * d for th, d in zip(cfg.therapies, self.doses)))
+        if w.resident_loss:
+            pay += w.resident_loss * self.resident_loss(summ)
+        if w.solidity:
+            pay += w.solidity * self.fluidity(summ)
         if reason == "running":
-            if f == 0.0:
+            if cfg.toxicity is not None and self.tox > cfg.toxicity.limit:
+                reason = "toxicity"
+            elif tum == 0:
                 reason = "extinct"
             elif f >= cfg.f_max:
                 reason = "fixed"
+            elif cfg.progression is not None and f >= cfg.progression:
+                reason = "progression"
             elif not (cfg.n_bounds[0] * cfg.n0 <= n <= cfg.n_bounds[1] * cfg.n0):
                 reason = "collapse"
             elif self.t >= cfg.horizon:
                 reason = "horizon"
-        reward += {"extinct": w.extinction, "fixed": -w.fixation, "collapse": -w.collapse}.get(reason, 0.0)
-        terminated = reason in ("extinct", "fixed", "collapse")
+        reward = -pay
+        if reason in FAILURES:
+            reward -= cfg.failure_rate * max(0, cfg.horizon - self.t)   # the failure persists to the horizon
+        elif reason == "extinct":
+            reward += w.extinction
+        terminated = reason in FAILURES or reason == "extinct"
         truncated = reason in ("horizon", "error")
+        if terminated or truncated:
+            self.ended = reason
+        if cfg.biopsy is not None:
+            self._observe_clinic()
         return float(reward), terminated, truncated, reason, err
 
+    # ------------------------------------------------------------ quantities
+    def summary(self):
+        if self._summary is None:
+            self._summary = self.tissue.type_summary()  # one compiled pass, reused by reward, observation, info
+        return self._summary
+
+    def resident_loss(self, summ=None):
+        summ = self.summary() if summ is None else summ
+        return max(0.0, 1.0 - float(summ[0, 0]) / self.n_res0)
+
+    def fluidity(self, summ=None):
+        summ = self.summary() if summ is None else summ
+        if summ[0, 0] == 0:
+            return 1.0
+        return min(1.0, max(0.0, (float(summ[0, 3]) - self.cfg.solidity_q) / 0.05))
+
     # ----------------------------------------------------------- observation
+    def _observe_clinic(self):
+        """The marker every step; a biopsy on its schedule; results as they become available."""
+        cfg, bio = self.cfg, self.cfg.biopsy
+        rng = self._bio_rng
+        tis = self.tissue
+        summ = self.summary()
+        self._marker = float(summ[1:, 0].sum()) / cfg.n0 * math.exp(bio.marker_noise * rng.standard_normal())
+        if self.t % bio.every == 0:
+            n = tis.n
+            idx = rng.choice(n, size=min(bio.cells, n), replace=False)
+            ct = tis.cell_types[idx]
+            a = tis.areas()[idx] * (1.0 + bio.morphology_noise * rng.standard_normal(len(idx)))
+            p = tis.perimeters()[idx] * (1.0 + bio.morphology_noise * rng.standard_normal(len(idx)))
+            a = np.maximum(a, 1e-6)
+            p = np.maximum(p, 1e-6)
+            vals = {}
+            for j, tn in enumerate(cfg.type_names):
+                sel = ct == j
+                if j > 0:
+                    vals[f"biopsy_f_{tn}"] = float(sel.mean())
+                if sel.any():
+                    vals[f"biopsy_area_{tn}"] = float(a[sel].mean())
+                    vals[f"biopsy_perim_{tn}"] = float(p[sel].mean())
+                    vals[f"biopsy_q_{tn}"] = float((p[sel] / np.sqrt(a[sel])).mean())
+            self._pending.append((self.t + bio.delay, self.t, vals))
+        self._biopsy_new = False
+        while self._pending and self._pending[0][0] <= self.t:
+            _, taken, vals = self._pending.pop(0)
+            self._biopsy = (taken, vals)
+            self._biopsy_new = True
+
     def vector(self):
         cfg = self.cfg
-        t = self.tissue
-        summ = self._summary if self._summary is not None else t.type_summary()
-        out = np.zeros(obs_size(cfg), dtype=np.float32)
-        out[0] = summ[1, 0] / t.n
-        out[1] = t.n / cfg.n0
-        out[2:10] = summ[:2, 1:].T.ravel()  # (area_r, area_m, perim_r, perim_m, q_r, q_m, P_r, P_m)
-        k = len(cfg.therapies)
-        out[N_STATS:N_STATS + k] = self.doses
+        ix = self._index
+        out = np.zeros(len(self.layout), dtype=np.float32)
+        if cfg.observation == "biopsy":
+            out[ix["marker"]] = self._marker
+            if self._biopsy is None:
+                out[ix["biopsy_age"]] = 1.0
+            else:
+                taken, vals = self._biopsy
+                for k, v in vals.items():
+                    out[ix[k]] = v
+                out[ix["biopsy_age"]] = min(1.0, (self.t - taken) / cfg.horizon)
+                out[ix["biopsy_new"]] = float(self._biopsy_new)
+        else:
+            summ = self.summary()
+            n = self.tissue.n
+            nt = len(cfg.type_names)
+            out[0] = summ[1:, 0].sum() / n
+            i = 1
+            if nt > 2:
+                out[1:nt] = summ[1:, 0] / n
+                i = nt
+            out[i] = n / cfg.n0
+            out[i + 1: i + 1 + 4 * nt] = summ[:, 1:].T.ravel()  # (area_*, perim_*, q_*, pressure_*)
+        j = ix[f"dose_{cfg.therapies[0].name}"]
+        out[j: j + self.k] = self.doses
+        if cfg.pk is not None:
+            j = ix[f"effect_{cfg.therapies[0].name}"]
+            out[j: j + self.k] = self.effects
+        if cfg.toxicity is not None:
+            out[ix["toxicity"]] = self.tox / cfg.toxicity.limit
+        if cfg.privileged and cfg.variation is not None:
+            p = self.patient
+            if p.variant is not None:
+                out[ix[f"variant_{p.variant}"]] = 1.0
+            for k, v in p.shifts.items():
+                out[ix[f"shift_{k}"]] = v
+            for k, v in p.factors.items():
+                out[ix[f"factor_{k}"]] = v
+            out[ix["tox_gain"]] = p.tox_gain
         out[-1] = min(self.t / cfg.horizon, 1.0)
         if not np.all(np.isfinite(out)):  # cannot happen for a valid tissue; never pass NaN on
             raise SimulationError(f"non-finite observation {out.tolist()} at control step {self.t}", kind="other")
-        lo, hi = self._bounds
-        return np.clip(out, lo, hi)
+        return np.clip(out, self.layout.low, self.layout.high)
 
     def labels(self, size):
         """Type of the Voronoi cell under each pixel of a size x size grid (row 0 at the top)."""
@@ -184,7 +352,7 @@ class TherapyCore:
     def image(self):
         cfg = self.cfg
         lab, _ = self.labels(cfg.image_size)
-        img = (lab == 1).astype(np.uint8) * 255
+        img = IMAGE_LEVELS[lab]
         return img[None] if cfg.channels_first else img[..., None]
 
     def frame(self, size=256):
@@ -195,19 +363,34 @@ class TherapyCore:
         edge[:, :-1] |= idx[:, :-1] != idx[:, 1:]
         edge[:-1, :] |= idx[:-1, :] != idx[1:, :]
         rgb[edge] = (40, 40, 40)
-        k = len(self.cfg.therapies)
-        bar = np.full((8 * k + 4, size, 3), 255, dtype=np.uint8)
+        bar = np.full((8 * self.k + 4, size, 3), 255, dtype=np.uint8)
         for i, d in enumerate(self.doses):
             bar[2 + 8 * i: 8 + 8 * i, : int(round(d * (size - 1))) + 1] = (60, 160, 60)
         return np.concatenate([bar, rgb], axis=0)
 
     def info(self, reason, error=None):
+        cfg = self.cfg
         t = self.tissue
-        st = t._stats  # read-only here; the public t.stats copies the rebuild log every call
-        summ = self._summary if self._summary is not None else t.type_summary()
-        out = {"reason": reason, "n": t.n, "f": float(summ[1, 0] / t.n), "sim_time": self.cfg.warmup + self.t * self.cfg.control_interval,
+        st = t.stats_view()
+        summ = self.summary()
+        out = {"reason": reason, "n": t.n, "f": float(summ[1:, 0].sum() / t.n),
+               "sim_time": cfg.warmup + self.t * cfg.control_interval,
                "control_step": self.t, "flips": st["flips"], "rebuilds": st["rebuilds"], "births": st["births"],
                "deaths": st["deaths"], "doses": self.doses.copy()}
+        if cfg.n_types > 2:
+            out["f_m"] = float(summ[1, 0] / t.n)
+            out["f_x"] = float(summ[2, 0] / t.n)
+            out["mutations"] = st.get("mutations", 0)
+        if cfg.reward.resident_loss or cfg.variation is not None:
+            out["resident_loss"] = self.resident_loss(summ)
+        if cfg.reward.solidity:
+            out["fluidity"] = self.fluidity(summ)
+        if cfg.pk is not None:
+            out["effects"] = self.effects.copy()
+        if cfg.toxicity is not None:
+            out["toxicity"] = self.tox / cfg.toxicity.limit
+        if cfg.variation is not None:
+            out["variant"] = self.patient.variant if self.patient.variant is not None else ""
         if reason not in ("running",):
             out["end"] = reason  # only on the last step: survives merging with a reset's info (SuperSuit does that)
         if self.use_tumour:

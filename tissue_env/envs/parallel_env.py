@@ -21,9 +21,11 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from .config import TherapyConfig
-from .core import TherapyCore, obs_bounds, obs_size
-from .rendering import FrameRenderer
-from .therapy_env import ACTION_TOL, _seed_from
+from .codec import ACTION_TOL, ActionCodec
+from .core import TherapyCore
+from .layout import obs_layout
+from .rendering import FrameRenderer, require_matplotlib
+from .therapy_env import _seed_from
 
 
 class TherapyParallelEnv(ParallelEnv):
@@ -35,9 +37,9 @@ class TherapyParallelEnv(ParallelEnv):
             config = TherapyConfig()
         if not isinstance(config, TherapyConfig):
             raise ValueError(f"config = {config!r} is invalid; allowed: a TherapyConfig")
-        if config.observation != "vector":
+        if config.observation not in ("vector", "biopsy"):
             raise ValueError(f"config.observation = {config.observation!r} is invalid for TherapyParallelEnv; "
-                             f"allowed: 'vector'")
+                             f"allowed: 'vector', 'biopsy'")
         if config.action not in ("box", "symmetric"):
             raise ValueError(f"config.action = {config.action!r} is invalid for TherapyParallelEnv; "
                              f"allowed: 'box', 'symmetric'")
@@ -48,15 +50,19 @@ class TherapyParallelEnv(ParallelEnv):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode = {render_mode!r} is invalid; allowed: {self.metadata['render_modes']} "
                              f"or None")
+        if render_mode == "human":
+            require_matplotlib("render_mode='human'")
         self.config = config
+        self.codec = ActionCodec(config)
         self.render_mode = render_mode
         self.with_tumour = tumour
         self.core = TherapyCore(config, tumour=tumour)
         self.clinicians = [f"clinician_{t.name}" for t in config.therapies]
         self.possible_agents = self.clinicians + (["tumour"] if tumour else [])
         self.agents = []
-        n_obs = obs_size(config) + (len(config.tumour_shifts) if tumour else 0)
-        lo, hi = obs_bounds(config)
+        lay = obs_layout(config)
+        n_obs = len(lay) + (len(config.tumour_shifts) if tumour else 0)
+        lo, hi = lay.low, lay.high
         if tumour:
             b = np.array(list(config.tumour_shifts.values()), np.float32)
             lo, hi = np.concatenate([lo, -b]), np.concatenate([hi, b])
@@ -101,10 +107,15 @@ class TherapyParallelEnv(ParallelEnv):
 
     def _validated(self, agent, action):
         sp = self._act[agent]
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if isinstance(action, (dict, str, bytes)) or action is None:
+            raise ValueError(f"action of {agent!r} = {action!r} is invalid; allowed: {sp.shape[0]} real number(s)")
+        a = np.asarray(action)
+        if a.dtype.kind not in "iuf":
+            raise ValueError(f"action of {agent!r} = {action!r} (dtype {a.dtype}) is invalid; allowed: real numbers")
+        a = a.astype(np.float64).reshape(-1)
         if a.shape != sp.shape:
             raise ValueError(f"action of {agent!r} has shape {a.shape}; allowed: {sp.shape}")
-        for j, v in enumerate(a):
+        for j, v in enumerate(a.tolist()):
             if not np.isfinite(v) or v < sp.low[j] - ACTION_TOL or v > sp.high[j] + ACTION_TOL:
                 raise ValueError(f"action of {agent!r}[{j}] = {v!r} is invalid; allowed: "
                                  f"[{sp.low[j]:g}, {sp.high[j]:g}]")
@@ -118,9 +129,7 @@ class TherapyParallelEnv(ParallelEnv):
             raise ValueError(f"actions for {sorted(unknown)}: not live agents; allowed: {self.agents}")
         new = {a: self._validated(a, act) for a, act in actions.items()}  # all checked before anything changes
         self._last.update(new)
-        doses = np.array([self._last[a][0] for a in self.clinicians])
-        if self.config.action == "symmetric":
-            doses = (doses + 1.0) / 2.0
+        doses = self.codec.doses(np.array([self._last[a][0] for a in self.clinicians]))  # the env's one mapping
         tumour = None
         if self.with_tumour:
             tumour = {p: float(self._last["tumour"][j]) * b for j, (p, b) in enumerate(self.config.tumour_shifts.items())}

@@ -5,6 +5,15 @@ from __future__ import annotations
 _NON_INTERACTIVE = ("agg", "pdf", "ps", "svg", "cairo", "template", "pgf")
 
 
+def require_matplotlib(what):
+    """Raise ImportError at construction, not at the first frame, when matplotlib is missing."""
+    import importlib.util
+
+    if importlib.util.find_spec("matplotlib") is None:
+        raise ImportError(f"{what} draws with matplotlib, which is not installed; install the 'plot' extra "
+                          f"(pip install 'tissue_env[plot]') or use render_mode='rgb_array'")
+
+
 class FrameRenderer:
     def __init__(self, fps):
         self.fps = fps

@@ -1,43 +1,18 @@
-"""``TherapyEnv``: mechanics-based therapy against an invading mutant, as a
-Gymnasium environment.
-
-Spaces (k = number of therapies; see :mod:`tissue_env.envs.core` for the
-observation vector element by element):
-
-- action ``"box"``: ``Box(0, 1, (k,), float32)``, the doses;
-  ``"symmetric"``: ``Box(-1, 1, (k,), float32)``, dose = (a + 1) / 2 (what
-  SB3 recommends); ``"discrete"``: ``Discrete(dose_levels ** k)``, action i
-  -> doses from its base-``dose_levels`` digits, each level l -> l / (levels - 1).
-  An action outside its space by more than 1e-6 (float32 rounding) or with a
-  NaN raises ``ValueError``; within 1e-6 it is clipped.
-- observation ``"vector"``: ``Box(lo, hi, (10 + k + 1,), float32)`` (bounds in
-  :mod:`tissue_env.envs.core`);
-  ``"image"``: ``Box(0, 255, (1, S, S) or (S, S, 1), uint8)``;
-  ``"dict"``: ``Dict(vector=..., image=...)``.
-
-Reward per control step: ``-w.fraction * f - w.dose * sum_i cost_i dose_i``,
-plus ``w.extinction`` when the mutant dies out, minus ``w.fixation`` when
-f >= f_max, minus ``w.collapse`` when N / n0 leaves ``n_bounds``.
-``terminated`` on extinction, fixation or collapse; ``truncated`` at the
-horizon or when the simulation fails numerically (then ``info["error"]``
-holds the simulator's message and the observation is the last valid state).
-``info``: reason ("running", "extinct", "fixed", "collapse", "horizon",
-"error"), n, f, sim_time, control_step, flips, rebuilds, births, deaths, doses;
-on the last step of an episode also ``end`` (= the reason).
-"""
+"""``TherapyEnv``: mechanics-based therapy against an invading tumour, as a
+Gymnasium environment (see the class docstring)."""
 from __future__ import annotations
-
-import math
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .codec import ACTION_TOL, ActionCodec
 from .config import TherapyConfig
-from .core import TherapyCore, obs_bounds, obs_names, obs_size
-from .rendering import FrameRenderer
+from .core import TherapyCore
+from .layout import obs_layout
+from .rendering import FrameRenderer, require_matplotlib
 
-ACTION_TOL = 1e-6
+__all__ = ["TherapyEnv", "ACTION_TOL", "action_space", "observation_space", "doses_from_action", "make_registered"]
 
 
 def _seed_from(rng) -> int:
@@ -45,6 +20,76 @@ def _seed_from(rng) -> int:
 
 
 class TherapyEnv(gym.Env):
+    """Therapy control of a mechanically advantaged tumour in a Self-Propelled
+    Voronoi tissue.
+
+    ## Description
+    A confluent tissue of ``n0`` Voronoi cells in a periodic box holds a
+    droplet of mutant cells whose preferred area or perimeter gives them an
+    edge: cells divide and die at rates set by their own mechanics
+    (``rb - rd = lam (a - a0)``), so an untreated mutant takes over.  Each
+    control step the clinician sets the dose of every therapy; a therapy
+    shifts mechanical parameters of the cells it acts on (e.g. raises the
+    mutant's preferred area), with side effects on the residents set by its
+    selectivity.  Depending on the task: a resistant clone the therapy does
+    not move, pharmacokinetics (doses fill a concentration that decays),
+    dose-limiting toxicity, resident loss and loss of solidity charged,
+    patients that differ, and biopsies instead of exact measurements.  The
+    tasks and what makes each one hard: ``tissue_env.envs.TASKS``.
+
+    ## Action Space
+    ``action="box"``: ``Box(0, 1, (k,), float32)``, one dose per therapy;
+    ``"symmetric"``: ``Box(-1, 1, (k,))``, dose = (a + 1) / 2;
+    ``"discrete"``: ``Discrete(dose_levels ** k)``.  Out of range by more
+    than 1e-6, NaN, wrong shape or type: ``ValueError`` naming the element
+    (:mod:`tissue_env.envs.codec`).
+
+    ## Observation Space
+    ``"vector"``: exact per-type summaries, float32 ``Box``; ``"biopsy"``: a
+    noisy burden marker every step and a sampled biopsy every few steps;
+    ``"image"``: ``Box(0, 255, (1, S, S), uint8)`` cell types;
+    ``"dict"``: ``{"vector", "image"}``.  Every entry of the vector by name:
+    ``env.observation_names`` (:mod:`tissue_env.envs.layout`).
+
+    ## Rewards
+    Minus, per control step, ``fraction * tumour fraction + dose * sum_i
+    cost_i dose_i`` (+ ``resident_loss * max(0, 1 - N_r / N_r0)`` + ``solidity
+    * fluidity`` where the task charges them).  A failure (fixation,
+    progression, dose-limiting toxicity, collapse) is charged the largest
+    per-step payment for every step left to the horizon, so failing early
+    never pays; extinction ends the episode with nothing more to pay.
+
+    ## Starting State
+    ``reset(seed)`` draws the patient (variant and size of the mutant's
+    advantage, ±spread of the tissue's parameters, toxicity sensitivity)
+    from the seed, builds a random tissue relaxed by Lloyd steps, places the
+    tumour as a central droplet (a resistant fraction of it picked at
+    random), and relaxes it ``warmup`` time units without growth.  The same
+    seed gives the same episode bit for bit.
+
+    ## Episode End
+    Terminated: extinction (no tumour cell left), fixation (tumour fraction
+    >= ``f_max``), progression (>= ``progression``), toxicity (T above its
+    limit), collapse (N / n0 outside ``n_bounds``).  Truncated: the horizon,
+    or a numerical failure of the simulator (``info["error"]`` holds its
+    message; the observation is the last valid state, never NaN).
+    ``info["reason"]`` names it; ``info["end"]`` is set on the last step.
+    ``step()`` after the end raises ``RuntimeError`` (call ``reset()``).
+
+    ## Arguments
+    ``TherapyEnv(config=None, render_mode=None, **overrides)``: a
+    :class:`~tissue_env.envs.TherapyConfig` (default: the "default"
+    preset), with any of its fields overridden;
+    ``gymnasium.make("tissue_env/<Task>-v0", **overrides)`` does the same for
+    a registered id.  ``render_mode``: ``"rgb_array"`` (a frame of the
+    tissue coloured by type, with dose bars), ``"human"`` (a matplotlib
+    window: needs the ``plot`` extra) or ``None``.
+
+    ## Version History
+    - v0: the therapy tasks (resistance, toxicity, collateral, hidden
+      phenotype) and the sanity presets; failures charged to the horizon.
+    """
+
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
     def __init__(self, config: TherapyConfig | None = None, render_mode=None, **overrides):
@@ -55,30 +100,36 @@ class TherapyEnv(gym.Env):
         elif overrides:
             import dataclasses
 
+            if not isinstance(config, TherapyConfig):
+                raise ValueError(f"config = {config!r} is invalid; allowed: a TherapyConfig")
             unknown = sorted(set(overrides) - set(TherapyConfig.__dataclass_fields__))
             if unknown:
-                raise ValueError(f"TherapyConfig has no field(s) {unknown}")
+                raise ValueError(f"TherapyConfig has no field(s) {unknown}; allowed: "
+                                 f"{list(TherapyConfig.__dataclass_fields__)}")
             config = dataclasses.replace(config, **overrides)
         if not isinstance(config, TherapyConfig):
             raise ValueError(f"config = {config!r} is invalid; allowed: a TherapyConfig")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode = {render_mode!r} is invalid; allowed: {self.metadata['render_modes']} "
                              f"or None")
+        if render_mode == "human":
+            require_matplotlib("render_mode='human'")
         self.config = config
         self.render_mode = render_mode
         self.core = TherapyCore(config)
-        self.action_space = action_space(config)
+        self.codec = ActionCodec(config)
+        self.action_space = self.codec.space
         self.observation_space = observation_space(config)
-        self.observation_names = obs_names(config)  # what each element of the vector observation is
+        self.observation_names = list(obs_layout(config).names)  # what each element of the vector observation is
         self._renderer = FrameRenderer(self.metadata["render_fps"])
 
     # ------------------------------------------------------------- spaces
     def doses_from_action(self, action):
-        return doses_from_action(self.config, self.action_space, action)
+        return self.codec.doses(action)
 
     def _obs(self):
         mode = self.config.observation
-        if mode == "vector":
+        if mode in ("vector", "biopsy"):
             return self.core.vector()
         if mode == "image":
             return self.core.image()
@@ -95,7 +146,10 @@ class TherapyEnv(gym.Env):
     def step(self, action):
         if self.core.tissue is None:
             raise RuntimeError("step() before reset()")
-        doses = self.doses_from_action(action)
+        if self.core.ended is not None:
+            raise RuntimeError(f"step() after the episode ended ({self.core.ended!r} at control step "
+                               f"{self.core.t}); call reset()")
+        doses = self.codec.doses(action)  # validated before anything changes
         reward, terminated, truncated, reason, err = self.core.step(doses)
         obs = self._obs()
         info = self.core.info(reason, err)
@@ -124,43 +178,18 @@ def make_registered(preset="tissue_env/Therapy-v0", render_mode=None, **override
 
 
 def action_space(cfg: TherapyConfig):
-    k = len(cfg.therapies)
-    if cfg.action == "box":
-        return spaces.Box(0.0, 1.0, (k,), np.float32)
-    if cfg.action == "symmetric":
-        return spaces.Box(-1.0, 1.0, (k,), np.float32)
-    return spaces.Discrete(cfg.dose_levels ** k)
+    return ActionCodec(cfg).space
 
 
 def observation_space(cfg: TherapyConfig):
-    lo, hi = obs_bounds(cfg)
-    vec = spaces.Box(lo, hi, (obs_size(cfg),), np.float32)
+    lay = obs_layout(cfg)
+    vec = spaces.Box(lay.low, lay.high, (len(lay),), np.float32)
     s = cfg.image_size
     img = spaces.Box(0, 255, (1, s, s) if cfg.channels_first else (s, s, 1), np.uint8)
-    return {"vector": vec, "image": img, "dict": spaces.Dict({"vector": vec, "image": img})}[cfg.observation]
+    return {"vector": vec, "biopsy": vec, "image": img, "dict": spaces.Dict({"vector": vec, "image": img})}[
+        cfg.observation]
 
 
 def doses_from_action(cfg, space, action):
-    """Validate an action and turn it into doses in [0, 1] (see the module note)."""
-    k = len(cfg.therapies)
-    if isinstance(space, spaces.Discrete):
-        a = np.asarray(action)
-        if a.size != 1 or not np.issubdtype(a.dtype, np.integer) and not (np.isfinite(a).all() and a == np.round(a)):
-            raise ValueError(f"action = {action!r} is invalid; allowed: an integer in [0, {space.n - 1}]")
-        i = int(a.reshape(()))
-        if not 0 <= i < space.n:
-            raise ValueError(f"action = {i} is invalid; allowed: an integer in [0, {space.n - 1}]")
-        lv = cfg.dose_levels
-        digits = [(i // lv ** j) % lv for j in range(k)]
-        return np.array(digits, dtype=np.float64) / (lv - 1)
-    a = np.asarray(action, dtype=np.float64)
-    if a.shape != (k,):
-        raise ValueError(f"action has shape {a.shape}; allowed: ({k},), one dose per therapy "
-                         f"{[t.name for t in cfg.therapies]}")
-    lo, hi = float(space.low[0]), float(space.high[0])
-    for j, v in enumerate(a.tolist()):  # plain floats: the message says nan, not np.float64(nan)
-        if not math.isfinite(v) or v < lo - ACTION_TOL or v > hi + ACTION_TOL:
-            raise ValueError(f"action[{j}] (therapy {cfg.therapies[j].name!r}) = {v!r} is invalid; allowed: "
-                             f"[{lo:g}, {hi:g}]")
-    a = np.clip(a, lo, hi)
-    return (a + 1.0) / 2.0 if lo < 0 else a
+    """Validate an action and turn it into doses in [0, 1] (see :mod:`tissue_env.envs.codec`)."""
+    return ActionCodec(cfg).doses(action)

@@ -46,12 +46,11 @@ import traceback
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .config import TherapyConfig
-from .therapy_env import ACTION_TOL, TherapyEnv
+from .therapy_env import TherapyEnv
 
 SPIN = 0.005          # seconds a waiting lane polls its pipe before sleeping in the kernel
 BACKENDS = ("processes", "threads")
@@ -484,10 +483,6 @@ class TherapyVectorEnv(VectorEnv):
         return self._batch_obs([o for o, _ in res]), infos
 
     def step(self, actions):
-        if isinstance(actions, dict):
-            raise ValueError("actions: a dict is invalid; allowed: a batch with one action per env")
-        if len(actions) != self.num_envs:
-            raise ValueError(f"actions: {len(actions)} given; allowed: one per env ({self.num_envs})")
         doses = self._doses(actions)  # every action validated before any env moves
         auto = self._autoreset
         doses = [None if a else d for a, d in zip(auto, doses)]
@@ -522,27 +517,15 @@ class TherapyVectorEnv(VectorEnv):
     # ------------------------------------------------------------ helpers
     def _doses(self, actions):
         """The doses of every env as lists (they pickle ~5x faster than arrays),
-        the batch checked at once; the same values, bit for bit, as
-        ``TherapyEnv.doses_from_action`` per env, and its message (prefixed by
-        the env) for a bad one."""
-        check = self._local.envs[0].doses_from_action
-        space = self.single_action_space
-        if not isinstance(space, spaces.Box):
-            return [check(actions[i]).tolist() for i in range(self.num_envs)]
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs,) + space.shape:
-            raise ValueError(f"actions have shape {a.shape}; allowed: {(self.num_envs,) + space.shape}, one row "
-                             f"of doses per env")
-        lo, hi = float(space.low[0]), float(space.high[0])
-        bad = ~np.isfinite(a) | (a < lo - ACTION_TOL) | (a > hi + ACTION_TOL)
-        if bad.any():
-            i = int(np.argwhere(bad)[0][0])
-            try:
-                check(actions[i])
-            except ValueError as e:
-                raise ValueError(f"actions[{i}] (env {i}): {e}") from None
-        a = np.clip(a, lo, hi)
-        return ((a + 1.0) / 2.0 if lo < 0 else a).tolist()
+        the batch checked at once by the env's codec (the same values, bit for
+        bit, and the same message prefixed by the env, as a single env)."""
+        if isinstance(actions, dict):
+            raise ValueError("actions: a dict is invalid; allowed: a batch with one action per env")
+        codec = self._local.envs[0].codec
+        d = codec.doses_batch(actions)
+        if len(d) != self.num_envs:
+            raise ValueError(f"actions: {len(d)} given; allowed: one per env ({self.num_envs})")
+        return d.tolist()
 
     def _infos(self, infos):
         """Gymnasium's vector info layout (key -> array over envs, "_key" -> mask),

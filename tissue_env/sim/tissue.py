@@ -7,6 +7,7 @@ import math
 import os
 import warnings
 from pathlib import Path
+from types import MappingProxyType
 
 import numba
 import numpy as np
@@ -383,10 +384,16 @@ class Tissue:
         """Counters: flips, rebuilds (global fallbacks after construction, with
         their steps and reasons), steps, refined_steps (steps redone as
         substeps because the plain Euler move inverted a triangle or broke the
-        displacement bound), births, deaths."""
+        displacement bound), births, deaths, mutations (daughters that changed
+        type at division)."""
         s = dict(self._stats)
         s["rebuild_reasons"] = list(s["rebuild_reasons"])
         return s
+
+    def stats_view(self):
+        """The counters of :attr:`stats` as a read-only live view (no copy of
+        the rebuild log: for callers that read a few counters every step)."""
+        return MappingProxyType(self._stats)
 
     def triangles(self):
         """(tri, off): corner cells and image offsets of the 2n Delaunay

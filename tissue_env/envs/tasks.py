@@ -1,0 +1,152 @@
+"""The therapy tasks: scenes where no fixed dose is the answer.
+
+Each task is a preset of :class:`~tissue_env.envs.config.TherapyConfig`
+registered as ``tissue_env/<id>`` and described by a :class:`TaskCard`: what
+the clinician faces, what the reward charges, how the episode ends, and the
+trade-off that makes a constant dose fail.  ``scripts/discrimination.py``
+measures each trade-off (the best constant dose of a grid against the task's
+reference policy, on common seeds: results/discrimination.md); the reference
+policies live in ``agents`` (``agents.reference_policy(task_id, config)``).
+
+The trade-offs come from the model's own mechanics, not from arbitrary
+penalties: a resistant clone that only the sensitive mutant holds back
+(competition at fixed tissue area is zero-sum), a drug that builds up and
+lingers (pharmacokinetics) with toxicity that accumulates and recovers,
+residents shifted too (selectivity < 1 raises their death rate: ``N_ss =
+N0 / a0``) and a resident tissue pushed across the rigidity transition, and
+patients whose mutant carries its advantage in a different parameter, seen
+only through biopsies.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..sim.scenes import resident
+from .config import PK, Biopsy, RewardWeights, Therapy, Toxicity, Variant, Variation
+
+
+@dataclass(frozen=True)
+class TaskCard:
+    id: str
+    line: str
+    faces: str
+    reward: str
+    ends: str
+    tradeoff: str
+    reference: str
+
+    def text(self):
+        return (f"{self.id}: {self.line}\n\nWhat the clinician faces: {self.faces}\nReward: {self.reward}\n"
+                f"Episode end: {self.ends}\nTrade-off: {self.tradeoff}\nReference policy: {self.reference}\n")
+
+
+TASK_CARDS = {
+    "resistance": TaskCard(
+        id="TherapyResistance-v0",
+        line="adaptive therapy: a resistant clone held back only by the sensitive mutant; reward = time to progression",
+        faces="a tumour of drug-sensitive mutants (a0 = 0.7) with a few resistant cells (a0 = 0.85, not moved by "
+              "the drug; more arise at division) in a solid resident tissue (a0 = 1); one therapy raises the "
+              "sensitive mutant's a0. Exact observations (fractions of both tumour types).",
+        reward="-1 for every control step after progression (the failure is charged to the horizon), minus a small "
+               "dose cost: the return is minus the steps lost to progression.",
+        ends="progression (tumour fraction >= 0.7), extinction of both tumour types, or the horizon (200).",
+        tradeoff="maximum dose clears the sensitive mutant and releases the resistant clone (competitive release: in "
+                 "a tissue at fixed area the sensitive cells' small a0 sets a mean area at which the resistant ones "
+                 "shrink); no dose lets the sensitive mutant progress; a constant dose either lets the sensitive "
+                 "mutant grow or clears it. Only feedback holds the sensitive population at a level that suppresses "
+                 "the resistant one.",
+        reference="Zhang et al. (2017)-style adaptive therapy: full dose while the tumour burden is above its "
+                  "starting value, none once it has fallen to a fraction of it, until it returns.",
+    ),
+    "toxicity": TaskCard(
+        id="TherapyToxicity-v0",
+        line="pharmacokinetics and dose-limiting toxicity that differs between patients",
+        faces="an a0 mutant (a0 = 0.8 +- 0.05) and one therapy whose doses fill a drug concentration (half-life "
+              "~3 control steps, saturating effect); toxicity accumulates from the concentration and recovers "
+              "(tau = 5); patients differ in toxicity sensitivity (x0.6-1.6). The agent sees the effect level and the "
+              "toxicity.",
+        reward="-(tumour fraction + 0.02 dose) per step; dose-limiting toxicity (T > limit) and fixation are charged "
+               "to the horizon.",
+        ends="extinction, toxicity, fixation (0.95), collapse, or the horizon (150).",
+        tradeoff="full dose reaches the toxicity limit within a few steps; a constant dose safe for the most "
+                 "sensitive patient kills slowly in the others and builds up slowly in all.",
+        reference="a loading dose, then maintenance dosing that keeps the observed toxicity under a margin below its "
+                  "limit (dose = what the recovery removes), until extinction.",
+    ),
+    "collateral": TaskCard(
+        id="TherapyCollateral-v0",
+        line="collateral damage: poorly selective therapies shrink the resident tissue; a resident-only therapy "
+             "liquefies it",
+        faces="an a0 mutant (a0 = 0.8, drawn 0.75-0.85) in a solid resident tissue (p0 = 3.3 +- 5 %); raise_a0 and "
+              "lower_p0 act on the mutant with selectivity 0.65 (residents get 35 % of the shift); protect raises the "
+              "residents' p0 only (toward the liquid phase, which resists invasion) but costs solidity.",
+        reward="-(tumour fraction + 0.02 dose + 2 x resident loss + fluidity) per step, resident loss = "
+               "max(0, 1 - N_r / N_r0), fluidity = the residents' mean shape index above 3.81 (ramp over 0.05); "
+               "fixation and collapse are charged to the horizon.",
+        ends="extinction, fixation, collapse (N / n0 outside [0.5, 2]), or the horizon (150).",
+        tradeoff="a strong dose clears the tumour fast but shrinks the residents for as long as it is given; a weak "
+                 "one spares them but leaves the tumour growing; the right strength differs between patients and "
+                 "changes as the tumour shrinks.",
+        reference="dose driven by the observed resident loss and tumour fraction: full mutant-directed dose while the "
+                  "loss is under a budget, tapered as the loss approaches it.",
+    ),
+    "hidden": TaskCard(
+        id="TherapyHidden-v0",
+        line="hidden phenotype seen through biopsies: the mutant's advantage is in a0 or in p0, and each targeted "
+             "therapy only works on its own",
+        faces="each patient's mutant carries its advantage either in a smaller preferred area (a0 - 0.15..0.3) or in "
+              "a larger preferred perimeter (p0 + 0.35..0.55); raise_a0 is selective against the a0 mutant only and "
+              "lower_p0 against the p0 mutant only: the wrong one shifts every cell alike (no selection, only harm "
+              "to the residents). The agent sees a noisy burden marker every step and a biopsy of 30 cells every 5 "
+              "steps, one step late: fractions, noisy areas, perimeters, shape indices.",
+        reward="-(tumour fraction + 0.02 dose + resident loss) per step; fixation and collapse charged to the "
+               "horizon.",
+        ends="extinction, fixation, collapse, or the horizon (150).",
+        tradeoff="a constant must dose both therapies (paying the wrong one's harm every step) or gamble on one "
+                 "phenotype; inferring the phenotype from morphology (a0 mutants are smaller, p0 mutants have a "
+                 "higher shape index) lets a policy give only the right one.",
+        reference="infer the phenotype from the biopsies' mutant-minus-resident area and shape index gap, choose the "
+                  "matching therapy, and dose it as the no-growth-mixture predictor, run on the inferred phenotype, "
+                  "says is needed to make the selection coefficient negative.",
+    ),
+}
+
+
+def task_presets():
+    """{preset name: TherapyConfig fields} of the tasks."""
+    sol = resident("solid")
+    return {
+        "resistance": dict(
+            n0=100, resident=sol, mutant=sol.replace(a0=0.7), resistant=sol.replace(a0=0.85), f0=0.4,
+            f_resistant=0.05, mutation_rate=0.002,
+            therapies=(Therapy("raise_a0", {"a0": 0.6}, selectivity=0.9, cost=0.02),),
+            horizon=200, progression=0.7, f_max=0.95,
+            reward=RewardWeights(fraction=0.0, dose=1.0, failure=1.0),
+            variation=Variation(spread=0.05, params=("a0", "p0")),
+        ),
+        "toxicity": dict(
+            n0=100, resident=sol, mutant=sol.replace(a0=0.8), f0=0.2,
+            therapies=(Therapy("raise_a0", {"a0": 0.8}, selectivity=0.9, cost=0.02, toxicity=0.1),),
+            pk=PK(tau=4.0, ec50=1.0), toxicity=Toxicity(limit=1.0, tau=5.0), horizon=150,
+            reward=RewardWeights(fraction=1.0, dose=1.0),
+            variation=Variation(variants=(Variant("a0", {"a0": (-0.05, 0.05)}),), toxicity_gain=(0.6, 1.6)),
+        ),
+        "collateral": dict(
+            n0=100, resident=sol, mutant=sol.replace(a0=0.8), f0=0.2,
+            therapies=(Therapy("raise_a0", {"a0": 0.4}, selectivity=0.65, cost=0.02),
+                       Therapy("lower_p0", {"p0": -0.4}, selectivity=0.65, cost=0.02),
+                       Therapy("protect", {"p0": 0.6}, selectivity=1.0, cost=0.02, acts_on="resident")),
+            horizon=150, n_bounds=(0.5, 2.0),
+            reward=RewardWeights(fraction=1.0, dose=1.0, resident_loss=2.0, solidity=1.0),
+            variation=Variation(variants=(Variant("a0", {"a0": (-0.05, 0.05)}),), spread=0.05, params=("p0",)),
+        ),
+        "hidden": dict(
+            n0=100, resident=sol, mutant=sol, f0=0.2,
+            therapies=(Therapy("raise_a0", {"a0": 0.5}, selectivity=0.9, cost=0.02, target="a0"),
+                       Therapy("lower_p0", {"p0": -0.6}, selectivity=0.9, cost=0.02, target="p0")),
+            horizon=150, observation="biopsy", biopsy=Biopsy(every=5, cells=30, delay=1),
+            reward=RewardWeights(fraction=1.0, dose=1.0, resident_loss=1.0),
+            variation=Variation(variants=(Variant("a0", {"a0": (-0.3, -0.15)}), Variant("p0", {"p0": (0.35, 0.55)})),
+                                spread=0.05, params=("a0", "p0")),
+        ),
+    }
