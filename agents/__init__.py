@@ -9,10 +9,12 @@ call of the PettingZoo env.
 """
 from .base import Agent, ParallelAdapter, action_from_doses
 from .mixture import MixturePredictor
+from .reference import AdaptiveTherapy, PhenotypeInference, ResidentLossFeedback, ToxicityAware, reference_policy
 from .scripted import ConstantDose, MeanField, NoTherapy, Threshold
 
 __all__ = ["Agent", "ParallelAdapter", "action_from_doses", "NoTherapy", "ConstantDose", "Threshold", "MeanField",
-           "MixturePredictor", "load_sb3", "SCRIPTED"]
+           "MixturePredictor", "AdaptiveTherapy", "ToxicityAware", "ResidentLossFeedback", "PhenotypeInference",
+           "reference_policy", "load_sb3", "SCRIPTED"]
 
 SCRIPTED = {"no_therapy": NoTherapy, "constant": ConstantDose, "threshold": Threshold, "mean_field": MeanField,
             "mixture": MixturePredictor}

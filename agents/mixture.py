@@ -57,6 +57,33 @@ def mixture_s(cfg, seed):
     return {"s": float(v.mean()), "se": se, "wall_s": time.perf_counter() - c0}
 
 
+def _mixture_runs(pairs, dt, n, equil, samples, reps):
+    runs = []
+    for r, m in pairs:
+        cfg = {"resident": r.as_dict(), "mutant": m.as_dict(), "n": n, "equil": float(equil),
+               "samples": samples, "reps": reps, "dt": dt, "version": 1}
+        key = hashlib.sha1(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:20]
+        runs.append(Run(key, cfg, seed=12345))
+    return runs
+
+
+def predicted_s(pairs, dt=0.01, n=100, equil=10.0, samples=20, reps=2, cache_dir=None, workers=1, progress=False,
+                with_se=False):
+    """The no-growth-mixture prediction of s for each (resident, mutant) pair
+    of kernel cell types (cached on disk, one JSON per pair)."""
+    cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    runs = _mixture_runs(pairs, dt, n, equil, samples, reps)
+    res = run_sweep(runs, mixture_s, cache, workers=workers, progress=progress, desc="mixture predictor")
+    bad = [r.key for r in runs if not res[r.key]["ok"]]
+    if bad:
+        raise RuntimeError(f"mixture runs failed: {res[bad[0]]['error']}")
+    s = np.array([res[r.key]["result"]["s"] for r in runs])
+    if not with_se:
+        return s
+    return s, np.array([res[r.key]["result"]["se"] for r in runs]), float(
+        sum(res[r.key]["result"]["wall_s"] for r in runs))
+
+
 class MixturePredictor(Agent):
     """See the module note.  ``levels`` candidate doses per therapy; each
     candidate: ``reps`` tissues of ``n`` cells, ``equil`` time units of
@@ -75,23 +102,11 @@ class MixturePredictor(Agent):
         self.margin = float(margin)
         self.grid = dose_grid(self.k, levels)
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-        runs = []
-        for d in self.grid:
-            r, m = config.cell_types(d, kernel=True)[:2]
-            cfg = {"resident": r.as_dict(), "mutant": m.as_dict(), "n": n, "equil": float(equil),
-                   "samples": samples, "reps": reps, "dt": config.dt, "version": 1}
-            key = hashlib.sha1(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:20]
-            runs.append(Run(key, cfg, seed=12345))
+        pairs = [config.cell_types(d, kernel=True)[:2] for d in self.grid]
         c0 = time.perf_counter()
-        res = run_sweep(runs, mixture_s, self.cache_dir, workers=workers, progress=progress,
-                        desc="mixture predictor")
+        self.s_pred, self.s_se, self.sim_seconds = predicted_s(pairs, config.dt, n, equil, samples, reps,
+                                                               self.cache_dir, workers, progress, with_se=True)
         self.build_seconds = time.perf_counter() - c0
-        bad = [k for k in (r.key for r in runs) if not res[k]["ok"]]
-        if bad:
-            raise RuntimeError(f"mixture runs failed: {res[bad[0]]['error']}")
-        self.s_pred = np.array([res[r.key]["result"]["s"] for r in runs])
-        self.s_se = np.array([res[r.key]["result"]["se"] for r in runs])
-        self.sim_seconds = float(sum(res[r.key]["result"]["wall_s"] for r in runs))
         self._choice, self._index = cheapest_below(config, self.grid, self.s_pred, self.margin)
 
     @property

@@ -13,10 +13,11 @@ decays between them.  Which cells feel how much of the effect:
 - ``acts_on="resident"``: the residents fully, the tumour cells by
   ``1 - selectivity``.
 
-A targeted therapy (``target="a0"``) is selective only against patients whose
-mutant carries that :class:`Variant`; for the others it acts with
-``off_target_selectivity`` (default 0: on every cell alike, a pure side
-effect).  Several therapies acting on one parameter add up.
+A targeted therapy (``target="a0"``) acts on the mutant only in patients whose
+mutant carries that :class:`Variant`; in the others it misses the mutant
+(and a resistant clone) and shifts the residents by ``off_target`` of the
+full effect (default 1): a pure side effect, which also weakens the
+residents against the mutant.  Several therapies acting on one parameter add up.
 
 :class:`TherapyConfig` holds the scene (two or three cell types), the
 therapies, the clinic (:class:`PK`, :class:`Toxicity`, :class:`Biopsy`,
@@ -113,7 +114,7 @@ class Therapy:
     acts_on: str = "mutant"
     resistant_response: float = 0.0
     target: str | None = None
-    off_target_selectivity: float = 0.0
+    off_target: float = 1.0
     toxicity: float = 0.0
 
     def __post_init__(self):
@@ -139,14 +140,14 @@ class Therapy:
         if self.target is not None and not isinstance(self.target, str):
             raise ValueError(f"Therapy({self.name}).target = {self.target!r} is invalid; allowed: None or the "
                              f"name of a Variant")
-        _finite(f"Therapy({self.name}).off_target_selectivity", self.off_target_selectivity, 0.0, 1.0)
+        _finite(f"Therapy({self.name}).off_target", self.off_target, 0.0, 1.0)
         _finite(f"Therapy({self.name}).toxicity", self.toxicity, 0.0)
 
     def weights(self, variant=None):
         """How much of the effect each type feels: (resident, mutant, resistant)."""
         sel = self.selectivity
         if self.target is not None and variant != self.target:
-            sel = self.off_target_selectivity
+            return (self.off_target, 0.0, 0.0)
         if self.acts_on == "resident":
             return (1.0, 1.0 - sel, 1.0 - sel)
         return (1.0 - sel, 1.0, self.resistant_response)

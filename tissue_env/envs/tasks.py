@@ -44,12 +44,13 @@ TASK_CARDS = {
     "resistance": TaskCard(
         id="TherapyResistance-v0",
         line="adaptive therapy: a resistant clone held back only by the sensitive mutant; reward = time to progression",
-        faces="a tumour of drug-sensitive mutants (a0 = 0.7) with a few resistant cells (a0 = 0.85, not moved by "
-              "the drug; more arise at division) in a solid resident tissue (a0 = 1); one therapy raises the "
-              "sensitive mutant's a0. Exact observations (fractions of both tumour types).",
+        faces="a tumour (half the tissue) of drug-sensitive mutants (a0 = 0.65) with a few resistant cells "
+              "(a0 = 0.9, not moved by the drug; more arise at division with probability 0.002) in a solid resident "
+              "tissue (a0 = 1); one therapy lowers the sensitive mutant's p0. Exact observations (fractions of both "
+              "tumour types).",
         reward="-1 for every control step after progression (the failure is charged to the horizon), minus a small "
                "dose cost: the return is minus the steps lost to progression.",
-        ends="progression (tumour fraction >= 0.7), extinction of both tumour types, or the horizon (200).",
+        ends="progression (tumour fraction >= 0.75), extinction of both tumour types, or the horizon (200).",
         tradeoff="maximum dose clears the sensitive mutant and releases the resistant clone (competitive release: in "
                  "a tissue at fixed area the sensitive cells' small a0 sets a mean area at which the resistant ones "
                  "shrink); no dose lets the sensitive mutant progress; a constant dose either lets the sensitive "
@@ -96,18 +97,19 @@ TASK_CARDS = {
              "therapy only works on its own",
         faces="each patient's mutant carries its advantage either in a smaller preferred area (a0 - 0.15..0.3) or in "
               "a larger preferred perimeter (p0 + 0.35..0.55); raise_a0 is selective against the a0 mutant only and "
-              "lower_p0 against the p0 mutant only: the wrong one shifts every cell alike (no selection, only harm "
-              "to the residents). The agent sees a noisy burden marker every step and a biopsy of 30 cells every 5 "
+              "lower_p0 against the p0 mutant only: the wrong one misses the mutant and shifts the residents (harm "
+              "to them, and a weaker resident population the mutant outgrows faster). The agent sees a noisy burden marker every step and a biopsy of 30 cells every 5 "
               "steps, one step late: fractions, noisy areas, perimeters, shape indices.",
         reward="-(tumour fraction + 0.02 dose + resident loss) per step; fixation and collapse charged to the "
                "horizon.",
         ends="extinction, fixation, collapse, or the horizon (150).",
         tradeoff="a constant must dose both therapies (paying the wrong one's harm every step) or gamble on one "
-                 "phenotype; inferring the phenotype from morphology (a0 mutants are smaller, p0 mutants have a "
-                 "higher shape index) lets a policy give only the right one.",
-        reference="infer the phenotype from the biopsies' mutant-minus-resident area and shape index gap, choose the "
-                  "matching therapy, and dose it as the no-growth-mixture predictor, run on the inferred phenotype, "
-                  "says is needed to make the selection coefficient negative.",
+                 "phenotype; inferring the phenotype from morphology (measured: in this solid tissue a0 mutants are "
+                 "smaller than the residents and p0 mutants larger; their shape index gap is within the biopsy "
+                 "noise) lets a policy give only the right one.",
+        reference="infer the phenotype from the mutant-minus-resident area gap of the biopsies taken before "
+                  "treatment, choose the matching therapy, and dose it at the cheapest level at which the "
+                  "no-growth-mixture predictor, run on the inferred phenotype, predicts s <= -0.1.",
     ),
 }
 
@@ -117,10 +119,10 @@ def task_presets():
     sol = resident("solid")
     return {
         "resistance": dict(
-            n0=100, resident=sol, mutant=sol.replace(a0=0.7), resistant=sol.replace(a0=0.85), f0=0.4,
+            n0=100, resident=sol, mutant=sol.replace(a0=0.65), resistant=sol.replace(a0=0.9), f0=0.5,
             f_resistant=0.05, mutation_rate=0.002,
-            therapies=(Therapy("raise_a0", {"a0": 0.6}, selectivity=0.9, cost=0.02),),
-            horizon=200, progression=0.7, f_max=0.95,
+            therapies=(Therapy("lower_p0", {"p0": -1.6}, selectivity=0.9, cost=0.02),),
+            horizon=200, progression=0.75, f_max=0.95,
             reward=RewardWeights(fraction=0.0, dose=1.0, failure=1.0),
             variation=Variation(spread=0.05, params=("a0", "p0")),
         ),
@@ -143,7 +145,7 @@ def task_presets():
         "hidden": dict(
             n0=100, resident=sol, mutant=sol, f0=0.2,
             therapies=(Therapy("raise_a0", {"a0": 0.5}, selectivity=0.9, cost=0.02, target="a0"),
-                       Therapy("lower_p0", {"p0": -0.6}, selectivity=0.9, cost=0.02, target="p0")),
+                       Therapy("lower_p0", {"p0": -0.8}, selectivity=0.9, cost=0.02, target="p0")),
             horizon=150, observation="biopsy", biopsy=Biopsy(every=5, cells=30, delay=1),
             reward=RewardWeights(fraction=1.0, dose=1.0, resident_loss=1.0),
             variation=Variation(variants=(Variant("a0", {"a0": (-0.3, -0.15)}), Variant("p0", {"p0": (0.35, 0.55)})),

@@ -1,0 +1,242 @@
+"""The tasks' reference policies: scripted controllers that exploit each
+task's trade-off (see ``tissue_env.envs.tasks``), and the oracles that see
+what the clinician cannot.  All answer the common ``predict()`` call and
+re-decide from every observation.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tissue_env.envs.config import TherapyConfig
+
+from .base import Agent
+
+
+class AdaptiveTherapy(Agent):
+    """Adaptive therapy on the tumour burden b (the tumour fraction, or the
+    marker under biopsies).
+
+    ``mode="zhang"``: Zhang et al. (2017)'s rule: full dose of ``therapies``
+    (default all) from the start; off once b has fallen to ``stop_at`` x its
+    starting value b0; on again once it is back to ``restart_at`` x b0.
+    ``mode="hold"`` (default): hold b at b0 with a proportional-integral
+    rule, ``dose = clip(d0 + kp (b - b0) / b0 + ki sum (b - b0) / b0)``,
+    so the sensitive population stays large enough to hold a resistant
+    clone back while its growth is cancelled; the integral finds the
+    patient's own neutral dose, which no constant can."""
+
+    name = "adaptive"
+
+    def __init__(self, config: TherapyConfig, mode="hold", stop_at=0.5, restart_at=1.0, therapies=None, d0=0.5,
+                 kp=4.0, ki=0.2):
+        super().__init__(config)
+        if mode not in ("zhang", "hold"):
+            raise ValueError(f"mode = {mode!r} is invalid; allowed: 'zhang', 'hold'")
+        if not (0 <= stop_at <= restart_at):
+            raise ValueError(f"stop_at = {stop_at!r}, restart_at = {restart_at!r} are invalid; allowed: "
+                             f"0 <= stop_at <= restart_at")
+        self.mode = mode
+        self.stop_at, self.restart_at = float(stop_at), float(restart_at)
+        self.d0, self.kp, self.ki = float(d0), float(kp), float(ki)
+        self.which = list(range(self.k)) if therapies is None else list(therapies)
+        self._b = self.ix["f"] if "f" in self.ix else self.ix["marker"]
+
+    def doses(self, obs):
+        b = float(obs[self._b])
+        d = np.zeros(self.k)
+        if self.mode == "hold":
+            b0, acc = self._state if self._state is not None else (max(b, 1e-6), 0.0)
+            err = (b - b0) / b0
+            acc += err
+            self._state = (b0, acc)
+            d[self.which] = float(np.clip(self.d0 + self.kp * err + self.ki * acc, 0.0, 1.0))
+            return d
+        b0, on = self._state if self._state is not None else (b, True)
+        if on and b <= self.stop_at * b0:
+            on = False
+        elif not on and b >= self.restart_at * b0:
+            on = True
+        self._state = (b0, on)
+        if on:
+            d[self.which] = 1.0
+        return d
+
+
+class ToxicityAware(Agent):
+    """Dose as much as the toxicity allows: each step the largest dose (on a
+    grid of 0.05) for which the toxicity, predicted with the config's PK and
+    recovery and this patient's sensitivity, stays under ``margin`` x the
+    limit over the next ``lookahead`` steps with no further dose.  The
+    sensitivity is estimated from the observed toxicity increments (the
+    most sensitive patient of the variation until the first increment, or
+    the true one if ``known_gain`` is given: the oracle).  The first steps
+    thus load, the later ones maintain what the recovery removes."""
+
+    name = "toxicity_aware"
+
+    def __init__(self, config: TherapyConfig, margin=0.9, lookahead=12, known_gain=None):
+        super().__init__(config)
+        if config.pk is None or config.toxicity is None:
+            raise ValueError("ToxicityAware needs a config with pk and toxicity; allowed: e.g. the toxicity task")
+        self.margin, self.lookahead, self.known_gain = float(margin), int(lookahead), known_gain
+        dt = config.control_interval
+        self.dC = math.exp(-dt / config.pk.tau)
+        self.dT = math.exp(-dt / config.toxicity.tau)
+        self.rate = np.array([t.toxicity for t in config.therapies]) * dt
+        var = config.variation
+        self.g_max = var.toxicity_gain[1] if var is not None else 1.0
+        self.levels = np.linspace(0.0, 1.0, 21)
+
+    def doses(self, obs):
+        cfg = self.config
+        ix = self.ix
+        lim = cfg.toxicity.limit
+        T = float(obs[ix["toxicity"]]) * lim
+        e = np.array([obs[ix[f"effect_{t.name}"]] for t in cfg.therapies], dtype=np.float64)
+        C = cfg.pk.ec50 * e / np.maximum(1.0 - e, 1e-9)
+        st = self._state or {"T": None, "C": None, "g": self.known_gain}
+        if st["T"] is not None and self.known_gain is None:
+            inc = float(self.rate @ C)
+            if inc > 1e-6:
+                g = (T - st["T"] * self.dT) / inc
+                st["g"] = g if st["g"] is None else 0.5 * (st["g"] + g)
+        g = st["g"] if st["g"] is not None else self.g_max
+        g = max(g, 1e-3)
+        best = 0.0
+        for d in self.levels:       # the same dose for every therapy (one-therapy tasks: exact)
+            c = C * self.dC + d
+            t = T * self.dT + g * float(self.rate @ c)
+            ok = t <= self.margin * lim
+            for _ in range(self.lookahead):
+                if not ok:
+                    break
+                c = c * self.dC
+                t = t * self.dT + g * float(self.rate @ c)
+                ok = t <= self.margin * lim
+            if ok:
+                best = d
+        st["T"], st["C"] = T, C * self.dC + best
+        self._state = st
+        return np.full(self.k, best)
+
+
+class ResidentLossFeedback(Agent):
+    """Mutant-directed therapies (``acts_on="mutant"``) at full dose while the
+    observed resident loss ``1 - N_r / N_r0`` is under ``budget``, tapered
+    linearly to 0 at ``budget + width``; resident-only therapies at
+    ``protect`` x the tumour fraction's ratio to ``f_protect`` (capped at 1)."""
+
+    name = "resident_loss_feedback"
+
+    def __init__(self, config: TherapyConfig, budget=0.05, width=0.05, protect=0.0, f_protect=0.2):
+        super().__init__(config)
+        self.budget, self.width, self.protect, self.f_protect = float(budget), float(width), float(protect), float(
+            f_protect)
+        self.mut = np.array([t.acts_on == "mutant" for t in config.therapies])
+
+    def doses(self, obs):
+        f = float(obs[self.ix["f"]])
+        nr = (1.0 - f) * float(obs[self.ix["n_over_n0"]])
+        nr0 = self._state if self._state is not None else nr
+        self._state = nr0
+        loss = max(0.0, 1.0 - nr / max(nr0, 1e-9))
+        dm = float(np.clip(1.0 - (loss - self.budget) / self.width, 0.0, 1.0))
+        dp = float(np.clip(self.protect * f / self.f_protect, 0.0, 1.0))
+        return np.where(self.mut, dm, dp)
+
+
+class PhenotypeInference(Agent):
+    """For the hidden-phenotype task: infer from the biopsies whether the
+    mutant's advantage is in a0 or p0, then dose only the therapy that
+    targets it, at the level the no-growth-mixture predictor, run on the
+    inferred phenotype, says makes its selection coefficient negative
+    (``predictor="mixture"``; ``"full"`` doses it fully).
+
+    Inference (measured: scripts/discrimination.py prints the gaps): in the
+    solid resident tissue a0 mutants are smaller than the residents, p0
+    mutants larger (their shape index gap is within the biopsy noise).  The
+    agent averages the mutant-minus-resident area gap of the biopsies taken
+    before it first doses and calls the phenotype "a0" below ``cut``;
+    before the first biopsy with mutant cells it doses nothing.
+    ``oracle=True`` reads the phenotype from a privileged observation instead."""
+
+    name = "phenotype_inference"
+
+    def __init__(self, config: TherapyConfig, cut=0.06, predictor="mixture", margin=0.1,
+                 oracle=False, cache_dir=None, mixture_kwargs=None):
+        super().__init__(config)
+        var = config.variation
+        names = [v.name for v in var.variants] if var is not None else []
+        if sorted(names) != ["a0", "p0"]:
+            raise ValueError(f"PhenotypeInference needs variants 'a0' and 'p0'; the config has {names}")
+        self.target = {t.target: j for j, t in enumerate(config.therapies) if t.target is not None}
+        if sorted(self.target) != ["a0", "p0"]:
+            raise ValueError("PhenotypeInference needs one therapy targeting 'a0' and one targeting 'p0'")
+        if oracle and "variant_a0" not in self.ix:
+            raise ValueError("oracle=True needs a privileged observation (TherapyConfig.privileged=True)")
+        if predictor not in ("mixture", "full"):
+            raise ValueError(f"predictor = {predictor!r} is invalid; allowed: 'mixture', 'full'")
+        self.cut, self.oracle = float(cut), bool(oracle)
+        self.level = {"a0": 1.0, "p0": 1.0}
+        if predictor == "mixture":
+            self.level = self._mixture_levels(margin, cache_dir, mixture_kwargs or {})
+
+    def _mixture_levels(self, margin, cache_dir, kw):
+        """Per phenotype: the cheapest dose of its therapy with predicted s <= -margin (mid-range phenotype)."""
+        from .mixture import predicted_s
+
+        cfg = self.config
+        out = {}
+        for v in cfg.variation.variants:
+            shifts = {p: 0.5 * (lo + hi) for p, (lo, hi) in v.shifts.items()}
+            j = self.target[v.name]
+            levels = np.linspace(0.0, 1.0, 6)
+            cands = []
+            for d in levels:
+                e = np.zeros(self.k)
+                e[j] = d
+                r, m = cfg.cell_types(e, variant=v.name, variant_shifts=shifts, kernel=True)[:2]
+                cands.append((r, m))
+            s = predicted_s(cands, dt=cfg.dt, cache_dir=cache_dir, **kw)
+            ok = np.flatnonzero(s <= -margin)
+            out[v.name] = float(levels[ok[0]]) if len(ok) else 1.0
+        self.s_tables = out
+        return out
+
+    def phenotype(self, obs):
+        ix = self.ix
+        if self.oracle:
+            return "a0" if obs[ix["variant_a0"]] > 0.5 else "p0"
+        st = self._state or {"ga": [], "dosed": False, "call": None}
+        # evidence only from biopsies of the untreated tumour: a therapy changes the mutant's morphology
+        # (lowering a p0 mutant's p0 also shrinks it), so the first decision is kept once treatment starts
+        if obs[ix["biopsy_new"]] > 0.5 and obs[ix["biopsy_f_m"]] > 0 and obs[ix["biopsy_area_r"]] > 0 \
+                and not st["dosed"]:
+            st["ga"].append(float(obs[ix["biopsy_area_m"]] - obs[ix["biopsy_area_r"]]))
+            st["call"] = "a0" if float(np.mean(st["ga"])) < self.cut else "p0"
+        self._state = st
+        return st["call"]
+
+    def doses(self, obs):
+        ph = self.phenotype(obs)
+        d = np.zeros(self.k)
+        if ph is not None:
+            d[self.target[ph]] = self.level[ph]
+            if self._state is not None:
+                self._state["dosed"] = True
+        return d
+
+
+def reference_policy(task_id: str, config: TherapyConfig, **kwargs) -> Agent:
+    """The reference agent of a task (``tissue_env.envs.TASKS``); ``kwargs`` go to its constructor."""
+    from tissue_env.envs import ENV_IDS
+
+    name = ENV_IDS.get(task_id, task_id)
+    table = {"resistance": AdaptiveTherapy, "toxicity": ToxicityAware, "collateral": ResidentLossFeedback,
+             "hidden": PhenotypeInference}
+    if name not in table:
+        raise ValueError(f"reference_policy: task {task_id!r} has no reference policy; allowed: "
+                         f"{[k for k, v in ENV_IDS.items() if v in table]}")
+    return table[name](config, **kwargs)
