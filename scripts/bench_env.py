@@ -24,7 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 import tissue_env  # noqa: F401
-from bench_sim import cpu_name  # scripts/ is on the path when run as a script
+from tissue_env.studies.report import cpu_name
 
 
 NEUTRAL = dict(horizon=10 ** 6, f_max=1.0)  # throughput blocks: no episode ends, no resets

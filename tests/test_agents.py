@@ -137,7 +137,7 @@ def test_constant_right_therapy_beats_no_therapy():
 @pytest.mark.slow
 def test_ppo_learns_on_the_easy_scene_and_resumes(tmp_path):
     out = tmp_path / "ppo"
-    cmd = [sys.executable, str(ROOT / "scripts" / "train_sb3.py"), "--algo", "PPO", "--env", "tissue_env/TherapyEasy-v0",
+    cmd = [sys.executable, str(ROOT / "scripts" / "train" / "train_sb3.py"), "--algo", "PPO", "--env", "tissue_env/TherapyEasy-v0",
            "--timesteps", "4096", "--n-envs", "2", "--vec", "native", "--eval-freq", "2048", "--eval-episodes", "2",
            "--checkpoint-freq", "2048", "--algo-kwargs", '{"n_steps": 256, "batch_size": 128, "learning_rate": 0.001}',
            "--out", str(out), "--no-progress"]
@@ -172,8 +172,7 @@ def test_scripted_registry_is_complete():
 def test_supersuit_truncation_is_restored_for_sb3():
     import supersuit as ss
 
-    sys.path.insert(0, str(ROOT / "scripts"))
-    from train_multiagent import RestoreTruncation
+    from tissue_env.studies.train_multiagent import RestoreTruncation
 
     env = ss.agent_indicator_v0(TherapyParallelEnv(preset(action="symmetric", **{**FAST, "horizon": 3}),
                                                    tumour=True), type_only=False)

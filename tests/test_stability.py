@@ -1,13 +1,9 @@
-"""Every row of the stability study (scripts/stability.py) at CI size: the
-verdict at dt = 0.01, at the guard's dt and with substeps is what the table
-says (holds / refused / stops), never a failure."""
-import sys
-from pathlib import Path
-
+"""Every row of the stability study (tissue_env/studies/stability.py) at CI
+size: the verdict at dt = 0.01, at the guard's dt and with substeps is what
+the table says (holds / refused / stops), never a failure."""
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
-import stability  # noqa: E402
+from tissue_env.studies import stability
 
 CASES = stability.cases("small")
 

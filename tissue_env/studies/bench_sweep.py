@@ -1,6 +1,6 @@
 """Speed-up of the sweep runner from 1 to 2 workers, local and Ray.  Not a test.
 
-    python scripts/bench_sweep.py [--runs 16] [--time 100]
+    python scripts/bench/bench_sweep.py [--runs 16] [--time 100]
 
 A slice of the Fig. 3 study (N0 = 1024 invasions to t = `time`, solid
 resident, a0 x0.9 and neutral mutants) run four ways into fresh folders:
@@ -8,33 +8,35 @@ local pool with 1 and 2 workers, Ray (local, started here) with 1 and 2
 CPUs.  Wall time includes starting the workers (and Ray).  Checks that all
 four give the same results.  Writes results/bench_sweep.md.
 """
-import argparse
+from __future__ import annotations
+
 import os
-import platform
 import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_sim import cpu_name  # noqa: E402
-from fig3_invasion import one_run  # noqa: E402
+from tissue_env.studies import cli, report
+from tissue_env.studies.fig3_invasion import one_run
+from tissue_env.sweep import Run, run_sweep
 
-from tissue_env.sweep import Run, run_sweep  # noqa: E402
+SCRIPT = "scripts/bench/bench_sweep.py"
 
 
-def main():
-    ap = argparse.ArgumentParser()
+def parse_args(argv=None):
+    ap = cli.parser(__doc__)
     ap.add_argument("--runs", type=int, default=16)
     ap.add_argument("--time", type=float, default=100.0)
-    ap.add_argument("--out", default="results")
-    args = ap.parse_args()
+    return cli.parse(ap, SCRIPT, argv)
+
+
+def run_study(args):
     runs = [Run(f"{m.replace(' ', '_')}_r{r}", dict(convention="paper", phase="solid", mutant=m, n0=1024, time=args.time),
                 seed=r) for m in ("a0 x0.9", "neutral") for r in range(args.runs // 2)]
     load = os.getloadavg()[0]
     rows, tables = [], []
-    for backend, workers in (("local", 1), ("local", 2), ("ray", 1), ("ray", 2)):
+    for backend, workers in report.progress((("local", 1), ("local", 2), ("ray", 1), ("ray", 2)), "backends",
+                                            unit="backend"):
         d = Path(tempfile.mkdtemp())
         c0 = time.perf_counter()
         if backend == "ray":
@@ -49,19 +51,20 @@ def main():
         tables.append({k: v["result"]["f"] for k, v in res.items()})
         rows.append((backend, workers, wall))
         shutil.rmtree(d)
-        print(backend, workers, f"{wall:.1f} s", flush=True)
+        report.say(f"{backend} {workers} {wall:.1f} s")
     same = all(t == tables[0] for t in tables)
     base = {b: w for b, n, w in rows if n == 1}
-    lines = ["# Sweep runner: 1 and 2 workers, local and Ray", "",
-             f"Command: `python scripts/bench_sweep.py {' '.join(sys.argv[1:])}`; {cpu_name()}, {os.cpu_count()} cores, "
-             f"Python {platform.python_version()}; load average before start {load:.2f}; nothing else ran. "
-             f"{len(runs)} Fig. 3 invasions (N0 = 1024, t = {args.time:g}), each run once per backend into a fresh "
-             f"folder; wall time includes starting workers (and Ray). Identical results on all four: {same}.", "",
-             "| backend | workers | wall time | speed-up over 1 worker |", "|---|---|---|---|"]
+    lines = report.header(
+        "Sweep runner: 1 and 2 workers, local and Ray", args.command,
+        f"Load average before start {load:.2f}; nothing else ran. {len(runs)} Fig. 3 invasions (N0 = 1024, t = {args.time:g}), each run once per backend into a fresh "
+        f"folder; wall time includes starting workers (and Ray). Identical results on all four: {same}.")
+    lines += ["| backend | workers | wall time | speed-up over 1 worker |", "|---|---|---|---|"]
     for b, n, w in rows:
         lines.append(f"| {b} | {n} | {w:.1f} s | {base[b] / w:.2f} |")
-    Path(args.out, "bench_sweep.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    report.write(Path(args.out) / "bench_sweep.md", lines, echo=True)
+
+def main(argv=None):
+    run_study(parse_args(argv))
 
 
 if __name__ == "__main__":

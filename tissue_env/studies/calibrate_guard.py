@@ -1,6 +1,6 @@
 """Calibrate the step-size guard: local stiffness estimate vs power iteration.
 
-    python scripts/calibrate_guard.py [--quick]     (writes results/guard_calibration.md)
+    python scripts/studies/calibrate_guard.py [--quick]     (writes results/guard_calibration.md)
 
 For random, relaxed and hexagonal configurations over K, gamma and p0:
 the Hessian's largest eigenvalue (power iteration), the guard's bulk
@@ -8,7 +8,8 @@ stiffness lambda_guard (Tissue.stiffness), and -- for a subset -- the
 smallest multiple of the guard's dt at which plain Euler fails.  The guard
 is right when that multiple is above 1 and not far above (tight).
 """
-import argparse
+from __future__ import annotations
+
 import itertools
 import math
 from pathlib import Path
@@ -17,6 +18,9 @@ import numpy as np
 
 from tissue_env.sim import CellType, SimulationError, Tissue
 from tissue_env.sim import dynamics
+from tissue_env.studies import cli, report
+
+SCRIPT = "scripts/studies/calibrate_guard.py"
 
 
 def configs(quick):
@@ -41,24 +45,28 @@ def build(start, K, g, p0, seed=3):
     return t
 
 
-def main():
-    ap = argparse.ArgumentParser()
+def parse_args(argv=None):
+    ap = cli.parser(__doc__)
     ap.add_argument("--quick", action="store_true")
-    args = ap.parse_args()
+    ap.add_argument("--limit", type=int, default=None, help="only the first LIMIT configurations (default: all)")
+    return cli.parse(ap, SCRIPT, argv)
+
+
+def run_study(args):
     scale = dynamics.GUARD_SCALE
     worst = math.inf
-    lines = ["# Step-size guard calibration", "",
-             f"Command: `python scripts/calibrate_guard.py{' --quick' if args.quick else ''}`; N = 256; "
-             f"GUARD_SCALE = {scale}. lambda_pow: largest Hessian eigenvalue by power iteration; "
+    lines = report.header("Step-size guard calibration", args.command,
+                          f"N = 256; GUARD_SCALE = {scale}. lambda_pow: largest Hessian eigenvalue by power iteration; "
              "lambda_guard: Tissue.stiffness(); last column (relaxed stiff cases): smallest multiple of the "
              "guard's dt at which plain Euler fails over the same time (needs refined substeps, blows up, or "
              "ends above twice the energy reached at the guard's dt). lambda_pow is unreliable where "
              "Voronoi edges are near zero length (the perimeter is not differentiable: huge spurious "
-             "values, e.g. relaxed p0 = 6).", "",
-             "| start | K | gamma | p0 | lambda_pow | lambda_guard | guard/pow | plain Euler fails at x guard dt |",
+                          "values, e.g. relaxed p0 = 6).")
+    lines += ["| start | K | gamma | p0 | lambda_pow | lambda_guard | guard/pow | plain Euler fails at x guard dt |",
              "|---|---|---|---|---|---|---|---|"]
-    print(f"GUARD_SCALE = {scale}")
-    for start, K, g, p0 in configs(args.quick):
+    report.say(f"GUARD_SCALE = {scale}")
+    todo = list(configs(args.quick))[:args.limit]
+    for start, K, g, p0 in report.progress(todo, "configurations", unit="config"):
         t = build(start, K, g, p0)
         lam = t.hessian_lambda_max(iters=80)
         est = t.stiffness()[0]
@@ -82,12 +90,14 @@ def main():
                     break
             else:
                 blow = "> 32"
-        print(f"{start:8s} {K:7g} {g:7g} {p0:4g} {lam:11.4g} {est:12.4g} {est / lam:9.3f} {blow:>20s}", flush=True)
+        report.say(f"{start:8s} {K:7g} {g:7g} {p0:4g} {lam:11.4g} {est:12.4g} {est / lam:9.3f} {blow:>20s}")
         lines.append(f"| {start} | {K:g} | {g:g} | {p0:g} | {lam:.4g} | {est:.4g} | {est / lam:.3f} | {blow} |")
-    print(f"smallest failing multiple of the guard dt: {worst:g}")
+    report.say(f"smallest failing multiple of the guard dt: {worst:g}")
     lines += ["", f"Smallest failing multiple of the guard's dt over the stiff relaxed cases: {worst:g}."]
-    Path("results").mkdir(exist_ok=True)
-    Path("results/guard_calibration.md").write_text("\n".join(lines) + "\n")
+    report.write(Path(args.out) / "guard_calibration.md", lines)
+
+def main(argv=None):
+    run_study(parse_args(argv))
 
 
 if __name__ == "__main__":

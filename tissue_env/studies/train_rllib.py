@@ -1,6 +1,6 @@
 """Train PPO with RLlib on the therapy environments, on a local Ray or a cluster.
 
-    python scripts/train_rllib.py [--multiagent] [--tumour] [--preset default] [--iterations 20]
+    python scripts/train/train_rllib.py [--multiagent] [--tumour] [--preset default] [--iterations 20]
         [--env-runners 2] [--envs-per-runner 1] [--batch 2000] [--address auto] [--num-cpus 2]
         [--out models/rllib_NAME]
 
@@ -16,11 +16,13 @@ episode return per iteration, env steps, wall time).
 """
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
 from pathlib import Path
+
+from tissue_env.studies import cli, report
+
+SCRIPT = "scripts/train/train_rllib.py"
 
 
 def env_creator(env_config):
@@ -67,7 +69,7 @@ def build(args):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = cli.parser(__doc__, out=None)
     ap.add_argument("--multiagent", action="store_true")
     ap.add_argument("--tumour", action="store_true")
     ap.add_argument("--preset", default="default")
@@ -79,8 +81,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--address", default=None)
     ap.add_argument("--num-cpus", type=int, default=2)
-    ap.add_argument("--out", default=None)
-    args = ap.parse_args(argv)
+    args = cli.parse(ap, SCRIPT, argv)
     try:
         import ray
     except ImportError:
@@ -94,7 +95,7 @@ def main(argv=None):
     algo = build(args)
     progress = []
     c0 = time.perf_counter()
-    for i in range(args.iterations):
+    for i in report.progress(range(args.iterations), "RLlib iterations", unit="iteration"):
         r = algo.train()
         er = r.get("env_runners", {})
         ret = er.get("episode_return_mean")
@@ -102,10 +103,10 @@ def main(argv=None):
             ret = er.get("agent_episode_returns_mean", {}) or ret
         progress.append({"iteration": i + 1, "episode_return_mean": ret,
                          "env_steps": er.get("num_env_steps_sampled_lifetime"), "wall_s": time.perf_counter() - c0})
-        print(json.dumps(progress[-1]), flush=True)
+        report.say(json.dumps(progress[-1]))
     algo.save(str((out / "checkpoint").resolve()))
     meta = {"multiagent": args.multiagent, "tumour": args.tumour, "preset": args.preset, "env_runners": args.env_runners,
-            "progress": progress, "command": "python scripts/train_rllib.py " + " ".join(sys.argv[1:] if argv is None else argv)}
+            "progress": progress, "command": args.command}
     (out / "progress.json").write_text(json.dumps(meta, indent=1, default=str))
     algo.stop()
     ray.shutdown()

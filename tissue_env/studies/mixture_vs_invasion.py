@@ -1,8 +1,8 @@
 """Why the no-growth mixture overestimates s: geometry or growth?
 
-    python scripts/mixture_vs_invasion.py [--n0 1024] [--reps 4]
+    python scripts/studies/mixture_vs_invasion.py [--n0 1024] [--reps 4]
 
-Run after scripts/fig3_invasion.py (it reads results/fig3_runs/).  Mutant
+Run after scripts/studies/fig3_invasion.py (it reads results/fig3_runs/).  Mutant
 a0_m = 0.9 in the solid (p0 = 3.3) and liquid (4.0) residents.  The estimate
 s_gap = lam (<a_m - a0_m> - <a_r - a0_r>) is computed in five settings that
 change one thing at a time:
@@ -18,10 +18,10 @@ area gap is what drives selection.)  Each static setting: `reps` tissues,
 20 time units equilibration, 30 samples one time unit apart, s.e. over tissues.
 Writes results/mixture_vs_invasion.md.
 """
-import argparse
+from __future__ import annotations
+
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -29,11 +29,14 @@ import numpy as np
 
 from tissue_env.sim import observables as obs
 from tissue_env.sim.scenes import DT, Invasion, NoGrowthMixture, resident
+from tissue_env.studies import cli, report
+
+SCRIPT = "scripts/studies/mixture_vs_invasion.py"
 
 
 def static_gap(build, reps, lam, a0_m, a0_r):
     vals = []
-    for r in range(reps):
+    for r in report.progress(range(reps), "tissues"):
         t = build(r)
         t.growth = None
         t.step(2000, DT, substep=True)
@@ -62,24 +65,26 @@ def invasion_gap(run_dir, phase, n0, lam, a0_m, a0_r):
         t = np.array(r["t"])
         slopes.append(np.polyfit(t[ok], obs.logit(f[ok]), 1)[0])
     if len(gaps) < 2:
-        raise SystemExit(f"no Fig. 3 runs for {phase} in {run_dir}: run scripts/fig3_invasion.py first")
+        raise SystemExit(f"no Fig. 3 runs for {phase} in {run_dir}: run scripts/studies/fig3_invasion.py first")
     g, s = np.array(gaps), np.array(slopes)
     se = lambda v: float(v.std(ddof=1) / math.sqrt(len(v)))  # noqa: E731
     return float(g.mean()), se(g), float(s.mean()), se(s)
 
 
-def main():
-    ap = argparse.ArgumentParser()
+def parse_args(argv=None):
+    ap = cli.parser(__doc__)
     ap.add_argument("--n0", type=int, default=1024)
     ap.add_argument("--reps", type=int, default=4)
-    ap.add_argument("--out", default="results")
-    args = ap.parse_args()
+    return cli.parse(ap, SCRIPT, argv)
+
+
+def run_study(args):
     c0 = time.perf_counter()
-    lines = ["# Mixture against invasion: where the no-growth prediction goes wrong", "",
-             f"Command: `python scripts/mixture_vs_invasion.py {' '.join(sys.argv[1:])}`; N0 = {args.n0}, mutant "
-             f"a0_m = 0.9, paper convention; static settings: {args.reps} tissues x 30 samples; invasions: the "
-             f"Fig. 3 runs (results/fig3_runs).  Entries: lam (<a_m - a0_m> - <a_r - a0_r>) +- s.e.", "",
-             "| resident | 1. mixture 50-50 | 2. mixture f = 0.1 | 3. static droplet f = 0.1 | "
+    lines = report.header("Mixture against invasion: where the no-growth prediction goes wrong", args.command,
+                          f"N0 = {args.n0}, mutant a0_m = 0.9, paper convention; static settings: {args.reps} "
+                          f"tissues x 30 samples; invasions: the Fig. 3 runs (results/fig3_runs).  Entries: "
+                          f"lam (<a_m - a0_m> - <a_r - a0_r>) +- s.e.")
+    lines += ["| resident | 1. mixture 50-50 | 2. mixture f = 0.1 | 3. static droplet f = 0.1 | "
              "4. inside the growing invasion | 5. invasion s |", "|---|---|---|---|---|---|"]
     for phase in ("solid", "liquid"):
         res = resident(phase)
@@ -92,10 +97,12 @@ def main():
         g, gse, s, sse = invasion_gap(Path(args.out) / "fig3_runs", phase, args.n0, res.lam, mut.a0, res.a0)
         lines.append(f"| {phase} (p0 = {res.p0:g}) | {m50[0]:+.4f} +- {m50[1]:.4f} | {m10[0]:+.4f} +- {m10[1]:.4f} | "
                      f"{d10[0]:+.4f} +- {d10[1]:.4f} | {g:+.4f} +- {gse:.4f} | {s:+.4f} +- {sse:.4f} |")
-        print(lines[-1], flush=True)
+        report.say(lines[-1])
     lines += ["", f"{time.perf_counter() - c0:.0f} s."]
-    (Path(args.out) / "mixture_vs_invasion.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    report.write(Path(args.out) / "mixture_vs_invasion.md", lines, echo=True)
+
+def main(argv=None):
+    run_study(parse_args(argv))
 
 
 if __name__ == "__main__":

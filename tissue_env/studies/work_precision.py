@@ -1,6 +1,6 @@
 """Work-precision: error against run time for every accuracy knob.
 
-    python scripts/work_precision.py [--part dt|active|sampler|predictors|size|all] [--workers 2] [--quick]
+    python scripts/studies/work_precision.py [--part dt|active|sampler|predictors|size|all] [--workers 2] [--quick]
 
 1. dt, deterministic (v0 = 0): 100 cells, p0 = 3.8, relaxation for 2 time
    units from one random start, dt from 0.1 to 1e-4 against dt = 1e-5:
@@ -27,11 +27,11 @@ they are single-process medians (parts 1-2) or sums over runs (3-5);
 """
 from __future__ import annotations
 
-import argparse
+import functools
 import json
 import math
-import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -39,25 +39,34 @@ import numpy as np
 from tissue_env.sim import CellType, Growth, Tissue
 from tissue_env.sim import observables as obs
 from tissue_env.sim.scenes import Invasion, NoGrowthMixture, resident, run_invasion
-from tissue_env.sweep import Run, add_arguments, backend_kwargs, run_sweep
+from tissue_env.studies import cli, report
+from tissue_env.sweep import Run, backend_kwargs, run_sweep
 
-ROOT = Path(__file__).resolve().parents[1]
-RUNS = [ROOT / "results" / "wp_runs"]  # set from --out in main()
-BACKEND = [{}]  # set from --backend/--address in main()
+SCRIPT = "scripts/studies/work_precision.py"
+ROOT = Path(__file__).resolve().parents[2]
 CT = CellType(a0=1.0, p0=3.8, K=1.0, gamma=1.0, v0=0.05, Dr=1.0)
 
 
-_WARM = []
+@dataclass(frozen=True)
+class Sweeps:
+    """Where and how the parts run their sweeps (from the command line)."""
+
+    runs: Path = ROOT / "results" / "wp_runs"
+    workers: int = 2
+    backend: dict = field(default_factory=dict)
+    fig3_runs: Path = ROOT / "results" / "fig3_runs"
+
+    def __call__(self, runs, fn, desc):
+        return run_sweep(runs, fn, self.runs, workers=self.workers, desc=desc, **self.backend)
 
 
+@functools.cache
 def warm():
     """Load the compiled kernels once per worker process before any timer starts
     (the first call in a fresh process reads numba's cache: ~1 s)."""
-    if not _WARM:
-        t = Invasion(n0=64).build(seed=0)
-        t.step(20, 0.01)
-        NoGrowthMixture(n0=64).build(seed=0).step(20, 0.01)
-        _WARM.append(True)
+    t = Invasion(n0=64).build(seed=0)
+    t.step(20, 0.01)
+    NoGrowthMixture(n0=64).build(seed=0).step(20, 0.01)
 
 
 def min_image(d, L):
@@ -81,7 +90,8 @@ def part_dt(quick):
     ref, ref_wall = run(1e-5, reps=1)
     rp, re = ref.positions, ref.energy()
     rows = []
-    for dt in ([0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001, 5e-4, 2e-4, 1e-4] if not quick else [0.05, 0.01, 0.002]):
+    dts = [0.1, 0.05, 0.02, 0.01, 0.005, 0.002, 0.001, 5e-4, 2e-4, 1e-4] if not quick else [0.05, 0.01, 0.002]
+    for dt in report.progress(dts, "dt, deterministic", unit="dt"):
         try:
             t, w = run(dt)
         except ValueError as e:
@@ -91,7 +101,7 @@ def part_dt(quick):
         d = min_image(t.positions - rp, t.box)
         rows.append(dict(part="dt", knob=f"dt={dt:g}", dt=dt, err_pos=float(np.sqrt((d ** 2).sum(1).mean())),
                          err_energy=abs(t.energy() - re) / abs(re), wall_s=w, note=""))
-        print(rows[-1], flush=True)
+        report.say(str(rows[-1]))
     return rows, {"reference_wall_s": ref_wall, "guard_dt": start.max_stable_dt()}
 
 
@@ -113,11 +123,11 @@ def active_run(cfg, seed):
     return {"msd": float((disp ** 2).sum(1).mean()), "q": t.shape_index(), "wall_s": time.perf_counter() - c0}
 
 
-def part_active(quick, workers):
+def part_active(quick, sweep):
     dts = [0.05, 0.02, 0.01, 0.005, 0.002] if not quick else [0.02, 0.01]
     reps = 4
     runs = [Run(f"active_dt{dt:g}_r{r}", {"dt": dt}, seed=r) for dt in dts + [0.001] for r in range(reps)]
-    res = run_sweep(runs, active_run, RUNS[0], workers=workers, desc="active dt", **BACKEND[0])
+    res = sweep(runs, active_run, "active dt")
     get = lambda dt: [res[f"active_dt{dt:g}_r{r}"].get("result") for r in range(reps)]  # noqa: E731
     ref = get(0.001)
     msd_ref, q_ref = np.mean([x["msd"] for x in ref]), np.mean([x["q"] for x in ref])
@@ -171,19 +181,19 @@ def mean_se(v):
     return float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else math.nan
 
 
-def part_sampler(quick, workers):
+def part_sampler(quick, sweep):
     dts = [0.05, 0.02, 0.01, 0.005] if not quick else [0.02, 0.01]
     runs = []
     for smp in ("exact", "bernoulli"):
         for dt in dts:
             runs += [Run(f"steadyN_{smp}_dt{dt:g}_r{r}", {"dt": dt, "sampler": smp}, seed=r) for r in range(3)]
-    res_n = run_sweep(runs, steady_n, RUNS[0], workers=workers, desc="sampler: steady N", **BACKEND[0])
+    res_n = sweep(runs, steady_n, "sampler: steady N")
     runs2 = []
     for smp in ("exact", "bernoulli"):
         for dt in dts:
             runs2 += [Run(f"samplerS_{smp}_dt{dt:g}_r{r}", {"dt": dt, "sampler": smp, "n0": 256}, seed=r)
                       for r in range(8)]
-    res_s = run_sweep(runs2, invasion_s, RUNS[0], workers=workers, desc="sampler: s", **BACKEND[0])
+    res_s = sweep(runs2, invasion_s, "sampler: s")
     rows = []
     for smp in ("exact", "bernoulli"):
         for dt in dts:
@@ -233,9 +243,9 @@ def q_run(cfg, seed):
     return {"q": float(np.mean(q)), "wall_s": time.perf_counter() - c0}
 
 
-def fig3_runs():
+def fig3_runs(folder):
     out = []
-    for p in sorted((ROOT / "results" / "fig3_runs").glob("paper_solid_a0_x0.9_n1024_t100_r*.json")):
+    for p in sorted(Path(folder).glob("paper_solid_a0_x0.9_n1024_t100_r*.json")):
         x = json.loads(p.read_text())
         r = x["result"]
         f = np.array(r["f"])
@@ -244,17 +254,17 @@ def fig3_runs():
     return out
 
 
-def part_predictors(quick, workers):
-    best = fig3_runs()
+def part_predictors(quick, sweep):
+    best = fig3_runs(sweep.fig3_runs)
     if len(best) < 10:
-        raise SystemExit("needs the Fig. 3 runs: python scripts/fig3_invasion.py")
+        raise SystemExit("needs the Fig. 3 runs: python scripts/studies/fig3_invasion.py")
     s_best = float(np.mean([s for s, _ in best]))
     rows = []
     sizes = [64, 256, 1024] if not quick else [64]
     windows = [5, 20, 80] if not quick else [5]
     runs = [Run(f"mix_n{n}_w{w}_r{r}", {"n": n, "samples": w}, seed=100 + r) for n in sizes for w in windows
             for r in range(3)]
-    res = run_sweep(runs, mixture_run, RUNS[0], workers=workers, desc="predictors: mixture", **BACKEND[0])
+    res = sweep(runs, mixture_run, "predictors: mixture")
     lam, gamma = 1.0, 1.0
     c0 = time.perf_counter()
     s_hex = obs.mean_field_s(lam, gamma, obs.hexagon_c(), d_a0=-0.1)
@@ -272,7 +282,7 @@ def part_predictors(quick, workers):
             rows.append(dict(part="predictors", knob=f"mean field, c fitted on mixture N={n}, {w} samples",
                              s=s_mf, err_s=abs(s_mf - s_best), wall_s=wall, n=n, window=w, c=c_fit))
     inv_runs = [Run(f"inv_n256_r{r}", {"n0": 256}, seed=200 + r) for r in range(10)]
-    res_i = run_sweep(inv_runs, invasion_s, RUNS[0], workers=workers, desc="predictors: invasions", **BACKEND[0])
+    res_i = sweep(inv_runs, invasion_s, "predictors: invasions")
     s256 = [(res_i[f"inv_n256_r{r}"]["result"]["s"], res_i[f"inv_n256_r{r}"]["result"]["wall_s"]) for r in range(10)]
     for label, pool, ks in (("invasions N0=256", s256, (2, 5, 10)), ("invasions N0=1024", best, (2, 5))):
         for k in ks:
@@ -286,13 +296,13 @@ def part_predictors(quick, workers):
     return rows, {"s_best": s_best}
 
 
-def part_size(quick, workers):
+def part_size(quick, sweep):
     sizes = [64, 256, 1024, 4096] if not quick else [64, 256]
     runs = [Run(f"q_n{n}_r{r}", {"n": n}, seed=r) for n in sizes for r in range(3)]
-    res_q = run_sweep(runs, q_run, RUNS[0], workers=workers, desc="size: q", **BACKEND[0])
+    res_q = sweep(runs, q_run, "size: q")
     inv = [Run(f"inv_n{n}_r{r}", {"n0": n}, seed=200 + r) for n in sizes if n != 1024 for r in range(6 if n < 4096 else 4)]
-    res_s = run_sweep(inv, invasion_s, RUNS[0], workers=workers, desc="size: s", **BACKEND[0])
-    best = fig3_runs()
+    res_s = sweep(inv, invasion_s, "size: s")
+    best = fig3_runs(sweep.fig3_runs)
     rows = []
     for n in sizes:
         q_m, q_se = mean_se([res_q[f"q_n{n}_r{r}"]["result"]["q"] for r in range(3)])
@@ -397,25 +407,24 @@ def table(rows, part, cols):
     return out + [""]
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def parse_args(argv=None):
+    ap = cli.parser(__doc__, workers=True, sweep=True)
     ap.add_argument("--part", choices=["dt", "active", "sampler", "predictors", "size", "all"], default="all")
-    ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--out", default="results")
-    add_arguments(ap)
-    args = ap.parse_args()
+    return cli.parse(ap, SCRIPT, argv)
+
+
+def run_study(args):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    RUNS[0] = out / "wp_runs"
-    BACKEND[0] = backend_kwargs(args)
+    sweep = Sweeps(runs=out / "wp_runs", workers=args.workers, backend=backend_kwargs(args))
     path = out / "work_precision.json"
     saved = json.loads(path.read_text()) if path.exists() else {"rows": [], "meta": {}}
     parts = ["dt", "active", "sampler", "predictors", "size"] if args.part == "all" else [args.part]
-    fns = {"dt": lambda: part_dt(args.quick), "active": lambda: part_active(args.quick, args.workers),
-           "sampler": lambda: part_sampler(args.quick, args.workers),
-           "predictors": lambda: part_predictors(args.quick, args.workers),
-           "size": lambda: part_size(args.quick, args.workers)}
+    fns = {"dt": lambda: part_dt(args.quick), "active": lambda: part_active(args.quick, sweep),
+           "sampler": lambda: part_sampler(args.quick, sweep),
+           "predictors": lambda: part_predictors(args.quick, sweep),
+           "size": lambda: part_size(args.quick, sweep)}
     for p in parts:
         c0 = time.perf_counter()
         rows, meta = fns[p]()
@@ -424,11 +433,11 @@ def main():
         saved["meta"][f"{p}_seconds"] = time.perf_counter() - c0
     path.write_text(json.dumps(saved, indent=1, default=float))
     rows, meta = saved["rows"], saved["meta"]
-    lines = ["# Work-precision: error against run time", "",
-             f"Command: `python scripts/work_precision.py {' '.join(sys.argv[1:])}` (parts are kept in "
-             f"results/work_precision.json, runs in results/wp_runs/); 2-core AMD EPYC VM, nothing else running. "
-             f"Setups, references and sampling errors: the script's docstring.", "",
-             f"## 1. dt, deterministic (v0 = 0, 100 cells, 2 time units; reference dt = 1e-5; guard's dt "
+    lines = report.header("Work-precision: error against run time", args.command,
+                          "Parts are kept in results/work_precision.json, runs in results/wp_runs/; nothing else "
+                          "running. Setups, references and sampling errors: the module's docstring "
+                          "(tissue_env/studies/work_precision.py).")
+    lines += [f"## 1. dt, deterministic (v0 = 0, 100 cells, 2 time units; reference dt = 1e-5; guard's dt "
              f"{meta.get('guard_dt', float('nan')):.3g})", ""]
     lines += table(rows, "dt", ["knob", "err_pos", "err_energy", "wall_s", "note"])
     lines += [f"## 2. dt, active (v0 = 0.05; reference dt = 0.001: MSD(10) = {meta.get('msd_ref', float('nan')):.4f}, "
@@ -441,9 +450,11 @@ def main():
     lines += ["## 5. Tissue size", ""]
     lines += table(rows, "size", ["knob", "q", "se_q", "s", "se_s", "wall_s"])
     lines += ["![work-precision](work_precision.png)", ""]
-    (out / "work_precision.md").write_text("\n".join(lines) + "\n")
+    report.write(out / "work_precision.md", lines, echo=True)
     plot(rows, out / "work_precision.png", meta)
-    print("\n".join(lines))
+
+def main(argv=None):
+    run_study(parse_args(argv))
 
 
 if __name__ == "__main__":

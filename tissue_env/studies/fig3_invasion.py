@@ -1,6 +1,6 @@
 """Paper Fig. 3 and its parameter table: invasion by single-parameter mutants.
 
-    python scripts/fig3_invasion.py [--n0 1024] [--reps 10] [--time 100] [--workers 2]
+    python scripts/studies/fig3_invasion.py [--n0 1024] [--reps 10] [--time 100] [--workers 2]
 
 For each competition parameter the mutant differs from the resident by about
 10 % (a0 x 0.9; p0 x 1.1 and x 0.9, to see both signs; gamma, K, lam, v0, Dr
@@ -17,9 +17,9 @@ Each replicate is one run of the sweep runner: results/fig3_runs/<key>.json
 is written as it finishes, so an interrupted study resumes where it stopped.
 Writes results/fig3_invasion.{md,csv,png}.
 """
-import argparse
+from __future__ import annotations
+
 import math
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -29,7 +29,10 @@ import numpy as np
 from tissue_env.sim import Growth
 from tissue_env.sim import observables as obs
 from tissue_env.sim.scenes import Invasion, resident, run_invasion
-from tissue_env.sweep import Run, add_arguments, backend_kwargs, run_sweep, write_csv
+from tissue_env.studies import cli, report
+from tissue_env.sweep import Run, backend_kwargs, run_sweep, write_csv
+
+SCRIPT = "scripts/studies/fig3_invasion.py"
 
 # name -> (parameter, how the mutant's value is made from the resident's)
 MUTANTS = {
@@ -73,15 +76,15 @@ def key(cfg, rep):
     return f"{cfg['convention']}_{cfg['phase']}_{cfg['mutant'].replace(' ', '_')}_n{cfg['n0']}_t{cfg['time']:g}_r{rep}"
 
 
-def main():
-    ap = argparse.ArgumentParser()
+def parse_args(argv=None):
+    ap = cli.parser(__doc__, workers=True, sweep=True)
     ap.add_argument("--n0", type=int, default=1024)
     ap.add_argument("--reps", type=int, default=10)
     ap.add_argument("--time", type=float, default=100.0)
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--out", default="results")
-    add_arguments(ap)
-    args = ap.parse_args()
+    return cli.parse(ap, SCRIPT, argv)
+
+
+def run_study(args):
     out = Path(args.out)
     groups = []
     for conv in ("paper", "cellgpu"):
@@ -131,12 +134,13 @@ def main():
     out.mkdir(exist_ok=True)
     write_csv(rows, out / "fig3_invasion.csv", hdr)
     med_wall = float(np.median(wall)) if wall else math.nan
-    lines = ["# Fig. 3: invasion by single-parameter mutants (and the paper's parameter table)", "",
-             f"Command: `python scripts/fig3_invasion.py {' '.join(sys.argv[1:])}`; N0 = {args.n0}, droplet f0 = 0.1, "
+    lines = report.header(
+        "Fig. 3: invasion by single-parameter mutants (and the paper's parameter table)", args.command,
+        f"N0 = {args.n0}, droplet f0 = 0.1, "
              f"area coupling (lam = 1, r0 = 0 for residents), exact sampler, dt = 0.01, {args.reps} replicates "
              f"to t = {args.time:g}; s = slope of ln(f/(1-f)) over 0.02 < f < 0.98 per replicate, mean +- 95 % "
              f"t-interval. Median wall time per run {med_wall:.1f} s (1 process per core, 2 cores); this call "
-             f"{el:.0f} s (finished runs are reused from results/fig3_runs/).", ""]
+             f"{el:.0f} s (finished runs are reused from results/fig3_runs/).")
     if failed:
         lines += [f"Failed runs ({len(failed)}): " + "; ".join(f"{k}: {e}" for k, e in failed[:5]), ""]
     for conv in ("paper", "cellgpu"):
@@ -158,9 +162,8 @@ def main():
     lines += ["p: two-sided t-test of s = 0 over replicates; * p < 0.05, ** significant after Bonferroni over "
               "the non-neutral rows of the table (p < 0.05 / rows). Steps split by the stability or rate guard: "
               f"{sum(r['substeps'] for r in rows)} in all runs.", "", "![Fig. 3](fig3_invasion.png)", ""]
-    (out / "fig3_invasion.md").write_text("\n".join(lines) + "\n")
+    report.write(out / "fig3_invasion.md", lines, echo=True)
     plot(curves, rows, out / "fig3_invasion.png")
-    print("\n".join(lines))
 
 
 def plot(curves, rows, path):
@@ -201,6 +204,10 @@ def plot(curves, rows, path):
                  "liquid-like p0 = 4.0 (dotted); thin: replicates, thick: mean of ln(f/(1-f))")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+
+
+def main(argv=None):
+    run_study(parse_args(argv))
 
 
 if __name__ == "__main__":

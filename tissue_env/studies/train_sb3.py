@@ -1,6 +1,6 @@
 """Train a Stable-Baselines3 agent on a registered therapy environment.
 
-    python scripts/train_sb3.py --algo PPO --env tissue_env/TherapySymmetric-v0 --timesteps 200000 \
+    python scripts/train/train_sb3.py --algo PPO --env tissue_env/TherapySymmetric-v0 --timesteps 200000 \
         [--n-envs 2] [--vec native|subproc|dummy] [--eval-freq 5000] [--eval-episodes 5] [--checkpoint-freq 20000]
         [--env-kwargs '{"n0": 100}'] [--algo-kwargs '{"n_steps": 256}'] [--seed 0] [--out models/NAME]
         [--resume models/NAME/checkpoints/rl_model_20000_steps.zip] [--no-progress]
@@ -22,12 +22,13 @@ optimiser state and (off-policy) the replay buffer carry on.
 """
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
+from tissue_env.studies import cli
+
+SCRIPT = "scripts/train/train_sb3.py"
 
 
 def build(args):
@@ -89,7 +90,7 @@ def train(args):
     meta = {"algo": args.algo, "env": args.env, "env_kwargs": env_kwargs, "algo_kwargs": algo_kwargs,
             "timesteps": int(model.num_timesteps), "n_envs": args.n_envs, "seed": args.seed, "wall_s": wall,
             "eval_mean_return": float(mean), "eval_std_return": float(std), "eval_episodes": args.eval_episodes,
-            "command": "python scripts/train_sb3.py " + " ".join(sys.argv[1:])}
+            "command": args.command}
     (out / "final.json").write_text(json.dumps(meta, indent=1))
     venv.close()
     eval_env.close()
@@ -99,7 +100,7 @@ def train(args):
 
 
 def parser():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = cli.parser(__doc__, out=None)
     ap.add_argument("--algo", default="PPO")
     ap.add_argument("--env", default="tissue_env/TherapySymmetric-v0")
     ap.add_argument("--timesteps", type=int, default=200_000)
@@ -118,7 +119,7 @@ def parser():
 
 
 def main(argv=None):
-    args = parser().parse_args(argv)
+    args = cli.parse(parser(), SCRIPT, argv)
     if args.out is None:
         args.out = f"models/{args.algo.lower()}_{args.env.split('/')[-1].lower()}"
     if args.n_envs < 1 or args.timesteps < 1:

@@ -1,7 +1,7 @@
 """Speed of the SPV core: cell-steps per second, split by phase, threads,
 compile time and memory.  Not a test.
 
-    python scripts/bench_sim.py [--sizes 256 1024 4096 16384 65536] [--repeats 5] [--quick]
+    python scripts/bench/bench_sim.py [--sizes 256 1024 4096 16384 65536] [--repeats 5] [--quick]
 
 For each N and p0 in {3.8, 4.0} (v0 = 0.05, Dr = 1, dt = 0.01), a tissue is
 equilibrated once and saved; each measurement runs in a fresh subprocess that
@@ -14,10 +14,11 @@ compile (empty cache) and warm start (cached) of `import + Tissue.random(1024)
 + step(1)`; memory (state arrays per cell, and RSS growth per cell).
 Writes results/bench_sim.md.
 """
+from __future__ import annotations
+
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -26,17 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from tissue_env.studies import cli, report
 
-
-def cpu_name():
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+SCRIPT = "scripts/bench/bench_sim.py"
 
 
 def rss_kib():
@@ -49,7 +42,6 @@ def rss_kib():
 # --------------------------------------------------------------------- worker
 def worker(args):
     from tissue_env.sim import Tissue
-    from tissue_env.sim import dynamics as dyn
     from tissue_env.sim import triangulation as tg
 
     t = Tissue.load(args.state)
@@ -135,7 +127,7 @@ def run_worker(state, threads, repeats, work, layer=None, split=False):
     env = dict(os.environ)
     if layer:
         env["NUMBA_THREADING_LAYER"] = layer
-    cmd = [sys.executable, __file__, "--worker", "--state", state, "--threads", str(threads),
+    cmd = [sys.executable, "-m", "tissue_env.studies.bench_sim", "--worker", "--state", state, "--threads", str(threads),
            "--repeats", str(repeats), "--work", str(work)] + (["--split"] if split else [])
     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if r.returncode != 0:
@@ -153,58 +145,53 @@ def startup(cache_dir):
 
 
 def rss_per_cell(n):
-    code = ("import numpy as np, sys; sys.path.insert(0, %r); from bench_sim import rss_kib; "
+    code = ("import numpy as np; from tissue_env.studies.bench_sim import rss_kib; "
             "from tissue_env.sim import Tissue; t=Tissue.random(64, seed=0); t.step(2, 0.01); a=rss_kib(); "
-            "t=Tissue.random(%d, seed=0); t.step(20, 0.01); print(rss_kib()-a)") % (str(ROOT / "scripts"), n)
+            "t=Tissue.random(%d, seed=0); t.step(20, 0.01); print(rss_kib()-a)") % n
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return int(r.stdout.strip()) * 1024 / n
 
 
-def main():
-    ap = argparse.ArgumentParser()
+def parse_args(argv=None):
+    ap = cli.parser(__doc__)
     ap.add_argument("--sizes", type=int, nargs="+", default=[256, 1024, 4096, 16384, 65536])
     ap.add_argument("--p0", type=float, nargs="+", default=[3.8, 4.0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--work", type=float, default=4e6, help="cell-steps per timed block")
     ap.add_argument("--equil", type=int, default=2000)
-    ap.add_argument("--out", default=str(ROOT / "results"))
-    ap.add_argument("--worker", action="store_true")
-    ap.add_argument("--state")
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--split", action="store_true")
-    args = ap.parse_args()
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--state", help=argparse.SUPPRESS)
+    ap.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--split", action="store_true", help=argparse.SUPPRESS)
+    return cli.parse(ap, SCRIPT, argv)
+
+
+def run_study(args):
     if args.worker:
         return worker(args)
 
     from tissue_env.sim import CellType, Tissue
-    import numba
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_sim_"))
-    lines = []
+    lines = report.header("Benchmark of the SPV core", args.command,
+                          "Nothing else ran during the measurements except the deliberate spinning process of the "
+                          "'loaded' columns.",
+                          f"Scene: one cell type, K = gamma = 1, v0 = 0.05, Dr = 1, dt = 0.01, after {args.equil} "
+                          f"steps of equilibration from `Tissue.random`; median of {args.repeats} blocks of "
+                          f"~{args.work:.0e} cell-steps, each in a fresh process after a warm-up block.")
     say = lambda s="": (print(s, flush=True), lines.append(s))  # noqa: E731
-    say("# Benchmark of the SPV core")
-    say()
-    say(f"Command: `python scripts/bench_sim.py {' '.join(sys.argv[1:])}`  ")
-    say(f"Machine: {cpu_name()}, {os.cpu_count()} cores, Python {platform.python_version()}, numba "
-        f"{numba.__version__}, numpy {np.__version__}. Nothing else ran during the measurements except the "
-        f"deliberate spinning process of the 'loaded' columns.  ")
-    say(f"Scene: one cell type, K = gamma = 1, v0 = 0.05, Dr = 1, dt = 0.01, after {args.equil} steps of "
-        f"equilibration from `Tissue.random`; median of {args.repeats} blocks of ~{args.work:.0e} cell-steps, each "
-        f"in a fresh process after a warm-up block.")
-    say()
     results = {}
-    for p0 in args.p0:
-        for n in args.sizes:
-            t = Tissue.random(n, types=[CellType(p0=p0)], seed=1)
-            t.step(args.equil if n <= 16384 else args.equil // 2, 0.01)
-            path = str(tmp / f"s_{n}_{p0}.npz")
-            t.save(path)
-            r1 = run_worker(path, 1, args.repeats, args.work, split=True)
-            r2o = run_worker(path, 2, args.repeats, args.work, layer="omp")
-            r2w = run_worker(path, 2, args.repeats, args.work, layer="workqueue")
-            results[(p0, n)] = {"1": r1, "2omp": r2o, "2wq": r2w}
-            print(p0, n, f"{r1['cell_steps_per_s']:.3g}", f"{r2o['cell_steps_per_s']:.3g}",
-                  f"{r2w['cell_steps_per_s']:.3g}", flush=True)
+    for p0, n in report.progress([(p0, n) for p0 in args.p0 for n in args.sizes], "sizes", unit="tissue"):
+        t = Tissue.random(n, types=[CellType(p0=p0)], seed=1)
+        t.step(args.equil if n <= 16384 else args.equil // 2, 0.01)
+        path = str(tmp / f"s_{n}_{p0}.npz")
+        t.save(path)
+        r1 = run_worker(path, 1, args.repeats, args.work, split=True)
+        r2o = run_worker(path, 2, args.repeats, args.work, layer="omp")
+        r2w = run_worker(path, 2, args.repeats, args.work, layer="workqueue")
+        results[(p0, n)] = {"1": r1, "2omp": r2o, "2wq": r2w}
+        report.say(f"{p0} {n} {r1['cell_steps_per_s']:.3g} {r2o['cell_steps_per_s']:.3g} "
+                   f"{r2w['cell_steps_per_s']:.3g}")
     # growth: area-coupled birth and death at N0 = 1024 in steady state (a0 = 1, lam = 1, r0 = 0)
     from tissue_env.sim import Growth
     growth_rows = []
@@ -217,7 +204,7 @@ def main():
         rg = run_worker(path, 1, args.repeats, args.work)
         r0 = results[(p0, 1024)]["1"] if (p0, 1024) in results else None
         growth_rows.append((p0, rg, r0))
-        print("growth", p0, f"{rg['cell_steps_per_s']:.3g}", flush=True)
+        report.say(f"growth {p0} {rg['cell_steps_per_s']:.3g}")
     # loaded: the other core spins
     spin = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
@@ -285,10 +272,10 @@ def main():
     r = results[(args.p0[0], n_big)]["1"]
     say(f"- state and work arrays of a Tissue (single thread): {r['state_bytes_per_cell']:.0f} bytes per cell")
     say(f"- resident memory growth for N = {n_big} (build, 20 steps): {rss_per_cell(n_big):.0f} bytes per cell")
-    out = Path(args.out)
-    out.mkdir(exist_ok=True)
-    (out / "bench_sim.md").write_text("\n".join(lines) + "\n")
-    print(f"wrote {out / 'bench_sim.md'}")
+    report.write(Path(args.out) / "bench_sim.md", lines)
+
+def main(argv=None):
+    run_study(parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Stability study: stiff and extreme cases, what holds and what is refused.
 
-    python scripts/stability.py [--size full|small] [--cases NAME ...]
+    python scripts/studies/stability.py [--size full|small] [--cases NAME ...] [--soak-steps 1000000]
 
 Each case is run three ways from the same start: at the default dt = 0.01
 with the step-size guard as it is (``step(n, 0.01)``), at the guard's own
@@ -23,9 +23,7 @@ verdicts); ``full`` the documented one (results/stability.md).
 """
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -34,6 +32,9 @@ import numpy as np
 
 from tissue_env.sim import CellType, Growth, SimulationError, Tissue
 from tissue_env.sim import triangulation as tg
+from tissue_env.studies import cli, report
+
+SCRIPT = "scripts/studies/stability.py"
 
 DT = 0.01
 BASE = dict(a0=1.0, p0=3.8, K=1.0, gamma=1.0, v0=0.05, Dr=1.0)
@@ -220,7 +221,7 @@ def soak(n0=256, steps=1_000_000, block=10_000):
     box = float(np.prod(t.box))
     worst, ns = 0.0, []
     c0 = time.perf_counter()
-    for _ in range(steps // block):
+    for _ in report.progress(range(steps // block), "soak", unit="block"):
         t.step(block, DT)
         a = t.areas()
         worst = max(worst, abs(a.sum() - box) / box)
@@ -232,29 +233,31 @@ def soak(n0=256, steps=1_000_000, block=10_000):
             "wall_s": time.perf_counter() - c0}
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def parse_args(argv=None):
+    ap = cli.parser(__doc__)
     ap.add_argument("--size", choices=["small", "full"], default="full")
     ap.add_argument("--cases", nargs="*", default=None)
     ap.add_argument("--soak-steps", type=int, default=1_000_000)
-    ap.add_argument("--out", default="results")
-    args = ap.parse_args()
+    return cli.parse(ap, SCRIPT, argv)
+
+
+def run_study(args):
     allc = cases(args.size)
     names = args.cases or list(allc)
     rows = []
-    for nm in names:
+    for nm in report.progress(names, "cases", unit="case"):
         make, k = allc[nm]
         rows.append(run(nm, make, k))
         r = rows[-1]
-        print(f"{nm:40s} | {r['default'][:40]:40s} | {r['guard'][:40]:40s} | {r['substep'][:40]:40s} | "
-              f"{r['wall_s']:.1f} s", flush=True)
+        report.say(f"{nm:40s} | {r['default'][:40]:40s} | {r['guard'][:40]:40s} | {r['substep'][:40]:40s} | "
+                   f"{r['wall_s']:.1f} s")
     sk = soak(steps=args.soak_steps) if args.cases is None else None
-    lines = ["# Stability: what holds and what is refused", "",
-             f"Command: `python scripts/stability.py {' '.join(sys.argv[1:])}`; size {args.size} (N = "
-             f"{64 if args.size == 'small' else 400} unless the case says, v0 = 0.05, Dr = 1, p0 = 3.8 unless "
-             f"changed); three runs per case from the same start: dt = 0.01 as is, the guard's dt "
-             f"(max_stable_dt) for the same time, dt = 0.01 with substep=True.", "",
-             "| case | dt = 0.01 | guard's dt | substep=True | details (substep run) |", "|---|---|---|---|---|"]
+    lines = report.header("Stability: what holds and what is refused", args.command,
+                          f"Size {args.size} (N = {64 if args.size == 'small' else 400} unless the case says, "
+                          f"v0 = 0.05, Dr = 1, p0 = 3.8 unless changed); three runs per case from the same start: "
+                          f"dt = 0.01 as is, the guard's dt (max_stable_dt) for the same time, dt = 0.01 with "
+                          f"substep=True.")
+    lines += ["| case | dt = 0.01 | guard's dt | substep=True | details (substep run) |", "|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['case']} | {r['default']} | {r['guard']} | {r['substep']} | {r['substep_info']} |")
     if sk:
@@ -263,11 +266,12 @@ def main():
                   f"global rebuilds, {sk['refined']} refined steps, positions finite: {sk['finite']}, triangulation "
                   f"valid: {sk['valid']}, max relative error of the summed areas vs the box area "
                   f"{sk['max_rel_area_error']:.1e}; {sk['wall_s']:.0f} s."]
-    out = Path(args.out)
-    out.mkdir(exist_ok=True)
     if args.cases is None:
-        (out / f"stability{'_small' if args.size == 'small' else ''}.md").write_text("\n".join(lines) + "\n")
+        report.write(Path(args.out) / f"stability{'_small' if args.size == 'small' else ''}.md", lines)
     print("\n".join(lines))
+
+def main(argv=None):
+    run_study(parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Paper Fig. 2: growth of a homogeneous tissue under three couplings.
 
-    python scripts/fig2_growth.py [--n0 400] [--time 100] [--reps 5]
+    python scripts/studies/fig2_growth.py [--n0 400] [--time 100] [--reps 5]
 
 N(t) for no coupling (lam = 0, r0 = 0.05: pure demographic noise), area
 coupling (lam = 1, r0 = 0, a0 = 0.8: N -> N0 / a0) and pressure coupling
@@ -11,8 +11,8 @@ the steady state of area coupling for solid (p0 = 3.3) and liquid
 (p0 = 4.0) residents.  Writes results/fig2_growth.png, results/fig2_growth.csv
 and results/fig2_growth.md (plateau means with their spread).
 """
-import argparse
-import sys
+from __future__ import annotations
+
 import time
 from pathlib import Path
 
@@ -21,6 +21,9 @@ import numpy as np
 from tissue_env.sim import Growth
 from tissue_env.sim.growth import homeostatic_pressure
 from tissue_env.sim.scenes import DT, HomogeneousGrowth, resident
+from tissue_env.studies import cli, report
+
+SCRIPT = "scripts/studies/fig2_growth.py"
 
 
 def run(scene, seed, n_steps, every=100):
@@ -32,13 +35,15 @@ def run(scene, seed, n_steps, every=100):
     return np.array(ns), t
 
 
-def main():
-    ap = argparse.ArgumentParser()
+def parse_args(argv=None):
+    ap = cli.parser(__doc__)
     ap.add_argument("--n0", type=int, default=400)
     ap.add_argument("--time", type=float, default=100.0)
     ap.add_argument("--reps", type=int, default=5)
-    ap.add_argument("--out", default="results")
-    args = ap.parse_args()
+    return cli.parse(ap, SCRIPT, argv)
+
+
+def run_study(args):
     n_steps = int(round(args.time / DT))
     c0 = time.perf_counter()
     cell = resident("solid", a0=0.8)
@@ -55,13 +60,13 @@ def main():
     last = {}
     for name, sc in couplings.items():
         curves[name] = []
-        for r in range(args.reps):
+        for r in report.progress(range(args.reps), f"coupling {name.split()[0]}"):
             ns, t = run(sc, r, n_steps)
             curves[name].append(ns)
             last[name] = t
-        print(name, "final N:", [int(c[-1]) for c in curves[name]], flush=True)
+        report.say(f"{name} final N: {[int(c[-1]) for c in curves[name]]}")
     pressures = {}
-    for phase in ("solid", "liquid"):
+    for phase in report.progress(("solid", "liquid"), "steady-state pressures"):
         sc = HomogeneousGrowth(n0=args.n0, cell=resident(phase, a0=0.8), growth=Growth(law="area"))
         _, t = run(sc, 0, n_steps)
         pressures[phase] = t.pressures()
@@ -75,10 +80,9 @@ def main():
         for k, tt in enumerate(times):
             fh.write(f"{tt:g}," + ",".join(str(int(curves[nm][r][k])) for nm in names for r in range(args.reps)) + "\n")
     half = len(times) // 2
-    lines = ["# Fig. 2: growth of a homogeneous tissue", "",
-             f"Command: `python scripts/fig2_growth.py {' '.join(sys.argv[1:])}`; N0 = {args.n0}, "
-             f"{args.reps} realizations, t up to {args.time:g}, dt = 0.01; {el:.0f} s.", "",
-             "| coupling | N over the second half (mean of realizations) | spread (sd of realization means) | "
+    lines = report.header("Fig. 2: growth of a homogeneous tissue", args.command,
+                          f"N0 = {args.n0}, {args.reps} realizations, t up to {args.time:g}, dt = 0.01; {el:.0f} s.")
+    lines += ["| coupling | N over the second half (mean of realizations) | spread (sd of realization means) | "
              "N0 / a0 |", "|---|---|---|---|"]
     for nm in names:
         means = [c[half:].mean() for c in curves[nm]]
@@ -87,7 +91,7 @@ def main():
     lines += ["", "Pressure in the steady state of area coupling (a0 = 0.8): "
               + ", ".join(f"{ph}: mean {p.mean():.4f}, sd {p.std():.4f}" for ph, p in pressures.items()), "",
               "![Fig. 2](fig2_growth.png)"]
-    (out / "fig2_growth.md").write_text("\n".join(lines) + "\n")
+    report.write(out / "fig2_growth.md", lines)
 
     import matplotlib
     matplotlib.use("Agg")
@@ -107,7 +111,10 @@ def main():
     ax[1].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "fig2_growth.png", dpi=120)
-    print(f"wrote {out / 'fig2_growth.md'} ({el:.0f} s)")
+
+
+def main(argv=None):
+    run_study(parse_args(argv))
 
 
 if __name__ == "__main__":

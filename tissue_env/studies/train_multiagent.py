@@ -4,8 +4,8 @@ indicator), i.e. independent learners that share weights; with --tumour the
 same network also plays the adaptive tumour, which is self-play in a
 zero-sum game against the clinicians.
 
-    python scripts/train_multiagent.py [--timesteps 50000] [--tumour] [--n-envs 2] [--horizon 200]
-        [--out models/multiagent] [--eval-episodes 5]
+    python scripts/train/train_multiagent.py [--timesteps 50000] [--tumour] [--n-envs 2] [--horizon 200]
+        [--out models/multiagent] [--eval-episodes 5] [--no-progress]
 
 Truncation: SuperSuit's SB3 wrapper folds ``truncated`` into ``done`` and
 does not mark it, so SB3 would treat the horizon as a real end and not
@@ -22,15 +22,16 @@ dose, against the trained tumour if there is one).
 """
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
-
 from stable_baselines3.common.vec_env import VecEnvWrapper
+
+from tissue_env.studies import cli
+
+SCRIPT = "scripts/train/train_multiagent.py"
 
 
 class RestoreTruncation(VecEnvWrapper):
@@ -93,15 +94,15 @@ def evaluate(model, args, episodes, zero_clinicians=False):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = cli.parser(__doc__, out="models/multiagent")
     ap.add_argument("--timesteps", type=int, default=50_000)
     ap.add_argument("--tumour", action="store_true")
     ap.add_argument("--n-envs", type=int, default=2)
     ap.add_argument("--horizon", type=int, default=200)
     ap.add_argument("--eval-episodes", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="models/multiagent")
-    args = ap.parse_args(argv)
+    ap.add_argument("--no-progress", action="store_true")
+    args = cli.parse(ap, SCRIPT, argv)
     import supersuit as ss
     from stable_baselines3 import PPO
 
@@ -110,7 +111,7 @@ def main(argv=None):
     venv = RestoreTruncation(venv)
     model = PPO("MlpPolicy", venv, seed=args.seed, device="cpu", verbose=0, n_steps=256, batch_size=256)
     c0 = time.perf_counter()
-    model.learn(total_timesteps=args.timesteps)
+    model.learn(total_timesteps=args.timesteps, progress_bar=not args.no_progress)
     wall = time.perf_counter() - c0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -119,7 +120,7 @@ def main(argv=None):
     no_dose = evaluate(model, args, args.eval_episodes, zero_clinicians=True)
     meta = {"algo": "PPO", "env": "TherapyParallelEnv", "tumour": args.tumour, "timesteps": int(model.num_timesteps),
             "wall_s": wall, "clinician_return_trained": trained, "clinician_return_no_dose": no_dose,
-            "command": "python scripts/train_multiagent.py " + " ".join(sys.argv[1:] if argv is None else argv)}
+            "command": args.command}
     (out / "final.json").write_text(json.dumps(meta, indent=1))
     print(json.dumps(meta, indent=1))
     return meta

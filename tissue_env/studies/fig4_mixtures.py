@@ -1,6 +1,6 @@
 """Paper Fig. 4: area-perimeter distributions of 50-50 no-growth mixtures.
 
-    python scripts/fig4_mixtures.py [--n 1024] [--equil 20] [--samples 100]
+    python scripts/studies/fig4_mixtures.py [--n 1024] [--equil 20] [--samples 100]
 
 Solid (p0 = 3.3) and liquid (p0 = 4.0) residents; mutants a0_m = 0.9 and
 p0_m = 1.1 p0_r (the paper's caption writes "p0_m = 0.9 vs p0_r = 1", which
@@ -17,8 +17,8 @@ and three estimates of the mean-field coefficient c = dp/da:
 Both conventions (paper; cellGPU = K and gamma doubled) are tabulated, the
 paper convention is plotted.  Writes results/fig4_mixtures.{md,csv,png}.
 """
-import argparse
-import sys
+from __future__ import annotations
+
 import time
 from pathlib import Path
 
@@ -26,7 +26,10 @@ import numpy as np
 
 from tissue_env.sim import observables as obs
 from tissue_env.sim.scenes import DT, NoGrowthMixture, resident
+from tissue_env.studies import cli, report
 from tissue_env.sweep import write_csv
+
+SCRIPT = "scripts/studies/fig4_mixtures.py"
 
 C6 = 8 * np.sqrt(3)  # a = p^2 / c6 for a regular hexagon
 
@@ -60,49 +63,52 @@ def sample(scene, equil, samples, reps):
             np.array(pr))
 
 
-def main():
-    ap = argparse.ArgumentParser()
+def parse_args(argv=None):
+    ap = cli.parser(__doc__)
     ap.add_argument("--n", type=int, default=1024)
     ap.add_argument("--equil", type=float, default=20.0)
     ap.add_argument("--samples", type=int, default=100)
     ap.add_argument("--reps", type=int, default=5)
-    ap.add_argument("--out", default="results")
-    args = ap.parse_args()
+    return cli.parse(ap, SCRIPT, argv)
+
+
+def run_study(args):
     c0 = time.perf_counter()
     rows, data = [], {}
-    for conv in ("paper", "cellgpu"):
-        for phase in ("solid", "liquid"):
-            res = resident(phase)
-            for mname, mut in (("a0_m = 0.9", res.replace(a0=0.9)), (f"p0_m = 1.1 p0_r", res.replace(p0=1.1 * res.p0))):
-                ct, A, P, am, ar, pm, pr = sample(NoGrowthMixture(n0=args.n, resident=res, mutant=mut,
-                                                                  convention=conv), args.equil, args.samples,
-                                                   args.reps)
-                s, se = obs.mixture_selection(am, ar, mut.a0, res.a0, res.lam)
-                a_c = np.concatenate([A[ct == k] - A[ct == k].mean() for k in (0, 1)])
-                p_c = np.concatenate([P[ct == k] - P[ct == k].mean() for k in (0, 1)])
-                c_within = float(np.dot(a_c, p_c) / np.dot(a_c, a_c))
-                c_between = float((pm.mean() - pr.mean()) / (am.mean() - ar.mean()))
-                c_hex = obs.hexagon_c()
-                g = res.gamma * (2 if conv == "cellgpu" else 1)
-                d_a0, d_p0 = mut.a0 - res.a0, mut.p0 - res.p0
-                mf = {k: obs.mean_field_s(res.lam, g, c, d_a0, d_p0)
-                      for k, c in (("within", c_within), ("between", c_between), ("hexagon", c_hex))}
-                rows.append(dict(convention=conv, phase=phase, mutant=mname, a_r=ar.mean(), a_m=am.mean(),
-                                 p_r=pr.mean(), p_m=pm.mean(), s_mixture=s, se=se, c_within=c_within,
-                                 c_between=c_between, c_hexagon=c_hex, s_mf_within=mf["within"],
-                                 s_mf_between=mf["between"], s_mf_hexagon=mf["hexagon"]))
-                data[(conv, phase, mname)] = (ct, A, P, res, mut)
-                print(rows[-1], flush=True)
+    mixtures = [(conv, phase, mname) for conv in ("paper", "cellgpu") for phase in ("solid", "liquid")
+                for mname in ("a0_m = 0.9", "p0_m = 1.1 p0_r")]
+    for conv, phase, mname in report.progress(mixtures, "mixtures"):
+        res = resident(phase)
+        mut = res.replace(a0=0.9) if mname == "a0_m = 0.9" else res.replace(p0=1.1 * res.p0)
+        ct, A, P, am, ar, pm, pr = sample(NoGrowthMixture(n0=args.n, resident=res, mutant=mut,
+                                                          convention=conv), args.equil, args.samples,
+                                           args.reps)
+        s, se = obs.mixture_selection(am, ar, mut.a0, res.a0, res.lam)
+        a_c = np.concatenate([A[ct == k] - A[ct == k].mean() for k in (0, 1)])
+        p_c = np.concatenate([P[ct == k] - P[ct == k].mean() for k in (0, 1)])
+        c_within = float(np.dot(a_c, p_c) / np.dot(a_c, a_c))
+        c_between = float((pm.mean() - pr.mean()) / (am.mean() - ar.mean()))
+        c_hex = obs.hexagon_c()
+        g = res.gamma * (2 if conv == "cellgpu" else 1)
+        d_a0, d_p0 = mut.a0 - res.a0, mut.p0 - res.p0
+        mf = {k: obs.mean_field_s(res.lam, g, c, d_a0, d_p0)
+              for k, c in (("within", c_within), ("between", c_between), ("hexagon", c_hex))}
+        rows.append(dict(convention=conv, phase=phase, mutant=mname, a_r=ar.mean(), a_m=am.mean(),
+                         p_r=pr.mean(), p_m=pm.mean(), s_mixture=s, se=se, c_within=c_within,
+                         c_between=c_between, c_hexagon=c_hex, s_mf_within=mf["within"],
+                         s_mf_between=mf["between"], s_mf_hexagon=mf["hexagon"]))
+        data[(conv, phase, mname)] = (ct, A, P, res, mut)
+        report.say(str(rows[-1]))
     el = time.perf_counter() - c0
     out = Path(args.out)
     out.mkdir(exist_ok=True)
     hdr = list(rows[0])
     write_csv(rows, out / "fig4_mixtures.csv", hdr)
-    lines = ["# Fig. 4: area-perimeter distributions of 50-50 no-growth mixtures", "",
-             f"Command: `python scripts/fig4_mixtures.py {' '.join(sys.argv[1:])}`; N = {args.n}, no growth, "
-             f"{args.reps} independent tissues, each equilibrated {args.equil:g} time units, then "
-             f"{args.samples // args.reps} samples one time unit apart; s.e. over tissues; {el:.0f} s.", "",
-             "| convention | resident | mutant | <a_r> | <a_m> | <p_r> | <p_m> | s mixture (+- s.e.) | c within | "
+    lines = report.header("Fig. 4: area-perimeter distributions of 50-50 no-growth mixtures", args.command,
+                          f"N = {args.n}, no growth, {args.reps} independent tissues, each equilibrated "
+                          f"{args.equil:g} time units, then {args.samples // args.reps} samples one time unit apart; "
+                          f"s.e. over tissues; {el:.0f} s.")
+    lines += ["| convention | resident | mutant | <a_r> | <a_m> | <p_r> | <p_m> | s mixture (+- s.e.) | c within | "
              "c between | s MF (c within) | s MF (c between) | s MF (hexagon c = 1.861) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -111,9 +117,8 @@ def main():
                      f"{r['c_within']:.3f} | {r['c_between']:.3f} | {r['s_mf_within']:+.4f} | "
                      f"{r['s_mf_between']:+.4f} | {r['s_mf_hexagon']:+.4f} |")
     lines += ["", "![Fig. 4](fig4_mixtures.png)", ""]
-    (out / "fig4_mixtures.md").write_text("\n".join(lines) + "\n")
+    report.write(out / "fig4_mixtures.md", lines, echo=True)
     plot(data, out / "fig4_mixtures.png")
-    print("\n".join(lines))
 
 
 def plot(data, path):
@@ -145,6 +150,10 @@ def plot(data, path):
             ax.legend(fontsize=8, markerscale=1)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+
+
+def main(argv=None):
+    run_study(parse_args(argv))
 
 
 if __name__ == "__main__":

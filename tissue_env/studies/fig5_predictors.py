@@ -1,7 +1,7 @@
 """Paper Fig. 5 and the p0 sign question: full invasions against the
 no-growth-mixture and mean-field predictions.
 
-    python scripts/fig5_predictors.py [--n0 400] [--reps 10] [--time 60]
+    python scripts/studies/fig5_predictors.py [--n0 400] [--reps 10] [--time 60]
 
 Resident: the Fig. 5 preset (p0 = 3.63, a0 = 1, K = gamma = 1, v0 = 0.05,
 Dr = 1, lam = 1, r0 = 0), area coupling, exact sampler, dt = 0.01.  Two
@@ -16,8 +16,8 @@ the paper's table and text disagree on).  For each:
 - mean field with c = dp/da fitted on the mixture and with the hexagon c.
 Writes results/fig5_predictors.md, .csv and .png.
 """
-import argparse
-import sys
+from __future__ import annotations
+
 import time
 from pathlib import Path
 
@@ -26,6 +26,9 @@ import numpy as np
 from tissue_env.sim import Growth
 from tissue_env.sim import observables as obs
 from tissue_env.sim.scenes import DT, Invasion, NoGrowthMixture, resident
+from tissue_env.studies import cli, report
+
+SCRIPT = "scripts/studies/fig5_predictors.py"
 
 
 def invasion_slopes(scene, reps, n_steps, every=100):
@@ -33,7 +36,7 @@ def invasion_slopes(scene, reps, n_steps, every=100):
     F = []
     gaps = []  # lam (<a - a0>_m - <a - a0>_r) measured inside the growing tissue
     res, mut = scene.resident, scene.mutant
-    for r in range(reps):
+    for r in report.progress(range(reps), "invasions"):
         t = scene.build(seed=r)
         fs = [obs.mutant_fraction(t)]
         for _ in range(n_steps // every):
@@ -75,14 +78,16 @@ def mixture(scene, equil, samples, every=100):
     return s, se, obs.fit_c(np.concatenate(A), np.concatenate(P))
 
 
-def main():
-    ap = argparse.ArgumentParser()
+def parse_args(argv=None):
+    ap = cli.parser(__doc__)
     ap.add_argument("--n0", type=int, default=400)
     ap.add_argument("--reps", type=int, default=10)
     ap.add_argument("--time", type=float, default=60.0)
     ap.add_argument("--mix-samples", type=int, default=200)
-    ap.add_argument("--out", default="results")
-    args = ap.parse_args()
+    return cli.parse(ap, SCRIPT, argv)
+
+
+def run_study(args):
     c0 = time.perf_counter()
     res = resident("fig5")
     mutants = {"a0_m = 0.9": (res.replace(a0=0.9), 0.1, "droplet"),
@@ -100,8 +105,8 @@ def main():
         s_mf = obs.mean_field_s(res.lam, res.gamma, c, d_a0, d_p0)
         s_mf_hex = obs.mean_field_s(res.lam, res.gamma, obs.hexagon_c(), d_a0, d_p0)
         rows.append((name, s_inv, hw, s_mix, se_mix, c, s_mf, s_mf_hex, gap))
-        print(name, f"invasion {s_inv:+.4f} +- {hw:.4f} (area gap in it {gap:+.4f}); mixture {s_mix:+.4f} +- {se_mix:.4f}; "
-              f"mean field {s_mf:+.4f} (c = {c:.3f}), hexagon c {s_mf_hex:+.4f}", flush=True)
+        report.say(f"{name}: invasion {s_inv:+.4f} +- {hw:.4f} (area gap in it {gap:+.4f}); mixture {s_mix:+.4f} "
+                   f"+- {se_mix:.4f}; mean field {s_mf:+.4f} (c = {c:.3f}), hexagon c {s_mf_hex:+.4f}")
     el = time.perf_counter() - c0
     out = Path(args.out)
     out.mkdir(exist_ok=True)
@@ -110,18 +115,18 @@ def main():
                  "area_gap_in_invasion\n")
         for r in rows:
             fh.write(",".join([r[0]] + [f"{x:.5f}" for x in r[1:]]) + "\n")
-    lines = ["# Fig. 5: invasion against the no-growth-mixture and mean-field predictions", "",
-             f"Command: `python scripts/fig5_predictors.py {' '.join(sys.argv[1:])}`; N0 = {args.n0}, resident "
-             f"p0 = 3.63 (paper convention, K = gamma = 1), area coupling, {args.reps} invasion replicates "
-             f"up to t = {args.time:g}, mixture {args.mix_samples} samples every 100 steps; {el:.0f} s.", "",
-             "| mutant | s invasion (95 % CI) | s mixture (+- s.e.) | c fitted | s mean field (fitted c) | "
+    lines = report.header("Fig. 5: invasion against the no-growth-mixture and mean-field predictions", args.command,
+                          f"N0 = {args.n0}, resident p0 = 3.63 (paper convention, K = gamma = 1), area coupling, "
+                          f"{args.reps} invasion replicates up to t = {args.time:g}, mixture {args.mix_samples} "
+                          f"samples every 100 steps; {el:.0f} s.")
+    lines += ["| mutant | s invasion (95 % CI) | s mixture (+- s.e.) | c fitted | s mean field (fitted c) | "
              "s mean field (hexagon c = 1.861) | lam (<a-a0>_m - <a-a0>_r) inside the invasion |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r[0]} | {r[1]:+.4f} +- {r[2]:.4f} | {r[3]:+.4f} +- {r[4]:.4f} | {r[5]:.3f} | "
                      f"{r[6]:+.4f} | {r[7]:+.4f} | {r[8]:+.4f} |")
     lines += ["", "![Fig. 5](fig5_predictors.png)"]
-    (out / "fig5_predictors.md").write_text("\n".join(lines) + "\n")
+    report.write(out / "fig5_predictors.md", lines)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -140,7 +145,9 @@ def main():
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "fig5_predictors.png", dpi=120)
-    print(f"wrote {out / 'fig5_predictors.md'} ({el:.0f} s)")
+
+def main(argv=None):
+    run_study(parse_args(argv))
 
 
 if __name__ == "__main__":

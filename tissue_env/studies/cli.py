@@ -1,0 +1,37 @@
+"""One command-line convention for every study.
+
+Every study's parser comes from :func:`parser`: the module's docstring as its
+help, ``--out`` (the folder for results, default ``results``), and on request
+``--workers`` and the sweep backend options (``--backend``, ``--address``,
+``--cpus-per-run``).  :func:`parse` keeps the command as it was typed
+(``args.command``, written at the top of the report) so that every report
+says how to make it again.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from tissue_env.sweep import add_arguments as add_sweep_arguments
+
+
+def parser(doc: str | None, *, workers: bool = False, sweep: bool = False,
+           out: str | None = "results") -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    if out is not None:
+        ap.add_argument("--out", default=out, help=f"folder for the results (default: {out})")
+    if workers:
+        ap.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
+    if sweep:
+        add_sweep_arguments(ap)
+    return ap
+
+
+def parse(ap: argparse.ArgumentParser, script: str, argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """Parse ``argv`` (default: the process's arguments) and record
+    ``args.command``: ``python <script> <arguments>``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = ap.parse_args(argv)
+    args.command = " ".join(["python", script, *argv])
+    return args
