@@ -22,7 +22,6 @@ from .triangulation import NEED_REBUILD, OK, lawson, wrap
 BLOWUP = 2
 TOO_MANY = 6   # growth: cell number above max_cells
 TOO_MANY_EVENTS = 8
-_V0 = COL["v0"]
 _DR = COL["Dr"]
 WRAP_EVERY = 256
 

@@ -13,8 +13,6 @@ class SimulationError(RuntimeError):
     "too_many" / "too_few" / "events": as it was after the last good step).
     """
 
-    KINDS = ("blowup", "rebuild", "too_many", "too_few", "events", "other")
-
     def __init__(self, message, step=-1, cell=-1, bound="", kind="other"):
         super().__init__(message)
         self.kind = kind

@@ -1,5 +1,9 @@
-"""Mechanically coupled birth and death (paper eqs. birthrate-general ...
-deathrate-pressure) and their event samplers.
+"""Mechanically coupled birth and death and their event samplers.
+
+The rate laws are those of Brézin and Korolev, "Mechanically-driven growth
+and competition in a Voronoi model of tissues" (Boston University): birth
+and death rates coupled to the cell's area and perimeter (the general law)
+or to its pressure.
 
 Rates per cell, with the type's ``r0, lam, beta``:
 
@@ -50,7 +54,7 @@ import numpy as np
 
 from .params import COL
 from .rng import hash3
-from .triangulation import NEED_REBUILD, OK, insert, remove
+from .triangulation import OK, insert, remove
 
 LAWS = {"area": 0, "pressure": 1}
 SAMPLERS = {"bernoulli": 0, "exact": 1}

@@ -4,14 +4,13 @@ Scatter passes (edge and force) split the triangles into ``NCHUNK`` fixed
 chunks, each accumulating into its own buffer; the buffers are summed in a
 fixed order.  So a parallel run is deterministic and independent of the
 number of threads (it differs from the serial kernels only in the order of
-floating-point sums, i.e. at round-off).  Each function here is compiled
-only with ``parallel=True`` (a function cached in both flavours can load
-the wrong machine code).
+floating-point sums, i.e. at round-off).  Each kernel here is compiled only
+with ``parallel=True`` (a function cached in both flavours can load the
+wrong machine code); ``displacement`` is the exception, a serial helper
+inlined into ``move_par`` and into the serial ``dynamics._move``.
 """
-import math
 
 import numba as nb
-import numpy as np
 
 from .mechanics import _circ, dual_edge, may_fail, triangle_force
 from .params import COL

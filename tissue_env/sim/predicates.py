@@ -8,7 +8,6 @@ error band the four points are treated as cocircular and the answer is 0, so a
 flip is never triggered by round-off and a flipped edge is never flipped back.
 """
 import numba as nb
-import numpy as np
 
 _EPS = 1.1102230246251565e-16  # 2**-53
 _ICC_BOUND = (10.0 + 96.0 * _EPS) * _EPS

@@ -6,7 +6,6 @@ import json
 import math
 import os
 import warnings
-from pathlib import Path
 
 import numba
 import numpy as np

@@ -142,7 +142,6 @@ def build(pos, Lx, Ly, jitter_seed=0):
             d = Delaunay(ext)
         except Exception as exc:  # Qhull refuses collinear/degenerate input
             problem = f"Qhull failed: {exc.__class__.__name__}"
-            simp = None
         if problem is None:
             s = _fold(ext, orig, img, d.simplices.astype(np.int64), n)
             if len(s) != 2 * n:
