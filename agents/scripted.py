@@ -10,7 +10,7 @@ import numpy as np
 from tissue_env.envs.config import TherapyConfig
 from tissue_env.sim import observables as obs_mod
 
-from .base import AREA_M, AREA_R, F, Q_M, Q_R, Agent
+from .base import AREA_M, AREA_R, Q_M, Q_R, Agent, F
 
 
 class NoTherapy(Agent):

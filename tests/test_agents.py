@@ -10,8 +10,17 @@ import numpy as np
 import pytest
 
 import tissue_env  # noqa: F401
-from agents import (SCRIPTED, ConstantDose, MeanField, MixturePredictor, NoTherapy, ParallelAdapter, Threshold,
-                    action_from_doses, load_sb3)
+from agents import (
+    SCRIPTED,
+    ConstantDose,
+    MeanField,
+    MixturePredictor,
+    NoTherapy,
+    ParallelAdapter,
+    Threshold,
+    action_from_doses,
+    load_sb3,
+)
 from tissue_env.envs import ENV_IDS, preset
 from tissue_env.envs.parallel_env import TherapyParallelEnv
 
@@ -137,7 +146,8 @@ def test_constant_right_therapy_beats_no_therapy():
 @pytest.mark.slow
 def test_ppo_learns_on_the_easy_scene_and_resumes(tmp_path):
     out = tmp_path / "ppo"
-    cmd = [sys.executable, str(ROOT / "scripts" / "train" / "train_sb3.py"), "--algo", "PPO", "--env", "tissue_env/TherapyEasy-v0",
+    cmd = [sys.executable, str(ROOT / "scripts" / "train" / "train_sb3.py"), "--algo", "PPO",
+           "--env", "tissue_env/TherapyEasy-v0",
            "--timesteps", "4096", "--n-envs", "2", "--vec", "native", "--eval-freq", "2048", "--eval-episodes", "2",
            "--checkpoint-freq", "2048", "--algo-kwargs", '{"n_steps": 256, "batch_size": 128, "learning_rate": 0.001}',
            "--out", str(out), "--no-progress"]
@@ -180,7 +190,7 @@ def test_supersuit_truncation_is_restored_for_sb3():
                                                    base_class="stable_baselines3"))
     venv.seed(3)
     venv.reset()
-    for step in range(3):
+    for _ in range(3):
         obs, rew, dones, infos = venv.step(np.zeros((venv.num_envs, 1), np.float32))
     assert dones.all() and all(i["TimeLimit.truncated"] for i in infos)  # the horizon: bootstrap, not an end
     assert all("terminal_observation" in i for i in infos)

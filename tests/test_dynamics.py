@@ -3,8 +3,6 @@ import pytest
 
 from tissue_env.sim import CellType, SimulationError, Tissue
 
-from conftest import MUT, RES
-
 
 def test_energy_non_increasing_without_activity():
     t = Tissue.random(256, types=[CellType(p0=3.8, v0=0.0), CellType(a0=0.9, p0=3.6, K=2.0, v0=0.0)],

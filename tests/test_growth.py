@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
+from test_triangulation import assert_topology, edges, fresh
 
 from tissue_env.sim import CellType, RateWarning, SimulationError, Tissue
 from tissue_env.sim.growth import Growth
-
-from test_triangulation import assert_topology, edges, fresh
 
 
 def test_growth_config_is_validated():

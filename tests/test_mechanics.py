@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
+from conftest import RES, fd_forces
 from scipy.spatial import ConvexHull, Voronoi
 
 from tissue_env.sim import CellType, Tissue
-
-from conftest import MUT, RES, fd_forces
 
 
 def voronoi_oracle(t):

@@ -1,9 +1,10 @@
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from tissue_env.sim import CellType, Tissue, MIN_CELLS
+from tissue_env.sim import MIN_CELLS, CellType, Tissue
 
 
 @pytest.mark.parametrize("field,value", [
@@ -19,7 +20,7 @@ def test_celltype_rejects_out_of_range(field, value):
 
 def test_celltype_is_frozen_and_replace_validates():
     c = CellType(a0=0.9)
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         c.a0 = 1.0
     assert c.replace(p0=4.0).p0 == 4.0 and c.replace(p0=4.0).a0 == 0.9
     with pytest.raises(ValueError, match="no parameter"):

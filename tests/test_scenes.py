@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
 
-from tissue_env.sim import CellType
 from tissue_env.sim import observables as obs
 from tissue_env.sim import scenes
 

@@ -3,7 +3,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from tissue_env.sim import CellType, MIN_CELLS, Tissue
+from tissue_env.sim import MIN_CELLS, CellType, Tissue
 from tissue_env.sim import triangulation as tg
 from tissue_env.sim.predicates import incircle
 

@@ -37,8 +37,8 @@ from __future__ import annotations
 import ctypes
 import multiprocessing as mp
 import os
-import platform
 import pickle
+import platform
 import signal
 import threading
 import time

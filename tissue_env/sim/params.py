@@ -80,7 +80,7 @@ class CellType:
         for f in fields(self):
             object.__setattr__(self, f.name, check_field("CellType", f.name, getattr(self, f.name)))
 
-    def replace(self, **changes) -> "CellType":
+    def replace(self, **changes) -> CellType:
         unknown = set(changes) - set(FIELDS)
         if unknown:
             raise ValueError(f"CellType has no parameter(s) {sorted(unknown)}; known: {list(FIELDS)}")

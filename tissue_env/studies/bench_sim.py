@@ -127,8 +127,8 @@ def run_worker(state, threads, repeats, work, layer=None, split=False):
     env = dict(os.environ)
     if layer:
         env["NUMBA_THREADING_LAYER"] = layer
-    cmd = [sys.executable, "-m", "tissue_env.studies.bench_sim", "--worker", "--state", state, "--threads", str(threads),
-           "--repeats", str(repeats), "--work", str(work)] + (["--split"] if split else [])
+    cmd = [sys.executable, "-m", "tissue_env.studies.bench_sim", "--worker", "--state", state,
+           "--threads", str(threads), "--repeats", str(repeats), "--work", str(work)] + (["--split"] if split else [])
     r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if r.returncode != 0:
         return {"failed": f"exit code {r.returncode}", "cell_steps_per_s": float("nan"), "us_per_step": float("nan")}
@@ -147,7 +147,7 @@ def startup(cache_dir):
 def rss_per_cell(n):
     code = ("import numpy as np; from tissue_env.studies.bench_sim import rss_kib; "
             "from tissue_env.sim import Tissue; t=Tissue.random(64, seed=0); t.step(2, 0.01); a=rss_kib(); "
-            "t=Tissue.random(%d, seed=0); t.step(20, 0.01); print(rss_kib()-a)") % n
+            f"t=Tissue.random({n}, seed=0); t.step(20, 0.01); print(rss_kib()-a)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return int(r.stdout.strip()) * 1024 / n
 
@@ -233,7 +233,7 @@ def run_study(args):
     say()
     say("| N | 1 thread | 2 thr omp | 2 thr workqueue |")
     say("|---|---|---|---|")
-    for (p0, n), r in results.items():
+    for (_, n), r in results.items():
         if "1L" in r:
             say(f"| {n} | {r['1L']['cell_steps_per_s'] / 1e6:.2f} | {r['2ompL']['cell_steps_per_s'] / 1e6:.2f} | "
                 f"{r['2wqL']['cell_steps_per_s'] / 1e6:.2f} |")

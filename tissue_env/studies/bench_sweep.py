@@ -31,8 +31,9 @@ def parse_args(argv=None):
 
 
 def run_study(args):
-    runs = [Run(f"{m.replace(' ', '_')}_r{r}", dict(convention="paper", phase="solid", mutant=m, n0=1024, time=args.time),
-                seed=r) for m in ("a0 x0.9", "neutral") for r in range(args.runs // 2)]
+    runs = [Run(f"{m.replace(' ', '_')}_r{r}",
+                dict(convention="paper", phase="solid", mutant=m, n0=1024, time=args.time), seed=r)
+            for m in ("a0 x0.9", "neutral") for r in range(args.runs // 2)]
     load = os.getloadavg()[0]
     rows, tables = [], []
     for backend, workers in report.progress((("local", 1), ("local", 2), ("ray", 1), ("ray", 2)), "backends",
@@ -56,8 +57,9 @@ def run_study(args):
     base = {b: w for b, n, w in rows if n == 1}
     lines = report.header(
         "Sweep runner: 1 and 2 workers, local and Ray", args.command,
-        f"Load average before start {load:.2f}; nothing else ran. {len(runs)} Fig. 3 invasions (N0 = 1024, t = {args.time:g}), each run once per backend into a fresh "
-        f"folder; wall time includes starting workers (and Ray). Identical results on all four: {same}.")
+        f"Load average before start {load:.2f}; nothing else ran. {len(runs)} Fig. 3 invasions (N0 = 1024, "
+        f"t = {args.time:g}), each run once per backend into a fresh folder; wall time includes starting workers "
+        f"(and Ray). Identical results on all four: {same}.")
     lines += ["| backend | workers | wall time | speed-up over 1 worker |", "|---|---|---|---|"]
     for b, n, w in rows:
         lines.append(f"| {b} | {n} | {w:.1f} s | {base[b] / w:.2f} |")

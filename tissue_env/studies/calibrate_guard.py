@@ -14,10 +14,7 @@ import itertools
 import math
 from pathlib import Path
 
-import numpy as np
-
-from tissue_env.sim import CellType, SimulationError, Tissue
-from tissue_env.sim import dynamics
+from tissue_env.sim import CellType, SimulationError, Tissue, dynamics
 from tissue_env.studies import cli, report
 
 SCRIPT = "scripts/studies/calibrate_guard.py"

@@ -3,8 +3,9 @@
     python scripts/studies/compare_cellgpu.py [--equil 100000] [--avg 300000]
 
 Reads tests/data/cellgpu_spv_n1024.csv (values from the cellGPU reference
-code at matched units: N = 1024, box 32, v0 = 0.05, Dr = 1, dt = 0.01, uniform random start, 1e5 steps of equilibration, averages
-over 3e5 steps sampled every 100) and runs the same protocol here.
+code at matched units: N = 1024, box 32, v0 = 0.05, Dr = 1, dt = 0.01,
+uniform random start, 1e5 steps of equilibration, averages over 3e5 steps
+sampled every 100) and runs the same protocol here.
 ``--rows K`` runs only the first K rows of that file.  Writes
 results/cellgpu_comparison.md.
 """

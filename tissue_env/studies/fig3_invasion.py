@@ -95,7 +95,8 @@ def run_study(args):
                 groups.append(dict(convention=conv, phase=phase, mutant=m, n0=args.n0, time=args.time))
     runs = [Run(key(g, r), g, seed=r) for g in groups for r in range(args.reps)]
     c0 = time.perf_counter()
-    res = run_sweep(runs, one_run, out / "fig3_runs", workers=args.workers, desc="fig3 invasions", **backend_kwargs(args))
+    res = run_sweep(runs, one_run, out / "fig3_runs", workers=args.workers, desc="fig3 invasions",
+                    **backend_kwargs(args))
     el = time.perf_counter() - c0
     rows, curves, failed = [], {}, []
     wall = []

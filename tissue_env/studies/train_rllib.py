@@ -58,7 +58,8 @@ def build(args):
         cfg = cfg.environment("tissue_env_therapy_pz", env_config=env_config)
         policies = {"clinician"} | ({"tumour"} if args.tumour else set())
         cfg = cfg.multi_agent(policies=policies,
-                              policy_mapping_fn=lambda agent_id, *a, **k: "tumour" if agent_id == "tumour" else "clinician")
+                              policy_mapping_fn=lambda agent_id, *a, **k: "tumour" if agent_id == "tumour"
+                              else "clinician")
     else:
         register_env("tissue_env_therapy", env_creator)
         cfg = cfg.environment("tissue_env_therapy", env_config=env_config)
@@ -105,7 +106,8 @@ def main(argv=None):
                          "env_steps": er.get("num_env_steps_sampled_lifetime"), "wall_s": time.perf_counter() - c0})
         report.say(json.dumps(progress[-1]))
     algo.save(str((out / "checkpoint").resolve()))
-    meta = {"multiagent": args.multiagent, "tumour": args.tumour, "preset": args.preset, "env_runners": args.env_runners,
+    meta = {"multiagent": args.multiagent, "tumour": args.tumour, "preset": args.preset,
+            "env_runners": args.env_runners,
             "progress": progress, "command": args.command}
     (out / "progress.json").write_text(json.dumps(meta, indent=1, default=str))
     algo.stop()

@@ -66,13 +66,15 @@ def train(args):
     algo_kwargs = json.loads(args.algo_kwargs)
     if args.resume:
         model = Algo.load(args.resume, env=venv, device="cpu", tensorboard_log=str(out / "tb"))
-        rb = Path(args.resume).with_name(Path(args.resume).name.replace("model_", "model_replay_buffer_")).with_suffix(".pkl")
+        resume = Path(args.resume)
+        rb = resume.with_name(resume.name.replace("model_", "model_replay_buffer_")).with_suffix(".pkl")
         if hasattr(model, "load_replay_buffer") and rb.exists():
             model.load_replay_buffer(rb)
         print(f"resumed from {args.resume} at {model.num_timesteps} steps")
     else:
+        image = len(venv.observation_space.shape or ()) == 3
         policy = {"Dict": "MultiInputPolicy"}.get(type(venv.observation_space).__name__,
-                                                  "CnnPolicy" if len(venv.observation_space.shape) == 3 else "MlpPolicy")
+                                                  "CnnPolicy" if image else "MlpPolicy")
         model = Algo(policy, venv, seed=args.seed, device="cpu",
                      tensorboard_log=str(out / "tb"), verbose=0, **algo_kwargs)
     cbs = [CheckpointCallback(save_freq=max(1, args.checkpoint_freq // args.n_envs), save_path=str(out / "checkpoints"),
@@ -94,7 +96,8 @@ def train(args):
     (out / "final.json").write_text(json.dumps(meta, indent=1))
     venv.close()
     eval_env.close()
-    print(f"{args.algo} on {args.env}: {model.num_timesteps} steps in {wall:.0f} s; eval return {mean:.2f} +- {std:.2f}; "
+    print(f"{args.algo} on {args.env}: {model.num_timesteps} steps in {wall:.0f} s; "
+          f"eval return {mean:.2f} +- {std:.2f}; "
           f"saved {out / 'final.zip'}")
     return meta
 

@@ -19,7 +19,8 @@ def run_study(args):
     lines = report.header("Trained models", args.command,
                           "Reads models/*/final.json; each row's own training command is in its final.json; "
                           "trained on a 2-core AMD EPYC VM. Wall times are not benchmarks (tests and other studies "
-                          "shared the machine during the PPO and SAC runs); steps count agent steps (3 agents per env step for the self-play run).")
+                          "shared the machine during the PPO and SAC runs); steps count agent steps "
+                          "(3 agents per env step for the self-play run).")
     lines += ["| model | algorithm | env | steps | wall time | evaluation (clinicians' mean return) | command |",
              "|---|---|---|---|---|---|---|"]
     for p in sorted(ROOT.glob("models/*/final.json")):

@@ -95,7 +95,8 @@ def part_dt(quick):
         try:
             t, w = run(dt)
         except ValueError as e:
-            rows.append(dict(part="dt", knob=f"dt={dt:g}", dt=dt, err_pos=math.nan, err_energy=math.nan, wall_s=math.nan,
+            rows.append(dict(part="dt", knob=f"dt={dt:g}", dt=dt, err_pos=math.nan, err_energy=math.nan,
+                             wall_s=math.nan,
                              note="refused by the guard: " + str(e)[:60]))
             continue
         d = min_image(t.positions - rp, t.box)
@@ -228,7 +229,8 @@ def mixture_run(cfg, seed):
         A.append([a[ct == 0].mean(), a[ct == 1].mean()])
         P.append([p[ct == 0].mean(), p[ct == 1].mean()])
     A, P = np.mean(A, 0), np.mean(P, 0)
-    return {"s": float(np.mean(g)), "c_between": float((P[1] - P[0]) / (A[1] - A[0])), "wall_s": time.perf_counter() - c0}
+    return {"s": float(np.mean(g)), "c_between": float((P[1] - P[0]) / (A[1] - A[0])),
+            "wall_s": time.perf_counter() - c0}
 
 
 def q_run(cfg, seed):
@@ -300,7 +302,8 @@ def part_size(quick, sweep):
     sizes = [64, 256, 1024, 4096] if not quick else [64, 256]
     runs = [Run(f"q_n{n}_r{r}", {"n": n}, seed=r) for n in sizes for r in range(3)]
     res_q = sweep(runs, q_run, "size: q")
-    inv = [Run(f"inv_n{n}_r{r}", {"n0": n}, seed=200 + r) for n in sizes if n != 1024 for r in range(6 if n < 4096 else 4)]
+    inv = [Run(f"inv_n{n}_r{r}", {"n0": n}, seed=200 + r) for n in sizes if n != 1024
+           for r in range(6 if n < 4096 else 4)]
     res_s = sweep(inv, invasion_s, "size: s")
     best = fig3_runs(sweep.fig3_runs)
     rows = []
@@ -379,7 +382,8 @@ def plot(rows, path, meta):
     r = [x for x in rows if x["part"] == "size"]
     if r:
         ax = axs[4]
-        ax.errorbar([x["n"] for x in r], [x["s"] for x in r], yerr=[x["se_s"] for x in r], fmt="o-", label="s (a0 x0.9)")
+        ax.errorbar([x["n"] for x in r], [x["s"] for x in r], yerr=[x["se_s"] for x in r], fmt="o-",
+                    label="s (a0 x0.9)")
         ax2 = ax.twinx()
         ax2.errorbar([x["n"] for x in r], [x["q"] for x in r], yerr=[x["se_q"] for x in r], fmt="s--", color="C3",
                      label="q (p0 = 3.8)")
