@@ -7,7 +7,7 @@ import pytest
 
 from tissue_env.sim import CellType, Tissue
 
-# copy of shared/reference/cellgpu_spv_n1024.csv (cellGPU at matched units), kept with the tests
+# shape index and energy per cell from the cellGPU reference code at matched units, kept with the tests
 REF = Path(__file__).resolve().parent / "data" / "cellgpu_spv_n1024.csv"
 
 
