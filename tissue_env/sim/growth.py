@@ -1,9 +1,9 @@
 """Mechanically coupled birth and death and their event samplers.
 
-The rate laws are those of Brézin and Korolev, "Mechanically-driven growth
-and competition in a Voronoi model of tissues" (Boston University): birth
-and death rates coupled to the cell's area and perimeter (the general law)
-or to its pressure.
+The rate laws are those of L. Brézin and K. S. Korolev, "Mechanically-driven
+growth and competition in a Voronoi model of tissues", arXiv:2405.07899
+(2024): birth and death rates coupled to the cell's area and perimeter (the
+general law) or to its pressure.
 
 Rates per cell, with the type's ``r0, lam, beta``:
 

@@ -71,7 +71,7 @@ def hexagon_c(a=1.0):
 
 
 def mean_field_s(lam, gamma, c, d_a0=0.0, d_p0=0.0, K=1.0):
-    """Mean-field selection (the mean-field theory of Brézin and Korolev): s_A + s_P with
+    """Mean-field selection (the mean-field theory of Brézin and Korolev, arXiv:2405.07899): s_A + s_P with
     s_A = -lam d_a0 gamma c^2 / (K + gamma c^2), s_P = lam d_p0 gamma c / (K + gamma c^2).
 
     The paper writes K = 1; minimising the two-type energy
