@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
@@ -55,6 +56,9 @@ import numpy as np
 from .params import COL
 from .rng import hash3
 from .triangulation import OK, insert, remove
+
+if TYPE_CHECKING:
+    from .tissue import Tissue
 
 LAWS = {"area": 0, "pressure": 1}
 SAMPLERS = {"bernoulli": 0, "exact": 1}
@@ -83,7 +87,7 @@ class Growth:
     division_distance: float = 0.4
     max_cells: int = 1_000_000
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.law not in LAWS:
             raise ValueError(f"Growth.law = {self.law!r} is invalid; allowed: {sorted(LAWS)}")
         if self.sampler not in SAMPLERS:
@@ -294,7 +298,7 @@ def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx,
     return n, OK
 
 
-def homeostatic_pressure(tissue, n_steps=2000, dt=0.01, every=20):
+def homeostatic_pressure(tissue: Tissue, n_steps: int = 2000, dt: float = 0.01, every: int = 20) -> float:
     """P_h for the pressure law: the time-averaged mean pressure of the
     tissue without growth at its current cell number.  Since rb - rd =
     lam (P_h - P) exactly, this P_h makes the mean growth rate vanish at that

@@ -15,6 +15,7 @@ growth layer; the mechanics ignores them.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -44,7 +45,7 @@ def describe_range(name: str) -> str:
     return f"{'[' if inclusive else '('}{lo:g}, inf), finite"
 
 
-def check_field(owner: str, name: str, value) -> float:
+def check_field(owner: str, name: str, value: object) -> float:
     """Return ``value`` as float or raise ``ValueError`` naming field, value and range."""
     try:
         v = float(value)
@@ -76,11 +77,11 @@ class CellType:
     r0: float = 0.0
     beta: float = 0.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for f in fields(self):
             object.__setattr__(self, f.name, check_field("CellType", f.name, getattr(self, f.name)))
 
-    def replace(self, **changes) -> CellType:
+    def replace(self, **changes: float) -> CellType:
         unknown = set(changes) - set(FIELDS)
         if unknown:
             raise ValueError(f"CellType has no parameter(s) {sorted(unknown)}; known: {list(FIELDS)}")
@@ -88,14 +89,14 @@ class CellType:
         d.update(changes)
         return CellType(**d)
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, float]:
         return {f: float(getattr(self, f)) for f in FIELDS}
 
     def as_row(self) -> np.ndarray:
         return np.array([getattr(self, f) for f in FIELDS], dtype=np.float64)
 
 
-def pack_types(types) -> np.ndarray:
+def pack_types(types: Iterable[CellType]) -> np.ndarray:
     """Contiguous ``(n_types, len(FIELDS))`` float64 table for the kernels."""
     types = list(types)
     if not types:

@@ -16,6 +16,7 @@ paper ran cellGPU, whose energy has no 1/2 (its K = 1 is K = 2 here).
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,7 +31,7 @@ PHASES = {"solid": 3.3, "fig5": 3.63, "liquid": 4.0}
 DT = 0.01
 
 
-def resident(phase="solid", **changes) -> CellType:
+def resident(phase: str = "solid", **changes: float) -> CellType:
     """The paper's resident cell type for a phase ("solid", "fig5", "liquid")."""
     if phase not in PHASES:
         raise ValueError(f"phase = {phase!r} is invalid; allowed: {sorted(PHASES)}")
@@ -61,11 +62,11 @@ class HomogeneousGrowth:
     growth: Growth = field(default_factory=Growth)
     convention: str = "paper"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _check_n0(self.n0)
         _convert(self.cell, self.convention)
 
-    def build(self, seed=0) -> Tissue:
+    def build(self, seed: int = 0) -> Tissue:
         t = Tissue.random(self.n0, types=[_convert(self.cell, self.convention)], seed=seed)
         t.growth = self.growth
         return t
@@ -79,12 +80,12 @@ class NoGrowthMixture:
     fraction: float = 0.5
     convention: str = "paper"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _check_n0(self.n0)
         _check_fraction("fraction", self.fraction)
         _convert(self.resident, self.convention)
 
-    def build(self, seed=0) -> Tissue:
+    def build(self, seed: int = 0) -> Tissue:
         types = [_convert(self.resident, self.convention), _convert(self.mutant, self.convention)]
         return Tissue.random(self.n0, types=types, fractions=[1 - self.fraction, self.fraction], seed=seed)
 
@@ -99,7 +100,7 @@ class Invasion:
     growth: Growth = field(default_factory=Growth)
     convention: str = "paper"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _check_n0(self.n0)
         _check_fraction("f0", self.f0)
         if self.geometry not in ("droplet", "scattered"):
@@ -108,7 +109,7 @@ class Invasion:
             raise ValueError(f"f0 * n0 = {self.f0 * self.n0:g} gives no mutant cell; allowed: f0 * n0 >= 0.5")
         _convert(self.resident, self.convention)
 
-    def build(self, seed=0) -> Tissue:
+    def build(self, seed: int = 0) -> Tissue:
         types = [_convert(self.resident, self.convention), _convert(self.mutant, self.convention)]
         if self.geometry == "scattered":
             t = Tissue.random(self.n0, types=types, fractions=[1 - self.f0, self.f0], seed=seed)
@@ -124,7 +125,8 @@ class Invasion:
         return t
 
 
-def run_invasion(tissue, t_end, every=1.0, dt=DT, mutant=1, failed_state=None, substep=True):
+def run_invasion(tissue: Tissue, t_end: float, every: float = 1.0, dt: float = DT, mutant: int = 1,
+                 failed_state: str | os.PathLike | None = None, substep: bool = True) -> dict:
     """Run an invasion until ``t_end`` (time units) or until the mutant is
     extinct or fixed, recording every ``every`` time units.
 
