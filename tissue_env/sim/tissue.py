@@ -6,9 +6,11 @@ import json
 import math
 import os
 import warnings
+from collections.abc import Sequence
 
 import numba
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from . import mechanics as mech
@@ -166,7 +168,9 @@ class Tissue:
         self._fbuf_dummy = np.zeros((1, 1, 2))
 
     @classmethod
-    def random(cls, n, types=None, fractions=None, seed=0, box=None, mu=1.0, min_separation=0.3, lloyd=3):
+    def random(cls, n: int, types: Sequence[CellType] | None = None, fractions: Sequence[float] | None = None,
+               seed: int = 0, box: float | ArrayLike | None = None, mu: float = 1.0, min_separation: float = 0.3,
+               lloyd: int = 3) -> Tissue:
         """``n`` cells at random positions in a box of side ``sqrt(n)`` (or
         ``box``); cell types drawn in exact proportions ``fractions``.
 
@@ -234,7 +238,9 @@ class Tissue:
         self._rebuild("lloyd")
 
     @classmethod
-    def from_positions(cls, xy, box, cell_types=None, types=None, seed=0, angles=None, mu=1.0):
+    def from_positions(cls, xy: ArrayLike, box: float | ArrayLike, cell_types: ArrayLike | None = None,
+                       types: Sequence[CellType] | None = None, seed: int = 0, angles: ArrayLike | None = None,
+                       mu: float = 1.0) -> Tissue:
         """Cells at given positions (wrapped into the box)."""
         types = [CellType()] if types is None else list(types)
         n = len(np.asarray(xy))
@@ -243,7 +249,8 @@ class Tissue:
         return cls(xy, box, cell_types, types, seed=seed, angles=angles, mu=mu)
 
     @classmethod
-    def hexagonal(cls, nx, ny, types=None, cell_types=None, seed=0, area=1.0, mu=1.0):
+    def hexagonal(cls, nx: int, ny: int, types: Sequence[CellType] | None = None, cell_types: ArrayLike | None = None,
+                  seed: int = 0, area: float = 1.0, mu: float = 1.0) -> Tissue:
         """A perfect hexagonal lattice of ``nx * ny`` cells of area ``area``
         (``ny`` even) in a rectangular box ``nx d x ny d sqrt(3)/2``."""
         for name, v in (("nx", nx), ("ny", ny)):
@@ -308,20 +315,20 @@ class Tissue:
 
     # ------------------------------------------------------------ properties
     @property
-    def n(self):
+    def n(self) -> int:
         return self._n
 
     @property
-    def box(self):
+    def box(self) -> np.ndarray:
         """Box sides ``array([Lx, Ly])``."""
         return np.array([self._Lx, self._Ly])
 
     @property
-    def mu(self):
+    def mu(self) -> float:
         return self._mu
 
     @property
-    def positions(self):
+    def positions(self) -> np.ndarray:
         p = self._pos[: self._n].copy()
         p[:, 0] = np.mod(p[:, 0], self._Lx)
         p[:, 1] = np.mod(p[:, 1], self._Ly)
@@ -330,13 +337,13 @@ class Tissue:
         return p
 
     @property
-    def cell_types(self):
+    def cell_types(self) -> np.ndarray:
         """Type index of every cell (a copy); assign an array of n indices to
         change types in place (e.g. to seed a mutant clone), validated first."""
         return self._ctype[: self._n].astype(np.int64)
 
     @cell_types.setter
-    def cell_types(self, ct):
+    def cell_types(self, ct: ArrayLike) -> None:
         c = np.asarray(ct)
         if c.shape != (self._n,) or not np.issubdtype(c.dtype, np.integer):
             raise ValueError(f"cell_types: shape {c.shape}, dtype {c.dtype}; allowed: ({self._n},) integers")
@@ -346,24 +353,24 @@ class Tissue:
         self._geom_ok = False
 
     @property
-    def angles(self):
+    def angles(self) -> np.ndarray:
         """Polarity angles theta in (-pi, pi] (the state holds n = (cos, sin))."""
         return np.arctan2(self._pol[: self._n, 1], self._pol[: self._n, 0])
 
     @property
-    def polarities(self):
+    def polarities(self) -> np.ndarray:
         """Unit polarity vectors n_i, shape (n, 2)."""
         return self._pol[: self._n].copy()
 
     @property
-    def types(self):
+    def types(self) -> tuple[CellType, ...]:
         """The cell types (a tuple of :class:`CellType`); assign a tuple of the
         same length to change their parameters (e.g. a therapy): validated
         before anything changes, takes effect from the next step."""
         return self._types
 
     @types.setter
-    def types(self, types):
+    def types(self, types: Sequence[CellType]) -> None:
         types = tuple(types)
         if len(types) != len(self._types):
             raise ValueError(f"types: {len(types)} given; allowed: exactly {len(self._types)} (one per type index)")
@@ -373,12 +380,12 @@ class Tissue:
         self._geom_ok = False
 
     @property
-    def time_steps(self):
+    def time_steps(self) -> int:
         """Number of integration steps taken so far (the RNG counter)."""
         return self._step
 
     @property
-    def stats(self):
+    def stats(self) -> dict:
         """Counters: flips, rebuilds (global fallbacks after construction, with
         their steps and reasons), steps, refined_steps (steps redone as
         substeps because the plain Euler move inverted a triangle or broke the
@@ -387,7 +394,7 @@ class Tissue:
         s["rebuild_reasons"] = list(s["rebuild_reasons"])
         return s
 
-    def triangles(self):
+    def triangles(self) -> tuple[np.ndarray, np.ndarray]:
         """(tri, off): corner cells and image offsets of the 2n Delaunay
         triangles; corner k of triangle t sits at
         ``positions[tri[t, k]] + off[t, k] * box``."""
@@ -399,25 +406,25 @@ class Tissue:
         return tri, self._off[: 2 * n] + shift[tri]
 
     # ----------------------------------------------------------- observables
-    def areas(self):
+    def areas(self) -> np.ndarray:
         self._geometry()
         return self._area[: self._n].copy()
 
-    def perimeters(self):
+    def perimeters(self) -> np.ndarray:
         self._geometry()
         return self._perim[: self._n].copy()
 
-    def energy(self):
+    def energy(self) -> float:
         """``sum K/2 (a - a0)^2 + gamma/2 (p - p0)^2`` (paper's convention)."""
         self._geometry()
         return float(mech.energy(self._n, self._ctype, self._table, self._area, self._perim))
 
-    def forces(self):
+    def forces(self) -> np.ndarray:
         """``F_i = -dE/dr_i``, shape (n, 2)."""
         self._geometry()
         return self._force[: self._n].copy()
 
-    def pressures(self):
+    def pressures(self) -> np.ndarray:
         """``P = -K (a - a0) - gamma p (p - p0) / (2 a)`` per cell."""
         self._geometry()
         t = self._table[self._ctype[: self._n]]
@@ -425,7 +432,7 @@ class Tissue:
         p = self._perim[: self._n]
         return -t[:, COL["K"]] * (a - t[:, COL["a0"]]) - t[:, COL["gamma"]] * p * (p - t[:, COL["p0"]]) / (2 * a)
 
-    def rates(self, growth=None):
+    def rates(self, growth: Growth | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Birth and death rates ``(rb, rd)`` per cell under ``growth`` (default:
         the tissue's own), from the current geometry."""
         g = self.growth if growth is None else growth
@@ -438,7 +445,7 @@ class Tissue:
         grates(n, self._ctype, self._table, self._area, self._perim, LAWS[g.law], g.P_h, rb, rd)
         return rb, rd
 
-    def type_summary(self):
+    def type_summary(self) -> np.ndarray:
         """Per cell type (rows): count, mean area, mean perimeter, mean shape
         index p / sqrt(a), mean pressure (means 0 for an absent type)."""
         self._geometry()
@@ -446,12 +453,12 @@ class Tissue:
         mech.type_summary(self._n, self._ctype, self._table, self._area, self._perim, out)
         return out
 
-    def shape_index(self):
+    def shape_index(self) -> float:
         """Mean ``p / sqrt(a)`` over cells."""
         self._geometry()
         return float(np.mean(self._perim[: self._n] / np.sqrt(self._area[: self._n])))
 
-    def neighbors(self):
+    def neighbors(self) -> list[np.ndarray]:
         """List of arrays: the Voronoi neighbours of each cell, counter-clockwise."""
         self._geometry()
         out = []
@@ -462,7 +469,7 @@ class Tissue:
             out.append(self._tri[c // 3, (c % 3 + 1) % 3].astype(np.int64))
         return out
 
-    def polygons(self):
+    def polygons(self) -> list[np.ndarray]:
         """List of (m, 2) arrays: the Voronoi polygon of each cell,
         counter-clockwise, unwrapped around the cell centre in ``positions``."""
         self._geometry()
@@ -476,7 +483,7 @@ class Tissue:
         return out
 
     # -------------------------------------------------------------- dynamics
-    def stiffness(self):
+    def stiffness(self) -> tuple[float, int]:
         """(lambda, type): the step-size guard's bulk stiffness and the cell
         type that sets it.
 
@@ -501,14 +508,14 @@ class Tissue:
                 best, arg = float(med[ty]), ty
         return GUARD_SCALE * best, arg
 
-    def max_stable_dt(self):
+    def max_stable_dt(self) -> float:
         """Largest dt the step-size guard accepts: ``2 / (mu * lambda_est)``."""
         lam, _ = self.stiffness()
         if lam <= 0:
             return math.inf
         return 2.0 / (self._mu * lam)
 
-    def hessian_lambda_max(self, iters=60, eps=1e-6, seed=0):
+    def hessian_lambda_max(self, iters: int = 60, eps: float = 1e-6, seed: int = 0) -> float:
         """Largest eigenvalue of the energy Hessian at the current positions,
         by power iteration on Hessian-vector products (central differences
         of the analytic force, topology held fixed).  For checking the
@@ -542,7 +549,7 @@ class Tissue:
             self._geom_ok = False
         return abs(lam)
 
-    def step(self, n_steps=1, dt=0.01, substep=False):
+    def step(self, n_steps: int = 1, dt: float = 0.01, substep: bool = False) -> Tissue:
         """Advance ``n_steps`` steps of length ``dt``.
 
         The step-size guard refuses a ``dt`` above :meth:`max_stable_dt`
@@ -644,18 +651,18 @@ class Tissue:
         self._geom_ok = False
 
     @property
-    def growth(self):
+    def growth(self) -> Growth | None:
         """The :class:`~tissue_env.sim.growth.Growth` in force, or None (no birth or death)."""
         return getattr(self, "_growth", None)
 
     @growth.setter
-    def growth(self, g):
+    def growth(self, g: Growth | None) -> None:
         if g is not None and not isinstance(g, Growth):
             raise ValueError(f"growth = {g!r} must be a Growth or None")
         self._growth = g
 
     @property
-    def threads(self):
+    def threads(self) -> int | str:
         """Threads used by :meth:`step`: an integer (default 1) or ``"auto"``.
 
         With more than one thread the scatter passes run in fixed chunks:
@@ -670,7 +677,7 @@ class Tissue:
         return getattr(self, "_threads", 1)
 
     @threads.setter
-    def threads(self, k):
+    def threads(self, k: int | str) -> None:
         mx = numba.config.NUMBA_NUM_THREADS
         if k == "auto":
             self._threads = "auto"
@@ -817,7 +824,7 @@ class Tissue:
         self._geom_ok = False
 
     # ---------------------------------------------------- local insert/remove
-    def add_cell(self, near, offset, cell_type=None, angle=0.0):
+    def add_cell(self, near: int, offset: ArrayLike, cell_type: int | None = None, angle: float = 0.0) -> int:
         """Insert a cell at ``positions[near] + offset`` (local update of the
         triangulation).  Returns the new cell's index (``n - 1`` after)."""
         self._geometry()
@@ -854,7 +861,7 @@ class Tissue:
         self._geom_ok = False
         return n
 
-    def remove_cell(self, i):
+    def remove_cell(self, i: int) -> None:
         """Remove cell ``i``; the last cell takes index ``i``.  Local update."""
         self._geometry()
         i = int(i)
@@ -878,7 +885,7 @@ class Tissue:
         self._geom_ok = False
 
     # -------------------------------------------------------------- save/load
-    def copy(self):
+    def copy(self) -> Tissue:
         t = Tissue._from_state(self._state())
         t.threads = self.threads
         return t
@@ -923,14 +930,14 @@ class Tissue:
             t._growth = Growth(**meta["growth"])
         return t
 
-    def save(self, path):
+    def save(self, path: str | os.PathLike) -> None:
         """Write the whole state (positions, angles, triangulation, RNG counter) to ``path`` (.npz)."""
         meta, arrays = self._state()
         with open(path, "wb") as fh:
             np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
 
     @classmethod
-    def load(cls, path):
+    def load(cls, path: str | os.PathLike) -> Tissue:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             arrays = {k: z[k] for k in ("pos", "pol", "ctype", "tri", "off", "adj", "cc")}
