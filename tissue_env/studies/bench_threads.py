@@ -35,7 +35,7 @@ def run_study(args):
                           f"v0 = 0.05, Dr = 1, dt = 0.01, 1000 steps of equilibration; {args.rounds} pairs of blocks "
                           f"of ~{args.work:.0e} cell-steps, 1 thread then 2.")
     lines += ["| p0 | N | 1 thread (M cell-steps/s) | 2 threads | speed-up (median of pair ratios) | min | max |",
-             "|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|"]
     for p0, n in report.progress([(p0, n) for p0 in args.p0 for n in args.sizes], "sizes", unit="tissue"):
         t = Tissue.random(n, types=[CellType(p0=p0)], seed=1)
         t.step(1000, 0.01)

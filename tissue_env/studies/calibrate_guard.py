@@ -52,15 +52,16 @@ def parse_args(argv=None):
 def run_study(args):
     scale = dynamics.GUARD_SCALE
     worst = math.inf
-    lines = report.header("Step-size guard calibration", args.command,
-                          f"N = 256; GUARD_SCALE = {scale}. lambda_pow: largest Hessian eigenvalue by power iteration; "
-             "lambda_guard: Tissue.stiffness(); last column (relaxed stiff cases): smallest multiple of the "
-             "guard's dt at which plain Euler fails over the same time (needs refined substeps, blows up, or "
-             "ends above twice the energy reached at the guard's dt). lambda_pow is unreliable where "
-             "Voronoi edges are near zero length (the perimeter is not differentiable: huge spurious "
-                          "values, e.g. relaxed p0 = 6).")
+    lines = report.header(
+        "Step-size guard calibration", args.command,
+        f"N = 256; GUARD_SCALE = {scale}. lambda_pow: largest Hessian eigenvalue by power iteration; "
+        "lambda_guard: Tissue.stiffness(); last column (relaxed stiff cases): smallest multiple of the "
+        "guard's dt at which plain Euler fails over the same time (needs refined substeps, blows up, or "
+        "ends above twice the energy reached at the guard's dt). lambda_pow is unreliable where "
+        "Voronoi edges are near zero length (the perimeter is not differentiable: huge spurious "
+        "values, e.g. relaxed p0 = 6).")
     lines += ["| start | K | gamma | p0 | lambda_pow | lambda_guard | guard/pow | plain Euler fails at x guard dt |",
-             "|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|"]
     report.say(f"GUARD_SCALE = {scale}")
     todo = list(configs(args.quick))[:args.limit]
     for start, K, g, p0 in report.progress(todo, "configurations", unit="config"):

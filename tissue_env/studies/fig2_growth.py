@@ -83,7 +83,7 @@ def run_study(args):
     lines = report.header("Fig. 2: growth of a homogeneous tissue", args.command,
                           f"N0 = {args.n0}, {args.reps} realizations, t up to {args.time:g}, dt = 0.01; {el:.0f} s.")
     lines += ["| coupling | N over the second half (mean of realizations) | spread (sd of realization means) | "
-             "N0 / a0 |", "|---|---|---|---|"]
+              "N0 / a0 |", "|---|---|---|---|"]
     for nm in names:
         means = [c[half:].mean() for c in curves[nm]]
         lines.append(f"| {nm} | {np.mean(means):.1f} | {np.std(means, ddof=1):.1f} | "

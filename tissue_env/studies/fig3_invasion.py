@@ -138,10 +138,10 @@ def run_study(args):
     lines = report.header(
         "Fig. 3: invasion by single-parameter mutants (and the paper's parameter table)", args.command,
         f"N0 = {args.n0}, droplet f0 = 0.1, "
-             f"area coupling (lam = 1, r0 = 0 for residents), exact sampler, dt = 0.01, {args.reps} replicates "
-             f"to t = {args.time:g}; s = slope of ln(f/(1-f)) over 0.02 < f < 0.98 per replicate, mean +- 95 % "
-             f"t-interval. Median wall time per run {med_wall:.1f} s (1 process per core, 2 cores); this call "
-             f"{el:.0f} s (finished runs are reused from results/fig3_runs/).")
+        f"area coupling (lam = 1, r0 = 0 for residents), exact sampler, dt = 0.01, {args.reps} replicates "
+        f"to t = {args.time:g}; s = slope of ln(f/(1-f)) over 0.02 < f < 0.98 per replicate, mean +- 95 % "
+        f"t-interval. Median wall time per run {med_wall:.1f} s (1 process per core, 2 cores); this call "
+        f"{el:.0f} s (finished runs are reused from results/fig3_runs/).")
     if failed:
         lines += [f"Failed runs ({len(failed)}): " + "; ".join(f"{k}: {e}" for k, e in failed[:5]), ""]
     for conv in ("paper", "cellgpu"):

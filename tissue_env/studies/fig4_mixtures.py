@@ -109,8 +109,8 @@ def run_study(args):
                           f"{args.equil:g} time units, then {args.samples // args.reps} samples one time unit apart; "
                           f"s.e. over tissues; {el:.0f} s.")
     lines += ["| convention | resident | mutant | <a_r> | <a_m> | <p_r> | <p_m> | s mixture (+- s.e.) | c within | "
-             "c between | s MF (c within) | s MF (c between) | s MF (hexagon c = 1.861) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "c between | s MF (c within) | s MF (c between) | s MF (hexagon c = 1.861) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['convention']} | {r['phase']} | {r['mutant']} | {r['a_r']:.4f} | {r['a_m']:.4f} | "
                      f"{r['p_r']:.4f} | {r['p_m']:.4f} | {r['s_mixture']:+.4f} +- {r['se']:.4f} | "

@@ -120,8 +120,8 @@ def run_study(args):
                           f"{args.reps} invasion replicates up to t = {args.time:g}, mixture {args.mix_samples} "
                           f"samples every 100 steps; {el:.0f} s.")
     lines += ["| mutant | s invasion (95 % CI) | s mixture (+- s.e.) | c fitted | s mean field (fitted c) | "
-             "s mean field (hexagon c = 1.861) | lam (<a-a0>_m - <a-a0>_r) inside the invasion |",
-             "|---|---|---|---|---|---|---|"]
+              "s mean field (hexagon c = 1.861) | lam (<a-a0>_m - <a-a0>_r) inside the invasion |",
+              "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r[0]} | {r[1]:+.4f} +- {r[2]:.4f} | {r[3]:+.4f} +- {r[4]:.4f} | {r[5]:.3f} | "
                      f"{r[6]:+.4f} | {r[7]:+.4f} | {r[8]:+.4f} |")

@@ -85,7 +85,7 @@ def run_study(args):
                           f"tissues x 30 samples; invasions: the Fig. 3 runs (results/fig3_runs).  Entries: "
                           f"lam (<a_m - a0_m> - <a_r - a0_r>) +- s.e.")
     lines += ["| resident | 1. mixture 50-50 | 2. mixture f = 0.1 | 3. static droplet f = 0.1 | "
-             "4. inside the growing invasion | 5. invasion s |", "|---|---|---|---|---|---|"]
+              "4. inside the growing invasion | 5. invasion s |", "|---|---|---|---|---|---|"]
     for phase in ("solid", "liquid"):
         res = resident(phase)
         mut = res.replace(a0=0.9)

@@ -22,7 +22,7 @@ def run_study(args):
                           "shared the machine during the PPO and SAC runs); steps count agent steps "
                           "(3 agents per env step for the self-play run).")
     lines += ["| model | algorithm | env | steps | wall time | evaluation (clinicians' mean return) | command |",
-             "|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|"]
     for p in sorted(ROOT.glob("models/*/final.json")):
         m = json.loads(p.read_text())
         if "eval_mean_return" in m:

@@ -442,7 +442,7 @@ def run_study(args):
                           "running. Setups, references and sampling errors: the module's docstring "
                           "(tissue_env/studies/work_precision.py).")
     lines += [f"## 1. dt, deterministic (v0 = 0, 100 cells, 2 time units; reference dt = 1e-5; guard's dt "
-             f"{meta.get('guard_dt', float('nan')):.3g})", ""]
+              f"{meta.get('guard_dt', float('nan')):.3g})", ""]
     lines += table(rows, "dt", ["knob", "err_pos", "err_energy", "wall_s", "note"])
     lines += [f"## 2. dt, active (v0 = 0.05; reference dt = 0.001: MSD(10) = {meta.get('msd_ref', float('nan')):.4f}, "
               f"q = {meta.get('q_ref', float('nan')):.4f})", ""]
