@@ -82,6 +82,7 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--address", default=None)
     ap.add_argument("--num-cpus", type=int, default=2)
+    ap.add_argument("--out", default=None, help="default: models/rllib_<sa|ma>_<preset>")
     args = cli.parse(ap, SCRIPT, argv)
     try:
         import ray
