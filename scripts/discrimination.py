@@ -28,8 +28,17 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from agents import ConstantDose, PhenotypeInference, ToxicityAware, reference_policy  # noqa: E402
-from tissue_env.bench import (TEST_SEEDS, TRAIN_SEEDS, best_constants, constant_grid, evaluate, outcomes,  # noqa: E402
-                              paired, returns, t_interval)
+from tissue_env.bench import (  # noqa: E402
+    TEST_SEEDS,
+    TRAIN_SEEDS,
+    best_constants,
+    constant_grid,
+    evaluate,
+    outcomes,
+    paired,
+    returns,
+    t_interval,
+)
 from tissue_env.envs import ENV_IDS  # noqa: E402
 from tissue_env.envs.tasks import TASK_CARDS  # noqa: E402
 
@@ -83,8 +92,8 @@ def main(argv=None):
         cands = [(d, evaluate(lambda cfg, d=d: ConstantDose(cfg, list(d)), task, test, workers=a.workers))
                  for d, _ in top]
         best_d, best = max(cands, key=lambda x: returns(x[1]).mean())
-        none = evaluate(lambda cfg: ConstantDose(cfg, [0.0] * k), task, test, workers=a.workers)
-        ref = evaluate(lambda cfg: reference_policy(task, cfg), task, test, workers=a.workers)
+        none = evaluate(lambda cfg, k=k: ConstantDose(cfg, [0.0] * k), task, test, workers=a.workers)
+        ref = evaluate(lambda cfg, task=task: reference_policy(task, cfg), task, test, workers=a.workers)
         orc = oracle(name)
         orc_rec = evaluate(orc[0], task, test, overrides=orc[1], workers=a.workers) if orc else None
         d = paired(ref, best)

@@ -6,8 +6,20 @@ agent; the ids marked "sanity" are tasks where a constant dose is optimal
 (for smoke tests and debugging), the others are built so that timing,
 selection or inference decide (their cards: :mod:`tissue_env.envs.tasks`).
 """
-from .config import (PK, Biopsy, RewardWeights, Shift, Therapy, TherapyConfig, Toxicity, Variant, Variation,
-                     default_therapies, preset, preset_names)
+from .config import (
+    PK,
+    Biopsy,
+    RewardWeights,
+    Shift,
+    Therapy,
+    TherapyConfig,
+    Toxicity,
+    Variant,
+    Variation,
+    default_therapies,
+    preset,
+    preset_names,
+)
 from .tasks import TASK_CARDS
 
 __all__ = ["TherapyEnv", "TherapyParallelEnv", "TherapyConfig", "Therapy", "Shift", "RewardWeights", "PK",

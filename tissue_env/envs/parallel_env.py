@@ -20,8 +20,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from .config import TherapyConfig
 from .codec import ACTION_TOL, ActionCodec
+from .config import TherapyConfig
 from .core import TherapyCore
 from .layout import obs_layout
 from .rendering import FrameRenderer, require_matplotlib

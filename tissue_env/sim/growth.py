@@ -1,5 +1,9 @@
-"""Mechanically coupled birth and death (paper eqs. birthrate-general ...
-deathrate-pressure) and their event samplers.
+"""Mechanically coupled birth and death and their event samplers.
+
+The rate laws are those of L. Brézin and K. S. Korolev, "Mechanically-driven
+growth and competition in a Voronoi model of tissues", arXiv:2405.07899
+(2024): birth and death rates coupled to the cell's area and perimeter (the
+general law) or to its pressure.
 
 Rates per cell, with the type's ``r0, lam, beta``:
 
@@ -14,7 +18,7 @@ Linearising, ``P - P_h = -[(a - a0) + beta (p - p0)] + const``, so only
 and stretched ones die, a positive feedback with no stable cell number.
 Cells below the homeostatic pressure grow, as in Basan et al. (2009); with
 this sign and P_h from :func:`homeostatic_pressure`, N stays at N0
-(tests/test_growth.py, scripts/fig2_growth.py).
+(tests/test_growth.py, scripts/studies/fig2_growth.py).
 
 ``lam = 0`` leaves pure demographic noise at rate r0.  Rates are frozen over
 one mechanics step and computed from the areas and perimeters at the start of
@@ -44,13 +48,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numba as nb
 import numpy as np
 
 from .params import COL
 from .rng import hash3
-from .triangulation import NEED_REBUILD, OK, insert, remove
+from .triangulation import OK, insert, remove
+
+if TYPE_CHECKING:
+    from .tissue import Tissue
 
 LAWS = {"area": 0, "pressure": 1}
 SAMPLERS = {"bernoulli": 0, "exact": 1}
@@ -87,7 +95,7 @@ class Growth:
     max_cells: int = 1_000_000
     mutation: tuple = ()
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.law not in LAWS:
             raise ValueError(f"Growth.law = {self.law!r} is invalid; allowed: {sorted(LAWS)}")
         if self.sampler not in SAMPLERS:
@@ -336,7 +344,7 @@ def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx,
     return n, OK
 
 
-def homeostatic_pressure(tissue, n_steps=2000, dt=0.01, every=20):
+def homeostatic_pressure(tissue: Tissue, n_steps: int = 2000, dt: float = 0.01, every: int = 20) -> float:
     """P_h for the pressure law: the time-averaged mean pressure of the
     tissue without growth at its current cell number.  Since rb - rd =
     lam (P_h - P) exactly, this P_h makes the mean growth rate vanish at that
