@@ -18,18 +18,23 @@ class AdaptiveTherapy(Agent):
     """Adaptive therapy on the tumour burden b (the tumour fraction, or the
     marker under biopsies).
 
-    ``mode="zhang"``: Zhang et al. (2017)'s rule: full dose of ``therapies``
-    (default all) from the start; off once b has fallen to ``stop_at`` x its
-    starting value b0; on again once it is back to ``restart_at`` x b0.
-    ``mode="hold"`` (default): hold b at b0 with a proportional-integral
-    rule, ``dose = clip(d0 + kp (b - b0) / b0 + ki sum (b - b0) / b0)``,
-    so the sensitive population stays large enough to hold a resistant
-    clone back while its growth is cancelled; the integral finds the
-    patient's own neutral dose, which no constant can."""
+    ``mode="zhang"`` (default): Zhang et al. (2017)'s on/off rule: full dose
+    of ``therapies`` (default all) from the start; off once b has fallen to
+    ``stop_at`` x its starting value b0; on again once it is back to
+    ``restart_at`` x b0.  Zhang's trial used 0.5 and 1.0; the defaults, 1.1
+    and 1.3, contain the tumour near its starting burden instead (treat only
+    when it nears progression), which holds a resistant clone back longer in
+    the resistance task (scripts/discrimination.py).
+    ``mode="hold"``: hold the sensitive fraction (``f_m`` where a
+    resistant type is observed, else b) at its starting value with a
+    proportional-integral rule, ``dose = clip(d0 + kp e + ki sum e)``,
+    ``e = (f - f_start) / f_start``, so the sensitive population stays large
+    enough to hold a resistant clone back while its growth is cancelled;
+    the integral finds the patient's own neutral dose, which no constant can."""
 
     name = "adaptive"
 
-    def __init__(self, config: TherapyConfig, mode="hold", stop_at=0.5, restart_at=1.0, therapies=None, d0=0.5,
+    def __init__(self, config: TherapyConfig, mode="zhang", stop_at=1.1, restart_at=1.3, therapies=None, d0=0.5,
                  kp=4.0, ki=0.2):
         super().__init__(config)
         if mode not in ("zhang", "hold"):
@@ -42,11 +47,13 @@ class AdaptiveTherapy(Agent):
         self.d0, self.kp, self.ki = float(d0), float(kp), float(ki)
         self.which = list(range(self.k)) if therapies is None else list(therapies)
         self._b = self.ix["f"] if "f" in self.ix else self.ix["marker"]
+        self._bm = self.ix.get("f_m", self._b)   # with a resistant type observed, hold the sensitive one
 
     def doses(self, obs):
         b = float(obs[self._b])
         d = np.zeros(self.k)
         if self.mode == "hold":
+            b = float(obs[self._bm])
             b0, acc = self._state if self._state is not None else (max(b, 1e-6), 0.0)
             err = (b - b0) / b0
             acc += err

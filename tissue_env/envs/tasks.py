@@ -43,21 +43,25 @@ class TaskCard:
 TASK_CARDS = {
     "resistance": TaskCard(
         id="TherapyResistance-v0",
-        line="adaptive therapy: a resistant clone held back only by the sensitive mutant; reward = time to progression",
-        faces="a tumour (half the tissue) of drug-sensitive mutants (a0 = 0.65) with a few resistant cells "
-              "(a0 = 0.9, not moved by the drug; more arise at division with probability 0.002) in a solid resident "
-              "tissue (a0 = 1); one therapy lowers the sensitive mutant's p0. Exact observations (fractions of both "
-              "tumour types).",
-        reward="-1 for every control step after progression (the failure is charged to the horizon), minus a small "
-               "dose cost: the return is minus the steps lost to progression.",
+        line="adaptive therapy: a resistant clone held back only by the untreated sensitive mutant; reward = time "
+             "to progression",
+        faces="a tumour (half the tissue) of drug-sensitive mutants (a0 = 0.65, drawn 0.5-0.8 per patient) with a "
+              "few resistant cells (a0 = 0.97: slightly fitter than the residents, much less fit than untreated "
+              "sensitive cells; not moved by the drug; more arise at division with probability 0.002) in a solid "
+              "resident tissue (a0 = 1); one therapy lowers the sensitive mutant's p0 (selectivity 0.8: the "
+              "residents' p0 drops by a fifth of that, which weakens them against the resistant clone). Exact "
+              "observations (fractions of both tumour types).",
+        reward="-1 for every control step after progression (the failure is charged to the horizon), minus 0.02 "
+               "per unit dose: the return is minus the steps lost to progression.",
         ends="progression (tumour fraction >= 0.75), extinction of both tumour types, or the horizon (200).",
-        tradeoff="maximum dose clears the sensitive mutant and releases the resistant clone (competitive release: in "
-                 "a tissue at fixed area the sensitive cells' small a0 sets a mean area at which the resistant ones "
-                 "shrink); no dose lets the sensitive mutant progress; a constant dose either lets the sensitive "
-                 "mutant grow or clears it. Only feedback holds the sensitive population at a level that suppresses "
-                 "the resistant one.",
-        reference="Zhang et al. (2017)-style adaptive therapy: full dose while the tumour burden is above its "
-                  "starting value, none once it has fallen to a fraction of it, until it returns.",
+        tradeoff="a dose that kills sensitive cells frees their space for their neighbours, the resistant ones "
+                 "among them, and weakens the residents (competitive release); only untreated sensitive cells "
+                 "hold the resistant clone back, and untreated they progress within ~10 steps. Every constant dose "
+                 "(the grid's best included) lets one of the two progress in most patients; treating only when the "
+                 "burden nears progression keeps the sensitive population large and untreated most of the time.",
+        reference="containment-style adaptive therapy (Zhang et al. 2017's on/off rule on the burden, with its "
+                  "thresholds above the starting burden b0): full dose once the tumour fraction reaches 1.3 b0, "
+                  "none once it has fallen to 1.1 b0.",
     ),
     "toxicity": TaskCard(
         id="TherapyToxicity-v0",
@@ -119,12 +123,12 @@ def task_presets():
     sol = resident("solid")
     return {
         "resistance": dict(
-            n0=100, resident=sol, mutant=sol.replace(a0=0.65), resistant=sol.replace(a0=0.9), f0=0.5,
+            n0=100, resident=sol, mutant=sol.replace(a0=0.65), resistant=sol.replace(a0=0.97), f0=0.5,
             f_resistant=0.05, mutation_rate=0.002,
-            therapies=(Therapy("lower_p0", {"p0": -1.6}, selectivity=0.9, cost=0.02),),
+            therapies=(Therapy("lower_p0", {"p0": -1.6}, selectivity=0.8, cost=0.02),),
             horizon=200, progression=0.75, f_max=0.95,
             reward=RewardWeights(fraction=0.0, dose=1.0, failure=1.0),
-            variation=Variation(spread=0.05, params=("a0", "p0")),
+            variation=Variation(variants=(Variant("m", {"a0": (-0.15, 0.15)}),), spread=0.05, params=("a0", "p0")),
         ),
         "toxicity": dict(
             n0=100, resident=sol, mutant=sol.replace(a0=0.8), f0=0.2,
