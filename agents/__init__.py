@@ -14,26 +14,58 @@ from .scripted import ConstantDose, MeanField, NoTherapy, Threshold
 
 __all__ = ["Agent", "ParallelAdapter", "action_from_doses", "NoTherapy", "ConstantDose", "Threshold", "MeanField",
            "MixturePredictor", "AdaptiveTherapy", "ToxicityAware", "ResidentLossFeedback", "PhenotypeInference",
-           "reference_policy", "load_sb3", "SCRIPTED"]
+           "reference_policy", "load_sb3", "check_spaces", "SCRIPTED"]
 
 SCRIPTED = {"no_therapy": NoTherapy, "constant": ConstantDose, "threshold": Threshold, "mean_field": MeanField,
             "mixture": MixturePredictor}
 
 
-def load_sb3(path, algo=None, device="cpu"):
-    """Load a Stable-Baselines3 model saved by scripts/train_sb3.py.  ``algo``
-    (e.g. "PPO") is read from the sidecar ``<path>.json`` when not given."""
+def load_sb3(path, algo=None, device="cpu", env=None):
+    """Load a Stable-Baselines3 model saved by scripts/train/train_sb3.py.
+    ``algo`` (e.g. "PPO") is read from the sidecar ``<path>.json`` when not
+    given.  With ``env`` (an env, or a registered id), the model's
+    observation and action spaces must equal the env's: a model trained on
+    ``TherapySymmetric-v0`` (actions in [-1, 1]) would otherwise act on
+    ``Therapy-v0`` with its actions taken as doses.  Needs the ``rl`` extra."""
     import json
     from pathlib import Path
 
-    import stable_baselines3 as sb3
+    try:
+        import stable_baselines3 as sb3
+    except ModuleNotFoundError:
+        raise ModuleNotFoundError("load_sb3 needs stable-baselines3: install the 'rl' extra "
+                                  "(pip install 'tissue_env[rl]')") from None
 
     p = Path(path)
+    meta_path = p.with_suffix(".json")
+    meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
     if algo is None:
-        meta = p.with_suffix(".json")
-        if not meta.exists():
-            raise ValueError(f"algo not given and {meta} missing; pass algo='PPO' (or the algorithm used)")
-        algo = json.loads(meta.read_text())["algo"]
+        if "algo" not in meta:
+            raise ValueError(f"algo not given and {meta_path} missing; pass algo='PPO' (or the algorithm used)")
+        algo = meta["algo"]
     if not hasattr(sb3, algo):
         raise ValueError(f"algo = {algo!r} is invalid; allowed: an algorithm of stable_baselines3 (PPO, SAC, ...)")
-    return getattr(sb3, algo).load(p, device=device)
+    model = getattr(sb3, algo).load(p, device=device)
+    if env is not None:
+        check_spaces(model, env, trained_on=meta.get("env"))
+    return model
+
+
+def check_spaces(model, env, trained_on=None):
+    """Raise ValueError unless ``model``'s observation and action spaces equal ``env``'s."""
+    if isinstance(env, str):
+        import gymnasium as gym
+
+        import tissue_env  # noqa: F401  (registers the ids)
+
+        e = gym.make(env)
+        env_id, obs_space, act_space = env, e.observation_space, e.action_space
+        e.close()
+    else:
+        env_id = getattr(getattr(env, "spec", None), "id", type(env).__name__)
+        obs_space, act_space = env.observation_space, env.action_space
+    for what, mine, theirs in (("observation", model.observation_space, obs_space),
+                               ("action", model.action_space, act_space)):
+        if mine != theirs:
+            raise ValueError(f"the model (trained on {trained_on or 'an unknown env'}) has {what} space {mine}; "
+                             f"the env {env_id} has {theirs}: a model acts only on the spaces it was trained on")

@@ -45,6 +45,8 @@ ACTION_MODES = ("box", "symmetric", "discrete")
 TYPE_NAMES = ("r", "m", "x")      # resident, (drug-sensitive) mutant, resistant mutant: suffixes in observation names
 MAX_TYPES = len(TYPE_NAMES)
 MAX_N0 = 20_000                   # cells at the start of an episode
+MAX_V0_DT = 0.05                  # self-propulsion per mechanics step, in cell spacings (the kept triangulation
+# follows moves well below a spacing; v0 * dt = 0.5 stormed with global rebuilds in the warm-up)
 WORK_BUDGET = 2e8                 # cell-steps (cells x mechanics steps, substeps included) per reset or control step
 # (about 30 s on one core at the simulator's ~7 M cell-steps/s): a larger configuration is refused at construction
 
@@ -56,7 +58,8 @@ def _finite(name, v, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False):
         lb = "(" if lo_open else "["
         rb = ")" if hi_open else "]"
         what = "a real number" if not isinstance(v, (int, float)) or isinstance(v, bool) else "a finite number"
-        raise ValueError(f"{name} = {v!r} is invalid; allowed: {what} in {lb}{lo:g}, {hi:g}{rb}")
+        where = "" if (lo == -math.inf and hi == math.inf) else f" in {lb}{lo:g}, {hi:g}{rb}"
+        raise ValueError(f"{name} = {v!r} is invalid; allowed: {what}{where}")
 
 
 def _int(name, v, lo, hi=None):
@@ -493,22 +496,34 @@ class TherapyConfig:
                     out.append((v.name if v is not None else None, dict(zip(sh, ends)), fac))
         return out
 
-    def _check_corners(self):
-        tum = list(self.tumour_shifts)
+    def _check_corners(self, tumour=False):
+        """Every corner of the effect box (and with ``tumour``, of the tumour
+        agent's shifts) for every extreme patient gives valid cell types whose
+        motility stays within MAX_V0_DT of a cell spacing per step."""
+        tum = list(self.tumour_shifts) if tumour else []
         ts = self.tumour_shifts
         names = [t.name for t in self.therapies]
         corners = list(itertools.product((0.0, 1.0), repeat=len(self.therapies)))
         for variant, shifts, fac in self._patients():
             for eff in corners:
                 for signs in itertools.product((-1.0, 1.0), repeat=len(tum)) if tum else [()]:
+                    off = dict(zip(tum, (s * ts[p] for s, p in zip(signs, tum))))
+                    where = (f"{'TherapyConfig.tumour_shifts ' + str(off) + ' with ' if tum else 'TherapyConfig: '}"
+                             f"therapy effects {dict(zip(names, eff))}"
+                             f"{f' for patient (variant {variant!r}, shifts {shifts}, factors {fac})' if variant or fac else ''}")
                     try:
-                        self.cell_types(eff, dict(zip(tum, (s * ts[p] for s, p in zip(signs, tum)))),
-                                        variant=variant, variant_shifts=shifts, factors=fac)
+                        types = self.cell_types(eff, off, variant=variant, variant_shifts=shifts, factors=fac)
                     except ValueError as e:
-                        who = f" for patient (variant {variant!r}, shifts {shifts}, factors {fac})" if variant or fac else ""
-                        raise ValueError(f"TherapyConfig.therapies: effects {dict(zip(names, eff))}"
-                                         f"{' (tumour shifts ' + str(dict(zip(tum, signs))) + ')' if tum else ''}"
-                                         f"{who} give an invalid cell type: {e}") from None
+                        raise ValueError(f"{where} give an invalid cell type: {e}") from None
+                    for name, ct in zip(TYPE_NAMES, types):
+                        if ct.v0 * self.dt > MAX_V0_DT:
+                            raise ValueError(f"{where}: type {name!r} moves v0 * dt = {ct.v0:g} * {self.dt:g} = "
+                                             f"{ct.v0 * self.dt:.3g} cell spacings per step by itself; allowed: <= "
+                                             f"{MAX_V0_DT:g} (lower v0 or dt)")
+
+    def check_tumour_shifts(self):
+        """Validate the tumour agent's shift bounds (TherapyParallelEnv(tumour=True) calls this)."""
+        self._check_corners(tumour=True)
 
     def _check_work(self):
         """Refuse a configuration whose reset or control step would exceed WORK_BUDGET cell-steps."""
@@ -620,10 +635,20 @@ def preset(name="default", **overrides) -> TherapyConfig:
     p = _all_presets()
     if name not in p:
         raise ValueError(f"preset = {name!r} is invalid; allowed: {list(p)}")
+    check_fields(overrides)
+    return TherapyConfig(**{**p[name], **overrides})
+
+
+class UnknownFieldError(ValueError, TypeError):
+    """An unknown TherapyConfig field: a ValueError (bad input) and a TypeError
+    (what Python raises for ``TherapyConfig(foo=1)``), so either catch works."""
+
+
+def check_fields(overrides):
     unknown = sorted(set(overrides) - set(TherapyConfig.__dataclass_fields__))
     if unknown:
-        raise ValueError(f"TherapyConfig has no field(s) {unknown}; allowed: {list(TherapyConfig.__dataclass_fields__)}")
-    return TherapyConfig(**{**p[name], **overrides})
+        raise UnknownFieldError(f"TherapyConfig has no field(s) {unknown}; allowed: "
+                                f"{list(TherapyConfig.__dataclass_fields__)}")
 
 
 def _config_from_fields(kw):

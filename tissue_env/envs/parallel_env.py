@@ -47,6 +47,8 @@ class TherapyParallelEnv(ParallelEnv):
             raise ValueError(f"tumour = {tumour!r} is invalid; allowed: True or False")
         if tumour and not config.tumour_shifts:
             raise ValueError("tumour = True needs config.tumour_shifts (a mapping {param: bound}); it is empty")
+        if tumour:
+            config.check_tumour_shifts()  # the tumour agent's bounds matter only when it plays
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode = {render_mode!r} is invalid; allowed: {self.metadata['render_modes']} "
                              f"or None")

@@ -102,10 +102,9 @@ class TherapyEnv(gym.Env):
 
             if not isinstance(config, TherapyConfig):
                 raise ValueError(f"config = {config!r} is invalid; allowed: a TherapyConfig")
-            unknown = sorted(set(overrides) - set(TherapyConfig.__dataclass_fields__))
-            if unknown:
-                raise ValueError(f"TherapyConfig has no field(s) {unknown}; allowed: "
-                                 f"{list(TherapyConfig.__dataclass_fields__)}")
+            from .config import check_fields
+
+            check_fields(overrides)
             config = dataclasses.replace(config, **overrides)
         if not isinstance(config, TherapyConfig):
             raise ValueError(f"config = {config!r} is invalid; allowed: a TherapyConfig")

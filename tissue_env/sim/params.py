@@ -47,6 +47,8 @@ def describe_range(name: str) -> str:
 
 def check_field(owner: str, name: str, value: object) -> float:
     """Return ``value`` as float or raise ``ValueError`` naming field, value and range."""
+    if isinstance(value, (bool, np.bool_, str, bytes, complex, np.complexfloating)):
+        raise ValueError(f"{owner}.{name} = {value!r} is not a real number; allowed: {describe_range(name)}")
     try:
         v = float(value)
     except (TypeError, ValueError):

@@ -1,0 +1,142 @@
+"""Does each therapy task discriminate?  The best constant dose of a grid
+against the task's reference policy (and an oracle), paired on common test
+seeds; writes results/discrimination.md and
+results/discrimination.json (a run of some tasks keeps the others' rows).
+
+Protocol: the constant grid (>= 11 levels for one therapy, >= 6 per therapy
+otherwise) is scored on ``--select`` TRAIN seeds; its ``--top`` best are
+then run on the TEST seeds and the best of those *on the test seeds* is the
+constant reported (a choice that favours the constant); the reference
+policy and the oracle run on the same test seeds.  Paired difference =
+reference - best constant, seed by seed, with its 95 % t interval.
+
+    python scripts/studies/discrimination.py       # every task, 100 test seeds (about 15 min on 2 cores)
+    python scripts/studies/discrimination.py --tasks toxicity --test 24 --select 8   # quick
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from agents import ConstantDose, PhenotypeInference, ToxicityAware, reference_policy
+from tissue_env.bench import (
+    TEST_SEEDS,
+    TRAIN_SEEDS,
+    best_constants,
+    constant_grid,
+    evaluate,
+    outcomes,
+    paired,
+    returns,
+    t_interval,
+)
+from tissue_env.envs import ENV_IDS
+from tissue_env.envs.tasks import TASK_CARDS
+from tissue_env.envs.therapy_env import make_registered
+
+from . import cli, report
+
+TASKS = ("resistance", "toxicity", "collateral", "hidden")
+
+
+class _ToxOracle(ToxicityAware):
+    """ToxicityAware that reads the patient's sensitivity from the privileged observation."""
+
+    def doses(self, obs):
+        self.known_gain = float(obs[self.ix["tox_gain"]])
+        if self._state is not None:
+            self._state["g"] = self.known_gain
+        return super().doses(obs)
+
+
+def oracle(name):
+    """(factory, overrides) of the task's oracle (it sees what the clinician cannot), or None."""
+    if name == "hidden":
+        return (lambda cfg: PhenotypeInference(cfg, oracle=True, predictor="full"),
+                {"privileged": True, "observation": "vector", "biopsy": None})
+    if name == "toxicity":
+        return (lambda cfg: _ToxOracle(cfg), {"privileged": True})
+    return None
+
+
+def levels_for(k):
+    return 11 if k == 1 else 6
+
+
+def measure(name, test, select, top=5, workers=2):
+    """One task's row and records (see the module note)."""
+    task = {v: k for k, v in ENV_IDS.items()}[name]
+    k = len(make_registered(task).config.therapies)
+    c0 = time.time()
+    grid = constant_grid(k, levels_for(k))
+    best_sel = best_constants(ConstantDose, task, grid, select, top=top, workers=workers)
+    cands = [(d, evaluate(lambda cfg, d=d: ConstantDose(cfg, list(d)), task, test, workers=workers))
+             for d, _ in best_sel]
+    best_d, best = max(cands, key=lambda x: returns(x[1]).mean())
+    none = evaluate(lambda cfg: ConstantDose(cfg, [0.0] * k), task, test, workers=workers)
+    ref = evaluate(lambda cfg: reference_policy(task, cfg), task, test, workers=workers)
+    orc = oracle(name)
+    orc_rec = evaluate(orc[0], task, test, overrides=orc[1], workers=workers) if orc else None
+    d = paired(ref, best)
+    row = {"task": task, "grid": f"{levels_for(k)}^{k}", "best_constant": list(best_d),
+           "no_therapy": str(t_interval(returns(none))), "constant": str(t_interval(returns(best))),
+           "reference": str(t_interval(returns(ref))), "oracle": str(t_interval(returns(orc_rec))) if orc else "-",
+           "paired": str(d), "paired_mean": d.mean, "paired_lo": d.lo, "paired_hi": d.hi,
+           "wins": bool(d.lo > 0), "ref_outcomes": outcomes(ref), "const_outcomes": outcomes(best),
+           "n_test": len(test), "n_select": len(select), "seconds": round(time.time() - c0)}
+    return row, {"constant": best, "reference": ref, "oracle": orc_rec, "none": none}
+
+
+def parse_args(argv=None):
+    ap = cli.parser(__doc__, workers=True, out="results")
+    ap.add_argument("--tasks", default=",".join(TASKS))
+    ap.add_argument("--test", type=int, default=100, help="test seeds (the first N of TEST_SEEDS)")
+    ap.add_argument("--select", type=int, default=24, help="train seeds to score the constant grid on")
+    ap.add_argument("--top", type=int, default=5, help="best constants re-run on the test seeds")
+    return cli.parse(ap, "scripts/studies/discrimination.py", argv)
+
+
+def run_study(args):
+    test = list(TEST_SEEDS[: args.test])
+    sel = list(TRAIN_SEEDS[: args.select])
+    out = Path(args.out)
+    store = out / "discrimination.json"
+    saved = json.loads(store.read_text()) if store.exists() else {}   # rows of tasks not re-run this time stay
+    for name in report.progress(args.tasks.split(","), "tasks", unit="task"):
+        row, rec = measure(name, test, sel, args.top, args.workers)
+        row["command"] = args.command
+        saved[name] = {"row": row, **rec}
+        report.say(json.dumps(row))
+        store.parent.mkdir(parents=True, exist_ok=True)
+        store.write_text(json.dumps(saved, default=lambda o: o.item() if isinstance(o, np.generic) else o))
+    lines = report.header(
+        "Do the therapy tasks discriminate?", args.command,
+        "Per task: the constant grid (11 levels for one therapy, 6 per therapy otherwise) scored on the first "
+        "`n_select` of `tissue_env.bench.TRAIN_SEEDS`; its 5 best re-run on the first `n_test` of `TEST_SEEDS` and "
+        "the best there reported (a choice that favours the constant); the reference policy "
+        "(`agents.reference_policy`) and, where one is defined, an oracle that sees the hidden patient draws, on "
+        "the same test seeds.  Returns: mean [95 % t interval]; paired = reference - best constant, seed by seed. "
+        "A row's own command is in results/discrimination.json.")
+    rows = []
+    for name in TASKS:
+        if name not in saved:
+            continue
+        r = saved[name]["row"]
+        rows.append([r["task"], f"{r['n_test']} ({r['n_select']})", r["grid"],
+                     tuple(round(x, 2) for x in r["best_constant"]), r["no_therapy"], r["constant"], r["reference"],
+                     r["oracle"], f"**{r['paired']}**" + (" wins" if r["wins"] else ""), r["ref_outcomes"],
+                     r["const_outcomes"]])
+    lines += report.table(["task", "test (select) seeds", "grid", "best constant", "no therapy", "best constant",
+                           "reference", "oracle", "reference - constant (paired)", "reference outcomes",
+                           "constant outcomes"], rows)
+    lines += ["", "The trade-offs and reference policies (`tissue_env.envs.tasks.TASK_CARDS`):", ""]
+    lines += [f"- **{TASK_CARDS[n].id}**: {TASK_CARDS[n].tradeoff} Reference: {TASK_CARDS[n].reference}"
+              for n in TASKS if n in saved]
+    report.write(out / "discrimination.md", lines, echo=True)
+
+
+def main(argv=None):
+    run_study(parse_args(argv))
