@@ -135,7 +135,7 @@ def test_toxicity_accumulates_recovers_and_ends_the_episode_as_a_failure():
     env = TherapyEnv(cfg)
     env.reset(seed=0)
     T, rows = 0.0, []
-    for t in range(50):
+    for _ in range(50):
         obs, r, term, trunc, info = env.step(np.array([1.0], np.float32))
         T = T * math.exp(-1 / 4.0) + 0.3 * 1.0
         rows.append((info["toxicity"], T))
@@ -155,7 +155,7 @@ def test_biopsy_sees_samples_late_and_never_changes_the_trajectory():
     ix = eb.core.layout.index
     assert ob[ix["biopsy_age"]] == 1.0 and ob[ix["biopsy_new"]] == 0.0   # the first result is 2 steps away
     news = []
-    for t in range(1, 12):
+    for _ in range(1, 12):
         ob, *_ = eb.step(np.array([0.5, 0.5], np.float32))
         ee.step(np.array([0.5, 0.5], np.float32))
         news.append(ob[ix["biopsy_new"]] == 1.0)
