@@ -378,3 +378,24 @@ def test_reference_policies_act_on_batches_from_the_vector_env(env_id):
         assert venv.action_space.contains(np.asarray(acts, dtype=venv.action_space.dtype))
         obs, r, term, trunc, info = venv.step(acts)
     venv.close()
+
+
+@pytest.mark.parametrize("name", list(TASK_CARDS))
+def test_every_task_passes_the_official_checkers(name):
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env as gym_check_env
+    from pettingzoo.test import parallel_api_test, parallel_seed_test
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    from tissue_env.envs.parallel_env import TherapyParallelEnv
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env_id = f"tissue_env/{TASK_CARDS[name].id}"
+        gym_check_env(gym.make(env_id, render_mode="rgb_array", **QUICK).unwrapped, skip_render_check=False)
+        sb3_check_env(TherapyEnv(preset(name, action="symmetric", **QUICK)), warn=True)
+        for tumour in (False, True):
+            parallel_api_test(TherapyParallelEnv(preset(name, **QUICK), tumour=tumour), num_cycles=10)
+            parallel_seed_test(lambda tumour=tumour: TherapyParallelEnv(preset(name, **QUICK), tumour=tumour),
+                               num_cycles=10)
