@@ -414,7 +414,7 @@ class TherapyConfig:
         if abs(k - round(k)) > 1e-9 * k:
             raise ValueError(f"TherapyConfig.control_interval = {self.control_interval!r} is invalid; allowed: a "
                              f"whole number of steps dt = {self.dt:g}")
-        _int("TherapyConfig.horizon", self.horizon, 1, 100_000)
+        _int("TherapyConfig.horizon", self.horizon, 1)
         _finite("TherapyConfig.warmup", self.warmup, 0.0, 1000.0)
         _finite("TherapyConfig.f_max", self.f_max, self.f0, 1.0, lo_open=True)
         if self.progression is not None:

@@ -87,6 +87,13 @@ class TherapyCore:
         self._pk_decay = math.exp(-cfg.control_interval / cfg.pk.tau) if cfg.pk is not None else 0.0
         self._tox_decay = math.exp(-cfg.control_interval / cfg.toxicity.tau) if cfg.toxicity is not None else 0.0
         self._tox_rate = np.array([t.toxicity for t in cfg.therapies])
+        ix = self._index                     # fixed slots of the vector observation
+        self._nt = len(cfg.type_names)
+        self._i_n = ix.get("n_over_n0")
+        self._i_dose = ix[f"dose_{cfg.therapies[0].name}"]
+        self._i_eff = ix[f"effect_{cfg.therapies[0].name}"] if cfg.pk is not None else None
+        self._i_tox = ix.get("toxicity")
+        self._lo, self._hi = self.layout.low, self.layout.high
 
     # --------------------------------------------------------------- episode
     def reset(self, seed: int):
@@ -294,9 +301,9 @@ class TherapyCore:
 
     def vector(self):
         cfg = self.cfg
-        ix = self._index
         out = np.zeros(len(self.layout), dtype=np.float32)
         if cfg.observation == "biopsy":
+            ix = self._index
             out[ix["marker"]] = self._marker
             if self._biopsy is None:
                 out[ix["biopsy_age"]] = 1.0
@@ -309,22 +316,21 @@ class TherapyCore:
         else:
             summ = self.summary()
             n = self.tissue.n
-            nt = len(cfg.type_names)
+            nt = self._nt
             out[0] = summ[1:, 0].sum() / n
-            i = 1
             if nt > 2:
                 out[1:nt] = summ[1:, 0] / n
-                i = nt
+            i = self._i_n
             out[i] = n / cfg.n0
             out[i + 1: i + 1 + 4 * nt] = summ[:, 1:].T.ravel()  # (area_*, perim_*, q_*, pressure_*)
-        j = ix[f"dose_{cfg.therapies[0].name}"]
+        j = self._i_dose
         out[j: j + self.k] = self.doses
-        if cfg.pk is not None:
-            j = ix[f"effect_{cfg.therapies[0].name}"]
-            out[j: j + self.k] = self.effects
-        if cfg.toxicity is not None:
-            out[ix["toxicity"]] = self.tox / cfg.toxicity.limit
+        if self._i_eff is not None:
+            out[self._i_eff: self._i_eff + self.k] = self.effects
+        if self._i_tox is not None:
+            out[self._i_tox] = self.tox / cfg.toxicity.limit
         if cfg.privileged and cfg.variation is not None:
+            ix = self._index
             p = self.patient
             if p.variant is not None:
                 out[ix[f"variant_{p.variant}"]] = 1.0
@@ -334,9 +340,9 @@ class TherapyCore:
                 out[ix[f"factor_{k}"]] = v
             out[ix["tox_gain"]] = p.tox_gain
         out[-1] = min(self.t / cfg.horizon, 1.0)
-        if not np.all(np.isfinite(out)):  # cannot happen for a valid tissue; never pass NaN on
+        if not np.isfinite(out).all():  # cannot happen for a valid tissue; never pass NaN on
             raise SimulationError(f"non-finite observation {out.tolist()} at control step {self.t}", kind="other")
-        return np.clip(out, self.layout.low, self.layout.high)
+        return np.clip(out, self._lo, self._hi)
 
     def labels(self, size):
         """Type of the Voronoi cell under each pixel of a size x size grid (row 0 at the top)."""
