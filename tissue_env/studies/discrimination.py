@@ -62,6 +62,19 @@ def oracle(name):
     return None
 
 
+def extras(name):
+    """Other policies worth a row of their own: {label: (factory, overrides)}."""
+    if name == "hidden":   # does the no-growth-mixture predictor's choice of dose do better than full dose?
+        return {"inference + full dose (no predictor)": (lambda cfg: PhenotypeInference(cfg, predictor="full"), None)}
+    if name == "resistance":   # Zhang et al.'s own thresholds
+        from agents import AdaptiveTherapy
+
+        return {"Zhang thresholds (0.5 b0 / b0)": (lambda cfg: AdaptiveTherapy(cfg, stop_at=0.5, restart_at=1.0),
+                                                   None),
+                "PI hold of the sensitive fraction": (lambda cfg: AdaptiveTherapy(cfg, mode="hold"), None)}
+    return {}
+
+
 def levels_for(k):
     return 11 if k == 1 else 6
 
@@ -80,13 +93,18 @@ def measure(name, test, select, top=5, workers=2):
     ref = evaluate(lambda cfg: reference_policy(task, cfg), task, test, workers=workers)
     orc = oracle(name)
     orc_rec = evaluate(orc[0], task, test, overrides=orc[1], workers=workers) if orc else None
+    extra = {}
+    for label, (fac, over) in extras(name).items():
+        rec = evaluate(fac, task, test, overrides=over, workers=workers)
+        extra[label] = {"return": str(t_interval(returns(rec))), "minus_constant": str(paired(rec, best)),
+                        "minus_reference": str(paired(rec, ref)), "outcomes": outcomes(rec)}
     d = paired(ref, best)
     row = {"task": task, "grid": f"{levels_for(k)}^{k}", "best_constant": list(best_d),
            "no_therapy": str(t_interval(returns(none))), "constant": str(t_interval(returns(best))),
            "reference": str(t_interval(returns(ref))), "oracle": str(t_interval(returns(orc_rec))) if orc else "-",
            "paired": str(d), "paired_mean": d.mean, "paired_lo": d.lo, "paired_hi": d.hi,
            "wins": bool(d.lo > 0), "ref_outcomes": outcomes(ref), "const_outcomes": outcomes(best),
-           "n_test": len(test), "n_select": len(select), "seconds": round(time.time() - c0)}
+           "n_test": len(test), "n_select": len(select), "extras": extra, "seconds": round(time.time() - c0)}
     return row, {"constant": best, "reference": ref, "oracle": orc_rec, "none": none}
 
 
@@ -132,6 +150,11 @@ def run_study(args):
     lines += report.table(["task", "test (select) seeds", "grid", "best constant", "no therapy", "best constant",
                            "reference", "oracle", "reference - constant (paired)", "reference outcomes",
                            "constant outcomes"], rows)
+    ex = [[saved[n]["row"]["task"], label, e["return"], e["minus_constant"], e["minus_reference"], e["outcomes"]]
+          for n in TASKS if n in saved for label, e in saved[n]["row"].get("extras", {}).items()]
+    if ex:
+        lines += ["", "Other policies on the same test seeds (paired differences):", ""]
+        lines += report.table(["task", "policy", "return", "minus best constant", "minus reference", "outcomes"], ex)
     lines += ["", "The trade-offs and reference policies (`tissue_env.envs.tasks.TASK_CARDS`):", ""]
     lines += [f"- **{TASK_CARDS[n].id}**: {TASK_CARDS[n].tradeoff} Reference: {TASK_CARDS[n].reference}"
               for n in TASKS if n in saved]
