@@ -399,3 +399,39 @@ def test_every_task_passes_the_official_checkers(name):
             parallel_api_test(TherapyParallelEnv(preset(name, **QUICK), tumour=tumour), num_cycles=10)
             parallel_seed_test(lambda tumour=tumour: TherapyParallelEnv(preset(name, **QUICK), tumour=tumour),
                                num_cycles=10)
+
+
+# ------------------------------------------------------------------ fidelity
+def test_fidelity_levels_set_dt_and_resets_and_stay_reproducible():
+    from tissue_env.envs.config import FIDELITY
+
+    ref, fast = preset("toxicity"), preset("toxicity", fidelity="fast")
+    assert fast.dt == 2 * ref.dt and fast.relax == "template" and ref.relax == "lloyd"
+    assert preset("toxicity", fidelity="fast", dt=0.005).dt == 0.005          # explicit fields win
+    with pytest.raises(ValueError, match="fidelity"):
+        preset("toxicity", fidelity="turbo")
+    assert set(FIDELITY) >= {"reference", "fast"}
+    env = gym.make("tissue_env/TherapyToxicity-v0", fidelity="fast")
+    a, _ = env.reset(seed=7)
+    pa = env.unwrapped.core.tissue.positions.copy()
+    b, _ = env.reset(seed=7)
+    assert np.array_equal(a, b) and np.array_equal(pa, env.unwrapped.core.tissue.positions)
+    env.reset(seed=8)
+    assert not np.array_equal(pa, env.unwrapped.core.tissue.positions)
+    env.reset(seed=7)
+    other = gym.make("tissue_env/TherapyToxicity-v0")
+    other.reset(seed=7)
+    assert env.unwrapped.core.patient.as_dict() == other.unwrapped.core.patient.as_dict()   # the same patient
+
+
+@pytest.mark.slow
+def test_fast_fidelity_agrees_with_the_reference_on_the_toxicity_task():
+    from tissue_env.studies.fidelity import welch
+
+    seeds = list(TEST_SEEDS[:24])
+    pol = lambda c: reference_policy("tissue_env/TherapyToxicity-v0", c)  # noqa: E731
+    recs = {lv: evaluate(pol, "tissue_env/TherapyToxicity-v0", seeds, overrides={"fidelity": lv}, workers=2)
+            for lv in ("reference", "fast")}
+    m, lo, hi = welch(returns(recs["fast"]), returns(recs["reference"]), level=0.99)
+    assert lo <= 0 <= hi, (m, lo, hi)
+    assert [r["variant"] for r in recs["fast"]] == [r["variant"] for r in recs["reference"]]  # same patients

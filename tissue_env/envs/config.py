@@ -334,7 +334,11 @@ class TherapyConfig:
     or ``progression`` (progression), the toxicity passes its limit
     (toxicity), or N / n0 leaves ``n_bounds`` (collapse).  ``privileged``
     appends the hidden patient draws to the vector observation (for oracle
-    policies).
+    policies).  ``relax``: how reset builds the relaxed tissue: "lloyd" (a
+    fresh random tissue, three Lloyd steps: four triangulation builds) or
+    "template" (one of ``TEMPLATES`` relaxed tissues per n0, built once per
+    process, moved by the seed's random periodic translation and square
+    symmetry: one build).  :data:`FIDELITY` names validated combinations.
     """
 
     n0: int = 100
@@ -369,6 +373,7 @@ class TherapyConfig:
     progression: float | None = None
     solidity_q: float = 3.81
     privileged: bool = False
+    relax: str = "lloyd"
 
     def __post_init__(self):
         from ..sim.tissue import MIN_CELLS
@@ -454,6 +459,8 @@ class TherapyConfig:
                 raise ValueError(f"Therapy({t.name}).target = {t.target!r} is invalid; allowed: one of the "
                                  f"variants {sorted(names)}")
         _finite("TherapyConfig.solidity_q", self.solidity_q, 3.0, 6.0)
+        if self.relax not in ("lloyd", "template"):
+            raise ValueError(f"TherapyConfig.relax = {self.relax!r} is invalid; allowed: ['lloyd', 'template']")
         if not isinstance(self.privileged, bool):
             raise ValueError(f"TherapyConfig.privileged = {self.privileged!r} is invalid; allowed: True/False")
         if self.privileged and self.observation not in ("vector", "dict"):
@@ -630,13 +637,28 @@ def preset_names():
     return tuple(_all_presets())
 
 
-def preset(name="default", **overrides) -> TherapyConfig:
-    """The named preset (see ``PRESETS``) with ``overrides`` applied."""
+# Fidelity levels: overrides of a task's reference configuration that make an episode cheaper.  "fast"
+# doubles dt (the stability bound of these scenes is about 0.04; scripts/studies/work_precision.py found
+# dt = 0.02 matching dt = 0.01 on q, N and s within sampling error), builds resets from relaxed
+# templates and relaxes the placed tumour for 0.5 time units instead of 2.  Each level is validated on every task's own outcomes: scripts/studies/fidelity.py,
+# results/fidelity.md.  Evaluate at "reference" and say so when reporting another level.
+FIDELITY = {"reference": {}, "fast": {"dt_factor": 2.0, "relax": "template", "warmup": 0.5}}
+
+
+def preset(name="default", fidelity="reference", **overrides) -> TherapyConfig:
+    """The named preset (see ``PRESETS``) at a fidelity level (:data:`FIDELITY`)
+    with ``overrides`` applied (after the level's)."""
     p = _all_presets()
     if name not in p:
         raise ValueError(f"preset = {name!r} is invalid; allowed: {list(p)}")
+    if fidelity not in FIDELITY:
+        raise ValueError(f"fidelity = {fidelity!r} is invalid; allowed: {list(FIDELITY)}")
     check_fields(overrides)
-    return TherapyConfig(**{**p[name], **overrides})
+    kw = dict(p[name])
+    lv = dict(FIDELITY[fidelity])
+    if "dt_factor" in lv:
+        kw["dt"] = lv.pop("dt_factor") * kw.get("dt", TherapyConfig.__dataclass_fields__["dt"].default)
+    return TherapyConfig(**{**kw, **lv, **overrides})
 
 
 class UnknownFieldError(ValueError, TypeError):

@@ -138,7 +138,17 @@ class TherapyCore:
 
     def _build(self, types, seed, prng):
         cfg = self.cfg
-        if cfg.geometry == "scattered":
+        if cfg.relax == "template":
+            tis = Tissue.from_positions(_template_positions(cfg.n0, prng), math.sqrt(cfg.n0), types=types,
+                                        seed=seed, angles=prng.uniform(0, 2 * math.pi, cfg.n0))
+            ct = np.zeros(cfg.n0, dtype=np.int64)
+            if cfg.geometry == "scattered":
+                tum = prng.choice(cfg.n0, size=int(round(cfg.f0 * cfg.n0)), replace=False)
+            else:
+                d = tis.positions - tis.box / 2
+                tum = np.argsort(np.hypot(d[:, 0], d[:, 1]), kind="stable")[: int(round(cfg.f0 * cfg.n0))]
+            ct[tum] = 1
+        elif cfg.geometry == "scattered":
             tis = Tissue.random(cfg.n0, types=types, fractions=[1 - cfg.f0, cfg.f0] + [0.0] * (len(types) - 2),
                                 seed=seed)
             tum = np.flatnonzero(tis.cell_types == 1)
@@ -407,3 +417,26 @@ class TherapyCore:
 
 
 _PH_CACHE: dict = {}
+TEMPLATES = 16          # relaxed tissues kept per n0 for relax="template"
+_TEMPLATES: dict = {}
+
+
+def _template_positions(n0, rng):
+    """A relaxed tissue's positions: one of TEMPLATES per n0 (built on first use: a random tissue after three
+    Lloyd steps, as relax="lloyd" builds), under a random periodic translation and one of the square's 8
+    symmetries, so the seed picks among 16 x 8 x a continuum of starts."""
+    pool = _TEMPLATES.get(n0)
+    if pool is None:
+        pool = _TEMPLATES[n0] = [Tissue.random(n0, seed=987_654 + i).positions for i in range(TEMPLATES)]
+    L = math.sqrt(n0)
+    xy = pool[int(rng.integers(len(pool)))].copy()
+    sym = int(rng.integers(8))
+    if sym & 1:
+        xy[:, 0] = L - xy[:, 0]
+    if sym & 2:
+        xy[:, 1] = L - xy[:, 1]
+    if sym & 4:
+        xy = xy[:, ::-1].copy()
+    xy = (xy + rng.uniform(0, L, 2)) % L
+    xy[xy >= L] = 0.0
+    return xy
