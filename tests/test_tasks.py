@@ -263,6 +263,11 @@ def test_stiff_types_substep_in_the_warm_up_and_huge_ones_are_refused_at_constru
     env = TherapyEnv(preset(n0=40, warmup=0.5, resident=CellType(p0=3.3, K=50.0), mutant=CellType(a0=0.8, K=50.0)))
     env.reset(seed=0)                       # dt above the guard's bound: split into substeps, not refused
     env.step(np.zeros(2, np.float32))
+    env = TherapyEnv(preset(n0=40, warmup=0.5, dt=0.05, control_interval=1.0))   # above the bound at K = 1 too
+    env.reset(seed=0)
+    env.step(np.zeros(2, np.float32))
+    with pytest.raises(ValueError, match="n0 >= 32 at this n_bounds"):
+        preset(n0=16)
     with pytest.raises(ValueError, match="substeps the stability guard needs"):
         preset(resident=CellType(p0=5.5, K=1e5), mutant=CellType(a0=0.8, K=1e5), warmup=100.0)
     assert WORK_BUDGET > 0

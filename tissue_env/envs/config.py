@@ -433,9 +433,11 @@ class TherapyConfig:
         _finite("TherapyConfig.n_bounds[0]", nb[0], 0.0, 1.0, lo_open=True, hi_open=True)
         _finite("TherapyConfig.n_bounds[1]", nb[1], 1.0, 100.0, lo_open=True)
         if nb[0] * self.n0 < MIN_CELLS:
-            raise ValueError(f"TherapyConfig.n_bounds[0] * n0 = {nb[0] * self.n0:g} is below the triangulation's "
-                             f"minimum {MIN_CELLS}; allowed: n_bounds[0] >= {MIN_CELLS / self.n0:.3g} for n0 = "
-                             f"{self.n0}")
+            need = math.ceil(MIN_CELLS / nb[0] - 1e-9)
+            raise ValueError(f"TherapyConfig.n0 = {self.n0} with n_bounds[0] = {nb[0]:g} lets the tissue shrink to "
+                             f"{nb[0] * self.n0:g} cells, below the triangulation's minimum {MIN_CELLS}; allowed: "
+                             f"n0 >= {need} at this n_bounds[0], or n_bounds[0] >= {MIN_CELLS / self.n0:.3g} at "
+                             f"this n0")
         object.__setattr__(self, "n_bounds", nb)
         if not isinstance(self.reward, RewardWeights):
             raise ValueError(f"TherapyConfig.reward = {self.reward!r} is invalid; allowed: a RewardWeights")

@@ -83,11 +83,17 @@ def run_study(args):
     for name in report.progress(args.tasks.split(","), "tasks", unit="task"):
         task = by_name[name]
         best = disc[name]["row"]["best_constant"]
-        pols = {"reference": lambda cfg, task=task: reference_policy(task, cfg),
-                f"constant {tuple(round(x, 2) for x in best)}": lambda cfg, d=best: ConstantDose(cfg, list(d))}
-        for pname, fac in pols.items():
-            recs = {lv: evaluate(fac, task, seeds, overrides={"fidelity": lv}, workers=args.workers)
-                    for lv in FIDELITY}
+        pols = {"reference": (lambda cfg, task=task: reference_policy(task, cfg), "reference"),
+                f"constant {tuple(round(x, 2) for x in best)}": (lambda cfg, d=best: ConstantDose(cfg, list(d)),
+                                                                 "constant")}
+        for pname, (fac, key) in pols.items():
+            recs = {}
+            for lv in FIDELITY:
+                known = disc[name].get(key) or []
+                if lv == "reference" and [r["seed"] for r in known] == seeds:
+                    recs[lv] = known      # the discrimination study ran exactly these episodes already
+                else:
+                    recs[lv] = evaluate(fac, task, seeds, overrides={"fidelity": lv}, workers=args.workers)
             dump[f"{name}/{pname}"] = recs
             ref = recs["reference"]
             for lv, rec in recs.items():
