@@ -641,10 +641,12 @@ def preset_names():
 
 # Fidelity levels: overrides of a task's reference configuration that make an episode cheaper.  "fast"
 # doubles dt (the stability bound of these scenes is about 0.04; scripts/studies/work_precision.py found
-# dt = 0.02 matching dt = 0.01 on q, N and s within sampling error), builds resets from relaxed
-# templates and relaxes the placed tumour for 0.5 time units instead of 2.  Each level is validated on every task's own outcomes: scripts/studies/fidelity.py,
+# dt = 0.02 matching dt = 0.01 on q, N and s within sampling error) and builds resets from relaxed
+# templates.  It keeps the 2 time units of warm-up: with 0.5 the first biopsy of the hidden-phenotype
+# task came before the mutants' areas had settled, and its reference policy failed 25 % of patients
+# instead of 2 % (results/fidelity.md's history in docs/tasks.md).  Each level is validated on every task's own outcomes: scripts/studies/fidelity.py,
 # results/fidelity.md.  Evaluate at "reference" and say so when reporting another level.
-FIDELITY = {"reference": {}, "fast": {"dt_factor": 2.0, "relax": "template", "warmup": 0.5}}
+FIDELITY = {"reference": {}, "fast": {"dt_factor": 2.0, "relax": "template"}}
 
 
 def preset(name="default", fidelity="reference", **overrides) -> TherapyConfig:
