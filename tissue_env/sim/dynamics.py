@@ -8,9 +8,9 @@ step, the sign of an explicit step past its stability limit).
 """
 import math
 
-import numba as nb
 import numpy as np
 
+from ._jit import njit
 from .mechanics import _circ, coefficients, edge_pass, force_pass, may_fail
 from .params import COL
 from .rng import normal_pair, rotate
@@ -30,7 +30,7 @@ WRAP_EVERY = 256
 PRETEST_TOL = 1e-8  # relative slack of the circumcircle pre-test
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack):
     """Circumcentres of all triangles, and a cheap in-circle pre-test of every
     edge from the circumcentres just computed: an edge whose far vertex is
@@ -52,7 +52,7 @@ def circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack):
     return sp, bad
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par, flags):
     """Make the kept triangulation Delaunay for the current positions and
     leave fresh circumcentres in dvec.  The same routine runs at the start of
@@ -92,7 +92,7 @@ def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, cou
     return OK
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def refresh_touched(pos, tri, off, ntri, Lx, Ly, dvec, touched, counts):
     """Circumcentres of the triangles the last Lawson pass flipped."""
     k = counts[1]
@@ -104,7 +104,7 @@ def refresh_touched(pos, tri, off, ntri, Lx, Ly, dvec, touched, counts):
             _circ(pos, tri, off, touched[i], Lx, Ly, dvec)
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par, abuf, pbuf, fbuf):
     ntri = 2 * n
     if par:
@@ -121,7 +121,7 @@ def _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, forc
         force_pass(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force)
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par, flags):
     """Euler move; returns the first cell that breaks the displacement bound, or -1."""
     if par:
@@ -139,7 +139,7 @@ def _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par,
     return -1
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def noise(n, pol, ctype, sq, key, gstep):
     """Polarity diffusion theta += sqrt(2 Dr dt) xi (xi from the counter-based
     RNG), applied to the unit vector n = (cos theta, sin theta) as a rotation."""
@@ -153,7 +153,7 @@ def noise(n, pol, ctype, sq, key, gstep):
 MAX_REFINE = 10  # an inverting step is retried as 2, 4, ..., 1024 substeps
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)  # nogil: tissues can step in parallel threads
+@njit(error_model="numpy", nogil=True)  # nogil: tissues can step in parallel threads
 def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly,
               dvec, evec, il, area, perim, ka, gp, force, stack, touched, counts, shift,
               pos_prev, pos_euler, use_perim, use_motility, use_noise, max_disp, max_flips,

@@ -45,9 +45,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba as nb
 import numpy as np
 
+from ._jit import njit
 from .params import COL
 from .rng import hash3
 from .triangulation import NEED_REBUILD, OK, insert, remove
@@ -93,7 +93,7 @@ class Growth:
             raise ValueError(f"Growth.max_cells = {self.max_cells!r} is invalid; allowed: an integer >= 16")
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def rates(n, ctype, table, area, perim, law, P_h, rb, rd):
     """Birth and death rates of every cell; returns their total."""
     tot = 0.0
@@ -122,14 +122,14 @@ def rates(n, ctype, table, area, perim, law, P_h, rb, rd):
     return tot
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _u2(key, step, index):
     h = hash3(key ^ _GROWTH_STREAM, step, index)
     return (float(h >> np.uint64(32)) + 0.5) * (1.0 / 4294967296.0), float(h & np.uint64(0xFFFFFFFF)) * (
         1.0 / 4294967296.0)
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def sample_bernoulli(n, rb, rd, dt, key, gstep, ev_kind, ev_cell):
     """Events as (kind, cell), kind 1 birth / -1 death; returns their number."""
     m = 0
@@ -145,7 +145,7 @@ def sample_bernoulli(n, rb, rd, dt, key, gstep, ev_kind, ev_cell):
     return m
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def sample_exact(n, rb, rd, dt, key, gstep, ev_kind, ev_cell, vrb, vrd):
     """Gillespie over [0, dt] with frozen rates; daughters (virtual indices
     n, n+1, ...) inherit their mother's rates; the dead stop.  Returns the
@@ -201,7 +201,7 @@ def sample_exact(n, rb, rd, dt, key, gstep, ev_kind, ev_cell, vrb, vrd):
     return m
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def _nearest(i, pos, tri, off, adj, cc, Lx, Ly):
     """Distance from cell i to its nearest Delaunay neighbour (from positions)."""
     c0 = cc[i]
@@ -222,7 +222,7 @@ def _nearest(i, pos, tri, off, adj, cc, Lx, Ly):
     return best
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx, Ly, area, div_dist,
                  key, gstep, stack, touched, counts, max_flips, ring_buf, dead, min_cells):
     """Divisions first (the new daughter takes index n, the other daughter

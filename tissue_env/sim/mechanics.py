@@ -17,9 +17,9 @@ Voronoi edges shorter than ``EDGE_EPS`` (exactly cocircular quads, e.g. a
 square lattice) contribute no perimeter gradient: the perimeter is not
 differentiable there and the symmetric choice is zero.
 """
-import numba as nb
 import numpy as np
 
+from ._jit import njit
 from .params import COL
 
 EDGE_EPS = 1e-12
@@ -33,7 +33,7 @@ _G = COL["gamma"]
 _P0 = COL["p0"]
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _circ(pos, tri, off, t, Lx, Ly, dvec):
     v0 = tri[t, 0]
     v1 = tri[t, 1]
@@ -59,7 +59,7 @@ def _circ(pos, tri, off, t, Lx, Ly, dvec):
     return d
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def may_fail(t, j, adj, dvec, lim):
     """Circumcircle pre-test of edge j of t, done once per edge (from the
     triangle with the larger index): True when the neighbour's far vertex is
@@ -77,7 +77,7 @@ def may_fail(t, j, adj, dvec, lim):
     return x * x + y * y < lim
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def circumcentres(pos, tri, off, ntri, Lx, Ly, dvec):
     """Fill dvec; return the index of the first non-positively oriented triangle or -1."""
     bad = -1
@@ -88,7 +88,7 @@ def circumcentres(pos, tri, off, ntri, Lx, Ly, dvec):
     return bad
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def dual_edge(t, j, a, tri, dvec, evec, il):
     """The Voronoi edge dual to Delaunay edge j of triangle t (neighbour
     corner id ``a``): stores ``e = h_n - h_t`` and ``1/|e|`` on both sides and
@@ -115,7 +115,7 @@ def dual_edge(t, j, a, tri, dvec, evec, il):
     return tri[t, j1], tri[t, j2], ln, 0.5 * (x * qy - y * qx), 0.5 * (rx * y - ry * x)
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def edge_pass(tri, adj, ntri, n, dvec, evec, il, area, perim):
     """Per Delaunay edge, once: the dual Voronoi edge ``e = h_n - h_t``
     (stored on both sides), its inverse length, and its share of the two
@@ -134,7 +134,7 @@ def edge_pass(tri, adj, ntri, n, dvec, evec, il, area, perim):
                 area[r] += ar
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def coefficients(n, ctype, table, area, perim, ka, gp):
     """ka = dE/da = K (a - a0), gp = dE/dp = gamma (p - p0) per cell."""
     for v in range(n):
@@ -143,7 +143,7 @@ def coefficients(n, ctype, table, area, perim, ka, gp):
         gp[v] = table[ty, _G] * (perim[v] - table[ty, _P0])
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def energy(n, ctype, table, area, perim):
     e = 0.0
     for v in range(n):
@@ -154,7 +154,7 @@ def energy(n, ctype, table, area, perim):
     return e
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def triangle_force(t, tri, dvec, evec, il, ka, gp, use_perim):
     """dE/dh_t from the three dual edges, then (dh_t/dr_k)^T dE/dh_t for the
     three corners.  Returns the six components of -(J_k^T g)."""
@@ -200,7 +200,7 @@ def triangle_force(t, tri, dvec, evec, il, ka, gp, use_perim):
     return fax, fay, fbx, fby, fcx, fcy
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def force_pass(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force):
     for v in range(n):
         force[v, 0] = 0.0
@@ -218,7 +218,7 @@ def force_pass(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force):
         force[c, 1] += fcy
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def compute_all(pos, tri, off, adj, cc, n, ctype, table, Lx, Ly, use_perim,
                 dvec, evec, il, area, perim, ka, gp, force):
     """Geometry and forces for the current (valid) triangulation.  Returns the
@@ -231,7 +231,7 @@ def compute_all(pos, tri, off, adj, cc, n, ctype, table, Lx, Ly, use_perim,
     return bad
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def local_stiffness(tri, ntri, n, ctype, table, dvec, evec, il, ka, gp, lam_cell):
     """Per-cell estimate of the Hessian's largest eigenvalue near that cell.
 
@@ -296,7 +296,7 @@ def local_stiffness(tri, ntri, n, ctype, table, dvec, evec, il, ka, gp, lam_cell
     return best, arg
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def centroids(tri, adj, ntri, n, dvec, area, out):
     """Centroid of each Voronoi cell relative to its centre (for Lloyd steps)."""
     for v in range(n):
@@ -320,7 +320,7 @@ def centroids(tri, adj, ntri, n, dvec, area, out):
         out[v, 1] /= 6.0 * area[v]
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def type_medians(values, ctype, n, ntypes, out):
     """Median of ``values[:n]`` over the cells of each type (NaN for an absent type)."""
     for ty in range(ntypes):
@@ -340,7 +340,7 @@ def type_medians(values, ctype, n, ntypes, out):
         out[ty] = np.median(buf)
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def type_summary(n, ctype, table, area, perim, out):
     """Per type: count, mean area, mean perimeter, mean p / sqrt(a), mean
     pressure -K (a - a0) - gamma p (p - p0) / (2 a).  ``out``: (ntypes, 5),

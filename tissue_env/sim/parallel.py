@@ -13,6 +13,7 @@ import math
 import numba as nb
 import numpy as np
 
+from ._jit import njit
 from .mechanics import _circ, dual_edge, may_fail, triangle_force
 from .params import COL
 from .rng import normal_pair, rotate
@@ -25,7 +26,7 @@ _G = COL["gamma"]
 _P0 = COL["p0"]
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@njit(parallel=True, error_model="numpy")
 def circ_par(pos, tri, off, ntri, Lx, Ly, dvec, flags):
     """Circumcentres; flags[t] = 1 for a non-positively oriented triangle.
     Returns the number of such triangles."""
@@ -38,7 +39,7 @@ def circ_par(pos, tri, off, ntri, Lx, Ly, dvec, flags):
     return nbad
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@njit(parallel=True, error_model="numpy")
 def pretest_par(adj, ntri, dvec, tol, flags):
     """flags[t] bit j set when edge j of t (neighbour index below t) may fail.
     Returns the number of triangles flagged."""
@@ -55,7 +56,7 @@ def pretest_par(adj, ntri, dvec, tol, flags):
     return nflag
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@njit(parallel=True, error_model="numpy")
 def edge_pass_par(tri, adj, ntri, n, dvec, evec, il, area, perim, abuf, pbuf):
     for c in nb.prange(NCHUNK):
         for v in range(n):
@@ -82,7 +83,7 @@ def edge_pass_par(tri, adj, ntri, n, dvec, evec, il, area, perim, abuf, pbuf):
         perim[v] = p
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@njit(parallel=True, error_model="numpy")
 def force_pass_par(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force, fbuf):
     for c in nb.prange(NCHUNK):
         for v in range(n):
@@ -111,7 +112,7 @@ def force_pass_par(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force, fbuf)
         force[v, 1] = fy
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def displacement(v, force, pol, ctype, table, dt, mu, use_motility):
     """Euler displacement of cell v: dt (mu F + v0 n)."""
     dx = dt * mu * force[v, 0]
@@ -124,7 +125,7 @@ def displacement(v, force, pol, ctype, table, dt, mu, use_motility):
     return dx, dy
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@njit(parallel=True, error_model="numpy")
 def move_par(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, bad):
     """Euler move; bad[v] = 1 where the displacement bound breaks (that cell
     is not moved).  Returns the number of such cells."""
@@ -141,7 +142,7 @@ def move_par(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, b
     return nbad
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@njit(parallel=True, error_model="numpy")
 def coefficients_par(n, ctype, table, area, perim, ka, gp):
     for v in nb.prange(n):
         ty = ctype[v]
@@ -149,7 +150,7 @@ def coefficients_par(n, ctype, table, area, perim, ka, gp):
         gp[v] = table[ty, _G] * (perim[v] - table[ty, _P0])
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@njit(parallel=True, error_model="numpy")
 def noise_par(n, pol, ctype, sq, key, gstep):
     for h in nb.prange((n + 1) // 2):
         i = 2 * h

@@ -7,21 +7,22 @@ differences and products, ~106 bits).  If even that result sits inside its own
 error band the four points are treated as cocircular and the answer is 0, so a
 flip is never triggered by round-off and a flipped edge is never flipped back.
 """
-import numba as nb
 import numpy as np
+
+from ._jit import njit
 
 _EPS = 1.1102230246251565e-16  # 2**-53
 _ICC_BOUND = (10.0 + 96.0 * _EPS) * _EPS
 _SPLITTER = 134217729.0  # 2**27 + 1
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def orient(ax, ay, bx, by, cx, cy):
     """Twice the signed area of triangle abc (> 0 for counter-clockwise)."""
     return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _two_sum(a, b):
     s = a + b
     bb = s - a
@@ -29,14 +30,14 @@ def _two_sum(a, b):
     return s, err
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _split(a):
     c = _SPLITTER * a
     hi = c - (c - a)
     return hi, a - hi
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _two_prod(a, b):
     p = a * b
     ah, al = _split(a)
@@ -45,21 +46,21 @@ def _two_prod(a, b):
     return p, err
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _dd_add(ah, al, bh, bl):
     s, e = _two_sum(ah, bh)
     e += al + bl
     return _two_sum(s, e)
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _dd_mul(ah, al, bh, bl):
     p, e = _two_prod(ah, bh)
     e += ah * bl + al * bh
     return _two_sum(p, e)
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def _incircle_dd(ax, ay, bx, by, cx, cy, dx, dy, perm):
     adx, adxl = _two_sum(ax, -dx)
     ady, adyl = _two_sum(ay, -dy)
@@ -98,7 +99,7 @@ def _incircle_dd(ax, ay, bx, by, cx, cy, dx, dy, perm):
     return val
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def incircle(ax, ay, bx, by, cx, cy, dx, dy):
     """> 0 if d lies inside the circle through counter-clockwise a, b, c;
     < 0 outside; 0 when cocircular to within double-double precision."""

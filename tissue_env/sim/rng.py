@@ -8,8 +8,9 @@ and the global step counter), which makes ``save``/``load`` exact.
 """
 import math
 
-import numba as nb
 import numpy as np
+
+from ._jit import njit
 
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
@@ -24,20 +25,20 @@ _INV32 = 1.0 / 4294967296.0
 _TWO_PI = 2.0 * math.pi
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def mix64(z):
     z = (z ^ (z >> _S30)) * _M1
     z = (z ^ (z >> _S27)) * _M2
     return z ^ (z >> _S31)
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def hash3(key, step, index):
     z = mix64(np.uint64(key) + np.uint64(step) * _GOLDEN)
     return mix64(z ^ (np.uint64(index) * _K2 + _GOLDEN))
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def normal_pair(key, step, index):
     """Two independent standard normals for counter ``(key, step, index)``.
 
@@ -61,7 +62,7 @@ def normal_pair(key, step, index):
     return r * math.cos(_TWO_PI * u2), r * math.sin(_TWO_PI * u2)
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def sincos_small(d):
     """(sin d, cos d): Taylor polynomials to 1 ulp for |d| <= 1, libm beyond."""
     if d > 1.0 or d < -1.0:
@@ -75,7 +76,7 @@ def sincos_small(d):
     return s, c
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def rotate(pol, i, d):
     """Turn the unit polarity vector pol[i] by the angle d."""
     s, c = sincos_small(d)

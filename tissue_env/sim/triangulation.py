@@ -24,10 +24,10 @@ removals are local.
 """
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
 from scipy.spatial import Delaunay
 
+from ._jit import njit
 from .predicates import incircle, orient
 
 # status codes shared with dynamics
@@ -218,13 +218,13 @@ def edge_set(tri, off, ntri):
 # compiled topology operations
 # ---------------------------------------------------------------------------
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def corner_xy(pos, off, tri, t, k, Lx, Ly):
     v = tri[t, k]
     return pos[v, 0] + off[t, k, 0] * Lx, pos[v, 1] + off[t, k, 1] * Ly
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def edge_incircle(pos, tri, off, adj, t, j, Lx, Ly):
     """In-circle value of the neighbour's far vertex against triangle t (see predicates)."""
     a = adj[t, j]
@@ -242,7 +242,7 @@ def edge_incircle(pos, tri, off, adj, t, j, Lx, Ly):
     return incircle(px, py, qx, qy, rx, ry, sx, sy)
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def flip(pos, tri, off, adj, cc, t, j, Lx, Ly):
     """Flip the edge opposite corner j of triangle t.  Returns False (and
     changes nothing) when the quad is not strictly convex or the two triangles
@@ -323,7 +323,7 @@ def flip(pos, tri, off, adj, cc, t, j, Lx, Ly):
     return True
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips):
     """Flip every non-Delaunay edge reachable from the edges on the stack.
 
@@ -366,7 +366,7 @@ def lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips
     return OK
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def wrap(pos, tri, off, n, ntri, Lx, Ly, shift):
     """Bring every position into [0, L) and shift the corner offsets to match."""
     moved = False
@@ -402,7 +402,7 @@ def wrap(pos, tri, off, n, ntri, Lx, Ly, shift):
                 off[t, k, 1] -= oy
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def ring(v, cc, adj, tri, out):
     """Corner ids around cell v, counter-clockwise; returns the count (-1 if broken)."""
     c0 = cc[v]
@@ -424,7 +424,7 @@ def ring(v, cc, adj, tri, out):
             return -1
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def locate(pos, tri, off, adj, t, qx, qy, Lx, Ly, max_walk):
     """Walk from triangle t to the triangle containing point q (given in t's
     frame).  Returns (t, qx, qy) with q in the found triangle's frame, or
@@ -454,7 +454,7 @@ def locate(pos, tri, off, adj, t, qx, qy, Lx, Ly, max_walk):
     return -1, qx, qy
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def insert(pos, tri, off, adj, cc, n, Lx, Ly, v_near, qx, qy, stack, touched, counts, max_flips):
     """Insert a new cell with index ``n`` at ``pos[v_near] + (qx, qy)``.
 
@@ -536,7 +536,7 @@ def insert(pos, tri, off, adj, cc, n, Lx, Ly, v_near, qx, qy, stack, touched, co
     return lawson(pos, tri, off, adj, cc, Lx, Ly, stack, 3, touched, counts, max_flips)
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def _move_triangle(tri, off, adj, cc, src, dst):
     for k in range(3):
         tri[dst, k] = tri[src, k]
@@ -550,7 +550,7 @@ def _move_triangle(tri, off, adj, cc, src, dst):
         cc[tri[dst, k]] = 3 * dst + k
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def remove(pos, tri, off, adj, cc, n, Lx, Ly, v, stack, touched, counts, max_flips, ring_buf):
     """Remove cell ``v``: flip its degree down to 3, merge its three triangles,
     restore Delaunay locally, then move cell ``n - 1`` into index ``v`` and the
