@@ -932,10 +932,37 @@ class Tissue:
 
     @classmethod
     def load(cls, path):
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            arrays = {k: z[k] for k in ("pos", "pol", "ctype", "tri", "off", "adj", "cc")}
-        return cls._from_state((meta, arrays))
+        """A tissue saved by :meth:`save`.  Every field is validated first (:mod:`.savefile`: shapes, dtypes,
+        index ranges, a consistent torus triangulation, parameters, version); a bad or foreign file raises
+        ``ValueError`` naming the field, and no kernel ever sees its arrays."""
+        from .savefile import ARRAYS, check_state
+
+        with open(path, "rb") as fh:  # a missing file stays FileNotFoundError
+            try:
+                z = np.load(fh, allow_pickle=False)
+                if not isinstance(z, np.lib.npyio.NpzFile):
+                    raise ValueError("a single array, not an .npz archive")
+                with z:
+                    if "meta" not in z.files:
+                        raise ValueError("no 'meta' entry")
+                    raw = z["meta"]
+                    if raw.dtype.kind != "U" or raw.shape != ():
+                        raise ValueError(f"'meta' is {raw.dtype} of shape {raw.shape}, not one JSON string")
+                    meta = json.loads(str(raw))
+                    arrays = {k: z[k] for k in ARRAYS if k in z.files}
+            except Exception as e:  # noqa: BLE001  any failure to parse a foreign archive: zipfile, zlib, numpy, json
+                raise ValueError(f"{os.fspath(path)!s} is not a readable tissue save file: {e}") from None
+        try:
+            arrays, types, growth = check_state(meta, arrays, MIN_CELLS)
+        except ValueError as e:
+            raise ValueError(f"{os.fspath(path)!s}: {e}") from None
+        meta = dict(meta, types=[t.as_dict() for t in types])
+        meta["stats"] = dict({k: 0 for k in ("flips", "rebuilds", "steps", "refined_steps", "births", "deaths")},
+                             **meta["stats"])
+        meta["stats"].setdefault("rebuild_reasons", [])
+        t = cls._from_state((meta, arrays))
+        t._growth = growth
+        return t
 
     def __repr__(self):
         return f"Tissue(n={self._n}, box=({self._Lx:g}, {self._Ly:g}), types={len(self._types)}, step={self._step})"
