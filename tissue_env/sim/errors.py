@@ -8,12 +8,14 @@ class SimulationError(RuntimeError):
     ``cell`` (cell index, or -1), ``bound`` (text of the bound that failed).
     ``kind``: "blowup" (non-finite or too-large move), "rebuild" (the
     triangulation could not be repaired), "too_many" / "too_few" (the cell
-    number left its allowed range), "events" (rate * dt far from small).
+    number left its allowed range), "events" (rate * dt far from small),
+    "budget" (``step(..., substep=True)`` needed more than ``max_substeps``
+    substeps per step: the geometry stiffened within the call).
     The tissue is left as it was before the failing ``step`` call (for
     "too_many" / "too_few" / "events": as it was after the last good step).
     """
 
-    KINDS = ("blowup", "rebuild", "too_many", "too_few", "events", "other")
+    KINDS = ("blowup", "rebuild", "too_many", "too_few", "events", "budget", "other")
 
     def __init__(self, message, step=-1, cell=-1, bound="", kind="other"):
         super().__init__(message)

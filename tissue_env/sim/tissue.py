@@ -30,6 +30,10 @@ REBUILD_STORM = 50      # more global rebuilds than this in one call, and more t
 GUARD_EVERY = 200       # with substep=True, the guard is re-evaluated every this many steps within a call
 RATE_DT_MAX = 0.1       # (rb + rd) dt above this warns, or substeps with substep=True
 PAR_MIN_CELLS = 4096    # below this, threads="auto" runs single-threaded (scripts/bench_sim.py)
+MAX_SUBSTEPS = 1000     # default budget of step(..., substep=True): substeps per step (max_substeps= changes it)
+CHUNK_CELL_STEPS = 100_000  # one compiled call runs at most this many cell-(sub)steps (~20 ms at 0.2 us per
+                            # cell-step, ~0.6 s with fast turnover), so Ctrl-C interrupts a long step() within ~1 s;
+                            # splitting a run into calls is bitwise neutral (dynamics.ensure_delaunay)
 
 
 def _box_pair(box):
@@ -452,29 +456,33 @@ class Tissue:
         self._geometry()
         return float(np.mean(self._perim[: self._n] / np.sqrt(self._area[: self._n])))
 
-    def neighbors(self):
-        """List of arrays: the Voronoi neighbours of each cell, counter-clockwise."""
-        self._geometry()
-        out = []
+    def _rings(self):
+        """Corner ids around every cell (a ring buffer that grows: a cell may have any number of neighbours)."""
         buf = np.zeros(_RING_MAX, dtype=np.int32)
+        out = []
         for v in range(self._n):
-            m = tg.ring(v, self._cc, self._adj, self._tri, buf)
-            c = buf[:m]
-            out.append(self._tri[c // 3, (c % 3 + 1) % 3].astype(np.int64))
+            while True:
+                m = tg.ring(v, self._cc, self._adj, self._tri, buf)
+                if m >= 0:
+                    break
+                if len(buf) >= 6 * self._n:
+                    raise SimulationError(f"cell {v}: its ring of triangles does not close (corrupt triangulation)",
+                                          cell=v, bound="closed rings", kind="rebuild")
+                buf = np.zeros(min(2 * len(buf), 6 * self._n), dtype=np.int32)
+            out.append(buf[:m].copy())
         return out
+
+    def neighbors(self):
+        """List of arrays: the Voronoi neighbours of each cell, counter-clockwise (any number of them)."""
+        self._geometry()
+        return [self._tri[c // 3, (c % 3 + 1) % 3].astype(np.int64) for c in self._rings()]
 
     def polygons(self):
         """List of (m, 2) arrays: the Voronoi polygon of each cell,
         counter-clockwise, unwrapped around the cell centre in ``positions``."""
         self._geometry()
-        out = []
-        buf = np.zeros(_RING_MAX, dtype=np.int32)
         pos = self.positions
-        for v in range(self._n):
-            m = tg.ring(v, self._cc, self._adj, self._tri, buf)
-            c = buf[:m]
-            out.append(pos[v] + self._dvec[c // 3, c % 3])
-        return out
+        return [pos[v] + self._dvec[c // 3, c % 3] for v, c in enumerate(self._rings())]
 
     # -------------------------------------------------------------- dynamics
     def stiffness(self):
@@ -543,7 +551,7 @@ class Tissue:
             self._geom_ok = False
         return abs(lam)
 
-    def step(self, n_steps=1, dt=0.01, substep=False):
+    def step(self, n_steps=1, dt=0.01, substep=False, max_substeps=None):
         """Advance ``n_steps`` steps of length ``dt``.
 
         The step-size guard refuses a ``dt`` above :meth:`max_stable_dt`
@@ -558,15 +566,31 @@ class Tissue:
         step that produces a non-finite value or moves a cell more than
         ``MAX_DISP`` mean spacings raises :class:`SimulationError` and leaves
         the tissue as it was before this call.
+
+        Work budget: with ``substep=True`` a step is split into at most
+        ``max_substeps`` substeps (default ``MAX_SUBSTEPS`` = 1000, i.e. a
+        geometry up to 1000x stiffer than ``dt`` allows).  A call that would
+        need more is refused up front (``ValueError`` with the count it would
+        take); one whose geometry stiffens past the budget within the call
+        raises ``SimulationError`` (kind "budget") and leaves the tissue as it
+        was before the call.  Raise ``max_substeps`` to allow more work.
+
+        Ctrl-C: the compiled loop returns to Python every ``CHUNK_CELL_STEPS``
+        cell-steps (bitwise neutral), so ``KeyboardInterrupt`` arrives within
+        about a second; the tissue is then as it was before this call.
         """
         if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
             raise ValueError(f"n_steps = {n_steps!r} is invalid; allowed: an integer >= 0")
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt = {dt!r} is invalid; allowed: (0, inf), finite")
+        if max_substeps is None:
+            max_substeps = MAX_SUBSTEPS
+        if isinstance(max_substeps, bool) or not isinstance(max_substeps, (int, np.integer)) or max_substeps < 1:
+            raise ValueError(f"max_substeps = {max_substeps!r} is invalid; allowed: an integer >= 1")
         if n_steps == 0:
             return self
-        k = self._substeps(dt, substep)  # refuses (ValueError) before anything changes
+        k = self._substeps(dt, substep, int(max_substeps), int(n_steps))  # refuses before anything changes
         if not substep or n_steps <= GUARD_EVERY:
             self._advance(int(n_steps) * k, dt / k)
             if not substep:
@@ -580,13 +604,17 @@ class Tissue:
             while done < n_steps:
                 m = min(GUARD_EVERY, int(n_steps) - done)
                 if done:
-                    k = self._substeps(dt, True)
+                    k = self._substeps(dt, True, int(max_substeps), int(n_steps), done=done)
                 self._advance(m * k, dt / k)
                 done += m
         except SimulationError as e:
-            if e.kind in ("blowup", "rebuild"):
+            if e.kind in ("blowup", "rebuild", "budget"):
                 self._restore(snap)
                 self._geom_ok = False
+            raise
+        except KeyboardInterrupt:
+            self._restore(snap)
+            self._geom_ok = False
             raise
         return self
 
@@ -598,8 +626,9 @@ class Tissue:
                           f"rebuilds ({self._stats['rebuilds']} so far), which is slow: lower dt or pass substep=True",
                           GuardWarning, stacklevel=3)
 
-    def _substeps(self, dt, substep):
-        """Substeps per step the guards ask for (1 if none), or ValueError."""
+    def _substeps(self, dt, substep, budget=MAX_SUBSTEPS, n_steps=1, done=0):
+        """Substeps per step the guards ask for (1 if none), or ValueError (before the call; with ``done`` > 0,
+        within it: SimulationError) when that is above ``budget``."""
         v0max = float(self._table[:, COL["v0"]].max())
         spacing = math.sqrt(self._Lx * self._Ly / self._n)
         if v0max * dt > MAX_DISP * spacing:
@@ -629,6 +658,16 @@ class Tissue:
                         f"rate * dt = {tot[i]:.3g} * {dt / k:g} = {rdt:.3g} at cell {i} exceeds {RATE_DT_MAX:g}: "
                         f"events are sampled with rates frozen over a step, so this step size biases them; "
                         f"lower dt or pass substep=True", RateWarning, stacklevel=3)
+        if k > budget:
+            msg = (f"dt = {dt:g} needs k = {k} substeps per step (stability bound {dt_max:.4g} from type {ty}"
+                   f"{', and the birth/death rates' if self.growth is not None else ''}), {k * n_steps:,} for "
+                   f"n_steps = {n_steps}: above the work budget max_substeps = {budget} per step; lower dt or the "
+                   f"stiffness, or pass step(..., max_substeps={k}) (default tissue.MAX_SUBSTEPS)")
+            if done:
+                raise SimulationError(f"step {done} of this call: the geometry stiffened: {msg}; the tissue is as it "
+                                      f"was before this call", step=done, bound=f"max_substeps = {budget}",
+                                      kind="budget")
+            raise ValueError(msg)
         return k
 
     def _snapshot(self):
@@ -744,77 +783,82 @@ class Tissue:
         self._geom_ok = False
         g = self.growth
         ev = self._growth_buffers(g)
-        while done < total:
-            if g is not None and self._n + self._n // 8 + 16 > self._cap:
-                self._alloc(int(self._cap * 1.5) + 64)
-                bufs = self._buffers(par)
-                ev = self._growth_buffers(g)
-            n = self._n
-            spacing = math.sqrt(self._Lx * self._Ly / n)
-            self._counts[:] = 0
-            s, st, cell, n_new = run_steps(total - done, dt, self._mu, np.uint64(self._key), self._step, self._pos,
-                                    self._pol, self._ctype, self._table, self._tri, self._off, self._adj, self._cc,
-                                    n, self._Lx, self._Ly, self._dvec, self._evec, self._il, self._area,
-                                    self._perim, self._ka, self._gp, self._force, self._stack, self._touched,
-                                    self._counts, self._shift, self._pos_prev, self._pos_euler, use_perim,
-                                    use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000, par, *bufs,
-                                    g is not None, LAWS[g.law] if g else 0, g.P_h if g else 0.0,
-                                    SAMPLERS[g.sampler] if g else 0, g.division_distance if g else 0.1,
-                                    MIN_CELLS, g.max_cells if g else 0, *ev)
-            self._n = n_new
-            self._stats["flips"] += int(self._counts[0])
-            self._stats["refined_steps"] += int(self._counts[3])
-            self._stats["births"] = self._stats.get("births", 0) + int(self._counts[4])
-            self._stats["deaths"] = self._stats.get("deaths", 0) + int(self._counts[5])
-            done += s
-            self._step += s
-            self._stats["steps"] += s
-            if st == tg.OK:
-                break
-            if st == NEED_GROW:
-                continue
-            if st in (TOO_MANY, TOO_FEW, TOO_MANY_EVENTS):
-                self._geom_ok = False
-                what = {TOO_MANY: f"the tissue grew to {self._n} cells, above max_cells = {g.max_cells}",
-                        TOO_FEW: f"a death would take the tissue ({self._n} cells) below the minimum {MIN_CELLS}",
-                        TOO_MANY_EVENTS: f"{cell} birth/death events in one step: rate * dt is far from small"}[st]
-                raise SimulationError(f"step {done} of this call: {what}; the tissue is kept as it is after that "
-                                      f"step (save it with .save())", step=done, bound=what,
-                                      kind={TOO_MANY: "too_many", TOO_FEW: "too_few", TOO_MANY_EVENTS: "events"}[st])
-            if st == tg.NEED_REBUILD:
-                if s == 0 and rebuilds and last_rebuild == done:
-                    self._restore(snap)
-                    raise SimulationError(f"step {done} of this call: the triangulation is invalid right after a "
-                                          f"global rebuild", step=done, bound="valid Delaunay after rebuild",
-                                          kind="rebuild")
-                rebuilds += 1
-                last_rebuild = done
-                reason = tg.REASONS.get(int(self._counts[2]), "unknown")
-                if not 10 <= int(self._counts[2]) <= 13:  # a division/death's local update is not the geometry's fault
-                    mech_rebuilds += 1
-                if mech_rebuilds > REBUILD_STORM and mech_rebuilds * 2 > done:
+        try:
+            while done < total:
+                if g is not None and self._n + self._n // 8 + 16 > self._cap:
+                    self._alloc(int(self._cap * 1.5) + 64)
+                    bufs = self._buffers(par)
+                    ev = self._growth_buffers(g)
+                n = self._n
+                spacing = math.sqrt(self._Lx * self._Ly / n)
+                self._counts[:] = 0
+                chunk = min(total - done, max(1, CHUNK_CELL_STEPS // n))  # return to Python often: Ctrl-C
+                s, st, cell, n_new = run_steps(chunk, dt, self._mu, np.uint64(self._key), self._step, self._pos,
+                                        self._pol, self._ctype, self._table, self._tri, self._off, self._adj, self._cc,
+                                        n, self._Lx, self._Ly, self._dvec, self._evec, self._il, self._area,
+                                        self._perim, self._ka, self._gp, self._force, self._stack, self._touched,
+                                        self._counts, self._shift, self._pos_prev, self._pos_euler, use_perim,
+                                        use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000, par, *bufs,
+                                        g is not None, LAWS[g.law] if g else 0, g.P_h if g else 0.0,
+                                        SAMPLERS[g.sampler] if g else 0, g.division_distance if g else 0.1,
+                                        MIN_CELLS, g.max_cells if g else 0, *ev)
+                self._n = n_new
+                self._stats["flips"] += int(self._counts[0])
+                self._stats["refined_steps"] += int(self._counts[3])
+                self._stats["births"] = self._stats.get("births", 0) + int(self._counts[4])
+                self._stats["deaths"] = self._stats.get("deaths", 0) + int(self._counts[5])
+                done += s
+                self._step += s
+                self._stats["steps"] += s
+                if st == tg.OK:
+                    continue
+                if st == NEED_GROW:
+                    continue
+                if st in (TOO_MANY, TOO_FEW, TOO_MANY_EVENTS):
+                    self._geom_ok = False
+                    what = {TOO_MANY: f"the tissue grew to {self._n} cells, above max_cells = {g.max_cells}",
+                            TOO_FEW: f"a death would take the tissue ({self._n} cells) below the minimum {MIN_CELLS}",
+                            TOO_MANY_EVENTS: f"{cell} birth/death events in one step: rate * dt is far from small"}[st]
+                    raise SimulationError(f"step {done} of this call: {what}; the tissue is kept as it is after that "
+                                          f"step (save it with .save())", step=done, bound=what,
+                                          kind={TOO_MANY: "too_many", TOO_FEW: "too_few", TOO_MANY_EVENTS: "events"}[st])
+                if st == tg.NEED_REBUILD:
+                    if s == 0 and rebuilds and last_rebuild == done:
+                        self._restore(snap)
+                        raise SimulationError(f"step {done} of this call: the triangulation is invalid right after a "
+                                              f"global rebuild", step=done, bound="valid Delaunay after rebuild",
+                                              kind="rebuild")
+                    rebuilds += 1
+                    last_rebuild = done
+                    reason = tg.REASONS.get(int(self._counts[2]), "unknown")
+                    if not 10 <= int(self._counts[2]) <= 13:  # a division/death's local update is not the geometry's fault
+                        mech_rebuilds += 1
+                    if mech_rebuilds > REBUILD_STORM and mech_rebuilds * 2 > done:
+                        self._restore(snap)
+                        raise SimulationError(
+                            f"step {done} of this call: rebuild storm, {mech_rebuilds} global rebuilds in {done} steps (last: "
+                            f"'{reason}'): the geometry is degenerate (cells near slivers or near-coincident: e.g. p0 >= 5, "
+                            f"or births and deaths far faster than mechanical relaxation), so local updates cannot keep "
+                            f"up; the tissue is as it was before this call", step=done, bound=f"<= {REBUILD_STORM} rebuilds, or 1 per 2 steps",
+                            kind="rebuild")
+                    try:
+                        self._rebuild(reason)
+                    except (ValueError, SimulationError) as exc:
+                        self._restore(snap)
+                        raise SimulationError(f"step {done} of this call: global rebuild after '{reason}' failed: {exc}",
+                                              step=done, bound="valid periodic triangulation", kind="rebuild") from None
+                    continue
+                if st == BLOWUP:
+                    pos = self._pos[cell].copy()
                     self._restore(snap)
                     raise SimulationError(
-                        f"step {done} of this call: rebuild storm, {mech_rebuilds} global rebuilds in {done} steps (last: "
-                        f"'{reason}'): the geometry is degenerate (cells near slivers or near-coincident: e.g. p0 >= 5, "
-                        f"or births and deaths far faster than mechanical relaxation), so local updates cannot keep "
-                        f"up; the tissue is as it was before this call", step=done, bound=f"<= {REBUILD_STORM} rebuilds, or 1 per 2 steps",
-                        kind="rebuild")
-                try:
-                    self._rebuild(reason)
-                except (ValueError, SimulationError) as exc:
-                    self._restore(snap)
-                    raise SimulationError(f"step {done} of this call: global rebuild after '{reason}' failed: {exc}",
-                                          step=done, bound="valid periodic triangulation", kind="rebuild") from None
-                continue
-            if st == BLOWUP:
-                pos = self._pos[cell].copy()
-                self._restore(snap)
-                raise SimulationError(
-                    f"step {done} of this call: cell {cell} at {pos.tolist()} moved more than "
-                    f"{MAX_DISP:g} mean spacings in one step (or to a non-finite position); "
-                    f"lower dt (stability bound {self.max_stable_dt():.4g}) or the activity v0",
-                    step=done, cell=int(cell), bound=f"|dr| <= {MAX_DISP:g} * spacing per step", kind="blowup")
+                        f"step {done} of this call: cell {cell} at {pos.tolist()} moved more than "
+                        f"{MAX_DISP:g} mean spacings in one step (or to a non-finite position); "
+                        f"lower dt (stability bound {self.max_stable_dt():.4g}) or the activity v0",
+                        step=done, cell=int(cell), bound=f"|dr| <= {MAX_DISP:g} * spacing per step", kind="blowup")
+        except KeyboardInterrupt:  # Ctrl-C between two compiled chunks: undo the call, as for an error
+            self._restore(snap)
+            raise
         self._geom_ok = False
 
     # ---------------------------------------------------- local insert/remove
