@@ -53,6 +53,7 @@ def test_a_rebuild_storm_stops_with_the_tissue_as_before():
     from tissue_env.sim import SimulationError
 
     t = stability.random_tissue(64, p0=6.0)
+    t.adaptive = False  # the last resort: with the adaptive rescue off, this sliver geometry storms
     before = t.positions
     with pytest.raises(SimulationError, match="rebuild storm") as e:
         t.step(300, 0.01, substep=True)

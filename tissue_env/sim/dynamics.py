@@ -151,6 +151,115 @@ def noise(n, pol, ctype, sq, key, gstep):
 
 
 MAX_REFINE = 10  # an inverting step is retried as 2, 4, ..., 1024 substeps
+MAX_ADAPTIVE = 20_000  # substeps of one adaptive step (bounded work); beyond: a global rebuild, as before
+ADAPT_SAFETY = 0.5     # an adaptive substep goes this fraction of the way to the first triangle inversion
+
+
+@njit(error_model="numpy", nogil=True)
+def inversion_time(pos, tri, off, ntri, Lx, Ly, vel):
+    """Smallest tau > 0 at which some triangle of the kept triangulation, its corners moving by tau * vel,
+    has zero signed area (inf if none).  The move is linear in tau, so its doubled area is the quadratic
+    a0 + a1 tau + a2 tau^2 exactly (a0 > 0 for a valid triangulation)."""
+    tmin = np.inf
+    for t in range(ntri):
+        a = tri[t, 0]
+        b = tri[t, 1]
+        c = tri[t, 2]
+        bx = pos[b, 0] + (off[t, 1, 0] - off[t, 0, 0]) * Lx - pos[a, 0]
+        by = pos[b, 1] + (off[t, 1, 1] - off[t, 0, 1]) * Ly - pos[a, 1]
+        cx = pos[c, 0] + (off[t, 2, 0] - off[t, 0, 0]) * Lx - pos[a, 0]
+        cy = pos[c, 1] + (off[t, 2, 1] - off[t, 0, 1]) * Ly - pos[a, 1]
+        ubx = vel[b, 0] - vel[a, 0]
+        uby = vel[b, 1] - vel[a, 1]
+        ucx = vel[c, 0] - vel[a, 0]
+        ucy = vel[c, 1] - vel[a, 1]
+        a0 = bx * cy - by * cx
+        a1 = bx * ucy - by * ucx + ubx * cy - uby * cx
+        a2 = ubx * ucy - uby * ucx
+        r = np.inf
+        if a2 == 0.0:
+            if a1 < 0.0:
+                r = -a0 / a1
+        else:
+            disc = a1 * a1 - 4.0 * a2 * a0
+            if disc >= 0.0:
+                q = -0.5 * (a1 + math.copysign(math.sqrt(disc), a1))
+                r1 = q / a2
+                r2 = a0 / q if q != 0.0 else np.inf
+                if r1 > 0.0:
+                    r = r1
+                if r2 > 0.0 and r2 < r:
+                    r = r2
+        if r < tmin:
+            tmin = r
+    return tmin
+
+
+@njit(error_model="numpy", nogil=True)
+def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec, evec, il, area, perim, ka, gp,
+                  force, stack, touched, counts, use_perim, use_motility, mu, max_disp, max_flips, par, flags, abuf,
+                  pbuf, fbuf, max_sub):
+    """One step of length dt as substeps that the kept triangulation can follow.
+
+    Starts from a valid Delaunay triangulation with fresh circumcentres.  Each
+    substep takes the forces at its start and moves ``ADAPT_SAFETY`` of the
+    way to the first triangle inversion (:func:`inversion_time`), at most half
+    the displacement bound, then repairs Delaunay by flips; a substep that
+    still inverts (round-off) is halved and redone.  Polarity is held.
+    Returns OK, or NEED_REBUILD (counts[2] = 14: more than ``max_sub``
+    substeps; or the flip repair's reason) with a valid state at the last
+    good substep.  counts[7] accumulates substeps."""
+    ntri = 2 * n
+    vel = np.empty((n, 2))
+    start = np.empty((n, 2))
+    t_done = 0.0
+    nsub = 0
+    while t_done < dt:
+        _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par, abuf, pbuf,
+                fbuf)
+        vmax = 0.0
+        for v in range(n):
+            ux, uy = displacement(v, force, pol, ctype, table, 1.0, mu, use_motility)
+            vel[v, 0] = ux
+            vel[v, 1] = uy
+            sp = math.sqrt(ux * ux + uy * uy)
+            if not sp <= vmax:
+                vmax = sp
+        rem = dt - t_done
+        tau = ADAPT_SAFETY * inversion_time(pos, tri, off, ntri, Lx, Ly, vel)
+        if vmax * tau > 0.5 * max_disp:
+            tau = 0.5 * max_disp / vmax
+        last = False
+        if not tau < rem:
+            tau = rem
+            last = True
+        for v in range(n):
+            start[v, 0] = pos[v, 0]
+            start[v, 1] = pos[v, 1]
+        while True:
+            nsub += 1
+            if nsub > max_sub or not tau > 0.0:
+                counts[7] += nsub
+                counts[2] = 14
+                return NEED_REBUILD
+            bad = _move(n, pos, force, pol, ctype, table, tau, mu, use_motility, max_disp, par, flags)
+            if bad < 0:
+                st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
+                                     par, flags)
+                if st == OK:
+                    break
+                if counts[2] != 3:  # a flip failed: the caller rebuilds from these positions
+                    counts[7] += nsub
+                    return st
+            for v in range(n):
+                pos[v, 0] = start[v, 0]
+                pos[v, 1] = start[v, 1]
+            tau *= 0.5
+            last = False
+        t_done = dt if last else t_done + tau
+    counts[7] += nsub
+    return OK
+
 
 
 @njit(error_model="numpy", nogil=True)  # nogil: tissues can step in parallel threads
@@ -159,7 +268,7 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
               pos_prev, pos_euler, use_perim, use_motility, use_noise, max_disp, max_flips,
               par, flags, abuf, pbuf, fbuf,
               growth_on, law, P_h, sampler, div_dist, min_cells, max_cells, rb, rd, vrb, vrd, ev_kind, ev_cell,
-              dead, ring_buf):
+              dead, ring_buf, adaptive):
     """Advance up to ``n_steps``.  Returns ``(steps_done, status, cell, n)``.
 
     Each step: dual edges, areas, perimeters and forces on the (valid) kept
@@ -170,6 +279,9 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
     with the polarity held, counted in ``counts[3]``; if that fails, an
     inversion falls back to the plain Euler step and a global rebuild, a
     displacement still above the bound is reported as BLOWUP.  counts[0] accumulates flips.
+    With ``adaptive``, a step still inverting at 1024 substeps is redone by
+    :func:`adaptive_step` (counted in counts[6], its substeps in counts[7])
+    before falling back to a global rebuild.
 
     With ``growth_on``, after the polarity noise each step samples births and
     deaths from the rates at the step's start geometry (growth.py), applies
@@ -250,7 +362,26 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
                 if st == OK or partial:
                     counts[3] += 1
                     break
-            if partial:
+            if partial and adaptive:
+                # still inverting at 1024 uniform substeps: redo the step with substeps sized to what the kept
+                # triangulation can follow (only here, so every step that succeeded before is unchanged)
+                for v in range(n):
+                    pos[v, 0] = pos_prev[v, 0]
+                    pos[v, 1] = pos_prev[v, 1]
+                tri[:ntri] = tri_s
+                off[:ntri] = off_s
+                adj[:ntri] = adj_s
+                cc[:n] = cc_s
+                st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
+                                     par, flags)
+                if st == OK:
+                    st = adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec, evec, il,
+                                       area, perim, ka, gp, force, stack, touched, counts, use_perim, use_motility,
+                                       mu, max_disp, max_flips, par, flags, abuf, pbuf, fbuf, MAX_ADAPTIVE)
+                if st == OK:
+                    counts[6] += 1
+                    partial = False
+            elif partial:
                 counts[2] = 14
                 st = NEED_REBUILD
             elif st != OK:

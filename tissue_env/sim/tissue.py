@@ -164,7 +164,7 @@ class Tissue:
             setattr(self, name, new)
         self._stack = np.zeros(6 * cap + 64, dtype=np.int32)
         self._touched = np.zeros(4 * cap + 64, dtype=np.int32)
-        self._counts = np.zeros(6, dtype=np.int64)
+        self._counts = np.zeros(8, dtype=np.int64)
         self._ringbuf = np.zeros(_RING_MAX, dtype=np.int32)
         self._flags_dummy = np.zeros(1, dtype=np.int32)
         self._abuf_dummy = np.zeros((1, 1))
@@ -684,6 +684,22 @@ class Tissue:
         self._geom_ok = False
 
     @property
+    def adaptive(self):
+        """Adaptive step control (default True): a step whose move still inverts a triangle of the kept
+        triangulation after 1024 uniform substeps is redone with substeps sized to what the triangulation can
+        follow (each goes half way to the first inversion, :func:`dynamics.adaptive_step`) instead of ending
+        early with a global rebuild; a "rebuild storm" error remains the last resort.  A no-op on every step
+        that needs no rescue, so trajectories at normal settings are bitwise the same either way.  Counted in
+        ``stats["adaptive_steps"]`` / ``["adaptive_substeps"]``."""
+        return getattr(self, "_adaptive", True)
+
+    @adaptive.setter
+    def adaptive(self, on):
+        if not isinstance(on, (bool, np.bool_)):
+            raise ValueError(f"adaptive = {on!r} is invalid; allowed: True or False")
+        self._adaptive = bool(on)
+
+    @property
     def growth(self):
         """The :class:`~tissue_env.sim.growth.Growth` in force, or None (no birth or death)."""
         return getattr(self, "_growth", None)
@@ -801,12 +817,16 @@ class Tissue:
                                         use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000, par, *bufs,
                                         g is not None, LAWS[g.law] if g else 0, g.P_h if g else 0.0,
                                         SAMPLERS[g.sampler] if g else 0, g.division_distance if g else 0.1,
-                                        MIN_CELLS, g.max_cells if g else 0, *ev)
+                                        MIN_CELLS, g.max_cells if g else 0, *ev, self.adaptive)
                 self._n = n_new
                 self._stats["flips"] += int(self._counts[0])
                 self._stats["refined_steps"] += int(self._counts[3])
                 self._stats["births"] = self._stats.get("births", 0) + int(self._counts[4])
                 self._stats["deaths"] = self._stats.get("deaths", 0) + int(self._counts[5])
+                if self._counts[6]:
+                    self._stats["adaptive_steps"] = self._stats.get("adaptive_steps", 0) + int(self._counts[6])
+                    self._stats["adaptive_substeps"] = (self._stats.get("adaptive_substeps", 0)
+                                                        + int(self._counts[7]))
                 done += s
                 self._step += s
                 self._stats["steps"] += s
@@ -926,6 +946,7 @@ class Tissue:
     def copy(self):
         t = Tissue._from_state(self._state())
         t.threads = self.threads
+        t.adaptive = self.adaptive
         return t
 
     def _state(self):
