@@ -13,6 +13,14 @@ default: the CPU count), with a progress bar.  Backend ``"ray"``: Ray tasks,
 on a local Ray or a cluster (``address``); Ray is an optional extra.  Results
 do not depend on the backend or on the number of workers: each run is seeded
 by its own seed.  Only the calling process writes result files.
+
+Faults: pool workers die with their driver (each watches its parent and
+exits within ~0.5 s of it vanishing, e.g. a SIGKILL); workers ignore SIGINT,
+and a Ctrl-C of the driver writes every run that has finished before it
+stops the pool and re-raises.  A result file that is not valid JSON, not a
+result object, or names another key (a corrupt or foreign file) is set aside
+as ``<name>.json.bad-<n>`` with a :class:`ResultFileWarning` and its run is
+computed again; :func:`load_results` skips such files the same way.
 """
 from __future__ import annotations
 
@@ -20,8 +28,12 @@ import json
 import math
 import os
 import re
+import signal
 import sys
+import threading
+import time
 import traceback
+import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -96,23 +108,68 @@ def _ray_map(fn, todo, finished, address, workers, cpus_per_run):
         finished(*ray.get(ready[0]))
 
 
+class ResultFileWarning(RuntimeWarning):
+    """A result file was corrupt or foreign: set aside and (in a sweep) computed again."""
+
+
+def _set_aside(path: Path, why: str):
+    for i in range(1000):
+        dst = path.with_name(f"{path.name}.bad-{i}")
+        if not dst.exists():
+            break
+    try:
+        os.replace(path, dst)
+        where = f"moved to {dst.name}"
+    except OSError as e:
+        where = f"could not be moved ({e})"
+    warnings.warn(f"result file {path} is {why}: {where}; its run will be computed again", ResultFileWarning,
+                  stacklevel=3)
+
+
+def _read_result(path: Path):
+    """The result object in ``path``, or None (the file set aside with a warning) when it is corrupt or foreign."""
+    try:
+        obj = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        _set_aside(path, f"not valid JSON ({type(e).__name__}: {str(e)[:80]})")
+        return None
+    if not isinstance(obj, dict) or not isinstance(obj.get("ok"), bool) or obj.get("key") != path.stem:
+        _set_aside(path, f"not a result of run '{path.stem}' (a JSON {type(obj).__name__} without "
+                         f"'ok' and 'key' = '{path.stem}')")
+        return None
+    return obj
+
+
 def load_results(out_dir) -> dict:
-    """All finished results in ``out_dir`` by key."""
+    """All finished results in ``out_dir`` by key (corrupt or foreign files set aside with a warning)."""
     out = {}
     for p in sorted(Path(out_dir).glob("*.json")):
-        out[p.stem] = json.loads(p.read_text())
+        r = _read_result(p)
+        if r is not None:
+            out[p.stem] = r
     return out
 
 
 def _done(path: Path, retry_failed: bool) -> bool:
     if not path.exists():
         return False
-    if not retry_failed:
-        return True
-    try:
-        return bool(json.loads(path.read_text()).get("ok"))
-    except (OSError, ValueError):
+    r = _read_result(path)
+    if r is None:
         return False
+    return r["ok"] or not retry_failed
+
+
+def _watch_parent(parent_pid):
+    """Pool worker initializer: ignore Ctrl-C (the driver handles it) and exit when the driver is gone."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch():
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)  # the driver died (e.g. SIGKILL): its results would be thrown away
+            time.sleep(0.25)
+
+    threading.Thread(target=watch, name="tissue_env-sweep-watchdog", daemon=True).start()
 
 
 BACKENDS = ("local", "ray")
@@ -159,10 +216,28 @@ def run_sweep(runs, fn, out_dir, backend="local", workers=None, progress=True, d
                 finished(*_call(fn, r))
         else:
             # spawn: workers import the package fresh (numba's threads are not fork-safe)
-            with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn")) as ex:
+            ex = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn"),
+                                     initializer=_watch_parent, initargs=(os.getpid(),))
+            futs = []
+            written = set()
+            try:
                 futs = [ex.submit(_call, fn, r) for r in todo]
                 for f in as_completed(futs):
                     finished(*f.result())
+                    written.add(f)
+            except BaseException:  # Ctrl-C (or a broken pool): keep every run that has finished, stop the rest
+                for f in futs:
+                    if f not in written and f.done() and not f.cancelled() and f.exception() is None:
+                        finished(*f.result())
+                procs = list((getattr(ex, "_processes", None) or {}).values())
+                ex.shutdown(wait=False, cancel_futures=True)
+                for p in procs:
+                    if p.is_alive():
+                        p.kill()
+                for p in procs:
+                    p.join(5)
+                raise
+            ex.shutdown(wait=True)
     finally:
         if bar:
             bar.close()

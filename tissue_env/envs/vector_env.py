@@ -30,12 +30,18 @@ that seed bitwise, whatever the backend or lane count.  Episodes time out at
 ``max_episode_steps`` (the registered horizon) with ``truncated = True``.
 Actions are validated in the calling process before any env moves.  A worker
 that dies or fails raises ``RuntimeError`` naming its lane, pid and envs;
-the vector env is then unusable (close it).
+so does one that does not answer within ``timeout`` seconds (default
+``STEP_TIMEOUT``; a stopped or hung worker, e.g. SIGSTOP); the vector env is
+then unusable (close it).  ``close()`` asks each worker to exit, then sends
+SIGTERM, then SIGKILL (which also ends a stopped worker); at interpreter exit
+the workers of vector envs never closed are ended the same way.
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
 import multiprocessing as mp
+import multiprocessing.util  # noqa: F401  its atexit handler first, so that ours (below) runs before it
 import os
 import platform
 import pickle
@@ -43,6 +49,7 @@ import signal
 import threading
 import time
 import traceback
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -54,6 +61,8 @@ from .config import TherapyConfig
 from .therapy_env import ACTION_TOL, TherapyEnv
 
 SPIN = 0.005          # seconds a waiting lane polls its pipe before sleeping in the kernel
+STEP_TIMEOUT = 300.0  # seconds a lane may take to answer one command (reset, step, render) before it is
+                      # declared hung; ``timeout=`` changes it, ``timeout=None`` waits forever
 BACKENDS = ("processes", "threads")
 _PROTO = pickle.HIGHEST_PROTOCOL
 
@@ -301,17 +310,34 @@ def _serve(channel, config, render_mode, count, spin, parent_pid):
             return
 
 
+def _proc_state(pid):
+    """One letter of /proc/<pid>/stat (R running, S sleeping, T stopped, Z zombie), or '?'."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return "?"
+
+
+_STATES = {"T": "stopped (SIGSTOP?)", "t": "stopped by a debugger", "Z": "a zombie", "D": "in uninterruptible I/O",
+           "R": "running", "S": "sleeping"}
+
+
 class _ProcessLane:
-    def __init__(self, ctx, index, env_ids, config, render_mode, spin):
-        self.index, self.env_ids, self.spin = index, env_ids, spin
+    def __init__(self, ctx, index, env_ids, config, render_mode, spin, timeout=STEP_TIMEOUT):
+        self.index, self.env_ids, self.spin, self.timeout = index, env_ids, spin, timeout
         self._cmd = None  # the command whose reply is awaited (the first reply: "ready")
+        self._deadline = None
+        self.hung = False
         ch = _Channel(ctx)
         self.proc = ctx.Process(target=_serve, args=(ch, config, render_mode, len(env_ids), spin, os.getpid()),
                                 name=f"tissue_env-lane{index}", daemon=True)
         self.proc.start()
+        _LIVE_PROCS.add(self.proc)
         ch.child_conn.close()
         self.conn = ch.parent_conn
         self.end = _End(ch.parent_conn, ch.header, ch.buffers, side=1)
+        self._deadline = None if timeout is None else time.monotonic() + timeout  # the "ready" reply
 
     def _what(self):
         return f"vector env lane {self.index} (worker pid {self.proc.pid}, envs {self.env_ids})"
@@ -319,6 +345,12 @@ class _ProcessLane:
     def _alive(self):
         if not self.proc.is_alive():
             raise RuntimeError(f"{self._what()} died (exit code {self.proc.exitcode})")
+        if self._deadline is not None and time.monotonic() > self._deadline:
+            self.hung = True
+            st = _proc_state(self.proc.pid)
+            raise RuntimeError(f"{self._what()} did not answer '{self._cmd or 'start'}' within the timeout of "
+                               f"{self.timeout:g} s (the worker is {_STATES.get(st, st)}); the vector env is unusable: "
+                               f"close() it (which kills the worker); TherapyVectorEnv(timeout=...) sets the limit")
 
     def submit(self, cmd, arg):
         self._cmd = cmd
@@ -327,6 +359,7 @@ class _ProcessLane:
         except OSError:
             self._alive()
             raise
+        self._deadline = None if self.timeout is None else time.monotonic() + self.timeout
 
     def result(self):
         try:
@@ -342,7 +375,8 @@ class _ProcessLane:
         return payload
 
     def stop(self, timeout=5.0):
-        if self.proc.is_alive():
+        """Ask the worker to exit; then SIGTERM; then SIGKILL (a stopped worker ignores all but SIGKILL)."""
+        if self.proc.is_alive() and not self.hung and _proc_state(self.proc.pid) not in ("T", "t"):
             try:
                 self.submit("close", None)
                 deadline = time.perf_counter() + timeout
@@ -353,10 +387,32 @@ class _ProcessLane:
             except (OSError, EOFError, RuntimeError):
                 pass
             self.proc.join(timeout)
-            if self.proc.is_alive():
-                self.proc.terminate()
-                self.proc.join(timeout)
+        _end_process(self.proc, timeout)
         self.conn.close()
+
+
+def _end_process(proc, timeout=5.0):
+    if proc.is_alive():
+        proc.terminate()
+        proc.join(min(timeout, 1.0))
+    if proc.is_alive():
+        proc.kill()
+        proc.join(timeout)
+    _LIVE_PROCS.discard(proc)
+
+
+_LIVE_PROCS = weakref.WeakSet()  # every lane worker not yet ended
+
+
+@atexit.register
+def _end_leftover_workers():
+    """At exit, end the workers of vector envs never closed.  Registered after multiprocessing's own handler,
+    so it runs before it: that one SIGTERMs daemonic children and joins them, which hangs on a stopped one."""
+    for proc in list(_LIVE_PROCS):
+        try:
+            _end_process(proc, 1.0)
+        except Exception:  # noqa: BLE001  exiting: nothing to report to
+            pass
 
 
 class _ThreadLane:
@@ -383,7 +439,7 @@ class TherapyVectorEnv(VectorEnv):
 
     def __init__(self, num_envs=2, config: TherapyConfig | None = None, preset="tissue_env/Therapy-v0",
                  render_mode=None, max_episode_steps=None, workers=None, backend="processes", spin=SPIN,
-                 context=None, **overrides):
+                 context=None, timeout=STEP_TIMEOUT, **overrides):
         from .therapy_env import make_registered
 
         self._lanes = []
@@ -401,6 +457,11 @@ class TherapyVectorEnv(VectorEnv):
         spin = float(spin)
         if not (np.isfinite(spin) and 0 <= spin <= 1):
             raise ValueError(f"spin = {spin!r} is invalid; allowed: [0, 1] seconds")
+        if timeout is not None:
+            if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not (
+                    np.isfinite(timeout) and timeout > 0):
+                raise ValueError(f"timeout = {timeout!r} is invalid; allowed: None (no limit) or seconds in (0, inf)")
+            timeout = float(timeout)
         # the first env validates the configuration here, before any worker starts
         first = (TherapyEnv(config, render_mode=render_mode, **overrides) if config is not None
                  else make_registered(preset, render_mode=render_mode, **overrides))
@@ -422,7 +483,7 @@ class TherapyVectorEnv(VectorEnv):
             if backend == "processes":
                 ctx = mp.get_context(context)
                 for j in range(1, workers):  # start the workers first: they build their envs meanwhile
-                    self._lanes.append(_ProcessLane(ctx, j, self._lane_envs[j], cfg, render_mode, spin))
+                    self._lanes.append(_ProcessLane(ctx, j, self._lane_envs[j], cfg, render_mode, spin, timeout))
             else:
                 for j in range(1, workers):
                     self._lanes.append(_ThreadLane(j, self._lane_envs[j], cfg, render_mode))

@@ -1,0 +1,184 @@
+"""Process faults with real signals: sweep workers die with their driver, Ctrl-C keeps finished runs,
+corrupt or foreign result files are recomputed, a stopped vector-env worker times out and is killed."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tissue_env.sweep import ResultFileWarning, Run, load_results, run_sweep
+
+HERE = Path(__file__).resolve().parent
+ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(HERE)] + os.environ.get("PYTHONPATH", "").split(os.pathsep)))
+
+DRIVER = r"""
+import sys
+from tissue_env.sweep import Run, run_sweep
+from _fault_fns import sleepy
+out, mark = sys.argv[1], sys.argv[2]
+runs = [Run(f"quick{i}", {"t": 0.05}, seed=i) for i in range(3)]
+runs += [Run(f"slow{i}", {"t": 120, "mark": mark}, seed=10 + i) for i in range(2)]
+run_sweep(runs, sleepy, out, workers=2, progress=False)
+print("finished")
+"""
+
+
+def _gone(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except FileNotFoundError:
+        return True
+    except OSError:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        return False
+
+
+def _children(pid):
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    if int(fh.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, ValueError, IndexError):
+                pass
+    return out
+
+
+def _wait(cond, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.05)
+    return cond()
+
+
+def _start_driver(tmp_path):
+    out, mark = tmp_path / "out", tmp_path / "mark"
+    p = subprocess.Popen([sys.executable, "-c", DRIVER, str(out), str(mark)], env=ENV, cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    marks = lambda: sorted(tmp_path.glob("mark.*"))  # noqa: E731
+    assert _wait(lambda: len(marks()) == 2, 60), p.communicate(timeout=5) if p.poll() is not None else "no workers"
+    return p, out, [int(m.suffix[1:]) for m in marks()]
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc to find the pool's processes")
+def test_sigkill_of_the_sweep_driver_takes_its_workers_with_it(tmp_path):
+    p, out, workers = _start_driver(tmp_path)
+    kids = _children(p.pid)  # the pool workers and multiprocessing's resource tracker
+    assert set(workers) <= set(kids)
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait(10)
+    try:
+        assert _wait(lambda: all(_gone(k) for k in kids), 10), [k for k in kids if not _gone(k)]
+    finally:
+        for k in kids:
+            if not _gone(k):
+                os.kill(k, signal.SIGKILL)
+
+
+def test_ctrl_c_writes_the_finished_runs_and_stops_the_workers(tmp_path):
+    p, out, workers = _start_driver(tmp_path)
+    assert _wait(lambda: len(list(out.glob("quick*.json"))) == 3, 30)
+    os.killpg(p.pid, signal.SIGINT)  # a terminal's Ctrl-C: the whole process group
+    try:
+        _, err = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode != 0 and "KeyboardInterrupt" in err
+    assert sorted(x.name for x in out.iterdir()) == [f"quick{i}.json" for i in range(3)]  # no temporary left
+    assert all(json.loads((out / f"quick{i}.json").read_text())["ok"] for i in range(3))
+    assert _wait(lambda: all(_gone(w) for w in workers), 10)
+
+
+def _count(cfg, seed):
+    _count.calls.append(seed)
+    return {"y": seed}
+
+
+_count.calls = []
+
+
+def test_corrupt_or_foreign_result_files_are_set_aside_and_recomputed(tmp_path):
+    runs = [Run(f"r{i}", {}, seed=i) for i in range(4)]
+    run_sweep(runs[3:], _count, tmp_path, workers=1, progress=False)  # r3: a good result from before
+    (tmp_path / "r0.json").write_text("{not json")
+    (tmp_path / "r1.json").write_text("[]")                                   # crashed _done before any run
+    (tmp_path / "r2.json").write_text(json.dumps({"ok": True, "key": "other", "result": 1}))  # foreign
+    (tmp_path / "stray.json").write_text("garbage")                            # failed the sweep after the work
+    _count.calls.clear()
+    with pytest.warns(ResultFileWarning) as rec:
+        out = run_sweep(runs, _count, tmp_path, workers=1, progress=False, retry_failed=False)
+    assert sorted(_count.calls) == [0, 1, 2]  # recomputed (retry_failed=False does not count them as done)
+    assert {k: v["result"]["y"] for k, v in out.items()} == {"r0": 0, "r1": 1, "r2": 2, "r3": 3}
+    assert len(rec) == 4 and all("computed again" in str(w.message) for w in rec)
+    assert sorted(x.name for x in tmp_path.glob("*.bad-*")) == ["r0.json.bad-0", "r1.json.bad-0", "r2.json.bad-0",
+                                                               "stray.json.bad-0"]
+    assert set(load_results(tmp_path)) == {"r0", "r1", "r2", "r3"}
+
+
+# ---------------------------------------------------------------- vector env
+SMALL = dict(n0=40, horizon=12, control_interval=0.5, warmup=0.5)
+
+
+def test_stopped_vector_env_worker_times_out_and_close_kills_it():
+    from tissue_env.envs.vector_env import TherapyVectorEnv
+
+    venv = TherapyVectorEnv(2, workers=2, timeout=2.0, **SMALL)
+    pid = venv.worker_pids[0]
+    try:
+        venv.reset(seed=0)
+        os.kill(pid, signal.SIGSTOP)
+        t0 = time.monotonic()
+        with pytest.raises(RuntimeError, match=rf"lane 1 \(worker pid {pid}.*did not answer 'step' within the "
+                                               rf"timeout of 2 s \(the worker is stopped"):
+            venv.step(np.zeros((2,) + venv.single_action_space.shape))
+        assert time.monotonic() - t0 < 5
+        with pytest.raises(RuntimeError, match="unusable"):
+            venv.reset(seed=1)
+        t0 = time.monotonic()
+        venv.close()
+        assert time.monotonic() - t0 < 5
+        assert _wait(lambda: _gone(pid), 5)
+    finally:
+        if not _gone(pid):
+            os.kill(pid, signal.SIGKILL)
+    with pytest.raises(ValueError, match="timeout"):
+        TherapyVectorEnv(2, workers=2, timeout=0, **SMALL)
+
+
+EXIT_CHILD = r"""
+import os, signal, sys
+from tissue_env.envs.vector_env import TherapyVectorEnv
+venv = TherapyVectorEnv(2, workers=2, n0=40, horizon=12, control_interval=0.5, warmup=0.5)
+venv.reset(seed=0)
+print(venv.worker_pids[0], flush=True)
+os.kill(venv.worker_pids[0], signal.SIGSTOP)
+sys.exit(0)  # never closed: the interpreter's exit must end the stopped worker
+"""
+
+
+def test_interpreter_exit_with_a_stopped_worker_does_not_hang():
+    p = subprocess.Popen([sys.executable, "-c", EXIT_CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    try:
+        out, err = p.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        out, err = p.communicate()
+        pytest.fail(f"the interpreter's exit hung on a stopped worker: {err[-2000:]}")
+    assert p.returncode == 0, err[-2000:]
+    pid = int(out.split()[0])
+    assert _wait(lambda: _gone(pid), 5)
