@@ -37,11 +37,16 @@ _RANGES = {
 }
 
 
+# every field's magnitude is at most this: the energy K/2 (a - a0)^2 + gamma/2 (p - p0)^2 and its forces stay
+# finite in float64 (a0 = 1e300 gave an infinite energy and NaN forces: tests/test_fuzz.py)
+MAX_MAGNITUDE = 1e15
+
+
 def describe_range(name: str) -> str:
     lo, inclusive = _RANGES[name]
     if lo == -math.inf:
-        return "any finite number"
-    return f"{'[' if inclusive else '('}{lo:g}, inf), finite"
+        return f"[-{MAX_MAGNITUDE:g}, {MAX_MAGNITUDE:g}]"
+    return f"{'[' if inclusive else '('}{lo:g}, {MAX_MAGNITUDE:g}]"
 
 
 def check_field(owner: str, name: str, value) -> float:
@@ -51,7 +56,7 @@ def check_field(owner: str, name: str, value) -> float:
     except (TypeError, ValueError):
         raise ValueError(f"{owner}.{name} = {value!r} is not a number; allowed: {describe_range(name)}") from None
     lo, inclusive = _RANGES[name]
-    ok = math.isfinite(v) and (v >= lo if inclusive else v > lo)
+    ok = math.isfinite(v) and (v >= lo if inclusive else v > lo) and abs(v) <= MAX_MAGNITUDE
     if not ok:
         raise ValueError(f"{owner}.{name} = {value!r} is out of range; allowed: {describe_range(name)}")
     return v

@@ -36,8 +36,19 @@ CHUNK_CELL_STEPS = 100_000  # one compiled call runs at most this many cell-(sub
                             # splitting a run into calls is bitwise neutral (dynamics.ensure_delaunay)
 
 
+def _real_array(name, x):
+    """``x`` as a float64 array, refusing what is not real numbers (complex, strings, objects, None)."""
+    raw = np.asarray(x)
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be real numbers; got dtype {raw.dtype}; allowed: int or float values")
+    return raw.astype(np.float64)
+
+
 def _box_pair(box):
-    b = np.atleast_1d(np.asarray(box, dtype=np.float64))
+    try:
+        b = np.atleast_1d(_real_array("box", box))
+    except ValueError as e:
+        raise ValueError(f"box = {box!r} is invalid: {e}") from None
     if b.shape == (1,):
         b = np.array([b[0], b[0]])
     if b.shape != (2,) or not np.all(np.isfinite(b)) or np.any(b <= 0):
@@ -82,7 +93,10 @@ class Tissue:
         Lx, Ly = _box_pair(box)
         types = tuple(types)
         table = pack_types(types)
-        xy = np.asarray(positions, dtype=np.float64)
+        try:
+            xy = _real_array("positions", positions)
+        except (ValueError, TypeError) as e:  # ragged lists: numpy refuses them
+            raise ValueError(f"positions: {e}") from None
         if xy.ndim != 2 or xy.shape[1] != 2:
             raise ValueError(f"positions must have shape (n, 2); got {xy.shape}")
         n = len(xy)
@@ -92,6 +106,8 @@ class Tissue:
             bad = int(np.nonzero(~np.isfinite(xy).all(1))[0][0])
             raise ValueError(f"positions[{bad}] = {xy[bad].tolist()} is not finite; allowed: finite coordinates")
         ct = np.asarray(cell_types)
+        if ct.dtype.kind not in "iuf":
+            raise ValueError(f"cell_types must be integer indices into types; got dtype {ct.dtype}")
         if ct.shape != (n,):
             raise ValueError(f"cell_types must have shape ({n},); got {ct.shape}")
         if not np.issubdtype(ct.dtype, np.integer):
@@ -103,7 +119,7 @@ class Tissue:
         if angles is None:
             ang = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0]).uniform(0, 2 * np.pi, n)
         else:
-            ang = np.asarray(angles, dtype=np.float64)
+            ang = _real_array("angles", angles)
             if ang.shape != (n,) or not np.all(np.isfinite(ang)):
                 raise ValueError(f"angles must be {n} finite numbers")
         mu = float(mu)
@@ -242,7 +258,11 @@ class Tissue:
     def from_positions(cls, xy, box, cell_types=None, types=None, seed=0, angles=None, mu=1.0):
         """Cells at given positions (wrapped into the box)."""
         types = [CellType()] if types is None else list(types)
-        n = len(np.asarray(xy))
+        try:
+            arr = np.asarray(xy)
+        except (ValueError, TypeError) as e:
+            raise ValueError(f"positions: {e}; allowed: an (n, 2) array of real numbers") from None
+        n = len(arr) if arr.ndim else 0
         if cell_types is None:
             cell_types = np.zeros(n, dtype=np.int64)
         return cls(xy, box, cell_types, types, seed=seed, angles=angles, mu=mu)
