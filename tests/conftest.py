@@ -1,3 +1,5 @@
+import os
+
 import numpy as np
 import pytest
 
@@ -31,3 +33,14 @@ def fd_forces(t, cells, h=1e-6):
             t._geom_ok = False
             out[r, d] = -(ep - em) / (2 * h)
     return out
+
+
+def pytest_addoption(parser):
+    parser.addoption("--fuzz", action="store_true", default=False,
+                     help="long fuzz run of tests/test_fuzz.py: random (not derandomized) examples, "
+                          "TISSUE_FUZZ_EXAMPLES per test (default 2000); same as TISSUE_FUZZ=1")
+
+
+def pytest_configure(config):
+    if config.getoption("--fuzz"):
+        os.environ["TISSUE_FUZZ"] = "1"  # read by tests/test_fuzz.py at import, after this hook

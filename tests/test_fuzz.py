@@ -1,0 +1,252 @@
+"""Property fuzzing (hypothesis) of what a user or a file can hand the simulator.
+
+Every input must end in one of two ways: a ``ValueError`` / ``SimulationError``
+with a message, or a valid, finite state (:func:`check_valid`).  Never another
+exception type, a signal, or a run past its time budget (:func:`budget`).
+
+CI runs a small, derandomized sample (a few seconds per test).  A long run:
+``pytest tests/test_fuzz.py --fuzz`` (or ``TISSUE_FUZZ=1``): random examples,
+``TISSUE_FUZZ_EXAMPLES`` per test (default 2000).
+
+To add a fuzz target (e.g. env configs or actions): write a strategy, call the
+code under test through :func:`outcome`, and check what it returns with a
+validity check of its own.
+"""
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import signal
+import tempfile
+from contextlib import contextmanager
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import HealthCheck, event, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from tissue_env.sim import MIN_CELLS, CellType, Growth, SimulationError, Tissue  # noqa: E402
+
+import _savefile_corrupt as corrupt  # noqa: E402  (tests/ is on sys.path under pytest's rootdir import mode)
+
+LONG = os.environ.get("TISSUE_FUZZ", "") not in ("", "0")
+BUDGET = 30.0  # seconds one example may take (far above the ~0.01-1 s they take): beyond it, a hang
+
+
+def examples(ci):
+    """``settings`` for a fuzz test: ``ci`` examples in CI (derandomized), many more with --fuzz."""
+    n = int(os.environ.get("TISSUE_FUZZ_EXAMPLES", "2000")) if LONG else ci
+    return settings(max_examples=n, deadline=None, derandomize=not LONG, print_blob=True,
+                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+class Hang(BaseException):
+    """An example ran past its budget (BaseException: no ``except Exception`` in the code under test eats it)."""
+
+
+@contextmanager
+def budget(seconds=BUDGET):
+    """Raise :class:`Hang` in this (main) thread after ``seconds``.  The step loop returns to Python every
+    CHUNK_CELL_STEPS cell-steps, so even a long compiled run is interrupted."""
+    def on_alarm(signum, frame):
+        raise Hang(f"over its budget of {seconds:g} s")
+
+    old = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
+REFUSED = object()
+
+
+def outcome(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` under the budget: its result, or REFUSED when it raised ValueError /
+    SimulationError with a message.  Anything else propagates (and fails the test)."""
+    name = getattr(fn, "__qualname__", str(fn))
+    try:
+        with budget():
+            r = fn(*args, **kwargs)
+    except (ValueError, SimulationError) as e:
+        assert str(e).strip(), f"{type(e).__name__} without a message"
+        event(f"{name}: refused ({type(e).__name__})")  # shown by --hypothesis-show-statistics
+        return REFUSED
+    event(f"{name}: ok")
+    return r
+
+
+def check_valid(t):
+    """A valid, finite tissue: areas positive and tiling the box, finite positions, forces and energy."""
+    a = t.areas()
+    box = t.box
+    assert np.all(np.isfinite(a)) and np.all(a > 0), "non-finite or non-positive areas"
+    assert abs(a.sum() - box[0] * box[1]) <= 1e-8 * box[0] * box[1], f"areas sum to {a.sum()}, box {box}"
+    assert np.all(np.isfinite(t.positions)) and np.all(np.isfinite(t.forces()))
+    assert math.isfinite(t.energy())
+    assert t.n >= MIN_CELLS and len(t.neighbors()) == t.n
+
+
+def _step_and_check(t, steps, dt, substep):
+    check_valid(t)
+    before = (t.positions, t.time_steps)
+    r = outcome(t.step, steps, dt, substep=substep, max_substeps=64)
+    if r is REFUSED and t.growth is None:  # an error leaves the tissue as it was (growth errors keep the last step)
+        assert np.array_equal(t.positions, before[0]) and t.time_steps == before[1]
+    check_valid(t)
+
+
+_DIR = Path(tempfile.mkdtemp(prefix="tissue_fuzz_"))
+
+
+@lru_cache(maxsize=1)
+def _blobs():
+    return corrupt.valid_saves()
+
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _compiled():
+    """Compile (or load) every kernel before the first example: a cold compile is not a hang."""
+    _blobs()  # builds, steps with growth (both samplers) and saves
+    t = Tissue.random(16, types=[CellType(), CellType(a0=0.5)], fractions=[0.5, 0.5], seed=0)
+    t.step(3, 0.05, substep=True)
+    t.neighbors()
+
+
+# ------------------------------------------------------------------------------------------ positions
+@st.composite
+def point_sets(draw):
+    n = draw(st.integers(MIN_CELLS - 2, 48))
+    L = draw(st.sampled_from([1.0, math.sqrt(n), 10.0, 1e-3, 1e4]) | st.floats(0.5, 30.0))
+    rng = np.random.default_rng(draw(st.integers(0, 2 ** 32 - 1)))
+    kind = draw(st.sampled_from(["uniform", "cluster", "lattice", "collinear", "duplicate", "wrapped", "special"]))
+    if kind == "cluster":  # all cells in a small corner or disk
+        r = draw(st.sampled_from([1e-9, 1e-6, 1e-3, 0.05, 0.3, 0.6]))
+        xy = rng.uniform(0, r * L, (n, 2))
+    elif kind == "lattice":  # near-cocircular: a square lattice with tiny jitter
+        m = int(math.ceil(math.sqrt(n)))
+        g = (np.stack(np.meshgrid(np.arange(m), np.arange(m)), -1).reshape(-1, 2)[:n] + 0.5) * L / m
+        xy = g + rng.normal(0, draw(st.sampled_from([0.0, 1e-15, 1e-12, 1e-9, 1e-6, 1e-3])) * L, g.shape)
+    elif kind == "collinear":
+        xy = np.stack([rng.uniform(0, L, n), np.full(n, 0.5 * L) + rng.normal(0, 1e-12, n)], 1)
+    elif kind == "duplicate":
+        xy = rng.uniform(0, L, (n, 2))
+        i, j = rng.integers(n, size=2)
+        xy[i] = xy[j] + draw(st.sampled_from([0.0, 1e-14, 1e-9, 1e-6 * L]))
+    elif kind == "wrapped":  # outside the box: wrapped by the constructor
+        xy = rng.uniform(0, L, (n, 2)) + rng.integers(-3, 4, (n, 2)) * L * draw(st.sampled_from([1, 10 ** 6]))
+    else:
+        xy = rng.uniform(0, L, (n, 2))
+    if kind == "special":
+        v = draw(st.sampled_from([np.nan, np.inf, -np.inf, 1e300, -1e300, 1j, "x", None]))
+        xy = xy.astype(complex) if isinstance(v, complex) else (xy.astype(object) if not isinstance(v, float) else xy)
+        xy[rng.integers(n), rng.integers(2)] = v
+    return xy, L
+
+
+@examples(40)
+@given(ps=point_sets(), v0=st.sampled_from([0.0, 0.05, 0.5]), p0=st.sampled_from([3.3, 3.8, 4.2, 6.0]),
+       steps=st.integers(1, 30), dt=st.sampled_from([1e-3, 0.01, 0.05]), substep=st.booleans(),
+       seed=st.integers(0, 1000))
+def test_fuzz_positions(ps, v0, p0, steps, dt, substep, seed):
+    xy, L = ps
+    t = outcome(Tissue.from_positions, xy, L, types=[CellType(v0=v0, p0=p0)], seed=seed)
+    if t is REFUSED:
+        return
+    _step_and_check(t, steps, dt, substep)
+
+
+# ----------------------------------------------------------------------------------------- cell types
+EXTREMES = [0.0, -0.0, 1e-300, 1e-12, 1e-3, 0.2, 1.0, 3.8, 5.0, 1e3, 1e6, 1e12, 1e300, -1.0, math.nan, math.inf,
+            -math.inf]
+values = (st.sampled_from(EXTREMES) | st.floats(-10, 100) | st.integers(-2, 10 ** 6) | st.booleans() | st.none()
+          | st.text(max_size=2) | st.complex_numbers(max_magnitude=5) | st.sampled_from([[1.0], {"a": 1}]))
+FIELDS = ("a0", "p0", "K", "gamma", "v0", "Dr", "lam", "r0", "beta")
+
+
+@st.composite
+def cell_types(draw):
+    chosen = draw(st.sets(st.sampled_from(FIELDS), max_size=4))
+    return {f: draw(values) for f in chosen}
+
+
+@examples(60)
+@given(a=cell_types(), b=cell_types(), two=st.booleans(), n=st.integers(MIN_CELLS, 40),
+       growth=st.sampled_from([None, "exact", "bernoulli"]), steps=st.integers(1, 20),
+       dt=st.sampled_from([1e-4, 1e-3, 0.01, 0.05, 0.2]), substep=st.booleans(), seed=st.integers(0, 1000))
+def test_fuzz_cell_types(a, b, two, n, growth, steps, dt, substep, seed):
+    types = []
+    for kw in ([a, b] if two else [a]):
+        ct = outcome(CellType, **kw)
+        if ct is REFUSED:
+            return
+        assert all(math.isfinite(getattr(ct, f)) for f in FIELDS)
+        types.append(ct)
+    t = outcome(Tissue.random, n, types=types, fractions=[0.5, 0.5] if two else None, seed=seed)
+    if t is REFUSED:
+        return
+    if growth is not None:
+        t.growth = Growth(sampler=growth, max_cells=4 * n)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # RateWarning / GuardWarning are advice, not outcomes
+        _step_and_check(t, steps, dt, substep)
+
+
+# ----------------------------------------------------------------------------------------- save files
+def _load_and_check(data):
+    path = _DIR / "f.npz"
+    path.write_bytes(data)
+    t = outcome(Tissue.load, path)
+    if t is REFUSED:
+        return
+    why = corrupt.consistent(t)  # areas equal a fresh rebuild's, one step ends valid or with an error
+    assert why is None, why
+
+
+@examples(150)
+@given(which=st.integers(0, 2), seed=st.integers(0, 2 ** 32 - 1))
+def test_fuzz_save_files_random_corruptions(which, seed):
+    data, what = corrupt.mutate(_blobs()[which], np.random.default_rng(seed))
+    _load_and_check(data)
+
+
+@examples(150)
+@given(which=st.integers(0, 2), name=st.sampled_from(corrupt.ALL), at=st.integers(0, 10 ** 6),
+       ival=st.integers(-2 ** 63, 2 ** 63 - 1) | st.integers(-3, 300), fval=st.floats() | st.floats(-50, 50))
+def test_fuzz_save_files_one_value(which, name, at, ival, fval):
+    z = np.load(io.BytesIO(_blobs()[which]))
+    d = {k: z[k] for k in z.files}
+    a = d[name].astype(np.int64 if name in corrupt.INT_ARRAYS else np.float64)
+    a.flat[at % a.size] = ival if name in corrupt.INT_ARRAYS else fval
+    d[name] = a
+    buf = io.BytesIO()
+    np.savez(buf, **d)
+    _load_and_check(buf.getvalue())
+
+
+@examples(80)
+@given(which=st.integers(0, 2), key=st.sampled_from(["box", "mu", "key", "step", "types", "stats", "version",
+                                                     "growth"]),
+       value=st.recursive(st.none() | st.booleans() | st.floats() | st.integers() | st.text(max_size=4),
+                          lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=4), c, max_size=3),
+                          max_leaves=6))
+def test_fuzz_save_file_meta(which, key, value):
+    z = np.load(io.BytesIO(_blobs()[which]))
+    d = {k: z[k] for k in z.files}
+    meta = json.loads(str(d["meta"]))
+    meta[key] = value
+    d["meta"] = np.array(json.dumps(meta))
+    buf = io.BytesIO()
+    np.savez(buf, **d)
+    _load_and_check(buf.getvalue())
