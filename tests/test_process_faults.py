@@ -123,10 +123,11 @@ def test_corrupt_or_foreign_result_files_are_set_aside_and_recomputed(tmp_path):
         out = run_sweep(runs, _count, tmp_path, workers=1, progress=False, retry_failed=False)
     assert sorted(_count.calls) == [0, 1, 2]  # recomputed (retry_failed=False does not count them as done)
     assert {k: v["result"]["y"] for k, v in out.items()} == {"r0": 0, "r1": 1, "r2": 2, "r3": 3}
-    assert len(rec) == 4 and all("computed again" in str(w.message) for w in rec)
-    assert sorted(x.name for x in tmp_path.glob("*.bad-*")) == ["r0.json.bad-0", "r1.json.bad-0", "r2.json.bad-0",
-                                                               "stray.json.bad-0"]
-    assert set(load_results(tmp_path)) == {"r0", "r1", "r2", "r3"}
+    assert len(rec) == 3 and all("computed again" in str(w.message) for w in rec)
+    assert sorted(x.name for x in tmp_path.glob("*.bad-*")) == ["r0.json.bad-0", "r1.json.bad-0", "r2.json.bad-0"]
+    assert (tmp_path / "stray.json").read_text() == "garbage"  # not the sweep's file: left alone
+    with pytest.warns(ResultFileWarning, match="stray.json .*skipped"):
+        assert set(load_results(tmp_path)) == {"r0", "r1", "r2", "r3"}
 
 
 # ---------------------------------------------------------------- vector env

@@ -17,10 +17,12 @@ by its own seed.  Only the calling process writes result files.
 Faults: pool workers die with their driver (each watches its parent and
 exits within ~0.5 s of it vanishing, e.g. a SIGKILL); workers ignore SIGINT,
 and a Ctrl-C of the driver writes every run that has finished before it
-stops the pool and re-raises.  A result file that is not valid JSON, not a
-result object, or names another key (a corrupt or foreign file) is set aside
-as ``<name>.json.bad-<n>`` with a :class:`ResultFileWarning` and its run is
-computed again; :func:`load_results` skips such files the same way.
+stops the pool and re-raises.  A run's result file that is not valid JSON,
+not a result object, or names another key (corrupt or foreign) is set aside
+as ``<key>.json.bad-<n>`` with a :class:`ResultFileWarning` and the run is
+computed again (also with ``retry_failed=False``); other ``.json`` files in
+the directory are not the sweep's business, and :func:`load_results` skips
+the ones that are not results, with the same warning.
 """
 from __future__ import annotations
 
@@ -126,25 +128,33 @@ def _set_aside(path: Path, why: str):
                   stacklevel=3)
 
 
-def _read_result(path: Path):
-    """The result object in ``path``, or None (the file set aside with a warning) when it is corrupt or foreign."""
+def _read_result(path: Path, set_aside=True):
+    """The result object in ``path``, or None when it is corrupt or foreign: then, with ``set_aside``, the file
+    is moved to ``<name>.bad-<n>`` (its run is computed again), else it is skipped; a warning either way."""
+    why = None
     try:
         obj = json.loads(path.read_text())
     except (OSError, ValueError) as e:
-        _set_aside(path, f"not valid JSON ({type(e).__name__}: {str(e)[:80]})")
-        return None
-    if not isinstance(obj, dict) or not isinstance(obj.get("ok"), bool) or obj.get("key") != path.stem:
-        _set_aside(path, f"not a result of run '{path.stem}' (a JSON {type(obj).__name__} without "
-                         f"'ok' and 'key' = '{path.stem}')")
-        return None
-    return obj
+        why = f"not valid JSON ({type(e).__name__}: {str(e)[:80]})"
+    else:
+        if not isinstance(obj, dict) or not isinstance(obj.get("ok"), bool) or obj.get("key") != path.stem:
+            why = (f"not a result of run '{path.stem}' (a JSON {type(obj).__name__} without 'ok' and "
+                   f"'key' = '{path.stem}')")
+    if why is None:
+        return obj
+    if set_aside:
+        _set_aside(path, why)
+    else:
+        warnings.warn(f"{path} is {why}: skipped", ResultFileWarning, stacklevel=3)
+    return None
 
 
 def load_results(out_dir) -> dict:
-    """All finished results in ``out_dir`` by key (corrupt or foreign files set aside with a warning)."""
+    """All finished results in ``out_dir`` by key; a file that is not one (corrupt, or a stray .json) is
+    skipped with a :class:`ResultFileWarning`."""
     out = {}
     for p in sorted(Path(out_dir).glob("*.json")):
-        r = _read_result(p)
+        r = _read_result(p, set_aside=False)
         if r is not None:
             out[p.stem] = r
     return out
@@ -241,8 +251,13 @@ def run_sweep(runs, fn, out_dir, backend="local", workers=None, progress=True, d
     finally:
         if bar:
             bar.close()
-    done = load_results(out)
-    return {k: done[k] for k in keys if k in done}
+    done = {}
+    for k in keys:  # only this sweep's own files: a stray .json in out_dir is not its business
+        p = out / f"{k}.json"
+        r = _read_result(p) if p.exists() else None
+        if r is not None:
+            done[k] = r
+    return done
 
 
 def add_arguments(ap):
