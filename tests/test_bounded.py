@@ -71,9 +71,10 @@ def test_chunked_compiled_loop_is_bitwise_neutral(monkeypatch):
 
 
 CHILD = r"""
-import sys, time, numpy as np
-from tissue_env.sim import Tissue
-t = Tissue.random(400, seed=0)
+import sys, time, warnings, numpy as np
+from tissue_env.sim import CellType, Tissue
+warnings.simplefilter("ignore")
+t = Tissue.random(%s, seed=0)
 t.step(5)
 before = t.positions.copy()
 print("ready", flush=True)
@@ -86,8 +87,10 @@ print("finished", flush=True)
 """
 
 
-def test_sigint_interrupts_a_long_step_within_a_second():
-    p = subprocess.Popen([sys.executable, "-c", CHILD], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+@pytest.mark.parametrize("setup", ["400", "100, types=[CellType(v0=5.0)]"], ids=["plain", "rescued steps"])
+def test_sigint_interrupts_a_long_step_within_a_second(setup):
+    """Plain steps (a chunk of CHUNK_CELL_STEPS), and slow steps that need the adaptive rescue (chunks shrink)."""
+    p = subprocess.Popen([sys.executable, "-c", CHILD % setup], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert p.stdout.readline().strip() == "ready", p.stderr.read()
         time.sleep(1.5)  # well inside the compiled loop
@@ -100,7 +103,8 @@ def test_sigint_interrupts_a_long_step_within_a_second():
         if p.poll() is None:
             p.kill()
     assert line == "interrupted True", (line, p.stderr.read())
-    assert latency < 1.0, f"KeyboardInterrupt surfaced {latency:.2f} s after SIGINT"
+    # measured 0.02 s (plain) and 0.3-0.4 s (rescued steps: one can cost ~0.05-1 s) on a 2-core VM
+    assert latency < (1.0 if setup == "400" else 1.5), f"KeyboardInterrupt surfaced {latency:.2f} s after SIGINT"
 
 
 def test_neighbors_and_polygons_of_a_cell_with_more_than_63_neighbours():

@@ -5,6 +5,7 @@ import dataclasses
 import json
 import math
 import os
+import time
 import warnings
 from pathlib import Path
 
@@ -34,6 +35,7 @@ MAX_SUBSTEPS = 1000     # default budget of step(..., substep=True): substeps pe
 CHUNK_CELL_STEPS = 100_000  # one compiled call runs at most this many cell-(sub)steps (~20 ms at 0.2 us per
                             # cell-step, ~0.6 s with fast turnover), so Ctrl-C interrupts a long step() within ~1 s;
                             # splitting a run into calls is bitwise neutral (dynamics.ensure_delaunay)
+CHUNK_SECONDS = 0.3     # ... and at most this long at the tissue's last measured cost per step (down to 1 step)
 
 
 def _real_array(name, x):
@@ -828,7 +830,13 @@ class Tissue:
                 n = self._n
                 spacing = math.sqrt(self._Lx * self._Ly / n)
                 self._counts[:] = 0
-                chunk = min(total - done, max(1, CHUNK_CELL_STEPS // n))  # return to Python often: Ctrl-C
+                # return to Python often (Ctrl-C): CHUNK_CELL_STEPS cell-steps, or CHUNK_SECONDS at the step cost
+                # last measured (rescued steps cost up to ~20,000 substeps each; a fresh tissue starts with 16
+                # steps); any split is bitwise neutral
+                est = getattr(self, "_sec_per_step", None)  # measured on this tissue's last chunk
+                cap = 16 if est is None else max(1, int(CHUNK_SECONDS / max(est, 1e-9)))
+                chunk = min(total - done, max(1, CHUNK_CELL_STEPS // n), cap)
+                t_chunk = time.perf_counter()
                 s, st, cell, n_new = run_steps(chunk, dt, self._mu, np.uint64(self._key), self._step, self._pos,
                                         self._pol, self._ctype, self._table, self._tri, self._off, self._adj, self._cc,
                                         n, self._Lx, self._Ly, self._dvec, self._evec, self._il, self._area,
@@ -838,6 +846,8 @@ class Tissue:
                                         g is not None, LAWS[g.law] if g else 0, g.P_h if g else 0.0,
                                         SAMPLERS[g.sampler] if g else 0, g.division_distance if g else 0.1,
                                         MIN_CELLS, g.max_cells if g else 0, *ev, self.adaptive)
+                if s > 0:
+                    self._sec_per_step = (time.perf_counter() - t_chunk) / s
                 self._n = n_new
                 self._stats["flips"] += int(self._counts[0])
                 self._stats["refined_steps"] += int(self._counts[3])
