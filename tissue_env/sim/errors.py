@@ -8,7 +8,9 @@ class SimulationError(RuntimeError):
     ``cell`` (cell index, or -1), ``bound`` (text of the bound that failed).
     ``kind``: "blowup" (non-finite or too-large move), "rebuild" (the
     triangulation could not be repaired), "too_many" / "too_few" (the cell
-    number left its allowed range), "events" (rate * dt far from small).
+    number left its allowed range), "events" (rate * dt far from small),
+    "budget" (``step(..., substep=True)`` needed more than ``max_substeps``
+    substeps per step: the geometry stiffened within the call).
     The tissue is left as it was before the failing ``step`` call (for
     "too_many" / "too_few" / "events": as it was after the last good step).
     """

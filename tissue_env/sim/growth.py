@@ -50,9 +50,9 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-import numba as nb
 import numpy as np
 
+from ._jit import njit
 from .params import COL
 from .rng import hash3
 from .triangulation import OK, insert, remove
@@ -140,7 +140,7 @@ class Growth:
         return tab
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def rates(n, ctype, table, area, perim, law, P_h, rb, rd):
     """Birth and death rates of every cell; returns their total."""
     tot = 0.0
@@ -169,14 +169,14 @@ def rates(n, ctype, table, area, perim, law, P_h, rb, rd):
     return tot
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def _u2(key, step, index):
     h = hash3(key ^ _GROWTH_STREAM, step, index)
     return (float(h >> np.uint64(32)) + 0.5) * (1.0 / 4294967296.0), float(h & np.uint64(0xFFFFFFFF)) * (
         1.0 / 4294967296.0)
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def sample_bernoulli(n, rb, rd, dt, key, gstep, ev_kind, ev_cell):
     """Events as (kind, cell), kind 1 birth / -1 death; returns their number."""
     m = 0
@@ -192,7 +192,7 @@ def sample_bernoulli(n, rb, rd, dt, key, gstep, ev_kind, ev_cell):
     return m
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def sample_exact(n, rb, rd, dt, key, gstep, ev_kind, ev_cell, vrb, vrd):
     """Gillespie over [0, dt] with frozen rates; daughters (virtual indices
     n, n+1, ...) inherit their mother's rates; the dead stop.  Returns the
@@ -248,7 +248,7 @@ def sample_exact(n, rb, rd, dt, key, gstep, ev_kind, ev_cell, vrb, vrd):
     return m
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def _nearest(i, pos, tri, off, adj, cc, Lx, Ly):
     """Distance from cell i to its nearest Delaunay neighbour (from positions)."""
     c0 = cc[i]
@@ -269,7 +269,7 @@ def _nearest(i, pos, tri, off, adj, cc, Lx, Ly):
     return best
 
 
-@nb.njit(cache=True, error_model="numpy", nogil=True)
+@njit(error_model="numpy", nogil=True)
 def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx, Ly, area, div_dist,
                  key, gstep, stack, touched, counts, max_flips, ring_buf, dead, min_cells, mut):
     """Divisions first (the new daughter takes index n, the other daughter
@@ -310,7 +310,7 @@ def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx,
                 um, _ = _u2(key ^ _MUTATION_STREAM, gstep, e)
                 if um < mut[ty, 1]:
                     ctype[n] = int(mut[ty, 0])
-                    counts[6] += 1
+                    counts[8] += 1
             th = two_pi * u2
             pol[n, 0] = math.cos(th)
             pol[n, 1] = math.sin(th)

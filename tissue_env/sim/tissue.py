@@ -5,6 +5,7 @@ import dataclasses
 import json
 import math
 import os
+import time
 import warnings
 from collections.abc import Sequence
 from types import MappingProxyType
@@ -32,10 +33,26 @@ REBUILD_STORM = 50      # more global rebuilds than this in one call, and more t
 GUARD_EVERY = 200       # with substep=True, the guard is re-evaluated every this many steps within a call
 RATE_DT_MAX = 0.1       # (rb + rd) dt above this warns, or substeps with substep=True
 PAR_MIN_CELLS = 4096    # below this, threads="auto" runs single-threaded (scripts/bench_sim.py)
+MAX_SUBSTEPS = 1000     # default budget of step(..., substep=True): substeps per step (max_substeps= changes it)
+CHUNK_CELL_STEPS = 100_000  # one compiled call runs at most this many cell-(sub)steps (~20 ms at 0.2 us per
+                            # cell-step, ~0.6 s with fast turnover), so Ctrl-C interrupts a long step() within ~1 s;
+                            # splitting a run into calls is bitwise neutral (dynamics.ensure_delaunay)
+CHUNK_SECONDS = 0.3     # ... and at most this long at the tissue's last measured cost per step (down to 1 step)
+
+
+def _real_array(name, x):
+    """``x`` as a float64 array, refusing what is not real numbers (complex, strings, objects, None)."""
+    raw = np.asarray(x)
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be real numbers; got dtype {raw.dtype}; allowed: int or float values")
+    return raw.astype(np.float64)
 
 
 def _box_pair(box):
-    b = np.atleast_1d(np.asarray(box, dtype=np.float64))
+    try:
+        b = np.atleast_1d(_real_array("box", box))
+    except ValueError as e:
+        raise ValueError(f"box = {box!r} is invalid: {e}") from None
     if b.shape == (1,):
         b = np.array([b[0], b[0]])
     if b.shape != (2,) or not np.all(np.isfinite(b)) or np.any(b <= 0):
@@ -80,7 +97,10 @@ class Tissue:
         Lx, Ly = _box_pair(box)
         types = tuple(types)
         table = pack_types(types)
-        xy = np.asarray(positions, dtype=np.float64)
+        try:
+            xy = _real_array("positions", positions)
+        except (ValueError, TypeError) as e:  # ragged lists: numpy refuses them
+            raise ValueError(f"positions: {e}") from None
         if xy.ndim != 2 or xy.shape[1] != 2:
             raise ValueError(f"positions must have shape (n, 2); got {xy.shape}")
         n = len(xy)
@@ -90,6 +110,8 @@ class Tissue:
             bad = int(np.nonzero(~np.isfinite(xy).all(1))[0][0])
             raise ValueError(f"positions[{bad}] = {xy[bad].tolist()} is not finite; allowed: finite coordinates")
         ct = np.asarray(cell_types)
+        if ct.dtype.kind not in "iuf":
+            raise ValueError(f"cell_types must be integer indices into types; got dtype {ct.dtype}")
         if ct.shape != (n,):
             raise ValueError(f"cell_types must have shape ({n},); got {ct.shape}")
         if not np.issubdtype(ct.dtype, np.integer):
@@ -101,7 +123,7 @@ class Tissue:
         if angles is None:
             ang = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0]).uniform(0, 2 * np.pi, n)
         else:
-            ang = np.asarray(angles, dtype=np.float64)
+            ang = _real_array("angles", angles)
             if ang.shape != (n,) or not np.all(np.isfinite(ang)):
                 raise ValueError(f"angles must be {n} finite numbers")
         mu = float(mu)
@@ -162,7 +184,8 @@ class Tissue:
             setattr(self, name, new)
         self._stack = np.zeros(6 * cap + 64, dtype=np.int32)
         self._touched = np.zeros(4 * cap + 64, dtype=np.int32)
-        self._counts = np.zeros(7, dtype=np.int64)  # flips, touched, reason, refined, births, deaths, mutations
+        # flips, touched, reason, refined, births, deaths, adaptive steps, adaptive substeps, mutations
+        self._counts = np.zeros(9, dtype=np.int64)
         self._ringbuf = np.zeros(_RING_MAX, dtype=np.int32)
         self._flags_dummy = np.zeros(1, dtype=np.int32)
         self._abuf_dummy = np.zeros((1, 1))
@@ -244,7 +267,11 @@ class Tissue:
                        mu: float = 1.0) -> Tissue:
         """Cells at given positions (wrapped into the box)."""
         types = [CellType()] if types is None else list(types)
-        n = len(np.asarray(xy))
+        try:
+            arr = np.asarray(xy)
+        except (ValueError, TypeError) as e:
+            raise ValueError(f"positions: {e}; allowed: an (n, 2) array of real numbers") from None
+        n = len(arr) if arr.ndim else 0
         if cell_types is None:
             cell_types = np.zeros(n, dtype=np.int64)
         return cls(xy, box, cell_types, types, seed=seed, angles=angles, mu=mu)
@@ -465,29 +492,33 @@ class Tissue:
         self._geometry()
         return float(np.mean(self._perim[: self._n] / np.sqrt(self._area[: self._n])))
 
-    def neighbors(self) -> list[np.ndarray]:
-        """List of arrays: the Voronoi neighbours of each cell, counter-clockwise."""
-        self._geometry()
-        out = []
+    def _rings(self):
+        """Corner ids around every cell (a ring buffer that grows: a cell may have any number of neighbours)."""
         buf = np.zeros(_RING_MAX, dtype=np.int32)
+        out = []
         for v in range(self._n):
-            m = tg.ring(v, self._cc, self._adj, self._tri, buf)
-            c = buf[:m]
-            out.append(self._tri[c // 3, (c % 3 + 1) % 3].astype(np.int64))
+            while True:
+                m = tg.ring(v, self._cc, self._adj, self._tri, buf)
+                if m >= 0:
+                    break
+                if len(buf) >= 6 * self._n:
+                    raise SimulationError(f"cell {v}: its ring of triangles does not close (corrupt triangulation)",
+                                          cell=v, bound="closed rings", kind="rebuild")
+                buf = np.zeros(min(2 * len(buf), 6 * self._n), dtype=np.int32)
+            out.append(buf[:m].copy())
         return out
+
+    def neighbors(self) -> list[np.ndarray]:
+        """List of arrays: the Voronoi neighbours of each cell, counter-clockwise (any number of them)."""
+        self._geometry()
+        return [self._tri[c // 3, (c % 3 + 1) % 3].astype(np.int64) for c in self._rings()]
 
     def polygons(self) -> list[np.ndarray]:
         """List of (m, 2) arrays: the Voronoi polygon of each cell,
         counter-clockwise, unwrapped around the cell centre in ``positions``."""
         self._geometry()
-        out = []
-        buf = np.zeros(_RING_MAX, dtype=np.int32)
         pos = self.positions
-        for v in range(self._n):
-            m = tg.ring(v, self._cc, self._adj, self._tri, buf)
-            c = buf[:m]
-            out.append(pos[v] + self._dvec[c // 3, c % 3])
-        return out
+        return [pos[v] + self._dvec[c // 3, c % 3] for v, c in enumerate(self._rings())]
 
     # -------------------------------------------------------------- dynamics
     def stiffness(self) -> tuple[float, int]:
@@ -556,7 +587,8 @@ class Tissue:
             self._geom_ok = False
         return abs(lam)
 
-    def step(self, n_steps: int = 1, dt: float = 0.01, substep: bool = False) -> Tissue:
+    def step(self, n_steps: int = 1, dt: float = 0.01, substep: bool = False,
+             max_substeps: int | None = None) -> Tissue:
         """Advance ``n_steps`` steps of length ``dt``.
 
         The step-size guard refuses a ``dt`` above :meth:`max_stable_dt`
@@ -571,15 +603,31 @@ class Tissue:
         step that produces a non-finite value or moves a cell more than
         ``MAX_DISP`` mean spacings raises :class:`SimulationError` and leaves
         the tissue as it was before this call.
+
+        Work budget: with ``substep=True`` a step is split into at most
+        ``max_substeps`` substeps (default ``MAX_SUBSTEPS`` = 1000, i.e. a
+        geometry up to 1000x stiffer than ``dt`` allows).  A call that would
+        need more is refused up front (``ValueError`` with the count it would
+        take); one whose geometry stiffens past the budget within the call
+        raises ``SimulationError`` (kind "budget") and leaves the tissue as it
+        was before the call.  Raise ``max_substeps`` to allow more work.
+
+        Ctrl-C: the compiled loop returns to Python every ``CHUNK_CELL_STEPS``
+        cell-steps (bitwise neutral), so ``KeyboardInterrupt`` arrives within
+        about a second; the tissue is then as it was before this call.
         """
         if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
             raise ValueError(f"n_steps = {n_steps!r} is invalid; allowed: an integer >= 0")
         dt = float(dt)
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt = {dt!r} is invalid; allowed: (0, inf), finite")
+        if max_substeps is None:
+            max_substeps = MAX_SUBSTEPS
+        if isinstance(max_substeps, bool) or not isinstance(max_substeps, (int, np.integer)) or max_substeps < 1:
+            raise ValueError(f"max_substeps = {max_substeps!r} is invalid; allowed: an integer >= 1")
         if n_steps == 0:
             return self
-        k = self._substeps(dt, substep)  # refuses (ValueError) before anything changes
+        k = self._substeps(dt, substep, int(max_substeps), int(n_steps))  # refuses before anything changes
         if not substep or n_steps <= GUARD_EVERY:
             self._advance(int(n_steps) * k, dt / k)
             if not substep:
@@ -593,13 +641,17 @@ class Tissue:
             while done < n_steps:
                 m = min(GUARD_EVERY, int(n_steps) - done)
                 if done:
-                    k = self._substeps(dt, True)
+                    k = self._substeps(dt, True, int(max_substeps), int(n_steps), done=done)
                 self._advance(m * k, dt / k)
                 done += m
         except SimulationError as e:
-            if e.kind in ("blowup", "rebuild"):
+            if e.kind in ("blowup", "rebuild", "budget"):
                 self._restore(snap)
                 self._geom_ok = False
+            raise
+        except KeyboardInterrupt:
+            self._restore(snap)
+            self._geom_ok = False
             raise
         return self
 
@@ -611,8 +663,9 @@ class Tissue:
                           f"rebuilds ({self._stats['rebuilds']} so far), which is slow: lower dt or pass substep=True",
                           GuardWarning, stacklevel=3)
 
-    def _substeps(self, dt, substep):
-        """Substeps per step the guards ask for (1 if none), or ValueError."""
+    def _substeps(self, dt, substep, budget=MAX_SUBSTEPS, n_steps=1, done=0):
+        """Substeps per step the guards ask for (1 if none), or ValueError (before the call; with ``done`` > 0,
+        within it: SimulationError) when that is above ``budget``."""
         v0max = float(self._table[:, COL["v0"]].max())
         spacing = math.sqrt(self._Lx * self._Ly / self._n)
         if v0max * dt > MAX_DISP * spacing:
@@ -642,6 +695,16 @@ class Tissue:
                         f"rate * dt = {tot[i]:.3g} * {dt / k:g} = {rdt:.3g} at cell {i} exceeds {RATE_DT_MAX:g}: "
                         f"events are sampled with rates frozen over a step, so this step size biases them; "
                         f"lower dt or pass substep=True", RateWarning, stacklevel=3)
+        if k > budget:
+            msg = (f"dt = {dt:g} needs k = {k} substeps per step (stability bound {dt_max:.4g} from type {ty}"
+                   f"{', and the birth/death rates' if self.growth is not None else ''}), {k * n_steps:,} for "
+                   f"n_steps = {n_steps}: above the work budget max_substeps = {budget} per step; lower dt or the "
+                   f"stiffness, or pass step(..., max_substeps={k}) (default tissue.MAX_SUBSTEPS)")
+            if done:
+                raise SimulationError(f"step {done} of this call: the geometry stiffened: {msg}; the tissue is as it "
+                                      f"was before this call", step=done, bound=f"max_substeps = {budget}",
+                                      kind="budget")
+            raise ValueError(msg)
         return k
 
     def _snapshot(self):
@@ -656,6 +719,22 @@ class Tissue:
         (_, self._pos[:n], self._pol[:n], self._ctype[:n], self._tri[: 2 * n], self._off[: 2 * n],
          self._adj[: 2 * n], self._cc[:n], self._step, self._stats) = snap
         self._geom_ok = False
+
+    @property
+    def adaptive(self):
+        """Adaptive step control (default True): a step whose move still inverts a triangle of the kept
+        triangulation after 1024 uniform substeps is redone with substeps sized to what the triangulation can
+        follow (each goes half way to the first inversion, :func:`dynamics.adaptive_step`) instead of ending
+        early with a global rebuild; a "rebuild storm" error remains the last resort.  A no-op on every step
+        that needs no rescue, so trajectories at normal settings are bitwise the same either way.  Counted in
+        ``stats["adaptive_steps"]`` / ``["adaptive_substeps"]``."""
+        return getattr(self, "_adaptive", True)
+
+    @adaptive.setter
+    def adaptive(self, on):
+        if not isinstance(on, (bool, np.bool_)):
+            raise ValueError(f"adaptive = {on!r} is invalid; allowed: True or False")
+        self._adaptive = bool(on)
 
     @property
     def growth(self) -> Growth | None:
@@ -760,78 +839,95 @@ class Tissue:
         self._geom_ok = False
         g = self.growth
         ev = self._growth_buffers(g)
-        while done < total:
-            if g is not None and self._n + self._n // 8 + 16 > self._cap:
-                self._alloc(int(self._cap * 1.5) + 64)
-                bufs = self._buffers(par)
-                ev = self._growth_buffers(g)
-            n = self._n
-            spacing = math.sqrt(self._Lx * self._Ly / n)
-            self._counts[:] = 0
-            s, st, cell, n_new = run_steps(total - done, dt, self._mu, np.uint64(self._key), self._step, self._pos,
-                                    self._pol, self._ctype, self._table, self._tri, self._off, self._adj, self._cc,
-                                    n, self._Lx, self._Ly, self._dvec, self._evec, self._il, self._area,
-                                    self._perim, self._ka, self._gp, self._force, self._stack, self._touched,
-                                    self._counts, self._shift, self._pos_prev, self._pos_euler, use_perim,
-                                    use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000, par, *bufs,
-                                    g is not None, LAWS[g.law] if g else 0, g.P_h if g else 0.0,
-                                    SAMPLERS[g.sampler] if g else 0, g.division_distance if g else 0.1,
-                                    MIN_CELLS, g.max_cells if g else 0, *ev)
-            self._n = n_new
-            self._stats["flips"] += int(self._counts[0])
-            self._stats["refined_steps"] += int(self._counts[3])
-            self._stats["births"] = self._stats.get("births", 0) + int(self._counts[4])
-            self._stats["deaths"] = self._stats.get("deaths", 0) + int(self._counts[5])
-            self._stats["mutations"] = self._stats.get("mutations", 0) + int(self._counts[6])
-            done += s
-            self._step += s
-            self._stats["steps"] += s
-            if st == tg.OK:
-                break
-            if st == NEED_GROW:
-                continue
-            if st in (TOO_MANY, TOO_FEW, TOO_MANY_EVENTS):
-                self._geom_ok = False
-                what = {TOO_MANY: f"the tissue grew to {self._n} cells, above max_cells = {g.max_cells}",
-                        TOO_FEW: f"a death would take the tissue ({self._n} cells) below the minimum {MIN_CELLS}",
-                        TOO_MANY_EVENTS: f"{cell} birth/death events in one step: rate * dt is far from small"}[st]
-                raise SimulationError(f"step {done} of this call: {what}; the tissue is kept as it is after that "
-                                      f"step (save it with .save())", step=done, bound=what,
-                                      kind={TOO_MANY: "too_many", TOO_FEW: "too_few", TOO_MANY_EVENTS: "events"}[st])
-            if st == tg.NEED_REBUILD:
-                if s == 0 and rebuilds and last_rebuild == done:
-                    self._restore(snap)
-                    raise SimulationError(f"step {done} of this call: the triangulation is invalid right after a "
-                                          f"global rebuild", step=done, bound="valid Delaunay after rebuild",
-                                          kind="rebuild")
-                rebuilds += 1
-                last_rebuild = done
-                reason = tg.REASONS.get(int(self._counts[2]), "unknown")
-                if not 10 <= int(self._counts[2]) <= 13:  # a division/death's local update is not the geometry's fault
-                    mech_rebuilds += 1
-                if mech_rebuilds > REBUILD_STORM and mech_rebuilds * 2 > done:
+        try:
+            while done < total:
+                if g is not None and self._n + self._n // 8 + 16 > self._cap:
+                    self._alloc(int(self._cap * 1.5) + 64)
+                    bufs = self._buffers(par)
+                    ev = self._growth_buffers(g)
+                n = self._n
+                spacing = math.sqrt(self._Lx * self._Ly / n)
+                self._counts[:] = 0
+                # return to Python often (Ctrl-C): CHUNK_CELL_STEPS cell-steps, or CHUNK_SECONDS at the step cost
+                # last measured (rescued steps cost up to ~20,000 substeps each; a fresh tissue starts with 16
+                # steps); any split is bitwise neutral
+                est = getattr(self, "_sec_per_step", None)  # measured on this tissue's last chunk
+                cap = 16 if est is None else max(1, int(CHUNK_SECONDS / max(est, 1e-9)))
+                chunk = min(total - done, max(1, CHUNK_CELL_STEPS // n), cap)
+                t_chunk = time.perf_counter()
+                s, st, cell, n_new = run_steps(chunk, dt, self._mu, np.uint64(self._key), self._step, self._pos,
+                                        self._pol, self._ctype, self._table, self._tri, self._off, self._adj, self._cc,
+                                        n, self._Lx, self._Ly, self._dvec, self._evec, self._il, self._area,
+                                        self._perim, self._ka, self._gp, self._force, self._stack, self._touched,
+                                        self._counts, self._shift, self._pos_prev, self._pos_euler, use_perim,
+                                        use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000, par, *bufs,
+                                        g is not None, LAWS[g.law] if g else 0, g.P_h if g else 0.0,
+                                        SAMPLERS[g.sampler] if g else 0, g.division_distance if g else 0.1,
+                                        MIN_CELLS, g.max_cells if g else 0, *ev, self.adaptive)
+                if s > 0:
+                    self._sec_per_step = (time.perf_counter() - t_chunk) / s
+                self._n = n_new
+                self._stats["flips"] += int(self._counts[0])
+                self._stats["refined_steps"] += int(self._counts[3])
+                self._stats["births"] = self._stats.get("births", 0) + int(self._counts[4])
+                self._stats["deaths"] = self._stats.get("deaths", 0) + int(self._counts[5])
+                self._stats["mutations"] = self._stats.get("mutations", 0) + int(self._counts[8])
+                if self._counts[6]:
+                    self._stats["adaptive_steps"] = self._stats.get("adaptive_steps", 0) + int(self._counts[6])
+                    self._stats["adaptive_substeps"] = (self._stats.get("adaptive_substeps", 0)
+                                                        + int(self._counts[7]))
+                done += s
+                self._step += s
+                self._stats["steps"] += s
+                if st == tg.OK:
+                    continue
+                if st == NEED_GROW:
+                    continue
+                if st in (TOO_MANY, TOO_FEW, TOO_MANY_EVENTS):
+                    self._geom_ok = False
+                    what = {TOO_MANY: f"the tissue grew to {self._n} cells, above max_cells = {g.max_cells}",
+                            TOO_FEW: f"a death would take the tissue ({self._n} cells) below the minimum {MIN_CELLS}",
+                            TOO_MANY_EVENTS: f"{cell} birth/death events in one step: rate * dt is far from small"}[st]
+                    raise SimulationError(f"step {done} of this call: {what}; the tissue is kept as it is after that "
+                                          f"step (save it with .save())", step=done, bound=what,
+                                          kind={TOO_MANY: "too_many", TOO_FEW: "too_few", TOO_MANY_EVENTS: "events"}[st])
+                if st == tg.NEED_REBUILD:
+                    if s == 0 and rebuilds and last_rebuild == done:
+                        self._restore(snap)
+                        raise SimulationError(f"step {done} of this call: the triangulation is invalid right after a "
+                                              f"global rebuild", step=done, bound="valid Delaunay after rebuild",
+                                              kind="rebuild")
+                    rebuilds += 1
+                    last_rebuild = done
+                    reason = tg.REASONS.get(int(self._counts[2]), "unknown")
+                    if not 10 <= int(self._counts[2]) <= 13:  # a division/death's local update is not the geometry's fault
+                        mech_rebuilds += 1
+                    if mech_rebuilds > REBUILD_STORM and mech_rebuilds * 2 > done:
+                        self._restore(snap)
+                        raise SimulationError(
+                            f"step {done} of this call: rebuild storm, {mech_rebuilds} global rebuilds in {done} steps (last: "
+                            f"'{reason}'): the geometry is degenerate (cells near slivers or near-coincident: e.g. p0 >= 5, "
+                            f"or births and deaths far faster than mechanical relaxation), so local updates cannot keep "
+                            f"up; the tissue is as it was before this call", step=done, bound=f"<= {REBUILD_STORM} rebuilds, or 1 per 2 steps",
+                            kind="rebuild")
+                    try:
+                        self._rebuild(reason)
+                    except (ValueError, SimulationError) as exc:
+                        self._restore(snap)
+                        raise SimulationError(f"step {done} of this call: global rebuild after '{reason}' failed: {exc}",
+                                              step=done, bound="valid periodic triangulation", kind="rebuild") from None
+                    continue
+                if st == BLOWUP:
+                    pos = self._pos[cell].copy()
                     self._restore(snap)
                     raise SimulationError(
-                        f"step {done} of this call: rebuild storm, {mech_rebuilds} global rebuilds in {done} steps (last: "
-                        f"'{reason}'): the geometry is degenerate (cells near slivers or near-coincident: e.g. p0 >= 5, "
-                        f"or births and deaths far faster than mechanical relaxation), so local updates cannot keep "
-                        f"up; the tissue is as it was before this call", step=done, bound=f"<= {REBUILD_STORM} rebuilds, or 1 per 2 steps",
-                        kind="rebuild")
-                try:
-                    self._rebuild(reason)
-                except (ValueError, SimulationError) as exc:
-                    self._restore(snap)
-                    raise SimulationError(f"step {done} of this call: global rebuild after '{reason}' failed: {exc}",
-                                          step=done, bound="valid periodic triangulation", kind="rebuild") from None
-                continue
-            if st == BLOWUP:
-                pos = self._pos[cell].copy()
-                self._restore(snap)
-                raise SimulationError(
-                    f"step {done} of this call: cell {cell} at {pos.tolist()} moved more than "
-                    f"{MAX_DISP:g} mean spacings in one step (or to a non-finite position); "
-                    f"lower dt (stability bound {self.max_stable_dt():.4g}) or the activity v0",
-                    step=done, cell=int(cell), bound=f"|dr| <= {MAX_DISP:g} * spacing per step", kind="blowup")
+                        f"step {done} of this call: cell {cell} at {pos.tolist()} moved more than "
+                        f"{MAX_DISP:g} mean spacings in one step (or to a non-finite position); "
+                        f"lower dt (stability bound {self.max_stable_dt():.4g}) or the activity v0",
+                        step=done, cell=int(cell), bound=f"|dr| <= {MAX_DISP:g} * spacing per step", kind="blowup")
+        except KeyboardInterrupt:  # Ctrl-C between two compiled chunks: undo the call, as for an error
+            self._restore(snap)
+            raise
         self._geom_ok = False
 
     # ---------------------------------------------------- local insert/remove
@@ -899,6 +995,7 @@ class Tissue:
     def copy(self) -> Tissue:
         t = Tissue._from_state(self._state())
         t.threads = self.threads
+        t.adaptive = self.adaptive
         return t
 
     def _state(self):
@@ -949,10 +1046,39 @@ class Tissue:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Tissue:
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(str(z["meta"]))
-            arrays = {k: z[k] for k in ("pos", "pol", "ctype", "tri", "off", "adj", "cc")}
-        return cls._from_state((meta, arrays))
+        """A tissue saved by :meth:`save`.  Every field is validated first (:mod:`.savefile`: shapes, dtypes,
+        index ranges, a consistent torus triangulation, parameters, version); a bad or foreign file raises
+        ``ValueError`` naming the field, and no kernel ever sees its arrays."""
+        from .savefile import ARRAYS, check_state
+
+        with open(path, "rb") as fh:  # a missing file stays FileNotFoundError
+            try:
+                z = np.load(fh, allow_pickle=False)
+                if not isinstance(z, np.lib.npyio.NpzFile):
+                    raise ValueError("a single array, not an .npz archive")
+                with z:
+                    if "meta" not in z.files:
+                        raise ValueError("no 'meta' entry")
+                    raw = z["meta"]
+                    if raw.dtype.kind != "U" or raw.shape != ():
+                        raise ValueError(f"'meta' is {raw.dtype} of shape {raw.shape}, not one JSON string")
+                    meta = json.loads(str(raw))
+                    arrays = {k: z[k] for k in ARRAYS if k in z.files}
+            except Exception as e:  # noqa: BLE001  any failure to parse a foreign archive: zipfile, zlib, numpy, json
+                raise ValueError(f"{os.fspath(path)!s} is not a readable tissue save file: {e}") from None
+        try:
+            arrays, types, growth = check_state(meta, arrays, MIN_CELLS)
+            if growth is not None:
+                growth.mutation_table(len(types))   # its mutation rules name types of this tissue
+        except ValueError as e:
+            raise ValueError(f"{os.fspath(path)!s}: {e}") from None
+        meta = dict(meta, types=[t.as_dict() for t in types])
+        meta["stats"] = dict({k: 0 for k in ("flips", "rebuilds", "steps", "refined_steps", "births", "deaths")},
+                             **meta["stats"])
+        meta["stats"].setdefault("rebuild_reasons", [])
+        t = cls._from_state((meta, arrays))
+        t._growth = growth
+        return t
 
     def __repr__(self):
         return f"Tissue(n={self._n}, box=({self._Lx:g}, {self._Ly:g}), types={len(self._types)}, step={self._step})"
