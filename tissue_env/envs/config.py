@@ -544,6 +544,12 @@ class TherapyConfig:
             for eff in itertools.product((0.0, 1.0), repeat=len(self.therapies)):
                 for ct in self.cell_types(eff, variant=variant, variant_shifts=shifts, factors=fac, kernel=True):
                     k = max(k, math.ceil(self.dt / _guard_dt(ct) - 1e-12))
+        from ..sim.tissue import MAX_SUBSTEPS
+
+        if k > MAX_SUBSTEPS:
+            raise ValueError(f"TherapyConfig: dt = {self.dt:g} needs {k} substeps per step under the stability "
+                             f"guard (stiffest type of a relaxed tissue); allowed: <= tissue.MAX_SUBSTEPS = "
+                             f"{MAX_SUBSTEPS} (lower dt, or soften K/gamma)")
         for what, n in steps.items():
             work = cells * n * k
             if work > WORK_BUDGET:
