@@ -71,6 +71,8 @@ def test_chunked_compiled_loop_is_bitwise_neutral(monkeypatch):
 
 
 CHILD = r"""
+import signal
+signal.signal(signal.SIGINT, signal.default_int_handler)  # a shell's background job starts with SIGINT ignored
 import sys, time, warnings, numpy as np
 from tissue_env.sim import CellType, Tissue
 warnings.simplefilter("ignore")

@@ -17,6 +17,8 @@ HERE = Path(__file__).resolve().parent
 ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(HERE)] + os.environ.get("PYTHONPATH", "").split(os.pathsep)))
 
 DRIVER = r"""
+import signal
+signal.signal(signal.SIGINT, signal.default_int_handler)  # a shell's background job starts with SIGINT ignored
 import sys
 from tissue_env.sweep import Run, run_sweep
 from _fault_fns import sleepy
