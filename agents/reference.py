@@ -130,28 +130,70 @@ class ToxicityAware(Agent):
 
 
 class ResidentLossFeedback(Agent):
-    """Mutant-directed therapies (``acts_on="mutant"``) at full dose while the
-    observed resident loss ``1 - N_r / N_r0`` is under ``budget``, tapered
-    linearly to 0 at ``budget + width``; resident-only therapies at
-    ``protect`` x the tumour fraction's ratio to ``f_protect`` (capped at 1)."""
+    """For the collateral task: dose the poorly selective a0-raising therapy
+    as hard as this patient's tissue can take, read from its mechanics.
+
+    Raising the residents' preferred area a0 by the therapy's side effect
+    shrinks the tissue towards ``N_ss = n0 / a0_r`` (area-coupled growth
+    equilibrates every type at its own a0), and the tissue collapses below
+    ``n_bounds[0] * n0``; patients differ in their residents' own a0.  Each
+    step the agent reads the residents' current preferred area from their
+    observed mean area, perimeter and pressure (``P = -K (a - a0) - Gamma p
+    (p - p0) / (2 a)`` solved for a0), subtracts the shift its last doses
+    gave them, averages the estimates of the untreated value, and doses the
+    a0-raising therapies (``acts_on="mutant"`` shifting a0) at the largest
+    level whose predicted ``N_ss / n0`` stays ``margin`` above the collapse
+    bound; the dose is scaled down further by ``(N / n0 - bound) / guard`` when the
+    observed ``N / n0`` comes within ``guard`` of the bound (the observed
+    tissue loss drives it down).  Other
+    mutant-directed therapies get ``other``, resident-only ones ``protect``.
+    ``known_a0=True`` reads the residents' a0 factor from a privileged
+    observation instead (the oracle)."""
 
     name = "resident_loss_feedback"
 
-    def __init__(self, config: TherapyConfig, budget=0.05, width=0.05, protect=0.0, f_protect=0.2):
+    def __init__(self, config: TherapyConfig, margin=0.05, guard=0.05, other=1.0, protect=0.8, known_a0=False):
         super().__init__(config)
-        self.budget, self.width, self.protect, self.f_protect = float(budget), float(width), float(protect), float(
-            f_protect)
-        self.mut = np.array([t.acts_on == "mutant" for t in config.therapies])
+        self.margin, self.guard, self.other, self.protect = float(margin), float(guard), float(other), float(protect)
+        self.known_a0 = bool(known_a0)
+        if known_a0 and "factor_a0" not in self.ix:
+            raise ValueError("known_a0=True needs a privileged observation with factor_a0 (TherapyConfig.privileged=True)")
+        th = config.therapies
+        self.raise_ = np.array([t.acts_on == "mutant" and any(s.param == "a0" for s in t.shifts) for t in th])
+        self.mut = np.array([t.acts_on == "mutant" for t in th])
+        e0 = np.zeros(self.k)
+        r0 = config.cell_types(e0)[0]
+        self.a0_base, self.p0_base = r0.a0, r0.p0
+        # the residents' a0 and p0 shifts per unit dose of each therapy (all shifts here are additive)
+        self.da0 = np.array([config.cell_types(np.eye(self.k)[j])[0].a0 - r0.a0 for j in range(self.k)])
+        self.dp0 = np.array([config.cell_types(np.eye(self.k)[j])[0].p0 - r0.p0 for j in range(self.k)])
+        self.K, self.gamma = r0.K, r0.gamma
+        self.n_lo = config.n_bounds[0]
+
+    def _resident_a0(self, obs, last):
+        ix = self.ix
+        if self.known_a0:
+            return self.a0_base * float(obs[ix["factor_a0"]])
+        a, p, P = float(obs[ix["area_r"]]), float(obs[ix["perim_r"]]), float(obs[ix["pressure_r"]])
+        p0 = self.p0_base + float(self.dp0 @ last)
+        a0_now = a + (P + self.gamma * p * (p - p0) / (2.0 * a)) / self.K
+        return a0_now - float(self.da0 @ last)
 
     def doses(self, obs):
-        f = float(obs[self.ix["f"]])
-        nr = (1.0 - f) * float(obs[self.ix["n_over_n0"]])
-        nr0 = self._state if self._state is not None else nr
-        self._state = nr0
-        loss = max(0.0, 1.0 - nr / max(nr0, 1e-9))
-        dm = float(np.clip(1.0 - (loss - self.budget) / self.width, 0.0, 1.0))
-        dp = float(np.clip(self.protect * f / self.f_protect, 0.0, 1.0))
-        return np.where(self.mut, dm, dp)
+        st = self._state or {"last": np.zeros(self.k), "est": []}
+        st["est"].append(self._resident_a0(obs, st["last"]))
+        a0r = float(np.mean(st["est"]))
+        # largest common dose u of the a0-raising therapies with a0r + u * sum(da0) <= 1 / (n_lo + margin)
+        room = 1.0 / (self.n_lo + self.margin) - a0r - float(self.da0[~self.raise_] @ np.where(
+            self.mut[~self.raise_], self.other, self.protect))
+        per = float(self.da0[self.raise_].sum())
+        u = float(np.clip(room / per, 0.0, 1.0)) if per > 0 else 1.0
+        n = float(obs[self.ix["n_over_n0"]])
+        u *= float(np.clip((n - self.n_lo) / self.guard, 0.0, 1.0)) if self.guard > 0 else 1.0
+        d = np.where(self.raise_, u, np.where(self.mut, self.other, self.protect))
+        st["last"] = d
+        self._state = st
+        return d
 
 
 class PhenotypeInference(Agent):

@@ -80,20 +80,30 @@ TASK_CARDS = {
     ),
     "collateral": TaskCard(
         id="TherapyCollateral-v0",
-        line="collateral damage: poorly selective therapies shrink the resident tissue; a resident-only therapy "
-             "liquefies it",
-        faces="an a0 mutant (a0 = 0.8, drawn 0.75-0.85) in a solid resident tissue (p0 = 3.3 +- 5 %); raise_a0 and "
-              "lower_p0 act on the mutant with selectivity 0.65 (residents get 35 % of the shift); protect raises the "
-              "residents' p0 only (toward the liquid phase, which resists invasion) but costs solidity.",
-        reward="-(tumour fraction + 0.02 dose + 2 x resident loss + fluidity) per step, resident loss = "
+        line="collateral damage: the tumour-killing dose also shrinks the resident tissue, and how far it can go "
+             "before the tissue collapses differs between patients",
+        faces="an a0 mutant (a0 = 0.7, +-0.02) at 15 % of a solid resident tissue (p0 = 3.3) whose preferred cell "
+              "area a0 differs between patients by a factor 0.85-1.15 (on every cell type); raise_a0 (+1.0 to the "
+              "mutant's a0) and lower_p0 (-0.2 to its p0) act on the mutant with selectivity 0.65, so the residents "
+              "get 35 % of the shift (raise_a0 at full dose raises their a0 by 0.35, and the tissue shrinks towards "
+              "N_ss = n0 / a0); protect raises the residents' p0 only (+0.6: towards the liquid side of the rigidity "
+              "transition, where the a0 mutant's advantage fades) at the price of solidity. Exact observations "
+              "(fractions, N / n0, per-type mean area, perimeter, shape index and pressure).",
+        reward="-(tumour fraction + 0.02 per unit dose + 2 x resident loss + 2 x fluidity) per step, resident loss = "
                "max(0, 1 - N_r / N_r0), fluidity = the residents' mean shape index above 3.81 (ramp over 0.05); "
-               "fixation and collapse are charged to the horizon.",
-        ends="extinction, fixation, collapse (N / n0 outside [0.5, 2]), or the horizon (150).",
-        tradeoff="a strong dose clears the tumour fast but shrinks the residents for as long as it is given; a weak "
-                 "one spares them but leaves the tumour growing; the right strength differs between patients and "
-                 "changes as the tumour shrinks.",
-        reference="dose driven by the observed resident loss and tumour fraction: full mutant-directed dose while the "
-                  "loss is under a budget, tapered as the loss approaches it.",
+               "fixation and collapse are charged 5.06 (the largest per-step payment) per remaining step.",
+        ends="extinction of the tumour, fixation (0.95), collapse (N / n0 below 0.75 or above 2), or the horizon "
+             "(150).",
+        tradeoff="only a strong raise_a0 dose kills the tumour fast, and its side effect shrinks the residents: the "
+                 "tissue collapses once their a0 plus 0.35 x dose passes ~1 / 0.75, i.e. at a dose that depends on "
+                 "the patient's own a0 (about 0.4 for the largest, 1 for the smallest). A constant dose safe for "
+                 "every patient cures most of them slowly and needs protect (fluidity) to do it; a stronger one "
+                 "collapses the tissue of some. Measured: see results/discrimination.md.",
+        reference="read the residents' preferred area from their observed mean area, perimeter and pressure "
+                  "(P = -K (a - a0) - Gamma p (p - p0) / (2 a) solved for a0, less the shift of the last doses; "
+                  "within ~0.01 of the patient's a0 from the first step) and dose raise_a0 at the largest level "
+                  "whose predicted N_ss / n0 = 1 / a0 stays 0.05 above the collapse bound, scaled down further "
+                  "when the observed N / n0 comes within 0.05 of the bound; lower_p0 at full dose, protect at 0.8.",
     ),
     "hidden": TaskCard(
         id="TherapyHidden-v0",
@@ -138,13 +148,13 @@ def task_presets():
             variation=Variation(variants=(Variant("a0", {"a0": (-0.05, 0.05)}),), toxicity_gain=(0.6, 1.6)),
         ),
         "collateral": dict(
-            n0=100, resident=sol, mutant=sol.replace(a0=0.8), f0=0.2,
-            therapies=(Therapy("raise_a0", {"a0": 0.4}, selectivity=0.65, cost=0.02),
-                       Therapy("lower_p0", {"p0": -0.4}, selectivity=0.65, cost=0.02),
+            n0=100, resident=sol, mutant=sol.replace(a0=0.7), f0=0.15,
+            therapies=(Therapy("raise_a0", {"a0": 1.0}, selectivity=0.65, cost=0.02),
+                       Therapy("lower_p0", {"p0": -0.2}, selectivity=0.65, cost=0.02),
                        Therapy("protect", {"p0": 0.6}, selectivity=1.0, cost=0.02, acts_on="resident")),
-            horizon=150, n_bounds=(0.5, 2.0),
-            reward=RewardWeights(fraction=1.0, dose=1.0, resident_loss=2.0, solidity=1.0),
-            variation=Variation(variants=(Variant("a0", {"a0": (-0.05, 0.05)}),), spread=0.05, params=("p0",)),
+            horizon=150, n_bounds=(0.75, 2.0),
+            reward=RewardWeights(fraction=1.0, dose=1.0, resident_loss=2.0, solidity=2.0),
+            variation=Variation(variants=(Variant("a0", {"a0": (-0.02, 0.02)}),), spread=0.15, params=("a0",)),
         ),
         "hidden": dict(
             n0=100, resident=sol, mutant=sol, f0=0.2,
