@@ -143,12 +143,13 @@ class ResidentLossFeedback(Agent):
     gave them, averages the estimates of the untreated value, and doses the
     a0-raising therapies (``acts_on="mutant"`` shifting a0) at the largest
     level whose predicted ``N_ss / n0`` stays ``margin`` above the collapse
-    bound; the dose is scaled down further by ``(N / n0 - bound) / guard`` when the
-    observed ``N / n0`` comes within ``guard`` of the bound (the observed
-    tissue loss drives it down).  Other
-    mutant-directed therapies get ``other``, resident-only ones ``protect``.
-    ``known_a0=True`` reads the residents' a0 factor from a privileged
-    observation instead (the oracle)."""
+    bound; the dose is scaled down further by ``(N / n0 - bound) / guard``
+    when the observed ``N / n0`` comes within ``guard`` of the bound (the
+    observed tissue loss drives it down).  Other mutant-directed therapies
+    get ``other``, resident-only ones ``protect``.  ``known_a0=True`` reads
+    the residents' a0 factor from a privileged observation instead (measured:
+    no better than the estimate, which is within ~0.01 from the first step).
+    Assumes additive shifts and the "paper" convention (K, Gamma as written)."""
 
     name = "resident_loss_feedback"
 
@@ -157,7 +158,8 @@ class ResidentLossFeedback(Agent):
         self.margin, self.guard, self.other, self.protect = float(margin), float(guard), float(other), float(protect)
         self.known_a0 = bool(known_a0)
         if known_a0 and "factor_a0" not in self.ix:
-            raise ValueError("known_a0=True needs a privileged observation with factor_a0 (TherapyConfig.privileged=True)")
+            raise ValueError("known_a0=True needs a privileged observation with factor_a0 "
+                             "(TherapyConfig.privileged=True)")
         th = config.therapies
         self.raise_ = np.array([t.acts_on == "mutant" and any(s.param == "a0" for s in t.shifts) for t in th])
         self.mut = np.array([t.acts_on == "mutant" for t in th])
