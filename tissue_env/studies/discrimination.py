@@ -59,6 +59,10 @@ def oracle(name):
                 {"privileged": True, "observation": "vector", "biopsy": None})
     if name == "toxicity":
         return (lambda cfg: _ToxOracle(cfg), {"privileged": True})
+    if name == "collateral":
+        from agents import ResidentLossFeedback
+
+        return (lambda cfg: ResidentLossFeedback(cfg, known_a0=True), {"privileged": True})
     return None
 
 
