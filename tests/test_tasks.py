@@ -440,3 +440,16 @@ def test_fast_fidelity_agrees_with_the_reference_on_the_toxicity_task():
     m, lo, hi = welch(returns(recs["fast"]), returns(recs["reference"]), level=0.99)
     assert lo <= 0 <= hi, (m, lo, hi)
     assert [r["variant"] for r in recs["fast"]] == [r["variant"] for r in recs["reference"]]  # same patients
+
+
+def test_a_step_the_substep_budget_refuses_truncates_the_episode_with_the_message(monkeypatch):
+    env = TherapyEnv(preset(**QUICK))
+    env.reset(seed=0)
+
+    def refuse(*a, **k):
+        raise ValueError("dt = 0.01 needs k = 1123 substeps per step ... above the work budget max_substeps = 1000")
+
+    monkeypatch.setattr(env.core.tissue, "step", refuse)
+    obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))
+    assert trunc and not term and info["reason"] == "error" and "max_substeps" in info["error"]
+    assert np.all(np.isfinite(obs))

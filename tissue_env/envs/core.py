@@ -114,9 +114,10 @@ class TherapyCore:
         if cfg.warmup > 0:
             try:  # substep: the guard splits steps a stiff type needs (the config's work budget bounds them)
                 t.step(int(round(cfg.warmup / cfg.dt)), cfg.dt, substep=True)
-            except SimulationError as e:
+            except (SimulationError, ValueError) as e:   # ValueError: the substep budget, refused up front
                 raise SimulationError(f"reset(seed={seed}): the warm-up ({cfg.warmup:g} time units without growth) "
-                                      f"failed: {e}", step=e.step, cell=e.cell, bound=e.bound, kind=e.kind) from None
+                                      f"failed: {e}", step=getattr(e, "step", -1), cell=getattr(e, "cell", -1),
+                                      bound=getattr(e, "bound", ""), kind=getattr(e, "kind", "budget")) from None
         t.growth = growth
         if cfg.growth_law == "pressure":
             t.growth = Growth(law="pressure", P_h=self._homeostatic_pressure(types[0]), sampler=cfg.sampler,
@@ -221,6 +222,8 @@ class TherapyCore:
                 reason = "collapse"
             else:
                 reason, err = "error", str(e)
+        except ValueError as e:   # the doses are valid: this is the substep budget refusing the geometry's stiffness
+            reason, err = "error", f"the simulator refused the step: {e}"
         self.t += 1
         if cfg.toxicity is not None:
             self.tox = self.tox * self._tox_decay + self.patient.tox_gain * float(
