@@ -453,3 +453,4 @@ def test_a_step_the_substep_budget_refuses_truncates_the_episode_with_the_messag
     obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))
     assert trunc and not term and info["reason"] == "error" and "max_substeps" in info["error"]
     assert np.all(np.isfinite(obs))
+    assert r <= -env.config.failure_rate * (env.config.horizon - 1) + 1e-9   # charged like a failure

@@ -252,8 +252,10 @@ class TherapyCore:
             elif self.t >= cfg.horizon:
                 reason = "horizon"
         reward = -pay
-        if reason in FAILURES:
-            reward -= cfg.failure_rate * max(0, cfg.horizon - self.t)   # the failure persists to the horizon
+        if reason in FAILURES or reason == "error":
+            # the failure persists to the horizon; so does a numerical one (truncated: the state left what the
+            # integrator can follow), so that no policy gains by driving the tissue into it
+            reward -= cfg.failure_rate * max(0, cfg.horizon - self.t)
         elif reason == "extinct":
             reward += w.extinction
         terminated = reason in FAILURES or reason == "extinct"

@@ -72,7 +72,9 @@ class TherapyEnv(gym.Env):
     >= ``f_max``), progression (>= ``progression``), toxicity (T above its
     limit), collapse (N / n0 outside ``n_bounds``).  Truncated: the horizon,
     or a numerical failure of the simulator (``info["error"]`` holds its
-    message; the observation is the last valid state, never NaN).
+    message; the observation is the last valid state, never NaN; charged like
+    a failure, so that no policy gains by driving the tissue into a state the
+    integrator cannot follow).
     ``info["reason"]`` names it; ``info["end"]`` is set on the last step.
     ``step()`` after the end raises ``RuntimeError`` (call ``reset()``).
 
