@@ -31,19 +31,27 @@ import tissue_env
 kw = json.loads(sys.argv[2])
 if kw.pop("clinic", False):
     from tissue_env.envs import PK, Biopsy, Therapy, Toxicity
-    kw.update(pk=PK(tau=5.0, ec50=1.0), toxicity=Toxicity(limit=1e9, tau=10.0), observation="biopsy",
+    kw.update(pk=PK(tau=5.0, ec50=1.0), toxicity=Toxicity(limit=1e6, tau=10.0), observation="biopsy",
               biopsy=Biopsy(every=5, cells=30, delay=1),
               therapies=(Therapy("raise_a0", {"a0": 0.4}, selectivity=0.9, cost=0.05, toxicity=0.01),
                          Therapy("lower_p0", {"p0": -0.4}, selectivity=0.9, cost=0.05, toxicity=0.01)))
+    d = 1.0 - np.exp(-1.0 / 5.0)        # the dose whose steady concentration is ec50: effect 0.5, a0_m = 1.0
+else:
+    d = 0.5                             # raise_a0 0.5: a0_m = 1.0, a neutral mutant
 env = gym.make("tissue_env/Therapy-v0", horizon=10**6, f_max=1.0, **kw)
 env.reset(seed=0)
-a = np.array([0.5, 0.0], np.float32)
+a = np.array([d, 0.0], np.float32)
 for _ in range(20):
     env.step(a)
-n = int(sys.argv[1]); t = time.perf_counter()
+n = int(sys.argv[1]); spent = 0.0; s = 0
 for _ in range(n):
-    env.step(a)
-print(json.dumps({"rate": n / (time.perf_counter() - t)}))
+    t = time.perf_counter()
+    _, _, term, trunc, _ = env.step(a)
+    spent += time.perf_counter() - t
+    if term or trunc:                   # (rare) drift to extinction: reset outside the clock
+        s += 1
+        env.reset(seed=s)
+print(json.dumps({"rate": n / spent}))
 """
 
 SIM_CODE = r"""
@@ -96,20 +104,22 @@ def run_study(args):
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(old)], cwd=ROOT, check=False)
     med = {k: float(np.median(v)) for k, v in rates.items()}
-    base_env, base_sim = med["default task, before"], med["simulator step, before (no mutation branch)"]
     rows = []
     for name, v in rates.items():
-        ref = base_sim if name.startswith("simulator") else base_env
-        unit = "cell-steps/s" if name.startswith("simulator") else "env steps/s"
+        sim = name.startswith("simulator")
+        base = rates["simulator step, before (no mutation branch)" if sim else "default task, before"]
+        ratios = np.array(v) / np.array(base)          # paired within each round: drift of the VM cancels
+        unit = "cell-steps/s" if sim else "env steps/s"
         rows.append([name, f"{med[name]:,.0f} {unit}", f"{min(v):,.0f} - {max(v):,.0f}",
-                     f"{med[name] / ref:.3f}"])
+                     f"{np.median(ratios):.3f} ({ratios.min():.2f} - {ratios.max():.2f})"])
     lines = report.header("What the clinic costs", args.command,
                           f"{args.rounds} interleaved rounds (order alternating), each variant a fresh process; env "
                           f"blocks of {args.steps} steps of the default task (100 cells, 100 mechanics steps each, "
                           f"raise_a0 at 0.5), simulator blocks of {5 * args.steps} steps of a 1024-cell invasion "
                           f"with growth; 'before' = git revision {args.before}.  Load average before the start: "
                           f"{load[0]:.2f}.")
-    lines += report.table(["variant", "median", "range", "ratio to before"], rows)
+    lines += report.table(["variant", "median", "range", "ratio to 'before', median of the rounds' ratios (range)"],
+                          rows)
     report.write(Path(args.out) / "bench_clinic.md", lines, echo=True)
 
 
