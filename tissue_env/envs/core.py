@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 
 from ..sim.errors import SimulationError
 from ..sim.growth import Growth
-from ..sim.scenes import HomogeneousGrowth
+from ..sim.scenes import HomogeneousGrowth, central_droplet
 from ..sim.tissue import Tissue
 from .config import TherapyConfig
 from .layout import obs_layout
@@ -146,8 +146,7 @@ class TherapyCore:
             if cfg.geometry == "scattered":
                 tum = prng.choice(cfg.n0, size=int(round(cfg.f0 * cfg.n0)), replace=False)
             else:
-                d = tis.positions - tis.box / 2
-                tum = np.argsort(np.hypot(d[:, 0], d[:, 1]), kind="stable")[: int(round(cfg.f0 * cfg.n0))]
+                tum = central_droplet(tis, int(round(cfg.f0 * cfg.n0)))
             ct[tum] = 1
         elif cfg.geometry == "scattered":
             tis = Tissue.random(cfg.n0, types=types, fractions=[1 - cfg.f0, cfg.f0] + [0.0] * (len(types) - 2),
@@ -156,11 +155,8 @@ class TherapyCore:
             ct = tis.cell_types.copy()
         else:
             tis = Tissue.random(cfg.n0, types=types, seed=seed)
-            d = tis.positions - tis.box / 2
-            r = np.hypot(d[:, 0], d[:, 1])
-            m = int(round(cfg.f0 * cfg.n0))
             ct = np.zeros(cfg.n0, dtype=np.int64)
-            tum = np.argsort(r, kind="stable")[:m]
+            tum = central_droplet(tis, int(round(cfg.f0 * cfg.n0)))
             ct[tum] = 1
         if cfg.resistant is not None and cfg.f_resistant > 0:
             nres = max(1, int(round(cfg.f_resistant * len(tum))))

@@ -115,14 +115,17 @@ class Invasion:
             t = Tissue.random(self.n0, types=types, fractions=[1 - self.f0, self.f0], seed=seed)
         else:
             t = Tissue.random(self.n0, types=types, seed=seed)
-            d = t.positions - t.box / 2
-            r = np.hypot(d[:, 0], d[:, 1])
-            m = int(round(self.f0 * self.n0))
             ct = np.zeros(self.n0, dtype=np.int64)
-            ct[np.argsort(r, kind="stable")[:m]] = 1
+            ct[central_droplet(t, int(round(self.f0 * self.n0)))] = 1
             t.cell_types = ct
         t.growth = self.growth
         return t
+
+
+def central_droplet(tissue: Tissue, m: int) -> np.ndarray:
+    """Indices of the ``m`` cells nearest the box centre (ties by index): a droplet."""
+    d = tissue.positions - tissue.box / 2
+    return np.argsort(np.hypot(d[:, 0], d[:, 1]), kind="stable")[:m]
 
 
 def run_invasion(tissue: Tissue, t_end: float, every: float = 1.0, dt: float = DT, mutant: int = 1,
