@@ -253,7 +253,6 @@ class PhenotypeInference(Agent):
             s = predicted_s(cands, dt=cfg.dt, cache_dir=cache_dir, **kw)
             ok = np.flatnonzero(s <= -margin)
             out[v.name] = float(levels[ok[0]]) if len(ok) else 1.0
-        self.s_tables = out
         return out
 
     def phenotype(self, obs):

@@ -81,13 +81,12 @@ def test_layout_names_every_entry_for_three_types_pk_toxicity_biopsy_and_privile
 @pytest.mark.parametrize("mode", ["box", "symmetric", "discrete"])
 def test_codec_batched_equals_single_and_inverts(mode):
     codec = ActionCodec(preset(action=mode))
-    rng = np.random.default_rng(0)
+    codec.space.seed(0)
     acts = [codec.space.sample() for _ in range(20)]
     single = np.array([codec.doses(a) for a in acts])
     assert np.array_equal(codec.doses_batch(np.array(acts)), single)
     for d in single:
         assert np.allclose(codec.doses(codec.action(d)), d, atol=1e-6)
-    assert rng is not None
 
 
 @pytest.mark.parametrize("bad, what", [

@@ -29,20 +29,6 @@ from .layout import obs_layout
 COLOURS = np.array([[140, 190, 240], [235, 110, 85], [150, 80, 170]], dtype=np.uint8)
 IMAGE_LEVELS = np.array([0, 255, 128], dtype=np.uint8)
 FAILURES = ("fixed", "progression", "toxicity", "collapse")
-OUTCOMES = ("running", "extinct", *FAILURES, "horizon", "error")
-
-
-def obs_size(cfg: TherapyConfig) -> int:
-    return len(obs_layout(cfg))
-
-
-def obs_bounds(cfg: TherapyConfig):
-    lay = obs_layout(cfg)
-    return lay.low, lay.high
-
-
-def obs_names(cfg: TherapyConfig):
-    return list(obs_layout(cfg).names)
 
 
 class Patient:

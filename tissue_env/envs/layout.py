@@ -55,10 +55,6 @@ class ObsLayout:
     def __len__(self):
         return len(self.names)
 
-    def slice(self, prefix):
-        """Indices of the fields whose names start with ``prefix``."""
-        return [i for i, n in enumerate(self.names) if n.startswith(prefix)]
-
 
 def obs_fields(cfg):
     """[(name, low, high)] in order; see the module note."""

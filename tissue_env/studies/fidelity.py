@@ -79,7 +79,7 @@ def run_study(args):
     disc = json.loads((out / "discrimination.json").read_text())
     seeds = list(TEST_SEEDS[: args.test])
     by_name = {v: k for k, v in ENV_IDS.items()}
-    rows, dump = [], {}
+    rows, dump, costs = [], {}, {}
     for name in report.progress(args.tasks.split(","), "tasks", unit="task"):
         task = by_name[name]
         best = disc[name]["row"]["best_constant"]
@@ -97,7 +97,9 @@ def run_study(args):
             dump[f"{name}/{pname}"] = recs
             ref = recs["reference"]
             for lv, rec in recs.items():
-                rate, reset = cost(task, lv)
+                if (task, lv) not in costs:      # one speed measurement per task and level, not per policy
+                    costs[task, lv] = cost(task, lv)
+                rate, reset = costs[task, lv]
                 m, lo, hi = welch(returns(rec), returns(ref))
                 t_end = np.mean([r["steps"] for r in rec])
                 rows.append([task, pname, lv, str(t_interval(returns(rec))), outcomes(rec), f"{t_end:.1f}",
