@@ -43,9 +43,18 @@ def load_sb3(path, algo=None, device="cpu", env=None):
         if "algo" not in meta:
             raise ValueError(f"algo not given and {meta_path} missing; pass algo='PPO' (or the algorithm used)")
         algo = meta["algo"]
-    if not hasattr(sb3, algo):
-        raise ValueError(f"algo = {algo!r} is invalid; allowed: an algorithm of stable_baselines3 (PPO, SAC, ...)")
-    model = getattr(sb3, algo).load(p, device=device)
+    if hasattr(sb3, algo):
+        cls = getattr(sb3, algo)
+    else:
+        try:
+            import sb3_contrib
+        except ModuleNotFoundError:
+            sb3_contrib = None
+        if sb3_contrib is None or not hasattr(sb3_contrib, algo):
+            raise ValueError(f"algo = {algo!r} is invalid; allowed: an algorithm of stable_baselines3 (PPO, SAC, "
+                             f"...) or of sb3_contrib (RecurrentPPO, ...; pip install sb3-contrib)")
+        cls = getattr(sb3_contrib, algo)
+    model = cls.load(p, device=device)
     if env is not None:
         check_spaces(model, env, trained_on=meta.get("env"))
     return model

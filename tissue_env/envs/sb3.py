@@ -36,11 +36,11 @@ class NativeVecEnv(VecEnv):
 
     # ----------------------------------------------------------- VecEnv API
     def reset(self):
-        res = self.venv._run("reset", lambda ids: [(self._seeds[i], self._options[i] or None) for i in ids])
+        res = self.venv.reset_each(self._seeds, [o or None for o in self._options])
         self.reset_infos = [info for _, info in res]
         self._reset_seeds()
         self._reset_options()
-        return self.venv._batch_obs([o for o, _ in res])
+        return self.venv.batch_obs([o for o, _ in res])
 
     def step_async(self, actions):
         self._actions = actions
@@ -48,9 +48,9 @@ class NativeVecEnv(VecEnv):
     def step_wait(self):
         if self._actions is None:
             raise RuntimeError("step_wait() without step_async()")
-        doses = self.venv._doses(self._actions)  # every action checked before any env moves
+        doses = self.venv.doses(self._actions)  # every action checked before any env moves
         self._actions = None
-        res = self.venv._run("step_reset", lambda ids: [doses[i] for i in ids])
+        res = self.venv.step_reset(doses)
         rewards = np.zeros(self.num_envs, dtype=np.float32)
         dones = np.zeros(self.num_envs, dtype=bool)
         obs, infos = [], []
@@ -62,7 +62,7 @@ class NativeVecEnv(VecEnv):
                 o, self.reset_infos[i] = after
             obs.append(o)
             infos.append(info)
-        return self.venv._batch_obs(obs), rewards, dones, infos
+        return self.venv.batch_obs(obs), rewards, dones, infos
 
     def close(self):
         self.venv.close()
@@ -73,7 +73,7 @@ class NativeVecEnv(VecEnv):
         return list(self.venv.render())
 
     def get_attr(self, attr_name, indices=None):
-        value = getattr(self.venv._local.envs[0], attr_name)  # AttributeError as SB3 expects for a missing one
+        value = getattr(self.venv.local_env, attr_name)  # AttributeError as SB3 expects for a missing one
         return [value for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name, value, indices=None):

@@ -97,6 +97,9 @@ class _Group:
             return out
         if cmd == "reset":  # arg: (seed, options) per env
             return [e.reset(seed=s, options=o) for e, (s, o) in zip(self.envs, arg)]
+        if cmd == "each":  # arg per env: ("step", doses), ("reset", seed) or None (leave it alone)
+            return [None if a is None else self._step(e, a[1]) if a[0] == "step" else e.reset(seed=a[1])
+                    for e, a in zip(self.envs, arg)]
         if cmd == "ping":  # a round trip with no work (scripts/bench_env.py times the channel with it)
             return None
         if cmd == "render":
@@ -562,6 +565,40 @@ class TherapyVectorEnv(VectorEnv):
         if self.render_mode != "rgb_array":
             return None
         return tuple(self._run("render", lambda ids: None))
+
+    # ------------------------------------- the lane pool (for sb3.py and tissue_env.bench)
+    def run_each(self, commands):
+        """One command per env, every lane at once, no autoreset: ``commands[i]``
+        is ``("step", doses)`` (doses in [0, 1], e.g. from :meth:`doses`),
+        ``("reset", seed)`` or None (env i idles).  Returns per env ``(obs,
+        reward, terminated, truncated, info)``, ``(obs, info)`` or None.  The
+        vector env's own step counters and autoreset flags are not touched:
+        use it instead of :meth:`step` / :meth:`reset`, not between them."""
+        if len(commands) != self.num_envs:
+            raise ValueError(f"commands: {len(commands)} given; allowed: one per env ({self.num_envs})")
+        return self._run("each", lambda ids: [commands[i] for i in ids])
+
+    def step_reset(self, doses):
+        """Step every env with its doses; an env whose episode ends is reset
+        at once (SB3's convention).  Per env ``(obs, reward, terminated,
+        truncated, info, after)``, ``after`` = the reset's ``(obs, info)`` or None."""
+        return self._run("step_reset", lambda ids: [doses[i] for i in ids])
+
+    def reset_each(self, seeds, options=None):
+        """Reset env i with ``seeds[i]`` (and ``options[i]``); per env ``(obs, info)``."""
+        options = options or [None] * self.num_envs
+        return self._run("reset", lambda ids: [(seeds[i], options[i]) for i in ids])
+
+    @property
+    def local_env(self) -> TherapyEnv:
+        """Env 0, which lives in this process (its config, spaces, codec and render mode are every env's)."""
+        return self._local.envs[0]
+
+    def doses(self, actions):
+        """The doses of a batch of actions (one per env), validated by the env's codec."""
+        return self._doses(actions)
+
+    batch_obs = staticmethod(lambda obs: TherapyVectorEnv._batch_obs(obs))
 
     def close_extras(self, **kwargs):
         self._stop_lanes()

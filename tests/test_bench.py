@@ -1,0 +1,121 @@
+"""The benchmark protocol (tissue_env.bench): what a leaderboard number rests on.
+
+Seeds for training and for reporting are disjoint; the intervals cover a known
+mean as often as they claim; paired differences pair the same patients; the
+vector evaluation gives the same episodes as the plain loop; a model refuses
+an env whose spaces it was not trained on.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents import ConstantDose, Threshold, reference_policy
+from tissue_env import bench
+from tissue_env.bench import (
+    TEST_SEEDS,
+    TRAIN_SEEDS,
+    bootstrap_interval,
+    evaluate,
+    normalized,
+    paired,
+    summary,
+    t_interval,
+    wilson,
+)
+
+TOX = "tissue_env/TherapyToxicity-v0"
+
+
+def test_train_and_test_seeds_are_disjoint_and_large_enough():
+    assert not set(TRAIN_SEEDS) & set(TEST_SEEDS)
+    assert len(set(TEST_SEEDS)) >= 100 and len(set(TRAIN_SEEDS)) >= 100
+
+
+@pytest.mark.parametrize("interval", [t_interval, bootstrap_interval])
+def test_interval_covers_a_known_mean_at_its_level(interval):
+    # exponential returns (skewed, like episode returns): the 95 % interval of the mean of 40 draws
+    # must contain the true mean in about 95 % of 400 repeats (binomial sd ~1.1 %: allow 90-99 %)
+    rng = np.random.default_rng(7)
+    hits = 0
+    for i in range(400):
+        x = rng.exponential(2.0, 40) - 5.0
+        iv = interval(x) if interval is t_interval else interval(x, n_boot=1000, seed=i)
+        hits += iv.lo <= -3.0 <= iv.hi
+    assert 0.90 <= hits / 400 <= 0.99, hits
+
+
+def test_wilson_interval_covers_and_stays_in_0_1():
+    rng = np.random.default_rng(3)
+    p, n = 0.1, 60
+    hits = sum(lo <= p <= hi for lo, hi in (wilson(int(rng.binomial(n, p)), n) for _ in range(500)))
+    assert 0.91 <= hits / 500 <= 0.99
+    assert wilson(0, 20)[0] == 0.0 and wilson(20, 20)[1] == 1.0 and wilson(0, 20)[1] > 0.1
+
+
+def test_paired_difference_uses_common_seeds_only():
+    a = [{"seed": s, "return": float(s)} for s in range(10)]
+    b = [{"seed": s, "return": float(s) - 1.0} for s in range(5, 15)]
+    iv = paired(a, b)
+    assert iv.n == 5 and iv.mean == pytest.approx(1.0) and iv.lo == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="share no seed"):
+        paired(a, [{"seed": 99, "return": 0.0}])
+
+
+def test_paired_difference_is_tighter_than_unpaired_on_common_patients():
+    # two policies on the same 24 patients: patient-to-patient spread cancels in the paired difference
+    seeds = TEST_SEEDS[:24]
+    lo = evaluate(lambda c: ConstantDose(c, [0.15]), TOX, seeds, workers=2)
+    hi = evaluate(lambda c: ConstantDose(c, [0.2]), TOX, seeds, workers=2)
+    d = paired(hi, lo)
+    unpaired = t_interval(bench.returns(hi)).hi - t_interval(bench.returns(hi)).lo + \
+        t_interval(bench.returns(lo)).hi - t_interval(bench.returns(lo)).lo
+    assert d.hi - d.lo < 0.75 * unpaired   # measured: 2.6 against 5.2
+
+
+def test_vector_evaluation_gives_the_plain_loop_episodes():
+    # a stateful policy (hysteresis) on 7 seeds over 3 envs: envs pick up new seeds mid-run
+    seeds = TEST_SEEDS[:7]
+    fac = lambda c: Threshold(c, f_on=0.25, f_off=0.1)  # noqa: E731
+    plain = evaluate(fac, TOX, seeds)
+    vec = evaluate(fac, TOX, seeds, n_envs=3)
+    assert [r["seed"] for r in vec] == list(seeds)
+    assert vec == plain
+
+
+def test_evaluate_takes_an_agent_or_a_factory():
+    from tissue_env.envs.therapy_env import make_registered
+
+    agent = reference_policy(TOX, make_registered(TOX).config)
+    a = evaluate(agent, TOX, TEST_SEEDS[:2])
+    b = evaluate(lambda c: reference_policy(TOX, c), TOX, TEST_SEEDS[:2])
+    assert a == b
+
+
+def test_summary_reports_what_the_leaderboard_prints():
+    seeds = TEST_SEEDS[:6]
+    none = evaluate(lambda c: ConstantDose(c, [0.0]), TOX, seeds)
+    ref = evaluate(lambda c: reference_policy(TOX, c), TOX, seeds)
+    s = summary(ref, baseline=none, zero=float(bench.returns(none).mean()), one=float(bench.returns(ref).mean()))
+    assert s["n"] == 6 and s["score"] == pytest.approx(1.0)
+    assert s["paired"].mean == pytest.approx(float((bench.returns(ref) - bench.returns(none)).mean()))
+    assert sum(v for v, _ in s["outcomes"].values()) == 6
+    for k, (v, (lo, hi)) in s["outcomes"].items():
+        assert k in bench.OUTCOMES and lo <= v / 6 <= hi
+    assert normalized(-50.0, -100.0, 0.0) == pytest.approx(0.5)
+
+
+def test_a_model_refuses_an_env_with_other_spaces(tmp_path):
+    sb3 = pytest.importorskip("stable_baselines3")
+    import json
+
+    from agents import load_sb3
+    from tissue_env.envs.therapy_env import make_registered
+
+    env = make_registered("tissue_env/TherapyHidden-v0")   # 2 therapies, biopsy observation
+    model = sb3.PPO("MlpPolicy", env, n_steps=16, batch_size=16, device="cpu")
+    model.save(tmp_path / "m.zip")
+    (tmp_path / "m.json").write_text(json.dumps({"algo": "PPO", "env": "tissue_env/TherapyHidden-v0"}))
+    assert load_sb3(tmp_path / "m.zip", env="tissue_env/TherapyHidden-v0") is not None
+    with pytest.raises(ValueError, match="space"):
+        load_sb3(tmp_path / "m.zip", env="tissue_env/TherapyToxicity-v0")

@@ -1,0 +1,335 @@
+"""The therapy benchmark's leaderboard: every baseline and every trained
+agent on every task, on the same held-out seeds.
+
+    python scripts/benchmark_therapies.py [--train] [--test 100] [--tasks ...] [--workers 2]
+        [--models models/zoo] [--scripted-only]
+
+Protocol (``tissue_env.bench``): each agent runs the first ``--test`` of
+``TEST_SEEDS`` at the reference fidelity, deterministic actions; paired
+differences are seed by seed against the task's best constant dose (the
+constant chosen on ``TRAIN_SEEDS`` by the grid of results/discrimination.md,
+read from results/discrimination.json, or found again here if that file is
+missing); normalised score: 0 = no therapy, 1 = the task's oracle where one
+is defined, else its reference policy.  Outcome rates carry 95 % Wilson
+intervals.  Baselines: no therapy, full dose, the best constant, a threshold
+rule (bang-bang with hysteresis on the tumour burden: on above 1.2 f0, off
+below 0.8 f0), the mean-field predictor as a controller (re-decides every step
+from the observed shape), the no-growth-mixture predictor (exact-observation
+tasks; on the hidden task it drives the reference's dose), the reference
+policy and the oracle.  Trained agents: every model under ``--models``
+(``scripts/train/train_zoo.py``; ``--train`` runs it first, resumably), one
+row per algorithm (the mean over its training seeds, episode by episode, so
+that the paired difference is that of the algorithm) and one per training
+seed.  Each (task, agent) is a run of ``tissue_env.sweep``
+(results/leaderboard_runs/): an interrupted leaderboard resumes.  Writes
+results/leaderboard.{md,json,png} and results/learning_curves.png.
+
+Adding an agent: write a class with SB3's ``predict(obs, state,
+episode_start, deterministic) -> (action, state)`` and call
+``tissue_env.bench.evaluate(agent, task_id)``; ``summary(records,
+baseline=...)`` gives the row.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tissue_env.bench import TEST_SEEDS, Interval, evaluate, summary, wilson
+from tissue_env.envs import ENV_IDS
+
+from . import cli, report
+
+SCRIPT = "scripts/benchmark_therapies.py"
+TASKS = ("resistance", "toxicity", "collateral", "hidden")
+SCRIPTED = ("no_therapy", "full_dose", "best_constant", "threshold", "mean_field", "mixture", "reference", "oracle")
+
+
+def task_id(task):
+    return next(k for k, v in ENV_IDS.items() if v == task)
+
+
+def best_constant(task, results="results"):
+    """The task's best constant dose on TRAIN_SEEDS (results/discrimination.json, else found again)."""
+    store = Path(results) / "discrimination.json"
+    if store.exists():
+        saved = json.loads(store.read_text())
+        if task in saved:
+            return [float(x) for x in saved[task]["row"]["best_constant"]]
+    from agents import ConstantDose
+    from tissue_env.bench import TRAIN_SEEDS, best_constants, constant_grid
+    from tissue_env.envs.therapy_env import make_registered
+
+    from .discrimination import levels_for
+
+    k = len(make_registered(task_id(task)).config.therapies)
+    (d, _), = best_constants(ConstantDose, task_id(task), constant_grid(k, levels_for(k)), TRAIN_SEEDS[:24])
+    return list(d)
+
+
+def scripted_agent(task, name, results="results"):
+    """(factory, overrides) of a baseline, or None where it does not apply."""
+    from agents import ConstantDose, MeanField, MixturePredictor, Threshold, reference_policy
+    from tissue_env.envs.therapy_env import make_registered
+
+    tid = task_id(task)
+    cfg = make_registered(tid).config
+    k = len(cfg.therapies)
+    exact = cfg.observation != "biopsy"
+    if name == "no_therapy":
+        return lambda c: ConstantDose(c, [0.0] * k), None
+    if name == "full_dose":
+        return lambda c: ConstantDose(c, [1.0] * k), None
+    if name == "best_constant":
+        d = best_constant(task, results)
+        return lambda c: ConstantDose(c, d), None
+    if name == "threshold":
+        f0 = cfg.f0 + getattr(cfg, "f_resistant", 0.0)
+        return lambda c: Threshold(c, f_on=min(1.0, 1.2 * f0), f_off=0.8 * f0, therapies=tuple(range(k))), None
+    if name == "mean_field":
+        return (lambda c: MeanField(c), None) if exact else None
+    if name == "mixture":
+        if not exact:   # on the biopsy task the predictor-driven controller is the reference itself
+            return None
+        return lambda c: MixturePredictor(c, levels=5 if k <= 2 else 3), None
+    if name == "reference":
+        return lambda c: reference_policy(tid, c), None
+    if name == "oracle":
+        from .discrimination import oracle
+
+        return oracle(task)
+    raise ValueError(f"agent {name!r} unknown; allowed: {SCRIPTED}")
+
+
+def models(root):
+    """{task: {algo: [model dirs]}} of the trained models under ``root``."""
+    out = {}
+    for meta in sorted(Path(root).glob("*/*/final.json")):
+        m = json.loads(meta.read_text())
+        if (meta.parent / "final.zip").exists():
+            out.setdefault(m["task"], {}).setdefault(m["algo"], []).append(str(meta.parent))
+    return out
+
+
+def evaluate_one(config, seed):
+    """One sweep run: an agent on a task's test seeds -> its records."""
+    task, agent, n = config["task"], config["agent"], int(config["test"])
+    seeds = list(TEST_SEEDS[:n])
+    tid = task_id(task)
+    c0 = time.perf_counter()
+    if "model" in config:
+        import torch
+
+        from agents import load_sb3
+
+        torch.set_num_threads(1)
+        model = load_sb3(Path(config["model"]) / "final.zip", env=tid)
+        rec = evaluate(model, tid, seeds, n_envs=config.get("n_envs", 4), workers=1)
+    else:
+        spec = scripted_agent(task, agent, config["results"])
+        fac, over = spec
+        rec = evaluate(fac, tid, seeds, overrides=over)
+    return {"records": rec, "seconds": time.perf_counter() - c0}
+
+
+def runs(tasks, test, results, model_root, scripted_only):
+    from tissue_env.sweep import Run
+
+    out = []
+    zoo = {} if scripted_only else models(model_root)
+    for t in tasks:
+        for a in SCRIPTED:
+            if scripted_agent(t, a, results) is not None:
+                out.append(Run(f"{t}-{a}-n{test}", {"task": t, "agent": a, "test": test, "results": results}))
+        for algo, dirs in sorted(zoo.get(t, {}).items()):
+            for d in dirs:
+                out.append(Run(f"{t}-{Path(d).name}-n{test}", {"task": t, "agent": Path(d).name, "algo": algo,
+                                                             "model": d, "test": test, "results": results}))
+    return out
+
+
+def _fmt(iv: Interval):
+    return f"{iv.mean:.1f} [{iv.lo:.1f}, {iv.hi:.1f}]"
+
+
+def rows_for(task, res):
+    """The task's leaderboard rows (dicts), from {agent: records}."""
+    base = res.get("best_constant")
+    zero = float(np.mean([r["return"] for r in res["no_therapy"]]))
+    top = "oracle" if "oracle" in res else "reference"
+    one = float(np.mean([r["return"] for r in res[top]]))
+    rows = []
+    for agent, rec in res.items():
+        s = summary(rec, baseline=base if agent != "best_constant" else None, zero=zero, one=one)
+        n = s["n"]
+        oc = s["outcomes"]
+        row = {"task": task, "agent": agent, "n": n, "return": _fmt(s["mean"]), "mean": s["mean"].mean,
+               "score": s["score"], "paired": _fmt(s["paired"]) if "paired" in s else "-",
+               "paired_lo": s["paired"].lo if "paired" in s else math.nan,
+               "paired_hi": s["paired"].hi if "paired" in s else math.nan,
+               "extinct": oc.get("extinct", (0, (0.0, 0.0))), "failure": None, "steps": s["steps"], "dose": s["dose"],
+               "one": top}
+        fail = sum(v for k, (v, _) in oc.items() if k in ("fixed", "progression", "toxicity", "collapse", "error"))
+        row["failure"] = (fail, wilson(fail, n))
+        row["outcomes"] = {k: v for k, (v, _) in oc.items()}
+        rows.append(row)
+    return rows
+
+
+def algo_mean(records_by_seed):
+    """An algorithm's records: per test seed, the mean return over its training seeds."""
+    by_seed = {}
+    for rec in records_by_seed:
+        for r in rec:
+            by_seed.setdefault(r["seed"], []).append(r)
+    out = []
+    for _, rs in sorted(by_seed.items()):
+        r = dict(rs[0])
+        r["return"] = float(np.mean([x["return"] for x in rs]))
+        r["steps"] = float(np.mean([x["steps"] for x in rs]))
+        r["dose"] = float(np.mean([x["dose"] for x in rs]))
+        out.append(r)
+    return out
+
+
+def budget_of(model_dirs):
+    metas = [json.loads((Path(d) / "final.json").read_text()) for d in model_dirs]
+    steps = metas[0]["timesteps"]
+    wall = np.mean([m["wall_s"] for m in metas])
+    return f"{steps // 1000}k steps ({metas[0]['train_fidelity']}), {wall / 60:.1f} min each, {len(metas)} seeds"
+
+
+def plot_curves(zoo, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = [t for t in TASKS if t in zoo]
+    if not tasks:
+        return None
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
+    for ax, t in zip(axes[0], tasks):
+        for algo, dirs in sorted(zoo[t].items()):
+            curves = [json.loads((Path(d) / "final.json").read_text())["curve"] for d in dirs]
+            steps = np.array([p["steps"] for p in curves[0]])
+            vals = np.array([[p["mean"] for p in c] for c in curves if len(c) == len(steps)])
+            m = vals.mean(axis=0)
+            line, = ax.plot(steps, m, marker="o", label=f"{algo} ({len(vals)} seeds)")
+            ax.fill_between(steps, vals.min(axis=0), vals.max(axis=0), color=line.get_color(), alpha=0.2)
+        ax.set_title(task_id(t).split("/")[-1], fontsize=9)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("return (30 test seeds)")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_board(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = [t for t in TASKS if any(r["task"] == t for r in rows)]
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False)
+    for ax, t in zip(axes[0], tasks):
+        rs = [r for r in rows if r["task"] == t and "_s" not in r["agent"]]
+        ax.barh([r["agent"] for r in rs], [max(-1.0, r["score"]) for r in rs], color="tab:blue")
+        ax.axvline(0, color="k", lw=0.8)
+        ax.axvline(1, color="k", lw=0.8, ls=":")
+        ax.set_title(task_id(t).split("/")[-1], fontsize=9)
+        ax.set_xlabel(f"normalised score (1 = {rs[0]['one']})", fontsize=8)
+        ax.tick_params(labelsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None):
+    from tissue_env.sweep import backend_kwargs, run_sweep
+
+    ap = cli.parser(__doc__, workers=True, sweep=True)
+    ap.add_argument("--tasks", default=",".join(TASKS))
+    ap.add_argument("--test", type=int, default=100, help="test seeds (the first N of TEST_SEEDS)")
+    ap.add_argument("--models", default="models/zoo", help="trained models (scripts/train/train_zoo.py)")
+    ap.add_argument("--train", action="store_true", help="train the zoo first (resumable)")
+    ap.add_argument("--scripted-only", action="store_true", help="baselines only, no trained agents")
+    ap.add_argument("--discrimination", default="results", help="folder of discrimination.json (the best constants)")
+    args = cli.parse(ap, SCRIPT, argv)
+    tasks = [t for t in args.tasks.split(",") if t]
+    bad = [t for t in tasks if t not in TASKS]
+    if bad:
+        raise SystemExit(f"--tasks: {bad} unknown; allowed: {list(TASKS)}")
+    if args.train:
+        from . import zoo
+
+        zoo.main(["--tasks", ",".join(tasks), "--workers", str(args.workers), "--out", args.models])
+    out = Path(args.out)
+    todo = runs(tasks, args.test, args.discrimination, args.models, args.scripted_only)
+    c0 = time.time()
+    res = run_sweep(todo, evaluate_one, out / "leaderboard_runs", workers=args.workers, desc="leaderboard",
+                    **backend_kwargs(args))
+    wall = time.time() - c0
+    zoo_models = {} if args.scripted_only else models(args.models)
+    rows, failed = [], []
+    for t in tasks:
+        per = {}
+        by_algo = {}
+        for r in todo:
+            if r.config["task"] != t:
+                continue
+            got = res.get(r.key, {})
+            if not got.get("ok"):
+                failed.append((r.key, got.get("error", "missing")))
+                continue
+            per[r.config["agent"]] = got["result"]["records"]
+            if "algo" in r.config:
+                by_algo.setdefault(r.config["algo"], []).append(got["result"]["records"])
+        for algo, recs in sorted(by_algo.items()):
+            per[f"{algo} (mean of {len(recs)} seeds)"] = algo_mean(recs)
+        if "no_therapy" in per and "best_constant" in per:
+            rows += rows_for(t, per)
+    lines = report.header(
+        "Therapy benchmark: leaderboard", args.command,
+        f"{args.test} test seeds per task (`tissue_env.bench.TEST_SEEDS[:{args.test}]`), reference fidelity, "
+        "deterministic actions. Return: mean [95 % t interval]; score: 0 = no therapy, 1 = the oracle (or the "
+        "reference where no oracle is defined); paired: agent - best constant dose, seed by seed, 95 % t "
+        "interval; extinct / failed: count of episodes with a 95 % Wilson interval of the rate (failed = "
+        "fixation, progression, toxicity, collapse or a numerical error). An algorithm's row averages its "
+        "training seeds' returns seed by seed; `*_sN` rows are the single training seeds. "
+        f"Evaluation wall time of the runs done in this call: {wall / 60:.1f} min.")
+    for t in tasks:
+        rs = [r for r in rows if r["task"] == t]
+        if not rs:
+            continue
+        lines += ["", f"## {task_id(t)}", ""]
+        if t in zoo_models:
+            lines += ["Training budgets: " + "; ".join(f"{a}: {budget_of(d)}" for a, d in
+                                                       sorted(zoo_models[t].items())), ""]
+        lines += report.table(
+            ["agent", "return", "score", "minus best constant (paired)", "extinct", "failed", "steps", "dose"],
+            [[r["agent"], r["return"], f"{r['score']:.2f}",
+              r["paired"] + (" **beats**" if r["paired_lo"] > 0 else ""),
+              f"{r['extinct'][0]} [{100 * r['extinct'][1][0]:.0f}-{100 * r['extinct'][1][1]:.0f} %]",
+              f"{r['failure'][0]} [{100 * r['failure'][1][0]:.0f}-{100 * r['failure'][1][1]:.0f} %]",
+              f"{r['steps']:.0f}", f"{r['dose']:.1f}"] for r in sorted(rs, key=lambda r: -r["mean"])])
+    if failed:
+        lines += ["", "Runs that failed: " + "; ".join(f"{k}: {e.splitlines()[-1]}" for k, e in failed)]
+    report.write(out / "leaderboard.md", lines, echo=False)
+    (out / "leaderboard.json").write_text(json.dumps(rows, indent=1, default=float))
+    plot_board(rows, out / "leaderboard.png")
+    if zoo_models:
+        plot_curves(zoo_models, out / "learning_curves.png")
+    print("\n".join(lines))
+    return rows
+
+
+if __name__ == "__main__":
+    main()

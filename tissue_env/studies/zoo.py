@@ -1,0 +1,180 @@
+"""Train the benchmark's RL agents: every algorithm of :data:`PLAN` on every
+therapy task, several training seeds each, resumably (one sweep run per
+(task, algorithm, seed)).
+
+    python scripts/train/train_zoo.py [--tasks resistance,hidden] [--algos PPO,SAC] [--seeds 0,1,2]
+        [--scale 1.0] [--workers 2] [--out models/zoo]
+
+Protocol (the leaderboard's, tissue_env.bench): training episodes draw their
+patients from ``TRAIN_SEEDS`` only (:class:`TrainSeeds`), at the ``fast``
+fidelity (results/fidelity.md validates it for these tasks' policies);
+learning curves are the mean return of each checkpoint on the first
+``CURVE_SEEDS`` test seeds at the ``reference`` fidelity, and the
+leaderboard evaluates the final model on the full test set at the reference
+fidelity.  Budgets (env steps) are fixed per algorithm in :data:`BUDGET`
+(times ``--scale``); nothing is tuned on test seeds.
+
+Each run writes ``<out>/<task>/<algo>_s<seed>/final.zip`` and ``final.json``
+(algorithm, env id, its fidelity, observation and action spaces, training
+seeds, budget, hyper-parameters, wall time, commit, the learning curve);
+``agents.load_sb3`` reads both and refuses an env whose spaces differ.
+Checkpoints are deleted once their curve point is measured.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from tissue_env.bench import TEST_SEEDS, TRAIN_SEEDS, evaluate, t_interval
+from tissue_env.envs import ENV_IDS
+
+from . import cli
+
+SCRIPT = "scripts/train/train_zoo.py"
+TASKS = ("resistance", "toxicity", "collateral", "hidden")
+PLAN = {"resistance": ("PPO", "SAC"), "toxicity": ("PPO", "SAC"), "collateral": ("PPO", "SAC"),
+        "hidden": ("PPO", "SAC", "RecurrentPPO")}
+BUDGET = {"PPO": 60_000, "SAC": 30_000, "RecurrentPPO": 60_000}   # env steps per training run
+N_ENVS = 4
+CURVE_POINTS = 5
+CURVE_SEEDS = 30
+TRAIN_FIDELITY = "fast"
+REWARD_SCALE = 0.1   # training only: returns of O(100) made O(10) for the value nets; the optimum is unchanged
+HYPER = {
+    "PPO": dict(n_steps=256, batch_size=128, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
+                policy_kwargs={"net_arch": [64, 64]}),
+    "SAC": dict(learning_starts=1000, buffer_size=100_000, batch_size=128, learning_rate=1e-3, gamma=0.99,
+                train_freq=1, gradient_steps=1, policy_kwargs={"net_arch": [64, 64]}),
+    "RecurrentPPO": dict(n_steps=256, batch_size=128, n_epochs=10, learning_rate=3e-4, gamma=0.99,
+                         gae_lambda=0.95, policy_kwargs={"net_arch": [64, 64], "lstm_hidden_size": 64}),
+}
+
+
+def task_id(task):
+    return next(k for k, v in ENV_IDS.items() if v == task)
+
+
+class TrainSeeds(gym.Wrapper):
+    """Every episode's patient drawn from ``TRAIN_SEEDS`` (with this wrapper's
+    own generator, seeded by the first ``reset(seed=...)``), so that no
+    training episode meets a test patient."""
+
+    def __init__(self, env, seeds=TRAIN_SEEDS):
+        super().__init__(env)
+        self.seeds = np.asarray(seeds)
+        self.rng = np.random.default_rng(0)
+
+    def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        return self.env.reset(seed=int(self.rng.choice(self.seeds)), options=options)
+
+
+def algorithm(name):
+    if name == "RecurrentPPO":
+        import sb3_contrib
+
+        return sb3_contrib.RecurrentPPO, "MlpLstmPolicy"
+    import stable_baselines3 as sb3
+
+    return getattr(sb3, name), "MlpPolicy"
+
+
+def commit():
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def train_one(config, seed):
+    """One training run (a sweep run): train, measure the curve, save."""
+    import torch
+    from stable_baselines3.common.callbacks import CheckpointCallback
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from tissue_env.envs.therapy_env import make_registered
+
+    torch.set_num_threads(1)
+    task, algo, budget = config["task"], config["algo"], int(config["timesteps"])
+    env_id = task_id(task)
+    out = Path(config["out"]) / task / f"{algo}_s{seed}"
+    ckpt = out / "checkpoints"
+    shutil.rmtree(ckpt, ignore_errors=True)
+    ckpt.mkdir(parents=True, exist_ok=True)
+    def make():
+        env = Monitor(TrainSeeds(make_registered(env_id, fidelity=TRAIN_FIDELITY)))  # logs unscaled returns
+        return gym.wrappers.TransformReward(env, lambda r: REWARD_SCALE * r)
+
+    venv = DummyVecEnv([make for _ in range(N_ENVS)])
+    venv.seed(seed)
+    Algo, policy = algorithm(algo)
+    model = Algo(policy, venv, seed=seed, device="cpu", verbose=0, **HYPER[algo])
+    every = max(1, budget // CURVE_POINTS // N_ENVS)
+    c0 = time.perf_counter()
+    model.learn(total_timesteps=budget, callback=CheckpointCallback(every, str(ckpt), name_prefix="m"))
+    wall = time.perf_counter() - c0
+    model.save(out / "final.zip")
+    venv.close()
+    curve = []
+    seeds = TEST_SEEDS[:CURVE_SEEDS]
+    points = sorted(ckpt.glob("m_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1]))
+    for p in points:
+        m = Algo.load(p, device="cpu")
+        iv = t_interval([r["return"] for r in evaluate(lambda cfg, m=m: m, env_id, seeds)])
+        curve.append({"steps": int(p.stem.split("_")[1]), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
+    shutil.rmtree(ckpt, ignore_errors=True)
+    probe = make_registered(env_id)
+    meta = {"algo": algo, "env": env_id, "task": task, "train_fidelity": TRAIN_FIDELITY,
+            "observation_space": repr(probe.observation_space), "action_space": repr(probe.action_space),
+            "seed": seed, "train_seeds": [TRAIN_SEEDS[0], TRAIN_SEEDS[-1]], "timesteps": int(model.num_timesteps),
+            "n_envs": N_ENVS, "reward_scale": REWARD_SCALE, "hyper": HYPER[algo], "wall_s": wall, "commit": commit(),
+            "curve_seeds": [seeds[0], seeds[-1]], "curve": curve, "torch_threads": 1}
+    (out / "final.json").write_text(json.dumps(meta, indent=1))
+    return {k: meta[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
+
+
+def runs(tasks, algos, seeds, scale, out):
+    from tissue_env.sweep import Run
+
+    return [Run(f"{t}-{a}-s{s}", {"task": t, "algo": a, "timesteps": int(BUDGET[a] * scale), "out": str(out)}, s)
+            for t in tasks for a in PLAN[t] if a in algos for s in seeds]
+
+
+def main(argv=None):
+    from tissue_env.sweep import backend_kwargs, run_sweep
+
+    ap = cli.parser(__doc__, out="models/zoo", workers=True, sweep=True)
+    ap.add_argument("--tasks", default=",".join(TASKS))
+    ap.add_argument("--algos", default="PPO,SAC,RecurrentPPO")
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--scale", type=float, default=1.0, help="budget factor (1 = BUDGET)")
+    args = cli.parse(ap, SCRIPT, argv)
+    tasks = [t for t in args.tasks.split(",") if t]
+    bad = [t for t in tasks if t not in PLAN]
+    if bad:
+        raise SystemExit(f"--tasks: {bad} unknown; allowed: {list(PLAN)}")
+    todo = runs(tasks, args.algos.split(","), [int(s) for s in args.seeds.split(",")], args.scale, args.out)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    res = run_sweep(todo, train_one, Path(args.out) / "runs", workers=args.workers, desc="training",
+                    **backend_kwargs(args))
+    for k, r in sorted(res.items()):
+        if "error" in r:
+            print(f"{k}: FAILED {r['error'].splitlines()[-1]}")
+        else:
+            r = r["result"]
+            print(f"{k}: {r['timesteps']} steps in {r['wall_s']:.0f} s; final curve point {r['curve'][-1]['mean']:.1f}")
+    return res
+
+
+if __name__ == "__main__":
+    main()
