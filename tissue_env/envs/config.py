@@ -329,16 +329,19 @@ class TherapyConfig:
     ``observation="biopsy"``).  Control: the agent sets doses every
     ``control_interval`` time units (``control_interval / dt`` mechanics
     steps), for at most ``horizon`` control steps, after ``warmup`` time
-    units of relaxation without growth.  The episode ends when no tumour
+    units of relaxation without growth (at ``warmup_dt_factor`` x dt: the
+    warm-up relaxes mechanics only, so it can take longer steps, the guard
+    still splitting any that the stiffest type cannot take).  The episode ends when no tumour
     cell is left (extinct), the tumour fraction reaches ``f_max`` (fixed)
     or ``progression`` (progression), the toxicity passes its limit
     (toxicity), or N / n0 leaves ``n_bounds`` (collapse).  ``privileged``
     appends the hidden patient draws to the vector observation (for oracle
     policies).  ``relax``: how reset builds the relaxed tissue: "lloyd" (a
     fresh random tissue, three Lloyd steps: four triangulation builds) or
-    "template" (one of ``TEMPLATES`` relaxed tissues per n0, built once per
-    process, moved by the seed's random periodic translation and square
-    symmetry: one build).  :data:`FIDELITY` names validated combinations.
+    "template" (one of ``TEMPLATES`` relaxed tissues per n0 under one of the
+    square's 8 symmetries, each built once per process with its
+    triangulation and copied, the droplet placed at a random point, which
+    stands for a random periodic translation: no triangulation build).  :data:`FIDELITY` names validated combinations.
     """
 
     n0: int = 100
@@ -354,6 +357,7 @@ class TherapyConfig:
     dt: float = 0.01
     horizon: int = 200
     warmup: float = 2.0
+    warmup_dt_factor: float = 1.0
     f_max: float = 0.95
     n_bounds: tuple = (0.25, 4.0)
     reward: RewardWeights = field(default_factory=RewardWeights)
@@ -421,6 +425,11 @@ class TherapyConfig:
                              f"whole number of steps dt = {self.dt:g}")
         _int("TherapyConfig.horizon", self.horizon, 1)
         _finite("TherapyConfig.warmup", self.warmup, 0.0, 1000.0)
+        _finite("TherapyConfig.warmup_dt_factor", self.warmup_dt_factor, 0.0, 4.0, lo_open=True)
+        if self.warmup_dt_factor != 1.0 and self.warmup > 0 and abs(self.warmup / self.dt_warmup - round(self.warmup / self.dt_warmup)) > 1e-6:
+            raise ValueError(f"TherapyConfig.warmup = {self.warmup!r} is invalid with warmup_dt_factor = "
+                             f"{self.warmup_dt_factor!r}; allowed: a whole number of warm-up steps of "
+                             f"{self.dt_warmup:g}")
         _finite("TherapyConfig.f_max", self.f_max, self.f0, 1.0, lo_open=True)
         if self.progression is not None:
             _finite("TherapyConfig.progression", self.progression, self.f0, 1.0, lo_open=True)
@@ -524,11 +533,12 @@ class TherapyConfig:
                         types = self.cell_types(eff, off, variant=variant, variant_shifts=shifts, factors=fac)
                     except ValueError as e:
                         raise ValueError(f"{where} give an invalid cell type: {e}") from None
+                    dtm = max(self.dt, self.dt_warmup)
                     for name, ct in zip(TYPE_NAMES, types):
-                        if ct.v0 * self.dt > MAX_V0_DT:
-                            raise ValueError(f"{where}: type {name!r} moves v0 * dt = {ct.v0:g} * {self.dt:g} = "
-                                             f"{ct.v0 * self.dt:.3g} cell spacings per step by itself; allowed: <= "
-                                             f"{MAX_V0_DT:g} (lower v0 or dt)")
+                        if ct.v0 * dtm > MAX_V0_DT:
+                            raise ValueError(f"{where}: type {name!r} moves v0 * dt = {ct.v0:g} * {dtm:g} = "
+                                             f"{ct.v0 * dtm:.3g} cell spacings per step by itself; allowed: <= "
+                                             f"{MAX_V0_DT:g} (lower v0, dt or warmup_dt_factor)")
 
     def check_tumour_shifts(self):
         """Validate the tumour agent's shift bounds (TherapyParallelEnv(tumour=True) calls this)."""
@@ -537,13 +547,13 @@ class TherapyConfig:
     def _check_work(self):
         """Refuse a configuration whose reset or control step would exceed WORK_BUDGET cell-steps."""
         cells = self.n0 * self.n_bounds[1]
-        steps = {"reset (warm-up)": self.warmup / self.dt, "control step": self.steps_per_control}
+        steps = {"reset (warm-up)": self.warmup / self.dt_warmup, "control step": self.steps_per_control}
         # substeps the step-size guard will ask for, from the stiffest type of a relaxed tissue (corners of the box)
         k = 1
         for variant, shifts, fac in self._patients():
             for eff in itertools.product((0.0, 1.0), repeat=len(self.therapies)):
                 for ct in self.cell_types(eff, variant=variant, variant_shifts=shifts, factors=fac, kernel=True):
-                    k = max(k, math.ceil(self.dt / _guard_dt(ct) - 1e-12))
+                    k = max(k, math.ceil(max(self.dt, self.dt_warmup) / _guard_dt(ct) - 1e-12))
         from ..sim.tissue import MAX_SUBSTEPS
 
         if k > MAX_SUBSTEPS:
@@ -567,6 +577,10 @@ class TherapyConfig:
         return (_config_from_fields, (kw,))
 
     # -------------------------------------------------------------- derived
+    @property
+    def dt_warmup(self) -> float:
+        return self.dt * self.warmup_dt_factor
+
     @property
     def steps_per_control(self) -> int:
         return int(round(self.control_interval / self.dt))
@@ -647,12 +661,15 @@ def preset_names():
 
 # Fidelity levels: overrides of a task's reference configuration that make an episode cheaper.  "fast"
 # doubles dt (the stability bound of these scenes is about 0.04; scripts/studies/work_precision.py found
-# dt = 0.02 matching dt = 0.01 on q, N and s within sampling error) and builds resets from relaxed
-# templates.  It keeps the 2 time units of warm-up: with 0.5 the first biopsy of the hidden-phenotype
-# task came before the mutants' areas had settled, and its reference policy failed 25 % of patients
-# instead of 2 % (results/fidelity.md's history in docs/tasks.md).  Each level is validated on every task's own outcomes: scripts/studies/fidelity.py,
-# results/fidelity.md.  Evaluate at "reference" and say so when reporting another level.
-FIDELITY = {"reference": {}, "fast": {"dt_factor": 2.0, "relax": "template"}}
+# dt = 0.02 matching dt = 0.01 on q, N and s within sampling error), builds resets from relaxed templates
+# (copies: no triangulation build) and takes the warm-up's mechanics-only steps at 2 x its dt (0.04, under
+# the guard's bound of 0.043-0.045 for these scenes; the guard splits a step a stiffer patient cannot take).
+# It keeps the 2 time units of warm-up: with 0.5 the first biopsy of the hidden-phenotype task came before
+# the mutants' areas had settled, and its reference policy failed 25 % of patients instead of 2 %
+# (results/fidelity.md's history in docs/tasks.md).  Each level is validated on every task's own outcomes:
+# scripts/studies/fidelity.py, results/fidelity.md.  Evaluate at "reference" and say so when reporting
+# another level.
+FIDELITY = {"reference": {}, "fast": {"dt_factor": 2.0, "relax": "template", "warmup_dt_factor": 2.0}}
 
 
 def preset(name="default", fidelity="reference", **overrides) -> TherapyConfig:

@@ -99,7 +99,7 @@ class TherapyCore:
         t = self._build(types, seed, prng)
         if cfg.warmup > 0:
             try:  # substep: the guard splits steps a stiff type needs (the config's work budget bounds them)
-                t.step(int(round(cfg.warmup / cfg.dt)), cfg.dt, substep=True)
+                t.step(int(round(cfg.warmup / cfg.dt_warmup)), cfg.dt_warmup, substep=True)
             except (SimulationError, ValueError) as e:   # ValueError: the substep budget, refused up front
                 raise SimulationError(f"reset(seed={seed}): the warm-up ({cfg.warmup:g} time units without growth) "
                                       f"failed: {e}", step=getattr(e, "step", -1), cell=getattr(e, "cell", -1),
@@ -126,13 +126,13 @@ class TherapyCore:
     def _build(self, types, seed, prng):
         cfg = self.cfg
         if cfg.relax == "template":
-            tis = Tissue.from_positions(_template_positions(cfg.n0, prng), math.sqrt(cfg.n0), types=types,
-                                        seed=seed, angles=prng.uniform(0, 2 * math.pi, cfg.n0))
+            tis, center = _template_tissue(cfg.n0, types, prng)
+            tis.reseed(seed, angles=prng.uniform(0, 2 * math.pi, cfg.n0))
             ct = np.zeros(cfg.n0, dtype=np.int64)
             if cfg.geometry == "scattered":
                 tum = prng.choice(cfg.n0, size=int(round(cfg.f0 * cfg.n0)), replace=False)
             else:
-                tum = central_droplet(tis, int(round(cfg.f0 * cfg.n0)))
+                tum = central_droplet(tis, int(round(cfg.f0 * cfg.n0)), center=center)
             ct[tum] = 1
         elif cfg.geometry == "scattered":
             tis = Tissue.random(cfg.n0, types=types, fractions=[1 - cfg.f0, cfg.f0] + [0.0] * (len(types) - 2),
@@ -408,22 +408,38 @@ TEMPLATES = 16          # relaxed tissues kept per n0 for relax="template"
 _TEMPLATES: dict = {}
 
 
-def _template_positions(n0, rng):
-    """A relaxed tissue's positions: one of TEMPLATES per n0 (built on first use: a random tissue after three
-    Lloyd steps, as relax="lloyd" builds), under a random periodic translation and one of the square's 8
-    symmetries, so the seed picks among 16 x 8 x a continuum of starts."""
-    pool = _TEMPLATES.get(n0)
+def _template_tissue(n0, types, rng):
+    """(tissue, droplet centre): a copy of one of TEMPLATES relaxed tissues per n0 (each built on first use: a
+    random tissue after three Lloyd steps, as relax="lloyd" builds) under one of the square's 8 symmetries (each
+    kept with its triangulation, so a reset builds none), with ``types``, and the centre of the droplet: a random
+    point, which stands for a random periodic translation of the tissue (the droplet placed at the centre of the
+    translated tissue is the same set of cells).  So the seed picks among 16 x 8 x a continuum of starts."""
+    key = (n0, len(types))
+    pool = _TEMPLATES.get(key)
     if pool is None:
-        pool = _TEMPLATES[n0] = [Tissue.random(n0, seed=987_654 + i).positions for i in range(TEMPLATES)]
+        pool = _TEMPLATES[key] = [None] * (TEMPLATES * 8)
+    i, sym = int(rng.integers(TEMPLATES)), int(rng.integers(8))
     L = math.sqrt(n0)
-    xy = pool[int(rng.integers(len(pool)))].copy()
-    sym = int(rng.integers(8))
-    if sym & 1:
-        xy[:, 0] = L - xy[:, 0]
-    if sym & 2:
-        xy[:, 1] = L - xy[:, 1]
-    if sym & 4:
-        xy = xy[:, ::-1].copy()
-    xy = (xy + rng.uniform(0, L, 2)) % L
-    xy[xy >= L] = 0.0
-    return xy
+    shift = rng.uniform(0, L, 2)
+    j = 8 * i + sym
+    if pool[j] is None:
+        base = _TEMPLATE_POSITIONS.get(n0)
+        if base is None:
+            base = _TEMPLATE_POSITIONS[n0] = [Tissue.random(n0, seed=987_654 + k).positions
+                                              for k in range(TEMPLATES)]
+        xy = base[i].copy()
+        if sym & 1:
+            xy[:, 0] = L - xy[:, 0]
+        if sym & 2:
+            xy[:, 1] = L - xy[:, 1]
+        if sym & 4:
+            xy = xy[:, ::-1].copy()
+        xy %= L
+        xy[xy >= L] = 0.0
+        pool[j] = Tissue.from_positions(xy, L, types=types)
+    t = pool[j].copy()
+    t.types = types
+    return t, (L / 2 - shift) % L
+
+
+_TEMPLATE_POSITIONS: dict = {}

@@ -52,14 +52,18 @@ def describe_range(name: str) -> str:
 
 def check_field(owner: str, name: str, value: object) -> float:
     """Return ``value`` as float or raise ``ValueError`` naming field, value and range."""
-    if isinstance(value, (bool, np.bool_, str, bytes, complex, np.complexfloating)):
-        raise ValueError(f"{owner}.{name} = {value!r} is not a real number; allowed: {describe_range(name)}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner}.{name} = {value!r} is not a number; allowed: {describe_range(name)}") from None
+    if type(value) is float:   # the common case (every CellType the envs build each step): no conversion
+        v = value
+    else:
+        if isinstance(value, (bool, np.bool_, str, bytes, complex, np.complexfloating)):
+            raise ValueError(f"{owner}.{name} = {value!r} is not a real number; allowed: {describe_range(name)}")
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"{owner}.{name} = {value!r} is not a number; allowed: {describe_range(name)}") from None
     lo, inclusive = _RANGES[name]
-    ok = math.isfinite(v) and (v >= lo if inclusive else v > lo) and abs(v) <= MAX_MAGNITUDE
+    # NaN fails the first comparison, +-inf the magnitude bound
+    ok = (v >= lo if inclusive else v > lo) and abs(v) <= MAX_MAGNITUDE
     if not ok:
         raise ValueError(f"{owner}.{name} = {value!r} is out of range; allowed: {describe_range(name)}")
     return v
@@ -85,8 +89,8 @@ class CellType:
     beta: float = 0.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            object.__setattr__(self, f.name, check_field("CellType", f.name, getattr(self, f.name)))
+        for name in _DECLARED:   # the declaration order: the first bad field is the one named
+            object.__setattr__(self, name, check_field("CellType", name, getattr(self, name)))
 
     def replace(self, **changes: float) -> CellType:
         unknown = set(changes) - set(FIELDS)
@@ -101,6 +105,9 @@ class CellType:
 
     def as_row(self) -> np.ndarray:
         return np.array([getattr(self, f) for f in FIELDS], dtype=np.float64)
+
+
+_DECLARED = tuple(f.name for f in fields(CellType))
 
 
 def pack_types(types: Iterable[CellType]) -> np.ndarray:

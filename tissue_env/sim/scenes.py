@@ -20,6 +20,7 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import SimulationError
 from .growth import Growth
@@ -122,9 +123,17 @@ class Invasion:
         return t
 
 
-def central_droplet(tissue: Tissue, m: int) -> np.ndarray:
-    """Indices of the ``m`` cells nearest the box centre (ties by index): a droplet."""
-    d = tissue.positions - tissue.box / 2
+def central_droplet(tissue: Tissue, m: int, center: ArrayLike | None = None) -> np.ndarray:
+    """Indices of the ``m`` cells nearest the box centre (ties by index): a
+    droplet.  With ``center``: nearest that point, by periodic (minimum
+    image) distance, so a droplet anywhere is the central droplet of the
+    tissue translated to put ``center`` in the middle."""
+    if center is None:
+        d = tissue.positions - tissue.box / 2
+    else:
+        box = tissue.box
+        d = tissue.positions - np.asarray(center, dtype=np.float64)
+        d -= box * np.round(d / box)
     return np.argsort(np.hypot(d[:, 0], d[:, 1]), kind="stable")[:m]
 
 

@@ -160,6 +160,7 @@ class Tissue:
         self._stats["rebuilds"] = 0
         self._stats["rebuild_reasons"] = []
         self._geom_ok = False
+        self._kernel_s = 0.0
 
     def _alloc(self, cap):
         old = getattr(self, "_pos", None)
@@ -427,6 +428,14 @@ class Tissue:
         """The counters of :attr:`stats` as a read-only live view (no copy of
         the rebuild log: for callers that read a few counters every step)."""
         return MappingProxyType(self._stats)
+
+    @property
+    def kernel_seconds(self) -> float:
+        """Wall seconds this object has spent inside the compiled step loop
+        (``run_steps``) since it was built: with a caller's own clock, the
+        share of a step spent outside it (the benchmarks' overhead figure).
+        Not part of the state (copies and loaded tissues start at 0)."""
+        return self._kernel_s
 
     def triangles(self) -> tuple[np.ndarray, np.ndarray]:
         """(tri, off): corner cells and image offsets of the 2n Delaunay
@@ -864,8 +873,10 @@ class Tissue:
                                         g is not None, LAWS[g.law] if g else 0, g.P_h if g else 0.0,
                                         SAMPLERS[g.sampler] if g else 0, g.division_distance if g else 0.1,
                                         MIN_CELLS, g.max_cells if g else 0, *ev, self.adaptive)
+                t_chunk = time.perf_counter() - t_chunk
+                self._kernel_s += t_chunk
                 if s > 0:
-                    self._sec_per_step = (time.perf_counter() - t_chunk) / s
+                    self._sec_per_step = t_chunk / s
                 self._n = n_new
                 self._stats["flips"] += int(self._counts[0])
                 self._stats["refined_steps"] += int(self._counts[3])
@@ -998,6 +1009,22 @@ class Tissue:
         t.adaptive = self.adaptive
         return t
 
+    def reseed(self, seed, angles: ArrayLike | None = None) -> Tissue:
+        """Give this tissue the noise stream of ``seed`` (as a tissue built
+        with that seed gets) and, if given, new polarity angles (n finite
+        numbers); the step counter restarts at 0.  With :meth:`copy`, a way to
+        start many episodes from one relaxed tissue without rebuilding its
+        triangulation."""
+        if angles is not None:
+            ang = _real_array("angles", angles)
+            if ang.shape != (self._n,) or not np.all(np.isfinite(ang)):
+                raise ValueError(f"angles must be {self._n} finite numbers; got shape {ang.shape}")
+            self._pol[: self._n, 0] = np.cos(ang)
+            self._pol[: self._n, 1] = np.sin(ang)
+        self._key = key_from_seed(seed)
+        self._step = 0
+        return self
+
     def _state(self):
         n = self._n
         meta = {"box": [self._Lx, self._Ly], "mu": self._mu, "key": str(self._key), "step": self._step,
@@ -1034,6 +1061,7 @@ class Tissue:
         st["rebuild_reasons"] = [tuple(r) for r in st["rebuild_reasons"]]
         t._stats = st
         t._geom_ok = False
+        t._kernel_s = 0.0
         if meta.get("growth") is not None:
             t._growth = Growth(**meta["growth"])
         return t

@@ -126,7 +126,16 @@ def evaluate_one(config, seed):
         from agents import load_sb3
 
         torch.set_num_threads(1)
-        model = load_sb3(Path(config["model"]) / "final.zip", env=tid)
+        if config.get("algo") == "SelfPlayPPO":   # the clinician of the zero-sum game, on the plain task
+            from stable_baselines3 import PPO
+
+            from .zoo import SelfPlayClinician
+
+            meta = json.loads((Path(config["model"]) / "final.json").read_text())
+            model = SelfPlayClinician(PPO.load(Path(config["model"]) / "final.zip", device="cpu"),
+                                      len(meta["tumour_shifts"]))
+        else:
+            model = load_sb3(Path(config["model"]) / "final.zip", env=tid)
         rec = evaluate(model, tid, seeds, n_envs=config.get("n_envs", 4), workers=1)
     else:
         spec = scripted_agent(task, agent, config["results"])

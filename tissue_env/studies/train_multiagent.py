@@ -27,8 +27,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from tissue_env.envs.parallel_env import TherapyParallelEnv
 from tissue_env.studies import cli
 
 SCRIPT = "scripts/train/train_multiagent.py"
@@ -63,15 +65,41 @@ class RestoreTruncation(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
-def make_env(args, seed=None):
-    import supersuit as ss
+class IndicatedParallelEnv(TherapyParallelEnv):
+    """TherapyParallelEnv for one shared policy (parameter sharing): a
+    one-hot agent indicator (0 / 1) appended to every agent's observation.
+    SuperSuit's ``agent_indicator_v0`` scales its indicator to the space's
+    largest bound (1e6 for these observations), which swamps an unnormalised
+    network's input.  ``seeds``: every episode's patient drawn from them (a
+    generator seeded by the first ``reset(seed=...)``), e.g. TRAIN_SEEDS."""
 
+    def __init__(self, config, tumour=False, seeds=None):
+        super().__init__(config, tumour=tumour)
+        k = len(self.possible_agents)
+        lo, hi = self._obs_space.low, self._obs_space.high
+        self._obs_space = spaces.Box(np.concatenate([lo, np.zeros(k, np.float32)]),
+                                     np.concatenate([hi, np.ones(k, np.float32)]), dtype=np.float32)
+        self._seeds = None if seeds is None else np.asarray(seeds)
+        self._seed_rng = np.random.default_rng(0)
+
+    def _observe(self):
+        out = super()._observe()
+        eye = np.eye(len(self.possible_agents), dtype=np.float32)
+        return {a: np.concatenate([v, eye[self.possible_agents.index(a)]]) for a, v in out.items()}
+
+    def reset(self, seed=None, options=None):
+        if self._seeds is None:
+            return super().reset(seed=seed, options=options)
+        if seed is not None:
+            self._seed_rng = np.random.default_rng(seed)
+        return super().reset(seed=int(self._seed_rng.choice(self._seeds)), options=options)
+
+
+def make_env(args, seed=None):
     from tissue_env.envs import preset
-    from tissue_env.envs.parallel_env import TherapyParallelEnv
 
     cfg = preset("default", action="symmetric", horizon=args.horizon)
-    env = TherapyParallelEnv(cfg, tumour=args.tumour)
-    return ss.agent_indicator_v0(env, type_only=False)
+    return IndicatedParallelEnv(cfg, tumour=args.tumour)
 
 
 def evaluate(model, args, episodes, zero_clinicians=False):

@@ -39,9 +39,10 @@ from . import cli
 
 SCRIPT = "scripts/train/train_zoo.py"
 TASKS = ("resistance", "toxicity", "collateral", "hidden")
-PLAN = {"resistance": ("PPO", "SAC"), "toxicity": ("PPO", "SAC"), "collateral": ("PPO", "SAC"),
+PLAN = {"resistance": ("PPO", "SAC", "SelfPlayPPO"), "toxicity": ("PPO", "SAC"), "collateral": ("PPO", "SAC"),
         "hidden": ("PPO", "SAC", "RecurrentPPO")}
-BUDGET = {"PPO": 60_000, "SAC": 30_000, "RecurrentPPO": 60_000}   # env steps per training run
+BUDGET = {"PPO": 60_000, "SAC": 30_000, "RecurrentPPO": 60_000,   # env steps per training run
+          "SelfPlayPPO": 120_000}   # agent steps: two agents (clinician, tumour) per env step
 N_ENVS = 4
 CURVE_POINTS = 5
 CURVE_SEEDS = 30
@@ -52,6 +53,8 @@ HYPER = {
                 policy_kwargs={"net_arch": [64, 64]}),
     "SAC": dict(learning_starts=1000, buffer_size=100_000, batch_size=128, learning_rate=1e-3, gamma=0.99,
                 train_freq=1, gradient_steps=1, policy_kwargs={"net_arch": [64, 64]}),
+    "SelfPlayPPO": dict(n_steps=256, batch_size=128, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
+                        policy_kwargs={"net_arch": [64, 64]}),
     "RecurrentPPO": dict(n_steps=256, batch_size=128, n_epochs=10, learning_rate=3e-4, gamma=0.99,
                          gae_lambda=0.95, policy_kwargs={"net_arch": [64, 64], "lstm_hidden_size": 64}),
 }
@@ -77,6 +80,71 @@ class TrainSeeds(gym.Wrapper):
         return self.env.reset(seed=int(self.rng.choice(self.seeds)), options=options)
 
 
+class SelfPlayClinician:
+    """The self-play policy as a single-agent controller for the plain task
+    (``TherapyResistance-v0``, Box(0, 1) doses): its observation extended by
+    the tumour's offset (0: a tumour that does not adapt) and the clinician's
+    indicator, its symmetric action turned into a dose."""
+
+    def __init__(self, model, n_shifts=1, n_agents=2):
+        self.model = model
+        self.tail = np.concatenate([np.zeros(n_shifts), np.eye(n_agents)[0]]).astype(np.float32)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(obs, np.float32)
+        ext = np.concatenate([obs, np.broadcast_to(self.tail, obs.shape[:-1] + self.tail.shape)], axis=-1)
+        a, _ = self.model.predict(ext, deterministic=deterministic)
+        return (np.asarray(a, np.float32) + 1.0) / 2.0, None
+
+
+def train_self_play(config, seed):
+    """SelfPlayPPO: the resistance task's clinician against an adaptive tumour."""
+    import supersuit as ss
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CheckpointCallback
+
+    from tissue_env.envs import preset
+
+    from .train_multiagent import IndicatedParallelEnv, RestoreTruncation
+
+    torch.set_num_threads(1)
+    task, budget = config["task"], int(config["timesteps"])
+    env_id = task_id(task)
+    out = Path(config["out"]) / task / f"SelfPlayPPO_s{seed}"
+    ckpt = out / "checkpoints"
+    shutil.rmtree(ckpt, ignore_errors=True)
+    ckpt.mkdir(parents=True, exist_ok=True)
+    cfg = preset(task, fidelity=TRAIN_FIDELITY, action="symmetric")
+    venv = ss.pettingzoo_env_to_vec_env_v1(IndicatedParallelEnv(cfg, tumour=True, seeds=TRAIN_SEEDS))
+    venv = RestoreTruncation(ss.concat_vec_envs_v1(venv, N_ENVS // 2, num_cpus=0, base_class="stable_baselines3"))
+    venv.seed(seed)
+    model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **HYPER["SelfPlayPPO"])
+    every = max(1, budget // CURVE_POINTS // N_ENVS)
+    c0 = time.perf_counter()
+    model.learn(total_timesteps=budget, callback=CheckpointCallback(every, str(ckpt), name_prefix="m"))
+    wall = time.perf_counter() - c0
+    model.save(out / "final.zip")
+    curve = []
+    seeds = TEST_SEEDS[:CURVE_SEEDS]
+    for p in sorted(ckpt.glob("m_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1])):
+        agent = SelfPlayClinician(PPO.load(p, device="cpu"), len(cfg.tumour_shifts))
+        iv = t_interval([r["return"] for r in evaluate(agent, env_id, seeds)])
+        curve.append({"steps": int(p.stem.split("_")[1]), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
+    shutil.rmtree(ckpt, ignore_errors=True)
+    meta = {"algo": "SelfPlayPPO", "sb3_algo": "PPO", "env": env_id, "task": task, "train_fidelity": TRAIN_FIDELITY,
+            "multiagent": "TherapyParallelEnv(tumour=True), shared PPO policy, one-hot agent indicator, "
+                          "action='symmetric'", "tumour_shifts": dict(cfg.tumour_shifts),
+            "observation_space": "the task's + tumour offsets + 2 indicators", "action_space": "Box(-1, 1, (1,))",
+            "seed": seed, "train_seeds": [TRAIN_SEEDS[0], TRAIN_SEEDS[-1]], "timesteps": int(model.num_timesteps),
+            "n_envs": N_ENVS // 2, "hyper": HYPER["SelfPlayPPO"], "wall_s": wall, "commit": commit(),
+            "curve_seeds": [seeds[0], seeds[-1]], "curve": curve, "torch_threads": 1,
+            "curve_note": "clinician's return on the plain task (a tumour that does not adapt); steps are agent "
+                          "steps (two per env step)"}
+    (out / "final.json").write_text(json.dumps(meta, indent=1))
+    return {k: meta[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
+
+
 def algorithm(name):
     if name == "RecurrentPPO":
         import sb3_contrib
@@ -97,6 +165,8 @@ def commit():
 
 def train_one(config, seed):
     """One training run (a sweep run): train, measure the curve, save."""
+    if config["algo"] == "SelfPlayPPO":
+        return train_self_play(config, seed)
     import torch
     from stable_baselines3.common.callbacks import CheckpointCallback
     from stable_baselines3.common.monitor import Monitor
