@@ -3,7 +3,7 @@ episode_start=None, deterministic=True) -> (action, state)`` (SB3's).
 
 Scripted: :class:`NoTherapy`, :class:`ConstantDose`, :class:`Threshold`,
 :class:`MeanField`, :class:`MixturePredictor`.  RL: :func:`load_sb3` loads a
-model trained by ``scripts/train_sb3.py`` (SB3 models already answer
+model trained by ``scripts/train/train_sb3.py`` or ``scripts/train/train_zoo.py`` (SB3 models already answer
 ``predict``).  :class:`ParallelAdapter` gives any of them the dict-in/dict-out
 call of the PettingZoo env.
 """

@@ -84,7 +84,7 @@ def cheapest_below(cfg, grid, s_pred, margin):
 
 class MeanField(Agent):
     """Doses so that the mean-field selection coefficient is below
-    ``-margin`` at least cost (DESIGN.md section 2):
+    ``-margin`` at least cost (the paper's mean-field prediction, tissue_env.sim.observables.mean_field_s):
     ``s = -lam d_a0 gamma c^2 / (K + gamma c^2) + lam d_p0 gamma c / (K + gamma c^2)``
     with d_a0, d_p0 the mutant-minus-resident preferred area and perimeter
     under the candidate doses (side effects on residents included), lam of

@@ -10,7 +10,8 @@ native mode (this process + worker processes, the default) and its threads
 backend, and native with 4 and 8 envs on 2 workers (vector steps x envs =
 env steps), interleaved round by round; the same with random actions,
 episode ends and resets included; `reset()` time; and where the 2-env
-vector env loses against 2x (GIL share, free-running ceilings, barrier).  Nothing else should run on the machine meanwhile; the output says
+vector env loses against 2x (GIL share, free-running ceilings, barrier).  Nothing else should
+run on the machine meanwhile; the output says
 what ran and the load average before it started.  Writes results/bench_env.md.
 """
 import argparse
@@ -26,7 +27,6 @@ import numpy as np
 import tissue_env  # noqa: F401
 from tissue_env.studies.report import cpu_name
 
-
 NEUTRAL = dict(horizon=10 ** 6, f_max=1.0)  # throughput blocks: no episode ends, no resets
 DOSE = np.array([0.5, 0.0], np.float32)  # raise_a0 0.5: a0_m = 1.0, a neutral mutant
 
@@ -41,13 +41,7 @@ class Block:
         elif mode == "threads":
             self.env = gym.make_vec(env_id, num_envs=n_envs, backend="threads", **kw)
         elif mode == "pipe":  # the native vector env with the channel non-x86 machines get
-            from tissue_env.envs import vector_env
-
-            saved, vector_env._SHARED_MEMORY = vector_env._SHARED_MEMORY, False
-            try:
-                self.env = gym.make_vec(env_id, num_envs=n_envs, **kw)
-            finally:
-                vector_env._SHARED_MEMORY = saved
+            self.env = gym.make_vec(env_id, num_envs=n_envs, channel="pipe", **kw)
         elif mode.startswith("sb3"):  # SB3's step() returns (obs, rewards, dones, infos) and resets by itself
             from stable_baselines3.common.env_util import make_vec_env
             from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -85,38 +79,20 @@ class Block:
 
 
 def python_share(env_id, steps):
-    """Time per env step and the part of it outside the compiled kernels
-    (those release the GIL; the rest is Python holding it)."""
-    import tissue_env.sim.mechanics as M
-    import tissue_env.sim.tissue as T
-
+    """Time per env step and the part of it outside the compiled step loop
+    (which releases the GIL; the rest, the guard's and observation's own
+    short compiled calls included, holds it): ``Tissue.kernel_seconds``."""
     env = gym.make(env_id, **NEUTRAL).unwrapped
     env.reset(seed=0)
     a = np.array([0.5, 0.0], np.float32)
     for _ in range(20):
         env.step(a)
-    acc = [0.0]
-    saved = []
-    for mod, name in ((T, "run_steps"), (T, "grates"), (M, "compute_all"), (M, "local_stiffness"),
-                      (M, "type_summary"), (M, "type_medians")):
-        f = getattr(mod, name)
-        saved.append((mod, name, f))
-
-        def timed(*x, _f=f, **k):
-            c = time.perf_counter()
-            r = _f(*x, **k)
-            acc[0] += time.perf_counter() - c
-            return r
-        setattr(mod, name, timed)
-    try:
-        c = time.perf_counter()
-        for _ in range(steps):
-            env.step(a)
-        tot = time.perf_counter() - c
-    finally:
-        for mod, name, f in saved:
-            setattr(mod, name, f)
-    return tot / steps, (tot - acc[0]) / steps
+    k0 = env.core.tissue.kernel_seconds
+    c = time.perf_counter()
+    for _ in range(steps):
+        env.step(a)
+    tot = time.perf_counter() - c
+    return tot / steps, (tot - (env.core.tissue.kernel_seconds - k0)) / steps
 
 
 def _two_envs(env_id):
@@ -208,20 +184,13 @@ def channel_round_trips(k=2000):
     from tissue_env.envs import vector_env
 
     out = {}
-    for name, shm, spin in (("shared memory, polling", True, vector_env.SPIN), ("pipe, polling", False, vector_env.SPIN),
-                            ("pipe, sleeping", False, 0.0)):
-        saved, vector_env._SHARED_MEMORY = vector_env._SHARED_MEMORY, shm
-        try:
-            venv = vector_env.TherapyVectorEnv(2, workers=2, spin=spin, **NEUTRAL)
-        finally:
-            vector_env._SHARED_MEMORY = saved
-        lane = venv._lanes[0]
-        lane.spin = spin
+    for name, channel, spin in (("shared memory, polling", "shm", vector_env.SPIN),
+                                ("pipe, polling", "pipe", vector_env.SPIN), ("pipe, sleeping", "pipe", 0.0)):
+        venv = vector_env.TherapyVectorEnv(2, workers=2, spin=spin, channel=channel, **NEUTRAL)
         ts = []
         for _ in range(k):
             c = time.perf_counter()
-            lane.submit("ping", None)
-            lane.result()
+            venv.ping()
             ts.append(time.perf_counter() - c)
         venv.close()
         out[name] = float(np.median(ts)) * 1e6
@@ -287,7 +256,8 @@ def main():
         print(env_id, {m: med(v) for m, v in rates.items()}, {m: f"{np.median(r):.2f}" for m, r in ratio.items()},
               rnd_rates, f"reset {rt * 1e3:.1f} ms", flush=True)
     lines = ["# Therapy environment speed", "",
-             f"Command: `{' '.join(['python scripts/bench_env.py'] + sys.argv[1:])}`; {cpu_name()}, {os.cpu_count()} cores, "
+             f"Command: `{' '.join(['python scripts/bench_env.py'] + sys.argv[1:])}`; {cpu_name()}, "
+             f"{os.cpu_count()} cores, "
              f"Python {platform.python_version()}; load average before start {load[0]:.2f}; nothing else ran. "
              f"One env step = 1 time unit = 100 mechanics steps with growth. Throughput: constant neutral dose "
              f"(no episode ends), {args.steps} env steps per block, all modes interleaved round by round (order "
@@ -295,13 +265,14 @@ def main():
              f"(min-max) of {args.repeats} blocks; speed-up = median (min-max) of the per-round ratios to the single "
              f"env. A vector env's rate counts env steps (vector steps x envs).", "",
              "| id | mode | env steps/s | speed-up |", "|---|---|---|---|"]
-    for env_id, rates, ratio, rnd_rates, rt in rows:
+    for env_id, rates, ratio, _, _ in rows:
         for name, _, _, what in MODES:
             r = ratio[name]
-            lines.append(f"| {env_id} | {what} | {med(rates[name])} | {np.median(r):.2f} ({r.min():.2f}-{r.max():.2f}) |")
+            lines.append(f"| {env_id} | {what} | {med(rates[name])} | {np.median(r):.2f} "
+                         f"({r.min():.2f}-{r.max():.2f}) |")
     lines += ["", "Random actions, episode ends and resets included (median of 3 blocks), and `reset()`:", "",
               "| id | single env steps/s | native, 2 envs | reset |", "|---|---|---|---|"]
-    for env_id, rates, ratio, rnd_rates, rt in rows:
+    for env_id, _, _, rnd_rates, rt in rows:
         lines.append(f"| {env_id} | {rnd_rates['single']:.0f} | {rnd_rates['vector_entry_point']:.0f} | "
                      f"{rt * 1e3:.1f} ms |")
     dflt = "tissue_env/Therapy-v0"
@@ -312,8 +283,8 @@ def main():
     rtt = channel_round_trips()
     lines += ["", f"Where a 2-env vector env's time goes ({dflt}): an env step takes {np.median(step_s) * 1e6:.0f} us, "
               f"of which {np.median(py_s) * 1e6:.0f} us ({np.median(py_s) / np.median(step_s) * 100:.0f} %) is outside "
-              f"the compiled kernels, i.e. Python holding the GIL (median of 3 x {args.steps} steps, kernels timed by "
-              f"wrapping them).  Two envs stepping freely, no barrier between steps: in two processes "
+              f"the compiled step loop, i.e. Python holding the GIL (median of 3 x {args.steps} steps, "
+              f"`Tissue.kernel_seconds`).  Two envs stepping freely, no barrier between steps: in two processes "
               f"{np.median(free_p):.2f}x ({min(free_p):.2f}-{max(free_p):.2f}, {args.repeats} rounds) a single env, "
               f"in two threads {np.median(free_t):.2f}x ({min(free_t):.2f}-{max(free_t):.2f}): the machine's "
               f"ceiling (two cores running at once run slower than one alone).  A vector env also waits for the "

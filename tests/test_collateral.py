@@ -1,6 +1,6 @@
 """The collateral task: its reference policy reads each patient's resident a0
 from the tissue's mechanics and doses the poorly selective therapy as hard as
-that patient's tissue can take; a constant dose cannot (scripts/discrimination.py
+that patient's tissue can take; a constant dose cannot (scripts/studies/discrimination.py
 measures it on 100 test seeds: results/discrimination.md)."""
 import numpy as np
 import pytest
@@ -57,4 +57,4 @@ def test_reference_beats_the_best_constant_on_a_few_dozen_seeds():
     assert paired(ref, best).mean > 0
 
 
-BEST_CONSTANT = [0.4, 1.0, 0.8]   # the best constant of scripts/discrimination.py on the test seeds
+BEST_CONSTANT = [0.4, 1.0, 0.8]   # the best constant of scripts/studies/discrimination.py on the test seeds

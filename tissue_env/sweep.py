@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing as mp
 import os
 import re
 import signal
@@ -39,7 +40,6 @@ import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-import multiprocessing as mp
 
 _KEY = re.compile(r"^[A-Za-z0-9_.=+-]+$")
 
@@ -82,7 +82,8 @@ def _call(fn, run: Run):
     Returns JSON-able data: the driver, not the worker, writes the file, so a
     cluster needs no shared file system and two workers never write one file."""
     try:
-        result = {"ok": True, "key": run.key, "seed": run.seed, "config": run.config, "result": fn(run.config, run.seed)}
+        result = {"ok": True, "key": run.key, "seed": run.seed, "config": run.config,
+                  "result": fn(run.config, run.seed)}
     except Exception as e:  # a failing run is a result, not the end of the sweep
         result = {"ok": False, "key": run.key, "seed": run.seed, "config": run.config,
                   "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()}
@@ -93,7 +94,8 @@ def _ray_map(fn, todo, finished, address, workers, cpus_per_run):
     try:
         import ray
     except ImportError:
-        raise ImportError("backend 'ray' needs Ray: pip install 'tissue_env[ray]' (or pip install 'ray[tune]')") from None
+        raise ImportError("backend 'ray' needs Ray: pip install 'tissue_env[ray]' "
+                          "(or pip install 'ray[tune]')") from None
     if not ray.is_initialized():
         if address is None:
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)

@@ -398,9 +398,11 @@ class TherapyConfig:
                              f"{self.mutation_rate!r} need a resistant cell type; allowed: 0 without "
                              f"TherapyConfig.resistant")
         if self.geometry not in ("droplet", "scattered"):
-            raise ValueError(f"TherapyConfig.geometry = {self.geometry!r} is invalid; allowed: ['droplet', 'scattered']")
+            raise ValueError(f"TherapyConfig.geometry = {self.geometry!r} is invalid; allowed: "
+                             f"['droplet', 'scattered']")
         if self.growth_law not in ("area", "pressure"):
-            raise ValueError(f"TherapyConfig.growth_law = {self.growth_law!r} is invalid; allowed: ['area', 'pressure']")
+            raise ValueError(f"TherapyConfig.growth_law = {self.growth_law!r} is invalid; allowed: "
+                             f"['area', 'pressure']")
         if self.sampler not in ("exact", "bernoulli"):
             raise ValueError(f"TherapyConfig.sampler = {self.sampler!r} is invalid; allowed: ['exact', 'bernoulli']")
         if self.convention not in CONVENTIONS:
@@ -426,7 +428,8 @@ class TherapyConfig:
         _int("TherapyConfig.horizon", self.horizon, 1)
         _finite("TherapyConfig.warmup", self.warmup, 0.0, 1000.0)
         _finite("TherapyConfig.warmup_dt_factor", self.warmup_dt_factor, 0.0, 4.0, lo_open=True)
-        if self.warmup_dt_factor != 1.0 and self.warmup > 0 and abs(self.warmup / self.dt_warmup - round(self.warmup / self.dt_warmup)) > 1e-6:
+        n_warm = self.warmup / self.dt_warmup
+        if self.warmup_dt_factor != 1.0 and self.warmup > 0 and abs(n_warm - round(n_warm)) > 1e-6:
             raise ValueError(f"TherapyConfig.warmup = {self.warmup!r} is invalid with warmup_dt_factor = "
                              f"{self.warmup_dt_factor!r}; allowed: a whole number of warm-up steps of "
                              f"{self.dt_warmup:g}")
@@ -528,7 +531,8 @@ class TherapyConfig:
                     off = dict(zip(tum, (s * ts[p] for s, p in zip(signs, tum))))
                     where = (f"{'TherapyConfig.tumour_shifts ' + str(off) + ' with ' if tum else 'TherapyConfig: '}"
                              f"therapy effects {dict(zip(names, eff))}"
-                             f"{f' for patient (variant {variant!r}, shifts {shifts}, factors {fac})' if variant or fac else ''}")
+                             + (f" for patient (variant {variant!r}, shifts {shifts}, factors {fac})"
+                                if variant or fac else ""))
                     try:
                         types = self.cell_types(eff, off, variant=variant, variant_shifts=shifts, factors=fac)
                     except ValueError as e:

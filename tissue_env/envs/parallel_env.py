@@ -134,7 +134,8 @@ class TherapyParallelEnv(ParallelEnv):
         doses = self.codec.doses(np.array([self._last[a][0] for a in self.clinicians]))  # the env's one mapping
         tumour = None
         if self.with_tumour:
-            tumour = {p: float(self._last["tumour"][j]) * b for j, (p, b) in enumerate(self.config.tumour_shifts.items())}
+            tumour = {p: float(self._last["tumour"][j]) * b
+                      for j, (p, b) in enumerate(self.config.tumour_shifts.items())}
         reward, terminated, truncated, reason, err = self.core.step(doses, tumour)
         obs = self._observe()
         info = self.core.info(reason, err)

@@ -3,7 +3,7 @@
 Each task is a preset of :class:`~tissue_env.envs.config.TherapyConfig`
 registered as ``tissue_env/<id>`` and described by a :class:`TaskCard`: what
 the clinician faces, what the reward charges, how the episode ends, and the
-trade-off that makes a constant dose fail.  ``scripts/discrimination.py``
+trade-off that makes a constant dose fail.  ``scripts/studies/discrimination.py``
 measures each trade-off (the best constant dose of a grid against the task's
 reference policy, on common seeds: results/discrimination.md); the reference
 policies live in ``agents`` (``agents.reference_policy(task_id, config)``).
@@ -115,7 +115,8 @@ TASK_CARDS = {
         faces="each patient's mutant carries its advantage either in a smaller preferred area (a0 - 0.15..0.3) or in "
               "a larger preferred perimeter (p0 + 0.35..0.55); raise_a0 is selective against the a0 mutant only and "
               "lower_p0 against the p0 mutant only: the wrong one misses the mutant and shifts the residents (harm "
-              "to them, and a weaker resident population the mutant outgrows faster). The agent sees a noisy burden marker every step and a biopsy of 30 cells every 5 "
+              "to them, and a weaker resident population the mutant outgrows faster). The agent sees a noisy burden "
+              "marker every step and a biopsy of 30 cells every 5 "
               "steps, one step late: fractions, noisy areas, perimeters, shape indices.",
         reward="-(tumour fraction + 0.02 dose + resident loss) per step; fixation and collapse charged to the "
                "horizon.",

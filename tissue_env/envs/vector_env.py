@@ -28,6 +28,7 @@ NEXT_STEP (the step after an episode ends resets that env and returns reward
 ``s + i`` (or a list of seeds), so env i reproduces ``TherapyEnv`` reset with
 that seed bitwise, whatever the backend or lane count.  Episodes time out at
 ``max_episode_steps`` (the registered horizon) with ``truncated = True``.
+``channel="pipe"`` forces the pipe on x86 too (benchmarks compare the two).
 Actions are validated in the calling process before any env moves.  A worker
 that dies or fails raises ``RuntimeError`` naming its lane, pid and envs;
 so does one that does not answer within ``timeout`` seconds (default
@@ -122,7 +123,8 @@ class _Group:
 # A lane's channel: one message in flight each way (a command, then its reply).  On x86 a message goes
 # through shared memory: the sender copies it into its buffer and then bumps a counter the receiver watches
 # (a round trip ~3x shorter than through a polled pipe: results/bench_env.md; x86 keeps stores in order, so
-# the counter is never seen before the bytes).  Elsewhere, and for a message larger than the buffer, the pipe carries the bytes.
+# the counter is never seen before the bytes).  Elsewhere, and for a message larger than the buffer, the pipe
+# carries the bytes.
 # A receiver that has checked for `spin` seconds in vain raises its "asleep" flag and blocks on the pipe;
 # a sender that sees the flag rings it (an empty message).  Flag and counter are each written by one side
 # and read by the other, so both sides put a full barrier between their store and their load (any locked
@@ -138,9 +140,9 @@ class _Channel:
     -1: the bytes are in the pipe) and a buffer each way.  Made in the
     parent and handed to the worker at its start."""
 
-    def __init__(self, ctx):
+    def __init__(self, ctx, shm=None):
         self.parent_conn, self.child_conn = ctx.Pipe()
-        if _SHARED_MEMORY:
+        if _SHARED_MEMORY if shm is None else shm:
             self.header = ctx.RawArray(ctypes.c_int64, 6)
             self.buffers = (ctx.RawArray(ctypes.c_uint8, SHM_BYTES), ctx.RawArray(ctypes.c_uint8, SHM_BYTES))
         else:
@@ -326,12 +328,12 @@ _STATES = {"T": "stopped (SIGSTOP?)", "t": "stopped by a debugger", "Z": "a zomb
 
 
 class _ProcessLane:
-    def __init__(self, ctx, index, env_ids, config, render_mode, spin, timeout=STEP_TIMEOUT):
+    def __init__(self, ctx, index, env_ids, config, render_mode, spin, timeout=STEP_TIMEOUT, shm=None):
         self.index, self.env_ids, self.spin, self.timeout = index, env_ids, spin, timeout
         self._cmd = None  # the command whose reply is awaited (the first reply: "ready")
         self._deadline = None
         self.hung = False
-        ch = _Channel(ctx)
+        ch = _Channel(ctx, shm)
         self.proc = ctx.Process(target=_serve, args=(ch, config, render_mode, len(env_ids), spin, os.getpid()),
                                 name=f"tissue_env-lane{index}", daemon=True)
         self.proc.start()
@@ -441,7 +443,7 @@ class TherapyVectorEnv(VectorEnv):
 
     def __init__(self, num_envs=2, config: TherapyConfig | None = None, preset="tissue_env/Therapy-v0",
                  render_mode=None, max_episode_steps=None, workers=None, backend="processes", spin=SPIN,
-                 context=None, timeout=STEP_TIMEOUT, **overrides):
+                 context=None, timeout=STEP_TIMEOUT, channel=None, **overrides):
         from .therapy_env import make_registered
 
         self._lanes = []
@@ -453,6 +455,12 @@ class TherapyVectorEnv(VectorEnv):
             raise ValueError(f"workers = {workers!r} is invalid; allowed: an integer in 1..num_envs = {num_envs}")
         if backend not in BACKENDS:
             raise ValueError(f"backend = {backend!r} is invalid; allowed: {BACKENDS}")
+        if channel not in (None, "shm", "pipe"):
+            raise ValueError(f"channel = {channel!r} is invalid; allowed: None (shared memory on x86, else a pipe), "
+                             f"'shm' or 'pipe'")
+        if channel == "shm" and not _SHARED_MEMORY:
+            raise ValueError(f"channel = 'shm' needs x86 (its stores stay in order); this machine is "
+                             f"{platform.machine()}: allowed: None or 'pipe'")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode = {render_mode!r} is invalid for a vector env; allowed: None or "
                              f"'rgb_array' (render() returns one frame per env)")
@@ -485,7 +493,8 @@ class TherapyVectorEnv(VectorEnv):
             if backend == "processes":
                 ctx = mp.get_context(context)
                 for j in range(1, workers):  # start the workers first: they build their envs meanwhile
-                    self._lanes.append(_ProcessLane(ctx, j, self._lane_envs[j], cfg, render_mode, spin, timeout))
+                    self._lanes.append(_ProcessLane(ctx, j, self._lane_envs[j], cfg, render_mode, spin, timeout,
+                                                    shm=None if channel is None else channel == "shm"))
             else:
                 for j in range(1, workers):
                     self._lanes.append(_ThreadLane(j, self._lane_envs[j], cfg, render_mode))
@@ -588,6 +597,14 @@ class TherapyVectorEnv(VectorEnv):
         """Reset env i with ``seeds[i]`` (and ``options[i]``); per env ``(obs, info)``."""
         options = options or [None] * self.num_envs
         return self._run("reset", lambda ids: [(seeds[i], options[i]) for i in ids])
+
+    def ping(self):
+        """One command / reply round trip with no work through every worker lane
+        (scripts/bench_env.py times the channel with it)."""
+        for lane in self._lanes:
+            lane.submit("ping", None)
+        for lane in self._lanes:
+            lane.result()
 
     @property
     def local_env(self) -> TherapyEnv:

@@ -450,6 +450,6 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
 # guard uses GUARD_SCALE * mechanics.local_stiffness (a per-cell sum over the
 # cell's Voronoi vertices of |dh/dr|^2 times the energy's curvature in h).
 # GUARD_SCALE is calibrated against power iteration on the Hessian
-# (Tissue.hessian_lambda_max) by scripts/calibrate_guard.py; the test suite
+# (Tissue.hessian_lambda_max) by scripts/studies/calibrate_guard.py; the test suite
 # checks estimate >= measured on fresh configurations.
 GUARD_SCALE = 0.8

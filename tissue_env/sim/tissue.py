@@ -26,13 +26,13 @@ from .rng import key_from_seed
 
 MIN_CELLS = 8           # fewest cells accepted (tests/test_triangulation.py builds and runs it)
 MIN_SEPARATION = 1e-5   # in mean cell spacings sqrt(box area / n): closer pairs repel harder than 1024
-                        # substeps resolve (scripts/stability.py: 1e-6 blew up in 1 of 3 starts, 1e-5 never)
+                        # substeps resolve (scripts/studies/stability.py: 1e-6 blew up in 1 of 3 starts, 1e-5 never)
 MAX_DISP = 1.0          # largest displacement of one cell in one step, in cell spacings
 _RING_MAX = 64
 REBUILD_STORM = 50      # more global rebuilds than this in one call, and more than 1 per 2 steps: stop
 GUARD_EVERY = 200       # with substep=True, the guard is re-evaluated every this many steps within a call
 RATE_DT_MAX = 0.1       # (rb + rd) dt above this warns, or substeps with substep=True
-PAR_MIN_CELLS = 4096    # below this, threads="auto" runs single-threaded (scripts/bench_sim.py)
+PAR_MIN_CELLS = 4096    # below this, threads="auto" runs single-threaded (scripts/bench/bench_sim.py)
 MAX_SUBSTEPS = 1000     # default budget of step(..., substep=True): substeps per step (max_substeps= changes it)
 CHUNK_CELL_STEPS = 100_000  # one compiled call runs at most this many cell-(sub)steps (~20 ms at 0.2 us per
                             # cell-step, ~0.6 s with fast turnover), so Ctrl-C interrupts a long step() within ~1 s;
@@ -539,7 +539,7 @@ class Tissue:
         isolated stiff pockets (a near-coincident pair in the fluid) exceed
         their local limit at the paper's dt without blowing up, since their
         overshoot saturates; the displacement bound in :meth:`step` catches a
-        real blow-up.  Calibrated by scripts/calibrate_guard.py: the guard's
+        real blow-up.  Calibrated by scripts/studies/calibrate_guard.py: the guard's
         dt is below the measured blow-up dt by a factor 2 or more.
         """
         self._geometry()
@@ -767,7 +767,7 @@ class Tissue:
         from the single-thread kernels at round-off, so bitwise
         reproducibility holds per setting.  ``"auto"`` uses all of numba's
         threads when ``n >= PAR_MIN_CELLS`` and no other process is running
-        (``/proc/loadavg``), else one: scripts/bench_sim.py measured two
+        (``/proc/loadavg``), else one: scripts/bench/bench_sim.py measured two
         threads slower than one below 4096 cells and whenever the other core
         was busy.
         """
