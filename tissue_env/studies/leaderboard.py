@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tissue_env.bench import TEST_SEEDS, Interval, evaluate, summary, wilson
+from tissue_env.bench import TEST_SEEDS, Interval, evaluate, paired, summary, wilson
 from tissue_env.envs import ENV_IDS
 
 from . import cli, report
@@ -175,7 +175,11 @@ def rows_for(task, res):
         s = summary(rec, baseline=base if agent != "best_constant" else None, zero=zero, one=one)
         n = s["n"]
         oc = s["outcomes"]
+        vs_ref = paired(rec, res["reference"]) if agent != "reference" else None
         row = {"task": task, "agent": agent, "n": n, "return": _fmt(s["mean"]), "mean": s["mean"].mean,
+               "minus_reference": _fmt(vs_ref) if vs_ref else "-",
+               "ref_lo": vs_ref.lo if vs_ref else math.nan, "ref_hi": vs_ref.hi if vs_ref else math.nan,
+               "paired_mean": s["paired"].mean if "paired" in s else math.nan,
                "score": s["score"], "paired": _fmt(s["paired"]) if "paired" in s else "-",
                "paired_lo": s["paired"].lo if "paired" in s else math.nan,
                "paired_hi": s["paired"].hi if "paired" in s else math.nan,
@@ -201,6 +205,38 @@ def algo_mean(records_by_seed):
         r["steps"] = float(np.mean([x["steps"] for x in rs]))
         r["dose"] = float(np.mean([x["dose"] for x in rs]))
         out.append(r)
+    return out
+
+
+def _verdict(lo, hi):
+    return "beats" if lo > 0 else "is below" if hi < 0 else "is not told apart from"
+
+
+def reading(rows, tasks):
+    """Per task: who beats the best constant (paired interval above 0) and by
+    what share of the headroom between the constant and the score's 1."""
+    out = []
+    for t in tasks:
+        rs = {r["agent"]: r for r in rows if r["task"] == t}
+        if not rs:
+            continue
+        const, top = rs["best_constant"], rs[rs["best_constant"]["one"]]
+        head = top["mean"] - const["mean"]
+        win = [r for r in rs.values() if r["paired_lo"] > 0]
+        trained = [r for a, r in rs.items() if "(mean of" in a]
+        parts = [f"**{task_id(t)}** (best constant {const['return']}, {const['one']} {top['return']}; "
+                 f"headroom {head:.1f})"]
+        if win:
+            parts.append("beat the best constant: " + ", ".join(
+                f"{r['agent']} by {r['paired']} ({100 * r['paired_mean'] / head:.0f} % of the headroom)"
+                if head > 0 else f"{r['agent']} by {r['paired']}" for r in sorted(win, key=lambda r: -r["mean"])))
+        else:
+            parts.append("nothing beats the best constant with an interval above 0")
+        for r in trained:
+            verdict = _verdict(r["paired_lo"], r["paired_hi"])
+            ref = _verdict(r["ref_lo"], r["ref_hi"])
+            parts.append(f"{r['agent']} {verdict} the best constant and {ref} the reference ({r['minus_reference']})")
+        out.append("- " + "; ".join(parts) + ".")
     return out
 
 
@@ -323,12 +359,15 @@ def main(argv=None):
             lines += ["Training budgets: " + "; ".join(f"{a}: {budget_of(d)}" for a, d in
                                                        sorted(zoo_models[t].items())), ""]
         lines += report.table(
-            ["agent", "return", "score", "minus best constant (paired)", "extinct", "failed", "steps", "dose"],
+            ["agent", "return", "score", "minus best constant (paired)", "minus reference (paired)", "extinct",
+             "failed", "steps", "dose"],
             [[r["agent"], r["return"], f"{r['score']:.2f}",
               r["paired"] + (" **beats**" if r["paired_lo"] > 0 else ""),
+              r["minus_reference"] + (" **beats**" if r["ref_lo"] > 0 else ""),
               f"{r['extinct'][0]} [{100 * r['extinct'][1][0]:.0f}-{100 * r['extinct'][1][1]:.0f} %]",
               f"{r['failure'][0]} [{100 * r['failure'][1][0]:.0f}-{100 * r['failure'][1][1]:.0f} %]",
               f"{r['steps']:.0f}", f"{r['dose']:.1f}"] for r in sorted(rs, key=lambda r: -r["mean"])])
+    lines += ["", "## Reading (generated from the rows above)", ""] + reading(rows, tasks)
     if failed:
         lines += ["", "Runs that failed: " + "; ".join(f"{k}: {e.splitlines()[-1]}" for k, e in failed)]
     report.write(out / "leaderboard.md", lines, echo=False)
