@@ -5,6 +5,30 @@ One call runs many steps inside compiled code and returns to Python only when
 it is done, when the triangulation needs a global rebuild, or when a step
 breaks a bound (non-finite value, or a displacement above ``max_disp`` in one
 step, the sign of an explicit step past its stability limit).
+
+Compiled per scene.  numba type-infers and compiles every function a kernel
+calls when the kernel compiles, whether or not the call can run, so a single
+``par`` flag would compile the threaded passes (parallel.py) for every tissue,
+and a ``growth_on`` flag the growth kernels (growth.py) for every scene.  Here
+the options are arguments that are either ``None`` or a tuple:
+
+* ``par``: None (one thread) or ``(flags, abuf, pbuf, fbuf)``, the threaded
+  passes' buffers;
+* ``growth`` (:func:`run_steps` only): None or the tuple of growth parameters
+  and buffers (:data:`GROWTH_FIELDS`).
+
+numba prunes a branch on ``arg is None`` / ``arg is not None`` before type
+inference when ``arg``'s type is ``none`` (its dead-branch pruning of
+arguments), so a call with ``par=None`` never types or compiles a ``*_par``
+kernel and one with ``growth=None`` never a growth kernel; each combination is
+its own specialization of the same source, compiled (and cached) on first use.
+Every function here tests ``par`` / ``growth`` only in that form, directly on
+the argument (never reassigned, never inside ``and``/``or``), which is the form
+the pruning recognises.  The threaded specialization keeps both branches (a
+tuple type cannot be pruned on), so it also compiles the serial kernels.
+tests/test_cold_start.py checks what a scene compiles.  The floating-point
+operations and their order are those of the single driver this replaced
+(tests/test_bitwise.py: trajectories bitwise equal to ones recorded from it).
 """
 import math
 
@@ -52,33 +76,41 @@ def circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack):
 
 
 @njit(error_model="numpy", nogil=True)
-def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par, flags):
+def circ_and_pretest_par(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack, flags):
+    """:func:`circ_and_pretest` with the threaded passes (same result)."""
+    bad = -1
+    if circ_par(pos, tri, off, ntri, Lx, Ly, dvec, flags) > 0:
+        for t in range(ntri):
+            if flags[t] != 0:
+                bad = t
+                break
+    sp = 0
+    if bad < 0 and pretest_par(adj, ntri, dvec, PRETEST_TOL, flags) > 0:
+        cap = stack.shape[0]
+        for t in range(ntri):
+            f = flags[t]
+            if f != 0:
+                for j in range(3):
+                    if f & (1 << j):
+                        if sp < cap:
+                            stack[sp] = 3 * t + j
+                        sp += 1
+    return sp, bad
+
+
+@njit(error_model="numpy", nogil=True)
+def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par):
     """Make the kept triangulation Delaunay for the current positions and
     leave fresh circumcentres in dvec.  The same routine runs at the start of
     every step and before any observable, so splitting a run into several
     calls gives bitwise the same trajectory.  Returns OK or NEED_REBUILD
-    (reason in counts[2]).  ``par``: use the threaded pre-test (same result)."""
+    (reason in counts[2]).  ``par``: None, or the threaded buffers to use the
+    threaded pre-test (same result; module docstring)."""
     ntri = 2 * n
-    if par:
-        bad = -1
-        if circ_par(pos, tri, off, ntri, Lx, Ly, dvec, flags) > 0:
-            for t in range(ntri):
-                if flags[t] != 0:
-                    bad = t
-                    break
-        sp = 0
-        if bad < 0 and pretest_par(adj, ntri, dvec, PRETEST_TOL, flags) > 0:
-            cap = stack.shape[0]
-            for t in range(ntri):
-                f = flags[t]
-                if f != 0:
-                    for j in range(3):
-                        if f & (1 << j):
-                            if sp < cap:
-                                stack[sp] = 3 * t + j
-                            sp += 1
-    else:
+    if par is None:
         sp, bad = circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack)
+    else:
+        sp, bad = circ_and_pretest_par(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack, par[0])
     if bad >= 0 or sp > stack.shape[0]:
         counts[2] = 3 if bad >= 0 else 4
         return NEED_REBUILD
@@ -104,26 +136,24 @@ def refresh_touched(pos, tri, off, ntri, Lx, Ly, dvec, touched, counts):
 
 
 @njit(error_model="numpy", nogil=True)
-def _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par, abuf, pbuf, fbuf):
+def _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par):
+    """Dual edges, areas and perimeters, the energy's coefficients, forces (``par``: module docstring)."""
     ntri = 2 * n
-    if par:
-        edge_pass_par(tri, adj, ntri, n, dvec, evec, il, area, perim, abuf, pbuf)
-    else:
+    if par is None:
         edge_pass(tri, adj, ntri, n, dvec, evec, il, area, perim)
-    if par:
-        coefficients_par(n, ctype, table, area, perim, ka, gp)
-    else:
         coefficients(n, ctype, table, area, perim, ka, gp)
-    if par:
-        force_pass_par(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force, fbuf)
-    else:
         force_pass(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force)
+    else:
+        edge_pass_par(tri, adj, ntri, n, dvec, evec, il, area, perim, par[1], par[2])
+        coefficients_par(n, ctype, table, area, perim, ka, gp)
+        force_pass_par(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force, par[3])
 
 
 @njit(error_model="numpy", nogil=True)
-def _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par, flags):
+def _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par):
     """Euler move; returns the first cell that breaks the displacement bound, or -1."""
-    if par:
+    if par is not None:
+        flags = par[0]
         if move_par(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, flags) > 0:
             for v in range(n):
                 if flags[v] != 0:
@@ -196,8 +226,7 @@ def inversion_time(pos, tri, off, ntri, Lx, Ly, vel):
 
 @njit(error_model="numpy", nogil=True)
 def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec, evec, il, area, perim, ka, gp,
-                  force, stack, touched, counts, use_perim, use_motility, mu, max_disp, max_flips, par, flags, abuf,
-                  pbuf, fbuf, max_sub):
+                  force, stack, touched, counts, use_perim, use_motility, mu, max_disp, max_flips, par, max_sub):
     """One step of length dt as substeps that the kept triangulation can follow.
 
     Starts from a valid Delaunay triangulation with fresh circumcentres.  Each
@@ -214,8 +243,7 @@ def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec
     t_done = 0.0
     nsub = 0
     while t_done < dt:
-        _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par, abuf, pbuf,
-                fbuf)
+        _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par)
         vmax = 0.0
         for v in range(n):
             ux, uy = displacement(v, force, pol, ctype, table, 1.0, mu, use_motility)
@@ -241,10 +269,10 @@ def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec
                 counts[7] += nsub
                 counts[2] = 14
                 return NEED_REBUILD
-            bad = _move(n, pos, force, pol, ctype, table, tau, mu, use_motility, max_disp, par, flags)
+            bad = _move(n, pos, force, pol, ctype, table, tau, mu, use_motility, max_disp, par)
             if bad < 0:
                 st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
-                                     par, flags)
+                                     par)
                 if st == OK:
                     break
                 if counts[2] != 3:  # a flip failed: the caller rebuilds from these positions
@@ -261,16 +289,163 @@ def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec
 
 
 
+@njit(error_model="numpy", nogil=True)
+def _mech_step(dt, mu, key, gstep, sq, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly, dvec, evec, il, area,
+               perim, ka, gp, force, stack, touched, counts, pos_prev, pos_euler, use_perim, use_motility, use_noise,
+               max_disp, max_flips, par, adaptive):
+    """One step of the mechanics (everything in a step but growth and the periodic wrap): forces, Euler move,
+    Delaunay repair, the refined and adaptive rescues, polarity noise (step ``gstep``).  Returns
+    ``(status, cell)``: OK or NEED_REBUILD after the noise; or BLOWUP with the offending cell, before it
+    (the caller reports the step as not done).  See :func:`run_steps`."""
+    ntri = 2 * n
+    for v in range(n):
+        pos_prev[v, 0] = pos[v, 0]
+        pos_prev[v, 1] = pos[v, 1]
+    _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par)
+    bad = _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par)
+    if bad >= 0:
+        refine = True
+        st = BLOWUP
+    else:
+        st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par)
+        refine = st != OK and counts[2] == 3
+        if refine:
+            for v in range(n):
+                pos_euler[v, 0] = pos[v, 0]
+                pos_euler[v, 1] = pos[v, 1]
+    partial = False
+    if refine:
+        first_bad = bad
+        # the kept triangulation, valid at the old positions (rare path: copies are fine)
+        tri_s = tri[:ntri].copy()
+        off_s = off[:ntri].copy()
+        adj_s = adj[:ntri].copy()
+        cc_s = cc[:n].copy()
+        k = 1
+        for _ in range(MAX_REFINE):
+            k *= 2
+            for v in range(n):
+                pos[v, 0] = pos_prev[v, 0]
+                pos[v, 1] = pos_prev[v, 1]
+            tri[:ntri] = tri_s
+            off[:ntri] = off_s
+            adj[:ntri] = adj_s
+            cc[:n] = cc_s
+            st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par)
+            if st != OK:
+                break
+            # the finest level accepts any finite move below a quarter box (what an
+            # unguarded Euler code does); coarser levels keep the one-spacing bound
+            lim = max_disp if k < (1 << MAX_REFINE) else 0.25 * min(Lx, Ly)
+            for _j in range(k):
+                _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par)
+                bad = _move(n, pos, force, pol, ctype, table, dt / k, mu, use_motility, lim, par)
+                if bad >= 0:
+                    st = BLOWUP
+                    break
+                st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
+                                     par)
+                if st != OK:
+                    if k == (1 << MAX_REFINE) and counts[2] == 3:
+                        # still inverting at the finest level: end the step here
+                        # (mechanics advanced by (j+1)/k of dt) and rebuild
+                        partial = True
+                    break
+            if st == OK or partial:
+                counts[3] += 1
+                break
+        if partial and adaptive:
+            # still inverting at 1024 uniform substeps: redo the step with substeps sized to what the kept
+            # triangulation can follow (only here, so every step that succeeded before is unchanged)
+            for v in range(n):
+                pos[v, 0] = pos_prev[v, 0]
+                pos[v, 1] = pos_prev[v, 1]
+            tri[:ntri] = tri_s
+            off[:ntri] = off_s
+            adj[:ntri] = adj_s
+            cc[:n] = cc_s
+            st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par)
+            if st == OK:
+                st = adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec, evec, il,
+                                   area, perim, ka, gp, force, stack, touched, counts, use_perim, use_motility,
+                                   mu, max_disp, max_flips, par, MAX_ADAPTIVE)
+            if st == OK:
+                counts[6] += 1
+                partial = False
+        elif partial:
+            counts[2] = 14
+            st = NEED_REBUILD
+        elif st != OK:
+            if first_bad >= 0 or st == BLOWUP:
+                return BLOWUP, first_bad if first_bad >= 0 else bad
+            for v in range(n):
+                pos[v, 0] = pos_euler[v, 0]
+                pos[v, 1] = pos_euler[v, 1]
+            tri[:ntri] = tri_s
+            off[:ntri] = off_s
+            adj[:ntri] = adj_s
+            cc[:n] = cc_s
+            st = NEED_REBUILD
+    if use_noise:
+        if par is None:
+            noise(n, pol, ctype, sq, key, gstep)
+        else:
+            noise_par(n, pol, ctype, sq, key, gstep)
+    return st, -1
+
+
+# run_steps' ``growth`` tuple, in this order (tissue.py builds it)
+GROWTH_FIELDS = ("law", "P_h", "sampler", "div_dist", "min_cells", "max_cells", "rb", "rd", "vrb", "vrd", "ev_kind",
+                 "ev_cell", "dead", "ring_buf", "mut")
+
+
+@njit(error_model="numpy", nogil=True)
+def _growth_step(dt, key, gstep, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly, dvec, area, perim, stack,
+                 touched, counts, max_flips, par, growth):
+    """Births and deaths of step ``gstep`` (rates at the step's start geometry), applied with local insertions
+    and removals, then the triangulation's repair.  Returns ``(status, cell, n)``: OK to go on, else the status
+    :func:`run_steps` reports (``cell``: the number of events for TOO_MANY_EVENTS)."""
+    (law, P_h, sampler, div_dist, min_cells, max_cells, rb, rd, vrb, vrd, ev_kind, ev_cell, dead, ring_buf,
+     mut) = growth
+    cap_cells = pos.shape[0]
+    tot = rates(n, ctype, table, area, perim, law, P_h, rb, rd)
+    if tot > 0.0:
+        if sampler == 0:
+            m = sample_bernoulli(n, rb, rd, dt, key, gstep, ev_kind, ev_cell)
+        else:
+            m = sample_exact(n, rb, rd, dt, key, gstep, ev_kind, ev_cell, vrb, vrd)
+        nb_ = 0
+        for e in range(min(m, ev_kind.shape[0])):
+            if ev_kind[e] == 1:
+                nb_ += 1
+        if m > ev_kind.shape[0] or n + nb_ + 1 > cap_cells:
+            return TOO_MANY_EVENTS, m, n
+        if m > 0:
+            n, st = apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx, Ly, area,
+                                 div_dist, key, gstep, stack, touched, counts, max_flips, ring_buf, dead, min_cells,
+                                 mut)
+            if st == TOO_FEW:
+                return TOO_FEW, -1, n
+            if st == OK:
+                st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
+                                     par)
+            if st != OK:
+                counts[2] += 10  # reason + 10: raised by the division/death updates
+                return st, -1, n
+    if n > max_cells:
+        return TOO_MANY, -1, n
+    if n < min_cells:
+        return TOO_FEW, -1, n
+    return OK, -1, n
+
+
 @njit(error_model="numpy", nogil=True)  # nogil: tissues can step in parallel threads
 def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly,
               dvec, evec, il, area, perim, ka, gp, force, stack, touched, counts, shift,
-              pos_prev, pos_euler, use_perim, use_motility, use_noise, max_disp, max_flips,
-              par, flags, abuf, pbuf, fbuf,
-              growth_on, law, P_h, sampler, div_dist, min_cells, max_cells, rb, rd, vrb, vrd, ev_kind, ev_cell,
-              dead, ring_buf, mut, adaptive):
+              pos_prev, pos_euler, use_perim, use_motility, use_noise, max_disp, max_flips, par, growth, adaptive):
     """Advance up to ``n_steps``.  Returns ``(steps_done, status, cell, n)``.
 
-    Each step: dual edges, areas, perimeters and forces on the (valid) kept
+    Each step (:func:`_mech_step`): dual edges, areas, perimeters and forces on the (valid) kept
     triangulation; Euler move; Delaunay repair at the new positions (pre-test,
     exact test and Lawson flips); polarity noise.  A move that inverts a
     triangle or breaks the displacement bound (a near-coincident pair
@@ -282,157 +457,41 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
     :func:`adaptive_step` (counted in counts[6], its substeps in counts[7])
     before falling back to a global rebuild.
 
-    With ``growth_on``, after the polarity noise each step samples births and
-    deaths from the rates at the step's start geometry (growth.py), applies
-    them with local insertions and removals, and repairs the triangulation.
+    ``par``: None (one thread) or the threaded passes' buffers ``(flags, abuf, pbuf, fbuf)``.
+    ``growth``: None, or the tuple :data:`GROWTH_FIELDS`: then after the polarity noise each step
+    samples births and deaths from the rates at the step's start geometry (growth.py), applies
+    them with local insertions and removals, and repairs the triangulation (:func:`_growth_step`).
     The arrays need room for ``n + n // 8 + 16`` cells at every step start
     (else NEED_GROW is returned before the step).  ``mut`` (one row per cell
     type: target type or -1, probability) mutates the new daughter of a
-    division (growth.py).
+    division (growth.py).  Each (par, growth) combination of None / tuple is compiled on its own
+    (module docstring).
     """
     cap_cells = pos.shape[0]
-    ntri = 2 * n
     sq = np.empty(table.shape[0])
     for ty in range(table.shape[0]):
         sq[ty] = math.sqrt(2.0 * table[ty, _DR] * dt)
-    st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
-                             par, flags)
+    st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par)
     if st != OK:
         return 0, st, -1, n
     for s in range(n_steps):
-        if growth_on and n + n // 8 + 16 > cap_cells:
-            return s, NEED_GROW, -1, n
-        for v in range(n):
-            pos_prev[v, 0] = pos[v, 0]
-            pos_prev[v, 1] = pos[v, 1]
-        _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim,
-                    par, abuf, pbuf, fbuf)
-        bad = _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par, flags)
-        if bad >= 0:
-            refine = True
-            st = BLOWUP
-        else:
-            st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
-                                 par, flags)
-            refine = st != OK and counts[2] == 3
-            if refine:
-                for v in range(n):
-                    pos_euler[v, 0] = pos[v, 0]
-                    pos_euler[v, 1] = pos[v, 1]
-        partial = False
-        if refine:
-            first_bad = bad
-            # the kept triangulation, valid at the old positions (rare path: copies are fine)
-            tri_s = tri[:ntri].copy()
-            off_s = off[:ntri].copy()
-            adj_s = adj[:ntri].copy()
-            cc_s = cc[:n].copy()
-            k = 1
-            for _ in range(MAX_REFINE):
-                k *= 2
-                for v in range(n):
-                    pos[v, 0] = pos_prev[v, 0]
-                    pos[v, 1] = pos_prev[v, 1]
-                tri[:ntri] = tri_s
-                off[:ntri] = off_s
-                adj[:ntri] = adj_s
-                cc[:n] = cc_s
-                st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
-                                     par, flags)
-                if st != OK:
-                    break
-                # the finest level accepts any finite move below a quarter box (what an
-                # unguarded Euler code does); coarser levels keep the one-spacing bound
-                lim = max_disp if k < (1 << MAX_REFINE) else 0.25 * min(Lx, Ly)
-                for _j in range(k):
-                    _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim,
-                            par, abuf, pbuf, fbuf)
-                    bad = _move(n, pos, force, pol, ctype, table, dt / k, mu, use_motility, lim, par,
-                                flags)
-                    if bad >= 0:
-                        st = BLOWUP
-                        break
-                    st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts,
-                                         max_flips, par, flags)
-                    if st != OK:
-                        if k == (1 << MAX_REFINE) and counts[2] == 3:
-                            # still inverting at the finest level: end the step here
-                            # (mechanics advanced by (j+1)/k of dt) and rebuild
-                            partial = True
-                        break
-                if st == OK or partial:
-                    counts[3] += 1
-                    break
-            if partial and adaptive:
-                # still inverting at 1024 uniform substeps: redo the step with substeps sized to what the kept
-                # triangulation can follow (only here, so every step that succeeded before is unchanged)
-                for v in range(n):
-                    pos[v, 0] = pos_prev[v, 0]
-                    pos[v, 1] = pos_prev[v, 1]
-                tri[:ntri] = tri_s
-                off[:ntri] = off_s
-                adj[:ntri] = adj_s
-                cc[:n] = cc_s
-                st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
-                                     par, flags)
-                if st == OK:
-                    st = adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec, evec, il,
-                                       area, perim, ka, gp, force, stack, touched, counts, use_perim, use_motility,
-                                       mu, max_disp, max_flips, par, flags, abuf, pbuf, fbuf, MAX_ADAPTIVE)
-                if st == OK:
-                    counts[6] += 1
-                    partial = False
-            elif partial:
-                counts[2] = 14
-                st = NEED_REBUILD
-            elif st != OK:
-                if first_bad >= 0 or st == BLOWUP:
-                    return s, BLOWUP, first_bad if first_bad >= 0 else bad, n
-                for v in range(n):
-                    pos[v, 0] = pos_euler[v, 0]
-                    pos[v, 1] = pos_euler[v, 1]
-                tri[:ntri] = tri_s
-                off[:ntri] = off_s
-                adj[:ntri] = adj_s
-                cc[:n] = cc_s
-                st = NEED_REBUILD
-        if use_noise and par:
-            noise_par(n, pol, ctype, sq, key, step0 + s)
-        elif use_noise:
-            noise(n, pol, ctype, sq, key, step0 + s)
+        if growth is not None:
+            if n + n // 8 + 16 > cap_cells:
+                return s, NEED_GROW, -1, n
+        st, cell = _mech_step(dt, mu, key, step0 + s, sq, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly, dvec,
+                              evec, il, area, perim, ka, gp, force, stack, touched, counts, pos_prev, pos_euler,
+                              use_perim, use_motility, use_noise, max_disp, max_flips, par, adaptive)
+        if st == BLOWUP:
+            return s, BLOWUP, cell, n
         if st != OK:
             return s + 1, st, -1, n
-        if growth_on:
-            tot = rates(n, ctype, table, area, perim, law, P_h, rb, rd)
-            if tot > 0.0:
-                if sampler == 0:
-                    m = sample_bernoulli(n, rb, rd, dt, key, step0 + s, ev_kind, ev_cell)
-                else:
-                    m = sample_exact(n, rb, rd, dt, key, step0 + s, ev_kind, ev_cell, vrb, vrd)
-                nb_ = 0
-                for e in range(min(m, ev_kind.shape[0])):
-                    if ev_kind[e] == 1:
-                        nb_ += 1
-                if m > ev_kind.shape[0] or n + nb_ + 1 > cap_cells:
-                    return s + 1, TOO_MANY_EVENTS, m, n
-                if m > 0:
-                    n, st = apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx, Ly, area,
-                                         div_dist, key, step0 + s, stack, touched, counts, max_flips, ring_buf,
-                                         dead, min_cells, mut)
-                    if st == TOO_FEW:
-                        return s + 1, TOO_FEW, -1, n
-                    ntri = 2 * n
-                    if st == OK:
-                        st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts,
-                                             max_flips, par, flags)
-                    if st != OK:
-                        counts[2] += 10  # reason + 10: raised by the division/death updates
-                        return s + 1, st, -1, n
-            if n > max_cells:
-                return s + 1, TOO_MANY, -1, n
-            if n < min_cells:
-                return s + 1, TOO_FEW, -1, n
+        if growth is not None:
+            st, cell, n = _growth_step(dt, key, step0 + s, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly, dvec,
+                                       area, perim, stack, touched, counts, max_flips, par, growth)
+            if st != OK:
+                return s + 1, st, cell, n
         if (step0 + s + 1) % WRAP_EVERY == 0:
+            ntri = 2 * n
             wrap(pos, tri, off, n, ntri, Lx, Ly, shift)
             for v in range(n):  # keep |pol| = 1 against round-off drift
                 r = 1.0 / math.sqrt(pol[v, 0] ** 2 + pol[v, 1] ** 2)

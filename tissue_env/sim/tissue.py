@@ -187,9 +187,6 @@ class Tissue:
         # flips, touched, reason, refined, births, deaths, adaptive steps, adaptive substeps, mutations
         self._counts = np.zeros(9, dtype=np.int64)
         self._ringbuf = np.zeros(_RING_MAX, dtype=np.int32)
-        self._flags_dummy = np.zeros(1, dtype=np.int32)
-        self._abuf_dummy = np.zeros((1, 1))
-        self._fbuf_dummy = np.zeros((1, 1, 2))
 
     @classmethod
     def random(cls, n: int, types: Sequence[CellType] | None = None, fractions: Sequence[float] | None = None,
@@ -319,8 +316,7 @@ class Tissue:
         n = self._n
         self._counts[:] = 0
         st = ensure_delaunay(self._pos, self._tri, self._off, self._adj, self._cc, n, self._Lx, self._Ly,
-                             self._dvec, self._stack, self._touched, self._counts, 10 * n + 1000, False,
-                             self._flags_dummy)
+                             self._dvec, self._stack, self._touched, self._counts, 10 * n + 1000, None)
         self._stats["flips"] += int(self._counts[0])
         if st != tg.OK:
             if not allow_rebuild:
@@ -789,9 +785,10 @@ class Tissue:
         return max(1, min(mx, free))
 
     def _buffers(self, par):
+        """run_steps' ``par``: None (one thread; the threaded kernels are then not compiled) or the buffers."""
         from .parallel import NCHUNK
         if not par:
-            return (self._flags_dummy, self._abuf_dummy, self._abuf_dummy, self._fbuf_dummy)
+            return None
         cap = self._cap
         if getattr(self, "_par_cap", 0) != cap:
             self._flags = np.zeros(2 * cap, dtype=np.int32)
@@ -802,11 +799,10 @@ class Tissue:
         return (self._flags, self._abuf, self._pbuf, self._fbuf)
 
     def _growth_buffers(self, g):
+        """run_steps' ``growth`` (dynamics.GROWTH_FIELDS): None without growth (its kernels are then not compiled)."""
         cap = self._cap
         if g is None:
-            z = self._abuf_dummy[0]
-            zi = self._flags_dummy
-            return (z, z, z, z, zi, zi, zi, self._ringbuf, self._abuf_dummy)
+            return None
         if getattr(self, "_gcap", 0) != cap:
             ecap = cap // 8 + 16
             self._rb = np.zeros(cap)
@@ -817,7 +813,8 @@ class Tissue:
             self._ev_cell = np.zeros(ecap, dtype=np.int32)
             self._dead = np.zeros(ecap, dtype=np.int32)
             self._gcap = cap
-        return (self._rb, self._rd, self._vrb, self._vrd, self._ev_kind, self._ev_cell, self._dead, self._ringbuf,
+        return (LAWS[g.law], g.P_h, SAMPLERS[g.sampler], g.division_distance, MIN_CELLS, g.max_cells, self._rb,
+                self._rd, self._vrb, self._vrd, self._ev_kind, self._ev_cell, self._dead, self._ringbuf,
                 g.mutation_table(len(self._types)))
 
     def _advance(self, total, dt):
@@ -860,10 +857,8 @@ class Tissue:
                                         n, self._Lx, self._Ly, self._dvec, self._evec, self._il, self._area,
                                         self._perim, self._ka, self._gp, self._force, self._stack, self._touched,
                                         self._counts, self._shift, self._pos_prev, self._pos_euler, use_perim,
-                                        use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000, par, *bufs,
-                                        g is not None, LAWS[g.law] if g else 0, g.P_h if g else 0.0,
-                                        SAMPLERS[g.sampler] if g else 0, g.division_distance if g else 0.1,
-                                        MIN_CELLS, g.max_cells if g else 0, *ev, self.adaptive)
+                                        use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000, bufs, ev,
+                                        self.adaptive)
                 if s > 0:
                     self._sec_per_step = (time.perf_counter() - t_chunk) / s
                 self._n = n_new

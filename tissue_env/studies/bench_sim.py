@@ -96,14 +96,13 @@ def split_phases(t, steps):
     acc = {"force": 0.0, "move": 0.0, "noise": 0.0, "topology check": 0.0, "flips": 0.0}
     sq = np.sqrt(2.0 * t._table[:, COL["Dr"]] * 0.01)
     key = np.uint64(t._key)
-    fl, ab, fb = t._flags_dummy, t._abuf_dummy, t._fbuf_dummy
     mf = 10 * n + 1000
     for s in range(steps):
         c0 = time.perf_counter()
         dyn._forces(t._tri, t._adj, n, t._ctype, t._table, t._dvec, t._evec, t._il, t._area, t._perim, t._ka,
-                    t._gp, t._force, True, False, ab, ab, fb)
+                    t._gp, t._force, True, None)
         c1 = time.perf_counter()
-        dyn._move(n, t._pos, t._force, t._pol, t._ctype, t._table, 0.01, 1.0, True, 1.0, False, fl)
+        dyn._move(n, t._pos, t._force, t._pol, t._ctype, t._table, 0.01, 1.0, True, 1.0, None)
         c2 = time.perf_counter()
         sp, bad = dyn.circ_and_pretest(t._pos, t._tri, t._off, t._adj, 2 * n, Lx, Ly, t._dvec, t._stack)
         c3 = time.perf_counter()
