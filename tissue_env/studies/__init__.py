@@ -1,7 +1,7 @@
 """Studies and benchmarks: the code behind ``scripts/``.
 
 One module per study (``fig3_invasion``, ``work_precision``, ``stability``,
-...), per benchmark (``bench_sim``, ``bench_threads``, ``bench_sweep``) and per
+...), per benchmark (``bench_sim``, ``bench_threads``, ``bench_sweep``, ``cold_start``) and per
 training driver (``train_sb3``, ``train_multiagent``, ``train_rllib``,
 ``training_table``).  A study has the same shape throughout:
 ``parse_args(argv)`` builds its command line with
