@@ -97,17 +97,22 @@ class TherapyCore:
         self.tumour = {p: 0.0 for p in cfg.tumour_shifts}
         types = self._cell_types()
         t = self._build(types, seed, prng)
+        if cfg.growth_law == "pressure":
+            growth = Growth(law="pressure", P_h=self._homeostatic_pressure(types[0]), sampler=cfg.sampler,
+                            max_cells=growth.max_cells, mutation=mutation)
+        t.growth = growth
         if cfg.warmup > 0:
+            # without growth: the types' growth rates set to 0 (lam = r0 = 0; the mechanics do not read them), so
+            # no cell divides or dies and the trajectory is the one a growth-less tissue takes, through the
+            # step loop the episode runs anyway (one compiled specialisation instead of two: the cold start)
+            t.types = tuple(ct.replace(lam=0.0, r0=0.0) for ct in types)
             try:  # substep: the guard splits steps a stiff type needs (the config's work budget bounds them)
                 t.step(int(round(cfg.warmup / cfg.dt_warmup)), cfg.dt_warmup, substep=True)
             except (SimulationError, ValueError) as e:   # ValueError: the substep budget, refused up front
                 raise SimulationError(f"reset(seed={seed}): the warm-up ({cfg.warmup:g} time units without growth) "
                                       f"failed: {e}", step=getattr(e, "step", -1), cell=getattr(e, "cell", -1),
                                       bound=getattr(e, "bound", ""), kind=getattr(e, "kind", "budget")) from None
-        t.growth = growth
-        if cfg.growth_law == "pressure":
-            t.growth = Growth(law="pressure", P_h=self._homeostatic_pressure(types[0]), sampler=cfg.sampler,
-                              max_cells=growth.max_cells, mutation=mutation)
+            t.types = types
         self.tissue = t
         self._types_key = (tuple(self.effects.tolist()), tuple(self.tumour.values()))
         self._summary = None
