@@ -122,8 +122,9 @@ class MeanField(Agent):
         ix = self.ix
         if self.c_mode == "hexagon" or obs[ix["f"]] <= 0 or obs[ix["f"]] >= 1:
             return obs_mod.hexagon_c()
-        cs = [obs[ix[f"q_{t}"]] / (2 * math.sqrt(obs[ix[f"area_{t}"]])) for t in ("r", "m")]
-        return float(np.mean(cs))
+        cs = [obs[ix[f"q_{t}"]] / (2 * math.sqrt(obs[ix[f"area_{t}"]])) for t in ("r", "m")
+              if obs[ix[f"area_{t}"]] > 0]   # a type absent (e.g. the sensitive mutant gone, the resistant left)
+        return float(np.mean(cs)) if cs else obs_mod.hexagon_c()
 
     def s_table(self, c):
         """Predicted s for every candidate dose vector in ``self.grid``."""
