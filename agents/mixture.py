@@ -5,7 +5,8 @@ For each candidate dose vector it simulates, once, a 50-50 mixture of the
 dosed resident and mutant without birth or death and turns the mean areas
 into ``s(dose) = lam_m (<a_m> - a0_m) - lam_r (<a_r> - a0_r)`` (the mean
 of ``rb - rd = lam x`` per type).  Results are cached on disk (one JSON per
-candidate, keyed by a hash of everything the simulation depends on), so a
+candidate, keyed by a hash of its inputs and of the simulator's and this
+module's source, so a physics change never serves an old s), so a
 second agent for the same scene starts at once.  The policy doses the
 cheapest candidate with ``s <= -margin``; if none, the one with the least s.
 Known bias (docs/report.md): the static mixture overestimates |s| by 3-4.6x
@@ -57,11 +58,22 @@ def mixture_s(cfg, seed):
     return {"s": float(v.mean()), "se": se, "wall_s": time.perf_counter() - c0}
 
 
+def _code_stamp():
+    """What a cached s(dose) depends on besides its inputs: the simulator's
+    source (every module of tissue_env.sim) and this module's :func:`mixture_s`."""
+    import inspect
+
+    from tissue_env.sim._jit import sim_stamp
+
+    own = hashlib.sha256(inspect.getsource(mixture_s).encode()).hexdigest()[:8]
+    return f"{sim_stamp()}-{own}"
+
+
 def _mixture_runs(pairs, dt, n, equil, samples, reps):
     runs = []
     for r, m in pairs:
         cfg = {"resident": r.as_dict(), "mutant": m.as_dict(), "n": n, "equil": float(equil),
-               "samples": samples, "reps": reps, "dt": dt, "version": 1}
+               "samples": samples, "reps": reps, "dt": dt, "code": _code_stamp()}
         key = hashlib.sha1(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:20]
         runs.append(Run(key, cfg, seed=12345))
     return runs

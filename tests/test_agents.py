@@ -112,6 +112,23 @@ def test_predictors_get_the_sign_of_an_a0_mutant(tmp_path):
     assert s[0] > 0 and s[np.argmax(mf.grid[:, 0] - mf.grid[:, 1])] < 0
 
 
+def test_mixture_cache_is_keyed_by_the_simulator_source(tmp_path, monkeypatch):
+    # a physics change must never be answered from the cache: the key holds the simulator's source stamp
+    import agents.mixture as mix
+    import tissue_env.sim._jit as jit
+
+    cfg = preset()
+    kw = dict(cache_dir=tmp_path, levels=2, n=64, equil=1.0, samples=2, reps=1)
+    MixturePredictor(cfg, **kw)
+    files = set(tmp_path.rglob("*.json"))
+    MixturePredictor(cfg, **kw)
+    assert set(tmp_path.rglob("*.json")) == files               # same source: served from the cache
+    monkeypatch.setattr(jit, "sim_stamp", lambda: "0123456789abcdef")
+    assert mix._code_stamp().startswith("0123456789abcdef")
+    MixturePredictor(cfg, **kw)
+    assert len(set(tmp_path.rglob("*.json")) - files) >= 4     # another source: computed again, new entries
+
+
 def test_parallel_adapter_drives_the_pettingzoo_env():
     cfg = preset(**FAST)
     env = TherapyParallelEnv(cfg, tumour=True)

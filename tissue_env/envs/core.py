@@ -163,7 +163,7 @@ class TherapyCore:
         ph = _PH_CACHE.get(key)
         if ph is None:
             hom = HomogeneousGrowth(n0=cfg.n0, cell=res_type)
-            ph = homeostatic_pressure(hom.build(seed=0), n_steps=1000, dt=cfg.dt)
+            ph = homeostatic_pressure(hom.build(seed=PH_SEED), n_steps=PH_STEPS, dt=cfg.dt)
             _PH_CACHE[key] = ph
         return ph
 
@@ -408,6 +408,10 @@ class TherapyCore:
         return out
 
 
+# P_h of the pressure law, per (n0, resident type, dt): the time-averaged pressure of a homogeneous tissue of
+# n0 residents (PH_STEPS steps from the build of seed PH_SEED); in memory, per process (so never older than
+# the code that computed it)
+PH_SEED, PH_STEPS = 0, 1000
 _PH_CACHE: dict = {}
 TEMPLATES = 16          # relaxed tissues kept per n0 for relax="template"
 _TEMPLATES: dict = {}

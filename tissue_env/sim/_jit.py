@@ -69,6 +69,19 @@ def source_stamp(here: Path = _HERE) -> str:
     return h.hexdigest()[:16]
 
 
+def sim_stamp(here: Path = _HERE) -> str:
+    """Hash of every simulator module's source (kernels and pure-Python drivers
+    alike), 16 hex digits: the key for caches of simulated *results* (e.g. the
+    mixture predictor's s(dose)), which any change to the simulator can alter."""
+    h = hashlib.sha256()
+    for f in sorted(here.glob("*.py")):
+        h.update(f.name.encode())
+        h.update(b"\0")
+        h.update(f.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()[:16]
+
+
 def _writable(d: Path) -> bool:
     try:
         d.mkdir(parents=True, exist_ok=True)
