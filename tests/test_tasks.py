@@ -418,8 +418,11 @@ def test_fidelity_levels_set_dt_and_resets_and_stay_reproducible():
     env = gym.make("tissue_env/TherapyToxicity-v0", fidelity="fast")
     a, _ = env.reset(seed=7)
     pa = env.unwrapped.core.tissue.positions.copy()
-    b, _ = env.reset(seed=7)
+    first = [env.step(np.array([0.5], np.float32))[0] for _ in range(3)]
+    b, _ = env.reset(seed=7)   # the episode stepped a copy: the kept template is untouched
     assert np.array_equal(a, b) and np.array_equal(pa, env.unwrapped.core.tissue.positions)
+    again = [env.step(np.array([0.5], np.float32))[0] for _ in range(3)]
+    assert all(np.array_equal(x, y) for x, y in zip(first, again))
     env.reset(seed=8)
     assert not np.array_equal(pa, env.unwrapped.core.tissue.positions)
     env.reset(seed=7)
