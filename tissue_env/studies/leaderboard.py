@@ -110,7 +110,7 @@ def models(root):
     for meta in sorted(Path(root).glob("*/*/final.json")):
         m = json.loads(meta.read_text())
         if (meta.parent / "final.zip").exists():
-            out.setdefault(m["task"], {}).setdefault(m["algo"], []).append(str(meta.parent))
+            out.setdefault(m["task"], {}).setdefault(m.get("label", m["algo"]), []).append(str(meta.parent))
     return out
 
 
@@ -126,7 +126,7 @@ def evaluate_one(config, seed):
         from agents import load_sb3
 
         torch.set_num_threads(1)
-        if config.get("algo") == "SelfPlayPPO":   # the clinician of the zero-sum game, on the plain task
+        if config.get("label", "").startswith("SelfPlayPPO"):   # the clinician of the zero-sum game, on the plain task
             from stable_baselines3 import PPO
 
             from .zoo import SelfPlayClinician
@@ -155,7 +155,7 @@ def runs(tasks, test, results, model_root, scripted_only):
                 out.append(Run(f"{t}-{a}-n{test}", {"task": t, "agent": a, "test": test, "results": results}))
         for algo, dirs in sorted(zoo.get(t, {}).items()):
             for d in dirs:
-                out.append(Run(f"{t}-{Path(d).name}-n{test}", {"task": t, "agent": Path(d).name, "algo": algo,
+                out.append(Run(f"{t}-{Path(d).name}-n{test}", {"task": t, "agent": Path(d).name, "label": algo,
                                                              "model": d, "test": test, "results": results}))
     return out
 
@@ -206,6 +206,24 @@ def algo_mean(records_by_seed):
         r["dose"] = float(np.mean([x["dose"] for x in rs]))
         out.append(r)
     return out
+
+
+def headline(rows, tasks):
+    """One row per task: the baselines, and the best trained algorithm (by its mean over training seeds)."""
+    out = []
+    for t in tasks:
+        rs = {r["agent"]: r for r in rows if r["task"] == t}
+        if not rs:
+            continue
+        algos = [r for a, r in rs.items() if "(mean of" in a]
+        best = max(algos, key=lambda r: r["mean"]) if algos else None
+        out.append([task_id(t).split("/")[-1], rs["no_therapy"]["return"], rs["best_constant"]["return"],
+                    rs["reference"]["return"], rs["oracle"]["return"] if "oracle" in rs else "-",
+                    f"{best['agent'].split(' ')[0]} {best['return']}" if best else "-",
+                    best["paired"] + (" **beats**" if best["paired_lo"] > 0 else "") if best else "-",
+                    best["minus_reference"] if best else "-"])
+    return report.table(["task", "no therapy", "best constant", "reference", "oracle", "best trained (mean of seeds)",
+                         "trained - constant", "trained - reference"], out)
 
 
 def _verdict(lo, hi):
@@ -335,8 +353,8 @@ def main(argv=None):
                 failed.append((r.key, got.get("error", "missing")))
                 continue
             per[r.config["agent"]] = got["result"]["records"]
-            if "algo" in r.config:
-                by_algo.setdefault(r.config["algo"], []).append(got["result"]["records"])
+            if "label" in r.config:
+                by_algo.setdefault(r.config["label"], []).append(got["result"]["records"])
         for algo, recs in sorted(by_algo.items()):
             per[f"{algo} (mean of {len(recs)} seeds)"] = algo_mean(recs)
         if "no_therapy" in per and "best_constant" in per:
@@ -350,6 +368,7 @@ def main(argv=None):
         "fixation, progression, toxicity, collapse or a numerical error). An algorithm's row averages its "
         "training seeds' returns seed by seed; `*_sN` rows are the single training seeds. "
         f"Evaluation wall time of the runs done in this call: {wall / 60:.1f} min.")
+    lines += ["", "## Headline", ""] + headline(rows, tasks)
     for t in tasks:
         rs = [r for r in rows if r["task"] == t]
         if not rs:

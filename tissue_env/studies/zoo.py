@@ -177,7 +177,8 @@ def train_one(config, seed):
     torch.set_num_threads(1)
     task, algo, budget = config["task"], config["algo"], int(config["timesteps"])
     env_id = task_id(task)
-    out = Path(config["out"]) / task / f"{algo}_s{seed}"
+    label = config.get("label", algo)
+    out = Path(config["out"]) / task / f"{label}_s{seed}"
     ckpt = out / "checkpoints"
     shutil.rmtree(ckpt, ignore_errors=True)
     ckpt.mkdir(parents=True, exist_ok=True)
@@ -204,7 +205,7 @@ def train_one(config, seed):
         curve.append({"steps": int(p.stem.split("_")[1]), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
     shutil.rmtree(ckpt, ignore_errors=True)
     probe = make_registered(env_id)
-    meta = {"algo": algo, "env": env_id, "task": task, "train_fidelity": TRAIN_FIDELITY,
+    meta = {"algo": algo, "label": label, "env": env_id, "task": task, "train_fidelity": TRAIN_FIDELITY,
             "observation_space": repr(probe.observation_space), "action_space": repr(probe.action_space),
             "seed": seed, "train_seeds": [TRAIN_SEEDS[0], TRAIN_SEEDS[-1]], "timesteps": int(model.num_timesteps),
             "n_envs": N_ENVS, "reward_scale": REWARD_SCALE, "hyper": HYPER[algo], "wall_s": wall, "commit": commit(),
@@ -214,9 +215,13 @@ def train_one(config, seed):
 
 
 def runs(tasks, algos, seeds, scale, out):
+    """One run per (task, algorithm, seed); a budget other than BUDGET (``scale`` != 1) is its own agent,
+    labelled e.g. ``PPOx4`` (its own models and results, next to the 1x ones)."""
     from tissue_env.sweep import Run
 
-    return [Run(f"{t}-{a}-s{s}", {"task": t, "algo": a, "timesteps": int(BUDGET[a] * scale), "out": str(out)}, s)
+    tag = "" if scale == 1 else f"x{scale:g}"
+    return [Run(f"{t}-{a}{tag}-s{s}", {"task": t, "algo": a, "label": f"{a}{tag}",
+                                         "timesteps": int(BUDGET[a] * scale), "out": str(out)}, s)
             for t in tasks for a in PLAN[t] if a in algos for s in seeds]
 
 
