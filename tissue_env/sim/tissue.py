@@ -762,10 +762,11 @@ class Tissue:
         deterministic and independent of the thread count, but different
         from the single-thread kernels at round-off, so bitwise
         reproducibility holds per setting.  ``"auto"`` uses all of numba's
-        threads when ``n >= PAR_MIN_CELLS`` and no other process is running
-        (``/proc/loadavg``), else one: scripts/bench/bench_sim.py measured two
-        threads slower than one below 4096 cells and whenever the other core
-        was busy.
+        threads (``NUMBA_NUM_THREADS``) while ``n >= PAR_MIN_CELLS``, else
+        one: scripts/bench/bench_sim.py measured two threads slower than one
+        below 4096 cells.  It never looks at the machine's load (a trajectory
+        must not depend on what else runs): on a shared machine, set an
+        integer, or ``NUMBA_NUM_THREADS``.
         """
         return getattr(self, "_threads", 1)
 
@@ -784,14 +785,7 @@ class Tissue:
         if k != "auto":
             return k
         mx = numba.config.NUMBA_NUM_THREADS
-        if self._n < PAR_MIN_CELLS or mx < 2:
-            return 1
-        try:
-            running = int(open("/proc/loadavg").read().split()[3].split("/")[0])
-        except (OSError, ValueError, IndexError):
-            running = int(os.getloadavg()[0]) + 1
-        free = (os.cpu_count() or 1) - (running - 1)
-        return max(1, min(mx, free))
+        return 1 if self._n < PAR_MIN_CELLS or mx < 2 else mx
 
     def _buffers(self, par):
         """run_steps' ``par``: None (one thread; the threaded kernels are then not compiled) or the buffers."""

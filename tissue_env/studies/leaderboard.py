@@ -277,8 +277,10 @@ def plot_curves(zoo, path):
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
     for ax, t in zip(axes[0], tasks):
         for algo, dirs in sorted(zoo[t].items()):
-            curves = [json.loads((Path(d) / "final.json").read_text())["curve"] for d in dirs]
-            steps = np.array([p["steps"] for p in curves[0]])
+            metas = [json.loads((Path(d) / "final.json").read_text()) for d in dirs]
+            curves = [m["curve"] for m in metas]
+            per_env_step = 2 if metas[0].get("algo") == "SelfPlayPPO" else 1   # it counts agent steps: 2 per env step
+            steps = np.array([p["steps"] for p in curves[0]]) / per_env_step
             vals = np.array([[p["mean"] for p in c] for c in curves if len(c) == len(steps)])
             m = vals.mean(axis=0)
             line, = ax.plot(steps, m, marker="o", label=f"{algo} ({len(vals)} seeds)")
@@ -367,7 +369,9 @@ def main(argv=None):
         "interval; extinct / failed: count of episodes with a 95 % Wilson interval of the rate (failed = "
         "fixation, progression, toxicity, collapse or a numerical error). An algorithm's row averages its "
         "training seeds' returns seed by seed; `*_sN` rows are the single training seeds. "
-        f"Evaluation wall time of the runs done in this call: {wall / 60:.1f} min.")
+        f"Evaluation wall time of the runs done in this call: {wall / 60:.1f} min; each run's own in "
+        "results/leaderboard_runs/. Training wall times come from the training runs (models/zoo/*/*/final.json), "
+        "which shared the 2 cores with other runs: they state the budget, they are not benchmarks.")
     lines += ["", "## Headline", ""] + headline(rows, tasks)
     for t in tasks:
         rs = [r for r in rows if r["task"] == t]

@@ -7,7 +7,9 @@ env step, and the share of an env step spent outside the compiled step loop.
 
 Throughput blocks: a constant neutral dose (0.5 of the first therapy), no
 episode end (horizon and bounds lifted), ``--steps`` env steps per block;
-every mode of an id interleaved round by round (order reversed every other
+the same ``--envs`` episodes (seeds 0..envs-1) stepped in turn by one
+process ("one core") and by the vector envs, so that the speed-up compares
+the same work; every mode of an id interleaved round by round (order reversed every other
 round) so that drift of a shared machine hits all alike; rates are medians
 (min-max) over rounds, speed-ups medians of the per-round ratios to the
 single env.  Reset: ``reset(seed=s)`` for 300 distinct seeds after 200
@@ -56,9 +58,11 @@ class Block:
 
         kw = dict(_open(env_id), fidelity=fidelity)
         self.mode, self.n = mode, n
-        if mode == "single":
-            self.env = make_registered(env_id, **kw)
-            self.env.reset(seed=0)
+        if mode == "single":   # the same n episodes as the vector envs', stepped in turn by this process
+            self.envs = [make_registered(env_id, **kw) for _ in range(n)]
+            for i, e in enumerate(self.envs):
+                e.reset(seed=i)
+            self.env = self.envs[0]
             k = self.env.action_space.shape[0]
         elif mode == "native":
             self.env = TherapyVectorEnv(n, preset=env_id, **kw)
@@ -76,31 +80,40 @@ class Block:
     def run(self, k):
         c = time.perf_counter()
         for _ in range(max(1, k // self.n)):
-            out = self.env.step(self.a)
-            if self.mode == "single" and (out[2] or out[3]):   # an episode that ends anyway (extinction)
-                self.env.reset()
+            if self.mode == "single":
+                for e in self.envs:
+                    out = e.step(self.a)
+                    if out[2] or out[3]:   # an episode that ends anyway (extinction): the vector envs reset too
+                        e.reset()
+            else:
+                self.env.step(self.a)
         return max(1, k // self.n) * self.n / (time.perf_counter() - c)
 
     def close(self):
-        self.env.close()
+        for e in getattr(self, "envs", [self.env]):
+            e.close()
 
 
 def outside_share(env_id, fidelity, steps):
-    """(env step seconds, share outside run_steps) of one env."""
+    """(env step seconds, share outside run_steps) of one env, over ``steps``
+    timed steps (an episode that ends anyway is reset, untimed)."""
     from tissue_env.envs.therapy_env import make_registered
 
     env = make_registered(env_id, fidelity=fidelity, **_open(env_id))
     env.reset(seed=1)
     a = np.zeros(env.action_space.shape[0], np.float32)
     a[0] = 0.5
-    for _ in range(10):
-        env.step(a)
-    k0 = env.core.tissue.kernel_seconds
-    c = time.perf_counter()
-    for _ in range(steps):
-        env.step(a)
-    tot = time.perf_counter() - c
-    return tot / steps, 1.0 - (env.core.tissue.kernel_seconds - k0) / tot
+    tot = kern = 0.0
+    for i in range(steps + 10):
+        k0 = env.core.tissue.kernel_seconds
+        c = time.perf_counter()
+        out = env.step(a)
+        if i >= 10:
+            tot += time.perf_counter() - c
+            kern += env.core.tissue.kernel_seconds - k0
+        if out[2] or out[3]:
+            env.reset(seed=2 + i)
+    return tot / steps, 1.0 - kern / tot
 
 
 def reset_cost(env_id, fidelity, k=300, warm=200):
@@ -139,7 +152,7 @@ def main(argv=None):
     args = cli.parse(ap, SCRIPT, argv)
     load = os.getloadavg()[0]
     fids = args.fidelities.split(",")
-    modes = [("single", 1), ("native", args.envs), ("sb3", args.envs)]
+    modes = [("single", args.envs), ("native", args.envs), ("sb3", args.envs)]
     rows = []
     for env_id in report.progress(args.ids, "ids", unit="id"):
         for fid in fids:
@@ -168,9 +181,9 @@ def main(argv=None):
         f"therapy env (DTRGym's AhnChemo) at ~{ODE_STEPS_PER_S:.0f} env steps/s on this machine (the issue's "
         f"figure, not measured here: DTRGym is not on the registry).")
     lines += report.table(
-        ["id", "fidelity", "one env (steps/s)", f"native, {args.envs} envs", "speed-up", f"SB3 NativeVecEnv, "
-         f"{args.envs} envs", "speed-up", "vs ODE env", "env step (ms)", "outside step loop", "reset (ms)",
-         "reset (env steps)"],
+        ["id", "fidelity", f"one core, {args.envs} envs in turn (steps/s)", f"native, {args.envs} envs", "speed-up",
+         f"SB3 NativeVecEnv, {args.envs} envs", "speed-up", "vs ODE env", "env step (ms)", "outside step loop",
+         "reset (ms)", "reset (env steps)"],
         [[r["id"], r["fidelity"], med(r["rates"]["single"]), med(r["rates"]["native"]),
           med(r["ratio"]["native"], "{:.2f}"), med(r["rates"]["sb3"]), med(r["ratio"]["sb3"], "{:.2f}"),
           f"{np.median(r['rates']['native']) / ODE_STEPS_PER_S:.2f}x", f"{r['step_ms']:.2f}",
