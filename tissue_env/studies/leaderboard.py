@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tissue_env.bench import TEST_SEEDS, Interval, evaluate, paired, summary, wilson
+from tissue_env.bench import TEST_SEEDS, Interval, evaluate, outcomes, paired, summary, wilson
 from tissue_env.envs import ENV_IDS
 
 from . import cli, report
@@ -164,8 +164,11 @@ def _fmt(iv: Interval):
     return f"{iv.mean:.1f} [{iv.lo:.1f}, {iv.hi:.1f}]"
 
 
-def rows_for(task, res):
-    """The task's leaderboard rows (dicts), from {agent: records}."""
+def rows_for(task, res, pooled=None):
+    """The task's leaderboard rows (dicts), from {agent: records}; ``pooled``:
+    {agent: every episode of its training seeds} for the algorithm rows, whose
+    outcome counts are then over all of them (their returns are per-seed means)."""
+    pooled = pooled or {}
     base = res.get("best_constant")
     zero = float(np.mean([r["return"] for r in res["no_therapy"]]))
     top = "oracle" if "oracle" in res else "reference"
@@ -185,6 +188,10 @@ def rows_for(task, res):
                "paired_hi": s["paired"].hi if "paired" in s else math.nan,
                "extinct": oc.get("extinct", (0, (0.0, 0.0))), "failure": None, "steps": s["steps"], "dose": s["dose"],
                "one": top}
+        if agent in pooled:
+            n = len(pooled[agent])
+            oc = {k: (v, wilson(v, n)) for k, v in outcomes(pooled[agent]).items()}
+            row["extinct"] = oc.get("extinct", (0, wilson(0, n)))
         fail = sum(v for k, (v, _) in oc.items() if k in ("fixed", "progression", "toxicity", "collapse", "error"))
         row["failure"] = (fail, wilson(fail, n))
         row["outcomes"] = {k: v for k, (v, _) in oc.items()}
@@ -357,10 +364,13 @@ def main(argv=None):
             per[r.config["agent"]] = got["result"]["records"]
             if "label" in r.config:
                 by_algo.setdefault(r.config["label"], []).append(got["result"]["records"])
+        pooled = {}
         for algo, recs in sorted(by_algo.items()):
-            per[f"{algo} (mean of {len(recs)} seeds)"] = algo_mean(recs)
+            name = f"{algo} (mean of {len(recs)} seeds)"
+            per[name] = algo_mean(recs)
+            pooled[name] = [r for rec in recs for r in rec]
         if "no_therapy" in per and "best_constant" in per:
-            rows += rows_for(t, per)
+            rows += rows_for(t, per, pooled)
     lines = report.header(
         "Therapy benchmark: leaderboard", args.command,
         f"{args.test} test seeds per task (`tissue_env.bench.TEST_SEEDS[:{args.test}]`), reference fidelity, "
@@ -368,7 +378,8 @@ def main(argv=None):
         "reference where no oracle is defined); paired: agent - best constant dose, seed by seed, 95 % t "
         "interval; extinct / failed: count of episodes with a 95 % Wilson interval of the rate (failed = "
         "fixation, progression, toxicity, collapse or a numerical error). An algorithm's row averages its "
-        "training seeds' returns seed by seed; `*_sN` rows are the single training seeds. "
+        "training seeds' returns seed by seed (its extinct / failed counts are over all its seeds' episodes); "
+        "`*_sN` rows are the single training seeds. "
         f"Evaluation wall time of the runs done in this call: {wall / 60:.1f} min; each run's own in "
         "results/leaderboard_runs/. Training wall times come from the training runs (models/zoo/*/*/final.json), "
         "which shared the 2 cores with other runs: they state the budget, they are not benchmarks.")
