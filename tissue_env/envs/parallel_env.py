@@ -29,6 +29,48 @@ from .therapy_env import _seed_from
 
 
 class TherapyParallelEnv(ParallelEnv):
+    """The therapy problem as a PettingZoo Parallel game: one clinician per
+    therapy and, optionally, the tumour as an adaptive opponent.
+
+    ## Description
+    The same tissue, patients, therapies and rewards as :class:`TherapyEnv`
+    (its card holds the model); each therapy is dosed by its own clinician
+    agent (``clinician_<therapy name>``), who all share the reward, and with
+    ``tumour=True`` a ``tumour`` agent offsets the mutant's parameters in
+    ``config.tumour_shifts`` each step and gets the negative reward
+    (zero-sum: extinction is its loss, fixation its win).
+
+    ## Action Space
+    A clinician: ``Box(0, 1, (1,), float32)`` (its dose; ``action="symmetric"``:
+    ``Box(-1, 1)`` with dose = (a + 1) / 2).  The tumour: ``Box(-1, 1, (m,))``,
+    the offset of parameter j being ``a_j * bound_j`` (within the bounds, not
+    cumulative).  An agent missing from the action dict keeps its previous
+    action; an invalid one raises ``ValueError`` naming the agent and element
+    before anything moves.
+
+    ## Observation Space
+    Every agent sees :class:`TherapyEnv`'s vector, plus, when the tumour
+    plays, its current offsets (``Box`` bounds: the layout's and +-bound).
+
+    ## Rewards
+    Clinicians: :class:`TherapyEnv`'s reward; the tumour: its negative.
+
+    ## Starting State
+    As :class:`TherapyEnv` (``reset(seed)`` draws the patient and the tissue).
+
+    ## Episode End
+    As :class:`TherapyEnv`, for everyone at once; the agent list is then
+    emptied.  ``step()`` after the end raises ``RuntimeError``.
+
+    ## Arguments
+    ``TherapyParallelEnv(config=None, tumour=False, render_mode=None)``.
+    AEC: ``pettingzoo.utils.conversions.parallel_to_aec``.  For one shared
+    policy: ``tissue_env.studies.train_multiagent.IndicatedParallelEnv``.
+
+    ## Version History
+    - v0: clinicians per therapy, the adaptive tumour, the tasks' configurations.
+    """
+
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10, "name": "tissue_env_therapy_v0",
                 "is_parallelizable": True}
 

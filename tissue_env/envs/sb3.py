@@ -27,6 +27,37 @@ from .vector_env import TherapyVectorEnv
 
 
 class NativeVecEnv(VecEnv):
+    """Stable-Baselines3 ``VecEnv`` on :class:`~.vector_env.TherapyVectorEnv`'s
+    lanes (the module docstring gives SB3's conventions it follows).
+
+    ## Description
+    ``n_envs`` therapy envs of ``env_id`` (or ``config``), stepped through the
+    native lanes; what SB3's ``DummyVecEnv`` of the same envs would return,
+    bit for bit, faster on several cores (results/bench_env.md).
+
+    ## Action Space / Observation Space
+    The single env's (SB3 batches them).
+
+    ## Rewards
+    The single env's, float32.
+
+    ## Starting State
+    ``seed(s)`` then ``reset()``: env i with ``s + i``.
+
+    ## Episode End
+    An env whose episode ends is reset in the same ``step``;
+    ``info["terminal_observation"]`` holds its last observation and
+    ``info["TimeLimit.truncated"]`` marks a horizon or numerical end.
+
+    ## Arguments
+    ``NativeVecEnv(env_id="tissue_env/Therapy-v0", n_envs=2, config=None,
+    workers=None, backend="processes", render_mode=None, **overrides)``;
+    :func:`make_sb3_vec_env` adds seeding and ``VecMonitor``.
+
+    ## Version History
+    - v0: SB3's VecEnv on the native lanes.
+    """
+
     def __init__(self, env_id="tissue_env/Therapy-v0", n_envs=2, config=None, workers=None, backend="processes",
                  render_mode=None, **overrides):
         self.venv = TherapyVectorEnv(n_envs, config=config, preset=env_id, render_mode=render_mode,

@@ -439,6 +439,45 @@ class _ThreadLane:
 
 
 class TherapyVectorEnv(VectorEnv):
+    """Several :class:`TherapyEnv` episodes stepped in parallel lanes
+    (the module docstring explains the lanes, the channel and the faults).
+
+    ## Description
+    ``num_envs`` copies of one configuration; env i runs on lane ``i %
+    workers`` (lane 0: this process; the others: worker processes or
+    threads).  The registered ids' ``vector_entry_point``:
+    ``gymnasium.make_vec(id, num_envs)`` builds it.
+
+    ## Action Space
+    ``batch_space`` of the single env's (one action per env), validated as a
+    batch by the env's codec before any env moves.
+
+    ## Observation Space
+    ``batch_space`` of the single env's; a fresh array every step.
+
+    ## Rewards
+    The single env's, per env (float64 array).
+
+    ## Starting State
+    ``reset(seed=s)`` seeds env i with ``s + i`` (or a list of seeds): env i
+    is then bitwise :class:`TherapyEnv` reset with that seed, whatever the
+    backend or lane count.
+
+    ## Episode End
+    Per env as :class:`TherapyEnv`; autoreset mode NEXT_STEP (the step after
+    an end resets that env and returns reward 0); ``max_episode_steps``
+    truncates.  Lane pool for custom loops (no autoreset): :meth:`run_each`,
+    :meth:`step_reset`, :meth:`reset_each`.
+
+    ## Arguments
+    ``TherapyVectorEnv(num_envs=2, config=None, preset=..., render_mode=None,
+    max_episode_steps=None, workers=None, backend="processes", spin=SPIN,
+    context=None, timeout=STEP_TIMEOUT, channel=None, **overrides)``.
+
+    ## Version History
+    - v0: processes with a shared-memory channel, threads backend, the lane pool.
+    """
+
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs=2, config: TherapyConfig | None = None, preset="tissue_env/Therapy-v0",
