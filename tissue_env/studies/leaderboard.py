@@ -269,7 +269,8 @@ def budget_of(model_dirs):
     metas = [json.loads((Path(d) / "final.json").read_text()) for d in model_dirs]
     steps = metas[0]["timesteps"]
     wall = np.mean([m["wall_s"] for m in metas])
-    return f"{steps // 1000}k steps ({metas[0]['train_fidelity']}), {wall / 60:.1f} min each, {len(metas)} seeds"
+    what = "agent steps (2 per env step)" if metas[0]["algo"] == "SelfPlayPPO" else "env steps"
+    return f"{steps // 1000}k {what} ({metas[0]['train_fidelity']}), {wall / 60:.1f} min each, {len(metas)} seeds"
 
 
 def plot_curves(zoo, path):
