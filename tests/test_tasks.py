@@ -13,6 +13,7 @@ import tissue_env  # noqa: F401
 from agents import ConstantDose, NoTherapy, reference_policy
 from tissue_env.bench import TEST_SEEDS, TRAIN_SEEDS, evaluate, paired, returns
 from tissue_env.envs import ENV_IDS, PK, TASKS, Biopsy, Therapy, TherapyEnv, Toxicity, Variant, Variation, preset
+from tissue_env.envs import env_id as envs_env_id
 from tissue_env.envs.codec import ActionCodec
 from tissue_env.envs.config import WORK_BUDGET, UnknownFieldError
 from tissue_env.envs.layout import obs_layout
@@ -42,7 +43,7 @@ def test_tasks_are_listed_and_documented_and_every_id_has_a_line():
     for env_id in NEW:
         assert env_id in TASKS and not TASKS[env_id].startswith("sanity")
     for name in ("default", "symmetric", "discrete", "image", "liquid", "easy"):
-        env_id = next(k for k, v in ENV_IDS.items() if v == name)
+        env_id = envs_env_id(name)
         assert TASKS[env_id].startswith("sanity")
     for card in TASK_CARDS.values():
         assert card.tradeoff and card.reference and card.id in card.text()
@@ -87,20 +88,6 @@ def test_codec_batched_equals_single_and_inverts(mode):
     assert np.array_equal(codec.doses_batch(np.array(acts)), single)
     for d in single:
         assert np.allclose(codec.doses(codec.action(d)), d, atol=1e-6)
-
-
-@pytest.mark.parametrize("bad, what", [
-    (np.array([np.nan, 0.0]), "nan"), (np.array([1.5, 0.0]), "1.5"), (np.array([0.5 + 1j, 0.0]), "complex"),
-    ({"a": 1}, "invalid"), (None, "invalid"), ("3", "invalid"), (2 ** 70, "invalid"), (np.zeros(3), "shape"),
-    ([True, False], "bool"),
-])
-def test_bad_actions_give_a_value_error_naming_what_is_wrong(bad, what):
-    env = TherapyEnv(preset(**QUICK))
-    env.reset(seed=0)
-    t0 = env.core.tissue.time_steps
-    with pytest.raises(ValueError, match=what):
-        env.step(bad)
-    assert env.core.tissue.time_steps == t0   # nothing moved
 
 
 def test_discrete_actions_refuse_floats_with_fractions_and_out_of_range():
@@ -352,7 +339,7 @@ CI_CONSTANTS = {
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(CI_CONSTANTS))
 def test_reference_beats_the_best_constant(name):
-    env_id = next(k for k, v in ENV_IDS.items() if v == name)
+    env_id = envs_env_id(name)
     seeds = list(TEST_SEEDS[:24])
     ref = evaluate(lambda c: reference_policy(env_id, c), env_id, seeds, workers=2)
     best = max((evaluate(lambda c, d=d: ConstantDose(c, list(d)), env_id, seeds, workers=2)

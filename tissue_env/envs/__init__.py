@@ -23,7 +23,7 @@ from .config import (
 from .tasks import TASK_CARDS
 
 __all__ = ["TherapyEnv", "TherapyParallelEnv", "TherapyConfig", "Therapy", "Shift", "RewardWeights", "PK",
-           "Toxicity", "Biopsy", "Variant", "Variation", "default_therapies", "ENV_IDS", "PRESETS", "TASKS",
+           "Toxicity", "Biopsy", "Variant", "Variation", "default_therapies", "ENV_IDS", "env_id", "PRESETS", "TASKS",
            "preset"]
 
 PRESETS = preset_names()
@@ -49,6 +49,14 @@ _SANITY = {
 }
 
 # id -> one line (sanity tasks marked as such)
+def env_id(preset_name: str) -> str:
+    """The registered id of a preset (``env_id("toxicity") == "tissue_env/TherapyToxicity-v0"``)."""
+    for k, v in ENV_IDS.items():
+        if v == preset_name:
+            return k
+    raise ValueError(f"preset {preset_name!r} has no registered id; allowed: {sorted(ENV_IDS.values())}")
+
+
 TASKS = {env_id: (_SANITY[name] if name in _SANITY else TASK_CARDS[name].line) for env_id, name in ENV_IDS.items()}
 
 

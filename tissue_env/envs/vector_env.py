@@ -592,10 +592,10 @@ class TherapyVectorEnv(VectorEnv):
         infos = self._infos([info for _, info in res])
         self._autoreset = [False] * self.num_envs
         self._elapsed = [0] * self.num_envs
-        return self._batch_obs([o for o, _ in res]), infos
+        return self.batch_obs([o for o, _ in res]), infos
 
     def step(self, actions):
-        doses = self._doses(actions)  # every action validated before any env moves
+        doses = self.doses(actions)  # every action validated before any env moves
         auto = self._autoreset
         doses = [None if a else d for a, d in zip(auto, doses)]
         res = self._run("step", lambda ids: [doses[i] for i in ids])
@@ -606,7 +606,7 @@ class TherapyVectorEnv(VectorEnv):
         truncs = [x[3] or (not a and cap is not None and e >= cap) for x, a, e in zip(res, auto, elapsed)]
         self._elapsed = elapsed
         self._autoreset = [te or tr for te, tr in zip(terms, truncs)]
-        return (self._batch_obs([x[0] for x in res]), np.array([float(x[1]) for x in res]),
+        return (self.batch_obs([x[0] for x in res]), np.array([float(x[1]) for x in res]),
                 np.array(terms, dtype=bool), np.array(truncs, dtype=bool), self._infos([x[4] for x in res]))
 
     def render(self):
@@ -650,12 +650,6 @@ class TherapyVectorEnv(VectorEnv):
         """Env 0, which lives in this process (its config, spaces, codec and render mode are every env's)."""
         return self._local.envs[0]
 
-    def doses(self, actions):
-        """The doses of a batch of actions (one per env), validated by the env's codec."""
-        return self._doses(actions)
-
-    batch_obs = staticmethod(lambda obs: TherapyVectorEnv._batch_obs(obs))
-
     def close_extras(self, **kwargs):
         self._stop_lanes()
         for env in getattr(self, "_local", _Group([])).envs:
@@ -669,7 +663,7 @@ class TherapyVectorEnv(VectorEnv):
             pass
 
     # ------------------------------------------------------------ helpers
-    def _doses(self, actions):
+    def doses(self, actions):
         """The doses of every env as lists (they pickle ~5x faster than arrays),
         the batch checked at once by the env's codec (the same values, bit for
         bit, and the same message prefixed by the env, as a single env)."""
@@ -717,7 +711,7 @@ class TherapyVectorEnv(VectorEnv):
         return out
 
     @staticmethod
-    def _batch_obs(obs):
+    def batch_obs(obs):
         """A fresh batch (every call: Gymnasium's checker asks for that)."""
         if isinstance(obs[0], dict):
             return {k: _stack([o[k] for o in obs]) for k in obs[0]}

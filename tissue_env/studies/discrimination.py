@@ -33,7 +33,7 @@ from tissue_env.bench import (
     returns,
     t_interval,
 )
-from tissue_env.envs import ENV_IDS
+from tissue_env.envs import env_id
 from tissue_env.envs.tasks import TASK_CARDS
 from tissue_env.envs.therapy_env import make_registered
 
@@ -85,7 +85,7 @@ def levels_for(k):
 
 def measure(name, test, select, top=5, workers=2):
     """One task's row and records (see the module note)."""
-    task = {v: k for k, v in ENV_IDS.items()}[name]
+    task = env_id(name)
     k = len(make_registered(task).config.therapies)
     c0 = time.time()
     grid = constant_grid(k, levels_for(k))

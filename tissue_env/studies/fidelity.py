@@ -23,7 +23,7 @@ import numpy as np
 
 from agents import ConstantDose, reference_policy
 from tissue_env.bench import TEST_SEEDS, evaluate, outcomes, returns, t_interval
-from tissue_env.envs import ENV_IDS
+from tissue_env.envs import env_id
 from tissue_env.envs.config import FIDELITY
 from tissue_env.envs.therapy_env import make_registered
 
@@ -78,10 +78,9 @@ def run_study(args):
     out = Path(args.out)
     disc = json.loads((out / "discrimination.json").read_text())
     seeds = list(TEST_SEEDS[: args.test])
-    by_name = {v: k for k, v in ENV_IDS.items()}
     rows, dump, costs = [], {}, {}
     for name in report.progress(args.tasks.split(","), "tasks", unit="task"):
-        task = by_name[name]
+        task = env_id(name)
         best = disc[name]["row"]["best_constant"]
         pols = {"reference": (lambda cfg, task=task: reference_policy(task, cfg), "reference"),
                 f"constant {tuple(round(x, 2) for x in best)}": (lambda cfg, d=best: ConstantDose(cfg, list(d)),

@@ -39,17 +39,13 @@ from pathlib import Path
 import numpy as np
 
 from tissue_env.bench import TEST_SEEDS, Interval, evaluate, outcomes, paired, summary, wilson
-from tissue_env.envs import ENV_IDS
+from tissue_env.envs import env_id as task_id
 
 from . import cli, report
 
 SCRIPT = "scripts/benchmark_therapies.py"
 TASKS = ("resistance", "toxicity", "collateral", "hidden")
 SCRIPTED = ("no_therapy", "full_dose", "best_constant", "threshold", "mean_field", "mixture", "reference", "oracle")
-
-
-def task_id(task):
-    return next(k for k, v in ENV_IDS.items() if v == task)
 
 
 def best_constant(task, results="results"):

@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 
 from tissue_env.bench import TEST_SEEDS, TRAIN_SEEDS, evaluate, t_interval
-from tissue_env.envs import ENV_IDS
+from tissue_env.envs import env_id as task_id
 
 from . import cli
 
@@ -58,10 +58,6 @@ HYPER = {
     "RecurrentPPO": dict(n_steps=256, batch_size=128, n_epochs=10, learning_rate=3e-4, gamma=0.99,
                          gae_lambda=0.95, policy_kwargs={"net_arch": [64, 64], "lstm_hidden_size": 64}),
 }
-
-
-def task_id(task):
-    return next(k for k, v in ENV_IDS.items() if v == task)
 
 
 class TrainSeeds(gym.Wrapper):
@@ -97,6 +93,17 @@ class SelfPlayClinician:
         return (np.asarray(a, np.float32) + 1.0) / 2.0, None
 
 
+def learning_curve(ckpt, load, env_id, seeds):
+    """Mean return (t interval) of every checkpoint under ``ckpt`` (``load(path)`` -> agent) on ``seeds`` at
+    the reference fidelity, in step order; the checkpoints are deleted afterwards."""
+    curve = []
+    for p in sorted(ckpt.glob("m_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1])):
+        iv = t_interval([r["return"] for r in evaluate(load(p), env_id, seeds)])
+        curve.append({"steps": int(p.stem.split("_")[1]), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
+    shutil.rmtree(ckpt, ignore_errors=True)
+    return curve
+
+
 def train_self_play(config, seed):
     """SelfPlayPPO: the resistance task's clinician against an adaptive tumour."""
     import supersuit as ss
@@ -125,13 +132,9 @@ def train_self_play(config, seed):
     model.learn(total_timesteps=budget, callback=CheckpointCallback(every, str(ckpt), name_prefix="m"))
     wall = time.perf_counter() - c0
     model.save(out / "final.zip")
-    curve = []
     seeds = TEST_SEEDS[:CURVE_SEEDS]
-    for p in sorted(ckpt.glob("m_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1])):
-        agent = SelfPlayClinician(PPO.load(p, device="cpu"), len(cfg.tumour_shifts))
-        iv = t_interval([r["return"] for r in evaluate(agent, env_id, seeds)])
-        curve.append({"steps": int(p.stem.split("_")[1]), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
-    shutil.rmtree(ckpt, ignore_errors=True)
+    curve = learning_curve(ckpt, lambda p: SelfPlayClinician(PPO.load(p, device="cpu"), len(cfg.tumour_shifts)),
+                           env_id, seeds)
     meta = {"algo": "SelfPlayPPO", "sb3_algo": "PPO", "env": env_id, "task": task, "train_fidelity": TRAIN_FIDELITY,
             "multiagent": "TherapyParallelEnv(tumour=True), shared PPO policy, one-hot agent indicator, "
                           "action='symmetric'", "tumour_shifts": dict(cfg.tumour_shifts),
@@ -196,14 +199,8 @@ def train_one(config, seed):
     wall = time.perf_counter() - c0
     model.save(out / "final.zip")
     venv.close()
-    curve = []
     seeds = TEST_SEEDS[:CURVE_SEEDS]
-    points = sorted(ckpt.glob("m_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1]))
-    for p in points:
-        m = Algo.load(p, device="cpu")
-        iv = t_interval([r["return"] for r in evaluate(lambda cfg, m=m: m, env_id, seeds)])
-        curve.append({"steps": int(p.stem.split("_")[1]), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
-    shutil.rmtree(ckpt, ignore_errors=True)
+    curve = learning_curve(ckpt, lambda p: Algo.load(p, device="cpu"), env_id, seeds)
     probe = make_registered(env_id)
     meta = {"algo": algo, "label": label, "env": env_id, "task": task, "train_fidelity": TRAIN_FIDELITY,
             "observation_space": repr(probe.observation_space), "action_space": repr(probe.action_space),
