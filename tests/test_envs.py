@@ -123,6 +123,8 @@ def test_therapy_changes_the_mutant_only_as_configured():
     (np.array([np.nan, 0.0]), r"action\[0\].*raise_a0.*nan"),
     (np.array([0.0, 1.5]), r"action\[1\].*lower_p0.*1.5.*\[0, 1\]"),
     (np.array([0.5]), r"shape"),
+    (np.array([0.5 + 1j, 0.0]), r"complex"), ({"a": 1}, r"invalid"), (None, r"invalid"), ("3", r"invalid"),
+    (2 ** 70, r"invalid"), ([True, False], r"bool"),
 ])
 def test_bad_actions_raise_before_anything_changes(bad, match):
     env = TherapyEnv(preset(**SMALL))
