@@ -290,18 +290,6 @@ def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec
 
 
 @njit(error_model="numpy", nogil=True)
-def _put_back(pos, src, tri, off, adj, cc, tri_s, off_s, adj_s, cc_s, n, ntri):
-    """Positions from ``src`` and the triangulation from its saved copy: a step's move undone."""
-    for v in range(n):
-        pos[v, 0] = src[v, 0]
-        pos[v, 1] = src[v, 1]
-    tri[:ntri] = tri_s
-    off[:ntri] = off_s
-    adj[:ntri] = adj_s
-    cc[:n] = cc_s
-
-
-@njit(error_model="numpy", nogil=True)
 def _mech_step(dt, mu, key, gstep, sq, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly, dvec, evec, il, area,
                perim, ka, gp, force, stack, touched, counts, pos_prev, pos_euler, use_perim, use_motility, use_noise,
                max_disp, max_flips, par, adaptive):
@@ -336,7 +324,13 @@ def _mech_step(dt, mu, key, gstep, sq, pos, pol, ctype, table, tri, off, adj, cc
         k = 1
         for _ in range(MAX_REFINE):
             k *= 2
-            _put_back(pos, pos_prev, tri, off, adj, cc, tri_s, off_s, adj_s, cc_s, n, ntri)
+            for v in range(n):
+                pos[v, 0] = pos_prev[v, 0]
+                pos[v, 1] = pos_prev[v, 1]
+            tri[:ntri] = tri_s
+            off[:ntri] = off_s
+            adj[:ntri] = adj_s
+            cc[:n] = cc_s
             st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par)
             if st != OK:
                 break
@@ -363,7 +357,13 @@ def _mech_step(dt, mu, key, gstep, sq, pos, pol, ctype, table, tri, off, adj, cc
         if partial and adaptive:
             # still inverting at 1024 uniform substeps: redo the step with substeps sized to what the kept
             # triangulation can follow (only here, so every step that succeeded before is unchanged)
-            _put_back(pos, pos_prev, tri, off, adj, cc, tri_s, off_s, adj_s, cc_s, n, ntri)
+            for v in range(n):
+                pos[v, 0] = pos_prev[v, 0]
+                pos[v, 1] = pos_prev[v, 1]
+            tri[:ntri] = tri_s
+            off[:ntri] = off_s
+            adj[:ntri] = adj_s
+            cc[:n] = cc_s
             st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par)
             if st == OK:
                 st = adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec, evec, il,
@@ -378,7 +378,13 @@ def _mech_step(dt, mu, key, gstep, sq, pos, pol, ctype, table, tri, off, adj, cc
         elif st != OK:
             if first_bad >= 0 or st == BLOWUP:
                 return BLOWUP, first_bad if first_bad >= 0 else bad
-            _put_back(pos, pos_euler, tri, off, adj, cc, tri_s, off_s, adj_s, cc_s, n, ntri)
+            for v in range(n):
+                pos[v, 0] = pos_euler[v, 0]
+                pos[v, 1] = pos_euler[v, 1]
+            tri[:ntri] = tri_s
+            off[:ntri] = off_s
+            adj[:ntri] = adj_s
+            cc[:n] = cc_s
             st = NEED_REBUILD
     if use_noise:
         if par is None:
