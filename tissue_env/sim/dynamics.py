@@ -40,12 +40,11 @@ from .params import COL
 from .rng import normal_pair, rotate
 from .parallel import (circ_par, displacement, coefficients_par, edge_pass_par, force_pass_par, move_par, noise_par,
                        pretest_par)
-from .growth import NEED_GROW, TOO_FEW, apply_events, rates, sample_bernoulli, sample_exact
-from .triangulation import NEED_REBUILD, OK, lawson, wrap
-
-BLOWUP = 2
-TOO_MANY = 6   # growth: cell number above max_cells
-TOO_MANY_EVENTS = 8
+from .codes import (BLOWUP, C_ADAPTIVE_STEPS, C_ADAPTIVE_SUBSTEPS, C_REASON, C_REFINED, C_TOUCHED, EVENT_REASON,  # noqa: F401
+                    NEED_GROW, NEED_REBUILD, OK, R_INVERTED, R_PRETEST_OVERFLOW, R_STILL_INVERTING, TOO_FEW,
+                    TOO_MANY, TOO_MANY_EVENTS)
+from .growth import apply_events, rates, sample_bernoulli, sample_exact
+from .triangulation import lawson, wrap
 _DR = COL["Dr"]
 WRAP_EVERY = 256
 
@@ -104,7 +103,7 @@ def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, cou
     leave fresh circumcentres in dvec.  The same routine runs at the start of
     every step and before any observable, so splitting a run into several
     calls gives bitwise the same trajectory.  Returns OK or NEED_REBUILD
-    (reason in counts[2]).  ``par``: None, or the threaded buffers to use the
+    (reason in counts[C_REASON]).  ``par``: None, or the threaded buffers to use the
     threaded pre-test (same result; module docstring)."""
     ntri = 2 * n
     if par is None:
@@ -112,10 +111,10 @@ def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, cou
     else:
         sp, bad = circ_and_pretest_par(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack, par[0])
     if bad >= 0 or sp > stack.shape[0]:
-        counts[2] = 3 if bad >= 0 else 4
+        counts[C_REASON] = R_INVERTED if bad >= 0 else R_PRETEST_OVERFLOW
         return NEED_REBUILD
     if sp > 0:
-        counts[1] = 0
+        counts[C_TOUCHED] = 0
         st = lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips)
         if st != OK:
             return st
@@ -126,7 +125,7 @@ def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, cou
 @njit(error_model="numpy", nogil=True)
 def refresh_touched(pos, tri, off, ntri, Lx, Ly, dvec, touched, counts):
     """Circumcentres of the triangles the last Lawson pass flipped."""
-    k = counts[1]
+    k = counts[C_TOUCHED]
     if k > touched.shape[0]:
         for t in range(ntri):
             _circ(pos, tri, off, t, Lx, Ly, dvec)
@@ -234,9 +233,9 @@ def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec
     way to the first triangle inversion (:func:`inversion_time`), at most half
     the displacement bound, then repairs Delaunay by flips; a substep that
     still inverts (round-off) is halved and redone.  Polarity is held.
-    Returns OK, or NEED_REBUILD (counts[2] = 14: more than ``max_sub``
+    Returns OK, or NEED_REBUILD (counts[C_REASON] = R_STILL_INVERTING: more than ``max_sub``
     substeps; or the flip repair's reason) with a valid state at the last
-    good substep.  counts[7] accumulates substeps."""
+    good substep.  counts[C_ADAPTIVE_SUBSTEPS] accumulates substeps."""
     ntri = 2 * n
     vel = np.empty((n, 2))
     start = np.empty((n, 2))
@@ -266,8 +265,8 @@ def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec
         while True:
             nsub += 1
             if nsub > max_sub or not tau > 0.0:
-                counts[7] += nsub
-                counts[2] = 14
+                counts[C_ADAPTIVE_SUBSTEPS] += nsub
+                counts[C_REASON] = R_STILL_INVERTING
                 return NEED_REBUILD
             bad = _move(n, pos, force, pol, ctype, table, tau, mu, use_motility, max_disp, par)
             if bad < 0:
@@ -275,8 +274,8 @@ def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec
                                      par)
                 if st == OK:
                     break
-                if counts[2] != 3:  # a flip failed: the caller rebuilds from these positions
-                    counts[7] += nsub
+                if counts[C_REASON] != R_INVERTED:  # a flip failed: the caller rebuilds from these positions
+                    counts[C_ADAPTIVE_SUBSTEPS] += nsub
                     return st
             for v in range(n):
                 pos[v, 0] = start[v, 0]
@@ -284,7 +283,7 @@ def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec
             tau *= 0.5
             last = False
         t_done = dt if last else t_done + tau
-    counts[7] += nsub
+    counts[C_ADAPTIVE_SUBSTEPS] += nsub
     return OK
 
 
@@ -308,7 +307,7 @@ def _mech_step(dt, mu, key, gstep, sq, pos, pol, ctype, table, tri, off, adj, cc
         st = BLOWUP
     else:
         st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par)
-        refine = st != OK and counts[2] == 3
+        refine = st != OK and counts[C_REASON] == R_INVERTED
         if refine:
             for v in range(n):
                 pos_euler[v, 0] = pos[v, 0]
@@ -346,13 +345,13 @@ def _mech_step(dt, mu, key, gstep, sq, pos, pol, ctype, table, tri, off, adj, cc
                 st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
                                      par)
                 if st != OK:
-                    if k == (1 << MAX_REFINE) and counts[2] == 3:
+                    if k == (1 << MAX_REFINE) and counts[C_REASON] == R_INVERTED:
                         # still inverting at the finest level: end the step here
                         # (mechanics advanced by (j+1)/k of dt) and rebuild
                         partial = True
                     break
             if st == OK or partial:
-                counts[3] += 1
+                counts[C_REFINED] += 1
                 break
         if partial and adaptive:
             # still inverting at 1024 uniform substeps: redo the step with substeps sized to what the kept
@@ -370,10 +369,10 @@ def _mech_step(dt, mu, key, gstep, sq, pos, pol, ctype, table, tri, off, adj, cc
                                    area, perim, ka, gp, force, stack, touched, counts, use_perim, use_motility,
                                    mu, max_disp, max_flips, par, MAX_ADAPTIVE)
             if st == OK:
-                counts[6] += 1
+                counts[C_ADAPTIVE_STEPS] += 1
                 partial = False
         elif partial:
-            counts[2] = 14
+            counts[C_REASON] = R_STILL_INVERTING
             st = NEED_REBUILD
         elif st != OK:
             if first_bad >= 0 or st == BLOWUP:
@@ -430,7 +429,7 @@ def _growth_step(dt, key, gstep, pos, pol, ctype, table, tri, off, adj, cc, n, L
                 st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
                                      par)
             if st != OK:
-                counts[2] += 10  # reason + 10: raised by the division/death updates
+                counts[C_REASON] += EVENT_REASON  # raised by the division/death updates
                 return st, -1, n
     if n > max_cells:
         return TOO_MANY, -1, n
@@ -450,11 +449,11 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
     exact test and Lawson flips); polarity noise.  A move that inverts a
     triangle or breaks the displacement bound (a near-coincident pair
     overshooting) is redone from the old positions as 2, 4, ..., 1024 substeps
-    with the polarity held, counted in ``counts[3]``; if that fails, an
+    with the polarity held, counted in ``counts[C_REFINED]``; if that fails, an
     inversion falls back to the plain Euler step and a global rebuild, a
-    displacement still above the bound is reported as BLOWUP.  counts[0] accumulates flips.
+    displacement still above the bound is reported as BLOWUP.  counts[C_FLIPS] accumulates flips.
     With ``adaptive``, a step still inverting at 1024 substeps is redone by
-    :func:`adaptive_step` (counted in counts[6], its substeps in counts[7])
+    :func:`adaptive_step` (counted in counts[C_ADAPTIVE_STEPS], its substeps in counts[C_ADAPTIVE_SUBSTEPS])
     before falling back to a global rebuild.
 
     ``par``: None (one thread) or the threaded passes' buffers ``(flags, abuf, pbuf, fbuf)``.

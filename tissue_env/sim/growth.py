@@ -55,15 +55,14 @@ import numpy as np
 from ._jit import njit
 from .params import COL
 from .rng import hash3
-from .triangulation import OK, insert, remove
+from .codes import C_BIRTHS, C_DEATHS, C_MUTATIONS, NEED_GROW, OK, TOO_FEW  # noqa: F401
+from .triangulation import insert, remove
 
 if TYPE_CHECKING:
     from .tissue import Tissue
 
 LAWS = {"area": 0, "pressure": 1}
 SAMPLERS = {"bernoulli": 0, "exact": 1}
-NEED_GROW = 5           # status: arrays must grow before the events fit
-TOO_FEW = 7             # status: a death would leave fewer cells than the triangulation supports
 _GROWTH_STREAM = np.uint64(0x6A09E667F3BCC909)
 _MUTATION_STREAM = np.uint64(0xBB67AE8584CAA73B)
 _K, _A0, _G, _P0 = COL["K"], COL["a0"], COL["gamma"], COL["p0"]
@@ -310,7 +309,7 @@ def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx,
                 um, _ = _u2(key ^ _MUTATION_STREAM, gstep, e)
                 if um < mut[ty, 1]:
                     ctype[n] = int(mut[ty, 0])
-                    counts[8] += 1
+                    counts[C_MUTATIONS] += 1
             th = two_pi * u2
             pol[n, 0] = math.cos(th)
             pol[n, 1] = math.sin(th)
@@ -318,7 +317,7 @@ def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx,
             pol[i, 0] = math.cos(th)
             pol[i, 1] = math.sin(th)
             n += 1
-            counts[4] += 1
+            counts[C_BIRTHS] += 1
     for e in range(m):
         if ev_kind[e] == -1:
             dead[nd] = ev_cell[e]
@@ -340,7 +339,7 @@ def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx,
             pol[i, 0] = pol[n - 1, 0]
             pol[i, 1] = pol[n - 1, 1]
             n -= 1
-            counts[5] += 1
+            counts[C_DEATHS] += 1
     return n, OK
 
 

@@ -28,17 +28,10 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from ._jit import njit
+from .codes import C_FLIPS, C_REASON, C_TOUCHED, NEED_REBUILD, OK, R_FLIP_BUDGET, R_NONCONVEX, REASONS  # noqa: F401
 from .predicates import incircle, orient
 
-# status codes shared with dynamics
-OK = 0
-NEED_REBUILD = 1
-# why a rebuild was requested (counts[2])
-REASONS = {0: "unknown", 1: "flip of a non-convex quad", 2: "flip budget or stack exceeded",
-           3: "inverted triangle after a move", 4: "pre-test stack overflow",
-           10: "division/death: local update failed", 11: "division/death: flip of a non-convex quad",
-           12: "division/death: flip budget exceeded", 13: "division/death: inverted triangle",
-           14: "step ended early: still inverting after 1024 substeps"}
+# status codes, counter slots and rebuild reasons: codes.py
 
 
 class TriangulationError(ValueError):
@@ -328,7 +321,7 @@ def lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips
 
     ``stack`` holds corner ids (edge opposite that corner); ``sp`` entries are
     in use.  Flipped triangles are appended to ``touched`` (count in
-    ``counts[1]``); flips are counted in ``counts[0]``.  Returns OK, or
+    ``counts[C_TOUCHED]``); flips are counted in ``counts[C_FLIPS]``.  Returns OK, or
     NEED_REBUILD when the flip budget or the stack overflows, or a flip is
     impossible (non-convex quad: the triangulation is tangled).
     """
@@ -343,25 +336,25 @@ def lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips
         if edge_incircle(pos, tri, off, adj, t, j, Lx, Ly) > 0.0:
             n = adj[t, j] // 3
             if not flip(pos, tri, off, adj, cc, t, j, Lx, Ly):
-                counts[2] = 1
+                counts[C_REASON] = R_NONCONVEX
                 return NEED_REBUILD
             nfl += 1
-            counts[0] += 1
+            counts[C_FLIPS] += 1
             if nfl > max_flips or sp + 4 > cap:
-                counts[2] = 2
+                counts[C_REASON] = R_FLIP_BUDGET
                 return NEED_REBUILD
             stack[sp] = 3 * t
             stack[sp + 1] = 3 * t + 2
             stack[sp + 2] = 3 * n
             stack[sp + 3] = 3 * n + 2
             sp += 4
-            k = counts[1]
+            k = counts[C_TOUCHED]
             if k + 2 <= tcap:
                 touched[k] = t
                 touched[k + 1] = n
-                counts[1] = k + 2
+                counts[C_TOUCHED] = k + 2
             else:
-                counts[1] = tcap + 1  # overflow marker: caller recomputes everything
+                counts[C_TOUCHED] = tcap + 1  # overflow marker: caller recomputes everything
     return OK
 
 
@@ -568,7 +561,7 @@ def remove(pos, tri, off, adj, cc, n, Lx, Ly, v, stack, touched, counts, max_fli
             k = c % 3
             j = (k + 2) % 3  # edge (v, tri[t, k+1])
             if flip(pos, tri, off, adj, cc, t, j, Lx, Ly):
-                counts[0] += 1
+                counts[C_FLIPS] += 1
                 done = True
                 break
         if not done:
