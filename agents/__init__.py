@@ -7,6 +7,8 @@ model trained by ``scripts/train/train_sb3.py`` or ``scripts/train/train_zoo.py`
 ``predict``).  :class:`ParallelAdapter` gives any of them the dict-in/dict-out
 call of the PettingZoo env.
 """
+import numpy as np
+
 from .base import Agent, ParallelAdapter, action_from_doses
 from .mixture import MixturePredictor
 from .reference import AdaptiveTherapy, PhenotypeInference, ResidentLossFeedback, ToxicityAware, reference_policy
@@ -14,7 +16,7 @@ from .scripted import ConstantDose, MeanField, NoTherapy, Threshold
 
 __all__ = ["Agent", "ParallelAdapter", "action_from_doses", "NoTherapy", "ConstantDose", "Threshold", "MeanField",
            "MixturePredictor", "AdaptiveTherapy", "ToxicityAware", "ResidentLossFeedback", "PhenotypeInference",
-           "reference_policy", "load_sb3", "check_spaces", "SCRIPTED"]
+           "reference_policy", "load_sb3", "check_spaces", "NormalizedObservations", "SCRIPTED"]
 
 SCRIPTED = {"no_therapy": NoTherapy, "constant": ConstantDose, "threshold": Threshold, "mean_field": MeanField,
             "mixture": MixturePredictor}
@@ -42,7 +44,7 @@ def load_sb3(path, algo=None, device="cpu", env=None):
     if algo is None:
         if "algo" not in meta:
             raise ValueError(f"algo not given and {meta_path} missing; pass algo='PPO' (or the algorithm used)")
-        algo = meta["algo"]
+        algo = meta.get("sb3_algo", meta["algo"])   # the zoo's "PPO-norm" is SB3's PPO behind VecNormalize
     if hasattr(sb3, algo):
         cls = getattr(sb3, algo)
     else:
@@ -57,7 +59,37 @@ def load_sb3(path, algo=None, device="cpu", env=None):
     model = cls.load(p, device=device)
     if env is not None:
         check_spaces(model, env, trained_on=meta.get("env"))
+    if meta.get("obs_norm") is not None:   # trained behind VecNormalize: apply its frozen statistics
+        model = NormalizedObservations(model, **meta["obs_norm"])
     return model
+
+
+class NormalizedObservations:
+    """A model trained on normalised observations (SB3's ``VecNormalize``
+    with ``norm_obs=True``), acting on raw ones: each observation is mapped to
+    ``clip((obs - mean) / sqrt(var + epsilon), -clip_obs, clip_obs)`` with
+    the statistics frozen at the end of training (saved in the model's
+    ``final.json`` as ``obs_norm``), then handed to the model.  Spaces and
+    recurrent state pass through."""
+
+    def __init__(self, model, mean, var, epsilon=1e-8, clip_obs=10.0):
+        self.model = model
+        self.mean = np.asarray(mean, np.float64)
+        self.scale = np.sqrt(np.asarray(var, np.float64) + float(epsilon))
+        self.clip_obs = float(clip_obs)
+        if self.mean.shape != model.observation_space.shape or self.scale.shape != self.mean.shape:
+            raise ValueError(f"obs_norm: mean {self.mean.shape} / var {self.scale.shape} do not match the model's "
+                             f"observation space {model.observation_space.shape}")
+        self.observation_space = model.observation_space
+        self.action_space = model.action_space
+
+    def normalize(self, obs):
+        o = np.clip((np.asarray(obs, np.float64) - self.mean) / self.scale, -self.clip_obs, self.clip_obs)
+        return o.astype(np.float32)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.model.predict(self.normalize(obs), state=state, episode_start=episode_start,
+                                  deterministic=deterministic)
 
 
 def check_spaces(model, env, trained_on=None):

@@ -39,10 +39,18 @@ from . import cli
 
 SCRIPT = "scripts/train/train_zoo.py"
 TASKS = ("resistance", "toxicity", "collateral", "hidden")
-PLAN = {"resistance": ("PPO", "SAC", "SelfPlayPPO"), "toxicity": ("PPO", "SAC"), "collateral": ("PPO", "SAC"),
-        "hidden": ("PPO", "SAC", "RecurrentPPO")}
+PLAN = {"resistance": ("PPO", "SAC", "SelfPlayPPO", "PPO-norm"), "toxicity": ("PPO", "SAC", "PPO-norm"),
+        "collateral": ("PPO", "SAC", "PPO-norm"), "hidden": ("PPO", "SAC", "RecurrentPPO", "PPO-norm")}
 BUDGET = {"PPO": 60_000, "SAC": 30_000, "RecurrentPPO": 60_000,   # env steps per training run
-          "SelfPlayPPO": 120_000}   # agent steps: two agents (clinician, tumour) per env step
+          "SelfPlayPPO": 120_000,   # agent steps: two agents (clinician, tumour) per env step
+          "PPO-norm": 120_000}
+# "<algo>-norm": the algorithm behind SB3's VecNormalize (observations only: running mean and variance of each
+# observation entry, clipped at +-CLIP_OBS standard deviations; rewards left as they are).  The tasks'
+# observations mix entries of very different size and spread (a time fraction, doses in [0, 1], cell areas ~1
+# whose phenotype signal is a gap of ~0.1, shape indices ~3.8 whose gap is ~0.05), which raw inputs hide from a
+# small network.  The frozen statistics are saved in final.json ("obs_norm") and applied by agents.load_sb3.
+NORM = "-norm"
+CLIP_OBS = 10.0
 N_ENVS = 4
 CURVE_POINTS = 5
 CURVE_SEEDS = 30
@@ -91,6 +99,28 @@ class SelfPlayClinician:
         ext = np.concatenate([obs, np.broadcast_to(self.tail, obs.shape[:-1] + self.tail.shape)], axis=-1)
         a, _ = self.model.predict(ext, deterministic=deterministic)
         return (np.asarray(a, np.float32) + 1.0) / 2.0, None
+
+
+def obs_norm(vn):
+    """The frozen observation statistics of a VecNormalize (``agents.NormalizedObservations``' arguments)."""
+    return {"mean": vn.obs_rms.mean.tolist(), "var": vn.obs_rms.var.tolist(), "epsilon": float(vn.epsilon),
+            "clip_obs": float(vn.clip_obs)}
+
+
+def normalized_checkpoint(Algo):
+    """``load(path)`` for the learning curve of a ``-norm`` run: the checkpoint's model with the statistics
+    CheckpointCallback saved next to it (``m_vecnormalize_<steps>_steps.pkl``)."""
+    import pickle
+
+    from agents import NormalizedObservations
+
+    def load(p):
+        with open(p.with_name(p.name.replace("m_", "m_vecnormalize_").replace(".zip", ".pkl")), "rb") as fh:
+            vn = pickle.load(fh)   # our own file, written by this run
+        model = Algo.load(p, device="cpu")
+        return NormalizedObservations(model, **obs_norm(vn))
+
+    return load
 
 
 def learning_curve(ckpt, load, env_id, seeds):
@@ -149,6 +179,7 @@ def train_self_play(config, seed):
 
 
 def algorithm(name):
+    name = name.removesuffix(NORM)
     if name == "RecurrentPPO":
         import sb3_contrib
 
@@ -173,7 +204,7 @@ def train_one(config, seed):
     import torch
     from stable_baselines3.common.callbacks import CheckpointCallback
     from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from tissue_env.envs.therapy_env import make_registered
 
@@ -189,23 +220,30 @@ def train_one(config, seed):
         env = Monitor(TrainSeeds(make_registered(env_id, fidelity=TRAIN_FIDELITY)))  # logs unscaled returns
         return gym.wrappers.TransformReward(env, lambda r: REWARD_SCALE * r)
 
+    norm = algo.endswith(NORM)
     venv = DummyVecEnv([make for _ in range(N_ENVS)])
+    if norm:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=CLIP_OBS)
     venv.seed(seed)
     Algo, policy = algorithm(algo)
-    model = Algo(policy, venv, seed=seed, device="cpu", verbose=0, **HYPER[algo])
+    hyper = HYPER[algo.removesuffix(NORM)]
+    model = Algo(policy, venv, seed=seed, device="cpu", verbose=0, **hyper)
     every = max(1, budget // CURVE_POINTS // N_ENVS)
     c0 = time.perf_counter()
-    model.learn(total_timesteps=budget, callback=CheckpointCallback(every, str(ckpt), name_prefix="m"))
+    model.learn(total_timesteps=budget, callback=CheckpointCallback(every, str(ckpt), name_prefix="m",
+                                                                    save_vecnormalize=norm))
     wall = time.perf_counter() - c0
     model.save(out / "final.zip")
+    stats = obs_norm(venv) if norm else None
     venv.close()
     seeds = TEST_SEEDS[:CURVE_SEEDS]
-    curve = learning_curve(ckpt, lambda p: Algo.load(p, device="cpu"), env_id, seeds)
+    load = normalized_checkpoint(Algo) if norm else (lambda p: Algo.load(p, device="cpu"))
+    curve = learning_curve(ckpt, load, env_id, seeds)
     probe = make_registered(env_id)
-    meta = {"algo": algo, "label": label, "env": env_id, "task": task, "train_fidelity": TRAIN_FIDELITY,
+    meta = {"algo": algo, "sb3_algo": algo.removesuffix(NORM), "label": label, "env": env_id, "task": task, "train_fidelity": TRAIN_FIDELITY,
             "observation_space": repr(probe.observation_space), "action_space": repr(probe.action_space),
             "seed": seed, "train_seeds": [TRAIN_SEEDS[0], TRAIN_SEEDS[-1]], "timesteps": int(model.num_timesteps),
-            "n_envs": N_ENVS, "reward_scale": REWARD_SCALE, "hyper": HYPER[algo], "wall_s": wall, "commit": commit(),
+            "n_envs": N_ENVS, "reward_scale": REWARD_SCALE, "hyper": hyper, "obs_norm": stats, "wall_s": wall, "commit": commit(),
             "curve_seeds": [seeds[0], seeds[-1]], "curve": curve, "torch_threads": 1}
     (out / "final.json").write_text(json.dumps(meta, indent=1))
     return {k: meta[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
@@ -227,7 +265,7 @@ def main(argv=None):
 
     ap = cli.parser(__doc__, out="models/zoo", workers=True, sweep=True)
     ap.add_argument("--tasks", default=",".join(TASKS))
-    ap.add_argument("--algos", default="PPO,SAC,RecurrentPPO")
+    ap.add_argument("--algos", default="PPO,SAC,RecurrentPPO,SelfPlayPPO,PPO-norm")
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--scale", type=float, default=1.0, help="budget factor (1 = BUDGET)")
     args = cli.parse(ap, SCRIPT, argv)
