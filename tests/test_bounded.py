@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from tissue_env.sim import CellType, Growth, SimulationError, Tissue
+from tissue_env.sim import CellType, Growth, SimulationError, Tissue, driver
 from tissue_env.sim import tissue as tissue_mod
 
 
@@ -58,13 +58,23 @@ def test_stiffening_within_a_call_past_the_budget_raises_and_restores(monkeypatc
 
 def test_chunked_compiled_loop_is_bitwise_neutral(monkeypatch):
     """The step loop returns to Python every CHUNK_CELL_STEPS cell-steps; a trajectory must not depend on it."""
+    real = driver.run_steps
+
     def run(chunk):
-        monkeypatch.setattr(tissue_mod, "CHUNK_CELL_STEPS", chunk)
+        calls = []
+
+        def counted(*a):
+            calls.append(a[0])
+            return real(*a)
+
+        monkeypatch.setattr(driver, "CHUNK_CELL_STEPS", chunk)
+        monkeypatch.setattr(driver, "run_steps", counted)
         t = Tissue.random(60, types=[CellType(p0=3.9, r0=0.05)], seed=3)
         t.growth = Growth(sampler="exact")
         t.step(600)
-        return t
-    a, b = run(10 ** 9), run(60 * 7 + 5)  # one call vs a call every 7 steps
+        return t, calls
+    (a, ca), (b, cb) = run(10 ** 9), run(60 * 7 + 5)  # a few long calls vs a call every 7 steps
+    assert max(cb) == 7 and len(cb) >= 600 // 7 > 4 * len(ca)
     assert a.n == b.n and a.time_steps == b.time_steps == 600
     assert np.array_equal(a.positions, b.positions) and np.array_equal(a.polarities, b.polarities)
     assert np.array_equal(a.cell_types, b.cell_types)

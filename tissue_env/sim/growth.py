@@ -53,9 +53,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ._jit import njit
+from .codes import C_BIRTHS, C_DEATHS, C_MUTATIONS, NEED_GROW, OK, TOO_FEW  # noqa: F401
 from .params import COL
 from .rng import hash3
-from .codes import C_BIRTHS, C_DEATHS, C_MUTATIONS, NEED_GROW, OK, TOO_FEW  # noqa: F401
 from .triangulation import insert, remove
 
 if TYPE_CHECKING:

@@ -25,9 +25,10 @@ import numpy as np
 
 from .growth import Growth
 from .params import FIELDS, CellType
+from .state import STATE
 
 VERSIONS = (1,)
-ARRAYS = ("pos", "pol", "ctype", "tri", "off", "adj", "cc")
+ARRAYS = tuple(STATE)   # the state arrays (state.py), each checked below
 META_KEYS = ("box", "mu", "key", "step", "types", "stats", "version", "growth")
 STAT_INTS = ("flips", "rebuilds", "steps", "refined_steps", "births", "deaths", "adaptive_steps", "adaptive_substeps")
 POS_BOUND = 16      # unwrapped positions within [-16 L, 17 L] (a wrap every 256 steps keeps them near [0, L))

@@ -88,6 +88,7 @@ def split_phases(t, steps):
     only at small N."""
     from tissue_env.sim import dynamics as dyn
     from tissue_env.sim import triangulation as tg
+    from tissue_env.sim.codes import C_TOUCHED
     from tissue_env.sim.params import COL
 
     t._geometry()
@@ -107,7 +108,7 @@ def split_phases(t, steps):
         sp, bad = dyn.circ_and_pretest(t._pos, t._tri, t._off, t._adj, 2 * n, Lx, Ly, t._dvec, t._stack)
         c3 = time.perf_counter()
         if sp:
-            t._counts[1] = 0
+            t._counts[C_TOUCHED] = 0
             tg.lawson(t._pos, t._tri, t._off, t._adj, t._cc, Lx, Ly, t._stack, sp, t._touched, t._counts, mf)
             dyn.refresh_touched(t._pos, t._tri, t._off, 2 * n, Lx, Ly, t._dvec, t._touched, t._counts)
         c4 = time.perf_counter()

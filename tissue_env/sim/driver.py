@@ -1,0 +1,184 @@
+"""The step driver: runs the compiled step loop in chunks and turns what it
+returns into the tissue's next state or an error, through one table.
+
+:func:`advance` is ``Tissue.step``'s engine (the step-size guard, in
+:mod:`.guard`, has already chosen ``dt``).  The compiled loop
+(``dynamics.run_steps``) returns ``(steps done, status, cell, n)``; every
+status has one entry in :data:`ON_STATUS`:
+
+* ``"go"``: carry on (OK; NEED_GROW after the arrays have grown);
+* ``"rebuild"``: rebuild the triangulation globally and carry on, unless the
+  rebuilds come as a storm or right after one another (then the call is
+  undone and ``SimulationError(kind="rebuild")`` raised);
+* ``"keep"``: a growth limit: ``SimulationError`` with the tissue kept as it
+  is after the last completed step;
+* ``"undo"``: a blow-up: the call is undone, ``SimulationError(kind="blowup")``
+  names the cell, the step and the bound.
+
+Ctrl-C between two chunks undoes the call too.  Chunking (CHUNK_CELL_STEPS,
+CHUNK_SECONDS) is bitwise neutral: each chunk starts with the same Delaunay
+repair a step starts with.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numba
+import numpy as np
+
+from . import codes
+from .codes import BLOWUP, NEED_GROW, NEED_REBUILD, OK, TOO_FEW, TOO_MANY, TOO_MANY_EVENTS
+from .dynamics import run_steps
+from .errors import SimulationError
+from .growth import LAWS, SAMPLERS
+from .params import COL
+
+MAX_DISP = 1.0          # largest displacement of one cell in one step, in cell spacings
+REBUILD_STORM = 50      # more global rebuilds than this in one call, and more than 1 per 2 steps: stop
+CHUNK_CELL_STEPS = 100_000  # one compiled call runs at most this many cell-(sub)steps (~20 ms at 0.2 us per
+                            # cell-step, ~0.6 s with fast turnover), so Ctrl-C interrupts a long step() within ~1 s;
+                            # splitting a run into calls is bitwise neutral (dynamics.ensure_delaunay)
+CHUNK_SECONDS = 0.3     # ... and at most this long at the tissue's last measured cost per step (down to 1 step)
+FIRST_CHUNK = 16        # steps of a tissue's first chunk, before its cost per step is known
+
+ON_STATUS = {OK: "go", NEED_GROW: "go", NEED_REBUILD: "rebuild", TOO_MANY: "keep", TOO_FEW: "keep",
+             TOO_MANY_EVENTS: "keep", BLOWUP: "undo"}
+KIND = {TOO_MANY: "too_many", TOO_FEW: "too_few", TOO_MANY_EVENTS: "events"}
+
+
+def _limit(st, t, cell, g, min_cells):
+    """What a growth limit (an ON_STATUS "keep" status) hit, in words."""
+    if st == TOO_MANY:
+        return f"the tissue grew to {t._n} cells, above max_cells = {g.max_cells}"
+    if st == TOO_FEW:
+        return f"a death would take the tissue ({t._n} cells) below the minimum {min_cells}"
+    return f"{cell} birth/death events in one step: rate * dt is far from small"
+
+
+def growth_args(t, g, min_cells):
+    """run_steps' ``growth`` (dynamics.GROWTH_FIELDS), or None without growth (its kernels are then not compiled)."""
+    if g is None:
+        return None
+    t._lazy("growth")
+    return (LAWS[g.law], g.P_h, SAMPLERS[g.sampler], g.division_distance, min_cells, g.max_cells, t._rb,
+            t._rd, t._vrb, t._vrd, t._ev_kind, t._ev_cell, t._dead, t._ringbuf, g.mutation_table(len(t._types)))
+
+
+def parallel_args(t, par):
+    """run_steps' ``par``: None (one thread; the threaded kernels are then not compiled) or the buffers."""
+    if not par:
+        return None
+    t._lazy("parallel")
+    return (t._flags, t._abuf, t._pbuf, t._fbuf)
+
+
+def _count(t):
+    """Add the kernels' counters of the last chunk to the tissue's stats."""
+    c = t._counts
+    st = t._stats
+    for slot, key in codes.COUNTED.items():
+        if slot in (codes.C_ADAPTIVE_STEPS, codes.C_ADAPTIVE_SUBSTEPS) and not c[codes.C_ADAPTIVE_STEPS]:
+            continue   # these keys appear in stats only once a step has been rescued
+        st[key] = st.get(key, 0) + int(c[slot])
+
+
+def advance(t, total, dt, min_cells):
+    """Run ``total`` steps of ``dt`` on tissue ``t`` (see the module docstring)."""
+    nth = t._thread_count()
+    par = nth > 1
+    bufs = parallel_args(t, par)
+    if par:
+        numba.set_num_threads(nth)
+    snap = t._snapshot()
+    tab = t._table
+    use_perim = bool((tab[:, COL["gamma"]] != 0).any())
+    use_motility = bool((tab[:, COL["v0"]] != 0).any())
+    use_noise = use_motility and bool((tab[:, COL["Dr"]] != 0).any())
+    done = 0
+    rebuilds = 0
+    mech_rebuilds = 0
+    last_rebuild = -1
+    t._moved()
+    g = t.growth
+    ev = growth_args(t, g, min_cells)
+    try:
+        while done < total:
+            if g is not None and t._n + t._n // 8 + 16 > t._cap:
+                t._alloc(int(t._cap * 1.5) + 64)
+                bufs = parallel_args(t, par)
+                ev = growth_args(t, g, min_cells)
+            n = t._n
+            spacing = math.sqrt(t._Lx * t._Ly / n)
+            t._counts[:] = 0
+            # return to Python often (Ctrl-C): CHUNK_CELL_STEPS cell-steps, or CHUNK_SECONDS at the step cost
+            # last measured (rescued steps cost up to ~20,000 substeps each); any split is bitwise neutral
+            est = t._sec_per_step
+            cap = FIRST_CHUNK if est is None else max(1, int(CHUNK_SECONDS / max(est, 1e-9)))
+            chunk = min(total - done, max(1, CHUNK_CELL_STEPS // n), cap)
+            t_chunk = time.perf_counter()
+            s, st, cell, n_new = run_steps(chunk, dt, t._mu, np.uint64(t._key), t._step, t._pos, t._pol, t._ctype,
+                                           t._table, t._tri, t._off, t._adj, t._cc, n, t._Lx, t._Ly, t._dvec,
+                                           t._evec, t._il, t._area, t._perim, t._ka, t._gp, t._force, t._stack,
+                                           t._touched, t._counts, t._shift, t._pos_prev, t._pos_euler, use_perim,
+                                           use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000, bufs, ev,
+                                           t.adaptive)
+            t_chunk = time.perf_counter() - t_chunk
+            t._kernel_s += t_chunk
+            if s > 0:
+                t._sec_per_step = t_chunk / s
+            t._n = n_new
+            _count(t)
+            done += s
+            t._step += s
+            t._stats["steps"] += s
+            action = ON_STATUS.get(st)
+            if action == "go":
+                continue
+            if action == "keep":
+                t._moved()
+                what = _limit(st, t, cell, g, min_cells)
+                raise SimulationError(f"step {done} of this call: {what}; the tissue is kept as it is after that "
+                                      f"step (save it with .save())", step=done, bound=what, kind=KIND[st])
+            if action == "rebuild":
+                if s == 0 and rebuilds and last_rebuild == done:
+                    t._restore(snap)
+                    raise SimulationError(f"step {done} of this call: the triangulation is invalid right after a "
+                                          f"global rebuild", step=done, bound="valid Delaunay after rebuild",
+                                          kind="rebuild")
+                rebuilds += 1
+                last_rebuild = done
+                code = int(t._counts[codes.C_REASON])
+                reason = codes.reason_text(code)
+                if not codes.is_event_reason(code):  # a division/death's local update is not the geometry's fault
+                    mech_rebuilds += 1
+                if mech_rebuilds > REBUILD_STORM and mech_rebuilds * 2 > done:
+                    t._restore(snap)
+                    raise SimulationError(
+                        f"step {done} of this call: rebuild storm, {mech_rebuilds} global rebuilds in {done} steps "
+                        f"(last: '{reason}'): the geometry is degenerate (cells near slivers or near-coincident: "
+                        f"e.g. p0 >= 5, or births and deaths far faster than mechanical relaxation), so local "
+                        f"updates cannot keep up; the tissue is as it was before this call", step=done,
+                        bound=f"<= {REBUILD_STORM} rebuilds, or 1 per 2 steps", kind="rebuild")
+                try:
+                    t._rebuild(reason)
+                except (ValueError, SimulationError) as exc:
+                    t._restore(snap)
+                    raise SimulationError(f"step {done} of this call: global rebuild after '{reason}' failed: {exc}",
+                                          step=done, bound="valid periodic triangulation", kind="rebuild") from None
+                continue
+            if action == "undo":
+                pos = t._pos[cell].copy()
+                t._restore(snap)
+                raise SimulationError(
+                    f"step {done} of this call: cell {cell} at {pos.tolist()} moved more than "
+                    f"{MAX_DISP:g} mean spacings in one step (or to a non-finite position); "
+                    f"lower dt (stability bound {t.max_stable_dt():.4g}) or the activity v0",
+                    step=done, cell=int(cell), bound=f"|dr| <= {MAX_DISP:g} * spacing per step", kind="blowup")
+            t._restore(snap)
+            raise RuntimeError(f"run_steps returned status {st} ({codes.STATUS.get(st, 'unknown')}), which "
+                               f"driver.ON_STATUS does not handle")
+    except KeyboardInterrupt:  # Ctrl-C between two compiled chunks: undo the call, as for an error
+        t._restore(snap)
+        raise
+    t._moved()

@@ -1,0 +1,109 @@
+"""The step-size and rate guards of ``Tissue.step``.
+
+Before a call (and, with ``substep=True``, every ``GUARD_EVERY`` steps within
+it), :func:`substeps` decides how many substeps each step needs:
+
+* the displacement bound: ``v0 dt`` above ``MAX_DISP`` mean spacings is refused;
+* stability: ``dt`` above ``2 / (mu lambda)``, ``lambda`` the bulk stiffness of
+  the current geometry (:func:`stiffness`), is refused, or split into
+  substeps with ``substep=True``;
+* the event sampler: a largest ``(rb + rd) dt`` above ``RATE_DT_MAX`` warns
+  (:class:`RateWarning`), or is split;
+* the work budget: more than ``max_substeps`` substeps per step is refused up
+  front (``ValueError``), or within a call ``SimulationError(kind="budget")``.
+
+:func:`stiffness` is calibrated by scripts/studies/calibrate_guard.py.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from . import mechanics as mech
+from .dynamics import GUARD_SCALE
+from .errors import SimulationError
+from .params import COL
+
+GUARD_EVERY = 200       # with substep=True, the guard is re-evaluated every this many steps within a call
+RATE_DT_MAX = 0.1       # (rb + rd) dt above this warns, or substeps with substep=True
+MAX_SUBSTEPS = 1000     # default budget of step(..., substep=True): substeps per step (max_substeps= changes it)
+
+
+class RateWarning(RuntimeWarning):
+    """(rb + rd) dt above RATE_DT_MAX: the event sampler's rates are frozen over too long a step."""
+
+
+class GuardWarning(RuntimeWarning):
+    """The geometry stiffened within a call past the bound of the dt it was started with."""
+
+
+def stiffness(t):
+    """(lambda, type) of tissue ``t``: ``GUARD_SCALE`` times the largest over types of the median over that type's
+    cells of mechanics.local_stiffness (see Tissue.stiffness)."""
+    t._geometry()
+    n = t._n
+    work = np.empty(n)
+    mech.local_stiffness(t._tri, 2 * n, n, t._ctype, t._table, t._dvec, t._evec, t._il, t._ka, t._gp, work)
+    med = np.empty(len(t._types))
+    mech.type_medians(work, t._ctype, n, len(t._types), med)
+    best, arg = 0.0, 0
+    for ty in range(len(t._types)):
+        if np.isfinite(med[ty]) and med[ty] > best:
+            best, arg = float(med[ty]), ty
+    return GUARD_SCALE * best, arg
+
+
+def warn_if_stiffened(t, dt):
+    lam, ty = t.stiffness()
+    if lam > 0 and dt > 2.0 / (t._mu * lam):
+        warnings.warn(f"the geometry stiffened during this call: dt = {dt:g} is now above the step-size guard's "
+                      f"bound {2.0 / (t._mu * lam):.3g} (type {ty}); steps were kept stable by refinement and "
+                      f"rebuilds ({t._stats['rebuilds']} so far), which is slow: lower dt or pass substep=True",
+                      GuardWarning, stacklevel=3)
+
+
+def substeps(t, dt, substep, budget, n_steps, done, max_disp):
+    """Substeps per step the guards ask for (1 if none), or ValueError (before the call; with ``done`` > 0,
+    within it: SimulationError) when that is above ``budget``."""
+    v0max = float(t._table[:, COL["v0"]].max())
+    spacing = math.sqrt(t._Lx * t._Ly / t._n)
+    if v0max * dt > max_disp * spacing:
+        raise ValueError(f"v0 * dt = {v0max:g} * {dt:g} = {v0max * dt:.3g} exceeds {max_disp:g} mean cell "
+                         f"spacing ({spacing:.3g}) per step; allowed: dt < {max_disp * spacing / v0max:.3g}")
+    lam, ty = t.stiffness()
+    dt_max = math.inf if lam <= 0 else 2.0 / (t._mu * lam)
+    k = 1
+    if dt > dt_max:
+        if not substep:
+            tp = t._types[ty]
+            raise ValueError(
+                f"dt = {dt:g} exceeds the stability bound dt_max = 2/(mu*lambda) = {dt_max:.4g} "
+                f"(lambda = {lam:.4g} from the current geometry and type {ty}: K = {tp.K:g}, "
+                f"gamma = {tp.gamma:g}); lower dt or pass substep=True")
+        k = int(math.ceil(dt / dt_max))
+    if t.growth is not None:
+        rb, rd = t.rates()
+        tot = rb + rd
+        i = int(np.argmax(tot))
+        rdt = float(tot[i]) * dt / k
+        if rdt > RATE_DT_MAX:
+            if substep:
+                k = int(math.ceil(k * rdt / RATE_DT_MAX))
+            else:
+                warnings.warn(
+                    f"rate * dt = {tot[i]:.3g} * {dt / k:g} = {rdt:.3g} at cell {i} exceeds {RATE_DT_MAX:g}: "
+                    f"events are sampled with rates frozen over a step, so this step size biases them; "
+                    f"lower dt or pass substep=True", RateWarning, stacklevel=3)
+    if k > budget:
+        msg = (f"dt = {dt:g} needs k = {k} substeps per step (stability bound {dt_max:.4g} from type {ty}"
+               f"{', and the birth/death rates' if t.growth is not None else ''}), {k * n_steps:,} for "
+               f"n_steps = {n_steps}: above the work budget max_substeps = {budget} per step; lower dt or the "
+               f"stiffness, or pass step(..., max_substeps={k}) (default tissue.MAX_SUBSTEPS)")
+        if done:
+            raise SimulationError(f"step {done} of this call: the geometry stiffened: {msg}; the tissue is as it "
+                                  f"was before this call", step=done, bound=f"max_substeps = {budget}",
+                                  kind="budget")
+        raise ValueError(msg)
+    return k
