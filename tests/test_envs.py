@@ -247,13 +247,13 @@ def test_pettingzoo_zero_sum_and_multistep_determinism():
 @pytest.mark.parametrize("backend, channel", [("processes", "shared memory"), ("processes", "pipe"),
                                               ("processes", "oversized messages"), ("threads", None)])
 def test_native_vector_env_matches_single_envs_and_autoresets(backend, channel, monkeypatch):
-    from tissue_env.envs import vector_env
+    from tissue_env.envs import transport
     from tissue_env.envs.vector_env import TherapyVectorEnv
 
     if channel == "pipe":  # what a machine other than x86 uses
-        monkeypatch.setattr(vector_env, "_SHARED_MEMORY", False)
+        monkeypatch.setattr(transport, "SHARED_MEMORY", False)
     elif channel == "oversized messages":  # every message larger than the shared buffer: the pipe carries it
-        monkeypatch.setattr(vector_env, "SHM_BYTES", 64)
+        monkeypatch.setattr(transport, "SHM_BYTES", 64)
     # 3 envs on 2 lanes: env 0 and 2 in this process, env 1 in a worker process (or thread)
     venv = gym.make_vec("tissue_env/Therapy-v0", num_envs=3, workers=2, backend=backend, **SMALL)
     if channel is not None:
@@ -438,7 +438,7 @@ def test_vector_env_sleeping_worker_is_woken_by_the_doorbell():
     import os
     import time
 
-    from tissue_env.envs import vector_env
+    from tissue_env.envs import transport, vector_env
 
     venv = vector_env.TherapyVectorEnv(2, workers=2, spin=0.001, **SMALL)
     venv.reset(seed=0)
@@ -453,7 +453,7 @@ def test_vector_env_sleeping_worker_is_woken_by_the_doorbell():
         venv.step(acts)
         times.append(time.perf_counter() - c)
     # a step is ~1 ms at this size; a missed doorbell would leave the worker asleep for up to _NAP = 0.1 s
-    assert np.median(times) < 0.5 * vector_env._NAP, times
+    assert np.median(times) < 0.5 * transport.NAP, times
 
     def cpu_seconds(pid):  # user + system time of a process (Linux)
         fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()

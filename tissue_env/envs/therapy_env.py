@@ -128,7 +128,8 @@ class TherapyEnv(gym.Env):
     def doses_from_action(self, action):
         return self.codec.doses(action)
 
-    def _obs(self):
+    def observation(self):
+        """The current observation (what reset and step return)."""
         mode = self.config.observation
         if mode in ("vector", "biopsy"):
             return self.core.vector()
@@ -142,7 +143,7 @@ class TherapyEnv(gym.Env):
         info = self.core.reset(_seed_from(self.np_random))
         if self.render_mode == "human":
             self.render()
-        return self._obs(), info
+        return self.observation(), info
 
     def step(self, action):
         if self.core.tissue is None:
@@ -150,9 +151,13 @@ class TherapyEnv(gym.Env):
         if self.core.ended is not None:
             raise RuntimeError(f"step() after the episode ended ({self.core.ended!r} at control step "
                                f"{self.core.t}); call reset()")
-        doses = self.codec.doses(action)  # validated before anything changes
+        return self.step_doses(self.codec.doses(action))  # validated before anything changes
+
+    def step_doses(self, doses):
+        """One control step with doses already validated by ``codec.doses`` (what :meth:`step` does after
+        its checks): the vector env's lanes call it with the rows of a batch validated as a whole."""
         reward, terminated, truncated, reason, err = self.core.step(doses)
-        obs = self._obs()
+        obs = self.observation()
         info = self.core.info(reason, err)
         if self.render_mode == "human":
             self.render()
