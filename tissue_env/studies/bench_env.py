@@ -1,7 +1,7 @@
 """Speed of the therapy environment: env steps per second and reset time.
 Not a test.
 
-    python scripts/bench_env.py [--steps 200] [--repeats 21] [--ids tissue_env/Therapy-v0 ...]
+    python scripts/bench/bench_env.py [--steps 200] [--repeats 21] [--ids tissue_env/Therapy-v0 ...]
 
 For each id (default scene: about 100 cells, one control step = 1 time
 unit = 100 mechanics steps, growth on): env steps per second of a single
@@ -14,18 +14,16 @@ vector env loses against 2x (GIL share, free-running ceilings, barrier).  Nothin
 run on the machine meanwhile; the output says
 what ran and the load average before it started.  Writes results/bench_env.md.
 """
-import argparse
 import os
-import platform
-import sys
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 import tissue_env  # noqa: F401
-from tissue_env.studies.report import cpu_name
+from tissue_env.studies import cli, report
+
+SCRIPT = "scripts/bench/bench_env.py"
 
 NEUTRAL = dict(horizon=10 ** 6, f_max=1.0)  # throughput blocks: no episode ends, no resets
 DOSE = np.array([0.5, 0.0], np.float32)  # raise_a0 0.5: a0_m = 1.0, a neutral mutant
@@ -228,14 +226,13 @@ MODES = [  # (name, vectorization mode, envs, what it is)
 ]
 
 
-def main():
-    ap = argparse.ArgumentParser()
+def main(argv=None):
+    ap = cli.parser(__doc__)
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=21)
     ap.add_argument("--ids", nargs="*", default=["tissue_env/Therapy-v0", "tissue_env/TherapyLiquid-v0",
                                                 "tissue_env/TherapyImage-v0"])
-    ap.add_argument("--out", default="results")
-    args = ap.parse_args()
+    args = cli.parse(ap, SCRIPT, argv)
     load = os.getloadavg()
     rows = []
     for env_id in args.ids:
@@ -255,16 +252,14 @@ def main():
         rows.append((env_id, rates, ratio, rnd_rates, rt))
         print(env_id, {m: med(v) for m, v in rates.items()}, {m: f"{np.median(r):.2f}" for m, r in ratio.items()},
               rnd_rates, f"reset {rt * 1e3:.1f} ms", flush=True)
-    lines = ["# Therapy environment speed", "",
-             f"Command: `{' '.join(['python scripts/bench_env.py'] + sys.argv[1:])}`; {cpu_name()}, "
-             f"{os.cpu_count()} cores, "
-             f"Python {platform.python_version()}; load average before start {load[0]:.2f}; nothing else ran. "
-             f"One env step = 1 time unit = 100 mechanics steps with growth. Throughput: constant neutral dose "
-             f"(no episode ends), {args.steps} env steps per block, all modes interleaved round by round (order "
-             f"reversed every other round), median "
-             f"(min-max) of {args.repeats} blocks; speed-up = median (min-max) of the per-round ratios to the single "
-             f"env. A vector env's rate counts env steps (vector steps x envs).", "",
-             "| id | mode | env steps/s | speed-up |", "|---|---|---|---|"]
+    lines = report.header(
+        "Therapy environment speed", args.command,
+        f"Load average before start {load[0]:.2f}; nothing else ran. One env step = 1 time unit = 100 mechanics "
+        f"steps with growth. Throughput: constant neutral dose (no episode ends), {args.steps} env steps per block, "
+        f"all modes interleaved round by round (order reversed every other round), median (min-max) of "
+        f"{args.repeats} blocks; speed-up = median (min-max) of the per-round ratios to the single env. A vector "
+        f"env's rate counts env steps (vector steps x envs).")
+    lines += ["| id | mode | env steps/s | speed-up |", "|---|---|---|---|"]
     for env_id, rates, ratio, _, _ in rows:
         for name, _, _, what in MODES:
             r = ratio[name]
@@ -293,9 +288,7 @@ def main():
               f"in turn, 3 x {args.steps} steps).  Each step also pays a command/reply round trip to the worker: "
               + ", ".join(f"{k} {v:.0f} us" for k, v in rtt.items())
               + " (median of 2000 no-work round trips)."]
-    out = Path(args.out)
-    out.mkdir(exist_ok=True)
-    (out / "bench_env.md").write_text("\n".join(lines) + "\n")
+    report.write(os.path.join(args.out, "bench_env.md"), lines)
     print("\n".join(lines))
 
 

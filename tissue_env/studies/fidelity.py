@@ -7,7 +7,7 @@ each level's mean return from the reference's with its 95 % interval
 (Welch: the trajectories differ, so the seeds pair only the patients).
 A level agrees when every difference interval includes 0.  Also the cost:
 env steps per second and reset time of each level (single env, this
-machine; the benchmark proper is scripts/bench_env.py).  Writes
+machine; the benchmark proper is scripts/bench/bench_env.py).  Writes
 results/fidelity.md and results/fidelity.json.
 
     python scripts/studies/fidelity.py [--test 100] [--tasks resistance,toxicity,hidden]
