@@ -117,12 +117,10 @@ def advance(t, total, dt, min_cells):
             cap = FIRST_CHUNK if est is None else max(1, int(CHUNK_SECONDS / max(est, 1e-9)))
             chunk = min(total - done, max(1, CHUNK_CELL_STEPS // n), cap)
             t_chunk = time.perf_counter()
-            s, st, cell, n_new = run_steps(chunk, dt, t._mu, np.uint64(t._key), t._step, t._pos, t._pol, t._ctype,
-                                           t._table, t._tri, t._off, t._adj, t._cc, n, t._Lx, t._Ly, t._dvec,
-                                           t._evec, t._il, t._area, t._perim, t._ka, t._gp, t._force, t._stack,
-                                           t._touched, t._counts, t._shift, t._pos_prev, t._pos_euler, use_perim,
-                                           use_motility, use_noise, MAX_DISP * spacing, 10 * n + 1000, bufs, ev,
-                                           t.adaptive)
+            rec, geo, work = t._records
+            s, st, cell, n_new = run_steps(chunk, dt, t._mu, np.uint64(t._key), t._step, n, t._Lx, t._Ly, t._table,
+                                           rec, geo, work, use_perim, use_motility, use_noise, MAX_DISP * spacing,
+                                           10 * n + 1000, bufs, ev, t.adaptive)
             t_chunk = time.perf_counter() - t_chunk
             t._kernel_s += t_chunk
             if s > 0:

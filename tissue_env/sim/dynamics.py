@@ -439,10 +439,14 @@ def _growth_step(dt, key, gstep, pos, pol, ctype, table, tri, off, adj, cc, n, L
 
 
 @njit(error_model="numpy", nogil=True)  # nogil: tissues can step in parallel threads
-def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly,
-              dvec, evec, il, area, perim, ka, gp, force, stack, touched, counts, shift,
-              pos_prev, pos_euler, use_perim, use_motility, use_noise, max_disp, max_flips, par, growth, adaptive):
+def run_steps(n_steps, dt, mu, key, step0, n, Lx, Ly, table, state, geom, work, use_perim, use_motility, use_noise,
+              max_disp, max_flips, par, growth, adaptive):
     """Advance up to ``n_steps``.  Returns ``(steps_done, status, cell, n)``.
+
+    The arrays come as the records of state.py (``state``: StateRecord, ``geom``: GeometryRecord, ``work``:
+    ScratchRecord), read here by field name; ``table`` is the parameter table (params.COL), ``n`` the cells
+    in use, ``key``/``step0`` the noise stream and its counter; ``use_*`` switch off the terms no type has,
+    ``max_disp`` bounds a step's move, ``max_flips`` a repair's flips.
 
     Each step (:func:`_mech_step`): dual edges, areas, perimeters and forces on the (valid) kept
     triangulation; Euler move; Delaunay repair at the new positions (pre-test,
@@ -466,6 +470,10 @@ def run_steps(n_steps, dt, mu, key, step0, pos, pol, ctype, table, tri, off, adj
     division (growth.py).  Each (par, growth) combination of None / tuple is compiled on its own
     (module docstring).
     """
+    pos, pol, ctype, tri, off, adj, cc = state.pos, state.pol, state.ctype, state.tri, state.off, state.adj, state.cc
+    dvec, evec, il, area, perim = geom.dvec, geom.evec, geom.il, geom.area, geom.perim
+    ka, gp, force, shift, pos_prev, pos_euler = geom.ka, geom.gp, geom.force, geom.shift, geom.pos_prev, geom.pos_euler
+    stack, touched, counts = work.stack, work.touched, work.counts
     cap_cells = pos.shape[0]
     sq = np.empty(table.shape[0])
     for ty in range(table.shape[0]):

@@ -19,6 +19,8 @@ array as the attribute ``_<name>``.
 """
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 
 from .codes import N_COUNTS
@@ -58,6 +60,21 @@ SCRATCH = {
 }
 
 
+# The records the compiled step loop takes (dynamics.run_steps): one named tuple per table, fields in table order
+# (numba passes a named tuple of arrays as one argument and reads its fields by name, at no cost).
+StateRecord = namedtuple("StateRecord", tuple(STATE))
+GeometryRecord = namedtuple("GeometryRecord", tuple(GEOMETRY))
+ScratchRecord = namedtuple("ScratchRecord", tuple(SCRATCH))
+
+
+def records(obj):
+    """``obj``'s arrays as the kernels' records ``(StateRecord, GeometryRecord, ScratchRecord)`` (views: the kernels
+    write into ``obj``'s arrays)."""
+    return (StateRecord(*(getattr(obj, "_" + k) for k in STATE)),
+            GeometryRecord(*(getattr(obj, "_" + k) for k in GEOMETRY)),
+            ScratchRecord(*(getattr(obj, "_" + k) for k in SCRATCH)))
+
+
 def rows(kind: str, n: int) -> int:
     return n if kind == CELL else 2 * n
 
@@ -75,6 +92,7 @@ def alloc(obj, cap: int) -> None:
         setattr(obj, "_" + name, new)
     for name, (size, dtype, _) in SCRATCH.items():
         setattr(obj, "_" + name, np.zeros(size(cap), dtype=dtype))
+    obj._records = records(obj)   # views of the arrays just made: valid until the next alloc
 
 
 def arrays(obj, n: int) -> dict:
