@@ -240,10 +240,12 @@ def train_one(config, seed):
     load = normalized_checkpoint(Algo) if norm else (lambda p: Algo.load(p, device="cpu"))
     curve = learning_curve(ckpt, load, env_id, seeds)
     probe = make_registered(env_id)
-    meta = {"algo": algo, "sb3_algo": algo.removesuffix(NORM), "label": label, "env": env_id, "task": task, "train_fidelity": TRAIN_FIDELITY,
+    meta = {"algo": algo, "sb3_algo": algo.removesuffix(NORM), "label": label, "env": env_id, "task": task,
+            "train_fidelity": TRAIN_FIDELITY,
             "observation_space": repr(probe.observation_space), "action_space": repr(probe.action_space),
             "seed": seed, "train_seeds": [TRAIN_SEEDS[0], TRAIN_SEEDS[-1]], "timesteps": int(model.num_timesteps),
-            "n_envs": N_ENVS, "reward_scale": REWARD_SCALE, "hyper": hyper, "obs_norm": stats, "wall_s": wall, "commit": commit(),
+            "n_envs": N_ENVS, "reward_scale": REWARD_SCALE, "hyper": hyper, "obs_norm": stats, "wall_s": wall,
+            "commit": commit(),
             "curve_seeds": [seeds[0], seeds[-1]], "curve": curve, "torch_threads": 1}
     (out / "final.json").write_text(json.dumps(meta, indent=1))
     return {k: meta[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
