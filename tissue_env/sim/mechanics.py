@@ -134,13 +134,19 @@ def edge_pass(tri, adj, ntri, n, dvec, evec, il, area, perim):
                 area[r] += ar
 
 
+@njit(inline="always", error_model="numpy")
+def cell_coefficients(v, ctype, table, area, perim, ka, gp):
+    """Cell v's ka = dE/da = K (a - a0), gp = dE/dp = gamma (p - p0) (serial and threaded passes share it)."""
+    ty = ctype[v]
+    ka[v] = table[ty, _K] * (area[v] - table[ty, _A0])
+    gp[v] = table[ty, _G] * (perim[v] - table[ty, _P0])
+
+
 @njit(error_model="numpy", nogil=True)
 def coefficients(n, ctype, table, area, perim, ka, gp):
     """ka = dE/da = K (a - a0), gp = dE/dp = gamma (p - p0) per cell."""
     for v in range(n):
-        ty = ctype[v]
-        ka[v] = table[ty, _K] * (area[v] - table[ty, _A0])
-        gp[v] = table[ty, _G] * (perim[v] - table[ty, _P0])
+        cell_coefficients(v, ctype, table, area, perim, ka, gp)
 
 
 @njit(error_model="numpy", nogil=True)
@@ -152,6 +158,32 @@ def energy(n, ctype, table, area, perim):
         dp = perim[v] - table[ty, _P0]
         e += 0.5 * table[ty, _K] * da * da + 0.5 * table[ty, _G] * dp * dp
     return e
+
+
+@njit(inline="always", error_model="numpy")
+def circ_jacobian(t, dvec):
+    """Jacobians of triangle t's circumcentre h with respect to its corners b and c (corner a's is
+    I - J_b - J_c: translation invariance), from the corner-to-h vectors ``dvec[t]``: ``(bxx, byx, bxy,
+    byy, cxx, cyx, cxy, cyy)``, ``bxy`` = d h_y / d b_x.  The force (:func:`triangle_force`) and the
+    step-size guard (:func:`local_stiffness`) both use this one."""
+    hx = dvec[t, 0, 0]
+    hy = dvec[t, 0, 1]
+    bx = hx - dvec[t, 1, 0]
+    by = hy - dvec[t, 1, 1]
+    cx = hx - dvec[t, 2, 0]
+    cy = hy - dvec[t, 2, 1]
+    inv = 1.0 / (2.0 * (bx * cy - by * cx))
+    b2 = bx * bx + by * by
+    c2 = cx * cx + cy * cy
+    bxx = 2.0 * cy * (bx - hx) * inv
+    byx = (c2 - 2.0 * cx * bx - 2.0 * cy * hy) * inv
+    bxy = (2.0 * cy * by - c2 + 2.0 * cx * hx) * inv
+    byy = 2.0 * cx * (hy - by) * inv
+    cxx = 2.0 * by * (hx - cx) * inv
+    cyx = (2.0 * bx * cx - b2 + 2.0 * by * hy) * inv
+    cxy = (b2 - 2.0 * by * cy - 2.0 * bx * hx) * inv
+    cyy = 2.0 * bx * (cy - hy) * inv
+    return bxx, byx, bxy, byy, cxx, cyx, cxy, cyy
 
 
 @njit(inline="always", error_model="numpy")
@@ -172,24 +204,7 @@ def triangle_force(t, tri, dvec, evec, il, ka, gp, use_perim):
             w = (gp[q] + gp[r]) * il[t, j]
             gx -= w * ex
             gy -= w * ey
-    hx = dvec[t, 0, 0]
-    hy = dvec[t, 0, 1]
-    bx = hx - dvec[t, 1, 0]
-    by = hy - dvec[t, 1, 1]
-    cx = hx - dvec[t, 2, 0]
-    cy = hy - dvec[t, 2, 1]
-    inv = 1.0 / (2.0 * (bx * cy - by * cx))
-    b2 = bx * bx + by * by
-    c2 = cx * cx + cy * cy
-    # Jacobians of h w.r.t. corner b and corner c (row: component of h)
-    bxx = 2.0 * cy * (bx - hx) * inv
-    byx = (c2 - 2.0 * cx * bx - 2.0 * cy * hy) * inv
-    bxy = (2.0 * cy * by - c2 + 2.0 * cx * hx) * inv
-    byy = 2.0 * cx * (hy - by) * inv
-    cxx = 2.0 * by * (hx - cx) * inv
-    cyx = (2.0 * bx * cx - b2 + 2.0 * by * hy) * inv
-    cxy = (b2 - 2.0 * by * cy - 2.0 * bx * hx) * inv
-    cyy = 2.0 * bx * (cy - hy) * inv
+    bxx, byx, bxy, byy, cxx, cyx, cxy, cyy = circ_jacobian(t, dvec)
     fbx = -(bxx * gx + byx * gy)
     fby = -(bxy * gx + byy * gy)
     fcx = -(cxx * gx + cyx * gy)
@@ -248,23 +263,9 @@ def local_stiffness(tri, ntri, n, ctype, table, dvec, evec, il, ka, gp, lam_cell
     for v in range(n):
         lam_cell[v] = 0.0
     for t in range(ntri):
+        bxx, byx, bxy, byy, cxx, cyx, cxy, cyy = circ_jacobian(t, dvec)
         hx = dvec[t, 0, 0]
         hy = dvec[t, 0, 1]
-        bx = hx - dvec[t, 1, 0]
-        by = hy - dvec[t, 1, 1]
-        cx = hx - dvec[t, 2, 0]
-        cy = hy - dvec[t, 2, 1]
-        inv = 1.0 / (2.0 * (bx * cy - by * cx))
-        b2 = bx * bx + by * by
-        c2 = cx * cx + cy * cy
-        bxx = 2.0 * cy * (bx - hx) * inv
-        byx = (c2 - 2.0 * cx * bx - 2.0 * cy * hy) * inv
-        bxy = (2.0 * cy * by - c2 + 2.0 * cx * hx) * inv
-        byy = 2.0 * cx * (hy - by) * inv
-        cxx = 2.0 * by * (hx - cx) * inv
-        cyx = (2.0 * bx * cx - b2 + 2.0 * by * hy) * inv
-        cxy = (b2 - 2.0 * by * cy - 2.0 * bx * hx) * inv
-        cyy = 2.0 * bx * (cy - hy) * inv
         axx = 1.0 - bxx - cxx
         ayx = -byx - cyx
         axy = -bxy - cxy

@@ -13,16 +13,12 @@ inlined into ``move_par`` and into the serial ``dynamics._move``.
 import numba as nb
 
 from ._jit import njit
-from .mechanics import _circ, dual_edge, may_fail, triangle_force
+from .mechanics import _circ, cell_coefficients, dual_edge, may_fail, triangle_force
 from .params import COL
-from .rng import normal_pair, rotate
+from .rng import diffuse_pair
 
 NCHUNK = 4
 _V0 = COL["v0"]
-_K = COL["K"]
-_A0 = COL["a0"]
-_G = COL["gamma"]
-_P0 = COL["p0"]
 
 
 @njit(parallel=True, error_model="numpy")
@@ -144,16 +140,10 @@ def move_par(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, b
 @njit(parallel=True, error_model="numpy")
 def coefficients_par(n, ctype, table, area, perim, ka, gp):
     for v in nb.prange(n):
-        ty = ctype[v]
-        ka[v] = table[ty, _K] * (area[v] - table[ty, _A0])
-        gp[v] = table[ty, _G] * (perim[v] - table[ty, _P0])
+        cell_coefficients(v, ctype, table, area, perim, ka, gp)
 
 
 @njit(parallel=True, error_model="numpy")
 def noise_par(n, pol, ctype, sq, key, gstep):
     for h in nb.prange((n + 1) // 2):
-        i = 2 * h
-        z1, z2 = normal_pair(key, gstep, h)
-        rotate(pol, i, sq[ctype[i]] * z1)
-        if i + 1 < n:
-            rotate(pol, i + 1, sq[ctype[i + 1]] * z2)
+        diffuse_pair(h, n, pol, ctype, sq, key, gstep)
