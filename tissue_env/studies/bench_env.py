@@ -238,8 +238,9 @@ def main(argv=None):
     for env_id in args.ids:
         blocks = {name: Block(env_id, mode, n, **NEUTRAL) for name, mode, n, _ in MODES}
         rates = {name: [] for name in blocks}
-        for r in range(args.repeats):  # interleaved, so drift of the shared machine hits every mode alike,
-            for name in (list(blocks) if r % 2 == 0 else list(blocks)[::-1]):  # in alternating order
+        # interleaved, so drift of the shared machine hits every mode alike, in alternating order
+        for r in report.progress(range(args.repeats), env_id, unit="round"):
+            for name in (list(blocks) if r % 2 == 0 else list(blocks)[::-1]):
                 rates[name].append(blocks[name].run(args.steps))
         for b in blocks.values():
             b.close()
