@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from tissue_env.sim import CellType, Growth, SimulationError, Tissue, driver
+from tissue_env.sim import CellType, Growth, SimulationError, Tissue, WorkBudgetError, driver
 from tissue_env.sim import tissue as tissue_mod
 
 
@@ -18,7 +18,7 @@ def test_substep_budget_refuses_up_front_with_the_count():
     t = Tissue.random(100, types=[CellType(a0=1e5, K=1000.0)], seed=0)
     before = t.positions
     t0 = time.perf_counter()
-    with pytest.raises(ValueError, match=r"max_substeps = 1000 per step") as e:
+    with pytest.raises(WorkBudgetError, match=r"max_substeps = 1000 per step") as e:
         t.step(1, 0.01, substep=True)
     assert time.perf_counter() - t0 < 5
     k = int(e.value.args[0].split("needs k = ")[1].split()[0])

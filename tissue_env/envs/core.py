@@ -21,6 +21,7 @@ from scipy.spatial import cKDTree
 
 from ..sim.errors import SimulationError
 from ..sim.growth import Growth
+from ..sim.guard import WorkBudgetError
 from ..sim.scenes import HomogeneousGrowth, central_droplet
 from ..sim.tissue import Tissue
 from .config import TherapyConfig
@@ -108,7 +109,7 @@ class TherapyCore:
             t.types = tuple(ct.replace(lam=0.0, r0=0.0) for ct in types)
             try:  # substep: the guard splits steps a stiff type needs (the config's work budget bounds them)
                 t.step(int(round(cfg.warmup / cfg.dt_warmup)), cfg.dt_warmup, substep=True)
-            except (SimulationError, ValueError) as e:   # ValueError: the substep budget, refused up front
+            except (SimulationError, WorkBudgetError) as e:   # the substep budget, within the call or up front
                 raise SimulationError(f"reset(seed={seed}): the warm-up ({cfg.warmup:g} time units without growth) "
                                       f"failed: {e}", step=getattr(e, "step", -1), cell=getattr(e, "cell", -1),
                                       bound=getattr(e, "bound", ""), kind=getattr(e, "kind", "budget")) from None
@@ -209,7 +210,7 @@ class TherapyCore:
                 reason = "collapse"
             else:
                 reason, err = "error", str(e)
-        except ValueError as e:   # the doses are valid: this is the substep budget refusing the geometry's stiffness
+        except WorkBudgetError as e:   # the doses are valid: the substep budget refuses the geometry's stiffness
             reason, err = "error", f"the simulator refused the step: {e}"
         self.t += 1
         if cfg.toxicity is not None:

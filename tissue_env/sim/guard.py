@@ -35,6 +35,12 @@ class RateWarning(RuntimeWarning):
     """(rb + rd) dt above RATE_DT_MAX: the event sampler's rates are frozen over too long a step."""
 
 
+class WorkBudgetError(ValueError):
+    """A step call refused up front: it would need more than ``max_substeps`` substeps per step.  A ValueError
+    (nothing has changed; the call's arguments are what is refused), of its own class so that a caller (the env)
+    can tell it from a programming error."""
+
+
 class GuardWarning(RuntimeWarning):
     """The geometry stiffened within a call past the bound of the dt it was started with."""
 
@@ -105,5 +111,5 @@ def substeps(t, dt, substep, budget, n_steps, done, max_disp):
             raise SimulationError(f"step {done} of this call: the geometry stiffened: {msg}; the tissue is as it "
                                   f"was before this call", step=done, bound=f"max_substeps = {budget}",
                                   kind="budget")
-        raise ValueError(msg)
+        raise WorkBudgetError(msg)
     return k

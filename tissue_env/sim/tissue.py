@@ -22,7 +22,7 @@ from .dynamics import GUARD_SCALE, ensure_delaunay  # noqa: F401
 from .errors import SimulationError
 from .growth import LAWS, Growth
 from .growth import rates as grates
-from .guard import GUARD_EVERY, MAX_SUBSTEPS, RATE_DT_MAX, GuardWarning, RateWarning  # noqa: F401
+from .guard import GUARD_EVERY, MAX_SUBSTEPS, RATE_DT_MAX, GuardWarning, RateWarning, WorkBudgetError  # noqa: F401
 from .parallel import NCHUNK
 from .params import COL, FIELDS, CellType, pack_types
 from .rng import key_from_seed
