@@ -14,6 +14,9 @@ leaderboard evaluates the final model on the full test set at the reference
 fidelity.  Budgets (env steps) are fixed per algorithm in :data:`BUDGET`
 (times ``--scale``); nothing is tuned on test seeds.
 
+``<algo>-norm`` (``PPO-norm``) is the algorithm behind SB3's VecNormalize on
+observations (see :data:`NORM`).
+
 Each run writes ``<out>/<task>/<algo>_s<seed>/final.zip`` and ``final.json``
 (algorithm, env id, its fidelity, observation and action spaces, training
 seeds, budget, hyper-parameters, wall time, commit, the learning curve);
