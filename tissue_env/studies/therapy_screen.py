@@ -24,7 +24,7 @@ from tissue_env.envs import Therapy, preset
 from tissue_env.sim.scenes import resident
 from tissue_env.sweep import Run, backend_kwargs, run_sweep
 
-from . import cli
+from . import cli, report
 
 SCRIPT = "scripts/studies/therapy_screen.py"
 THERAPIES = (Therapy("raise_a0", {"a0": 0.4}, selectivity=0.9, cost=0.05),
@@ -97,13 +97,13 @@ def part_screen(args, out):
                          t_inv=float(np.sum(walls)), s_mix=float(mix.s_pred[mi]), se_mix=float(mix.s_se[mi]),
                          t_mix=t_mix, s_mf=s_mf, s_mf_hex=s_hex, t_mf=t_mf))
     el = time.perf_counter() - c0
-    lines = ["# Therapy screen: predicted against measured selection", "",
-             f"Command: `{args.command}`; default scene (n0 = 100, "
-             f"solid resident, a0 = 0.8 mutant, droplet f0 = 0.2); each therapy alone at constant dose. Invasion: "
-             f"{args.screen_reps} replicates to t = 100 (an episode that ends before 5 records with 0.02 < f < 0.98 "
-             f"gives no slope); mixture: 100 cells, 2 tissues x 20 samples (cached, so its time is the first "
-             f"computation); mean field: observed c = {c_obs:.3f}, hexagon c = 1.861. {el:.0f} s.", "",
-             "| therapy | dose | s invasions (+- s.e., n) | s mixture (+- s.e.) | s mean field (observed c) | "
+    lines = report.header(
+        "Therapy screen: predicted against measured selection", args.command,
+        f"Default scene (n0 = 100, solid resident, a0 = 0.8 mutant, droplet f0 = 0.2); each therapy alone at "
+        f"constant dose. Invasion: {args.screen_reps} replicates to t = 100 (an episode that ends before 5 records "
+        f"with 0.02 < f < 0.98 gives no slope); mixture: 100 cells, 2 tissues x 20 samples (cached, so its time is "
+        f"the first computation); mean field: observed c = {c_obs:.3f}, hexagon c = 1.861. {el:.0f} s.")
+    lines += ["| therapy | dose | s invasions (+- s.e., n) | s mixture (+- s.e.) | s mean field (observed c) | "
              "s mean field (hexagon c) | time: invasions / mixture / mean field |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['therapy']} | {r['dose']:g} | {r['s_inv']:+.4f} +- {r['se_inv']:.4f} ({r['n_fit']}) | "
@@ -117,7 +117,7 @@ def part_screen(args, out):
         lines.append(f"\n{nm}: RMS error {np.sqrt(np.mean(err ** 2)):.4f}, right sign {sign * 100:.0f} %, "
                      f"median ratio predicted / measured {ratio:.2f} (|s| > 0.005)")
     lines += ["", "![screen](therapy_screen.png)", ""]
-    (out / "therapy_screen.md").write_text("\n".join(lines) + "\n")
+    report.write(out / "therapy_screen.md", lines)
     import matplotlib
 
     matplotlib.use("Agg")
