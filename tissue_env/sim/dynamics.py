@@ -37,7 +37,7 @@ import numpy as np
 from ._jit import njit
 from .mechanics import _circ, coefficients, edge_pass, force_pass, may_fail
 from .params import COL
-from .rng import diffuse_pair
+from .rng import normal_pair, rotate
 from .parallel import (circ_par, displacement, coefficients_par, edge_pass_par, force_pass_par, move_par, noise_par,
                        pretest_par)
 from .codes import (BLOWUP, C_ADAPTIVE_STEPS, C_ADAPTIVE_SUBSTEPS, C_REASON, C_REFINED, C_TOUCHED, EVENT_REASON,  # noqa: F401
@@ -171,8 +171,11 @@ def _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par)
 def noise(n, pol, ctype, sq, key, gstep):
     """Polarity diffusion theta += sqrt(2 Dr dt) xi (xi from the counter-based
     RNG), applied to the unit vector n = (cos theta, sin theta) as a rotation."""
-    for h in range((n + 1) // 2):
-        diffuse_pair(h, n, pol, ctype, sq, key, gstep)
+    for i in range(0, n, 2):
+        z1, z2 = normal_pair(key, gstep, i >> 1)
+        rotate(pol, i, sq[ctype[i]] * z1)
+        if i + 1 < n:
+            rotate(pol, i + 1, sq[ctype[i + 1]] * z2)
 
 
 MAX_REFINE = 10  # an inverting step is retried as 2, 4, ..., 1024 substeps

@@ -15,7 +15,7 @@ import numba as nb
 from ._jit import njit
 from .mechanics import _circ, cell_coefficients, dual_edge, may_fail, triangle_force
 from .params import COL
-from .rng import diffuse_pair
+from .rng import normal_pair, rotate
 
 NCHUNK = 4
 _V0 = COL["v0"]
@@ -146,4 +146,8 @@ def coefficients_par(n, ctype, table, area, perim, ka, gp):
 @njit(parallel=True, error_model="numpy")
 def noise_par(n, pol, ctype, sq, key, gstep):
     for h in nb.prange((n + 1) // 2):
-        diffuse_pair(h, n, pol, ctype, sq, key, gstep)
+        i = 2 * h
+        z1, z2 = normal_pair(key, gstep, h)
+        rotate(pol, i, sq[ctype[i]] * z1)
+        if i + 1 < n:
+            rotate(pol, i + 1, sq[ctype[i + 1]] * z2)

@@ -86,18 +86,6 @@ def rotate(pol, i, d):
     pol[i, 1] = s * x + c * y
 
 
-@njit(inline="always", error_model="numpy")
-def diffuse_pair(h, n, pol, ctype, sq, key, gstep):
-    """Polarity diffusion of cells 2h and 2h + 1 (if < n) in step ``gstep``: each turned by
-    ``sq[type] * z``, z one of the pair ``normal_pair(key, gstep, h)``.  The serial and threaded noise passes
-    share it."""
-    i = 2 * h
-    z1, z2 = normal_pair(key, gstep, h)
-    rotate(pol, i, sq[ctype[i]] * z1)
-    if i + 1 < n:
-        rotate(pol, i + 1, sq[ctype[i + 1]] * z2)
-
-
 def key_from_seed(seed) -> int:
     """A 64-bit stream key from any seed numpy's SeedSequence accepts."""
     ss = np.random.SeedSequence(seed)
