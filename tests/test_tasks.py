@@ -18,7 +18,7 @@ from tissue_env.envs.codec import ActionCodec
 from tissue_env.envs.config import WORK_BUDGET, UnknownFieldError
 from tissue_env.envs.layout import obs_layout
 from tissue_env.envs.tasks import TASK_CARDS
-from tissue_env.sim import CellType
+from tissue_env.sim import CellType, WorkBudgetError
 
 NEW = [f"tissue_env/{c.id}" for c in TASK_CARDS.values()]
 QUICK = dict(horizon=8, warmup=0.5)
@@ -436,10 +436,20 @@ def test_a_step_the_substep_budget_refuses_truncates_the_episode_with_the_messag
     env.reset(seed=0)
 
     def refuse(*a, **k):
-        raise ValueError("dt = 0.01 needs k = 1123 substeps per step ... above the work budget max_substeps = 1000")
+        raise WorkBudgetError("dt = 0.01 needs k = 1123 substeps per step ... above the work budget "
+                              "max_substeps = 1000")
 
     monkeypatch.setattr(env.core.tissue, "step", refuse)
     obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))
     assert trunc and not term and info["reason"] == "error" and "max_substeps" in info["error"]
     assert np.all(np.isfinite(obs))
     assert r <= -env.config.failure_rate * (env.config.horizon - 1) + 1e-9   # charged like a failure
+
+    env.reset(seed=1)
+
+    def bug(*a, **k):   # any other ValueError is a programming error: it must reach the caller, not end an episode
+        raise ValueError("not the budget")
+
+    monkeypatch.setattr(env.core.tissue, "step", bug)
+    with pytest.raises(ValueError, match="not the budget"):
+        env.step(np.zeros(2, np.float32))
