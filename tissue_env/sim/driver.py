@@ -32,7 +32,6 @@ from .codes import BLOWUP, NEED_GROW, NEED_REBUILD, OK, TOO_FEW, TOO_MANY, TOO_M
 from .dynamics import run_steps
 from .errors import SimulationError
 from .growth import LAWS, SAMPLERS
-from .params import COL
 
 MAX_DISP = 1.0          # largest displacement of one cell in one step, in cell spacings
 REBUILD_STORM = 50      # more global rebuilds than this in one call, and more than 1 per 2 steps: stop
@@ -91,10 +90,7 @@ def advance(t, total, dt, min_cells):
     if par:
         numba.set_num_threads(nth)
     snap = t._snapshot()
-    tab = t._table
-    use_perim = bool((tab[:, COL["gamma"]] != 0).any())
-    use_motility = bool((tab[:, COL["v0"]] != 0).any())
-    use_noise = use_motility and bool((tab[:, COL["Dr"]] != 0).any())
+    use_perim, use_motility, use_noise = t._uses
     done = 0
     rebuilds = 0
     mech_rebuilds = 0

@@ -24,7 +24,6 @@ import numpy as np
 from . import mechanics as mech
 from .dynamics import GUARD_SCALE
 from .errors import SimulationError
-from .params import COL
 
 GUARD_EVERY = 200       # with substep=True, the guard is re-evaluated every this many steps within a call
 RATE_DT_MAX = 0.1       # (rb + rd) dt above this warns, or substeps with substep=True
@@ -73,7 +72,7 @@ def warn_if_stiffened(t, dt):
 def substeps(t, dt, substep, budget, n_steps, done, max_disp):
     """Substeps per step the guards ask for (1 if none), or ValueError (before the call; with ``done`` > 0,
     within it: SimulationError) when that is above ``budget``."""
-    v0max = float(t._table[:, COL["v0"]].max())
+    v0max = t._v0max
     spacing = math.sqrt(t._Lx * t._Ly / t._n)
     if v0max * dt > max_disp * spacing:
         raise ValueError(f"v0 * dt = {v0max:g} * {dt:g} = {v0max * dt:.3g} exceeds {max_disp:g} mean cell "

@@ -61,7 +61,7 @@ class Tissue:
         n = len(xy)
         self._Lx, self._Ly = Lx, Ly
         self._types = types
-        self._table = table
+        self._set_table(table)
         self._mu = mu
         self._key = key_from_seed(seed)
         self._step = 0
@@ -88,6 +88,16 @@ class Tissue:
         self._growth = None
         self._threads = 1
         self._adaptive = True
+
+    def _set_table(self, table):
+        """The parameter table, and what the step loop switches on from it (computed once per change):
+        ``_uses`` = (perimeter term, motility, polarity noise), ``_v0max`` for the displacement guard."""
+        self._table = table
+        use_perim = bool((table[:, COL["gamma"]] != 0).any())
+        use_motility = bool((table[:, COL["v0"]] != 0).any())
+        use_noise = use_motility and bool((table[:, COL["Dr"]] != 0).any())
+        self._uses = (use_perim, use_motility, use_noise)
+        self._v0max = float(table[:, COL["v0"]].max())
 
     def _moved(self):
         """The one way to say the state changed: the geometry (areas, forces, ...) is recomputed before the
@@ -185,7 +195,7 @@ class Tissue:
         if not self._geom_ok:
             self._check_topology()
             n = self._n
-            use_perim = bool(np.any(self._table[:, COL["gamma"]] != 0))
+            use_perim = self._uses[0]
             bad = mech.compute_all(self._pos, self._tri, self._off, self._adj, self._cc, n, self._ctype,
                                    self._table, self._Lx, self._Ly, use_perim, self._dvec, self._evec,
                                    self._il, self._area, self._perim, self._ka, self._gp, self._force)
@@ -257,7 +267,7 @@ class Tissue:
             raise ValueError(f"types: {len(types)} given; allowed: exactly {len(self._types)} (one per type index)")
         table = pack_types(types)
         self._types = types
-        self._table = table
+        self._set_table(table)
         self._moved()
 
     @property
@@ -677,7 +687,7 @@ class Tissue:
         t = cls.__new__(cls)
         t._Lx, t._Ly = meta["box"]
         t._types = tuple(types)
-        t._table = pack_types(types)
+        t._set_table(pack_types(types))
         t._mu = float(meta["mu"])
         t._key = int(meta["key"])
         t._step = int(meta["step"])
