@@ -42,3 +42,18 @@ def test_a_normalized_run_saves_its_statistics_and_the_loaded_agent_applies_them
 
     with pytest.raises(ValueError, match="obs_norm"):
         NormalizedObservations(agent.model, mean=st["mean"][:-1], var=st["var"][:-1])
+
+
+def test_the_default_plan_trains_exactly_the_models_the_leaderboard_shows():
+    """``benchmark_therapies.py --train`` regenerates the leaderboard from one command: its training plan must
+    be every model in models/zoo (each with its final.json), no more and no fewer."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "models" / "zoo"
+    have = set()
+    for meta in root.glob("*/*/final.json"):
+        m = json.loads(meta.read_text())
+        have.add(f"{m['task']}-{m.get('label', m['algo'])}-s{m['seed']}")
+    assert len(have) >= 40
+    planned = {r.key for r in zoo.plan(list(zoo.TASKS), zoo.DEFAULT_ALGOS.split(","), [0, 1, 2], 1.0, root)}
+    assert planned == have

@@ -54,6 +54,10 @@ BUDGET = {"PPO": 60_000, "SAC": 30_000, "RecurrentPPO": 60_000,   # env steps pe
 # small network.  The frozen statistics are saved in final.json ("obs_norm") and applied by agents.load_sb3.
 NORM = "-norm"
 CLIP_OBS = 10.0
+# larger budgets trained next to the 1x ones (own labels, e.g. PPOx4), added after the first learning curves
+# were still rising (docs/benchmark.md); a plain run of this module trains them too, so that the leaderboard
+# regenerates from one command
+SCALED = (("toxicity", "PPO", 4.0), ("collateral", "SAC", 2.0))
 N_ENVS = 4
 CURVE_POINTS = 5
 CURVE_SEEDS = 30
@@ -265,12 +269,23 @@ def runs(tasks, algos, seeds, scale, out):
             for t in tasks for a in PLAN[t] if a in algos for s in seeds]
 
 
+def plan(tasks, algos, seeds, scale, out):
+    """The runs of one call: :func:`runs` at ``scale``, and at scale 1 also the :data:`SCALED` agents."""
+    todo = runs(tasks, algos, seeds, scale, out)
+    if scale == 1:
+        todo += [r for t, a, k in SCALED if t in tasks and a in algos for r in runs([t], [a], seeds, k, out)]
+    return todo
+
+
+DEFAULT_ALGOS = "PPO,SAC,RecurrentPPO,SelfPlayPPO,PPO-norm"
+
+
 def main(argv=None):
     from tissue_env.sweep import backend_kwargs, run_sweep
 
     ap = cli.parser(__doc__, out="models/zoo", workers=True, sweep=True)
     ap.add_argument("--tasks", default=",".join(TASKS))
-    ap.add_argument("--algos", default="PPO,SAC,RecurrentPPO,SelfPlayPPO,PPO-norm")
+    ap.add_argument("--algos", default=DEFAULT_ALGOS)
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--scale", type=float, default=1.0, help="budget factor (1 = BUDGET)")
     args = cli.parse(ap, SCRIPT, argv)
@@ -278,7 +293,7 @@ def main(argv=None):
     bad = [t for t in tasks if t not in PLAN]
     if bad:
         raise SystemExit(f"--tasks: {bad} unknown; allowed: {list(PLAN)}")
-    todo = runs(tasks, args.algos.split(","), [int(s) for s in args.seeds.split(",")], args.scale, args.out)
+    todo = plan(tasks, args.algos.split(","), [int(s) for s in args.seeds.split(",")], args.scale, args.out)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     res = run_sweep(todo, train_one, Path(args.out) / "runs", workers=args.workers, desc="training",
                     **backend_kwargs(args))
