@@ -224,8 +224,8 @@ def inversion_time(pos, tri, off, ntri, Lx, Ly, vel):
 
 
 @njit(error_model="numpy", nogil=True)
-def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec, evec, il, area, perim, ka, gp,
-                  force, stack, touched, counts, use_perim, use_motility, mu, max_disp, max_flips, par, max_sub):
+def adaptive_step(dt, n, table, Lx, Ly, state, geom, work, use_perim, use_motility, mu, max_disp, max_flips, par,
+                  max_sub):
     """One step of length dt as substeps that the kept triangulation can follow.
 
     Starts from a valid Delaunay triangulation with fresh circumcentres.  Each
@@ -235,7 +235,11 @@ def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec
     still inverts (round-off) is halved and redone.  Polarity is held.
     Returns OK, or NEED_REBUILD (counts[C_REASON] = R_STILL_INVERTING: more than ``max_sub``
     substeps; or the flip repair's reason) with a valid state at the last
-    good substep.  counts[C_ADAPTIVE_SUBSTEPS] accumulates substeps."""
+    good substep.  counts[C_ADAPTIVE_SUBSTEPS] accumulates substeps.  Arrays: the records of state.py."""
+    pos, pol, ctype, tri, off, adj, cc = state.pos, state.pol, state.ctype, state.tri, state.off, state.adj, state.cc
+    dvec, evec, il, area, perim = geom.dvec, geom.evec, geom.il, geom.area, geom.perim
+    ka, gp, force = geom.ka, geom.gp, geom.force
+    stack, touched, counts = work.stack, work.touched, work.counts
     ntri = 2 * n
     vel = np.empty((n, 2))
     start = np.empty((n, 2))
@@ -289,13 +293,16 @@ def adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec
 
 
 @njit(error_model="numpy", nogil=True)
-def _mech_step(dt, mu, key, gstep, sq, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly, dvec, evec, il, area,
-               perim, ka, gp, force, stack, touched, counts, pos_prev, pos_euler, use_perim, use_motility, use_noise,
+def _mech_step(dt, mu, key, gstep, sq, table, n, Lx, Ly, state, geom, work, use_perim, use_motility, use_noise,
                max_disp, max_flips, par, adaptive):
     """One step of the mechanics (everything in a step but growth and the periodic wrap): forces, Euler move,
     Delaunay repair, the refined and adaptive rescues, polarity noise (step ``gstep``).  Returns
     ``(status, cell)``: OK or NEED_REBUILD after the noise; or BLOWUP with the offending cell, before it
     (the caller reports the step as not done).  See :func:`run_steps`."""
+    pos, pol, ctype, tri, off, adj, cc = state.pos, state.pol, state.ctype, state.tri, state.off, state.adj, state.cc
+    dvec, evec, il, area, perim = geom.dvec, geom.evec, geom.il, geom.area, geom.perim
+    ka, gp, force, pos_prev, pos_euler = geom.ka, geom.gp, geom.force, geom.pos_prev, geom.pos_euler
+    stack, touched, counts = work.stack, work.touched, work.counts
     ntri = 2 * n
     for v in range(n):
         pos_prev[v, 0] = pos[v, 0]
@@ -365,9 +372,8 @@ def _mech_step(dt, mu, key, gstep, sq, pos, pol, ctype, table, tri, off, adj, cc
             cc[:n] = cc_s
             st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par)
             if st == OK:
-                st = adaptive_step(dt, n, pos, pol, ctype, table, tri, off, adj, cc, Lx, Ly, dvec, evec, il,
-                                   area, perim, ka, gp, force, stack, touched, counts, use_perim, use_motility,
-                                   mu, max_disp, max_flips, par, MAX_ADAPTIVE)
+                st = adaptive_step(dt, n, table, Lx, Ly, state, geom, work, use_perim, use_motility, mu, max_disp,
+                                   max_flips, par, MAX_ADAPTIVE)
             if st == OK:
                 counts[C_ADAPTIVE_STEPS] += 1
                 partial = False
@@ -399,13 +405,15 @@ GROWTH_FIELDS = ("law", "P_h", "sampler", "div_dist", "min_cells", "max_cells", 
 
 
 @njit(error_model="numpy", nogil=True)
-def _growth_step(dt, key, gstep, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly, dvec, area, perim, stack,
-                 touched, counts, max_flips, par, growth):
+def _growth_step(dt, key, gstep, table, n, Lx, Ly, state, geom, work, max_flips, par, growth):
     """Births and deaths of step ``gstep`` (rates at the step's start geometry), applied with local insertions
     and removals, then the triangulation's repair.  Returns ``(status, cell, n)``: OK to go on, else the status
     :func:`run_steps` reports (``cell``: the number of events for TOO_MANY_EVENTS)."""
     (law, P_h, sampler, div_dist, min_cells, max_cells, rb, rd, vrb, vrd, ev_kind, ev_cell, dead, ring_buf,
      mut) = growth
+    pos, pol, ctype, tri, off, adj, cc = state.pos, state.pol, state.ctype, state.tri, state.off, state.adj, state.cc
+    dvec, area, perim = geom.dvec, geom.area, geom.perim
+    stack, touched, counts = work.stack, work.touched, work.counts
     cap_cells = pos.shape[0]
     tot = rates(n, ctype, table, area, perim, law, P_h, rb, rd)
     if tot > 0.0:
@@ -470,9 +478,8 @@ def run_steps(n_steps, dt, mu, key, step0, n, Lx, Ly, table, state, geom, work, 
     division (growth.py).  Each (par, growth) combination of None / tuple is compiled on its own
     (module docstring).
     """
-    pos, pol, ctype, tri, off, adj, cc = state.pos, state.pol, state.ctype, state.tri, state.off, state.adj, state.cc
-    dvec, evec, il, area, perim = geom.dvec, geom.evec, geom.il, geom.area, geom.perim
-    ka, gp, force, shift, pos_prev, pos_euler = geom.ka, geom.gp, geom.force, geom.shift, geom.pos_prev, geom.pos_euler
+    pos, pol, tri, off, adj, cc = state.pos, state.pol, state.tri, state.off, state.adj, state.cc
+    dvec, shift = geom.dvec, geom.shift
     stack, touched, counts = work.stack, work.touched, work.counts
     cap_cells = pos.shape[0]
     sq = np.empty(table.shape[0])
@@ -485,16 +492,15 @@ def run_steps(n_steps, dt, mu, key, step0, n, Lx, Ly, table, state, geom, work, 
         if growth is not None:
             if n + n // 8 + 16 > cap_cells:
                 return s, NEED_GROW, -1, n
-        st, cell = _mech_step(dt, mu, key, step0 + s, sq, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly, dvec,
-                              evec, il, area, perim, ka, gp, force, stack, touched, counts, pos_prev, pos_euler,
-                              use_perim, use_motility, use_noise, max_disp, max_flips, par, adaptive)
+        st, cell = _mech_step(dt, mu, key, step0 + s, sq, table, n, Lx, Ly, state, geom, work, use_perim,
+                              use_motility, use_noise, max_disp, max_flips, par, adaptive)
         if st == BLOWUP:
             return s, BLOWUP, cell, n
         if st != OK:
             return s + 1, st, -1, n
         if growth is not None:
-            st, cell, n = _growth_step(dt, key, step0 + s, pos, pol, ctype, table, tri, off, adj, cc, n, Lx, Ly, dvec,
-                                       area, perim, stack, touched, counts, max_flips, par, growth)
+            st, cell, n = _growth_step(dt, key, step0 + s, table, n, Lx, Ly, state, geom, work, max_flips, par,
+                                       growth)
             if st != OK:
                 return s + 1, st, cell, n
         if (step0 + s + 1) % WRAP_EVERY == 0:
