@@ -48,7 +48,6 @@ _SANITY = {
     "easy": "sanity: 40 cells, one helpful and one harmful therapy (smoke tests, tutorials)",
 }
 
-# id -> one line (sanity tasks marked as such)
 def env_id(preset_name: str) -> str:
     """The registered id of a preset (``env_id("toxicity") == "tissue_env/TherapyToxicity-v0"``)."""
     for k, v in ENV_IDS.items():
@@ -57,6 +56,7 @@ def env_id(preset_name: str) -> str:
     raise ValueError(f"preset {preset_name!r} has no registered id; allowed: {sorted(ENV_IDS.values())}")
 
 
+# id -> one line (sanity tasks marked as such)
 TASKS = {env_id: (_SANITY[name] if name in _SANITY else TASK_CARDS[name].line) for env_id, name in ENV_IDS.items()}
 
 

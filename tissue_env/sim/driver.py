@@ -27,7 +27,7 @@ import time
 import numba
 import numpy as np
 
-from . import codes
+from . import codes, state
 from .codes import BLOWUP, NEED_GROW, NEED_REBUILD, OK, TOO_FEW, TOO_MANY, TOO_MANY_EVENTS
 from .dynamics import run_steps
 from .errors import SimulationError
@@ -59,7 +59,7 @@ def growth_args(t, g, min_cells):
     """run_steps' ``growth`` (dynamics.GROWTH_FIELDS), or None without growth (its kernels are then not compiled)."""
     if g is None:
         return None
-    t._lazy("growth")
+    state.lazy(t, "growth")
     return (LAWS[g.law], g.P_h, SAMPLERS[g.sampler], g.division_distance, min_cells, g.max_cells, t._rb,
             t._rd, t._vrb, t._vrd, t._ev_kind, t._ev_cell, t._dead, t._ringbuf, g.mutation_table(len(t._types)))
 
@@ -68,7 +68,7 @@ def parallel_args(t, par):
     """run_steps' ``par``: None (one thread; the threaded kernels are then not compiled) or the buffers."""
     if not par:
         return None
-    t._lazy("parallel")
+    state.lazy(t, "parallel")
     return (t._flags, t._abuf, t._pbuf, t._fbuf)
 
 
@@ -101,7 +101,7 @@ def advance(t, total, dt, min_cells):
     try:
         while done < total:
             if g is not None and t._n + t._n // 8 + 16 > t._cap:
-                t._alloc(int(t._cap * 1.5) + 64)
+                state.alloc(t, int(t._cap * 1.5) + 64)
                 bufs = parallel_args(t, par)
                 ev = growth_args(t, g, min_cells)
             n = t._n

@@ -24,6 +24,7 @@ from collections import namedtuple
 import numpy as np
 
 from .codes import N_COUNTS
+from .parallel import NCHUNK
 
 CELL, TRI = "cell", "tri"   # rows: cap, 2 cap
 
@@ -58,6 +59,35 @@ SCRATCH = {
     "counts": (lambda cap: N_COUNTS, np.int64, "counters the kernels report through (codes.C_*)"),
     "ringbuf": (lambda cap: RING_MAX, np.int32, "the ring of a cell being removed"),
 }
+
+
+# Work arrays only some steps need, made when first needed and again when the capacity changes
+# (state.lazy): group -> name -> (shape from cap, dtype, meaning)
+LAZY = {
+    "parallel": {
+        "flags": (lambda cap: (2 * cap,), np.int32, "per-triangle flags of the threaded passes"),
+        "abuf": (lambda cap: (NCHUNK, cap), np.float64, "per-chunk area sums (threaded edge pass)"),
+        "pbuf": (lambda cap: (NCHUNK, cap), np.float64, "per-chunk perimeter sums"),
+        "fbuf": (lambda cap: (NCHUNK, cap, 2), np.float64, "per-chunk force sums (threaded force pass)"),
+    },
+    "growth": {
+        "rb": (lambda cap: (cap,), np.float64, "birth rate per cell"),
+        "rd": (lambda cap: (cap,), np.float64, "death rate per cell"),
+        "vrb": (lambda cap: (cap + cap // 8 + 16,), np.float64, "the exact sampler's working birth rates"),
+        "vrd": (lambda cap: (cap + cap // 8 + 16,), np.float64, "the exact sampler's working death rates"),
+        "ev_kind": (lambda cap: (cap // 8 + 16,), np.int32, "a step's events: +1 birth, -1 death"),
+        "ev_cell": (lambda cap: (cap // 8 + 16,), np.int32, "the cell of each event"),
+        "dead": (lambda cap: (cap // 8 + 16,), np.int32, "the cells a step's deaths remove"),
+    },
+}
+
+
+def lazy(obj, group: str) -> None:
+    """Make ``LAZY[group]``'s arrays on ``obj`` for its current capacity, unless already made for it."""
+    if obj._lazy_caps.get(group) != obj._cap:
+        for name, (shape, dtype, _) in LAZY[group].items():
+            setattr(obj, "_" + name, np.zeros(shape(obj._cap), dtype=dtype))
+        obj._lazy_caps[group] = obj._cap
 
 
 # The records the compiled step loop takes (dynamics.run_steps): one named tuple per table, fields in table order

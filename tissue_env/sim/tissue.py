@@ -17,30 +17,17 @@ from . import mechanics as mech
 from . import triangulation as tg
 from .codes import C_FLIPS, C_REASON, OK, reason_text
 from .construct import MIN_CELLS, MIN_SEPARATION, real_array
-from .driver import CHUNK_CELL_STEPS, CHUNK_SECONDS, MAX_DISP, REBUILD_STORM  # noqa: F401  (the step's bounds)
-from .dynamics import GUARD_SCALE, ensure_delaunay  # noqa: F401
+from .driver import MAX_DISP
+from .dynamics import ensure_delaunay
 from .errors import SimulationError
 from .growth import LAWS, Growth
 from .growth import rates as grates
 from .guard import GUARD_EVERY, MAX_SUBSTEPS, RATE_DT_MAX, GuardWarning, RateWarning, WorkBudgetError  # noqa: F401
-from .parallel import NCHUNK
 from .params import COL, FIELDS, CellType, pack_types
 from .rng import key_from_seed
 from .state import RING_MAX
 
 PAR_MIN_CELLS = 4096    # below this, threads="auto" runs single-threaded (scripts/bench/bench_sim.py)
-
-# the tissue's work outside the state records (state.py), allocated when first needed: name -> shape from cap
-_LAZY = {
-    "parallel": {"flags": (lambda cap: (2 * cap,), np.int32), "abuf": (lambda cap: (NCHUNK, cap), np.float64),
-                 "pbuf": (lambda cap: (NCHUNK, cap), np.float64), "fbuf": (lambda cap: (NCHUNK, cap, 2), np.float64)},
-    "growth": {"rb": (lambda cap: (cap,), np.float64), "rd": (lambda cap: (cap,), np.float64),
-               "vrb": (lambda cap: (cap + cap // 8 + 16,), np.float64),
-               "vrd": (lambda cap: (cap + cap // 8 + 16,), np.float64),
-               "ev_kind": (lambda cap: (cap // 8 + 16,), np.int32), "ev_cell": (lambda cap: (cap // 8 + 16,), np.int32),
-               "dead": (lambda cap: (cap // 8 + 16,), np.int32)},
-}
-
 
 class Tissue:
     """A confluent tissue of Voronoi cells in a periodic rectangular box.
@@ -84,7 +71,7 @@ class Tissue:
         self._geom_ok = False        # the geometry arrays (state.GEOMETRY) match the positions; see _moved
         self._kernel_s = 0.0
         self._sec_per_step = None    # cost of a step on this tissue, measured on its last compiled chunk
-        self._lazy_caps = {}
+        self._lazy_caps = {}         # state.LAZY group -> the capacity its arrays were made for
         self._growth = None
         self._threads = 1
         self._adaptive = True
@@ -106,13 +93,6 @@ class Tissue:
 
     def _alloc(self, cap):
         state.alloc(self, cap)
-
-    def _lazy(self, group):
-        """Allocate ``_LAZY[group]``'s arrays for the current capacity, if not yet done."""
-        if self._lazy_caps.get(group) != self._cap:
-            for name, (shape, dtype) in _LAZY[group].items():
-                setattr(self, "_" + name, np.zeros(shape(self._cap), dtype=dtype))
-            self._lazy_caps[group] = self._cap
 
     @classmethod
     def random(cls, n: int, types: Sequence[CellType] | None = None, fractions: Sequence[float] | None = None,
@@ -421,7 +401,7 @@ class Tissue:
         n = self._n
         self._geometry()
         base = self._pos[:n].copy()
-        use_perim = bool(np.any(self._table[:, COL["gamma"]] != 0))
+        use_perim = self._uses[0]
         rng = np.random.default_rng(seed)
         x = rng.standard_normal((n, 2))
         x /= np.linalg.norm(x)
@@ -586,6 +566,7 @@ class Tissue:
         return 1 if self._n < PAR_MIN_CELLS or mx < 2 else mx
 
     def _advance(self, total, dt):
+        """``total`` steps of ``dt`` with no guard (step() checks first; calibrations and tests bypass it)."""
         driver.advance(self, total, dt, MIN_CELLS)
 
     # ---------------------------------------------------- local insert/remove
