@@ -61,7 +61,7 @@ def growth_args(t, g, min_cells):
         return None
     state.lazy(t, "growth")
     return (LAWS[g.law], g.P_h, SAMPLERS[g.sampler], g.division_distance, min_cells, g.max_cells, t._rb,
-            t._rd, t._vrb, t._vrd, t._ev_kind, t._ev_cell, t._dead, t._ringbuf, g.mutation_table(len(t._types)))
+            t._rd, t._vrb, t._vrd, t._ev_kind, t._ev_cell, t._dead, g.mutation_table(len(t._types)))
 
 
 def parallel_args(t, par):

@@ -98,13 +98,15 @@ def circ_and_pretest_par(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack, flags):
 
 
 @njit(error_model="numpy", nogil=True)
-def ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par):
+def ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par):
     """Make the kept triangulation Delaunay for the current positions and
     leave fresh circumcentres in dvec.  The same routine runs at the start of
     every step and before any observable, so splitting a run into several
     calls gives bitwise the same trajectory.  Returns OK or NEED_REBUILD
     (reason in counts[C_REASON]).  ``par``: None, or the threaded buffers to use the
-    threaded pre-test (same result; module docstring)."""
+    threaded pre-test (same result; module docstring).  Arrays: the records of state.py."""
+    pos, tri, off, adj, cc = state.pos, state.tri, state.off, state.adj, state.cc
+    dvec, stack, touched, counts = geom.dvec, work.stack, work.touched, work.counts
     ntri = 2 * n
     if par is None:
         sp, bad = circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack)
@@ -135,8 +137,11 @@ def refresh_touched(pos, tri, off, ntri, Lx, Ly, dvec, touched, counts):
 
 
 @njit(error_model="numpy", nogil=True)
-def _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par):
+def _forces(state, geom, n, table, use_perim, par):
     """Dual edges, areas and perimeters, the energy's coefficients, forces (``par``: module docstring)."""
+    tri, adj, ctype = state.tri, state.adj, state.ctype
+    dvec, evec, il, area, perim, ka, gp, force = geom.dvec, geom.evec, geom.il, geom.area, geom.perim, geom.ka, \
+        geom.gp, geom.force
     ntri = 2 * n
     if par is None:
         edge_pass(tri, adj, ntri, n, dvec, evec, il, area, perim)
@@ -149,8 +154,9 @@ def _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, forc
 
 
 @njit(error_model="numpy", nogil=True)
-def _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par):
+def _move(state, geom, n, table, dt, mu, use_motility, max_disp, par):
     """Euler move; returns the first cell that breaks the displacement bound, or -1."""
+    pos, pol, ctype, force = state.pos, state.pol, state.ctype, geom.force
     if par is not None:
         flags = par[0]
         if move_par(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, flags) > 0:
@@ -236,17 +242,15 @@ def adaptive_step(dt, n, table, Lx, Ly, state, geom, work, use_perim, use_motili
     Returns OK, or NEED_REBUILD (counts[C_REASON] = R_STILL_INVERTING: more than ``max_sub``
     substeps; or the flip repair's reason) with a valid state at the last
     good substep.  counts[C_ADAPTIVE_SUBSTEPS] accumulates substeps.  Arrays: the records of state.py."""
-    pos, pol, ctype, tri, off, adj, cc = state.pos, state.pol, state.ctype, state.tri, state.off, state.adj, state.cc
-    dvec, evec, il, area, perim = geom.dvec, geom.evec, geom.il, geom.area, geom.perim
-    ka, gp, force = geom.ka, geom.gp, geom.force
-    stack, touched, counts = work.stack, work.touched, work.counts
+    pos, pol, ctype, tri, off = state.pos, state.pol, state.ctype, state.tri, state.off
+    force, counts = geom.force, work.counts
     ntri = 2 * n
     vel = np.empty((n, 2))
     start = np.empty((n, 2))
     t_done = 0.0
     nsub = 0
     while t_done < dt:
-        _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par)
+        _forces(state, geom, n, table, use_perim, par)
         vmax = 0.0
         for v in range(n):
             ux, uy = displacement(v, force, pol, ctype, table, 1.0, mu, use_motility)
@@ -272,10 +276,9 @@ def adaptive_step(dt, n, table, Lx, Ly, state, geom, work, use_perim, use_motili
                 counts[C_ADAPTIVE_SUBSTEPS] += nsub
                 counts[C_REASON] = R_STILL_INVERTING
                 return NEED_REBUILD
-            bad = _move(n, pos, force, pol, ctype, table, tau, mu, use_motility, max_disp, par)
+            bad = _move(state, geom, n, table, tau, mu, use_motility, max_disp, par)
             if bad < 0:
-                st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
-                                     par)
+                st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
                 if st == OK:
                     break
                 if counts[C_REASON] != R_INVERTED:  # a flip failed: the caller rebuilds from these positions
@@ -300,20 +303,18 @@ def _mech_step(dt, mu, key, gstep, sq, table, n, Lx, Ly, state, geom, work, use_
     ``(status, cell)``: OK or NEED_REBUILD after the noise; or BLOWUP with the offending cell, before it
     (the caller reports the step as not done).  See :func:`run_steps`."""
     pos, pol, ctype, tri, off, adj, cc = state.pos, state.pol, state.ctype, state.tri, state.off, state.adj, state.cc
-    dvec, evec, il, area, perim = geom.dvec, geom.evec, geom.il, geom.area, geom.perim
-    ka, gp, force, pos_prev, pos_euler = geom.ka, geom.gp, geom.force, geom.pos_prev, geom.pos_euler
-    stack, touched, counts = work.stack, work.touched, work.counts
+    pos_prev, pos_euler, counts = geom.pos_prev, geom.pos_euler, work.counts
     ntri = 2 * n
     for v in range(n):
         pos_prev[v, 0] = pos[v, 0]
         pos_prev[v, 1] = pos[v, 1]
-    _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par)
-    bad = _move(n, pos, force, pol, ctype, table, dt, mu, use_motility, max_disp, par)
+    _forces(state, geom, n, table, use_perim, par)
+    bad = _move(state, geom, n, table, dt, mu, use_motility, max_disp, par)
     if bad >= 0:
         refine = True
         st = BLOWUP
     else:
-        st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par)
+        st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
         refine = st != OK and counts[C_REASON] == R_INVERTED
         if refine:
             for v in range(n):
@@ -337,20 +338,19 @@ def _mech_step(dt, mu, key, gstep, sq, table, n, Lx, Ly, state, geom, work, use_
             off[:ntri] = off_s
             adj[:ntri] = adj_s
             cc[:n] = cc_s
-            st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par)
+            st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
             if st != OK:
                 break
             # the finest level accepts any finite move below a quarter box (what an
             # unguarded Euler code does); coarser levels keep the one-spacing bound
             lim = max_disp if k < (1 << MAX_REFINE) else 0.25 * min(Lx, Ly)
             for _j in range(k):
-                _forces(tri, adj, n, ctype, table, dvec, evec, il, area, perim, ka, gp, force, use_perim, par)
-                bad = _move(n, pos, force, pol, ctype, table, dt / k, mu, use_motility, lim, par)
+                _forces(state, geom, n, table, use_perim, par)
+                bad = _move(state, geom, n, table, dt / k, mu, use_motility, lim, par)
                 if bad >= 0:
                     st = BLOWUP
                     break
-                st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
-                                     par)
+                st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
                 if st != OK:
                     if k == (1 << MAX_REFINE) and counts[C_REASON] == R_INVERTED:
                         # still inverting at the finest level: end the step here
@@ -370,7 +370,7 @@ def _mech_step(dt, mu, key, gstep, sq, table, n, Lx, Ly, state, geom, work, use_
             off[:ntri] = off_s
             adj[:ntri] = adj_s
             cc[:n] = cc_s
-            st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par)
+            st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
             if st == OK:
                 st = adaptive_step(dt, n, table, Lx, Ly, state, geom, work, use_perim, use_motility, mu, max_disp,
                                    max_flips, par, MAX_ADAPTIVE)
@@ -401,7 +401,7 @@ def _mech_step(dt, mu, key, gstep, sq, table, n, Lx, Ly, state, geom, work, use_
 
 # run_steps' ``growth`` tuple, in this order (tissue.py builds it)
 GROWTH_FIELDS = ("law", "P_h", "sampler", "div_dist", "min_cells", "max_cells", "rb", "rd", "vrb", "vrd", "ev_kind",
-                 "ev_cell", "dead", "ring_buf", "mut")
+                 "ev_cell", "dead", "mut")
 
 
 @njit(error_model="numpy", nogil=True)
@@ -409,11 +409,10 @@ def _growth_step(dt, key, gstep, table, n, Lx, Ly, state, geom, work, max_flips,
     """Births and deaths of step ``gstep`` (rates at the step's start geometry), applied with local insertions
     and removals, then the triangulation's repair.  Returns ``(status, cell, n)``: OK to go on, else the status
     :func:`run_steps` reports (``cell``: the number of events for TOO_MANY_EVENTS)."""
-    (law, P_h, sampler, div_dist, min_cells, max_cells, rb, rd, vrb, vrd, ev_kind, ev_cell, dead, ring_buf,
-     mut) = growth
-    pos, pol, ctype, tri, off, adj, cc = state.pos, state.pol, state.ctype, state.tri, state.off, state.adj, state.cc
-    dvec, area, perim = geom.dvec, geom.area, geom.perim
-    stack, touched, counts = work.stack, work.touched, work.counts
+    (law, P_h, sampler, _div_dist, min_cells, max_cells, rb, rd, vrb, vrd, ev_kind, ev_cell, _dead,
+     _mut) = growth
+    pos, ctype = state.pos, state.ctype
+    area, perim, counts = geom.area, geom.perim, work.counts
     cap_cells = pos.shape[0]
     tot = rates(n, ctype, table, area, perim, law, P_h, rb, rd)
     if tot > 0.0:
@@ -428,14 +427,11 @@ def _growth_step(dt, key, gstep, table, n, Lx, Ly, state, geom, work, max_flips,
         if m > ev_kind.shape[0] or n + nb_ + 1 > cap_cells:
             return TOO_MANY_EVENTS, m, n
         if m > 0:
-            n, st = apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx, Ly, area,
-                                 div_dist, key, gstep, stack, touched, counts, max_flips, ring_buf, dead, min_cells,
-                                 mut)
+            n, st = apply_events(m, state, geom, work, n, Lx, Ly, key, gstep, max_flips, growth)
             if st == TOO_FEW:
                 return TOO_FEW, -1, n
             if st == OK:
-                st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips,
-                                     par)
+                st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
             if st != OK:
                 counts[C_REASON] += EVENT_REASON  # raised by the division/death updates
                 return st, -1, n
@@ -478,14 +474,13 @@ def run_steps(n_steps, dt, mu, key, step0, n, Lx, Ly, table, state, geom, work, 
     division (growth.py).  Each (par, growth) combination of None / tuple is compiled on its own
     (module docstring).
     """
-    pos, pol, tri, off, adj, cc = state.pos, state.pol, state.tri, state.off, state.adj, state.cc
+    pos, pol, tri, off = state.pos, state.pol, state.tri, state.off
     dvec, shift = geom.dvec, geom.shift
-    stack, touched, counts = work.stack, work.touched, work.counts
     cap_cells = pos.shape[0]
     sq = np.empty(table.shape[0])
     for ty in range(table.shape[0]):
         sq[ty] = math.sqrt(2.0 * table[ty, _DR] * dt)
-    st = ensure_delaunay(pos, tri, off, adj, cc, n, Lx, Ly, dvec, stack, touched, counts, max_flips, par)
+    st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
     if st != OK:
         return 0, st, -1, n
     for s in range(n_steps):

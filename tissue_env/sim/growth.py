@@ -54,9 +54,9 @@ import numpy as np
 
 from ._jit import njit
 from .codes import C_BIRTHS, C_DEATHS, C_MUTATIONS, NEED_GROW, OK, TOO_FEW  # noqa: F401
+from .edits import insert, remove
 from .params import COL
 from .rng import hash3
-from .triangulation import insert, remove
 
 if TYPE_CHECKING:
     from .tissue import Tissue
@@ -269,14 +269,18 @@ def _nearest(i, pos, tri, off, adj, cc, Lx, Ly):
 
 
 @njit(error_model="numpy", nogil=True)
-def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx, Ly, area, div_dist,
-                 key, gstep, stack, touched, counts, max_flips, ring_buf, dead, min_cells, mut):
-    """Divisions first (the new daughter takes index n, the other daughter
-    keeps the mother's index; the new one changes type to ``mut[type, 0]``
-    with probability ``mut[type, 1]``, see :class:`Growth`), then deaths in decreasing index order
-    (swap-with-last keeps the others).  Returns (new n, status); a death
+def apply_events(m, state, geom, work, n, Lx, Ly, key, gstep, max_flips, growth):
+    """The ``m`` events of step ``gstep`` in ``growth``'s ``ev_kind``/``ev_cell``: divisions first (the new
+    daughter takes index n, the other daughter keeps the mother's index; the new one changes type to
+    ``mut[type, 0]`` with probability ``mut[type, 1]``, see :class:`Growth`), then deaths in decreasing index
+    order (swap-with-last keeps the others).  Returns (new n, status); a death
     that would leave fewer than ``min_cells`` is not applied (status
-    TOO_FEW), so the triangulation stays valid."""
+    TOO_FEW), so the triangulation stays valid.  ``state``, ``geom``, ``work``: the records of state.py;
+    ``growth``: the step loop's growth tuple (dynamics.GROWTH_FIELDS)."""
+    (_law, _P_h, _sampler, div_dist, min_cells, _max_cells, _rb, _rd, _vrb, _vrd, ev_kind, ev_cell, dead,
+     mut) = growth
+    pos, pol, ctype, tri, off, adj, cc = state.pos, state.pol, state.ctype, state.tri, state.off, state.adj, state.cc
+    area, counts = geom.area, work.counts
     n0 = n
     two_pi = 2.0 * math.pi
     nd = 0
@@ -293,14 +297,13 @@ def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx,
             # daughter 1 is inserted at +h, the mother removed (daughter 1 takes
             # her index), daughter 2 inserted at -h: all local, and never three
             # collinear centres (mother between her daughters) in one triangulation
-            st = insert(pos, tri, off, adj, cc, n, Lx, Ly, i, nx, ny, stack, touched, counts, max_flips)
+            st = insert(state, work, n, Lx, Ly, i, nx, ny, max_flips)
             if st != OK:
                 return n, st
-            st = remove(pos, tri, off, adj, cc, n + 1, Lx, Ly, i, stack, touched, counts, max_flips, ring_buf)
+            st = remove(state, work, n + 1, Lx, Ly, i, max_flips)
             if st != OK:
                 return n, st
-            st = insert(pos, tri, off, adj, cc, n, Lx, Ly, i, -2.0 * nx, -2.0 * ny, stack, touched, counts,
-                        max_flips)
+            st = insert(state, work, n, Lx, Ly, i, -2.0 * nx, -2.0 * ny, max_flips)
             if st != OK:
                 return n, st
             ty = ctype[i]
@@ -332,7 +335,7 @@ def apply_events(m, ev_kind, ev_cell, pos, pol, ctype, tri, off, adj, cc, n, Lx,
             prev = i
             if n - 1 < min_cells:
                 return n, TOO_FEW
-            st = remove(pos, tri, off, adj, cc, n, Lx, Ly, i, stack, touched, counts, max_flips, ring_buf)
+            st = remove(state, work, n, Lx, Ly, i, max_flips)
             if st != OK:
                 return n, st
             ctype[i] = ctype[n - 1]

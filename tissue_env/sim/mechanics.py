@@ -234,10 +234,12 @@ def force_pass(tri, ntri, n, dvec, evec, il, ka, gp, use_perim, force):
 
 
 @njit(error_model="numpy", nogil=True)
-def compute_all(pos, tri, off, adj, cc, n, ctype, table, Lx, Ly, use_perim,
-                dvec, evec, il, area, perim, ka, gp, force):
+def compute_all(state, geom, n, table, Lx, Ly, use_perim):
     """Geometry and forces for the current (valid) triangulation.  Returns the
-    first badly oriented triangle (-1 if none)."""
+    first badly oriented triangle (-1 if none).  ``state``, ``geom``: the records of state.py."""
+    pos, tri, off, adj, ctype = state.pos, state.tri, state.off, state.adj, state.ctype
+    dvec, evec, il, area, perim, ka, gp, force = geom.dvec, geom.evec, geom.il, geom.area, geom.perim, geom.ka, \
+        geom.gp, geom.force
     ntri = 2 * n
     bad = circumcentres(pos, tri, off, ntri, Lx, Ly, dvec)
     edge_pass(tri, adj, ntri, n, dvec, evec, il, area, perim)

@@ -12,7 +12,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import construct, driver, guard, state
+from . import construct, driver, edits, guard, state
 from . import mechanics as mech
 from . import triangulation as tg
 from .codes import C_FLIPS, C_REASON, OK, reason_text
@@ -162,8 +162,7 @@ class Tissue:
     def _check_topology(self, allow_rebuild=True):
         n = self._n
         self._counts[:] = 0
-        st = ensure_delaunay(self._pos, self._tri, self._off, self._adj, self._cc, n, self._Lx, self._Ly,
-                             self._dvec, self._stack, self._touched, self._counts, 10 * n + 1000, None)
+        st = ensure_delaunay(*self._records, n, self._Lx, self._Ly, 10 * n + 1000, None)
         self._stats["flips"] += int(self._counts[C_FLIPS])
         if st != OK:
             if not allow_rebuild:
@@ -176,9 +175,7 @@ class Tissue:
             self._check_topology()
             n = self._n
             use_perim = self._uses[0]
-            bad = mech.compute_all(self._pos, self._tri, self._off, self._adj, self._cc, n, self._ctype,
-                                   self._table, self._Lx, self._Ly, use_perim, self._dvec, self._evec,
-                                   self._il, self._area, self._perim, self._ka, self._gp, self._force)
+            bad = mech.compute_all(*self._records[:2], n, self._table, self._Lx, self._Ly, use_perim)
             if bad >= 0:
                 self._rebuild("orientation")
                 return self._geometry()
@@ -349,7 +346,7 @@ class Tissue:
         out = []
         for v in range(self._n):
             while True:
-                m = tg.ring(v, self._cc, self._adj, self._tri, buf)
+                m = edits.ring(v, self._cc, self._adj, self._tri, buf)
                 if m >= 0:
                     break
                 if len(buf) >= 6 * self._n:
@@ -409,9 +406,7 @@ class Tissue:
 
         def force_at(p):
             self._pos[:n] = p
-            mech.compute_all(self._pos, self._tri, self._off, self._adj, self._cc, n, self._ctype, self._table,
-                             self._Lx, self._Ly, use_perim, self._dvec, self._evec, self._il, self._area,
-                             self._perim, self._ka, self._gp, self._force)
+            mech.compute_all(*self._records[:2], n, self._table, self._Lx, self._Ly, use_perim)
             return self._force[:n].copy()
 
         try:
@@ -595,8 +590,8 @@ class Tissue:
             self._alloc(max(self._n + 1, int(self._cap * 1.5) + 8))
         n = self._n
         self._counts[:] = 0
-        st = tg.insert(self._pos, self._tri, self._off, self._adj, self._cc, n, self._Lx, self._Ly, near,
-                       off[0], off[1], self._stack, self._touched, self._counts, 10 * n + 1000)
+        st = edits.insert(self._records[0], self._records[2], n, self._Lx, self._Ly, near, off[0], off[1],
+                          10 * n + 1000)
         self._stats["flips"] += int(self._counts[C_FLIPS])
         self._pol[n] = (math.cos(float(angle)), math.sin(float(angle)))
         self._ctype[n] = ct
@@ -617,8 +612,7 @@ class Tissue:
         if n - 1 < MIN_CELLS:
             raise ValueError(f"removing a cell would leave {n - 1} < {MIN_CELLS} cells")
         self._counts[:] = 0
-        st = tg.remove(self._pos, self._tri, self._off, self._adj, self._cc, n, self._Lx, self._Ly, i,
-                       self._stack, self._touched, self._counts, 10 * n + 1000, self._ringbuf)
+        st = edits.remove(self._records[0], self._records[2], n, self._Lx, self._Ly, i, 10 * n + 1000)
         self._stats["flips"] += int(self._counts[C_FLIPS])
         self._pol[i] = self._pol[n - 1]
         self._ctype[i] = self._ctype[n - 1]

@@ -100,10 +100,9 @@ def split_phases(t, steps):
     mf = 10 * n + 1000
     for s in range(steps):
         c0 = time.perf_counter()
-        dyn._forces(t._tri, t._adj, n, t._ctype, t._table, t._dvec, t._evec, t._il, t._area, t._perim, t._ka,
-                    t._gp, t._force, True, None)
+        dyn._forces(t._records[0], t._records[1], n, t._table, True, None)
         c1 = time.perf_counter()
-        dyn._move(n, t._pos, t._force, t._pol, t._ctype, t._table, 0.01, 1.0, True, 1.0, None)
+        dyn._move(t._records[0], t._records[1], n, t._table, 0.01, 1.0, True, 1.0, None)
         c2 = time.perf_counter()
         sp, bad = dyn.circ_and_pretest(t._pos, t._tri, t._off, t._adj, 2 * n, Lx, Ly, t._dvec, t._stack)
         c3 = time.perf_counter()

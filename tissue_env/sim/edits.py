@@ -1,0 +1,282 @@
+"""Local edits of the kept triangulation: inserting and removing one cell.
+
+Both keep the layout of :mod:`.triangulation` (``2 n`` triangles in use, the
+cells and triangles in use packed at the front): an insertion locates the new
+point by a walk, splits its triangle in three and restores Delaunay by Lawson
+flips; a removal flips the cell's degree down to three, merges its triangles,
+repairs locally and moves the last cell and triangles into the freed slots.
+Divisions and deaths (growth.py) and ``Tissue.add_cell``/``remove_cell`` use
+them; either returns NEED_REBUILD when it cannot finish locally, and the
+caller rebuilds.
+"""
+from __future__ import annotations
+
+from ._jit import njit
+from .codes import C_FLIPS, NEED_REBUILD, OK
+from .predicates import orient
+from .triangulation import corner_xy, flip, lawson
+
+
+@njit(error_model="numpy", nogil=True)
+def ring(v, cc, adj, tri, out):
+    """Corner ids around cell v, counter-clockwise; returns the count (-1 if broken)."""
+    c0 = cc[v]
+    t = c0 // 3
+    k = c0 % 3
+    cnt = 0
+    maxc = out.shape[0]
+    while True:
+        if cnt >= maxc:
+            return -1
+        out[cnt] = 3 * t + k
+        cnt += 1
+        a = adj[t, (k + 1) % 3]
+        t = a // 3
+        k = (a % 3 + 1) % 3
+        if 3 * t + k == c0:
+            return cnt
+        if tri[t, k] != v:
+            return -1
+
+
+@njit(error_model="numpy", nogil=True)
+def locate(pos, tri, off, adj, t, qx, qy, Lx, Ly, max_walk):
+    """Walk from triangle t to the triangle containing point q (given in t's
+    frame).  Returns (t, qx, qy) with q in the found triangle's frame, or
+    t = -1 when the walk fails or q lies on an edge."""
+    for _ in range(max_walk):
+        moved = False
+        for j in range(3):
+            j1 = (j + 1) % 3
+            j2 = (j + 2) % 3
+            ax, ay = corner_xy(pos, off, tri, t, j1, Lx, Ly)
+            bx, by = corner_xy(pos, off, tri, t, j2, Lx, Ly)
+            o = orient(ax, ay, bx, by, qx, qy)
+            if o < 0.0:
+                a = adj[t, j]
+                n = a // 3
+                m = a % 3
+                m2 = (m + 2) % 3  # tri[n, m2] == tri[t, j1]
+                qx += (off[n, m2, 0] - off[t, j1, 0]) * Lx
+                qy += (off[n, m2, 1] - off[t, j1, 1]) * Ly
+                t = n
+                moved = True
+                break
+            if o == 0.0:
+                return -1, qx, qy
+        if not moved:
+            return t, qx, qy
+    return -1, qx, qy
+
+
+@njit(error_model="numpy", nogil=True)
+def insert(state, work, n, Lx, Ly, v_near, qx, qy, max_flips):
+    """Insert a new cell with index ``n`` at ``pos[v_near] + (qx, qy)``.
+
+    The caller has room for index ``n`` and triangles ``2n, 2n+1``.  The point
+    is located by a walk from cell ``v_near``, its triangle split in three, and
+    Delaunay restored by Lawson flips.  Returns OK or NEED_REBUILD.  ``state``, ``work``: the
+    StateRecord and ScratchRecord of state.py.
+    """
+    pos, tri, off, adj, cc = state.pos, state.tri, state.off, state.adj, state.cc
+    stack, touched, counts = work.stack, work.touched, work.counts
+    c0 = cc[v_near]
+    t = c0 // 3
+    k = c0 % 3
+    x = pos[v_near, 0] + off[t, k, 0] * Lx + qx
+    y = pos[v_near, 1] + off[t, k, 1] * Ly + qy
+    t, x, y = locate(pos, tri, off, adj, t, x, y, Lx, Ly, 4 * n + 16)
+    if t < 0:
+        return NEED_REBUILD
+    p = n
+    pos[p, 0] = x
+    pos[p, 1] = y
+    ntri = 2 * n
+    T1 = ntri
+    T2 = ntri + 1
+    a = tri[t, 0]
+    b = tri[t, 1]
+    c = tri[t, 2]
+    oax = off[t, 0, 0]
+    oay = off[t, 0, 1]
+    obx = off[t, 1, 0]
+    oby = off[t, 1, 1]
+    ocx = off[t, 2, 0]
+    ocy = off[t, 2, 1]
+    Na = adj[t, 0]
+    Nb = adj[t, 1]
+    Nc = adj[t, 2]
+    # T0 = (a, b, p) in slot t
+    tri[t, 0] = a
+    tri[t, 1] = b
+    tri[t, 2] = p
+    off[t, 2, 0] = 0
+    off[t, 2, 1] = 0
+    # T1 = (b, c, p)
+    tri[T1, 0] = b
+    tri[T1, 1] = c
+    tri[T1, 2] = p
+    off[T1, 0, 0] = obx
+    off[T1, 0, 1] = oby
+    off[T1, 1, 0] = ocx
+    off[T1, 1, 1] = ocy
+    off[T1, 2, 0] = 0
+    off[T1, 2, 1] = 0
+    # T2 = (c, a, p)
+    tri[T2, 0] = c
+    tri[T2, 1] = a
+    tri[T2, 2] = p
+    off[T2, 0, 0] = ocx
+    off[T2, 0, 1] = ocy
+    off[T2, 1, 0] = oax
+    off[T2, 1, 1] = oay
+    off[T2, 2, 0] = 0
+    off[T2, 2, 1] = 0
+    adj[t, 0] = 3 * T1 + 1
+    adj[t, 1] = 3 * T2 + 0
+    adj[t, 2] = Nc
+    adj[T1, 0] = 3 * T2 + 1
+    adj[T1, 1] = 3 * t + 0
+    adj[T1, 2] = Na
+    adj[T2, 0] = 3 * t + 1
+    adj[T2, 1] = 3 * T1 + 0
+    adj[T2, 2] = Nb
+    adj[Nc // 3, Nc % 3] = 3 * t + 2
+    adj[Na // 3, Na % 3] = 3 * T1 + 2
+    adj[Nb // 3, Nb % 3] = 3 * T2 + 2
+    cc[p] = 3 * t + 2
+    cc[a] = 3 * t
+    cc[b] = 3 * T1
+    cc[c] = 3 * T2
+    stack[0] = 3 * t + 2
+    stack[1] = 3 * T1 + 2
+    stack[2] = 3 * T2 + 2
+    return lawson(pos, tri, off, adj, cc, Lx, Ly, stack, 3, touched, counts, max_flips)
+
+
+@njit(error_model="numpy", nogil=True)
+def _move_triangle(tri, off, adj, cc, src, dst):
+    for k in range(3):
+        tri[dst, k] = tri[src, k]
+        off[dst, k, 0] = off[src, k, 0]
+        off[dst, k, 1] = off[src, k, 1]
+        a = adj[src, k]
+        adj[dst, k] = a
+    for k in range(3):
+        a = adj[dst, k]
+        adj[a // 3, a % 3] = 3 * dst + k
+        cc[tri[dst, k]] = 3 * dst + k
+
+
+@njit(error_model="numpy", nogil=True)
+def remove(state, work, n, Lx, Ly, v, max_flips):
+    """Remove cell ``v``: flip its degree down to 3, merge its three triangles,
+    restore Delaunay locally, then move cell ``n - 1`` into index ``v`` and the
+    last two triangles into the freed slots.  Returns OK or NEED_REBUILD.  ``state``, ``work``: the
+    StateRecord and ScratchRecord of state.py."""
+    pos, tri, off, adj, cc = state.pos, state.tri, state.off, state.adj, state.cc
+    stack, touched, counts, ring_buf = work.stack, work.touched, work.counts, work.ringbuf
+    # 1. degree reduction
+    for _ in range(64):
+        deg = ring(v, cc, adj, tri, ring_buf)
+        if deg < 0:
+            return NEED_REBUILD
+        if deg <= 3:
+            break
+        done = False
+        for i in range(deg):
+            c = ring_buf[i]
+            t = c // 3
+            k = c % 3
+            j = (k + 2) % 3  # edge (v, tri[t, k+1])
+            if flip(pos, tri, off, adj, cc, t, j, Lx, Ly):
+                counts[C_FLIPS] += 1
+                done = True
+                break
+        if not done:
+            return NEED_REBUILD
+    deg = ring(v, cc, adj, tri, ring_buf)
+    if deg != 3:
+        return NEED_REBUILD
+    c0 = ring_buf[0]
+    c1 = ring_buf[1]
+    c2 = ring_buf[2]
+    t0 = c0 // 3
+    k0 = c0 % 3
+    t1 = c1 // 3
+    k1 = c1 % 3
+    t2 = c2 // 3
+    k2 = c2 % 3
+    w1 = tri[t0, (k0 + 1) % 3]
+    w2 = tri[t0, (k0 + 2) % 3]
+    w3 = tri[t1, (k1 + 2) % 3]
+    o1x = off[t0, (k0 + 1) % 3, 0]
+    o1y = off[t0, (k0 + 1) % 3, 1]
+    o2x = off[t0, (k0 + 2) % 3, 0]
+    o2y = off[t0, (k0 + 2) % 3, 1]
+    o3x = off[t1, (k1 + 2) % 3, 0] + off[t0, k0, 0] - off[t1, k1, 0]
+    o3y = off[t1, (k1 + 2) % 3, 1] + off[t0, k0, 1] - off[t1, k1, 1]
+    N0 = adj[t0, k0]
+    N1 = adj[t1, k1]
+    N2 = adj[t2, k2]
+    if N0 // 3 == t1 or N0 // 3 == t2 or N1 // 3 == t0 or N1 // 3 == t2 or N2 // 3 == t0 or N2 // 3 == t1:
+        return NEED_REBUILD
+    tri[t0, 0] = w1
+    tri[t0, 1] = w2
+    tri[t0, 2] = w3
+    off[t0, 0, 0] = o1x
+    off[t0, 0, 1] = o1y
+    off[t0, 1, 0] = o2x
+    off[t0, 1, 1] = o2y
+    off[t0, 2, 0] = o3x
+    off[t0, 2, 1] = o3y
+    adj[t0, 0] = N1
+    adj[t0, 1] = N2
+    adj[t0, 2] = N0
+    adj[N0 // 3, N0 % 3] = 3 * t0 + 2
+    adj[N1 // 3, N1 % 3] = 3 * t0 + 0
+    adj[N2 // 3, N2 % 3] = 3 * t0 + 1
+    cc[w1] = 3 * t0
+    cc[w2] = 3 * t0 + 1
+    cc[w3] = 3 * t0 + 2
+    # mark dead slots so later moves keep them out of the way
+    tri[t1, 0] = -1
+    tri[t2, 0] = -1
+    # 2. Delaunay repair around the hole
+    stack[0] = 3 * t0
+    stack[1] = 3 * t0 + 1
+    stack[2] = 3 * t0 + 2
+    sp = 3
+    # edges of the triangles around the merged one (made by the reduction flips)
+    for kk in range(3):
+        a = adj[t0, kk]
+        tn = a // 3
+        for jj in range(3):
+            stack[sp] = 3 * tn + jj
+            sp += 1
+    st = lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips)
+    if st != OK:
+        return st
+    # 3. compact triangles: free t1, t2
+    ntri = 2 * n
+    hi = max(t1, t2)
+    lo = min(t1, t2)
+    last = ntri - 1
+    if hi != last:
+        _move_triangle(tri, off, adj, cc, last, hi)
+    last = ntri - 2
+    if lo != last:
+        _move_triangle(tri, off, adj, cc, last, lo)
+    # 4. compact cells: move n - 1 into v
+    u = n - 1
+    if u != v:
+        deg = ring(u, cc, adj, tri, ring_buf)
+        if deg < 0:
+            return NEED_REBUILD
+        for i in range(deg):
+            c = ring_buf[i]
+            tri[c // 3, c % 3] = v
+        pos[v, 0] = pos[u, 0]
+        pos[v, 1] = pos[u, 1]
+        cc[v] = cc[u]
+    return OK
