@@ -14,6 +14,7 @@ from scipy.spatial import cKDTree
 
 from . import mechanics as mech
 from .params import CellType, pack_types
+from .rng import key_from_seed
 
 MIN_CELLS = 8           # fewest cells accepted (tests/test_triangulation.py builds and runs it)
 MIN_SEPARATION = 1e-5   # in mean cell spacings sqrt(box area / n): closer pairs repel harder than 1024
@@ -176,3 +177,15 @@ def lloyd_step(t):
     mech.centroids(t._tri, t._adj, 2 * n, n, t._dvec, t._area, c)
     t._pos[:n] += c
     t._rebuild("lloyd")
+
+
+def reseed(t, seed, angles):
+    """Tissue.reseed: the noise stream of ``seed``, new polarity angles if given, step counter 0."""
+    if angles is not None:
+        ang = real_array("angles", angles)
+        if ang.shape != (t._n,) or not np.all(np.isfinite(ang)):
+            raise ValueError(f"angles must be {t._n} finite numbers; got shape {ang.shape}")
+        t._pol[: t._n, 0] = np.cos(ang)
+        t._pol[: t._n, 1] = np.sin(ang)
+    t._key = key_from_seed(seed)
+    t._step = 0

@@ -21,7 +21,6 @@ repair a step starts with.
 """
 from __future__ import annotations
 
-import math
 import time
 
 import numba
@@ -29,7 +28,7 @@ import numpy as np
 
 from . import codes, state
 from .codes import BLOWUP, NEED_GROW, NEED_REBUILD, OK, TOO_FEW, TOO_MANY, TOO_MANY_EVENTS
-from .dynamics import run_steps
+from .dynamics import StepSettings, run_steps
 from .errors import SimulationError
 from .growth import LAWS, SAMPLERS
 
@@ -37,7 +36,7 @@ MAX_DISP = 1.0          # largest displacement of one cell in one step, in cell 
 REBUILD_STORM = 50      # more global rebuilds than this in one call, and more than 1 per 2 steps: stop
 CHUNK_CELL_STEPS = 100_000  # one compiled call runs at most this many cell-(sub)steps (~20 ms at 0.2 us per
                             # cell-step, ~0.6 s with fast turnover), so Ctrl-C interrupts a long step() within ~1 s;
-                            # splitting a run into calls is bitwise neutral (dynamics.ensure_delaunay)
+                            # splitting a run into calls is bitwise neutral (repair.ensure_delaunay)
 CHUNK_SECONDS = 0.3     # ... and at most this long at the tissue's last measured cost per step (down to 1 step)
 FIRST_CHUNK = 16        # steps of a tissue's first chunk, before its cost per step is known
 
@@ -82,6 +81,31 @@ def _count(t):
         st[key] = st.get(key, 0) + int(c[slot])
 
 
+PAR_MIN_CELLS = 4096    # below this, threads="auto" runs single-threaded (scripts/bench/bench_sim.py)
+
+
+def thread_count(t):
+    """The threads a step call of ``t`` uses: its ``threads`` setting; "auto": all of numba's threads from
+    PAR_MIN_CELLS cells up, else one (never chosen from the machine's load)."""
+    k = t.threads
+    if k != "auto":
+        return k
+    mx = numba.config.NUMBA_NUM_THREADS
+    return 1 if t._n < PAR_MIN_CELLS or mx < 2 else mx
+
+
+def step_settings(t, dt):
+    """run_steps' :data:`~.dynamics.StepSettings` for steps of ``dt`` (``max_disp`` in mean spacings: run_steps
+    converts it at the call's cell number), kept on the tissue until what they depend on changes."""
+    key = (dt, t._adaptive, t._uses)
+    if t._step_key != key:
+        use_perim, use_motility, use_noise = t._uses
+        t._step_cfg = StepSettings(float(dt), float(t._mu), float(t._Lx), float(t._Ly), float(MAX_DISP), 0,
+                                   use_perim, use_motility, use_noise, t._adaptive)
+        t._step_key = key
+    return t._step_cfg
+
+
 def advance(t, total, dt, min_cells):
     """Run ``total`` steps of ``dt`` on tissue ``t`` (see the module docstring)."""
     nth = t._thread_count()
@@ -90,7 +114,6 @@ def advance(t, total, dt, min_cells):
     if par:
         numba.set_num_threads(nth)
     snap = t._snapshot()
-    use_perim, use_motility, use_noise = t._uses
     done = 0
     rebuilds = 0
     mech_rebuilds = 0
@@ -105,7 +128,7 @@ def advance(t, total, dt, min_cells):
                 bufs = parallel_args(t, par)
                 ev = growth_args(t, g, min_cells)
             n = t._n
-            spacing = math.sqrt(t._Lx * t._Ly / n)
+            cfg = step_settings(t, dt)
             t._counts[:] = 0
             # return to Python often (Ctrl-C): CHUNK_CELL_STEPS cell-steps, or CHUNK_SECONDS at the step cost
             # last measured (rescued steps cost up to ~20,000 substeps each); any split is bitwise neutral
@@ -114,9 +137,8 @@ def advance(t, total, dt, min_cells):
             chunk = min(total - done, max(1, CHUNK_CELL_STEPS // n), cap)
             t_chunk = time.perf_counter()
             rec, geo, work = t._records
-            s, st, cell, n_new = run_steps(chunk, dt, t._mu, np.uint64(t._key), t._step, n, t._Lx, t._Ly, t._table,
-                                           rec, geo, work, use_perim, use_motility, use_noise, MAX_DISP * spacing,
-                                           10 * n + 1000, bufs, ev, t.adaptive)
+            s, st, cell, n_new = run_steps(chunk, np.uint64(t._key), t._step, n, t._table, cfg, rec, geo, work, bufs,
+                                           ev)
             t_chunk = time.perf_counter() - t_chunk
             t._kernel_s += t_chunk
             if s > 0:

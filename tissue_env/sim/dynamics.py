@@ -31,109 +31,23 @@ operations and their order are those of the single driver this replaced
 (tests/test_bitwise.py: trajectories bitwise equal to ones recorded from it).
 """
 import math
+from collections import namedtuple
 
 import numpy as np
 
 from ._jit import njit
-from .mechanics import _circ, coefficients, edge_pass, force_pass, may_fail
+from .mechanics import _circ, coefficients, edge_pass, force_pass
 from .params import COL
 from .rng import normal_pair, rotate
-from .parallel import (circ_par, displacement, coefficients_par, edge_pass_par, force_pass_par, move_par, noise_par,
-                       pretest_par)
+from .parallel import (displacement, coefficients_par, edge_pass_par, force_pass_par, move_par, noise_par)
 from .codes import (BLOWUP, C_ADAPTIVE_STEPS, C_ADAPTIVE_SUBSTEPS, C_REASON, C_REFINED, C_TOUCHED, EVENT_REASON,  # noqa: F401
                     NEED_GROW, NEED_REBUILD, OK, R_INVERTED, R_PRETEST_OVERFLOW, R_STILL_INVERTING, TOO_FEW,
                     TOO_MANY, TOO_MANY_EVENTS)
 from .growth import apply_events, rates, sample_bernoulli, sample_exact
-from .triangulation import lawson, wrap
+from .repair import ensure_delaunay
+from .triangulation import wrap
 _DR = COL["Dr"]
 WRAP_EVERY = 256
-
-
-PRETEST_TOL = 1e-8  # relative slack of the circumcircle pre-test
-
-
-@njit(error_model="numpy", nogil=True)
-def circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack):
-    """Circumcentres of all triangles, and a cheap in-circle pre-test of every
-    edge from the circumcentres just computed: an edge whose far vertex is
-    inside (or within PRETEST_TOL of) the circumcircle is pushed on the stack
-    for the exact predicate.  Returns (number pushed, first inverted triangle)."""
-    sp = 0
-    cap = stack.shape[0]
-    bad = -1
-    for t in range(ntri):
-        d = _circ(pos, tri, off, t, Lx, Ly, dvec)
-        if not d > 0.0 and bad < 0:
-            bad = t
-        lim = (dvec[t, 0, 0] ** 2 + dvec[t, 0, 1] ** 2) * (1.0 + PRETEST_TOL)
-        for j in range(3):
-            if may_fail(t, j, adj, dvec, lim):
-                if sp < cap:
-                    stack[sp] = 3 * t + j
-                sp += 1
-    return sp, bad
-
-
-@njit(error_model="numpy", nogil=True)
-def circ_and_pretest_par(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack, flags):
-    """:func:`circ_and_pretest` with the threaded passes (same result)."""
-    bad = -1
-    if circ_par(pos, tri, off, ntri, Lx, Ly, dvec, flags) > 0:
-        for t in range(ntri):
-            if flags[t] != 0:
-                bad = t
-                break
-    sp = 0
-    if bad < 0 and pretest_par(adj, ntri, dvec, PRETEST_TOL, flags) > 0:
-        cap = stack.shape[0]
-        for t in range(ntri):
-            f = flags[t]
-            if f != 0:
-                for j in range(3):
-                    if f & (1 << j):
-                        if sp < cap:
-                            stack[sp] = 3 * t + j
-                        sp += 1
-    return sp, bad
-
-
-@njit(error_model="numpy", nogil=True)
-def ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par):
-    """Make the kept triangulation Delaunay for the current positions and
-    leave fresh circumcentres in dvec.  The same routine runs at the start of
-    every step and before any observable, so splitting a run into several
-    calls gives bitwise the same trajectory.  Returns OK or NEED_REBUILD
-    (reason in counts[C_REASON]).  ``par``: None, or the threaded buffers to use the
-    threaded pre-test (same result; module docstring).  Arrays: the records of state.py."""
-    pos, tri, off, adj, cc = state.pos, state.tri, state.off, state.adj, state.cc
-    dvec, stack, touched, counts = geom.dvec, work.stack, work.touched, work.counts
-    ntri = 2 * n
-    if par is None:
-        sp, bad = circ_and_pretest(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack)
-    else:
-        sp, bad = circ_and_pretest_par(pos, tri, off, adj, ntri, Lx, Ly, dvec, stack, par[0])
-    if bad >= 0 or sp > stack.shape[0]:
-        counts[C_REASON] = R_INVERTED if bad >= 0 else R_PRETEST_OVERFLOW
-        return NEED_REBUILD
-    if sp > 0:
-        counts[C_TOUCHED] = 0
-        st = lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips)
-        if st != OK:
-            return st
-        refresh_touched(pos, tri, off, ntri, Lx, Ly, dvec, touched, counts)
-    return OK
-
-
-@njit(error_model="numpy", nogil=True)
-def refresh_touched(pos, tri, off, ntri, Lx, Ly, dvec, touched, counts):
-    """Circumcentres of the triangles the last Lawson pass flipped."""
-    k = counts[C_TOUCHED]
-    if k > touched.shape[0]:
-        for t in range(ntri):
-            _circ(pos, tri, off, t, Lx, Ly, dvec)
-    else:
-        for i in range(k):
-            _circ(pos, tri, off, touched[i], Lx, Ly, dvec)
 
 
 @njit(error_model="numpy", nogil=True)
@@ -230,8 +144,7 @@ def inversion_time(pos, tri, off, ntri, Lx, Ly, vel):
 
 
 @njit(error_model="numpy", nogil=True)
-def adaptive_step(dt, n, table, Lx, Ly, state, geom, work, use_perim, use_motility, mu, max_disp, max_flips, par,
-                  max_sub):
+def adaptive_step(n, table, cfg, state, geom, work, par, max_sub):
     """One step of length dt as substeps that the kept triangulation can follow.
 
     Starts from a valid Delaunay triangulation with fresh circumcentres.  Each
@@ -241,7 +154,10 @@ def adaptive_step(dt, n, table, Lx, Ly, state, geom, work, use_perim, use_motili
     still inverts (round-off) is halved and redone.  Polarity is held.
     Returns OK, or NEED_REBUILD (counts[C_REASON] = R_STILL_INVERTING: more than ``max_sub``
     substeps; or the flip repair's reason) with a valid state at the last
-    good substep.  counts[C_ADAPTIVE_SUBSTEPS] accumulates substeps.  Arrays: the records of state.py."""
+    good substep.  counts[C_ADAPTIVE_SUBSTEPS] accumulates substeps.  Arrays: the records of state.py;
+    ``cfg``: the :data:`StepSettings` (its ``dt`` is the step's length)."""
+    dt, mu, Lx, Ly, max_disp, max_flips = cfg.dt, cfg.mu, cfg.Lx, cfg.Ly, cfg.max_disp, cfg.max_flips
+    use_perim, use_motility = cfg.use_perim, cfg.use_motility
     pos, pol, ctype, tri, off = state.pos, state.pol, state.ctype, state.tri, state.off
     force, counts = geom.force, work.counts
     ntri = 2 * n
@@ -296,12 +212,13 @@ def adaptive_step(dt, n, table, Lx, Ly, state, geom, work, use_perim, use_motili
 
 
 @njit(error_model="numpy", nogil=True)
-def _mech_step(dt, mu, key, gstep, sq, table, n, Lx, Ly, state, geom, work, use_perim, use_motility, use_noise,
-               max_disp, max_flips, par, adaptive):
+def _mech_step(key, gstep, sq, table, n, cfg, state, geom, work, par):
     """One step of the mechanics (everything in a step but growth and the periodic wrap): forces, Euler move,
     Delaunay repair, the refined and adaptive rescues, polarity noise (step ``gstep``).  Returns
     ``(status, cell)``: OK or NEED_REBUILD after the noise; or BLOWUP with the offending cell, before it
     (the caller reports the step as not done).  See :func:`run_steps`."""
+    dt, mu, Lx, Ly, max_disp, max_flips = cfg.dt, cfg.mu, cfg.Lx, cfg.Ly, cfg.max_disp, cfg.max_flips
+    use_perim, use_motility, use_noise, adaptive = cfg.use_perim, cfg.use_motility, cfg.use_noise, cfg.adaptive
     pos, pol, ctype, tri, off, adj, cc = state.pos, state.pol, state.ctype, state.tri, state.off, state.adj, state.cc
     pos_prev, pos_euler, counts = geom.pos_prev, geom.pos_euler, work.counts
     ntri = 2 * n
@@ -372,8 +289,7 @@ def _mech_step(dt, mu, key, gstep, sq, table, n, Lx, Ly, state, geom, work, use_
             cc[:n] = cc_s
             st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
             if st == OK:
-                st = adaptive_step(dt, n, table, Lx, Ly, state, geom, work, use_perim, use_motility, mu, max_disp,
-                                   max_flips, par, MAX_ADAPTIVE)
+                st = adaptive_step(n, table, cfg, state, geom, work, par, MAX_ADAPTIVE)
             if st == OK:
                 counts[C_ADAPTIVE_STEPS] += 1
                 partial = False
@@ -399,16 +315,22 @@ def _mech_step(dt, mu, key, gstep, sq, table, n, Lx, Ly, state, geom, work, use_
     return st, -1
 
 
+# run_steps' settings of one call (driver.py builds them; numba reads a named tuple's fields by name at no cost)
+StepSettings = namedtuple("StepSettings", ("dt", "mu", "Lx", "Ly", "max_disp", "max_flips", "use_perim",
+                                           "use_motility", "use_noise", "adaptive"))
+
+
 # run_steps' ``growth`` tuple, in this order (tissue.py builds it)
 GROWTH_FIELDS = ("law", "P_h", "sampler", "div_dist", "min_cells", "max_cells", "rb", "rd", "vrb", "vrd", "ev_kind",
                  "ev_cell", "dead", "mut")
 
 
 @njit(error_model="numpy", nogil=True)
-def _growth_step(dt, key, gstep, table, n, Lx, Ly, state, geom, work, max_flips, par, growth):
+def _growth_step(key, gstep, table, n, cfg, state, geom, work, par, growth):
     """Births and deaths of step ``gstep`` (rates at the step's start geometry), applied with local insertions
     and removals, then the triangulation's repair.  Returns ``(status, cell, n)``: OK to go on, else the status
     :func:`run_steps` reports (``cell``: the number of events for TOO_MANY_EVENTS)."""
+    dt, Lx, Ly, max_flips = cfg.dt, cfg.Lx, cfg.Ly, cfg.max_flips
     (law, P_h, sampler, _div_dist, min_cells, max_cells, rb, rd, vrb, vrd, ev_kind, ev_cell, _dead,
      _mut) = growth
     pos, ctype = state.pos, state.ctype
@@ -443,14 +365,15 @@ def _growth_step(dt, key, gstep, table, n, Lx, Ly, state, geom, work, max_flips,
 
 
 @njit(error_model="numpy", nogil=True)  # nogil: tissues can step in parallel threads
-def run_steps(n_steps, dt, mu, key, step0, n, Lx, Ly, table, state, geom, work, use_perim, use_motility, use_noise,
-              max_disp, max_flips, par, growth, adaptive):
+def run_steps(n_steps, key, step0, n, table, cfg, state, geom, work, par, growth):
     """Advance up to ``n_steps``.  Returns ``(steps_done, status, cell, n)``.
 
     The arrays come as the records of state.py (``state``: StateRecord, ``geom``: GeometryRecord, ``work``:
     ScratchRecord), read here by field name; ``table`` is the parameter table (params.COL), ``n`` the cells
-    in use, ``key``/``step0`` the noise stream and its counter; ``use_*`` switch off the terms no type has,
-    ``max_disp`` bounds a step's move, ``max_flips`` a repair's flips.
+    in use, ``key``/``step0`` the noise stream and its counter; ``cfg`` the call's :data:`StepSettings`: the
+    step ``dt``, mobility ``mu``, box ``Lx``/``Ly``, ``max_disp`` (bound on a step's move, in mean spacings at
+    the call's starting ``n``: converted here to a length, and ``max_flips``, a repair's flips, set to
+    ``10 n + 1000``, for the kernels below), ``use_*`` (off: the terms no type has) and ``adaptive``.
 
     Each step (:func:`_mech_step`): dual edges, areas, perimeters and forces on the (valid) kept
     triangulation; Euler move; Delaunay repair at the new positions (pre-test,
@@ -474,6 +397,11 @@ def run_steps(n_steps, dt, mu, key, step0, n, Lx, Ly, table, state, geom, work, 
     division (growth.py).  Each (par, growth) combination of None / tuple is compiled on its own
     (module docstring).
     """
+    dt, Lx, Ly = cfg.dt, cfg.Lx, cfg.Ly
+    # the call's bounds from its starting cell number: a move of max_disp mean spacings, 10 n + 1000 flips
+    max_flips = 10 * n + 1000
+    cfg = StepSettings(dt, cfg.mu, Lx, Ly, cfg.max_disp * math.sqrt(Lx * Ly / n), max_flips, cfg.use_perim,
+                       cfg.use_motility, cfg.use_noise, cfg.adaptive)
     pos, pol, tri, off = state.pos, state.pol, state.tri, state.off
     dvec, shift = geom.dvec, geom.shift
     cap_cells = pos.shape[0]
@@ -487,15 +415,13 @@ def run_steps(n_steps, dt, mu, key, step0, n, Lx, Ly, table, state, geom, work, 
         if growth is not None:
             if n + n // 8 + 16 > cap_cells:
                 return s, NEED_GROW, -1, n
-        st, cell = _mech_step(dt, mu, key, step0 + s, sq, table, n, Lx, Ly, state, geom, work, use_perim,
-                              use_motility, use_noise, max_disp, max_flips, par, adaptive)
+        st, cell = _mech_step(key, step0 + s, sq, table, n, cfg, state, geom, work, par)
         if st == BLOWUP:
             return s, BLOWUP, cell, n
         if st != OK:
             return s + 1, st, -1, n
         if growth is not None:
-            st, cell, n = _growth_step(dt, key, step0 + s, table, n, Lx, Ly, state, geom, work, max_flips, par,
-                                       growth)
+            st, cell, n = _growth_step(key, step0 + s, table, n, cfg, state, geom, work, par, growth)
             if st != OK:
                 return s + 1, st, cell, n
         if (step0 + s + 1) % WRAP_EVERY == 0:

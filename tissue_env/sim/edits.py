@@ -11,8 +11,13 @@ caller rebuilds.
 """
 from __future__ import annotations
 
+import math
+
+import numpy as np
+
 from ._jit import njit
 from .codes import C_FLIPS, NEED_REBUILD, OK
+from .construct import MIN_CELLS, MIN_SEPARATION
 from .predicates import orient
 from .triangulation import corner_xy, flip, lawson
 
@@ -280,3 +285,63 @@ def remove(state, work, n, Lx, Ly, v, max_flips):
         pos[v, 1] = pos[u, 1]
         cc[v] = cc[u]
     return OK
+
+
+def add_cell(t, near, offset, cell_type, angle):
+    """Tissue.add_cell: checks, then :func:`insert` (a global rebuild if it cannot finish locally)."""
+    t._geometry()
+    off = np.asarray(offset, dtype=np.float64)
+    if off.shape != (2,) or not np.all(np.isfinite(off)):
+        raise ValueError(f"offset = {offset!r} must be two finite numbers")
+    near = int(near)
+    if not 0 <= near < t._n:
+        raise ValueError(f"near = {near} is out of range; allowed: 0..{t._n - 1}")
+    ct = int(t._ctype[near] if cell_type is None else cell_type)
+    if not 0 <= ct < len(t._types):
+        raise ValueError(f"cell_type = {cell_type} is out of range; allowed: 0..{len(t._types) - 1}")
+    spacing = math.sqrt(t._Lx * t._Ly / t._n)
+    d = t._pos[: t._n] - (t._pos[near] + off)
+    d[:, 0] -= t._Lx * np.round(d[:, 0] / t._Lx)
+    d[:, 1] -= t._Ly * np.round(d[:, 1] / t._Ly)
+    j = int(np.argmin(np.hypot(d[:, 0], d[:, 1])))
+    if math.hypot(*d[j]) < MIN_SEPARATION * spacing:
+        raise ValueError(f"the new cell would be {math.hypot(*d[j]):.3g} from cell {j}; allowed: separation >= "
+                         f"{MIN_SEPARATION:g} x mean spacing = {MIN_SEPARATION * spacing:.3g}")
+    if t._n + 1 > t._cap:
+        t._alloc(max(t._n + 1, int(t._cap * 1.5) + 8))
+    n = t._n
+    t._counts[:] = 0
+    st = insert(t._records[0], t._records[2], n, t._Lx, t._Ly, near, off[0], off[1],
+                      10 * n + 1000)
+    t._stats["flips"] += int(t._counts[C_FLIPS])
+    t._pol[n] = (math.cos(float(angle)), math.sin(float(angle)))
+    t._ctype[n] = ct
+    t._n = n + 1
+    if st != OK:
+        t._pos[n] = t._pos[near] + off
+        t._rebuild("insert")
+    t._moved()
+    return n
+
+
+def remove_cell(t, i):
+    """Tissue.remove_cell: checks, then :func:`remove` (a global rebuild if it cannot finish locally)."""
+    t._geometry()
+    i = int(i)
+    n = t._n
+    if not 0 <= i < n:
+        raise ValueError(f"cell index {i} is out of range; allowed: 0..{n - 1}")
+    if n - 1 < MIN_CELLS:
+        raise ValueError(f"removing a cell would leave {n - 1} < {MIN_CELLS} cells")
+    t._counts[:] = 0
+    st = remove(t._records[0], t._records[2], n, t._Lx, t._Ly, i, 10 * n + 1000)
+    t._stats["flips"] += int(t._counts[C_FLIPS])
+    t._pol[i] = t._pol[n - 1]
+    t._ctype[i] = t._ctype[n - 1]
+    if st != OK:
+        t._pos[i] = t._pos[n - 1]
+        t._n = n - 1
+        t._rebuild("remove")
+    else:
+        t._n = n - 1
+    t._moved()

@@ -22,6 +22,7 @@ import warnings
 import numpy as np
 
 from . import mechanics as mech
+from .driver import MAX_DISP
 from .dynamics import GUARD_SCALE
 from .errors import SimulationError
 
@@ -66,7 +67,7 @@ def warn_if_stiffened(t, dt):
         warnings.warn(f"the geometry stiffened during this call: dt = {dt:g} is now above the step-size guard's "
                       f"bound {2.0 / (t._mu * lam):.3g} (type {ty}); steps were kept stable by refinement and "
                       f"rebuilds ({t._stats['rebuilds']} so far), which is slow: lower dt or pass substep=True",
-                      GuardWarning, stacklevel=3)
+                      GuardWarning, stacklevel=4)
 
 
 def substeps(t, dt, substep, budget, n_steps, done, max_disp):
@@ -100,7 +101,7 @@ def substeps(t, dt, substep, budget, n_steps, done, max_disp):
                 warnings.warn(
                     f"rate * dt = {tot[i]:.3g} * {dt / k:g} = {rdt:.3g} at cell {i} exceeds {RATE_DT_MAX:g}: "
                     f"events are sampled with rates frozen over a step, so this step size biases them; "
-                    f"lower dt or pass substep=True", RateWarning, stacklevel=3)
+                    f"lower dt or pass substep=True", RateWarning, stacklevel=4)
     if k > budget:
         msg = (f"dt = {dt:g} needs k = {k} substeps per step (stability bound {dt_max:.4g} from type {ty}"
                f"{', and the birth/death rates' if t.growth is not None else ''}), {k * n_steps:,} for "
@@ -112,3 +113,74 @@ def substeps(t, dt, substep, budget, n_steps, done, max_disp):
                                   kind="budget")
         raise WorkBudgetError(msg)
     return k
+
+
+def hessian_lambda_max(t, iters, eps, seed):
+    """Tissue.hessian_lambda_max: power iteration on central differences of the analytic force."""
+    n = t._n
+    t._geometry()
+    base = t._pos[:n].copy()
+    use_perim = t._uses[0]
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal((n, 2))
+    x /= np.linalg.norm(x)
+    lam = 0.0
+
+    def force_at(p):
+        t._pos[:n] = p
+        mech.compute_all(*t._records[:2], n, t._table, t._Lx, t._Ly, use_perim)
+        return t._force[:n].copy()
+
+    try:
+        for _ in range(iters):
+            hx = -(force_at(base + eps * x) - force_at(base - eps * x)) / (2 * eps)
+            lam = float(np.sum(hx * x))
+            nrm = np.linalg.norm(hx)
+            if nrm == 0:
+                break
+            x = hx / nrm
+    finally:
+        t._pos[:n] = base
+        t._moved()
+    return abs(lam)
+
+
+def step(t, n_steps, dt, substep, max_substeps):
+    """Tissue.step (its docstring): check the arguments, refuse a dt the guard does not allow, advance; with
+    ``substep`` over many steps re-check the guard every GUARD_EVERY steps and undo the whole call on a blow-up."""
+    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
+        raise ValueError(f"n_steps = {n_steps!r} is invalid; allowed: an integer >= 0")
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt = {dt!r} is invalid; allowed: (0, inf), finite")
+    if max_substeps is None:
+        max_substeps = MAX_SUBSTEPS
+    if isinstance(max_substeps, bool) or not isinstance(max_substeps, (int, np.integer)) or max_substeps < 1:
+        raise ValueError(f"max_substeps = {max_substeps!r} is invalid; allowed: an integer >= 1")
+    if n_steps == 0:
+        return t
+    k = substeps(t, dt, substep, int(max_substeps), int(n_steps), 0, MAX_DISP)  # refuses first
+    if not substep or n_steps <= GUARD_EVERY:
+        t._advance(int(n_steps) * k, dt / k)
+        if not substep:
+            warn_if_stiffened(t, dt)
+        return t
+    # substep=True over many steps: re-check the guard every GUARD_EVERY steps, since the geometry (and so
+    # the stiffness) can change within a call; on a blow-up the whole call is undone, as documented
+    snap = t._snapshot()
+    done = 0
+    try:
+        while done < n_steps:
+            m = min(GUARD_EVERY, int(n_steps) - done)
+            if done:
+                k = substeps(t, dt, True, int(max_substeps), int(n_steps), done, MAX_DISP)
+            t._advance(m * k, dt / k)
+            done += m
+    except SimulationError as e:
+        if e.kind in ("blowup", "rebuild", "budget"):
+            t._restore(snap)
+        raise
+    except KeyboardInterrupt:
+        t._restore(snap)
+        raise
+    return t

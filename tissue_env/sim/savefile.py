@@ -19,12 +19,16 @@ box still tiles, with stretched triangles) is refused.
 """
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+import os
 
 import numpy as np
 
+from . import state
 from .growth import Growth
-from .params import FIELDS, CellType
+from .params import FIELDS, CellType, pack_types
 from .state import STATE
 
 VERSIONS = (1,)
@@ -255,3 +259,77 @@ def _check_triangulation(pos, tri, off, adj, cc, n, Lx, Ly):
         r, k = (int(x[0]) for x in np.nonzero(inside | ~np.isfinite(dist2)))
         _fail(f"triangle {r}", f"cells {tri[r].tolist()} with cell {int(s[r, k])} inside its circumcircle",
               "a Delaunay triangulation of the saved positions in the saved box (as every save is)")
+
+
+def to_state(t):
+    """(meta, arrays): what Tissue.save writes and Tissue.copy passes on."""
+    n = t._n
+    meta = {"box": [t._Lx, t._Ly], "mu": t._mu, "key": str(t._key), "step": t._step,
+            "types": [{f: getattr(ty, f) for f in FIELDS} for ty in t._types],
+            "stats": t._stats, "version": 1,
+            "growth": None if t.growth is None else dataclasses.asdict(t.growth)}
+    return meta, state.arrays(t, n)
+
+
+def from_state(cls, saved):
+    """A ``cls`` (Tissue) from :func:`to_state`'s (meta, arrays), already checked (the one path that skips
+    ``__init__``)."""
+    meta, a = saved
+    types = [CellType(**ty) for ty in meta["types"]]
+    t = cls.__new__(cls)
+    t._Lx, t._Ly = meta["box"]
+    t._types = tuple(types)
+    t._set_table(pack_types(types))
+    t._mu = float(meta["mu"])
+    t._key = int(meta["key"])
+    t._step = int(meta["step"])
+    n = len(a["pos"])
+    t._n = n
+    t._alloc(n)
+    state.put(t, a)
+    st = dict(meta["stats"])
+    st["rebuild_reasons"] = [tuple(r) for r in st["rebuild_reasons"]]
+    t._stats = st
+    t._runtime()
+    if meta.get("growth") is not None:
+        t._growth = Growth(**meta["growth"])
+    return t
+
+
+def write(t, path):
+    """Tissue.save."""
+    meta, arrays = t._state()
+    with open(path, "wb") as fh:
+        np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+
+
+def read(cls, path, min_cells):
+    """Tissue.load: parse the archive, check every field (:func:`check_state`), then build."""
+    with open(path, "rb") as fh:  # a missing file stays FileNotFoundError
+        try:
+            z = np.load(fh, allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):
+                raise ValueError("a single array, not an .npz archive")
+            with z:
+                if "meta" not in z.files:
+                    raise ValueError("no 'meta' entry")
+                raw = z["meta"]
+                if raw.dtype.kind != "U" or raw.shape != ():
+                    raise ValueError(f"'meta' is {raw.dtype} of shape {raw.shape}, not one JSON string")
+                meta = json.loads(str(raw))
+                arrays = {k: z[k] for k in ARRAYS if k in z.files}
+        except Exception as e:  # noqa: BLE001  any failure to parse a foreign archive: zipfile, zlib, numpy, json
+            raise ValueError(f"{os.fspath(path)!s} is not a readable tissue save file: {e}") from None
+    try:
+        arrays, types, growth = check_state(meta, arrays, min_cells)
+        if growth is not None:
+            growth.mutation_table(len(types))   # its mutation rules name types of this tissue
+    except ValueError as e:
+        raise ValueError(f"{os.fspath(path)!s}: {e}") from None
+    meta = dict(meta, types=[ty.as_dict() for ty in types])
+    meta["stats"] = dict({k: 0 for k in ("flips", "rebuilds", "steps", "refined_steps", "births", "deaths")},
+                         **meta["stats"])
+    meta["stats"].setdefault("rebuild_reasons", [])
+    t = cls._from_state((meta, arrays))
+    t._growth = growth
+    return t

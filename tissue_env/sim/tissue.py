@@ -1,8 +1,6 @@
 """The :class:`Tissue`: state of an SPV tissue on a periodic box."""
 from __future__ import annotations
 
-import dataclasses
-import json
 import math
 import os
 from collections.abc import Sequence
@@ -12,22 +10,17 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import construct, driver, edits, guard, state
+from . import construct, driver, edits, guard, observe, savefile, state
 from . import mechanics as mech
 from . import triangulation as tg
 from .codes import C_FLIPS, C_REASON, OK, reason_text
-from .construct import MIN_CELLS, MIN_SEPARATION, real_array
-from .driver import MAX_DISP
-from .dynamics import ensure_delaunay
+from .construct import MIN_CELLS
+from .repair import ensure_delaunay, refresh_geometry
 from .errors import SimulationError
-from .growth import LAWS, Growth
-from .growth import rates as grates
+from .growth import Growth
 from .guard import GUARD_EVERY, MAX_SUBSTEPS, RATE_DT_MAX, GuardWarning, RateWarning, WorkBudgetError  # noqa: F401
-from .params import COL, FIELDS, CellType, pack_types
+from .params import COL, CellType, pack_types
 from .rng import key_from_seed
-from .state import RING_MAX
-
-PAR_MIN_CELLS = 4096    # below this, threads="auto" runs single-threaded (scripts/bench/bench_sim.py)
 
 class Tissue:
     """A confluent tissue of Voronoi cells in a periodic rectangular box.
@@ -75,6 +68,7 @@ class Tissue:
         self._growth = None
         self._threads = 1
         self._adaptive = True
+        self._step_key = self._step_cfg = None   # driver.step_settings' cache
 
     def _set_table(self, table):
         """The parameter table, and what the step loop switches on from it (computed once per change):
@@ -143,21 +137,7 @@ class Tissue:
 
     # ------------------------------------------------------------- topology
     def _rebuild(self, reason):
-        n = self._n
-        tg.wrap(self._pos, self._tri, self._off, n, 2 * n, self._Lx, self._Ly, self._shift)
-        try:
-            tri, off, adj, cc, _ = tg.build(self._pos[:n].copy(), self._Lx, self._Ly)
-        except tg.TriangulationError as exc:
-            raise ValueError(str(exc)) from None
-        self._tri[: 2 * n] = tri
-        self._off[: 2 * n] = off
-        self._adj[: 2 * n] = adj
-        self._cc[:n] = cc
-        self._stats["rebuilds"] += 1
-        self._stats["rebuild_reasons"].append((self._step, reason))
-        # a jittered build may leave a few edges to flip for the true points
-        self._check_topology(allow_rebuild=False)
-        self._moved()
+        tg.rebuild(self, reason)
 
     def _check_topology(self, allow_rebuild=True):
         n = self._n
@@ -171,13 +151,16 @@ class Tissue:
             self._rebuild(reason_text(self._counts[C_REASON]))
 
     def _geometry(self):
+        """Bring the geometry arrays up to date with the positions (one compiled call; a global rebuild when
+        the triangulation cannot be repaired or a triangle is inverted)."""
         if not self._geom_ok:
-            self._check_topology()
             n = self._n
-            use_perim = self._uses[0]
-            bad = mech.compute_all(*self._records[:2], n, self._table, self._Lx, self._Ly, use_perim)
-            if bad >= 0:
-                self._rebuild("orientation")
+            self._counts[:] = 0
+            st, bad = refresh_geometry(*self._records, n, self._table, self._Lx, self._Ly, self._uses[0],
+                                       10 * n + 1000)
+            self._stats["flips"] += int(self._counts[C_FLIPS])
+            if st != OK or bad >= 0:
+                self._rebuild(reason_text(self._counts[C_REASON]) if st != OK else "orientation")
                 return self._geometry()
             self._geom_ok = True
 
@@ -280,12 +263,7 @@ class Tissue:
         """(tri, off): corner cells and image offsets of the 2n Delaunay
         triangles; corner k of triangle t sits at
         ``positions[tri[t, k]] + off[t, k] * box``."""
-        self._geometry()
-        n = self._n
-        wrapped = self.positions
-        shift = np.rint((self._pos[:n] - wrapped) / self.box).astype(np.int32)
-        tri = self._tri[: 2 * n].copy()
-        return tri, self._off[: 2 * n] + shift[tri]
+        return observe.triangles(self)
 
     # ----------------------------------------------------------- observables
     def areas(self) -> np.ndarray:
@@ -308,24 +286,12 @@ class Tissue:
 
     def pressures(self) -> np.ndarray:
         """``P = -K (a - a0) - gamma p (p - p0) / (2 a)`` per cell."""
-        self._geometry()
-        t = self._table[self._ctype[: self._n]]
-        a = self._area[: self._n]
-        p = self._perim[: self._n]
-        return -t[:, COL["K"]] * (a - t[:, COL["a0"]]) - t[:, COL["gamma"]] * p * (p - t[:, COL["p0"]]) / (2 * a)
+        return observe.pressures(self)
 
     def rates(self, growth: Growth | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Birth and death rates ``(rb, rd)`` per cell under ``growth`` (default:
         the tissue's own), from the current geometry."""
-        g = self.growth if growth is None else growth
-        if g is None:
-            raise ValueError("rates: the tissue has no growth; pass growth=Growth(...)")
-        self._geometry()
-        n = self._n
-        rb = np.empty(n)
-        rd = np.empty(n)
-        grates(n, self._ctype, self._table, self._area, self._perim, LAWS[g.law], g.P_h, rb, rd)
-        return rb, rd
+        return observe.rates(self, self.growth if growth is None else growth)
 
     def type_summary(self) -> np.ndarray:
         """Per cell type (rows): count, mean area, mean perimeter, mean shape
@@ -340,33 +306,14 @@ class Tissue:
         self._geometry()
         return float(np.mean(self._perim[: self._n] / np.sqrt(self._area[: self._n])))
 
-    def _rings(self):
-        """Corner ids around every cell (a ring buffer that grows: a cell may have any number of neighbours)."""
-        buf = np.zeros(RING_MAX, dtype=np.int32)
-        out = []
-        for v in range(self._n):
-            while True:
-                m = edits.ring(v, self._cc, self._adj, self._tri, buf)
-                if m >= 0:
-                    break
-                if len(buf) >= 6 * self._n:
-                    raise SimulationError(f"cell {v}: its ring of triangles does not close (corrupt triangulation)",
-                                          cell=v, bound="closed rings", kind="rebuild")
-                buf = np.zeros(min(2 * len(buf), 6 * self._n), dtype=np.int32)
-            out.append(buf[:m].copy())
-        return out
-
     def neighbors(self) -> list[np.ndarray]:
         """List of arrays: the Voronoi neighbours of each cell, counter-clockwise (any number of them)."""
-        self._geometry()
-        return [self._tri[c // 3, (c % 3 + 1) % 3].astype(np.int64) for c in self._rings()]
+        return observe.neighbors(self)
 
     def polygons(self) -> list[np.ndarray]:
         """List of (m, 2) arrays: the Voronoi polygon of each cell,
         counter-clockwise, unwrapped around the cell centre in ``positions``."""
-        self._geometry()
-        pos = self.positions
-        return [pos[v] + self._dvec[c // 3, c % 3] for v, c in enumerate(self._rings())]
+        return observe.polygons(self)
 
     # -------------------------------------------------------------- dynamics
     def stiffness(self) -> tuple[float, int]:
@@ -395,32 +342,7 @@ class Tissue:
         by power iteration on Hessian-vector products (central differences
         of the analytic force, topology held fixed).  For checking the
         step-size guard; costs ``2 * iters`` force evaluations."""
-        n = self._n
-        self._geometry()
-        base = self._pos[:n].copy()
-        use_perim = self._uses[0]
-        rng = np.random.default_rng(seed)
-        x = rng.standard_normal((n, 2))
-        x /= np.linalg.norm(x)
-        lam = 0.0
-
-        def force_at(p):
-            self._pos[:n] = p
-            mech.compute_all(*self._records[:2], n, self._table, self._Lx, self._Ly, use_perim)
-            return self._force[:n].copy()
-
-        try:
-            for _ in range(iters):
-                hx = -(force_at(base + eps * x) - force_at(base - eps * x)) / (2 * eps)
-                lam = float(np.sum(hx * x))
-                nrm = np.linalg.norm(hx)
-                if nrm == 0:
-                    break
-                x = hx / nrm
-        finally:
-            self._pos[:n] = base
-            self._moved()
-        return abs(lam)
+        return guard.hessian_lambda_max(self, iters, eps, seed)
 
     def step(self, n_steps: int = 1, dt: float = 0.01, substep: bool = False,
              max_substeps: int | None = None) -> Tissue:
@@ -451,42 +373,7 @@ class Tissue:
         cell-steps (bitwise neutral), so ``KeyboardInterrupt`` arrives within
         about a second; the tissue is then as it was before this call.
         """
-        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
-            raise ValueError(f"n_steps = {n_steps!r} is invalid; allowed: an integer >= 0")
-        dt = float(dt)
-        if not (math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt = {dt!r} is invalid; allowed: (0, inf), finite")
-        if max_substeps is None:
-            max_substeps = MAX_SUBSTEPS
-        if isinstance(max_substeps, bool) or not isinstance(max_substeps, (int, np.integer)) or max_substeps < 1:
-            raise ValueError(f"max_substeps = {max_substeps!r} is invalid; allowed: an integer >= 1")
-        if n_steps == 0:
-            return self
-        k = guard.substeps(self, dt, substep, int(max_substeps), int(n_steps), 0, MAX_DISP)  # refuses first
-        if not substep or n_steps <= GUARD_EVERY:
-            self._advance(int(n_steps) * k, dt / k)
-            if not substep:
-                guard.warn_if_stiffened(self, dt)
-            return self
-        # substep=True over many steps: re-check the guard every GUARD_EVERY steps, since the geometry (and so
-        # the stiffness) can change within a call; on a blow-up the whole call is undone, as documented
-        snap = self._snapshot()
-        done = 0
-        try:
-            while done < n_steps:
-                m = min(GUARD_EVERY, int(n_steps) - done)
-                if done:
-                    k = guard.substeps(self, dt, True, int(max_substeps), int(n_steps), done, MAX_DISP)
-                self._advance(m * k, dt / k)
-                done += m
-        except SimulationError as e:
-            if e.kind in ("blowup", "rebuild", "budget"):
-                self._restore(snap)
-            raise
-        except KeyboardInterrupt:
-            self._restore(snap)
-            raise
-        return self
+        return guard.step(self, n_steps, dt, substep, max_substeps)
 
     def _snapshot(self):
         """What undoing a step call restores: the state's rows in use, the step counter and the stats."""
@@ -535,7 +422,7 @@ class Tissue:
         deterministic and independent of the thread count, but different
         from the single-thread kernels at round-off, so bitwise
         reproducibility holds per setting.  ``"auto"`` uses all of numba's
-        threads (``NUMBA_NUM_THREADS``) while ``n >= PAR_MIN_CELLS``, else
+        threads (``NUMBA_NUM_THREADS``) while ``n >= driver.PAR_MIN_CELLS``, else
         one: scripts/bench/bench_sim.py measured two threads slower than one
         below 4096 cells.  It never looks at the machine's load (a trajectory
         must not depend on what else runs): on a shared machine, set an
@@ -554,11 +441,7 @@ class Tissue:
         self._threads = int(k)
 
     def _thread_count(self):
-        k = self.threads
-        if k != "auto":
-            return k
-        mx = numba.config.NUMBA_NUM_THREADS
-        return 1 if self._n < PAR_MIN_CELLS or mx < 2 else mx
+        return driver.thread_count(self)
 
     def _advance(self, total, dt):
         """``total`` steps of ``dt`` with no guard (step() checks first; calibrations and tests bypass it)."""
@@ -568,61 +451,11 @@ class Tissue:
     def add_cell(self, near: int, offset: ArrayLike, cell_type: int | None = None, angle: float = 0.0) -> int:
         """Insert a cell at ``positions[near] + offset`` (local update of the
         triangulation).  Returns the new cell's index (``n - 1`` after)."""
-        self._geometry()
-        off = np.asarray(offset, dtype=np.float64)
-        if off.shape != (2,) or not np.all(np.isfinite(off)):
-            raise ValueError(f"offset = {offset!r} must be two finite numbers")
-        near = int(near)
-        if not 0 <= near < self._n:
-            raise ValueError(f"near = {near} is out of range; allowed: 0..{self._n - 1}")
-        ct = int(self._ctype[near] if cell_type is None else cell_type)
-        if not 0 <= ct < len(self._types):
-            raise ValueError(f"cell_type = {cell_type} is out of range; allowed: 0..{len(self._types) - 1}")
-        spacing = math.sqrt(self._Lx * self._Ly / self._n)
-        d = self._pos[: self._n] - (self._pos[near] + off)
-        d[:, 0] -= self._Lx * np.round(d[:, 0] / self._Lx)
-        d[:, 1] -= self._Ly * np.round(d[:, 1] / self._Ly)
-        j = int(np.argmin(np.hypot(d[:, 0], d[:, 1])))
-        if math.hypot(*d[j]) < MIN_SEPARATION * spacing:
-            raise ValueError(f"the new cell would be {math.hypot(*d[j]):.3g} from cell {j}; allowed: separation >= "
-                             f"{MIN_SEPARATION:g} x mean spacing = {MIN_SEPARATION * spacing:.3g}")
-        if self._n + 1 > self._cap:
-            self._alloc(max(self._n + 1, int(self._cap * 1.5) + 8))
-        n = self._n
-        self._counts[:] = 0
-        st = edits.insert(self._records[0], self._records[2], n, self._Lx, self._Ly, near, off[0], off[1],
-                          10 * n + 1000)
-        self._stats["flips"] += int(self._counts[C_FLIPS])
-        self._pol[n] = (math.cos(float(angle)), math.sin(float(angle)))
-        self._ctype[n] = ct
-        self._n = n + 1
-        if st != OK:
-            self._pos[n] = self._pos[near] + off
-            self._rebuild("insert")
-        self._moved()
-        return n
+        return edits.add_cell(self, near, offset, cell_type, angle)
 
     def remove_cell(self, i: int) -> None:
         """Remove cell ``i``; the last cell takes index ``i``.  Local update."""
-        self._geometry()
-        i = int(i)
-        n = self._n
-        if not 0 <= i < n:
-            raise ValueError(f"cell index {i} is out of range; allowed: 0..{n - 1}")
-        if n - 1 < MIN_CELLS:
-            raise ValueError(f"removing a cell would leave {n - 1} < {MIN_CELLS} cells")
-        self._counts[:] = 0
-        st = edits.remove(self._records[0], self._records[2], n, self._Lx, self._Ly, i, 10 * n + 1000)
-        self._stats["flips"] += int(self._counts[C_FLIPS])
-        self._pol[i] = self._pol[n - 1]
-        self._ctype[i] = self._ctype[n - 1]
-        if st != OK:
-            self._pos[i] = self._pos[n - 1]
-            self._n = n - 1
-            self._rebuild("remove")
-        else:
-            self._n = n - 1
-        self._moved()
+        edits.remove_cell(self, i)
 
     # -------------------------------------------------------------- save/load
     def copy(self) -> Tissue:
@@ -637,88 +470,26 @@ class Tissue:
         numbers); the step counter restarts at 0.  With :meth:`copy`, a way to
         start many episodes from one relaxed tissue without rebuilding its
         triangulation."""
-        if angles is not None:
-            ang = real_array("angles", angles)
-            if ang.shape != (self._n,) or not np.all(np.isfinite(ang)):
-                raise ValueError(f"angles must be {self._n} finite numbers; got shape {ang.shape}")
-            self._pol[: self._n, 0] = np.cos(ang)
-            self._pol[: self._n, 1] = np.sin(ang)
-        self._key = key_from_seed(seed)
-        self._step = 0
+        construct.reseed(self, seed, angles)
         return self
 
     def _state(self):
-        n = self._n
-        meta = {"box": [self._Lx, self._Ly], "mu": self._mu, "key": str(self._key), "step": self._step,
-                "types": [{f: getattr(t, f) for f in FIELDS} for t in self._types],
-                "stats": self._stats, "version": 1,
-                "growth": None if self.growth is None else dataclasses.asdict(self.growth)}
-        return meta, state.arrays(self, n)
+        return savefile.to_state(self)
 
     @classmethod
     def _from_state(cls, saved):
-        meta, a = saved
-        types = [CellType(**t) for t in meta["types"]]
-        t = cls.__new__(cls)
-        t._Lx, t._Ly = meta["box"]
-        t._types = tuple(types)
-        t._set_table(pack_types(types))
-        t._mu = float(meta["mu"])
-        t._key = int(meta["key"])
-        t._step = int(meta["step"])
-        n = len(a["pos"])
-        t._n = n
-        t._alloc(n)
-        state.put(t, a)
-        st = dict(meta["stats"])
-        st["rebuild_reasons"] = [tuple(r) for r in st["rebuild_reasons"]]
-        t._stats = st
-        t._runtime()
-        if meta.get("growth") is not None:
-            t._growth = Growth(**meta["growth"])
-        return t
+        return savefile.from_state(cls, saved)
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the whole state (positions, angles, triangulation, RNG counter) to ``path`` (.npz)."""
-        meta, arrays = self._state()
-        with open(path, "wb") as fh:
-            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+        savefile.write(self, path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Tissue:
         """A tissue saved by :meth:`save`.  Every field is validated first (:mod:`.savefile`: shapes, dtypes,
         index ranges, a consistent torus triangulation, parameters, version); a bad or foreign file raises
         ``ValueError`` naming the field, and no kernel ever sees its arrays."""
-        from .savefile import ARRAYS, check_state
-
-        with open(path, "rb") as fh:  # a missing file stays FileNotFoundError
-            try:
-                z = np.load(fh, allow_pickle=False)
-                if not isinstance(z, np.lib.npyio.NpzFile):
-                    raise ValueError("a single array, not an .npz archive")
-                with z:
-                    if "meta" not in z.files:
-                        raise ValueError("no 'meta' entry")
-                    raw = z["meta"]
-                    if raw.dtype.kind != "U" or raw.shape != ():
-                        raise ValueError(f"'meta' is {raw.dtype} of shape {raw.shape}, not one JSON string")
-                    meta = json.loads(str(raw))
-                    arrays = {k: z[k] for k in ARRAYS if k in z.files}
-            except Exception as e:  # noqa: BLE001  any failure to parse a foreign archive: zipfile, zlib, numpy, json
-                raise ValueError(f"{os.fspath(path)!s} is not a readable tissue save file: {e}") from None
-        try:
-            arrays, types, growth = check_state(meta, arrays, MIN_CELLS)
-            if growth is not None:
-                growth.mutation_table(len(types))   # its mutation rules name types of this tissue
-        except ValueError as e:
-            raise ValueError(f"{os.fspath(path)!s}: {e}") from None
-        meta = dict(meta, types=[t.as_dict() for t in types])
-        meta["stats"] = dict({k: 0 for k in ("flips", "rebuilds", "steps", "refined_steps", "births", "deaths")},
-                             **meta["stats"])
-        meta["stats"].setdefault("rebuild_reasons", [])
-        t = cls._from_state((meta, arrays))
-        t._growth = growth
-        return t
+        return savefile.read(cls, path, MIN_CELLS)
 
     def __repr__(self):
         return f"Tissue(n={self._n}, box=({self._Lx:g}, {self._Ly:g}), types={len(self._types)}, step={self._step})"

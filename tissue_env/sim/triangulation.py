@@ -188,6 +188,26 @@ def build(pos, Lx, Ly, jitter_seed=0):
     return tri, off, np.ascontiguousarray(adj), cc, {"margin": w, "jitter": jitter, "attempts": attempts}
 
 
+def rebuild(t, reason):
+    """A global rebuild of tissue ``t``'s triangulation (wrap the positions into the box, :func:`build`),
+    counted in its stats with the step and ``reason``; then the Delaunay check at the true points."""
+    n = t._n
+    wrap(t._pos, t._tri, t._off, n, 2 * n, t._Lx, t._Ly, t._shift)
+    try:
+        tri, off, adj, cc, _ = build(t._pos[:n].copy(), t._Lx, t._Ly)
+    except TriangulationError as exc:
+        raise ValueError(str(exc)) from None
+    t._tri[: 2 * n] = tri
+    t._off[: 2 * n] = off
+    t._adj[: 2 * n] = adj
+    t._cc[:n] = cc
+    t._stats["rebuilds"] += 1
+    t._stats["rebuild_reasons"].append((t._step, reason))
+    # a jittered build may leave a few edges to flip for the true points
+    t._check_topology(allow_rebuild=False)
+    t._moved()
+
+
 def edge_set(tri, off, ntri):
     """Canonical set of undirected periodic edges ``(i, j, dx, dy)`` with ``i < j``."""
     tri = tri[:ntri]

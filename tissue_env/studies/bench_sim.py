@@ -87,6 +87,7 @@ def split_phases(t, steps):
     Each timing includes one Python-to-numba call (~1-3 us), which matters
     only at small N."""
     from tissue_env.sim import dynamics as dyn
+    from tissue_env.sim import repair
     from tissue_env.sim import triangulation as tg
     from tissue_env.sim.codes import C_TOUCHED
     from tissue_env.sim.params import COL
@@ -104,12 +105,12 @@ def split_phases(t, steps):
         c1 = time.perf_counter()
         dyn._move(t._records[0], t._records[1], n, t._table, 0.01, 1.0, True, 1.0, None)
         c2 = time.perf_counter()
-        sp, bad = dyn.circ_and_pretest(t._pos, t._tri, t._off, t._adj, 2 * n, Lx, Ly, t._dvec, t._stack)
+        sp, bad = repair.circ_and_pretest(t._pos, t._tri, t._off, t._adj, 2 * n, Lx, Ly, t._dvec, t._stack)
         c3 = time.perf_counter()
         if sp:
             t._counts[C_TOUCHED] = 0
             tg.lawson(t._pos, t._tri, t._off, t._adj, t._cc, Lx, Ly, t._stack, sp, t._touched, t._counts, mf)
-            dyn.refresh_touched(t._pos, t._tri, t._off, 2 * n, Lx, Ly, t._dvec, t._touched, t._counts)
+            repair.refresh_touched(t._pos, t._tri, t._off, 2 * n, Lx, Ly, t._dvec, t._touched, t._counts)
         c4 = time.perf_counter()
         dyn.noise(n, t._pol, t._ctype, sq, key, t._step + s)
         c5 = time.perf_counter()
