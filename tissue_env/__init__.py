@@ -13,7 +13,7 @@ def _register():
     except ImportError:  # the simulator alone does not need Gymnasium
         return
     from .envs import ENV_IDS
-    from .envs.config import preset
+    from .envs.presets import preset
 
     for env_id, name in ENV_IDS.items():
         if env_id in gymnasium.registry:

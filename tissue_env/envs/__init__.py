@@ -17,9 +17,8 @@ from .config import (
     Variant,
     Variation,
     default_therapies,
-    preset,
-    preset_names,
 )
+from .presets import preset, preset_names
 from .tasks import TASK_CARDS
 
 __all__ = ["TherapyEnv", "TherapyParallelEnv", "TherapyConfig", "Therapy", "Shift", "RewardWeights", "PK",

@@ -24,7 +24,7 @@ from .codec import ACTION_TOL, ActionCodec
 from .config import TherapyConfig
 from .core import TherapyCore
 from .layout import obs_layout
-from .rendering import FrameRenderer, require_matplotlib
+from .rendering import FrameRenderer, check_render_mode
 from .therapy_env import _seed_from
 
 
@@ -91,11 +91,7 @@ class TherapyParallelEnv(ParallelEnv):
             raise ValueError("tumour = True needs config.tumour_shifts (a mapping {param: bound}); it is empty")
         if tumour:
             config.check_tumour_shifts()  # the tumour agent's bounds matter only when it plays
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode = {render_mode!r} is invalid; allowed: {self.metadata['render_modes']} "
-                             f"or None")
-        if render_mode == "human":
-            require_matplotlib("render_mode='human'")
+        check_render_mode(render_mode, self.metadata["render_modes"])
         self.config = config
         self.codec = ActionCodec(config)
         self.render_mode = render_mode

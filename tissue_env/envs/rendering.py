@@ -14,6 +14,14 @@ def require_matplotlib(what):
                           f"(pip install 'tissue_env[plot]') or use render_mode='rgb_array'")
 
 
+def check_render_mode(render_mode, modes):
+    """An env's ``render_mode`` argument: None or one of ``modes``; "human" needs matplotlib (checked now)."""
+    if render_mode not in (None, *modes):
+        raise ValueError(f"render_mode = {render_mode!r} is invalid; allowed: {list(modes)} or None")
+    if render_mode == "human":
+        require_matplotlib("render_mode='human'")
+
+
 class FrameRenderer:
     def __init__(self, fps):
         self.fps = fps

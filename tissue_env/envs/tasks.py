@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..sim.scenes import resident
-from .config import PK, Biopsy, RewardWeights, Therapy, Toxicity, Variant, Variation
+from .clinic import PK, Biopsy, RewardWeights, Therapy, Toxicity, Variant, Variation
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from .codec import ACTION_TOL, ActionCodec
 from .config import TherapyConfig
 from .core import TherapyCore
 from .layout import obs_layout
-from .rendering import FrameRenderer, require_matplotlib
+from .rendering import FrameRenderer, check_render_mode
 
 __all__ = ["TherapyEnv", "ACTION_TOL", "action_space", "observation_space", "doses_from_action", "make_registered"]
 
@@ -96,7 +96,7 @@ class TherapyEnv(gym.Env):
 
     def __init__(self, config: TherapyConfig | None = None, render_mode=None, **overrides):
         if config is None:
-            from .config import preset
+            from .presets import preset
 
             config = preset("default", **overrides)
         elif overrides:
@@ -110,11 +110,7 @@ class TherapyEnv(gym.Env):
             config = dataclasses.replace(config, **overrides)
         if not isinstance(config, TherapyConfig):
             raise ValueError(f"config = {config!r} is invalid; allowed: a TherapyConfig")
-        if render_mode not in (None, *self.metadata["render_modes"]):
-            raise ValueError(f"render_mode = {render_mode!r} is invalid; allowed: {self.metadata['render_modes']} "
-                             f"or None")
-        if render_mode == "human":
-            require_matplotlib("render_mode='human'")
+        check_render_mode(render_mode, self.metadata["render_modes"])
         self.config = config
         self.render_mode = render_mode
         self.core = TherapyCore(config)
@@ -177,7 +173,7 @@ def make_registered(preset="tissue_env/Therapy-v0", render_mode=None, **override
     """Entry point of the registered ids: the id's preset with ``overrides``
     (any TherapyConfig field) applied."""
     from . import ENV_IDS
-    from .config import preset as make_preset
+    from .presets import preset as make_preset
 
     name = ENV_IDS.get(preset, preset)
     return TherapyEnv(make_preset(name, **overrides), render_mode=render_mode)

@@ -212,6 +212,21 @@ def adaptive_step(n, table, cfg, state, geom, work, par, max_sub):
 
 
 @njit(error_model="numpy", nogil=True)
+def _back_to(src, state, kept, n):
+    """The start of a retry: positions from ``src``, the triangulation from ``kept`` (copies of the rows in
+    use of tri, off, adj, cc)."""
+    pos = state.pos
+    for v in range(n):
+        pos[v, 0] = src[v, 0]
+        pos[v, 1] = src[v, 1]
+    ntri = 2 * n
+    state.tri[:ntri] = kept[0]
+    state.off[:ntri] = kept[1]
+    state.adj[:ntri] = kept[2]
+    state.cc[:n] = kept[3]
+
+
+@njit(error_model="numpy", nogil=True)
 def _mech_step(key, gstep, sq, table, n, cfg, state, geom, work, par):
     """One step of the mechanics (everything in a step but growth and the periodic wrap): forces, Euler move,
     Delaunay repair, the refined and adaptive rescues, polarity noise (step ``gstep``).  Returns
@@ -241,20 +256,11 @@ def _mech_step(key, gstep, sq, table, n, cfg, state, geom, work, par):
     if refine:
         first_bad = bad
         # the kept triangulation, valid at the old positions (rare path: copies are fine)
-        tri_s = tri[:ntri].copy()
-        off_s = off[:ntri].copy()
-        adj_s = adj[:ntri].copy()
-        cc_s = cc[:n].copy()
+        kept = (tri[:ntri].copy(), off[:ntri].copy(), adj[:ntri].copy(), cc[:n].copy())
         k = 1
         for _ in range(MAX_REFINE):
             k *= 2
-            for v in range(n):
-                pos[v, 0] = pos_prev[v, 0]
-                pos[v, 1] = pos_prev[v, 1]
-            tri[:ntri] = tri_s
-            off[:ntri] = off_s
-            adj[:ntri] = adj_s
-            cc[:n] = cc_s
+            _back_to(pos_prev, state, kept, n)
             st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
             if st != OK:
                 break
@@ -280,13 +286,7 @@ def _mech_step(key, gstep, sq, table, n, cfg, state, geom, work, par):
         if partial and adaptive:
             # still inverting at 1024 uniform substeps: redo the step with substeps sized to what the kept
             # triangulation can follow (only here, so every step that succeeded before is unchanged)
-            for v in range(n):
-                pos[v, 0] = pos_prev[v, 0]
-                pos[v, 1] = pos_prev[v, 1]
-            tri[:ntri] = tri_s
-            off[:ntri] = off_s
-            adj[:ntri] = adj_s
-            cc[:n] = cc_s
+            _back_to(pos_prev, state, kept, n)
             st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
             if st == OK:
                 st = adaptive_step(n, table, cfg, state, geom, work, par, MAX_ADAPTIVE)
@@ -299,13 +299,7 @@ def _mech_step(key, gstep, sq, table, n, cfg, state, geom, work, par):
         elif st != OK:
             if first_bad >= 0 or st == BLOWUP:
                 return BLOWUP, first_bad if first_bad >= 0 else bad
-            for v in range(n):
-                pos[v, 0] = pos_euler[v, 0]
-                pos[v, 1] = pos_euler[v, 1]
-            tri[:ntri] = tri_s
-            off[:ntri] = off_s
-            adj[:ntri] = adj_s
-            cc[:n] = cc_s
+            _back_to(pos_euler, state, kept, n)
             st = NEED_REBUILD
     if use_noise:
         if par is None:

@@ -1,0 +1,286 @@
+"""The parts of a therapy configuration: therapies and their shifts, the clinic (pharmacokinetics,
+toxicity, biopsies, patients' variation, variants) and the reward's weights, each validated on construction.
+
+Validated configuration of the therapy environments.
+
+A :class:`Therapy` shifts one or more parameters of the cells it acts on by
+``effect * max_shift`` (mode "add") or multiplies them by
+``1 + effect * max_shift`` (mode "scale").  Without pharmacokinetics the
+effect is the dose in [0, 1]; with a :class:`PK` it is the saturating
+``C / (C + ec50)`` of a drug concentration ``C`` that the doses fill and that
+decays between them.  Which cells feel how much of the effect:
+
+- ``acts_on="mutant"`` (default): the drug-sensitive mutant fully, the
+  residents by ``1 - selectivity``, a resistant clone by
+  ``resistant_response`` (default 0: resistance means the drug does not move it);
+- ``acts_on="resident"``: the residents fully, the tumour cells by
+  ``1 - selectivity``.
+
+A targeted therapy (``target="a0"``) acts on the mutant only in patients whose
+mutant carries that :class:`Variant`; in the others it misses the mutant
+(and a resistant clone) and shifts the residents by ``off_target`` of the
+full effect (default 1): a pure side effect, which also weakens the
+residents against the mutant.  Several therapies acting on one parameter add up.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+THERAPY_PARAMS = ("a0", "p0", "gamma", "K", "lam", "r0", "v0", "Dr")
+
+
+def _finite(name, v, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False):
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    ok = ok and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+    if not ok:
+        lb = "(" if lo_open else "["
+        rb = ")" if hi_open else "]"
+        what = "a real number" if not isinstance(v, (int, float)) or isinstance(v, bool) else "a finite number"
+        where = "" if (lo == -math.inf and hi == math.inf) else f" in {lb}{lo:g}, {hi:g}{rb}"
+        raise ValueError(f"{name} = {v!r} is invalid; allowed: {what}{where}")
+
+
+def _int(name, v, lo, hi=None):
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+        rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise ValueError(f"{name} = {v!r} is invalid; allowed: an integer {rng}")
+
+
+def _range_pair(name, v, lo=-math.inf, hi=math.inf):
+    try:
+        a, b = v
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} = {v!r} is invalid; allowed: a pair (low, high)") from None
+    _finite(f"{name}[0]", a, lo, hi)
+    _finite(f"{name}[1]", b, lo, hi)
+    if a > b:
+        raise ValueError(f"{name} = {v!r} is invalid; allowed: low <= high")
+    return (float(a), float(b))
+
+
+@dataclass(frozen=True)
+class Shift:
+    """One parameter change of a therapy at full effect."""
+
+    param: str
+    max_shift: float
+    mode: str = "add"
+
+    def __post_init__(self):
+        if self.param not in THERAPY_PARAMS:
+            raise ValueError(f"Shift.param = {self.param!r} is invalid; allowed: {list(THERAPY_PARAMS)}")
+        _finite(f"Shift({self.param}).max_shift", self.max_shift)
+        if self.mode not in ("add", "scale"):
+            raise ValueError(f"Shift({self.param}).mode = {self.mode!r} is invalid; allowed: ['add', 'scale']")
+
+    def apply(self, value, effect):
+        return value + effect * self.max_shift if self.mode == "add" else value * (1.0 + effect * self.max_shift)
+
+
+@dataclass(frozen=True)
+class Therapy:
+    """A named therapy.  ``shifts``: a tuple of :class:`Shift`, or a mapping
+    ``{param: max_shift}`` (mode "add").  ``selectivity`` in [0, 1]: 1 leaves
+    the other population untouched, 0 shifts it as much (see the module note
+    for ``acts_on``, ``resistant_response``, ``target`` and
+    ``off_target_selectivity``).  ``cost``: reward cost per unit dose per
+    control step (times ``RewardWeights.dose``).  ``toxicity``: toxicity
+    added per unit concentration (or dose, without PK) per time unit (times
+    the patient's sensitivity; see :class:`Toxicity`)."""
+
+    name: str
+    shifts: tuple = ()
+    selectivity: float = 1.0
+    cost: float = 0.1
+    acts_on: str = "mutant"
+    resistant_response: float = 0.0
+    target: str | None = None
+    off_target: float = 1.0
+    toxicity: float = 0.0
+
+    def __post_init__(self):
+        if not (isinstance(self.name, str) and self.name.isidentifier()):
+            raise ValueError(f"Therapy.name = {self.name!r} is invalid; allowed: a Python identifier")
+        sh = self.shifts
+        if hasattr(sh, "items"):
+            sh = tuple(Shift(k, v) for k, v in sh.items())
+        try:
+            sh = tuple(sh)
+        except TypeError:
+            sh = ()
+        if not sh or not all(isinstance(s, Shift) for s in sh):
+            raise ValueError(f"Therapy({self.name}).shifts = {self.shifts!r} is invalid; allowed: a non-empty "
+                             f"mapping {{param: max_shift}} or tuple of Shift")
+        object.__setattr__(self, "shifts", sh)
+        _finite(f"Therapy({self.name}).selectivity", self.selectivity, 0.0, 1.0)
+        _finite(f"Therapy({self.name}).cost", self.cost, 0.0)
+        if self.acts_on not in ("mutant", "resident"):
+            raise ValueError(f"Therapy({self.name}).acts_on = {self.acts_on!r} is invalid; allowed: "
+                             f"['mutant', 'resident']")
+        _finite(f"Therapy({self.name}).resistant_response", self.resistant_response, 0.0, 1.0)
+        if self.target is not None and not isinstance(self.target, str):
+            raise ValueError(f"Therapy({self.name}).target = {self.target!r} is invalid; allowed: None or the "
+                             f"name of a Variant")
+        _finite(f"Therapy({self.name}).off_target", self.off_target, 0.0, 1.0)
+        _finite(f"Therapy({self.name}).toxicity", self.toxicity, 0.0)
+
+    def weights(self, variant=None):
+        """How much of the effect each type feels: (resident, mutant, resistant)."""
+        sel = self.selectivity
+        if self.target is not None and variant != self.target:
+            return (self.off_target, 0.0, 0.0)
+        if self.acts_on == "resident":
+            return (1.0, 1.0 - sel, 1.0 - sel)
+        return (1.0 - sel, 1.0, self.resistant_response)
+
+
+@dataclass(frozen=True)
+class PK:
+    """Pharmacokinetics, one compartment per therapy: each control step
+    ``C <- C * exp(-control_interval / tau) + dose``; the effect during the
+    step is ``C / (C + ec50)`` (after the step's dose), so a dose acts
+    partly at once, builds up over about ``tau`` and lingers after the
+    last dose.  At a constant dose d the concentration tends to
+    ``d / (1 - exp(-control_interval / tau))``."""
+
+    tau: float = 5.0
+    ec50: float = 1.0
+
+    def __post_init__(self):
+        _finite("PK.tau", self.tau, 0.0, 1e4, lo_open=True)
+        _finite("PK.ec50", self.ec50, 0.0, 1e4, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Toxicity:
+    """Toxicity ``T`` accumulates from the concentrations and recovers:
+    each control step ``T <- T * exp(-control_interval / tau) + gain *
+    sum_i toxicity_i C_i * control_interval`` (``gain``: the patient's
+    sensitivity, 1 unless :class:`Variation` draws it).  ``T > limit`` ends
+    the episode: dose-limiting toxicity, a failure."""
+
+    limit: float = 1.0
+    tau: float = 10.0
+
+    def __post_init__(self):
+        _finite("Toxicity.limit", self.limit, 0.0, 1e6, lo_open=True)
+        _finite("Toxicity.tau", self.tau, 0.0, 1e4, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Biopsy:
+    """Partial observation (``observation="biopsy"``): every ``every``
+    control steps (the first at reset) a biopsy samples ``cells`` cells
+    uniformly; its result, available ``delay`` control steps later, gives
+    the fraction of each tumour type among the sampled cells and the mean
+    area, perimeter and shape index of each type's sampled cells, each
+    cell's value times ``1 + morphology_noise * N(0, 1)``.  Every step the
+    agent also sees a total-burden marker, ``(tumour cells / n0) *
+    exp(marker_noise * N(0, 1))`` (PSA-like), its own doses, the
+    concentrations and the toxicity.  The sampling draws from its own
+    generator, so it never changes the tissue's trajectory."""
+
+    every: int = 5
+    cells: int = 30
+    delay: int = 0
+    morphology_noise: float = 0.05
+    marker_noise: float = 0.1
+
+    def __post_init__(self):
+        _int("Biopsy.every", self.every, 1)
+        _int("Biopsy.cells", self.cells, 1)
+        _int("Biopsy.delay", self.delay, 0)
+        _finite("Biopsy.morphology_noise", self.morphology_noise, 0.0, 1.0)
+        _finite("Biopsy.marker_noise", self.marker_noise, 0.0, 2.0)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A mutant phenotype: additive shifts of the mutant's parameters, each
+    drawn uniformly from ``{param: (low, high)}`` per patient."""
+
+    name: str
+    shifts: object = field(default_factory=dict)
+    weight: float = 1.0
+
+    def __post_init__(self):
+        if not (isinstance(self.name, str) and self.name.isidentifier()):
+            raise ValueError(f"Variant.name = {self.name!r} is invalid; allowed: a Python identifier")
+        if not hasattr(self.shifts, "items"):
+            raise ValueError(f"Variant({self.name}).shifts = {self.shifts!r} is invalid; allowed: a mapping "
+                             f"{{param: (low, high)}}")
+        sh = {}
+        for p, r in self.shifts.items():
+            if p not in THERAPY_PARAMS:
+                raise ValueError(f"Variant({self.name}).shifts: parameter {p!r} is invalid; allowed: "
+                                 f"{list(THERAPY_PARAMS)}")
+            sh[p] = _range_pair(f"Variant({self.name}).shifts[{p!r}]", r)
+        object.__setattr__(self, "shifts", MappingProxyType(sh))
+        _finite(f"Variant({self.name}).weight", self.weight, 0.0, lo_open=True)
+
+    def __reduce__(self):
+        return (Variant, (self.name, dict(self.shifts), self.weight))
+
+
+@dataclass(frozen=True)
+class Variation:
+    """Patient variation, drawn per episode from the seed: one of
+    ``variants`` (by weight) with its shift sizes; a patient factor
+    ``1 + U(-spread, spread)`` per parameter in ``params`` that multiplies
+    it in every cell type (the patient's tissue); and a toxicity
+    sensitivity ``gain`` drawn uniformly from ``toxicity_gain``."""
+
+    variants: tuple = ()
+    spread: float = 0.0
+    params: tuple = ("a0", "p0")
+    toxicity_gain: tuple = (1.0, 1.0)
+
+    def __post_init__(self):
+        v = tuple(self.variants)
+        if not all(isinstance(x, Variant) for x in v):
+            raise ValueError(f"Variation.variants = {self.variants!r} is invalid; allowed: a tuple of Variant")
+        if len({x.name for x in v}) != len(v):
+            raise ValueError(f"Variation.variants: names {[x.name for x in v]} repeat; allowed: unique names")
+        object.__setattr__(self, "variants", v)
+        _finite("Variation.spread", self.spread, 0.0, 0.5)
+        ps = tuple(self.params)
+        bad = [p for p in ps if p not in THERAPY_PARAMS]
+        if bad:
+            raise ValueError(f"Variation.params: {bad} invalid; allowed: {list(THERAPY_PARAMS)}")
+        object.__setattr__(self, "params", ps)
+        object.__setattr__(self, "toxicity_gain", _range_pair("Variation.toxicity_gain", self.toxicity_gain, 0.0))
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Per control step the agent pays ``fraction * burden + dose * sum_i
+    cost_i dose_i + resident_loss * max(0, 1 - N_r / N_r0) + solidity *
+    fluidity`` (burden: tumour cells / all cells; N_r0: residents at the
+    start; fluidity: ``min(1, max(0, (q_r - solidity_q) / 0.05))`` of the
+    residents' mean shape index q_r, i.e. the resident tissue pushed across
+    the rigidity transition), and the reward is minus that.  A failure
+    (fixation, progression, dose-limiting toxicity, collapse) is charged
+    ``failure`` per remaining step up to the horizon (default: the largest
+    per-step payment possible), so no policy gains by failing early.
+    Extinction of every tumour cell ends the episode with a one-off
+    ``extinction`` bonus (the remaining steps cost nothing)."""
+
+    fraction: float = 1.0
+    dose: float = 1.0
+    resident_loss: float = 0.0
+    solidity: float = 0.0
+    extinction: float = 0.0
+    failure: float | None = None
+
+    def __post_init__(self):
+        for k in ("fraction", "dose", "resident_loss", "solidity", "extinction"):
+            _finite(f"RewardWeights.{k}", getattr(self, k), 0.0)
+        if self.failure is not None:
+            _finite("RewardWeights.failure", self.failure, 0.0)
+
+
+def default_therapies():
+    return (Therapy("raise_a0", {"a0": 0.4}, selectivity=0.9, cost=0.05),
+            Therapy("lower_p0", {"p0": -0.4}, selectivity=0.9, cost=0.05))

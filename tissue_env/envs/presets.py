@@ -1,0 +1,48 @@
+"""Named presets of :class:`~.config.TherapyConfig` (the sanity presets here, the tasks in :mod:`.tasks`)
+and :func:`preset`, which applies a fidelity level (:data:`~.config.FIDELITY`) and overrides."""
+from __future__ import annotations
+
+from ..sim.scenes import resident
+from .clinic import Therapy
+from .config import FIDELITY, TherapyConfig, check_fields
+
+
+def _presets():
+    return {
+        "default": {},
+        "symmetric": {"action": "symmetric"},
+        "discrete": {"action": "discrete"},
+        "image": {"observation": "dict", "action": "symmetric"},  # image + vector: CNN policies and scripted agents
+        "liquid": {"resident": resident("liquid"), "mutant": resident("liquid", a0=0.8)},
+        # small and quick, for smoke tests and tutorials: one helpful and one harmful therapy, so that a
+        # learner has to find out which is which (an untrained policy doses both by half)
+        "easy": {"n0": 40, "f0": 0.25, "horizon": 40, "warmup": 1.0, "action": "symmetric",
+                 "therapies": (Therapy("raise_a0", {"a0": 0.5}, selectivity=1.0, cost=0.02),
+                               Therapy("feed_mutant", {"a0": -0.3}, selectivity=1.0, cost=0.02))},
+    }
+
+
+def _all_presets():
+    from .tasks import task_presets
+
+    return {**_presets(), **task_presets()}
+
+
+def preset_names():
+    return tuple(_all_presets())
+
+
+def preset(name="default", fidelity="reference", **overrides) -> TherapyConfig:
+    """The named preset (see ``PRESETS``) at a fidelity level (:data:`FIDELITY`)
+    with ``overrides`` applied (after the level's)."""
+    p = _all_presets()
+    if name not in p:
+        raise ValueError(f"preset = {name!r} is invalid; allowed: {list(p)}")
+    if fidelity not in FIDELITY:
+        raise ValueError(f"fidelity = {fidelity!r} is invalid; allowed: {list(FIDELITY)}")
+    check_fields(overrides)
+    kw = dict(p[name])
+    lv = dict(FIDELITY[fidelity])
+    if "dt_factor" in lv:
+        kw["dt"] = lv.pop("dt_factor") * kw.get("dt", TherapyConfig.__dataclass_fields__["dt"].default)
+    return TherapyConfig(**{**kw, **lv, **overrides})
