@@ -189,3 +189,21 @@ def test_auto_threads_stay_single_for_small_tissues():
     u = Tissue.random(200, seed=0)
     u.step(10, 0.01)
     np.testing.assert_array_equal(t.positions, u.positions)
+
+
+@pytest.mark.parametrize("threads,growth", [(1, False), (1, True), (2, False)])
+def test_geometry_left_by_the_step_loop_is_the_geometry_of_its_positions(threads, growth):
+    """A completed step call leaves the areas, perimeters and forces current (the driver marks them valid
+    instead of recomputing them): they must equal what a fresh computation at the same state gives, bitwise."""
+    from tissue_env.sim import Growth
+
+    t = Tissue.random(120, types=[CellType(p0=3.85, v0=0.3), CellType(a0=1.1, p0=3.6, v0=0.3, r0=0.05)],
+                      fractions=[0.7, 0.3], seed=11)
+    t.threads = threads
+    if growth:
+        t.growth = Growth()
+    t.step(37, 0.01)
+    fresh = t.copy()        # rebuilt from the saved state: its geometry is computed anew
+    for f in ("areas", "perimeters", "forces", "pressures", "type_summary"):
+        assert np.array_equal(getattr(t, f)(), getattr(fresh, f)()), f
+    assert t.max_stable_dt() == fresh.max_stable_dt()

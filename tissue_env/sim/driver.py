@@ -121,6 +121,7 @@ def advance(t, total, dt, min_cells):
     t._moved()
     g = t.growth
     ev = growth_args(t, g, min_cells)
+    fresh = False
     try:
         while done < total:
             if g is not None and t._n + t._n // 8 + 16 > t._cap:
@@ -149,6 +150,7 @@ def advance(t, total, dt, min_cells):
             t._step += s
             t._stats["steps"] += s
             action = ON_STATUS.get(st)
+            fresh = st == OK and s == chunk   # run_steps left the geometry current (its docstring)
             if action == "go":
                 continue
             if action == "keep":
@@ -198,3 +200,5 @@ def advance(t, total, dt, min_cells):
         t._restore(snap)
         raise
     t._moved()
+    if total > 0 and fresh:
+        t._current()

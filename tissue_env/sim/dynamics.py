@@ -369,6 +369,9 @@ def run_steps(n_steps, key, step0, n, table, cfg, state, geom, work, par, growth
     the call's starting ``n``: converted here to a length, and ``max_flips``, a repair's flips, set to
     ``10 n + 1000``, for the kernels below), ``use_*`` (off: the terms no type has) and ``adaptive``.
 
+    A call that completes all ``n_steps`` ends with the geometry arrays current (the serial kernels of
+    ``mechanics.compute_all``, whatever ``par``), which the driver marks valid.
+
     Each step (:func:`_mech_step`): dual edges, areas, perimeters and forces on the (valid) kept
     triangulation; Euler move; Delaunay repair at the new positions (pre-test,
     exact test and Lawson flips); polarity noise.  A move that inverts a
@@ -427,6 +430,10 @@ def run_steps(n_steps, key, step0, n, table, cfg, state, geom, work, par, growth
                 pol[v, 1] *= r
             for t in range(ntri):
                 _circ(pos, tri, off, t, Lx, Ly, dvec)
+    # leave the geometry (areas, perimeters, coefficients, forces) current at the final positions, with the
+    # one-thread kernels an observable uses (the circumcentres are fresh from the last repair): the driver
+    # marks it valid, so the guard and observables that follow need no compiled call of their own for it
+    _forces(state, geom, n, table, cfg.use_perim, None)
     return n_steps, OK, -1, n
 
 

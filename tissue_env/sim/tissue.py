@@ -85,6 +85,10 @@ class Tissue:
         next observable or step (:meth:`_geometry`)."""
         self._geom_ok = False
 
+    def _current(self):
+        """The step loop left the geometry arrays current at the positions it ended at (driver.advance)."""
+        self._geom_ok = True
+
     def _alloc(self, cap):
         state.alloc(self, cap)
 
