@@ -401,7 +401,9 @@ def test_fidelity_levels_set_dt_and_resets_and_stay_reproducible():
     assert preset("toxicity", fidelity="fast", dt=0.005).dt == 0.005          # explicit fields win
     with pytest.raises(ValueError, match="fidelity"):
         preset("toxicity", fidelity="turbo")
-    assert set(FIDELITY) >= {"reference", "fast"}
+    assert set(FIDELITY) >= {"reference", "fast", "faster"}
+    assert preset("toxicity", fidelity="faster").dt == 2.5 * ref.dt
+    assert preset("toxicity", fidelity="faster").dt_warmup == pytest.approx(fast.dt_warmup)   # the same warm-up
     env = gym.make("tissue_env/TherapyToxicity-v0", fidelity="fast")
     a, _ = env.reset(seed=7)
     pa = env.unwrapped.core.tissue.positions.copy()
@@ -419,16 +421,18 @@ def test_fidelity_levels_set_dt_and_resets_and_stay_reproducible():
 
 
 @pytest.mark.slow
-def test_fast_fidelity_agrees_with_the_reference_on_the_toxicity_task():
+def test_every_fidelity_level_agrees_with_the_reference_on_the_toxicity_task():
+    from tissue_env.envs.config import FIDELITY
     from tissue_env.studies.fidelity import welch
 
     seeds = list(TEST_SEEDS[:24])
     pol = lambda c: reference_policy("tissue_env/TherapyToxicity-v0", c)  # noqa: E731
     recs = {lv: evaluate(pol, "tissue_env/TherapyToxicity-v0", seeds, overrides={"fidelity": lv}, workers=2)
-            for lv in ("reference", "fast")}
-    m, lo, hi = welch(returns(recs["fast"]), returns(recs["reference"]), level=0.99)
-    assert lo <= 0 <= hi, (m, lo, hi)
-    assert [r["variant"] for r in recs["fast"]] == [r["variant"] for r in recs["reference"]]  # same patients
+            for lv in FIDELITY}
+    for lv in FIDELITY:
+        m, lo, hi = welch(returns(recs[lv]), returns(recs["reference"]), level=0.99)
+        assert lo <= 0 <= hi, (lv, m, lo, hi)
+        assert [r["variant"] for r in recs[lv]] == [r["variant"] for r in recs["reference"]]  # same patients
 
 
 def test_a_step_the_substep_budget_refuses_truncates_the_episode_with_the_message(monkeypatch):

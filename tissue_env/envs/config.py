@@ -388,10 +388,13 @@ class TherapyConfig:
 # the guard's bound of 0.043-0.045 for these scenes; the guard splits a step a stiffer patient cannot take).
 # It keeps the 2 time units of warm-up: with 0.5 the first biopsy of the hidden-phenotype task came before
 # the mutants' areas had settled, and its reference policy failed 25 % of patients instead of 2 %
-# (results/fidelity.md's history in docs/tasks.md).  Each level is validated on every task's own outcomes:
-# scripts/studies/fidelity.py, results/fidelity.md.  Evaluate at "reference" and say so when reporting
-# another level.
-FIDELITY = {"reference": {}, "fast": {"dt_factor": 2.0, "relax": "template", "warmup_dt_factor": 2.0}}
+# (results/fidelity.md's history in docs/tasks.md).  "faster" takes dt x 2.5 (0.025, 40 steps per control
+# interval) with the same warm-up (1.6 x 0.025 = 0.04): the cheapest level whose outcomes agree with the
+# reference on all four tasks, both policies (results/fidelity.md).  Each level is validated on every task's
+# own outcomes: scripts/studies/fidelity.py, results/fidelity.md.  Evaluate at "reference" and say so when
+# reporting another level.
+FIDELITY = {"reference": {}, "fast": {"dt_factor": 2.0, "relax": "template", "warmup_dt_factor": 2.0},
+            "faster": {"dt_factor": 2.5, "relax": "template", "warmup_dt_factor": 1.6}}
 
 
 class UnknownFieldError(ValueError, TypeError):

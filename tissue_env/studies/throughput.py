@@ -145,7 +145,9 @@ def main(argv=None):
     ap.add_argument("--ids", nargs="*", default=["tissue_env/Therapy-v0", "tissue_env/TherapyResistance-v0",
                                                 "tissue_env/TherapyToxicity-v0", "tissue_env/TherapyCollateral-v0",
                                                 "tissue_env/TherapyHidden-v0"])
-    ap.add_argument("--fidelities", default="reference,fast")
+    from tissue_env.envs.config import FIDELITY
+
+    ap.add_argument("--fidelities", default=",".join(FIDELITY), help="comma-separated levels (default: all)")
     ap.add_argument("--rounds", type=int, default=11)
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--envs", type=int, default=8)
