@@ -345,7 +345,8 @@ class TherapyCore:
         out[-1] = min(self.t / cfg.horizon, 1.0)
         if not np.isfinite(out).all():  # cannot happen for a valid tissue; never pass NaN on
             raise SimulationError(f"non-finite observation {out.tolist()} at control step {self.t}", kind="other")
-        return np.clip(out, self._lo, self._hi)
+        np.maximum(out, self._lo, out=out)   # clip into the observation space, in place
+        return np.minimum(out, self._hi, out=out)
 
     def labels(self, size):
         """Type of the Voronoi cell under each pixel of a size x size grid (row 0 at the top)."""

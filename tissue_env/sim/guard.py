@@ -49,16 +49,8 @@ def stiffness(t):
     """(lambda, type) of tissue ``t``: ``GUARD_SCALE`` times the largest over types of the median over that type's
     cells of mechanics.local_stiffness (see Tissue.stiffness)."""
     t._geometry()
-    n = t._n
-    work = np.empty(n)
-    mech.local_stiffness(t._tri, 2 * n, n, t._ctype, t._table, t._dvec, t._evec, t._il, t._ka, t._gp, work)
-    med = np.empty(len(t._types))
-    mech.type_medians(work, t._ctype, n, len(t._types), med)
-    best, arg = 0.0, 0
-    for ty in range(len(t._types)):
-        if np.isfinite(med[ty]) and med[ty] > best:
-            best, arg = float(med[ty]), ty
-    return GUARD_SCALE * best, arg
+    best, arg = mech.bulk_stiffness(*t._records[:2], t._n, t._table, len(t._types))
+    return GUARD_SCALE * best, int(arg)
 
 
 def warn_if_stiffened(t, dt):

@@ -344,6 +344,25 @@ def type_medians(values, ctype, n, ntypes, out):
 
 
 @njit(error_model="numpy", nogil=True)
+def bulk_stiffness(state, geom, n, table, ntypes):
+    """The step-size guard's bulk stiffness in one compiled call: the largest over cell types of the median
+    over that type's cells of :func:`local_stiffness`, and that type (0.0, 0 if no type has a finite one).
+    ``state``, ``geom``: the records of state.py, the geometry current."""
+    lam_cell = np.empty(n)
+    local_stiffness(state.tri, 2 * n, n, state.ctype, table, geom.dvec, geom.evec, geom.il, geom.ka, geom.gp,
+                    lam_cell)
+    med = np.empty(ntypes)
+    type_medians(lam_cell, state.ctype, n, ntypes, med)
+    best = 0.0
+    arg = 0
+    for ty in range(ntypes):
+        if np.isfinite(med[ty]) and med[ty] > best:
+            best = med[ty]
+            arg = ty
+    return best, arg
+
+
+@njit(error_model="numpy", nogil=True)
 def type_summary(n, ctype, table, area, perim, out):
     """Per type: count, mean area, mean perimeter, mean p / sqrt(a), mean
     pressure -K (a - a0) - gamma p (p - p0) / (2 a).  ``out``: (ntypes, 5),

@@ -127,7 +127,8 @@ def alloc(obj, cap: int) -> None:
 
 def arrays(obj, n: int) -> dict:
     """Copies of the state's rows in use: {name: array}."""
-    return {name: getattr(obj, "_" + name)[: rows(kind, n)].copy() for name, (kind, *_) in STATE.items()}
+    r = {CELL: n, TRI: 2 * n}
+    return {name: a[: r[spec[0]]].copy() for (name, spec), a in zip(STATE.items(), obj._records[0])}
 
 
 def put(obj, a: dict) -> None:
