@@ -207,3 +207,19 @@ def test_geometry_left_by_the_step_loop_is_the_geometry_of_its_positions(threads
     for f in ("areas", "perimeters", "forces", "pressures", "type_summary"):
         assert np.array_equal(getattr(t, f)(), getattr(fresh, f)()), f
     assert t.max_stable_dt() == fresh.max_stable_dt()
+
+
+def test_new_cell_types_on_a_current_geometry_give_the_forces_of_a_full_recomputation():
+    """Setting the types (every env step whose doses change) recomputes only the coefficients and forces of a
+    current geometry; they must equal a full recomputation at the same state, bitwise."""
+    t = Tissue.random(120, types=[CellType(p0=3.85, v0=0.3), CellType(a0=1.1, p0=3.6, v0=0.3)],
+                      fractions=[0.7, 0.3], seed=5)
+    t.step(20, 0.01)
+    before = t.forces()                        # the geometry is current here
+    t.types = tuple(ct.replace(a0=ct.a0 * 1.2, p0=ct.p0 + 0.2, gamma=ct.gamma * 2) for ct in t.types)
+    fresh = t.copy()
+    after = t.forces()
+    assert not np.array_equal(before, after)
+    for f in ("forces", "pressures", "energy", "type_summary", "max_stable_dt"):
+        assert np.array_equal(getattr(t, f)(), getattr(fresh, f)()), f
+    assert t.stats["flips"] == fresh.stats["flips"]

@@ -375,10 +375,11 @@ class TherapyConfig:
                     vals[j][s.param] += s.apply(v0[j][s.param], e * w[j]) - v0[j][s.param]
         for p, v in (tumour or {}).items():
             vals[1][p] += v
-        out = tuple(c.replace(**d) for c, d in zip(base, vals))
-        if kernel and self.convention == "cellgpu":
-            out = tuple(c.replace(K=2 * c.K, gamma=2 * c.gamma) for c in out)
-        return out
+        if kernel and self.convention == "cellgpu":   # the same values as doubling the built types' K, gamma
+            for d in vals:                            # (x2 is exact), with one CellType built per type
+                d["K"] = 2 * d["K"]
+                d["gamma"] = 2 * d["gamma"]
+        return tuple(c.replace(**d) for c, d in zip(base, vals))
 
 
 # Fidelity levels: overrides of a task's reference configuration that make an episode cheaper.  "fast"

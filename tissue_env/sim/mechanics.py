@@ -249,6 +249,15 @@ def compute_all(state, geom, n, table, Lx, Ly, use_perim):
 
 
 @njit(error_model="numpy", nogil=True)
+def retable(state, geom, n, table, use_perim):
+    """What a change of the parameter table alone (positions unchanged) makes stale: the energy's
+    coefficients and the forces, from the current areas, perimeters and dual edges (the last passes of
+    :func:`compute_all`)."""
+    coefficients(n, state.ctype, table, geom.area, geom.perim, geom.ka, geom.gp)
+    force_pass(state.tri, 2 * n, n, geom.dvec, geom.evec, geom.il, geom.ka, geom.gp, use_perim, geom.force)
+
+
+@njit(error_model="numpy", nogil=True)
 def local_stiffness(tri, ntri, n, ctype, table, dvec, evec, il, ka, gp, lam_cell):
     """Per-cell estimate of the Hessian's largest eigenvalue near that cell.
 

@@ -96,9 +96,10 @@ class CellType:
         unknown = set(changes) - set(FIELDS)
         if unknown:
             raise ValueError(f"CellType has no parameter(s) {sorted(unknown)}; known: {list(FIELDS)}")
-        d = {f: getattr(self, f) for f in FIELDS}
-        d.update(changes)
-        return CellType(**d)
+        new = object.__new__(CellType)   # what CellType(**fields) makes, each field set once (envs: every step)
+        for name in _DECLARED:
+            object.__setattr__(new, name, check_field("CellType", name, changes.get(name, getattr(self, name))))
+        return new
 
     def as_dict(self) -> dict[str, float]:
         return {f: float(getattr(self, f)) for f in FIELDS}
@@ -118,4 +119,4 @@ def pack_types(types: Iterable[CellType]) -> np.ndarray:
     for i, t in enumerate(types):
         if not isinstance(t, CellType):
             raise ValueError(f"types[{i}] = {t!r} is not a CellType")
-    return np.ascontiguousarray(np.stack([t.as_row() for t in types]))
+    return np.array([[getattr(t, f) for f in FIELDS] for t in types], dtype=np.float64)   # C-contiguous

@@ -22,6 +22,9 @@ from .guard import GUARD_EVERY, MAX_SUBSTEPS, RATE_DT_MAX, GuardWarning, RateWar
 from .params import COL, CellType, pack_types
 from .rng import key_from_seed
 
+_SWITCH_COLS = [COL["gamma"], COL["v0"], COL["Dr"]]   # the terms _set_table switches on
+
+
 class Tissue:
     """A confluent tissue of Voronoi cells in a periodic rectangular box.
 
@@ -62,6 +65,7 @@ class Tissue:
         """What a tissue holds besides its state (settings, caches, timers): set once, by __init__ and by
         _from_state (the one path that skips __init__)."""
         self._geom_ok = False        # the geometry arrays (state.GEOMETRY) match the positions; see _moved
+        self._coef_only = False      # ... but for the coefficients and forces, after a new table (_retabled)
         self._kernel_s = 0.0
         self._sec_per_step = None    # cost of a step on this tissue, measured on its last compiled chunk
         self._lazy_caps = {}         # state.LAZY group -> the capacity its arrays were made for
@@ -74,9 +78,9 @@ class Tissue:
         """The parameter table, and what the step loop switches on from it (computed once per change):
         ``_uses`` = (perimeter term, motility, polarity noise), ``_v0max`` for the displacement guard."""
         self._table = table
-        use_perim = bool((table[:, COL["gamma"]] != 0).any())
-        use_motility = bool((table[:, COL["v0"]] != 0).any())
-        use_noise = use_motility and bool((table[:, COL["Dr"]] != 0).any())
+        on = (table[:, _SWITCH_COLS] != 0).any(axis=0)
+        use_perim, use_motility = bool(on[0]), bool(on[1])
+        use_noise = use_motility and bool(on[2])
         self._uses = (use_perim, use_motility, use_noise)
         self._v0max = float(table[:, COL["v0"]].max())
 
@@ -84,6 +88,14 @@ class Tissue:
         """The one way to say the state changed: the geometry (areas, forces, ...) is recomputed before the
         next observable or step (:meth:`_geometry`)."""
         self._geom_ok = False
+        self._coef_only = False
+
+    def _retabled(self):
+        """The parameter table changed and the positions did not: of a current geometry only the coefficients
+        and forces are recomputed (:func:`~.mechanics.retable`; the same values as a full recomputation)."""
+        if self._geom_ok:
+            self._geom_ok = False
+            self._coef_only = True
 
     def _current(self):
         """The step loop left the geometry arrays current at the positions it ended at (driver.advance)."""
@@ -157,6 +169,10 @@ class Tissue:
     def _geometry(self):
         """Bring the geometry arrays up to date with the positions (one compiled call; a global rebuild when
         the triangulation cannot be repaired or a triangle is inverted)."""
+        if not self._geom_ok and self._coef_only:
+            mech.retable(*self._records[:2], self._n, self._table, self._uses[0])
+            self._coef_only = False
+            self._geom_ok = True
         if not self._geom_ok:
             n = self._n
             self._counts[:] = 0
@@ -232,7 +248,7 @@ class Tissue:
         table = pack_types(types)
         self._types = types
         self._set_table(table)
-        self._moved()
+        self._retabled()
 
     @property
     def time_steps(self) -> int:
