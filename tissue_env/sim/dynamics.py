@@ -90,7 +90,11 @@ def _move(state, geom, n, table, dt, mu, use_motility, max_disp, par):
 @njit(error_model="numpy", nogil=True)
 def noise(n, pol, ctype, sq, key, gstep):
     """Polarity diffusion theta += sqrt(2 Dr dt) xi (xi from the counter-based
-    RNG), applied to the unit vector n = (cos theta, sin theta) as a rotation."""
+    RNG), applied to the unit vector n = (cos theta, sin theta) as a rotation.
+
+    The threaded pass (parallel.noise_par) repeats this five-line body on purpose: one shared body, inlined
+    or called, made the whole step loop 5-7 % slower (scripts/bench/step_ab.py, 5 rounds: 688 vs 650 and
+    711 vs 676 us per step(50) at 100 cells), an effect on the compiled loop, not on the noise itself."""
     for i in range(0, n, 2):
         z1, z2 = normal_pair(key, gstep, i >> 1)
         rotate(pol, i, sq[ctype[i]] * z1)
