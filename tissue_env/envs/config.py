@@ -81,8 +81,9 @@ class TherapyConfig:
     appends the hidden patient draws to the vector observation (for oracle
     policies).  ``relax``: how reset builds the relaxed tissue: "lloyd" (a
     fresh random tissue, three Lloyd steps: four triangulation builds) or
-    "template" (one of ``TEMPLATES`` relaxed tissues per n0 under one of the
-    square's 8 symmetries, each built once per process with its
+    "template" (one of ``TEMPLATES`` relaxed tissues per (n0, resident) under one of the
+    square's 8 symmetries, each built once per process (three Lloyd steps, then relaxed
+    as the resident without motility for 2 time units) with its
     triangulation and copied, the droplet placed at a random point, which
     stands for a random periodic translation: no triangulation build).  :data:`FIDELITY` names validated combinations.
     """
@@ -390,8 +391,8 @@ class TherapyConfig:
 # It keeps the 2 time units of warm-up: with 0.5 the first biopsy of the hidden-phenotype task came before
 # the mutants' areas had settled, and its reference policy failed 25 % of patients instead of 2 %
 # (results/fidelity.md's history in docs/tasks.md).  "faster" takes dt x 2.5 (0.025, 40 steps per control
-# interval) with the same warm-up (1.6 x 0.025 = 0.04): the cheapest level whose outcomes agree with the
-# reference on all four tasks, both policies (results/fidelity.md).  Each level is validated on every task's
+# interval) with the same warm-up (1.6 x 0.025 = 0.04).  Both agree with the reference on all four tasks,
+# both policies, since the templates are relaxed mechanically once (results/fidelity.md).  Each level is validated on every task's
 # own outcomes: scripts/studies/fidelity.py, results/fidelity.md.  Evaluate at "reference" and say so when
 # reporting another level.
 FIDELITY = {"reference": {}, "fast": {"dt_factor": 2.0, "relax": "template", "warmup_dt_factor": 2.0},

@@ -81,6 +81,8 @@ class TherapyCore:
         self._i_eff = ix[f"effect_{cfg.therapies[0].name}"] if cfg.pk is not None else None
         self._i_tox = ix.get("toxicity")
         self._lo, self._hi = self.layout.low, self.layout.high
+        # the resident as the simulator gets it, no therapy and no patient: what template tissues relax as
+        self._resident0 = cfg.cell_types(np.zeros(self.k), kernel=True)[0]
 
     # --------------------------------------------------------------- episode
     def reset(self, seed: int):
@@ -132,7 +134,7 @@ class TherapyCore:
     def _build(self, types, seed, prng):
         cfg = self.cfg
         if cfg.relax == "template":
-            tis, center = _template_tissue(cfg.n0, types, prng)
+            tis, center = _template_tissue(cfg.n0, types, prng, self._resident0)
             tis.reseed(seed, angles=prng.uniform(0, 2 * math.pi, cfg.n0))
             ct = np.zeros(cfg.n0, dtype=np.int64)
             if cfg.geometry == "scattered":
@@ -415,17 +417,21 @@ class TherapyCore:
 # the code that computed it)
 PH_SEED, PH_STEPS = 0, 1000
 _PH_CACHE: dict = {}
-TEMPLATES = 16          # relaxed tissues kept per n0 for relax="template"
+TEMPLATES = 16          # relaxed tissues kept per (n0, resident) for relax="template"
+TEMPLATE_RELAX = (100, 0.02)   # steps and dt of a template's mechanical relaxation (2 time units, no motility)
 _TEMPLATES: dict = {}
 
 
-def _template_tissue(n0, types, rng):
-    """(tissue, droplet centre): a copy of one of TEMPLATES relaxed tissues per n0 (each built on first use: a
-    random tissue after three Lloyd steps, as relax="lloyd" builds) under one of the square's 8 symmetries (each
-    kept with its triangulation, so a reset builds none), with ``types``, and the centre of the droplet: a random
-    point, which stands for a random periodic translation of the tissue (the droplet placed at the centre of the
-    translated tissue is the same set of cells).  So the seed picks among 16 x 8 x a continuum of starts."""
-    key = (n0, len(types))
+def _template_tissue(n0, types, rng, resident):
+    """(tissue, droplet centre): a copy of one of TEMPLATES relaxed tissues per (n0, ``resident``) (each built on
+    first use: a random tissue after three Lloyd steps, as relax="lloyd" builds, under one of the square's 8
+    symmetries, relaxed mechanically as a tissue of the config's ``resident`` without motility for
+    TEMPLATE_RELAX, then kept with its triangulation, so a reset builds none), with ``types``, and the centre of
+    the droplet: a random point, which stands for a random periodic translation of the tissue (the droplet
+    placed at the centre of the translated tissue is the same set of cells).  So the seed picks among 16 x 8 x
+    a continuum of starts.  The relaxation lets the episode's warm-up take its steps whole (an unrelaxed
+    Lloyd start is stiffer than the warm-up's dt allows: the guard split it in two for most seeds)."""
+    key = (n0, len(types), resident)
     pool = _TEMPLATES.get(key)
     if pool is None:
         pool = _TEMPLATES[key] = [None] * (TEMPLATES * 8)
@@ -447,7 +453,9 @@ def _template_tissue(n0, types, rng):
             xy = xy[:, ::-1].copy()
         xy %= L
         xy[xy >= L] = 0.0
-        pool[j] = Tissue.from_positions(xy, L, types=types)
+        rel = Tissue.from_positions(xy, L, types=[resident.replace(v0=0.0)])
+        rel.step(TEMPLATE_RELAX[0], TEMPLATE_RELAX[1], substep=True)
+        pool[j] = Tissue.from_positions(rel.positions, L, types=types)
     t = pool[j].copy()
     t.types = types
     return t, (L / 2 - shift) % L
