@@ -392,9 +392,9 @@ class TherapyConfig:
 # the mutants' areas had settled, and its reference policy failed 25 % of patients instead of 2 %
 # (results/fidelity.md's history in docs/tasks.md).  "faster" takes dt x 2.5 (0.025, 40 steps per control
 # interval) with the same warm-up (1.6 x 0.025 = 0.04).  Both agree with the reference on all four tasks,
-# both policies, since the templates are relaxed mechanically once (results/fidelity.md).  Each level is validated on every task's
-# own outcomes: scripts/studies/fidelity.py, results/fidelity.md.  Evaluate at "reference" and say so when
-# reporting another level.
+# both policies, since the templates are relaxed mechanically once.  Each level is validated on every
+# task's own outcomes: scripts/studies/fidelity.py, results/fidelity.md.  Evaluate at "reference" and say
+# so when reporting another level.
 FIDELITY = {"reference": {}, "fast": {"dt_factor": 2.0, "relax": "template", "warmup_dt_factor": 2.0},
             "faster": {"dt_factor": 2.5, "relax": "template", "warmup_dt_factor": 1.6}}
 
