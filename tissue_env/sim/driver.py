@@ -150,7 +150,7 @@ def advance(t, total, dt, min_cells):
             t._step += s
             t._stats["steps"] += s
             action = ON_STATUS.get(st)
-            fresh = st == OK and s == chunk   # run_steps left the geometry current (its docstring)
+            fresh = st == OK   # the whole chunk ran, and run_steps left the geometry current (its docstring)
             if action == "go":
                 continue
             if action == "keep":

@@ -62,9 +62,10 @@ def warn_if_stiffened(t, dt):
                       GuardWarning, stacklevel=4)
 
 
-def substeps(t, dt, substep, budget, n_steps, done, max_disp):
+def substeps(t, dt, substep, budget, n_steps, done):
     """Substeps per step the guards ask for (1 if none), or ValueError (before the call; with ``done`` > 0,
     within it: SimulationError) when that is above ``budget``."""
+    max_disp = MAX_DISP
     v0max = t._v0max
     spacing = math.sqrt(t._Lx * t._Ly / t._n)
     if v0max * dt > max_disp * spacing:
@@ -151,7 +152,7 @@ def step(t, n_steps, dt, substep, max_substeps):
         raise ValueError(f"max_substeps = {max_substeps!r} is invalid; allowed: an integer >= 1")
     if n_steps == 0:
         return t
-    k = substeps(t, dt, substep, int(max_substeps), int(n_steps), 0, MAX_DISP)  # refuses first
+    k = substeps(t, dt, substep, int(max_substeps), int(n_steps), 0)  # refuses first
     if not substep or n_steps <= GUARD_EVERY:
         t._advance(int(n_steps) * k, dt / k)
         if not substep:
@@ -165,7 +166,7 @@ def step(t, n_steps, dt, substep, max_substeps):
         while done < n_steps:
             m = min(GUARD_EVERY, int(n_steps) - done)
             if done:
-                k = substeps(t, dt, True, int(max_substeps), int(n_steps), done, MAX_DISP)
+                k = substeps(t, dt, True, int(max_substeps), int(n_steps), done)
             t._advance(m * k, dt / k)
             done += m
     except SimulationError as e:

@@ -269,7 +269,7 @@ def local_stiffness(tri, ntri, n, ctype, table, dvec, evec, il, ka, gp, lam_cell
     its three cells; a cell collects the lambda_t of its triangles.  The sum bounds the
     Gauss-Newton part of lambda_max up to the ring size (Cauchy-Schwarz);
     the guard scales it by a constant calibrated against power iteration.
-    Returns (max over cells, that cell).
+    Fills ``lam_cell`` (:func:`bulk_stiffness` takes the guard's figure from it).
     """
     for v in range(n):
         lam_cell[v] = 0.0
@@ -299,13 +299,6 @@ def local_stiffness(tri, ntri, n, ctype, table, dvec, evec, il, ka, gp, lam_cell
         lt = w * s
         for k in range(3):
             lam_cell[tri[t, k]] += lt
-    best = 0.0
-    arg = -1
-    for v in range(n):
-        if lam_cell[v] > best:
-            best = lam_cell[v]
-            arg = v
-    return best, arg
 
 
 @njit(error_model="numpy", nogil=True)

@@ -298,7 +298,7 @@ def from_state(cls, saved):
 
 def write(t, path):
     """Tissue.save."""
-    meta, arrays = t._state()
+    meta, arrays = to_state(t)
     with open(path, "wb") as fh:
         np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
 

@@ -155,16 +155,15 @@ class Tissue:
     def _rebuild(self, reason):
         tg.rebuild(self, reason)
 
-    def _check_topology(self, allow_rebuild=True):
+    def _check_topology(self):
+        """After a global rebuild: the few flips a jittered build may leave for the true points, else an error."""
         n = self._n
         self._counts[:] = 0
         st = ensure_delaunay(*self._records, n, self._Lx, self._Ly, 10 * n + 1000, None)
         self._stats["flips"] += int(self._counts[C_FLIPS])
         if st != OK:
-            if not allow_rebuild:
-                raise SimulationError("triangulation could not be repaired after a rebuild", bound="Delaunay",
-                                      kind="rebuild")
-            self._rebuild(reason_text(self._counts[C_REASON]))
+            raise SimulationError("triangulation could not be repaired after a rebuild", bound="Delaunay",
+                                  kind="rebuild")
 
     def _geometry(self):
         """Bring the geometry arrays up to date with the positions (one compiled call; a global rebuild when

@@ -204,7 +204,7 @@ def rebuild(t, reason):
     t._stats["rebuilds"] += 1
     t._stats["rebuild_reasons"].append((t._step, reason))
     # a jittered build may leave a few edges to flip for the true points
-    t._check_topology(allow_rebuild=False)
+    t._check_topology()
     t._moved()
 
 
