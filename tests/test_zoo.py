@@ -7,6 +7,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from agents import NormalizedObservations, load_sb3  # noqa: E402
+from tissue_env import bench  # noqa: E402
 from tissue_env.envs import env_id  # noqa: E402
 from tissue_env.studies import zoo  # noqa: E402
 
@@ -30,6 +31,8 @@ def test_a_normalized_run_saves_its_statistics_and_the_loaded_agent_applies_them
     assert np.all(np.asarray(st["var"]) > 0) and np.any(np.abs(np.asarray(st["mean"])) > 1e-3)
     assert len(meta["curve"]) == 1 and np.isfinite(meta["curve"][0]["mean"])
     assert not list(d.glob("checkpoints/*"))
+    assert meta["curve_split"] == "valid" and meta["curve_seeds"] == [bench.VALID_SEEDS[0], bench.VALID_SEEDS[1]]
+    assert meta["torch_threads"] == 1 and meta["patients"] == "train"
 
     agent = load_sb3(d / "final.zip", env=tid)
     assert isinstance(agent, NormalizedObservations)
@@ -57,3 +60,64 @@ def test_the_default_plan_trains_exactly_the_models_the_leaderboard_shows():
     assert len(have) >= 40
     planned = {r.key for r in zoo.plan(list(zoo.TASKS), zoo.DEFAULT_ALGOS.split(","), [0, 1, 2], 1.0, root)}
     assert planned == have
+
+
+def _tiny(monkeypatch):
+    monkeypatch.setattr(zoo, "CURVE_SEEDS", 2)
+    monkeypatch.setattr(zoo, "HYPER", {**zoo.HYPER, "PPO": dict(zoo.HYPER["PPO"], n_steps=32, batch_size=64,
+                                                                    n_epochs=1)})
+
+
+def test_a_stopped_run_continues_from_its_last_checkpoint(tmp_path, monkeypatch):
+    """A run killed after its first curve point resumes from that checkpoint: the point is not measured
+    again, the step counter carries on, and the run ends with the whole curve (both points), the best
+    checkpoint as final.zip."""
+    _tiny(monkeypatch)
+    cfg = {"task": "toxicity", "algo": "PPO", "label": "PPO", "timesteps": 512, "every": 256, "out": str(tmp_path)}
+    real = zoo.ZooRun.point
+
+    def dies_after_first(self, model):
+        real(self, model)
+        raise RuntimeError("killed")
+
+    monkeypatch.setattr(zoo.ZooRun, "point", dies_after_first)
+    with pytest.raises(RuntimeError, match="killed"):
+        zoo.train_one(cfg, 0)
+    d = tmp_path / "toxicity" / "PPO_s0"
+    first = json.loads((d / "progress.json").read_text())["curve"]
+    assert [c["steps"] for c in first] == [256] and (d / "checkpoints" / "latest.zip").exists()
+    assert not (d / "final.json").exists()
+
+    calls = []
+    monkeypatch.setattr(zoo.ZooRun, "point", lambda self, model: (calls.append(model.num_timesteps),
+                                                                  real(self, model)))
+    zoo.train_one(cfg, 0)
+    meta = json.loads((d / "final.json").read_text())
+    assert calls == [512]                       # the first point was not trained or measured again
+    assert [c["steps"] for c in meta["curve"]] == [256, 512] and meta["curve"][0] == first[0]
+    assert meta["timesteps"] == 512
+    best = max(meta["curve"], key=lambda c: c["mean"])
+    assert meta["selected"]["steps"] == best["steps"]
+
+
+def test_the_stopping_rule_waits_for_the_minimum_and_a_flat_last_third():
+    def pts(means, every=100):
+        return [{"steps": every * (i + 1), "mean": m, "lo": m - 2.0, "hi": m + 2.0} for i, m in enumerate(means)]
+
+    rising = pts([-100, -80, -60, -40, -20, 0])
+    assert not zoo.flat(rising, min_steps=300)
+    plateau = pts([-100, -50, -10, -9, -11, -10])   # the last third (steps > 400) within noise of the best before
+    assert zoo.flat(plateau, min_steps=300)
+    assert not zoo.flat(plateau, min_steps=700)    # never before the minimum
+    assert not zoo.flat([], min_steps=0)
+
+
+def test_long_runs_train_the_family_chosen_on_validation(tmp_path):
+    choice = tmp_path / "family_choice.json"
+    choice.write_text(json.dumps({"chosen": {"toxicity": "PPO-norm"}}))
+    runs = zoo.long_runs(["toxicity"], [0, 1, 2, 3, 4], tmp_path, choice)
+    assert [r.key for r in runs] == [f"toxicity-PPO-norm-long-s{s}" for s in range(5)]
+    cfg = runs[0].config
+    assert cfg["timesteps"] == zoo.LONG["max_steps"] >= 4 * cfg["min_steps"] and cfg["min_steps"] >= 500_000
+    with pytest.raises(SystemExit, match="hidden"):
+        zoo.long_runs(["hidden"], [0], tmp_path, choice)

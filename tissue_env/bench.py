@@ -2,10 +2,15 @@
 per-episode records, and paired comparisons (no RL library here: an agent
 is anything with SB3's ``predict(obs, state, episode_start, deterministic)``).
 
-``TRAIN_SEEDS`` and ``TEST_SEEDS`` are disjoint: tune and select on the
-first, report on the second.  Paired differences use the same seeds for
-both policies, so the initial tissue and the patient are shared and most
-of the episode-to-episode variance cancels.
+Three disjoint patient sets (:data:`SPLITS`): ``TRAIN_SEEDS`` to train on
+(and to pick a constant dose from a grid), ``VALID_SEEDS`` for everything a
+training run chooses (learning curves, checkpoint choice, early stopping,
+hyper-parameters, which agent family gets the long budget), ``TEST_SEEDS``
+for reporting only: each final model meets them once
+(:mod:`tissue_env.envs.patients`; ``TherapyConfig(patients="train")`` draws
+every training episode's patient from a split).  Paired differences
+use the same seeds for both policies, so the initial tissue and the patient
+are shared and most of the episode-to-episode variance cancels.
 """
 from __future__ import annotations
 
@@ -15,8 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-TRAIN_SEEDS = tuple(range(1000, 1200))      # for tuning, selecting constants, training
-TEST_SEEDS = tuple(range(100_000, 100_200))  # for reporting only
+from .envs.patients import SPLITS, TEST_SEEDS, TRAIN_SEEDS, VALID_SEEDS  # noqa: F401  (the splits live with the envs)
 
 
 def _make_env(task, overrides):

@@ -37,6 +37,7 @@ from .clinic import (  # noqa: F401  the parts, importable from here as before
     _range_pair,
     default_therapies,
 )
+from .patients import SPLITS
 
 OBS_MODES = ("vector", "image", "dict", "biopsy")
 ACTION_MODES = ("box", "symmetric", "discrete")
@@ -86,6 +87,10 @@ class TherapyConfig:
     as the resident without motility for 2 time units) with its
     triangulation and copied, the droplet placed at a random point, which
     stands for a random periodic translation: no triangulation build).  :data:`FIDELITY` names validated combinations.
+    ``patients``: None (``reset(seed=s)`` plays patient ``s``), or a split of
+    :mod:`.patients` ("train", "valid", "test") from which every episode's
+    patient is drawn (``reset(seed=s)`` restarts the draws, ``reset()`` takes
+    the next one): training on ``patients="train"`` never meets a test patient.
     """
 
     n0: int = 100
@@ -122,6 +127,7 @@ class TherapyConfig:
     solidity_q: float = 3.81
     privileged: bool = False
     relax: str = "lloyd"
+    patients: str | None = None
 
     def __post_init__(self):
         from ..sim.tissue import MIN_CELLS
@@ -219,6 +225,9 @@ class TherapyConfig:
         _finite("TherapyConfig.solidity_q", self.solidity_q, 3.0, 6.0)
         if self.relax not in ("lloyd", "template"):
             raise ValueError(f"TherapyConfig.relax = {self.relax!r} is invalid; allowed: ['lloyd', 'template']")
+        if self.patients is not None and self.patients not in SPLITS:
+            raise ValueError(f"TherapyConfig.patients = {self.patients!r} is invalid; allowed: None (the seed given "
+                             f"to reset is the patient) or a split of tissue_env.envs.patients: {sorted(SPLITS)}")
         if not isinstance(self.privileged, bool):
             raise ValueError(f"TherapyConfig.privileged = {self.privileged!r} is invalid; allowed: True/False")
         if self.privileged and self.observation not in ("vector", "dict"):

@@ -10,6 +10,7 @@ from .codec import ACTION_TOL, ActionCodec
 from .config import TherapyConfig
 from .core import TherapyCore
 from .layout import obs_layout
+from .patients import PatientDraw
 from .rendering import FrameRenderer, check_render_mode
 
 __all__ = ["TherapyEnv", "ACTION_TOL", "action_space", "observation_space", "doses_from_action", "make_registered"]
@@ -119,6 +120,8 @@ class TherapyEnv(gym.Env):
         self.observation_space = observation_space(config)
         self.observation_names = list(obs_layout(config).names)  # what each element of the vector observation is
         self._renderer = FrameRenderer(self.metadata["render_fps"])
+        self._draw = PatientDraw(config.patients) if config.patients is not None else None
+        self.patient = None   # the seed of the episode's patient (with config.patients: the drawn one)
 
     # ------------------------------------------------------------- spaces
     def doses_from_action(self, action):
@@ -135,6 +138,9 @@ class TherapyEnv(gym.Env):
 
     # ------------------------------------------------------------ gym API
     def reset(self, *, seed=None, options=None):
+        if self._draw is not None:   # a patient of the configured split: the episode is that patient's
+            seed = self._draw.next(seed)
+        self.patient = seed
         super().reset(seed=seed)
         info = self.core.reset(_seed_from(self.np_random))
         if self.render_mode == "human":

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tissue_env.bench import TEST_SEEDS, Interval, evaluate, outcomes, paired, summary, wilson
+from tissue_env.bench import Interval, evaluate, outcomes, paired, summary, wilson
 from tissue_env.envs import env_id as task_id
 
 from . import cli, report
@@ -111,17 +111,18 @@ def models(root):
 
 
 def evaluate_one(config, seed):
-    """One sweep run: an agent on a task's test seeds -> its records."""
+    """One sweep run: an agent on a task's test seeds (``config["split"]``: another split's) -> its records."""
+    from tissue_env.bench import SPLITS
+
     task, agent, n = config["task"], config["agent"], int(config["test"])
-    seeds = list(TEST_SEEDS[:n])
+    seeds = list(SPLITS[config.get("split", "test")][:n])
     tid = task_id(task)
     c0 = time.perf_counter()
     if "model" in config:
-        import torch
-
         from agents import load_sb3
+        from tissue_env.training import torch_threads
 
-        torch.set_num_threads(1)
+        torch_threads()
         if config.get("label", "").startswith("SelfPlayPPO"):   # the clinician of the zero-sum game, on the plain task
             from stable_baselines3 import PPO
 

@@ -1,41 +1,50 @@
 """Train the benchmark's RL agents: every algorithm of :data:`PLAN` on every
 therapy task, several training seeds each, resumably (one sweep run per
-(task, algorithm, seed)).
+(task, algorithm, seed), and inside a run from its last checkpoint).
 
     python scripts/train/train_zoo.py [--tasks resistance,hidden] [--algos PPO,SAC] [--seeds 0,1,2]
-        [--scale 1.0] [--workers 2] [--out models/zoo]
+        [--scale 1.0] [--long] [--workers 2] [--out models/zoo]
 
 Protocol (the leaderboard's, tissue_env.bench): training episodes draw their
-patients from ``TRAIN_SEEDS`` only (:class:`TrainSeeds`), at the ``fast``
-fidelity (results/fidelity.md validates it for these tasks' policies);
-learning curves are the mean return of each checkpoint on the first
-``CURVE_SEEDS`` test seeds at the ``reference`` fidelity, and the
-leaderboard evaluates the final model on the full test set at the reference
-fidelity.  Budgets (env steps) are fixed per algorithm in :data:`BUDGET`
-(times ``--scale``); nothing is tuned on test seeds.
+patients from the training split only (the env option ``patients="train"``),
+at :data:`TRAIN_FIDELITY`; every ``--every`` env steps a checkpoint is saved
+and scored on the first :data:`CURVE_SEEDS` *validation* seeds
+(``VALID_SEEDS``) at the reference fidelity: that is the learning curve, and
+the checkpoint with the best validation score becomes the run's
+``final.zip`` (the last one is kept as ``last.zip``).  Test patients are met
+once, by the leaderboard, per final model.  Budgets (env steps) are fixed
+per algorithm in :data:`BUDGET` (times ``--scale``).  ``--long`` trains the
+agent family chosen for each task on validation (:data:`LONG_FAMILY`,
+results/family_choice.md) until its validation curve has been flat for the
+last third of the run (:func:`flat`), at least ``LONG["min_steps"]`` and at
+most ``LONG["max_steps"]`` env steps, labelled ``<algo>-long``.
 
 ``<algo>-norm`` (``PPO-norm``) is the algorithm behind SB3's VecNormalize on
-observations (see :data:`NORM`).
+observations (see :data:`NORM`).  Rewards are scaled by :data:`REWARD_SCALE`
+for training only (``tissue_env.envs.wrappers.ScaleReward``); torch runs one
+thread (``tissue_env.training.torch_threads``, written in ``final.json``).
 
-Each run writes ``<out>/<task>/<algo>_s<seed>/final.zip`` and ``final.json``
+Each run writes ``<out>/<task>/<label>_s<seed>/final.zip`` and ``final.json``
 (algorithm, env id, its fidelity, observation and action spaces, training
-seeds, budget, hyper-parameters, wall time, commit, the learning curve);
-``agents.load_sb3`` reads both and refuses an env whose spaces differ.
-Checkpoints are deleted once their curve point is measured.
+and validation seeds, budget, hyper-parameters, torch threads, wall time,
+commit, the learning curve, the chosen checkpoint); ``agents.load_sb3``
+reads both and refuses an env whose spaces differ.  While it runs,
+``checkpoints/`` holds the latest checkpoint and ``progress.json`` the curve
+so far: a stopped run continues from there.
 """
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import subprocess
 import time
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 
-from tissue_env.bench import TEST_SEEDS, TRAIN_SEEDS, evaluate, t_interval
+from tissue_env.bench import TRAIN_SEEDS, VALID_SEEDS, evaluate, t_interval
 from tissue_env.envs import env_id as task_id
 
 from . import cli
@@ -61,7 +70,13 @@ SCALED = (("toxicity", "PPO", 4.0), ("collateral", "SAC", 2.0))
 N_ENVS = 4
 CURVE_POINTS = 5
 CURVE_SEEDS = 30
-TRAIN_FIDELITY = "fast"
+TRAIN_FIDELITY = "faster"   # validated for these tasks' policies (results/fidelity.md); models before the
+                            # validation split were trained at "fast" (their final.json says so)
+# the long runs (--long): the family chosen per task on validation seeds (scripts/train/choose_family.py,
+# results/family_choice.json), trained until flat(), with LONG_SEEDS training seeds
+LONG = {"min_steps": 500_000, "max_steps": 2_000_000, "every": 25_000}
+LONG_SEEDS = (0, 1, 2, 3, 4)
+FAMILY_CHOICE = Path("results") / "family_choice.json"
 REWARD_SCALE = 0.1   # training only: returns of O(100) made O(10) for the value nets; the optimum is unchanged
 HYPER = {
     "PPO": dict(n_steps=256, batch_size=128, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
@@ -73,22 +88,6 @@ HYPER = {
     "RecurrentPPO": dict(n_steps=256, batch_size=128, n_epochs=10, learning_rate=3e-4, gamma=0.99,
                          gae_lambda=0.95, policy_kwargs={"net_arch": [64, 64], "lstm_hidden_size": 64}),
 }
-
-
-class TrainSeeds(gym.Wrapper):
-    """Every episode's patient drawn from ``TRAIN_SEEDS`` (with this wrapper's
-    own generator, seeded by the first ``reset(seed=...)``), so that no
-    training episode meets a test patient."""
-
-    def __init__(self, env, seeds=TRAIN_SEEDS):
-        super().__init__(env)
-        self.seeds = np.asarray(seeds)
-        self.rng = np.random.default_rng(0)
-
-    def reset(self, *, seed=None, options=None):
-        if seed is not None:
-            self.rng = np.random.default_rng(seed)
-        return self.env.reset(seed=int(self.rng.choice(self.seeds)), options=options)
 
 
 class SelfPlayClinician:
@@ -108,51 +107,18 @@ class SelfPlayClinician:
         return (np.asarray(a, np.float32) + 1.0) / 2.0, None
 
 
-def obs_norm(vn):
-    """The frozen observation statistics of a VecNormalize (``agents.NormalizedObservations``' arguments)."""
-    return {"mean": vn.obs_rms.mean.tolist(), "var": vn.obs_rms.var.tolist(), "epsilon": float(vn.epsilon),
-            "clip_obs": float(vn.clip_obs)}
-
-
-def normalized_checkpoint(Algo):
-    """``load(path)`` for the learning curve of a ``-norm`` run: the checkpoint's model with the statistics
-    CheckpointCallback saved next to it (``m_vecnormalize_<steps>_steps.pkl``)."""
-    import pickle
-
-    from agents import NormalizedObservations
-
-    def load(p):
-        with open(p.with_name(p.name.replace("m_", "m_vecnormalize_").replace(".zip", ".pkl")), "rb") as fh:
-            vn = pickle.load(fh)   # our own file, written by this run
-        model = Algo.load(p, device="cpu")
-        return NormalizedObservations(model, **obs_norm(vn))
-
-    return load
-
-
-def learning_curve(ckpt, load, env_id, seeds):
-    """Mean return (t interval) of every checkpoint under ``ckpt`` (``load(path)`` -> agent) on ``seeds`` at
-    the reference fidelity, in step order; the checkpoints are deleted afterwards."""
-    curve = []
-    for p in sorted(ckpt.glob("m_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1])):
-        iv = t_interval([r["return"] for r in evaluate(load(p), env_id, seeds)])
-        curve.append({"steps": int(p.stem.split("_")[1]), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
-    shutil.rmtree(ckpt, ignore_errors=True)
-    return curve
-
-
 def train_self_play(config, seed):
     """SelfPlayPPO: the resistance task's clinician against an adaptive tumour."""
     import supersuit as ss
-    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CheckpointCallback
 
     from tissue_env.envs import preset
+    from tissue_env.training import torch_threads
 
     from .train_multiagent import IndicatedParallelEnv, RestoreTruncation
 
-    torch.set_num_threads(1)
+    threads = torch_threads()
     task, budget = config["task"], int(config["timesteps"])
     env_id = task_id(task)
     out = Path(config["out"]) / task / f"SelfPlayPPO_s{seed}"
@@ -169,16 +135,21 @@ def train_self_play(config, seed):
     model.learn(total_timesteps=budget, callback=CheckpointCallback(every, str(ckpt), name_prefix="m"))
     wall = time.perf_counter() - c0
     model.save(out / "final.zip")
-    seeds = TEST_SEEDS[:CURVE_SEEDS]
-    curve = learning_curve(ckpt, lambda p: SelfPlayClinician(PPO.load(p, device="cpu"), len(cfg.tumour_shifts)),
-                           env_id, seeds)
+    seeds = VALID_SEEDS[:CURVE_SEEDS]
+    curve = []
+    for p in sorted(ckpt.glob("m_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1])):
+        agent = SelfPlayClinician(PPO.load(p, device="cpu"), len(cfg.tumour_shifts))
+        iv = t_interval([r["return"] for r in evaluate(agent, env_id, seeds)])
+        curve.append({"steps": int(p.stem.split("_")[1]), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
+    shutil.rmtree(ckpt, ignore_errors=True)
     meta = {"algo": "SelfPlayPPO", "sb3_algo": "PPO", "env": env_id, "task": task, "train_fidelity": TRAIN_FIDELITY,
             "multiagent": "TherapyParallelEnv(tumour=True), shared PPO policy, one-hot agent indicator, "
                           "action='symmetric'", "tumour_shifts": dict(cfg.tumour_shifts),
             "observation_space": "the task's + tumour offsets + 2 indicators", "action_space": "Box(-1, 1, (1,))",
             "seed": seed, "train_seeds": [TRAIN_SEEDS[0], TRAIN_SEEDS[-1]], "timesteps": int(model.num_timesteps),
             "n_envs": N_ENVS // 2, "hyper": HYPER["SelfPlayPPO"], "wall_s": wall, "commit": commit(),
-            "curve_seeds": [seeds[0], seeds[-1]], "curve": curve, "torch_threads": 1,
+            "curve_seeds": [seeds[0], seeds[-1]], "curve_split": "valid", "curve": curve,
+            "torch_threads": threads,
             "curve_note": "clinician's return on the plain task (a tumour that does not adapt); steps are agent "
                           "steps (two per env step)"}
     (out / "final.json").write_text(json.dumps(meta, indent=1))
@@ -204,57 +175,168 @@ def commit():
         return "unknown"
 
 
+def flat(curve, min_steps):
+    """The stopping rule of a long run: at least ``min_steps`` env steps, and
+    the best validation mean of the last third of the run (points after 2/3
+    of the steps so far) no higher than the best before it plus that best
+    point's 95 % half-width (the validation noise of one point)."""
+    if not curve or curve[-1]["steps"] < min_steps:
+        return False
+    cut = 2.0 * curve[-1]["steps"] / 3.0
+    before = [c for c in curve if c["steps"] <= cut]
+    last = [c for c in curve if c["steps"] > cut]
+    if not before or not last:
+        return False
+    best = max(before, key=lambda c: c["mean"])
+    half = (best["hi"] - best["lo"]) / 2.0 if math.isfinite(best["hi"] - best["lo"]) else 0.0
+    return max(c["mean"] for c in last) <= best["mean"] + half
+
+
+def _validation_callback(run, every, stop):
+    """The SB3 callback of a zoo run: every ``every`` env steps, :meth:`ZooRun.point` (checkpoint, validation
+    score, ``progress.json``, ``best.zip``); training stops when ``stop(curve)`` says so."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Curve(BaseCallback):
+        def __init__(self):
+            super().__init__(0)
+            self.next = (run.model_steps() // every + 1) * every
+
+        def _on_step(self):
+            if self.model.num_timesteps < self.next:
+                return True
+            self.next += every
+            run.point(self.model)
+            return not stop(run.curve)
+
+    return _Curve()
+
+
+class ZooRun:
+    """One training run's files: ``checkpoints/latest.zip`` (+ ``latest_vecnormalize.pkl``,
+    ``latest_replay_buffer.pkl``), ``best.zip`` (+ ``best_vecnormalize.pkl``) and ``progress.json``
+    (the curve so far and the wall time spent), all rewritten atomically at every curve point."""
+
+    def __init__(self, out, Algo, env_id, seeds, norm):
+        self.out, self.Algo, self.env_id, self.seeds, self.norm = out, Algo, env_id, seeds, norm
+        self.ckpt = out / "checkpoints"
+        self.ckpt.mkdir(parents=True, exist_ok=True)
+        self.progress = out / "progress.json"
+        saved = json.loads(self.progress.read_text()) if self.progress.exists() else {}
+        self.curve = saved.get("curve", [])
+        self.wall = float(saved.get("wall_s", 0.0))
+        self.started = time.perf_counter()
+
+    def model_steps(self):
+        return self.curve[-1]["steps"] if self.curve else 0
+
+    def resumable(self):
+        return bool(self.curve) and (self.ckpt / "latest.zip").exists()
+
+    def agent(self, model, venv):
+        if not self.norm:
+            return model
+        from agents import NormalizedObservations
+        from tissue_env.training import obs_norm
+
+        return NormalizedObservations(model, **obs_norm(venv))
+
+    def _save(self, model, stem):
+        tmp = self.ckpt / f".{stem}.tmp.zip"
+        model.save(tmp)
+        os.replace(tmp, self.ckpt / f"{stem}.zip")
+        if self.norm:
+            model.get_vec_normalize_env().save(str(self.ckpt / f"{stem}_vecnormalize.pkl"))
+
+    def point(self, model):
+        """Checkpoint, score on the validation seeds, record."""
+        self._save(model, "latest")
+        if hasattr(model, "save_replay_buffer"):
+            model.save_replay_buffer(self.ckpt / "latest_replay_buffer.pkl")
+        iv = t_interval([r["return"] for r in evaluate(self.agent(model, model.get_vec_normalize_env()),
+                                                        self.env_id, self.seeds)])
+        if not self.curve or iv.mean > max(c["mean"] for c in self.curve):   # ties: the earlier point stays best
+            self._save(model, "best")
+        self.curve.append({"steps": int(model.num_timesteps), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
+        now = time.perf_counter()
+        self.wall += now - self.started
+        self.started = now
+        tmp = self.progress.with_name(".progress.json.tmp")
+        tmp.write_text(json.dumps({"curve": self.curve, "wall_s": self.wall}))
+        os.replace(tmp, self.progress)
+
+
 def train_one(config, seed):
-    """One training run (a sweep run): train, measure the curve, save."""
+    """One training run (a sweep run): train (from the last checkpoint if there is one), score each
+    checkpoint on validation patients, keep the best as ``final.zip``, save its metadata."""
     if config["algo"] == "SelfPlayPPO":
         return train_self_play(config, seed)
-    import torch
-    from stable_baselines3.common.callbacks import CheckpointCallback
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from tissue_env.envs.therapy_env import make_registered
+    from tissue_env.envs.wrappers import ScaleReward
+    from tissue_env.training import obs_norm, torch_threads
 
-    torch.set_num_threads(1)
+    threads = torch_threads()
     task, algo, budget = config["task"], config["algo"], int(config["timesteps"])
+    min_steps = int(config.get("min_steps", budget))
+    every = int(config.get("every", max(1, budget // CURVE_POINTS)))
     env_id = task_id(task)
     label = config.get("label", algo)
+    fidelity = config.get("fidelity", TRAIN_FIDELITY)
     out = Path(config["out"]) / task / f"{label}_s{seed}"
-    ckpt = out / "checkpoints"
-    shutil.rmtree(ckpt, ignore_errors=True)
-    ckpt.mkdir(parents=True, exist_ok=True)
-    def make():
-        env = Monitor(TrainSeeds(make_registered(env_id, fidelity=TRAIN_FIDELITY)))  # logs unscaled returns
-        return gym.wrappers.TransformReward(env, lambda r: REWARD_SCALE * r)
-
     norm = algo.endswith(NORM)
-    venv = DummyVecEnv([make for _ in range(N_ENVS)])
-    if norm:
-        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=CLIP_OBS)
-    venv.seed(seed)
     Algo, policy = algorithm(algo)
     hyper = HYPER[algo.removesuffix(NORM)]
-    model = Algo(policy, venv, seed=seed, device="cpu", verbose=0, **hyper)
-    every = max(1, budget // CURVE_POINTS // N_ENVS)
-    c0 = time.perf_counter()
-    model.learn(total_timesteps=budget, callback=CheckpointCallback(every, str(ckpt), name_prefix="m",
-                                                                    save_vecnormalize=norm))
-    wall = time.perf_counter() - c0
-    model.save(out / "final.zip")
-    stats = obs_norm(venv) if norm else None
+    run = ZooRun(out, Algo, env_id, list(VALID_SEEDS[:CURVE_SEEDS]), norm)
+
+    def make():   # the monitor logs unscaled returns
+        return ScaleReward(Monitor(make_registered(env_id, fidelity=fidelity, patients="train")),
+                           REWARD_SCALE)
+
+    venv = DummyVecEnv([make for _ in range(N_ENVS)])
+    if run.resumable():
+        if norm:
+            venv = VecNormalize.load(str(run.ckpt / "latest_vecnormalize.pkl"), venv)
+        model = Algo.load(run.ckpt / "latest.zip", env=venv, device="cpu")
+        if hasattr(model, "load_replay_buffer") and (run.ckpt / "latest_replay_buffer.pkl").exists():
+            model.load_replay_buffer(run.ckpt / "latest_replay_buffer.pkl")
+        venv.seed(seed + 7919 * model.num_timesteps)   # fresh patients after a restart, still reproducible
+    else:
+        if norm:
+            venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=CLIP_OBS)
+        venv.seed(seed)
+        model = Algo(policy, venv, seed=seed, device="cpu", verbose=0, **hyper)
+    stop = (lambda curve: flat(curve, min_steps)) if min_steps < budget else (lambda curve: False)
+    if model.num_timesteps < budget and not stop(run.curve):
+        model.learn(total_timesteps=budget - model.num_timesteps, reset_num_timesteps=False,
+                    callback=_validation_callback(run, every, stop))
+    if not run.curve or run.curve[-1]["steps"] < model.num_timesteps:
+        run.point(model)
     venv.close()
-    seeds = TEST_SEEDS[:CURVE_SEEDS]
-    load = normalized_checkpoint(Algo) if norm else (lambda p: Algo.load(p, device="cpu"))
-    curve = learning_curve(ckpt, load, env_id, seeds)
+    best = max(run.curve, key=lambda c: c["mean"])
+    shutil.copyfile(run.ckpt / "latest.zip", out / "last.zip")
+    shutil.copyfile(run.ckpt / "best.zip", out / "final.zip")
+    stats = None
+    if norm:
+        import pickle
+
+        with open(run.ckpt / "best_vecnormalize.pkl", "rb") as fh:
+            stats = obs_norm(pickle.load(fh))   # our own file, written by this run
+        shutil.copyfile(run.ckpt / "best_vecnormalize.pkl", out / "vecnormalize.pkl")
     probe = make_registered(env_id)
     meta = {"algo": algo, "sb3_algo": algo.removesuffix(NORM), "label": label, "env": env_id, "task": task,
-            "train_fidelity": TRAIN_FIDELITY,
+            "train_fidelity": fidelity, "patients": "train",
             "observation_space": repr(probe.observation_space), "action_space": repr(probe.action_space),
             "seed": seed, "train_seeds": [TRAIN_SEEDS[0], TRAIN_SEEDS[-1]], "timesteps": int(model.num_timesteps),
-            "n_envs": N_ENVS, "reward_scale": REWARD_SCALE, "hyper": hyper, "obs_norm": stats, "wall_s": wall,
-            "commit": commit(),
-            "curve_seeds": [seeds[0], seeds[-1]], "curve": curve, "torch_threads": 1}
+            "budget": budget, "min_steps": min_steps, "stopped": "flat" if stop(run.curve) else "budget",
+            "selected": {"steps": best["steps"], "rule": "best validation mean of the curve's checkpoints"},
+            "n_envs": N_ENVS, "reward_scale": REWARD_SCALE, "hyper": hyper, "obs_norm": stats, "wall_s": run.wall,
+            "commit": commit(), "torch_threads": threads,
+            "curve_seeds": [run.seeds[0], run.seeds[-1]], "curve_split": "valid", "curve": run.curve}
     (out / "final.json").write_text(json.dumps(meta, indent=1))
+    shutil.rmtree(run.ckpt, ignore_errors=True)
     return {k: meta[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
 
 
@@ -280,20 +362,41 @@ def plan(tasks, algos, seeds, scale, out):
 DEFAULT_ALGOS = "PPO,SAC,RecurrentPPO,SelfPlayPPO,PPO-norm"
 
 
+def long_runs(tasks, seeds, out, choice=FAMILY_CHOICE):
+    """The long runs: per task the family of ``choice`` (results/family_choice.json), labelled
+    ``<algo>-long``, trained until :func:`flat` between ``LONG["min_steps"]`` and ``LONG["max_steps"]``."""
+    from tissue_env.sweep import Run
+
+    chosen = json.loads(Path(choice).read_text())["chosen"]
+    missing = [t for t in tasks if t not in chosen]
+    if missing:
+        raise SystemExit(f"{choice}: no family chosen for {missing}; run scripts/train/choose_family.py")
+    return [Run(f"{t}-{chosen[t]}-long-s{s}", {"task": t, "algo": chosen[t], "label": f"{chosen[t]}-long",
+                                                "timesteps": LONG["max_steps"], "min_steps": LONG["min_steps"],
+                                                "every": LONG["every"], "out": str(out)}, s)
+            for t in tasks for s in seeds]
+
+
 def main(argv=None):
     from tissue_env.sweep import backend_kwargs, run_sweep
 
     ap = cli.parser(__doc__, out="models/zoo", workers=True, sweep=True)
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--algos", default=DEFAULT_ALGOS)
-    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--seeds", default=None, help="training seeds (default 0,1,2; with --long LONG_SEEDS)")
     ap.add_argument("--scale", type=float, default=1.0, help="budget factor (1 = BUDGET)")
+    ap.add_argument("--long", action="store_true",
+                    help="the long runs of the family chosen on validation (LONG; seeds default LONG_SEEDS)")
     args = cli.parse(ap, SCRIPT, argv)
     tasks = [t for t in args.tasks.split(",") if t]
     bad = [t for t in tasks if t not in PLAN]
     if bad:
         raise SystemExit(f"--tasks: {bad} unknown; allowed: {list(PLAN)}")
-    todo = plan(tasks, args.algos.split(","), [int(s) for s in args.seeds.split(",")], args.scale, args.out)
+    seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else None
+    if args.long:
+        todo = long_runs(tasks, seeds or LONG_SEEDS, args.out)
+    else:
+        todo = plan(tasks, args.algos.split(","), seeds or [0, 1, 2], args.scale, args.out)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     res = run_sweep(todo, train_one, Path(args.out) / "runs", workers=args.workers, desc="training",
                     **backend_kwargs(args))

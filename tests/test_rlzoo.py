@@ -1,0 +1,109 @@
+"""Training with the tools RL users run: RL Zoo on the task ids with the shipped hyper-parameter files, and
+every training path leaving the env lanes their cores (one torch thread by default, stated in the run)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("rl_zoo3")
+
+import torch  # noqa: E402
+
+from tissue_env.studies import rlzoo  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TOX = "tissue_env/TherapyToxicity-v0"
+
+
+@pytest.mark.parametrize("algo", sorted(rlzoo.FILES))
+def test_the_shipped_rl_zoo_files_are_the_zoo_settings(algo):
+    """tissue_env/hyperparams/<algo>.yml is exactly what rlzoo.render writes from the zoo's settings, and names
+    every registered task id (SAC: every id with continuous actions)."""
+    import yaml
+
+    from tissue_env.envs import ENV_IDS
+
+    shipped = (rlzoo.FOLDER / f"{algo}.yml").read_text()
+    assert shipped == rlzoo.render(algo), "run: python scripts/train/rlzoo_hyperparams.py"
+    entries = yaml.safe_load(shipped)
+    want = {i for i, name in ENV_IDS.items() if not (algo == "sac" and name == "discrete")}
+    assert set(entries) == want
+    tox = entries[TOX]
+    assert tox["env_kwargs"]["patients"] == "train"
+    assert tox["callback"] == "tissue_env.training.TorchThreads"
+    assert (algo == "ppo") == ("normalize" in tox)
+
+
+def test_torch_threads_default_to_one_and_the_callback_sets_them(monkeypatch):
+    from stable_baselines3 import PPO
+
+    from tissue_env.envs.therapy_env import make_registered
+    from tissue_env.training import THREADS_ENV, TorchThreads, torch_threads
+
+    before = torch.get_num_threads()
+    try:
+        monkeypatch.delenv(THREADS_ENV, raising=False)
+        torch.set_num_threads(2)
+        assert torch_threads() == 1 == torch.get_num_threads()
+        monkeypatch.setenv(THREADS_ENV, "2")
+        assert torch_threads() == 2
+        monkeypatch.setenv(THREADS_ENV, "two")
+        with pytest.raises(ValueError, match=THREADS_ENV):
+            torch_threads()
+        monkeypatch.delenv(THREADS_ENV)
+        torch.set_num_threads(2)
+        model = PPO("MlpPolicy", make_registered("tissue_env/TherapyEasy-v0"), n_steps=16, batch_size=16,
+                    n_epochs=1, device="cpu", seed=0)
+        cb = TorchThreads()
+        model.learn(16, callback=cb)
+        assert cb.threads == 1 == torch.get_num_threads()
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_train_sb3_trains_on_training_patients_with_one_torch_thread(tmp_path, monkeypatch):
+    """The documented entry: one torch thread by default, training patients, validation patients for its
+    evaluations, all written in final.json."""
+    from tissue_env.studies import train_sb3
+    from tissue_env.training import THREADS_ENV
+
+    monkeypatch.delenv(THREADS_ENV, raising=False)
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        meta = train_sb3.main(["--algo", "PPO", "--env", "tissue_env/TherapyEasy-v0", "--timesteps", "64",
+                               "--algo-kwargs", '{"n_steps": 32, "batch_size": 32, "n_epochs": 1}',
+                               "--eval-freq", "0", "--eval-episodes", "1", "--no-progress", "--norm-obs",
+                               "--reward-scale", "0.1", "--out", str(tmp_path)])
+        saved = json.loads((tmp_path / "final.json").read_text())
+        assert meta["torch_threads"] == saved["torch_threads"] == 1 == torch.get_num_threads()
+        assert saved["patients"] == "train" and saved["eval_patients"] == "valid"
+        assert saved["env_kwargs"]["patients"] == "train" and saved["reward_scale"] == 0.1
+        assert (tmp_path / "vecnormalize.pkl").exists() and len(saved["obs_norm"]["mean"]) > 0
+    finally:
+        torch.set_num_threads(before)
+
+
+@pytest.mark.slow
+def test_rl_zoo_trains_and_replays_a_task_id_with_the_shipped_file(tmp_path):
+    """``python -m rl_zoo3.train --algo ppo --env <task id> --gym-packages tissue_env`` with the shipped file,
+    then ``rl_zoo3.enjoy`` on the saved run (a few hundred steps: a smoke test of the wiring, not learning)."""
+    conf = str(rlzoo.FOLDER / "ppo.yml")
+    train = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", TOX, "--gym-packages", "tissue_env",
+             "--conf-file", conf, "-n", "128", "-f", str(tmp_path), "--eval-freq", "-1", "--seed", "0",
+             "--hyperparams", "n_steps:32", "batch_size:32", "n_envs:2", "n_epochs:1"]
+    r = subprocess.run(train, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    run = tmp_path / "ppo" / "tissue_env-TherapyToxicity-v0_1"
+    assert (run / "tissue_env-TherapyToxicity-v0.zip").exists()
+    assert (run / "tissue_env-TherapyToxicity-v0" / "vecnormalize.pkl").exists()
+    enjoy = [sys.executable, "-m", "rl_zoo3.enjoy", "--algo", "ppo", "--env", TOX, "--gym-packages", "tissue_env",
+             "-f", str(tmp_path), "--exp-id", "1", "-n", "30", "--no-render", "--deterministic"]
+    r = subprocess.run(enjoy, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert "Loading running average" in r.stdout
