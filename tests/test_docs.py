@@ -55,3 +55,16 @@ def test_sphinx_roles_become_code():
     hooks = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(hooks)
     assert hooks.plain_roles("see :class:`~tissue_env.sim.Tissue` and :meth:`a.b`") == "see `Tissue` and `a.b`"
+
+
+def test_pictures_study_draws_a_task_card(tmp_path):
+    """The script behind the pictures runs (one task card's picture, no GIF: a few seconds)."""
+    pytest.importorskip("matplotlib")
+    from PIL import Image
+
+    from tissue_env.studies import pictures
+
+    pictures.main(["--out", str(tmp_path), "--no-gif", "--tasks", "collateral"])
+    with Image.open(tmp_path / "task_collateral.png") as im:
+        assert im.info["Description"].startswith("python scripts/studies/pictures.py")
+        assert im.size[0] > 1000
