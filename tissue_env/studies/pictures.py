@@ -31,6 +31,7 @@ SCRIPT = "scripts/studies/pictures.py"
 DEFAULT_TASK = "tissue_env/Therapy-v0"
 TASKS = ("resistance", "toxicity", "collateral", "hidden")
 TYPE_NAMES = ("resident", "mutant", "resistant mutant")
+ENDINGS = {"fixed": "the mutant took over", "extinct": "the mutant is gone"}   # the env's end reasons, in words
 
 
 def _pyplot():
@@ -145,7 +146,7 @@ def invasion_gif(path, seed, fps=6, hold=8):
             for j, r in enumerate(runs.values()):
                 k = min(i, len(r["step"]) - 1)
                 images[j].set_data(r["frames"][k])
-                end = f": {r['reason']}" if k == len(r["step"]) - 1 else ""
+                end = f": {ENDINGS.get(r['reason'], r['reason'])}" if k == len(r["step"]) - 1 else ""
                 titles[j].set_text(f"{list(runs)[j]}\nstep {r['step'][k]}, f = {r['f'][k]:.2f}{end}")
                 lines[j].set_data(r["step"][: k + 1], r["f"][: k + 1])
                 dots[j].set_data([r["step"][k]], [r["f"][k]])
