@@ -78,6 +78,8 @@ def evaluate_vector(factory, task, seeds, overrides=None, n_envs=8, workers=None
     from .envs.vector_env import TherapyVectorEnv
 
     seeds = [int(s) for s in seeds]
+    if not seeds:  # as the serial path: no episodes, no records (and no vector env started)
+        return []
     n = max(1, min(n_envs, len(seeds)))
     kw = dict(overrides or {})
     if isinstance(task, str):

@@ -20,7 +20,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from .codec import ACTION_TOL, ActionCodec
+from .codec import ActionCodec, _real, _unmask, tolerance
 from .config import TherapyConfig
 from .core import TherapyCore
 from .layout import obs_layout
@@ -143,22 +143,35 @@ class TherapyParallelEnv(ParallelEnv):
         obs = self._observe()
         if self.render_mode == "human":
             self.render()
+        # without "end": SuperSuit's vector env merges the reset's info over the last step's, and "end" is how
+        # the episode ended there (tissue_env.studies.train_multiagent.RestoreTruncation reads it)
+        info.pop("end")
         return obs, {a: dict(info) for a in self.agents}
 
     def _validated(self, agent, action):
         sp = self._act[agent]
         if isinstance(action, (dict, str, bytes)) or action is None:
             raise ValueError(f"action of {agent!r} = {action!r} is invalid; allowed: {sp.shape[0]} real number(s)")
-        a = np.asarray(action)
+        action = _unmask(action, "", f"action of {agent!r}")
+        try:
+            a = np.asarray(action)
+        except ValueError:
+            raise ValueError(f"action of {agent!r} = {action!r} is ragged; allowed: {sp.shape[0]} real number(s)") \
+                from None
+        if a.dtype == object:
+            vals = [_real(x) for x in a.ravel().tolist()]
+            if all(v is not None for v in vals):
+                a = np.array(vals, dtype=np.float64)
         if a.dtype.kind not in "iuf":
             raise ValueError(f"action of {agent!r} = {action!r} (dtype {a.dtype}) is invalid; allowed: real numbers")
         a = a.astype(np.float64).reshape(-1)
         if a.shape != sp.shape:
             raise ValueError(f"action of {agent!r} has shape {a.shape}; allowed: {sp.shape}")
         for j, v in enumerate(a.tolist()):
-            if not np.isfinite(v) or v < sp.low[j] - ACTION_TOL or v > sp.high[j] + ACTION_TOL:
+            tol = tolerance(float(sp.low[j]), float(sp.high[j]))
+            if not np.isfinite(v) or v < sp.low[j] - tol or v > sp.high[j] + tol:
                 raise ValueError(f"action of {agent!r}[{j}] = {v!r} is invalid; allowed: "
-                                 f"[{sp.low[j]:g}, {sp.high[j]:g}]")
+                                 f"[{sp.low[j]:g}, {sp.high[j]:g}] (overshoots up to {tol:g} are clipped)")
         return np.clip(a, sp.low, sp.high)
 
     def step(self, actions):

@@ -40,9 +40,10 @@ class TherapyEnv(gym.Env):
     ## Action Space
     ``action="box"``: ``Box(0, 1, (k,), float32)``, one dose per therapy;
     ``"symmetric"``: ``Box(-1, 1, (k,))``, dose = (a + 1) / 2;
-    ``"discrete"``: ``Discrete(dose_levels ** k)``.  Out of range by more
-    than 1e-6, NaN, wrong shape or type: ``ValueError`` naming the element
-    (:mod:`tissue_env.envs.codec`).
+    ``"discrete"``: ``Discrete(dose_levels ** k)``.  An overshoot of at
+    most 1 % of the box's width (0.01 of a dose) is clipped; further out,
+    NaN, wrong shape or type: ``ValueError`` naming the element, the value
+    and the range (:mod:`tissue_env.envs.codec`).
 
     ## Observation Space
     ``"vector"``: exact per-type summaries, float32 ``Box``; ``"biopsy"``: a
