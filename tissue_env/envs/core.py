@@ -403,12 +403,13 @@ class TherapyCore:
             out["toxicity"] = self.tox / cfg.toxicity.limit
         if cfg.variation is not None:
             out["variant"] = self.patient.variant if self.patient.variant is not None else ""
-        if reason not in ("running",):
-            out["end"] = reason  # only on the last step: survives merging with a reset's info (SuperSuit does that)
+        # the same keys on every step and at reset (recorders such as Minari's DataCollector store infos as one
+        # structure per episode): "end" is "" until the last step, then the reason; "error" is "" unless the
+        # simulator failed
+        out["end"] = "" if reason == "running" else reason
+        out["error"] = "" if error is None else error
         if self.use_tumour:
             out["tumour"] = dict(self.tumour)
-        if error is not None:
-            out["error"] = error
         return out
 
 
