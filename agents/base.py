@@ -8,6 +8,20 @@ are interchangeable in a loop.  Observations may be one vector
 back with the same leading shape.  Scripted agents decide doses in [0, 1]
 per therapy and convert them to the env's action space (box, symmetric or
 discrete) with :func:`action_from_doses`.
+
+Memory.  A scripted agent that remembers (the reference policies, the
+threshold) keeps one memory per batch entry (entry i of a batch of
+observations is env i of a vector env) itself, so the everyday
+``a, _ = agent.predict(obs)`` gives the same episode as passing ``state``
+back.  Entry i starts a new episode, its memory forgotten, when
+``episode_start[i]`` is true or when its observation is an episode's
+first: its ``time_fraction`` entry (control step / horizon, the last of the
+vector) is exactly 0, which only ``reset()`` gives (every step after it is
+>= 1 / horizon).  A ``state`` passed in takes precedence over the kept
+memory (SB3's loops pass it back; the result is the same).  Refused: a
+batch of another size than the last one's while some entry still
+remembers an episode that has not restarted (which env is which is then
+unknown): pass ``state``, mark the starts, or call :meth:`Agent.reset`.
 """
 from __future__ import annotations
 
@@ -42,14 +56,18 @@ class Agent:
         self.ix = self.layout.index          # observation entry by name, e.g. self.ix["f"]
         self.obs_dim = len(self.layout)
         self.codec = ActionCodec(config)
+        self._state = None    # the memory of the entry being decided (what doses() reads and writes)
+        self._memory = None   # per batch entry, between calls (see the module docstring)
 
     def doses(self, obs) -> np.ndarray:  # one observation vector -> k doses in [0, 1]
         raise NotImplementedError
 
     def reset(self):
-        """Forget per-episode memory (called on episode_start)."""
+        """Forget every batch entry's memory (a new episode starts for each on the next call)."""
+        self._memory = None
 
-    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+    def _batch(self, observation):
+        """(batch (n, d) float64, was it one observation)."""
         if isinstance(observation, dict):
             if "vector" not in observation:
                 raise ValueError(f"observation is a dict with keys {sorted(observation)}; allowed: one with 'vector'")
@@ -60,18 +78,45 @@ class Agent:
                              f"{self.obs_dim}) for this config's {self.k} therapies")
         if not np.all(np.isfinite(obs)):
             raise ValueError("observation contains NaN or inf")
-        batch = obs.reshape(-1, self.obs_dim)
-        if state is None:
-            state = [None] * len(batch)
-        starts = np.zeros(len(batch), bool) if episode_start is None else np.asarray(episode_start, bool).reshape(-1)
-        acts, new_state = [], []
+        return obs.reshape(-1, self.obs_dim), obs.ndim == 1
+
+    def decide(self, batch, state=None, episode_start=None):
+        """Doses for a batch of observation vectors (n, d): (list of n dose vectors, the new states); the memory
+        rules of the module docstring."""
+        n = len(batch)
+        starts = np.zeros(n, bool) if episode_start is None else np.asarray(episode_start, bool).reshape(-1)
+        if len(starts) != n:
+            raise ValueError(f"episode_start has {len(starts)} entries for {n} observations; allowed: one per "
+                             f"observation")
+        starts = starts | (batch[:, -1] == 0.0)   # time_fraction 0: an episode's first observation
+        memory = getattr(self, "_memory", None)
+        if state is not None:
+            state = list(state)
+            if len(state) != n:
+                raise ValueError(f"state has {len(state)} entries for {n} observations; allowed: the state "
+                                 f"predict() returned for a batch of this size")
+        elif memory is not None and len(memory) == n:
+            state = list(memory)
+        else:
+            if memory is not None and any(m is not None for m in memory) and not starts.all():
+                raise ValueError(f"predict: a batch of {n} observation(s) after batches of {len(memory)}, without "
+                                 f"state, while an episode is remembered: which env is which is unknown; allowed: "
+                                 f"pass the state predict() returned, mark new episodes with episode_start, or call "
+                                 f"agent.reset() first")
+            state = [None] * n
+        doses, new_state = [], []
         for i, o in enumerate(batch):
-            if starts[i]:
-                state[i] = None
-            self._state = state[i]
-            acts.append(self.codec.action(self.doses(o)))
+            self._state = None if starts[i] else state[i]
+            doses.append(self.doses(o))
             new_state.append(self._state)
-        out = np.array(acts) if obs.ndim == 2 else acts[0]
+        self._memory = list(new_state)
+        return doses, new_state
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        batch, single = self._batch(observation)
+        doses, new_state = self.decide(batch, state, episode_start)
+        acts = [self.codec.action(d) for d in doses]
+        out = acts[0] if single else np.array(acts)
         return out, (new_state if any(s is not None for s in new_state) else None)
 
 
@@ -93,8 +138,10 @@ class ParallelAdapter:
         if not live and "tumour" not in observations:
             return {}, state
         any_obs = observations[live[0]] if live else observations["tumour"]
-        vec = np.asarray(any_obs)[: self.agent.obs_dim]  # the tumour's offsets, if appended, are not for this agent
-        doses = self.agent.doses(vec)
+        vec = np.asarray(any_obs, np.float64)[: self.agent.obs_dim]  # the tumour's offsets are not for this agent
+        # the wrapped agent's own memory (one entry: this env), a new episode found by episode_start or time 0
+        (doses,), _ = self.agent.decide(vec[None], None, None if episode_start is None else
+                                        np.asarray(episode_start, bool).reshape(-1)[:1])
         lo = -1.0 if self.agent.config.action == "symmetric" else 0.0
         out = {}
         for j, a in enumerate(self.clinicians):

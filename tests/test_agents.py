@@ -88,6 +88,7 @@ def test_threshold_has_hysteresis():
     cfg = preset(**FAST)
     ag = Threshold(cfg, f_on=0.3, f_off=0.1)
     obs = np.zeros(13)
+    obs[-1] = 0.5  # mid-episode: time_fraction 0 would mark each call an episode's first observation
     seq = []
     state = None
     for f in (0.2, 0.35, 0.2, 0.05, 0.2):
