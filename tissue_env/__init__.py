@@ -3,8 +3,59 @@
 ``import tissue_env`` registers the Gymnasium ids in
 ``tissue_env.envs.ENV_IDS`` (``gymnasium.make("tissue_env/Therapy-v0")``, or
 without the import ``gymnasium.make("tissue_env:tissue_env/Therapy-v0")``).
+PettingZoo has no registry: :func:`make_parallel` is its door from the same ids.
 """
 __version__ = "0.1.0"
+
+
+def make_parallel(task_id="tissue_env/Therapy-v0", tumour=False, render_mode=None, fidelity="reference",
+                  **overrides):
+    """The PettingZoo (Parallel API) env of a registered id or preset name:
+    ``TherapyParallelEnv(preset(task_id, fidelity, **overrides), tumour, render_mode)``
+    (one ``clinician_<therapy>`` per therapy; ``tumour=True`` adds the adaptive
+    tumour).  ``overrides``: any TherapyConfig field, as for ``gymnasium.make``.
+    The ids with a discrete action or an image observation are refused (the
+    clinicians dose through boxes and read the vector): pass ``action="box"``
+    or ``observation="vector"`` to use their configuration.  AEC:
+    ``pettingzoo.utils.conversions.parallel_to_aec(make_parallel(...))``."""
+    from .envs.parallel_env import TherapyParallelEnv
+    from .envs.presets import preset
+
+    return TherapyParallelEnv(preset(task_id, fidelity=fidelity, **overrides), tumour=tumour,
+                              render_mode=render_mode)
+
+
+def make_vec(id, num_envs=1, vectorization_mode=None, vector_kwargs=None, wrappers=None, **kwargs):
+    """``gymnasium.make_vec`` whose ``vector_kwargs`` also reach the native vector env.
+
+    Gymnasium passes a vector entry point its options only as plain keyword
+    arguments and refuses ``vector_kwargs`` and ``wrappers`` for it.  Here,
+    for the native env (the default for these ids), ``vector_kwargs`` (the
+    vector env's own options: ``workers``, ``backend``, ``autoreset_mode``,
+    ...) join the keyword arguments (TherapyConfig fields), a name in both
+    refused; ``wrappers`` are refused with what to do instead (the native
+    env steps :class:`TherapyEnv` itself in its lanes, so no per-env wrapper
+    can sit between them): ``vectorization_mode="sync"`` or ``"async"``, for
+    which every argument goes to ``gymnasium.make_vec`` unchanged, as it does
+    for an id without a vector entry point."""
+    import gymnasium as gym
+    from gymnasium.envs.registration import VectorizeMode
+
+    spec = id if isinstance(id, gym.envs.registration.EnvSpec) else gym.spec(id)
+    native = spec.vector_entry_point is not None and (
+        vectorization_mode is None or VectorizeMode(vectorization_mode) is VectorizeMode.VECTOR_ENTRY_POINT)
+    if not native:
+        return gym.make_vec(id, num_envs, vectorization_mode, vector_kwargs, wrappers, **kwargs)
+    if wrappers:
+        raise ValueError(f"wrappers = {wrappers!r}: the native vector env steps the envs itself in its lanes, so "
+                         f"per-env wrappers cannot be applied; allowed: vectorization_mode='sync' or 'async' "
+                         f"(Gymnasium's vector envs wrap each env, and take vector_kwargs), or wrap the native "
+                         f"vector env in gymnasium.wrappers.vector.*")
+    vk = dict(vector_kwargs or {})
+    both = sorted(set(vk) & set(kwargs))
+    if both:
+        raise ValueError(f"{both} given both in vector_kwargs and as keyword arguments; allowed: one of them")
+    return gym.make_vec(id, num_envs, VectorizeMode.VECTOR_ENTRY_POINT, **kwargs, **vk)
 
 
 def _register():

@@ -33,11 +33,15 @@ def preset_names():
 
 
 def preset(name="default", fidelity="reference", **overrides) -> TherapyConfig:
-    """The named preset (see ``PRESETS``) at a fidelity level (:data:`FIDELITY`)
-    with ``overrides`` applied (after the level's)."""
+    """The named preset (see ``PRESETS``; a registered id such as ``"tissue_env/TherapyCollateral-v0"``
+    names its preset) at a fidelity level (:data:`FIDELITY`) with ``overrides`` applied (after the level's)."""
+    from . import ENV_IDS
+
     p = _all_presets()
+    name = ENV_IDS.get(name, name) if isinstance(name, str) else name
     if name not in p:
-        raise ValueError(f"preset = {name!r} is invalid; allowed: {list(p)}")
+        raise ValueError(f"preset = {name!r} is invalid; allowed: a preset name {list(p)} or a registered id "
+                         f"{list(ENV_IDS)}")
     if fidelity not in FIDELITY:
         raise ValueError(f"fidelity = {fidelity!r} is invalid; allowed: {list(FIDELITY)}")
     check_fields(overrides)

@@ -22,9 +22,15 @@ env step and than a small policy's forward pass between steps) before it
 sleeps on the pipe, to be woken by a doorbell; after a long pause (a policy
 update) a step costs one slow wake.  ``spin=0`` sleeps at once.
 
-Same spaces, rewards and infos as :class:`TherapyEnv`; autoreset mode
-NEXT_STEP (the step after an episode ends resets that env and returns reward
-0, like Gymnasium's own vector envs); ``reset(seed=s)`` seeds env i with
+Same spaces, rewards and infos as :class:`TherapyEnv`; autoreset modes as
+Gymnasium's ``SyncVectorEnv`` (``autoreset_mode=``, an ``AutoresetMode`` or
+its value): NEXT_STEP by default (the step after an episode ends resets that
+env and returns reward 0), SAME_STEP (an env that ends is reset in the same
+step; its last observation and info in ``info["final_obs"]`` and
+``info["final_info"]``), DISABLED (an env that ended must be reset with
+``reset(options={"reset_mask": mask})`` before it steps again; the mask
+works in every mode); tests/test_clients.py checks each against
+``SyncVectorEnv`` bitwise.  ``reset(seed=s)`` seeds env i with
 ``s + i`` (or a list of seeds), so env i reproduces ``TherapyEnv`` reset with
 that seed bitwise, whatever the backend or lane count.  Episodes time out at
 ``max_episode_steps`` (the registered horizon) with ``truncated = True``.
@@ -86,15 +92,22 @@ class TherapyVectorEnv(VectorEnv):
     backend or lane count.
 
     ## Episode End
-    Per env as :class:`TherapyEnv`; autoreset mode NEXT_STEP (the step after
-    an end resets that env and returns reward 0); ``max_episode_steps``
-    truncates.  Lane pool for custom loops (no autoreset): :meth:`run_each`,
+    Per env as :class:`TherapyEnv`; ``autoreset_mode`` NEXT_STEP (default:
+    the step after an end resets that env and returns reward 0), SAME_STEP
+    or DISABLED, as Gymnasium's vector envs (``reset(options={"reset_mask":
+    mask})`` resets some envs); ``max_episode_steps`` truncates.  Lane
+    pool for custom loops (no autoreset): :meth:`run_each`,
     :meth:`step_reset`, :meth:`reset_each`.
 
     ## Arguments
     ``TherapyVectorEnv(num_envs=2, config=None, preset=..., render_mode=None,
     max_episode_steps=None, workers=None, backend="processes", spin=SPIN,
-    context=None, timeout=STEP_TIMEOUT, channel=None, **overrides)``.
+    context=None, timeout=STEP_TIMEOUT, channel=None,
+    autoreset_mode=AutoresetMode.NEXT_STEP, **overrides)``; ``overrides``:
+    TherapyConfig fields.  Through ``gymnasium.make_vec(id, num_envs,
+    **options)`` (Gymnasium passes a vector entry point its options as plain
+    keyword arguments and refuses ``vector_kwargs`` and ``wrappers`` for it;
+    :func:`tissue_env.make_vec` takes them as ``gymnasium.make_vec`` does).
 
     ## Version History
     - v0: processes with a shared-memory channel, threads backend, the lane pool.
@@ -104,10 +117,21 @@ class TherapyVectorEnv(VectorEnv):
 
     def __init__(self, num_envs=2, config: TherapyConfig | None = None, preset="tissue_env/Therapy-v0",
                  render_mode=None, max_episode_steps=None, workers=None, backend="processes", spin=SPIN,
-                 context=None, timeout=STEP_TIMEOUT, channel=None, **overrides):
+                 context=None, timeout=STEP_TIMEOUT, channel=None, autoreset_mode=AutoresetMode.NEXT_STEP,
+                 **overrides):
         from .therapy_env import make_registered
 
         self._lanes = []
+        unknown = sorted(set(overrides) - set(TherapyConfig.__dataclass_fields__))
+        if unknown:
+            raise ValueError(f"TherapyVectorEnv: unknown option(s) {unknown}; allowed: the vector env's own "
+                             f"{list(VECTOR_OPTIONS)} or TherapyConfig fields "
+                             f"{sorted(TherapyConfig.__dataclass_fields__)}")
+        try:
+            autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode = {autoreset_mode!r} is invalid; allowed: an AutoresetMode or its value "
+                             f"{[m.value for m in AutoresetMode]}") from None
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs = {num_envs!r} is invalid; allowed: an integer >= 1")
         if workers is None:
@@ -144,6 +168,8 @@ class TherapyVectorEnv(VectorEnv):
         self.backend = backend
         self.render_mode = render_mode
         self.max_episode_steps = max_episode_steps
+        self.autoreset_mode = autoreset_mode
+        self.metadata = {**self.metadata, "autoreset_mode": autoreset_mode}
         self.single_observation_space = first.observation_space
         self.single_action_space = first.action_space
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -168,6 +194,7 @@ class TherapyVectorEnv(VectorEnv):
             raise
         self._autoreset = [False] * num_envs  # env i's episode ended on the last step: reset it on the next
         self._elapsed = [0] * num_envs         # steps in env i's current episode
+        self._obs = [None] * num_envs          # env i's latest observation (what a masked reset leaves alone)
         self._broken = None
 
     # ------------------------------------------------------------- lanes
@@ -210,14 +237,38 @@ class TherapyVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed: {len(seeds)} seeds for {self.num_envs} envs; allowed: one per env")
+        if options is not None and "reset_mask" in options:
+            options = dict(options)
+            mask = self._reset_mask(options.pop("reset_mask"))
+            res = self.run_each([("reset", seeds[i]) if m else None for i, m in enumerate(mask)])
+            infos = {}
+            for i, r in enumerate(res):
+                if r is not None:
+                    self._obs[i] = r[0]
+                    self._autoreset[i] = False
+                    self._elapsed[i] = 0
+                    infos = self._add_info(infos, r[1], i)
+            return self.batch_obs(self._obs), infos
         res = self._run("reset", lambda ids: [(seeds[i], options) for i in ids])
         infos = self._infos([info for _, info in res])
         self._autoreset = [False] * self.num_envs
         self._elapsed = [0] * self.num_envs
-        return self.batch_obs([o for o, _ in res]), infos
+        self._obs = [o for o, _ in res]
+        return self.batch_obs(self._obs), infos
+
+    def _reset_mask(self, mask):
+        """``options["reset_mask"]`` checked as Gymnasium's vector envs check it."""
+        if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
+            raise ValueError(f"options['reset_mask'] = {mask!r} is invalid; allowed: a numpy bool array of shape "
+                             f"({self.num_envs},)")
+        if not mask.any():
+            raise ValueError("options['reset_mask'] has no True entry; allowed: at least one env to reset")
+        return mask.tolist()
 
     def step(self, actions):
         doses = self.doses(actions)  # every action validated before any env moves
+        if self.autoreset_mode is not AutoresetMode.NEXT_STEP:
+            return self._step_same_or_disabled(doses)
         auto = self._autoreset
         doses = [None if a else d for a, d in zip(auto, doses)]
         res = self._run("step", lambda ids: [doses[i] for i in ids])
@@ -228,8 +279,46 @@ class TherapyVectorEnv(VectorEnv):
         truncs = [x[3] or (not a and cap is not None and e >= cap) for x, a, e in zip(res, auto, elapsed)]
         self._elapsed = elapsed
         self._autoreset = [te or tr for te, tr in zip(terms, truncs)]
-        return (self.batch_obs([x[0] for x in res]), np.array([float(x[1]) for x in res]),
+        self._obs = [x[0] for x in res]
+        return (self.batch_obs(self._obs), np.array([float(x[1]) for x in res]),
                 np.array(terms, dtype=bool), np.array(truncs, dtype=bool), self._infos([x[4] for x in res]))
+
+    def _step_same_or_disabled(self, doses):
+        """SAME_STEP: an env that ends is reset at once (its last observation and info go to ``final_obs`` and
+        ``final_info``; the reset's info is the env's info); DISABLED: no reset, and an env that ended refuses
+        to step until ``reset(options={"reset_mask": ...})``.  The layout is ``SyncVectorEnv``'s."""
+        same = self.autoreset_mode is AutoresetMode.SAME_STEP
+        if not same and any(self._autoreset):
+            ended = [i for i, a in enumerate(self._autoreset) if a]
+            raise ValueError(f"env(s) {ended} ended on the last step and autoreset_mode is DISABLED; reset them first: "
+                             f"reset(options={{'reset_mask': mask}}) with mask[i] True for each")
+        res = self._run("step", lambda ids: [doses[i] for i in ids])
+        cap = self.max_episode_steps
+        elapsed = [e + 1 for e in self._elapsed]
+        terms = [x[2] for x in res]
+        truncs = [x[3] or (cap is not None and e >= cap) for x, e in zip(res, elapsed)]
+        ended = [te or tr for te, tr in zip(terms, truncs)]
+        obs = [x[0] for x in res]
+        infos = [x[4] for x in res]
+        if same and any(ended):
+            after = self.run_each([("reset", None) if e else None for e in ended])
+            for i, r in enumerate(after):
+                if r is not None:
+                    infos[i] = {"final_obs": obs[i], "final_info": infos[i], **r[1]}
+                    obs[i] = r[0]
+                    elapsed[i] = 0
+            ended = [False] * self.num_envs
+        self._elapsed = elapsed
+        self._autoreset = ended
+        self._obs = obs
+        if any("final_obs" in i for i in infos):  # Gymnasium's own layout (final_obs: an object array of obs)
+            out = {}
+            for i, info in enumerate(infos):
+                out = self._add_info(out, info, i)
+        else:
+            out = self._infos(infos)
+        return (self.batch_obs(obs), np.array([float(x[1]) for x in res]), np.array(terms, dtype=bool),
+                np.array(truncs, dtype=bool), out)
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -301,7 +390,7 @@ class TherapyVectorEnv(VectorEnv):
         """Gymnasium's vector info layout (key -> array over envs, "_key" -> mask),
         as ``VectorEnv._add_info`` builds it env by env (tests/test_envs.py
         checks they agree), built column-wise when every env has the same keys
-        in the same order (the usual case: only a last step adds "end")."""
+        in the same order (always, from one config: every step has the same keys)."""
         first = infos[0]
         keys = tuple(first)
         if any(tuple(i) != keys for i in infos):
@@ -338,6 +427,10 @@ class TherapyVectorEnv(VectorEnv):
         if isinstance(obs[0], dict):
             return {k: _stack([o[k] for o in obs]) for k in obs[0]}
         return _stack(obs)
+
+
+VECTOR_OPTIONS = ("num_envs", "config", "preset", "render_mode", "max_episode_steps", "workers", "backend", "spin",
+                  "context", "timeout", "channel", "autoreset_mode")
 
 
 def make_vector(num_envs=2, preset="tissue_env/Therapy-v0", **kwargs):
