@@ -373,3 +373,29 @@ def test_preset_takes_registered_ids_and_all_agents_end_together():
         assert set(terms) == set(truncs) == set(live)
         assert len(set(terms.values())) == 1 and len(set(truncs.values())) == 1
         assert env.agents in ([], live) and (env.agents == []) == (any(terms.values()) or any(truncs.values()))
+
+
+# ------------------------------------------------------------ 3. the Gymnasium floor
+@pytest.mark.slow
+def test_the_vector_envs_work_on_the_gymnasium_floor(tmp_path):
+    """pyproject's floor (``gymnasium>=X``) installed (``pip install --target``, no dependencies: the rest of
+    this environment is reused) and put first on the path of a subprocess that runs tests/_gymnasium_floor.py.
+    Skipped when pip cannot fetch it (offline)."""
+    import os
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    floor = re.search(r'"gymnasium>=([0-9.]+)', (root / "pyproject.toml").read_text()).group(1)
+    version = floor if floor.count(".") == 2 else floor + ".0"
+    target = tmp_path / "floor"
+    pip = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(target),
+                          f"gymnasium=={version}"], capture_output=True, text=True, timeout=300)
+    if pip.returncode != 0:
+        pytest.skip(f"pip could not install gymnasium=={version}: {pip.stderr.strip()[-300:]}")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(target), str(root)])}
+    run = subprocess.run([sys.executable, str(root / "tests" / "_gymnasium_floor.py"), version], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0 and f"floor ok {version}" in run.stdout, run.stdout[-2000:] + run.stderr[-4000:]
