@@ -60,10 +60,16 @@ class TherapyParallelEnv(ParallelEnv):
 
     ## Episode End
     As :class:`TherapyEnv`, for everyone at once; the agent list is then
-    emptied.  ``step()`` after the end raises ``RuntimeError``.
+    emptied (so SuperSuit's ``black_death_v3`` is not needed; it also
+    fails, taking an episode as over only when it is both terminated and
+    truncated).  ``step()`` after the end raises ``RuntimeError``.  Step
+    infos have :class:`TherapyEnv`'s keys; reset infos lack ``end``
+    (SuperSuit merges the reset's info over the last step's).
 
     ## Arguments
-    ``TherapyParallelEnv(config=None, tumour=False, render_mode=None)``.
+    ``TherapyParallelEnv(config=None, tumour=False, render_mode=None)``;
+    from a registered id: ``tissue_env.make_parallel(task_id, tumour=False,
+    render_mode=None, **overrides)``.
     AEC: ``pettingzoo.utils.conversions.parallel_to_aec``.  For one shared
     policy: ``tissue_env.studies.train_multiagent.IndicatedParallelEnv``.
 

@@ -76,7 +76,8 @@ class TherapyEnv(gym.Env):
     message; the observation is the last valid state, never NaN; charged like
     a failure, so that no policy gains by driving the tissue into a state the
     integrator cannot follow).
-    ``info["reason"]`` names it; ``info["end"]`` is set on the last step.
+    ``info["reason"]`` names it; ``info["end"]`` is ``""`` until the last
+    step, then the reason (every info of a configuration has the same keys).
     ``step()`` after the end raises ``RuntimeError`` (call ``reset()``).
 
     ## Arguments
