@@ -235,6 +235,8 @@ def test_odd_actions_are_accepted_when_unambiguous_or_refused_clearly():
         with pytest.raises(ValueError, match=rf"{why}\).*allowed: an integer in \[0, 8\]"):
             disc.doses(bad)
     assert disc.doses_batch([[4], [3]]).tolist() == [[0.5, 0.5], [0.0, 0.5]]
+    with pytest.raises(ValueError, match=r"actions\[0\] \(env 0\): action = 1e\+30 is invalid \(out of range\)"):
+        disc.doses_batch([1e30, 0])
     with pytest.raises(ValueError, match=r"actions = 4 is one action; allowed: a batch with one action per env"):
         disc.doses_batch(4)
     box = ActionCodec(preset())
