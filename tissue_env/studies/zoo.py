@@ -374,7 +374,7 @@ def long_runs(tasks, seeds, out, choice=FAMILY_CHOICE):
     return [Run(f"{t}-{chosen[t]}-long-s{s}", {"task": t, "algo": chosen[t], "label": f"{chosen[t]}-long",
                                                 "timesteps": LONG["max_steps"], "min_steps": LONG["min_steps"],
                                                 "every": LONG["every"], "out": str(out)}, s)
-            for t in tasks for s in seeds]
+            for s in seeds for t in tasks]   # seed-major: every task gets its first seeds early
 
 
 def main(argv=None):
