@@ -41,7 +41,7 @@ import numpy as np
 from tissue_env.bench import Interval, evaluate, outcomes, paired, summary, wilson
 from tissue_env.envs import env_id as task_id
 
-from . import cli, report
+from . import cli, report, rl_report
 
 SCRIPT = "scripts/benchmark_therapies.py"
 TASKS = ("resistance", "toxicity", "collateral", "hidden")
@@ -155,6 +155,27 @@ def runs(tasks, test, results, model_root, scripted_only):
                 out.append(Run(f"{t}-{Path(d).name}-n{test}", {"task": t, "agent": Path(d).name, "label": algo,
                                                              "model": d, "test": test, "results": results}))
     return out
+
+
+def add_scores(scores, task, todo, res, per):
+    """The task's runs in the scores file (tissue_env.studies.rl_report): every trained model's and every
+    scripted policy's episodes on the test seeds, with their normalised scores."""
+    zero, one = rl_report.scale(per)
+    tid = task_id(task)
+    base = per.get("best_constant")
+    scores["tasks"][task] = {"env_id": tid, "no_therapy": zero, "reference": one,
+                             "best_constant": float(np.mean([r["return"] for r in base])) if base else None}
+    for r in todo:
+        got = res.get(r.key, {})
+        if r.config["task"] != task or not got.get("ok"):
+            continue
+        recs = got["result"]["records"]
+        if "label" in r.config:
+            meta = json.loads((Path(r.config["model"]) / "final.json").read_text())
+            scores["runs"].append(rl_report.run_entry(r.config["label"], int(meta["seed"]), task, tid, recs, zero,
+                                                      one, meta))
+        else:
+            scores["runs"].append(rl_report.run_entry(r.config["agent"], None, task, tid, recs, zero, one))
 
 
 def _fmt(iv: Interval):
@@ -285,14 +306,17 @@ def plot_curves(zoo, path):
             metas = [json.loads((Path(d) / "final.json").read_text()) for d in dirs]
             curves = [m["curve"] for m in metas]
             per_env_step = 2 if metas[0].get("algo") == "SelfPlayPPO" else 1   # it counts agent steps: 2 per env step
-            steps = np.array([p["steps"] for p in curves[0]]) / per_env_step
-            vals = np.array([[p["mean"] for p in c] for c in curves if len(c) == len(steps)])
+            n = min(len(c) for c in curves)   # long runs stop when flat: the points every seed has
+            steps = np.array([p["steps"] for p in curves[0][:n]]) / per_env_step
+            vals = np.array([[p["mean"] for p in c[:n]] for c in curves])
             m = vals.mean(axis=0)
-            line, = ax.plot(steps, m, marker="o", label=f"{algo} ({len(vals)} seeds)")
+            split = metas[0].get("curve_split", "test")   # runs before the validation split scored test seeds
+            line, = ax.plot(steps, m, marker="o", ls="-" if split == "valid" else "--",
+                            label=f"{algo} ({len(vals)} seeds, {split} curve)")
             ax.fill_between(steps, vals.min(axis=0), vals.max(axis=0), color=line.get_color(), alpha=0.2)
         ax.set_title(task_id(t).split("/")[-1], fontsize=9)
         ax.set_xlabel("env steps")
-        ax.set_ylabel("return (30 test seeds)")
+        ax.set_ylabel("return on 30 curve seeds")
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -349,6 +373,7 @@ def main(argv=None):
     wall = time.time() - c0
     zoo_models = {} if args.scripted_only else models(args.models)
     rows, failed = [], []
+    scores = {"schema": rl_report.SCHEMA, "command": args.command, "tasks": {}, "runs": []}
     for t in tasks:
         per = {}
         by_algo = {}
@@ -369,6 +394,8 @@ def main(argv=None):
             pooled[name] = [r for rec in recs for r in rec]
         if "no_therapy" in per and "best_constant" in per:
             rows += rows_for(t, per, pooled)
+        if "no_therapy" in per and "reference" in per:
+            add_scores(scores, t, todo, res, per)
     lines = report.header(
         "Therapy benchmark: leaderboard", args.command,
         f"{args.test} test seeds per task (`tissue_env.bench.TEST_SEEDS[:{args.test}]`), reference fidelity, "
@@ -382,6 +409,20 @@ def main(argv=None):
         "results/leaderboard_runs/. Training wall times come from the training runs (models/zoo/*/*/final.json), "
         "which shared the 2 cores with other runs: they state the budget, they are not benchmarks.")
     lines += ["", "## Headline", ""] + headline(rows, tasks)
+    aggs = {}
+    if set(scores["tasks"]) == set(TASKS):
+        aggs = rl_report.aggregates(scores, list(TASKS), plot=out / "performance_profile.png")
+        scores["aggregates"] = aggs
+    if aggs:
+        lines += ["", "## Across the four tasks (rliable)", "",
+                  "Normalised score per run and task: (mean return - no therapy) / (reference - no therapy) over "
+                  "the test seeds (0 = no therapy, 1 = the reference policy). For every algorithm with runs on all "
+                  "four tasks: interquartile mean and optimality gap of the runs x tasks scores with 95 % stratified "
+                  "bootstrap intervals over training seeds, and the probability of improvement over the reference "
+                  "and over the best constant (Agarwal et al. 2021, `rliable`; deterministic policies count as one "
+                  "run). Performance profiles: results/performance_profile.png; every run's episodes: "
+                  "results/scores.json (schema in tissue_env/studies/rl_report.py).", ""]
+        lines += rl_report.table(aggs)
     for t in tasks:
         rs = [r for r in rows if r["task"] == t]
         if not rs:
@@ -404,6 +445,7 @@ def main(argv=None):
         lines += ["", "Runs that failed: " + "; ".join(f"{k}: {e.splitlines()[-1]}" for k, e in failed)]
     report.write(out / "leaderboard.md", lines, echo=False)
     (out / "leaderboard.json").write_text(json.dumps(rows, indent=1, default=float))
+    rl_report.write(scores, out / "scores.json")
     plot_board(rows, out / "leaderboard.png")
     if zoo_models:
         plot_curves(zoo_models, out / "learning_curves.png")

@@ -1,0 +1,51 @@
+"""The leaderboard's rliable aggregates and its scores file (tissue_env.studies.rl_report)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rliable")
+
+from tissue_env.studies import rl_report  # noqa: E402
+
+TASKS = ["a", "b", "c", "d"]
+
+
+def _scores(per_algo):
+    """per_algo: {algorithm: (runs x tasks) mean returns}; no therapy 0, reference 10 on every task."""
+    out = {"schema": rl_report.SCHEMA, "tasks": {}, "runs": []}
+    for name, mat in per_algo.items():
+        mat = np.atleast_2d(mat)
+        for i, row in enumerate(mat):
+            for t, ret in zip(TASKS, row):
+                recs = [{"seed": s, "return": ret + d} for s, d in ((1, -1.0), (2, 1.0))]
+                seed = None if mat.shape[0] == 1 and name in ("reference", "best_constant") else i
+                out["runs"].append(rl_report.run_entry(name, seed, t, f"id/{t}", recs, 0.0, 10.0,
+                                                       {"timesteps": 100, "commit": "x"}))
+    return out
+
+
+def test_scores_are_normalised_to_no_therapy_and_reference_and_the_file_round_trips(tmp_path):
+    s = _scores({"reference": [10, 10, 10, 10], "algo": [[5, 5, 5, 5], [10, 0, 10, 0]]})
+    r = next(r for r in s["runs"] if r["algorithm"] == "algo" and r["training_seed"] == 0 and r["task"] == "a")
+    assert r["score"] == pytest.approx(0.5) and [e["score"] for e in r["episodes"]] == pytest.approx([0.4, 0.6])
+    assert {"algorithm", "training_seed", "budget", "commit", "task", "env_id", "split", "episodes"} <= set(r)
+    rl_report.write(s, tmp_path / "scores.json")
+    back = json.loads((tmp_path / "scores.json").read_text())
+    np.testing.assert_allclose(rl_report.rliable_matrix(back, "algo", TASKS), [[0.5] * 4, [1, 0, 1, 0]])
+    assert rl_report.rliable_matrix(back, "algo", TASKS + ["e"]) is None
+
+
+def test_iqm_optimality_gap_and_probability_of_improvement_on_known_cases():
+    s = _scores({"reference": [10, 10, 10, 10], "best_constant": [5, 5, 5, 5],
+                 "perfect": [[10, 10, 10, 10]] * 3, "half": [[5, 5, 5, 5]] * 3})
+    g = rl_report.aggregates(s, TASKS, reps=500)
+    assert g["perfect"]["iqm"] == pytest.approx(1.0) and g["perfect"]["optimality_gap"] == pytest.approx(0.0)
+    assert g["half"]["iqm"] == pytest.approx(0.5) and g["half"]["optimality_gap"] == pytest.approx(0.5)
+    assert g["perfect"]["p_improve_reference"] == pytest.approx(0.5)     # ties count half
+    assert g["perfect"]["p_improve_best_constant"] == pytest.approx(1.0)
+    assert g["half"]["p_improve_reference"] == pytest.approx(0.0)
+    lo, hi = g["half"]["iqm_ci"]
+    assert lo <= 0.5 <= hi
