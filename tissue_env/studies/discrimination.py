@@ -5,9 +5,11 @@ results/discrimination.json (a run of some tasks keeps the others' rows).
 
 Protocol: the constant grid (>= 11 levels for one therapy, >= 6 per therapy
 otherwise) is scored on ``--select`` TRAIN seeds; its ``--top`` best are
-then run on the TEST seeds and the best of those *on the test seeds* is the
-constant reported (a choice that favours the constant); the reference
-policy and the oracle run on the same test seeds.  Paired difference =
+then run on ``--valid`` VALID seeds and the best of those on the validation
+seeds is the constant reported, run once on the TEST seeds (nothing is
+chosen on test patients; until the validation split, the choice among the
+top 5 was made on the test seeds); the reference policy and the oracle run
+on the same test seeds.  Paired difference =
 reference - best constant, seed by seed, with its 95 % t interval.
 
     python scripts/studies/discrimination.py       # every task, 100 test seeds (about 15 min on 2 cores)
@@ -25,6 +27,7 @@ from agents import ConstantDose, PhenotypeInference, ToxicityAware, reference_po
 from tissue_env.bench import (
     TEST_SEEDS,
     TRAIN_SEEDS,
+    VALID_SEEDS,
     best_constants,
     constant_grid,
     evaluate,
@@ -83,16 +86,18 @@ def levels_for(k):
     return 11 if k == 1 else 6
 
 
-def measure(name, test, select, top=5, workers=2):
+def measure(name, test, select, top=5, workers=2, valid=None):
     """One task's row and records (see the module note)."""
     task = env_id(name)
     k = len(make_registered(task).config.therapies)
     c0 = time.time()
     grid = constant_grid(k, levels_for(k))
     best_sel = best_constants(ConstantDose, task, grid, select, top=top, workers=workers)
-    cands = [(d, evaluate(lambda cfg, d=d: ConstantDose(cfg, list(d)), task, test, workers=workers))
+    valid = list(VALID_SEEDS[:100]) if valid is None else valid
+    cands = [(d, evaluate(lambda cfg, d=d: ConstantDose(cfg, list(d)), task, valid, workers=workers))
              for d, _ in best_sel]
-    best_d, best = max(cands, key=lambda x: returns(x[1]).mean())
+    best_d, best_valid = max(cands, key=lambda x: returns(x[1]).mean())
+    best = evaluate(lambda cfg: ConstantDose(cfg, list(best_d)), task, test, workers=workers)
     none = evaluate(lambda cfg: ConstantDose(cfg, [0.0] * k), task, test, workers=workers)
     ref = evaluate(lambda cfg: reference_policy(task, cfg), task, test, workers=workers)
     orc = oracle(name)
@@ -108,7 +113,9 @@ def measure(name, test, select, top=5, workers=2):
            "reference": str(t_interval(returns(ref))), "oracle": str(t_interval(returns(orc_rec))) if orc else "-",
            "paired": str(d), "paired_mean": d.mean, "paired_lo": d.lo, "paired_hi": d.hi,
            "wins": bool(d.lo > 0), "ref_outcomes": outcomes(ref), "const_outcomes": outcomes(best),
-           "n_test": len(test), "n_select": len(select), "extras": extra, "seconds": round(time.time() - c0)}
+           "n_test": len(test), "n_select": len(select), "n_valid": len(valid),
+           "constant_valid": str(t_interval(returns(best_valid))), "extras": extra,
+           "seconds": round(time.time() - c0)}
     return row, {"constant": best, "reference": ref, "oracle": orc_rec, "none": none}
 
 
@@ -117,7 +124,8 @@ def parse_args(argv=None):
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--test", type=int, default=100, help="test seeds (the first N of TEST_SEEDS)")
     ap.add_argument("--select", type=int, default=24, help="train seeds to score the constant grid on")
-    ap.add_argument("--top", type=int, default=5, help="best constants re-run on the test seeds")
+    ap.add_argument("--top", type=int, default=5, help="best constants re-run on the validation seeds")
+    ap.add_argument("--valid", type=int, default=100, help="validation seeds (the first N of VALID_SEEDS)")
     return cli.parse(ap, "scripts/studies/discrimination.py", argv)
 
 
@@ -128,7 +136,7 @@ def run_study(args):
     store = out / "discrimination.json"
     saved = json.loads(store.read_text()) if store.exists() else {}   # rows of tasks not re-run this time stay
     for name in report.progress(args.tasks.split(","), "tasks", unit="task"):
-        row, rec = measure(name, test, sel, args.top, args.workers)
+        row, rec = measure(name, test, sel, args.top, args.workers, list(VALID_SEEDS[: args.valid]))
         row["command"] = args.command
         saved[name] = {"row": row, **rec}
         report.say(json.dumps(row))
@@ -137,8 +145,9 @@ def run_study(args):
     lines = report.header(
         "Do the therapy tasks discriminate?", args.command,
         "Per task: the constant grid (11 levels for one therapy, 6 per therapy otherwise) scored on the first "
-        "`n_select` of `tissue_env.bench.TRAIN_SEEDS`; its 5 best re-run on the first `n_test` of `TEST_SEEDS` and "
-        "the best there reported (a choice that favours the constant); the reference policy "
+        "`n_select` of `tissue_env.bench.TRAIN_SEEDS`; its 5 best re-run on the first `n_valid` of `VALID_SEEDS` and "
+        "the best there run on the first `n_test` of `TEST_SEEDS` (nothing chosen on the test seeds); the reference "
+        "policy "
         "(`agents.reference_policy`) and, where one is defined, an oracle that sees the hidden patient draws, on "
         "the same test seeds.  Returns: mean [95 % t interval]; paired = reference - best constant, seed by seed. "
         "A row's own command is in results/discrimination.json.")
