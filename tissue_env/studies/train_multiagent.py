@@ -130,9 +130,15 @@ def main(argv=None):
     ap.add_argument("--eval-episodes", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--torch-threads", type=int, default=None,
+                    help="torch intra-op threads (default: $TISSUE_TORCH_THREADS or 1: the envs keep the cores)")
     args = cli.parse(ap, SCRIPT, argv)
     import supersuit as ss
     from stable_baselines3 import PPO
+
+    from tissue_env.training import torch_threads
+
+    threads = torch_threads(args.torch_threads)
 
     venv = ss.pettingzoo_env_to_vec_env_v1(make_env(args))
     venv = ss.concat_vec_envs_v1(venv, args.n_envs, num_cpus=0, base_class="stable_baselines3")
@@ -147,7 +153,7 @@ def main(argv=None):
     trained = evaluate(model, args, args.eval_episodes)
     no_dose = evaluate(model, args, args.eval_episodes, zero_clinicians=True)
     meta = {"algo": "PPO", "env": "TherapyParallelEnv", "tumour": args.tumour, "timesteps": int(model.num_timesteps),
-            "wall_s": wall, "clinician_return_trained": trained, "clinician_return_no_dose": no_dose,
+            "wall_s": wall, "torch_threads": threads, "clinician_return_trained": trained, "clinician_return_no_dose": no_dose,
             "command": args.command}
     (out / "final.json").write_text(json.dumps(meta, indent=1))
     print(json.dumps(meta, indent=1))
