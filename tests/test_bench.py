@@ -27,9 +27,46 @@ from tissue_env.bench import (
 TOX = "tissue_env/TherapyToxicity-v0"
 
 
-def test_train_and_test_seeds_are_disjoint_and_large_enough():
+def test_train_validation_and_test_seeds_are_disjoint_and_large_enough():
+    from tissue_env.bench import SPLITS, VALID_SEEDS
+
     assert not set(TRAIN_SEEDS) & set(TEST_SEEDS)
-    assert len(set(TEST_SEEDS)) >= 100 and len(set(TRAIN_SEEDS)) >= 100
+    assert not set(VALID_SEEDS) & set(TEST_SEEDS) and not set(VALID_SEEDS) & set(TRAIN_SEEDS)
+    assert len(set(TEST_SEEDS)) >= 100 and len(set(TRAIN_SEEDS)) >= 100 and len(set(VALID_SEEDS)) >= 100
+    assert SPLITS == {"train": TRAIN_SEEDS, "valid": VALID_SEEDS, "test": TEST_SEEDS}
+
+
+def test_the_patients_option_draws_every_episode_from_its_split_reproducibly():
+    """``patients="train"``: every reset plays a training patient (the same episode as ``reset(seed=patient)``
+    of a plain env), ``reset(seed=s)`` restarts the draws; the native vector env's workers draw too."""
+    import gymnasium as gym
+
+    from tissue_env.bench import VALID_SEEDS
+    from tissue_env.envs.vector_env import TherapyVectorEnv
+
+    env = gym.make("tissue_env/TherapyEasy-v0", patients="train")
+    obs0, _ = env.reset(seed=5)
+    first = [env.unwrapped.patient] + [env.reset()[1] and env.unwrapped.patient for _ in range(7)]
+    assert all(p in TRAIN_SEEDS for p in first) and len(set(first)) > 1
+    again, _ = env.reset(seed=5)
+    assert env.unwrapped.patient == first[0]
+    np.testing.assert_array_equal(obs0, again)
+    plain = gym.make("tissue_env/TherapyEasy-v0")
+    np.testing.assert_array_equal(plain.reset(seed=first[0])[0], obs0)
+    with pytest.raises(ValueError, match="patients"):
+        gym.make("tissue_env/TherapyEasy-v0", patients="tests")
+
+    from tissue_env.envs.patients import PatientDraw
+
+    venv = TherapyVectorEnv(2, preset="tissue_env/TherapyEasy-v0", workers=2, patients="valid")
+    try:
+        obs, _ = venv.reset(seed=0)   # env i seeded i; env 1 lives in the worker process
+    finally:
+        venv.close()
+    for i in range(2):
+        p = PatientDraw("valid").next(i)
+        assert p in VALID_SEEDS
+        np.testing.assert_array_equal(obs[i], plain.reset(seed=p)[0])
 
 
 @pytest.mark.parametrize("interval", [t_interval, bootstrap_interval])
