@@ -59,7 +59,9 @@ def test_the_default_plan_trains_exactly_the_models_the_leaderboard_shows():
         have.add(f"{m['task']}-{m.get('label', m['algo'])}-s{m['seed']}")
     assert len(have) >= 40
     planned = {r.key for r in zoo.plan(list(zoo.TASKS), zoo.DEFAULT_ALGOS.split(","), [0, 1, 2], 1.0, root)}
-    assert planned == have
+    long = {r.key for r in zoo.long_runs(list(zoo.TASKS), zoo.LONG_SEEDS, root,
+                                         root.parents[1] / zoo.FAMILY_CHOICE)}
+    assert planned <= have and have <= planned | long   # long runs land seed by seed (resumable across sessions)
 
 
 def _tiny(monkeypatch):
