@@ -123,3 +123,24 @@ def test_long_runs_train_the_family_chosen_on_validation(tmp_path):
     assert cfg["timesteps"] == zoo.LONG["max_steps"] >= 4 * cfg["min_steps"] and cfg["min_steps"] >= 500_000
     with pytest.raises(SystemExit, match="hidden"):
         zoo.long_runs(["hidden"], [0], tmp_path, choice)
+
+
+def test_the_search_scores_trials_on_validation_and_resumes(tmp_path, monkeypatch):
+    """tune_zoo: each trial is a zoo run whose objective is its best validation point; a second call with more
+    trials trains only the new ones (the SQLite study persists)."""
+    pytest.importorskip("optuna")
+    from tissue_env.studies import tune
+
+    _tiny(monkeypatch)
+    real = tune.space
+    monkeypatch.setattr(tune, "space", lambda trial, fam: {**real(trial, fam), "n_steps": 32, "batch_size": 64,
+                                                           "n_epochs": 1})
+    args = ["--task", "toxicity", "--family", "PPO", "--budget", "128", "--valid", "2", "--out", str(tmp_path)]
+    first = tune.main(args + ["--trials", "1"])
+    assert [t["number"] for t in first["trials"]] == [0]
+    curve = json.loads((tmp_path / "trials" / "toxicity-PPO-0" / "toxicity" / "PPO_s0" / "final.json").read_text())
+    assert curve["curve_split"] == "valid"
+    assert first["trials"][0]["value"] == pytest.approx(max(c["mean"] for c in curve["curve"]))
+    second = tune.main(args + ["--trials", "2"])
+    assert [t["number"] for t in second["trials"]] == [0, 1] and second["trials"][0] == first["trials"][0]
+    assert second["best"]["hyper"]["policy_kwargs"]["net_arch"] in tune.ARCHS.values()

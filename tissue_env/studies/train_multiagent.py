@@ -153,7 +153,8 @@ def main(argv=None):
     trained = evaluate(model, args, args.eval_episodes)
     no_dose = evaluate(model, args, args.eval_episodes, zero_clinicians=True)
     meta = {"algo": "PPO", "env": "TherapyParallelEnv", "tumour": args.tumour, "timesteps": int(model.num_timesteps),
-            "wall_s": wall, "torch_threads": threads, "clinician_return_trained": trained, "clinician_return_no_dose": no_dose,
+            "wall_s": wall, "torch_threads": threads, "clinician_return_trained": trained,
+            "clinician_return_no_dose": no_dose,
             "command": args.command}
     (out / "final.json").write_text(json.dumps(meta, indent=1))
     print(json.dumps(meta, indent=1))

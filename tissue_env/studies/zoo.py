@@ -288,7 +288,7 @@ def train_one(config, seed):
     out = Path(config["out"]) / task / f"{label}_s{seed}"
     norm = algo.endswith(NORM)
     Algo, policy = algorithm(algo)
-    hyper = HYPER[algo.removesuffix(NORM)]
+    hyper = config.get("hyper") or HYPER[algo.removesuffix(NORM)]   # a tuning trial brings its own
     run = ZooRun(out, Algo, env_id, list(VALID_SEEDS[:CURVE_SEEDS]), norm)
 
     def make():   # the monitor logs unscaled returns

@@ -1,0 +1,103 @@
+"""Hyper-parameter search for the zoo's families, on validation patients
+only (Optuna, TPE sampler, resumable).
+
+    python scripts/train/tune_zoo.py --task hidden --family PPO-norm [--trials 20] [--budget 100000]
+        [--valid 30] [--out models/tune]
+
+A trial samples hyper-parameters (:func:`space`), trains one zoo run
+(tissue_env.studies.zoo.train_one: training patients, the training
+fidelity, 4 checkpoints scored on ``--valid`` validation seeds) for
+``--budget`` env steps, and its objective is the run's selected checkpoint's
+validation mean (the same rule that picks a run's ``final.zip``).  The study
+lives in ``<out>/<task>-<family>.db`` (SQLite): a stopped search resumes
+where it was, a finished trial is never trained again, and the interrupted
+one restarts.  Writes ``<out>/<task>-<family>.json`` (every trial, the best
+parameters as SB3 keyword arguments, the budget spent): a zoo run takes them
+as its config's ``hyper`` (written in its ``final.json``).  The long runs
+started before any search use :data:`zoo.HYPER`.  No test patient is used.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from . import cli
+
+SCRIPT = "scripts/train/tune_zoo.py"
+ARCHS = {"64x64": [64, 64], "128x128": [128, 128], "256x256": [256, 256]}
+
+
+def space(trial, family):
+    """The sampled hyper-parameters of one trial (SB3 keyword arguments)."""
+    arch = ARCHS[trial.suggest_categorical("net_arch", list(ARCHS))]
+    lr = trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True)
+    gamma = trial.suggest_categorical("gamma", [0.98, 0.99, 0.995])
+    if family.removesuffix("-norm") in ("PPO", "RecurrentPPO"):
+        hyper = dict(n_steps=trial.suggest_categorical("n_steps", [128, 256, 512]),
+                     batch_size=trial.suggest_categorical("batch_size", [64, 128, 256]),
+                     n_epochs=trial.suggest_categorical("n_epochs", [5, 10, 20]), learning_rate=lr, gamma=gamma,
+                     gae_lambda=trial.suggest_categorical("gae_lambda", [0.9, 0.95, 0.98]),
+                     ent_coef=trial.suggest_float("ent_coef", 1e-5, 1e-2, log=True),
+                     clip_range=trial.suggest_categorical("clip_range", [0.1, 0.2, 0.3]),
+                     policy_kwargs={"net_arch": arch})
+        if family == "RecurrentPPO":
+            hyper["policy_kwargs"]["lstm_hidden_size"] = 64
+        return hyper
+    return dict(learning_starts=1000, buffer_size=100_000, batch_size=trial.suggest_categorical("batch_size",
+                                                                                                [64, 128, 256]),
+                learning_rate=lr, gamma=gamma, tau=trial.suggest_categorical("tau", [0.005, 0.01, 0.02]),
+                train_freq=1, gradient_steps=1, policy_kwargs={"net_arch": arch})
+
+
+def objective(task, family, budget, out):
+    from . import zoo
+
+    def run(trial):
+        hyper = space(trial, family)
+        folder = out / "trials" / f"{task}-{family}-{trial.number}"
+        shutil.rmtree(folder, ignore_errors=True)   # an interrupted trial starts again from scratch
+        res = zoo.train_one({"task": task, "algo": family, "label": family, "timesteps": budget,
+                             "every": max(1, budget // 4), "out": str(folder), "hyper": hyper}, trial.number)
+        best = max(c["mean"] for c in res["curve"])
+        trial.set_user_attr("curve", res["curve"])
+        trial.set_user_attr("wall_s", res["wall_s"])
+        return best
+
+    return run
+
+
+def main(argv=None):
+    import optuna
+
+    from . import zoo
+
+    ap = cli.parser(__doc__, out="models/tune")
+    ap.add_argument("--task", required=True, choices=list(zoo.TASKS))
+    ap.add_argument("--family", required=True, choices=["PPO", "PPO-norm", "SAC", "RecurrentPPO"])
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--budget", type=int, default=100_000, help="env steps per trial")
+    ap.add_argument("--valid", type=int, default=30, help="validation seeds per checkpoint")
+    args = cli.parse(ap, SCRIPT, argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    zoo.CURVE_SEEDS = args.valid
+    name = f"{args.task}-{args.family}"
+    study = optuna.create_study(study_name=name, storage=f"sqlite:///{out / (name + '.db')}", direction="maximize",
+                                load_if_exists=True, sampler=optuna.samplers.TPESampler(seed=0))
+    for t in study.trials:   # a trial that was running when the search stopped is tried again
+        if t.state == optuna.trial.TrialState.RUNNING:
+            study.enqueue_trial(t.params, skip_if_exists=False)
+    done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
+    if done < args.trials:
+        study.optimize(objective(args.task, args.family, args.budget, out), n_trials=args.trials - done)
+    trials = [{"number": t.number, "value": t.value, "params": t.params, "wall_s": t.user_attrs.get("wall_s")}
+              for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    best = study.best_trial
+    summary = {"command": args.command, "task": args.task, "family": args.family, "budget_per_trial": args.budget,
+               "trials": trials, "best": {"value": best.value, "params": best.params,
+                                          "hyper": space(optuna.trial.FixedTrial(best.params), args.family)},
+               "env_steps_spent": args.budget * len(trials), "valid_seeds": args.valid}
+    (out / f"{name}.json").write_text(json.dumps(summary, indent=1))
+    print(json.dumps(summary["best"], indent=1))
+    return summary
