@@ -3,6 +3,13 @@
 The reference was recorded from the code before the step loop was split into per-scene specializations
 (commit ac5ca6e): ``python tests/_bitwise_scenes.py tests/data/bitwise_reference.npz``.  Re-record only for a
 change that is meant to alter trajectories, and say so in its commit message.
+
+Re-recorded once since, with the tracked Delaunay repair (issue 24.1): a step whose Euler move inverts a
+triangle is now that same Euler move, its repair tracked along it, where before it was redone as 2, 4, ...,
+1024 substeps with fresh forces (and then as adaptive substeps).  The mechanics-only scene has no such step and
+is bit for bit what ac5ca6e recorded (positions, polarities, types and counters); the growth scenes (83-117
+refined steps in 300) and the stiff mixture (every step refined or adaptive) follow new trajectories from their
+first such step.  ``tracked_steps`` joined the counters compared.
 """
 import sys
 import warnings
@@ -41,7 +48,7 @@ def _adaptive():
 BUILDS = {"mech": _mech, "growth": _growth, "growth_mutation": _growth_mutation, "adaptive": _adaptive}
 SCENES = [(name, th) for name in BUILDS for th in (1, 2)]
 STATS = ("steps", "flips", "rebuilds", "refined_steps", "births", "deaths", "mutations", "adaptive_steps",
-         "adaptive_substeps")
+         "adaptive_substeps", "tracked_steps")
 
 
 def run(name, threads):

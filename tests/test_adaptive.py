@@ -1,10 +1,17 @@
-"""Adaptive step control: the issue's rebuild storms relax; normal settings are bitwise unchanged."""
+"""Adaptive step control and the tracked repair: the issue's rebuild storms relax; normal settings are bitwise
+unchanged.
+
+The four storm cases below each stopped with a "rebuild storm" before the adaptive rescue existed, and needed it
+(stats["adaptive_steps"] > 0) until the Delaunay repair of a move that inverts a triangle was tracked along the
+move (dynamics.tracked_repair, issue 24.1): they now run on that repair alone, with or without adaptive control,
+with no refined step and no global rebuild.  The adaptive rescue stays as the last resort before a rebuild.
+"""
 import warnings
 
 import numpy as np
 import pytest
 
-from tissue_env.sim import CellType, Growth, SimulationError, Tissue
+from tissue_env.sim import CellType, Growth, Tissue
 
 
 def clustered():
@@ -30,7 +37,8 @@ def liquid():
     return t
 
 
-# (build, steps, substep): each stopped with "rebuild storm" before this step count without adaptive control
+# (build, steps, substep): each stopped with "rebuild storm" before this step count without adaptive control,
+# before the tracked repair
 STORMS = {"clustered": (clustered, 500, True), "mixture": (mixture, 100, True), "turnover": (turnover, 2000, True),
           "liquid": (liquid, 2000, False)}
 
@@ -44,18 +52,19 @@ def _run(t, steps, substep):
 
 
 @pytest.mark.parametrize("case", sorted(STORMS))
-def test_storm_case_relaxes_with_adaptive_steps(case):
+def test_storm_case_relaxes_on_the_tracked_repair(case):
     build, steps, substep = STORMS[case]
     old = build()
     old.adaptive = False
-    with pytest.raises(SimulationError, match="rebuild storm"):  # the last resort, still there
-        _run(old, steps, substep)
+    _run(old, steps, substep)  # no storm, even without the adaptive rescue
     t = build()
     e0 = t.energy()
     _run(t, steps, substep)
     st = t.stats
-    assert st.get("adaptive_steps", 0) > 0  # the rescue ran ...
+    assert st.get("tracked_steps", 0) > 0   # moves that inverted a triangle were repaired along the move ...
+    assert "adaptive_steps" not in st       # ... so the rescue never ran
     assert st["rebuilds"] <= 20             # ... instead of > 50 global rebuilds
+    assert np.array_equal(old.positions, t.positions) and old.stats == st
     a = t.areas()
     box = t.box
     assert np.all(np.isfinite(a)) and np.all(a > 0) and abs(a.sum() - box[0] * box[1]) < 1e-8 * box[0] * box[1]
@@ -100,8 +109,8 @@ def test_adaptive_control_is_a_no_op_at_normal_settings(case):
     assert a.n == b.n and np.array_equal(a.cell_types, b.cell_types)
     assert "adaptive_steps" not in a.stats
     assert a.stats == b.stats
-    if case == "growth":  # steps were refined (the path the rescue follows), none needed the rescue
-        assert a.stats["refined_steps"] > 0
+    if case == "growth":  # moves inverted triangles (the path to the rescue), none needed the rescue
+        assert a.stats["tracked_steps"] > 0
 
 
 def test_adaptive_flag_is_validated_and_copied():

@@ -3,7 +3,9 @@
 tests/data/bitwise_reference.npz holds, for each scene of tests/_bitwise_scenes.py (mechanics only, growth,
 growth with mutation and the Bernoulli sampler, the stiff mixture that runs the refined and adaptive rescues),
 at one and two threads, the state after several step calls, recorded from commit ac5ca6e (one driver with
-runtime ``par`` / ``growth_on`` flags).  Any restructuring of the compiled loop must leave them bit for bit.
+runtime ``par`` / ``growth_on`` flags); the growth and stiff-mixture scenes re-recorded with the tracked
+Delaunay repair (issue 24.1; tests/_bitwise_scenes.py says why).  Any restructuring of the compiled loop must
+leave them bit for bit.
 """
 from pathlib import Path
 

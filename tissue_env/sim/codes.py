@@ -39,34 +39,46 @@ C_DEATHS = 5
 C_ADAPTIVE_STEPS = 6     # steps rescued by adaptive substeps (dynamics.adaptive_step)
 C_ADAPTIVE_SUBSTEPS = 7  # ... and the substeps they took
 C_MUTATIONS = 8          # daughters whose type changed at division
-N_COUNTS = 9
+C_STEP_FLIPS = 9         # flips of the current step (all its repairs), against the flip budget
+C_FLIP_CELL = 10         # the two cells of the last edge flipped (the flip budget's error names them)
+C_FLIP_CELL2 = 11
+C_TRACKED = 12           # steps whose move inverted a triangle, repaired along the move (dynamics.tracked_repair)
+N_COUNTS = 13
 
 # the stats entries the driver adds the counters to (Tissue.stats), slot -> key
 COUNTED = {C_FLIPS: "flips", C_REFINED: "refined_steps", C_BIRTHS: "births", C_DEATHS: "deaths",
-           C_MUTATIONS: "mutations", C_ADAPTIVE_STEPS: "adaptive_steps", C_ADAPTIVE_SUBSTEPS: "adaptive_substeps"}
+           C_MUTATIONS: "mutations", C_TRACKED: "tracked_steps", C_ADAPTIVE_STEPS: "adaptive_steps",
+           C_ADAPTIVE_SUBSTEPS: "adaptive_substeps"}
 
 # ---- rebuild reasons (counts[C_REASON]) ---------------------------------------
 R_UNKNOWN = 0
 R_NONCONVEX = 1          # a flip was asked of a non-convex quadrilateral
-R_FLIP_BUDGET = 2        # the flip budget or the flip stack ran out
+R_FLIP_BUDGET = 2        # a step's flips passed the flip budget: an error (driver.py), not a rebuild
 R_INVERTED = 3           # a triangle inverted after a move
 R_PRETEST_OVERFLOW = 4   # the circumcircle pre-test's stack overflowed
+R_FLIP_STACK = 5         # the Lawson repair's stack of edges to test overflowed
 EVENT_REASON = 10        # added by a division/death's local update to the reason of its failed repair
 R_STILL_INVERTING = 14   # a step ended early: still inverting after 1024 substeps
 
 REASONS = {R_UNKNOWN: "unknown", R_NONCONVEX: "flip of a non-convex quad",
-           R_FLIP_BUDGET: "flip budget or stack exceeded", R_INVERTED: "inverted triangle after a move",
-           R_PRETEST_OVERFLOW: "pre-test stack overflow",
+           R_FLIP_BUDGET: "flip budget of the step exceeded", R_INVERTED: "inverted triangle after a move",
+           R_PRETEST_OVERFLOW: "pre-test stack overflow", R_FLIP_STACK: "flip stack overflow",
            EVENT_REASON + R_UNKNOWN: "division/death: local update failed",
            EVENT_REASON + R_NONCONVEX: "division/death: flip of a non-convex quad",
            EVENT_REASON + R_FLIP_BUDGET: "division/death: flip budget exceeded",
            EVENT_REASON + R_INVERTED: "division/death: inverted triangle",
+           EVENT_REASON + R_FLIP_STACK: "division/death: flip stack overflow",
            R_STILL_INVERTING: "step ended early: still inverting after 1024 substeps"}
 
 
 def is_event_reason(reason: int) -> bool:
     """A rebuild asked for by a division or death's local update (not the mechanics' fault)."""
-    return EVENT_REASON <= reason <= EVENT_REASON + R_INVERTED
+    return EVENT_REASON <= reason <= EVENT_REASON + R_INVERTED or reason == EVENT_REASON + R_FLIP_STACK
+
+
+def is_flip_budget(reason: int) -> bool:
+    """The step's flips passed the flip budget (in the mechanics' repair or a division/death's)."""
+    return reason in (R_FLIP_BUDGET, EVENT_REASON + R_FLIP_BUDGET)
 
 
 def reason_text(reason: int) -> str:

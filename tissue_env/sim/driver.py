@@ -9,7 +9,9 @@ status has one entry in :data:`ON_STATUS`:
 * ``"go"``: carry on (OK; NEED_GROW after the arrays have grown);
 * ``"rebuild"``: rebuild the triangulation globally and carry on, unless the
   rebuilds come as a storm or right after one another (then the call is
-  undone and ``SimulationError(kind="rebuild")`` raised);
+  undone and ``SimulationError(kind="rebuild")`` raised), or the repair
+  stopped on the step's flip budget (the call is undone and
+  ``SimulationError(kind="flips")`` raised);
 * ``"keep"``: a growth limit: ``SimulationError`` with the tissue kept as it
   is after the last completed step;
 * ``"undo"``: a blow-up: the call is undone, ``SimulationError(kind="blowup")``
@@ -28,7 +30,7 @@ import numpy as np
 
 from . import codes, state
 from .codes import BLOWUP, NEED_GROW, NEED_REBUILD, OK, TOO_FEW, TOO_MANY, TOO_MANY_EVENTS
-from .dynamics import StepSettings, run_steps
+from .dynamics import FLIP_BUDGET_BASE, FLIP_BUDGET_PER_CELL, StepSettings, run_steps
 from .errors import SimulationError
 from .growth import LAWS, SAMPLERS
 
@@ -97,13 +99,19 @@ def thread_count(t):
 def step_settings(t, dt):
     """run_steps' :data:`~.dynamics.StepSettings` for steps of ``dt`` (``max_disp`` in mean spacings: run_steps
     converts it at the call's cell number), kept on the tissue until what they depend on changes."""
-    key = (dt, t._adaptive, t._uses)
+    key = (dt, t._adaptive, t._uses, t._flip_budget)
     if t._step_key != key:
         use_perim, use_motility, use_noise = t._uses
-        t._step_cfg = StepSettings(float(dt), float(t._mu), float(t._Lx), float(t._Ly), float(MAX_DISP), 0,
+        budget = 0 if t._flip_budget is None else int(t._flip_budget)   # 0: run_steps' default for its n
+        t._step_cfg = StepSettings(float(dt), float(t._mu), float(t._Lx), float(t._Ly), float(MAX_DISP), budget,
                                    use_perim, use_motility, use_noise, t._adaptive)
         t._step_key = key
     return t._step_cfg
+
+
+def flip_budget(t, n):
+    """The flip budget of one step of ``t`` at ``n`` cells (Tissue.flip_budget; run_steps' default)."""
+    return t._flip_budget if t._flip_budget is not None else FLIP_BUDGET_PER_CELL * n + FLIP_BUDGET_BASE
 
 
 def advance(t, total, dt, min_cells):
@@ -158,6 +166,18 @@ def advance(t, total, dt, min_cells):
                 what = _limit(st, t, cell, g, min_cells)
                 raise SimulationError(f"step {done} of this call: {what}; the tissue is kept as it is after that "
                                       f"step (save it with .save())", step=done, bound=what, kind=KIND[st])
+            if action == "rebuild" and codes.is_flip_budget(int(t._counts[codes.C_REASON])):
+                c = t._counts
+                count, a, b = int(c[codes.C_STEP_FLIPS]), int(c[codes.C_FLIP_CELL]), int(c[codes.C_FLIP_CELL2])
+                bound = flip_budget(t, n)
+                at = t._step - 1
+                t._restore(snap)
+                raise SimulationError(
+                    f"step {done} of this call (tissue step {at}): the Delaunay repair flipped more than {bound:,} "
+                    f"edges in one step (flip budget; stopped at {count:,}, last flip: the edge between cells "
+                    f"{a} and {b}): the repair is cycling or the geometry is degenerate; the tissue is as it was "
+                    f"before this call (Tissue.flip_budget sets the bound)", step=done, cell=a,
+                    bound=f"<= {bound} flips per step", kind="flips")
             if action == "rebuild":
                 if s == 0 and rebuilds and last_rebuild == done:
                     t._restore(snap)

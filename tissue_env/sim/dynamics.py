@@ -40,9 +40,9 @@ from .mechanics import _circ, coefficients, edge_pass, force_pass
 from .params import COL
 from .rng import normal_pair, rotate
 from .parallel import (displacement, coefficients_par, edge_pass_par, force_pass_par, move_par, noise_par)
-from .codes import (BLOWUP, C_ADAPTIVE_STEPS, C_ADAPTIVE_SUBSTEPS, C_REASON, C_REFINED, C_TOUCHED, EVENT_REASON,  # noqa: F401
-                    NEED_GROW, NEED_REBUILD, OK, R_INVERTED, R_PRETEST_OVERFLOW, R_STILL_INVERTING, TOO_FEW,
-                    TOO_MANY, TOO_MANY_EVENTS)
+from .codes import (BLOWUP, C_ADAPTIVE_STEPS, C_ADAPTIVE_SUBSTEPS, C_REASON, C_REFINED, C_STEP_FLIPS,  # noqa: F401
+                    C_TOUCHED, C_TRACKED, EVENT_REASON, NEED_GROW, NEED_REBUILD, OK, R_FLIP_BUDGET, R_INVERTED,
+                    R_PRETEST_OVERFLOW, R_STILL_INVERTING, TOO_FEW, TOO_MANY, TOO_MANY_EVENTS)
 from .growth import apply_events, rates, sample_bernoulli, sample_exact
 from .repair import ensure_delaunay
 from .triangulation import wrap
@@ -102,7 +102,9 @@ def noise(n, pol, ctype, sq, key, gstep):
             rotate(pol, i + 1, sq[ctype[i + 1]] * z2)
 
 
-MAX_REFINE = 10  # an inverting step is retried as 2, 4, ..., 1024 substeps
+MAX_REFINE = 10  # a step past the displacement bound is retried as 2, 4, ..., 1024 substeps
+FLIP_BUDGET_PER_CELL = 10   # default flip budget of one step: this many flips per cell ...
+FLIP_BUDGET_BASE = 1000     # ... plus this many (Tissue.step's max_flips sets another)
 MAX_ADAPTIVE = 20_000  # substeps of one adaptive step (bounded work); beyond: a global rebuild, as before
 ADAPT_SAFETY = 0.5     # an adaptive substep goes this fraction of the way to the first triangle inversion
 
@@ -145,6 +147,64 @@ def inversion_time(pos, tri, off, ntri, Lx, Ly, vel):
         if r < tmin:
             tmin = r
     return tmin
+
+
+MAX_TRACK = 64       # checkpoints of one tracked repair (beyond: the refined step, as before)
+TRACK_SAFETY = 0.5   # a checkpoint goes this fraction of the way to the first triangle inversion
+
+
+@njit(error_model="numpy", nogil=True)
+def tracked_repair(state, geom, work, n, Lx, Ly, max_flips, par, prev, end, vel):
+    """Delaunay repair of a move from ``prev`` to ``end`` (the kept triangulation Delaunay at ``prev``) that
+    inverted a triangle, so that flips at ``end`` alone cannot repair it.  The cells are taken along the
+    straight lines of the move and the triangulation is repaired by flips at checkpoints, each placed
+    ``TRACK_SAFETY`` of the way to the first inversion of the current triangulation (:func:`inversion_time`,
+    exact for linear motion; a checkpoint that still inverts, by round-off, is halved), the last one at
+    ``end`` exactly.  The move itself is not changed: no force is recomputed, the step is the same Euler
+    step, only its repair follows the path (kinetic Delaunay).  ``vel``: an (n, 2) buffer.
+
+    Returns OK with the positions at ``end`` and fresh circumcentres; or the repair's status (its reason in
+    counts[C_REASON]; R_INVERTED after ``MAX_TRACK`` checkpoints), the positions at the last good checkpoint
+    and the triangulation valid there."""
+    pos, tri, off, counts = state.pos, state.tri, state.off, work.counts
+    ntri = 2 * n
+    for v in range(n):
+        vel[v, 0] = end[v, 0] - prev[v, 0]
+        vel[v, 1] = end[v, 1] - prev[v, 1]
+        pos[v, 0] = prev[v, 0]
+        pos[v, 1] = prev[v, 1]
+    s = 0.0
+    h = 1.0
+    for _ in range(MAX_TRACK):
+        rem = 1.0 - s
+        if h >= rem:  # a fresh leg: up to the checkpoint before the first inversion, or to the end
+            tau = inversion_time(pos, tri, off, ntri, Lx, Ly, vel)
+            h = rem if tau > rem else TRACK_SAFETY * tau
+        final = not h < rem
+        if final:
+            for v in range(n):
+                pos[v, 0] = end[v, 0]
+                pos[v, 1] = end[v, 1]
+        else:
+            f = s + h
+            for v in range(n):
+                pos[v, 0] = prev[v, 0] + f * vel[v, 0]
+                pos[v, 1] = prev[v, 1] + f * vel[v, 1]
+        st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
+        if st == OK:
+            if final:
+                return OK
+            s += h
+            h = 1.0  # next checkpoint from the first inversion of the repaired triangulation
+        elif counts[C_REASON] != R_INVERTED:
+            return st
+        else:  # round-off near a degenerate triangle: a shorter leg from the last good checkpoint
+            h = 0.5 * min(h, rem)
+            for v in range(n):
+                pos[v, 0] = prev[v, 0] + s * vel[v, 0]
+                pos[v, 1] = prev[v, 1] + s * vel[v, 1]
+    counts[C_REASON] = R_INVERTED
+    return NEED_REBUILD
 
 
 @njit(error_model="numpy", nogil=True)
@@ -231,11 +291,18 @@ def _back_to(src, state, kept, n):
 
 
 @njit(error_model="numpy", nogil=True)
+def _over_budget(st, counts):
+    """The repair stopped on the step's flip budget (the driver raises; nothing else is tried)."""
+    return st == NEED_REBUILD and counts[C_REASON] == R_FLIP_BUDGET
+
+
+@njit(error_model="numpy", nogil=True)
 def _mech_step(key, gstep, sq, table, n, cfg, state, geom, work, par):
     """One step of the mechanics (everything in a step but growth and the periodic wrap): forces, Euler move,
-    Delaunay repair, the refined and adaptive rescues, polarity noise (step ``gstep``).  Returns
-    ``(status, cell)``: OK or NEED_REBUILD after the noise; or BLOWUP with the offending cell, before it
-    (the caller reports the step as not done).  See :func:`run_steps`."""
+    Delaunay repair (tracked along the move when the move inverted a triangle), the refined and adaptive
+    rescues, polarity noise (step ``gstep``).  Returns ``(status, cell)``: OK or NEED_REBUILD after the noise;
+    NEED_REBUILD with R_FLIP_BUDGET, or BLOWUP with the offending cell, before it (the caller reports the step
+    as not done).  See :func:`run_steps`."""
     dt, mu, Lx, Ly, max_disp, max_flips = cfg.dt, cfg.mu, cfg.Lx, cfg.Ly, cfg.max_disp, cfg.max_flips
     use_perim, use_motility, use_noise, adaptive = cfg.use_perim, cfg.use_motility, cfg.use_noise, cfg.adaptive
     pos, pol, ctype, tri, off, adj, cc = state.pos, state.pol, state.ctype, state.tri, state.off, state.adj, state.cc
@@ -247,64 +314,98 @@ def _mech_step(key, gstep, sq, table, n, cfg, state, geom, work, par):
     _forces(state, geom, n, table, use_perim, par)
     bad = _move(state, geom, n, table, dt, mu, use_motility, max_disp, par)
     if bad >= 0:
-        refine = True
+        rescue = True
         st = BLOWUP
     else:
         st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
-        refine = st != OK and counts[C_REASON] == R_INVERTED
-        if refine:
+        if _over_budget(st, counts):
+            return st, -1
+        rescue = st != OK and counts[C_REASON] == R_INVERTED
+        if rescue:
             for v in range(n):
                 pos_euler[v, 0] = pos[v, 0]
                 pos_euler[v, 1] = pos[v, 1]
     partial = False
-    if refine:
+    if rescue:
         first_bad = bad
         # the kept triangulation, valid at the old positions (rare path: copies are fine)
         kept = (tri[:ntri].copy(), off[:ntri].copy(), adj[:ntri].copy(), cc[:n].copy())
-        k = 1
-        for _ in range(MAX_REFINE):
-            k *= 2
-            _back_to(pos_prev, state, kept, n)
-            st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
-            if st != OK:
-                break
-            # the finest level accepts any finite move below a quarter box (what an
-            # unguarded Euler code does); coarser levels keep the one-spacing bound
-            lim = max_disp if k < (1 << MAX_REFINE) else 0.25 * min(Lx, Ly)
-            for _j in range(k):
-                _forces(state, geom, n, table, use_perim, par)
-                bad = _move(state, geom, n, table, dt / k, mu, use_motility, lim, par)
-                if bad >= 0:
-                    st = BLOWUP
-                    break
+        sub_prev = np.empty((n, 2))
+        sub_end = np.empty((n, 2))
+        vel = np.empty((n, 2))
+        refine = True
+        if bad < 0:
+            # the Euler move is within its bound but inverted a triangle: the same move, its repair tracked
+            # along it (before, the step was redone as 2, 4, ... substeps, each repaired: an edge at its flip
+            # point then flipped back and forth at every substep)
+            st = tracked_repair(state, geom, work, n, Lx, Ly, max_flips, par, pos_prev, pos_euler, vel)
+            if st == OK:
+                counts[C_TRACKED] += 1
+                refine = False
+            elif _over_budget(st, counts):
+                return st, -1
+            elif counts[C_REASON] != R_INVERTED:  # a flip failed: rebuild at the Euler positions
+                _back_to(pos_euler, state, kept, n)
+                refine = False
+        if refine:
+            k = 1
+            for _ in range(MAX_REFINE):
+                k *= 2
+                _back_to(pos_prev, state, kept, n)
                 st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
                 if st != OK:
-                    if k == (1 << MAX_REFINE) and counts[C_REASON] == R_INVERTED:
-                        # still inverting at the finest level: end the step here
-                        # (mechanics advanced by (j+1)/k of dt) and rebuild
-                        partial = True
                     break
-            if st == OK or partial:
-                counts[C_REFINED] += 1
-                break
-        if partial and adaptive:
-            # still inverting at 1024 uniform substeps: redo the step with substeps sized to what the kept
-            # triangulation can follow (only here, so every step that succeeded before is unchanged)
-            _back_to(pos_prev, state, kept, n)
-            st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
-            if st == OK:
-                st = adaptive_step(n, table, cfg, state, geom, work, par, MAX_ADAPTIVE)
-            if st == OK:
-                counts[C_ADAPTIVE_STEPS] += 1
-                partial = False
-        elif partial:
-            counts[C_REASON] = R_STILL_INVERTING
-            st = NEED_REBUILD
-        elif st != OK:
-            if first_bad >= 0 or st == BLOWUP:
-                return BLOWUP, first_bad if first_bad >= 0 else bad
-            _back_to(pos_euler, state, kept, n)
-            st = NEED_REBUILD
+                # the finest level accepts any finite move below a quarter box (what an
+                # unguarded Euler code does); coarser levels keep the one-spacing bound
+                lim = max_disp if k < (1 << MAX_REFINE) else 0.25 * min(Lx, Ly)
+                for _j in range(k):
+                    _forces(state, geom, n, table, use_perim, par)
+                    for v in range(n):
+                        sub_prev[v, 0] = pos[v, 0]
+                        sub_prev[v, 1] = pos[v, 1]
+                    bad = _move(state, geom, n, table, dt / k, mu, use_motility, lim, par)
+                    if bad >= 0:
+                        st = BLOWUP
+                        break
+                    st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
+                    if st != OK and counts[C_REASON] == R_INVERTED:  # a substep inverted: tracked, as above
+                        for v in range(n):
+                            sub_end[v, 0] = pos[v, 0]
+                            sub_end[v, 1] = pos[v, 1]
+                        st = tracked_repair(state, geom, work, n, Lx, Ly, max_flips, par, sub_prev, sub_end, vel)
+                    if st != OK:
+                        if _over_budget(st, counts):
+                            return st, -1
+                        if k == (1 << MAX_REFINE) and counts[C_REASON] == R_INVERTED:
+                            # still inverting at the finest level: end the step here
+                            # (mechanics advanced by (j+1)/k of dt) and rebuild
+                            partial = True
+                        break
+                if st == OK or partial:
+                    counts[C_REFINED] += 1
+                    break
+            if _over_budget(st, counts):
+                return st, -1
+            if partial and adaptive:
+                # still inverting at 1024 uniform substeps: redo the step with substeps sized to what the kept
+                # triangulation can follow (only here, so every step that succeeded before is unchanged)
+                _back_to(pos_prev, state, kept, n)
+                st = ensure_delaunay(state, geom, work, n, Lx, Ly, max_flips, par)
+                if st == OK:
+                    st = adaptive_step(n, table, cfg, state, geom, work, par, MAX_ADAPTIVE)
+                if st == OK:
+                    counts[C_ADAPTIVE_STEPS] += 1
+                    partial = False
+                elif _over_budget(st, counts):
+                    return st, -1
+            elif partial:
+                counts[C_REASON] = R_STILL_INVERTING
+                st = NEED_REBUILD
+            elif st != OK:
+                if first_bad >= 0 or st == BLOWUP:
+                    return BLOWUP, first_bad if first_bad >= 0 else bad
+                _back_to(pos_euler, state, kept, n)
+                st = NEED_REBUILD
     if use_noise:
         if par is None:
             noise(n, pol, ctype, sq, key, gstep)
@@ -370,8 +471,9 @@ def run_steps(n_steps, key, step0, n, table, cfg, state, geom, work, par, growth
     ScratchRecord), read here by field name; ``table`` is the parameter table (params.COL), ``n`` the cells
     in use, ``key``/``step0`` the noise stream and its counter; ``cfg`` the call's :data:`StepSettings`: the
     step ``dt``, mobility ``mu``, box ``Lx``/``Ly``, ``max_disp`` (bound on a step's move, in mean spacings at
-    the call's starting ``n``: converted here to a length, and ``max_flips``, a repair's flips, set to
-    ``10 n + 1000``, for the kernels below), ``use_*`` (off: the terms no type has) and ``adaptive``.
+    the call's starting ``n``: converted here to a length, and ``max_flips``, the flip budget of one step,
+    0 for the default ``FLIP_BUDGET_PER_CELL n + FLIP_BUDGET_BASE``), ``use_*`` (off: the terms no type has) and
+    ``adaptive``.
 
     A call that completes all ``n_steps`` ends with the geometry arrays current (the serial kernels of
     ``mechanics.compute_all``, whatever ``par``), which the driver marks valid.
@@ -379,11 +481,16 @@ def run_steps(n_steps, key, step0, n, table, cfg, state, geom, work, par, growth
     Each step (:func:`_mech_step`): dual edges, areas, perimeters and forces on the (valid) kept
     triangulation; Euler move; Delaunay repair at the new positions (pre-test,
     exact test and Lawson flips); polarity noise.  A move that inverts a
-    triangle or breaks the displacement bound (a near-coincident pair
-    overshooting) is redone from the old positions as 2, 4, ..., 1024 substeps
-    with the polarity held, counted in ``counts[C_REFINED]``; if that fails, an
-    inversion falls back to the plain Euler step and a global rebuild, a
-    displacement still above the bound is reported as BLOWUP.  counts[C_FLIPS] accumulates flips.
+    triangle is kept and its repair tracked along it (:func:`tracked_repair`,
+    counted in ``counts[C_TRACKED]``).  A move that breaks the displacement
+    bound (a near-coincident pair overshooting), or whose tracked repair fails,
+    is redone from the old positions as 2, 4, ..., 1024 substeps (each repaired
+    the same way) with the polarity held, counted in ``counts[C_REFINED]``; if
+    that fails, an inversion falls back to the plain Euler step and a global
+    rebuild, a displacement still above the bound is reported as BLOWUP.
+    counts[C_FLIPS] accumulates flips; the flips of one step (all its repairs,
+    counts[C_STEP_FLIPS]) above ``max_flips`` end the call with NEED_REBUILD and
+    reason R_FLIP_BUDGET, which the driver raises as an error.
     With ``adaptive``, a step still inverting at 1024 substeps is redone by
     :func:`adaptive_step` (counted in counts[C_ADAPTIVE_STEPS], its substeps in counts[C_ADAPTIVE_SUBSTEPS])
     before falling back to a global rebuild.
@@ -399,8 +506,9 @@ def run_steps(n_steps, key, step0, n, table, cfg, state, geom, work, par, growth
     (module docstring).
     """
     dt, Lx, Ly = cfg.dt, cfg.Lx, cfg.Ly
-    # the call's bounds from its starting cell number: a move of max_disp mean spacings, 10 n + 1000 flips
-    max_flips = 10 * n + 1000
+    # the call's bounds from its starting cell number: a move of max_disp mean spacings; the flip budget of one
+    # step (all its repairs), cfg.max_flips if set, else FLIP_BUDGET_PER_CELL n + FLIP_BUDGET_BASE
+    max_flips = cfg.max_flips if cfg.max_flips > 0 else FLIP_BUDGET_PER_CELL * n + FLIP_BUDGET_BASE
     cfg = StepSettings(dt, cfg.mu, Lx, Ly, cfg.max_disp * math.sqrt(Lx * Ly / n), max_flips, cfg.use_perim,
                        cfg.use_motility, cfg.use_noise, cfg.adaptive)
     pos, pol, tri, off = state.pos, state.pol, state.tri, state.off
@@ -416,6 +524,7 @@ def run_steps(n_steps, key, step0, n, table, cfg, state, geom, work, par, growth
         if growth is not None:
             if n + n // 8 + 16 > cap_cells:
                 return s, NEED_GROW, -1, n
+        work.counts[C_STEP_FLIPS] = 0
         st, cell = _mech_step(key, step0 + s, sq, table, n, cfg, state, geom, work, par)
         if st == BLOWUP:
             return s, BLOWUP, cell, n

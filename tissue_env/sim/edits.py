@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from ._jit import njit
-from .codes import C_FLIPS, NEED_REBUILD, OK
+from .codes import C_FLIPS, C_STEP_FLIPS, NEED_REBUILD, OK
 from .construct import MIN_CELLS, MIN_SEPARATION
 from .predicates import orient
 from .triangulation import corner_xy, flip, lawson
@@ -196,6 +196,7 @@ def remove(state, work, n, Lx, Ly, v, max_flips):
             j = (k + 2) % 3  # edge (v, tri[t, k+1])
             if flip(pos, tri, off, adj, cc, t, j, Lx, Ly):
                 counts[C_FLIPS] += 1
+                counts[C_STEP_FLIPS] += 1
                 done = True
                 break
         if not done:

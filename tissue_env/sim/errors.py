@@ -10,7 +10,8 @@ class SimulationError(RuntimeError):
     triangulation could not be repaired), "too_many" / "too_few" (the cell
     number left its allowed range), "events" (rate * dt far from small),
     "budget" (``step(..., substep=True)`` needed more than ``max_substeps``
-    substeps per step: the geometry stiffened within the call).
+    substeps per step: the geometry stiffened within the call), "flips" (a step's Delaunay repairs passed
+    the flip budget, ``Tissue.flip_budget``).
     The tissue is left as it was before the failing ``step`` call (for
     "too_many" / "too_few" / "events": as it was after the last good step).
     """

@@ -170,7 +170,7 @@ def step(t, n_steps, dt, substep, max_substeps):
             t._advance(m * k, dt / k)
             done += m
     except SimulationError as e:
-        if e.kind in ("blowup", "rebuild", "budget"):
+        if e.kind in ("blowup", "rebuild", "budget", "flips"):
             t._restore(snap)
         raise
     except KeyboardInterrupt:

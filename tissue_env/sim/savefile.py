@@ -34,7 +34,8 @@ from .state import STATE
 VERSIONS = (1,)
 ARRAYS = tuple(STATE)   # the state arrays (state.py), each checked below
 META_KEYS = ("box", "mu", "key", "step", "types", "stats", "version", "growth")
-STAT_INTS = ("flips", "rebuilds", "steps", "refined_steps", "births", "deaths", "adaptive_steps", "adaptive_substeps")
+STAT_INTS = ("flips", "rebuilds", "steps", "refined_steps", "births", "deaths", "adaptive_steps", "adaptive_substeps",
+             "tracked_steps")
 POS_BOUND = 16      # unwrapped positions within [-16 L, 17 L] (a wrap every 256 steps keeps them near [0, L))
 OFF_BOUND = 8       # |image offset| of a triangle corner (wrap keeps corner 0 at 0, the others at +-1 or so)
 AREA_RTOL = 1e-9    # triangle areas must sum to Lx * Ly within this relative error

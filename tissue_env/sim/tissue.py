@@ -72,6 +72,7 @@ class Tissue:
         self._growth = None
         self._threads = 1
         self._adaptive = True
+        self._flip_budget = None     # flips per step allowed (None: dynamics.FLIP_BUDGET_PER_CELL n + ..._BASE)
         self._step_key = self._step_cfg = None   # driver.step_settings' cache
 
     def _set_table(self, table):
@@ -257,10 +258,11 @@ class Tissue:
     @property
     def stats(self) -> dict:
         """Counters: flips, rebuilds (global fallbacks after construction, with
-        their steps and reasons), steps, refined_steps (steps redone as
-        substeps because the plain Euler move inverted a triangle or broke the
-        displacement bound), births, deaths, mutations (daughters that changed
-        type at division)."""
+        their steps and reasons), steps, tracked_steps (steps whose Euler move
+        inverted a triangle of the kept triangulation, repaired along the move:
+        the same move), refined_steps (steps redone as substeps because the
+        Euler move broke the displacement bound, or its tracked repair failed),
+        births, deaths, mutations (daughters that changed type at division)."""
         s = dict(self._stats)
         s["rebuild_reasons"] = list(s["rebuild_reasons"])
         return s
@@ -421,6 +423,21 @@ class Tissue:
         self._adaptive = bool(on)
 
     @property
+    def flip_budget(self) -> int | None:
+        """Most Delaunay flips one step may do, over all its repairs (its tracked, refined or adaptive
+        substeps, its divisions and deaths); None (default): ``dynamics.FLIP_BUDGET_PER_CELL * n +
+        dynamics.FLIP_BUDGET_BASE`` at the call's starting ``n`` (10 n + 1000).  A step above it raises
+        ``SimulationError(kind="flips")`` naming the step, the last edge flipped, the count and the bound,
+        and the tissue is left as it was before the call (a repair that cycles is a bug, not a workload)."""
+        return self._flip_budget
+
+    @flip_budget.setter
+    def flip_budget(self, k):
+        if k is not None and (isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)) or k < 1):
+            raise ValueError(f"flip_budget = {k!r} is invalid; allowed: None or an integer >= 1")
+        self._flip_budget = None if k is None else int(k)
+
+    @property
     def growth(self) -> Growth | None:
         """The :class:`~tissue_env.sim.growth.Growth` in force, or None (no birth or death)."""
         return self._growth
@@ -481,6 +498,7 @@ class Tissue:
         t = Tissue._from_state(self._state())
         t.threads = self.threads
         t.adaptive = self.adaptive
+        t.flip_budget = self.flip_budget
         return t
 
     def reseed(self, seed, angles: ArrayLike | None = None) -> Tissue:

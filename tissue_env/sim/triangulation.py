@@ -28,7 +28,20 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from ._jit import njit
-from .codes import C_FLIPS, C_REASON, C_TOUCHED, NEED_REBUILD, OK, R_FLIP_BUDGET, R_NONCONVEX, REASONS  # noqa: F401
+from .codes import (  # noqa: F401
+    C_FLIP_CELL,
+    C_FLIP_CELL2,
+    C_FLIPS,
+    C_REASON,
+    C_STEP_FLIPS,
+    C_TOUCHED,
+    NEED_REBUILD,
+    OK,
+    R_FLIP_BUDGET,
+    R_FLIP_STACK,
+    R_NONCONVEX,
+    REASONS,
+)
 from .predicates import incircle, orient
 
 # status codes, counter slots and rebuild reasons: codes.py
@@ -341,13 +354,15 @@ def lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips
 
     ``stack`` holds corner ids (edge opposite that corner); ``sp`` entries are
     in use.  Flipped triangles are appended to ``touched`` (count in
-    ``counts[C_TOUCHED]``); flips are counted in ``counts[C_FLIPS]``.  Returns OK, or
-    NEED_REBUILD when the flip budget or the stack overflows, or a flip is
-    impossible (non-convex quad: the triangulation is tangled).
+    ``counts[C_TOUCHED]``); flips are counted in ``counts[C_FLIPS]`` and in the
+    step's ``counts[C_STEP_FLIPS]``.  Returns OK, or NEED_REBUILD: the step's
+    flips passed ``max_flips`` (R_FLIP_BUDGET, the cells of the edge last
+    flipped in counts[C_FLIP_CELL], [C_FLIP_CELL2]: an error, see driver.py),
+    the stack overflows (R_FLIP_STACK), or a flip is impossible (R_NONCONVEX:
+    non-convex quad, the triangulation is tangled).
     """
     cap = stack.shape[0]
     tcap = touched.shape[0]
-    nfl = 0
     while sp > 0:
         sp -= 1
         c = stack[sp]
@@ -358,10 +373,15 @@ def lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips
             if not flip(pos, tri, off, adj, cc, t, j, Lx, Ly):
                 counts[C_REASON] = R_NONCONVEX
                 return NEED_REBUILD
-            nfl += 1
             counts[C_FLIPS] += 1
-            if nfl > max_flips or sp + 4 > cap:
+            counts[C_STEP_FLIPS] += 1
+            if counts[C_STEP_FLIPS] > max_flips:
                 counts[C_REASON] = R_FLIP_BUDGET
+                counts[C_FLIP_CELL] = tri[t, 0]  # the new edge: corners 0 and 2 of t (flip's layout)
+                counts[C_FLIP_CELL2] = tri[t, 2]
+                return NEED_REBUILD
+            if sp + 4 > cap:
+                counts[C_REASON] = R_FLIP_STACK
                 return NEED_REBUILD
             stack[sp] = 3 * t
             stack[sp + 1] = 3 * t + 2
