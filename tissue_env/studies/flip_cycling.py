@@ -14,10 +14,13 @@ For every (p0, v0) of the grid and every seed: ``Tissue.random(n, types=[CellTyp
   needs: an edge that flips and flips back within the call is not counted.
 
 A Lawson repair with consistent predicates, run once per step, flips close to the real changes (ratio about
-1); a ratio far above is cycling.  The report gives per (p0, v0) the range over seeds of the per-seed mean
-flips and real changes per step, their ratio, the wall time per step and what else the step loop did
-(refined and adaptive steps, rebuilds).  With ``--before FILE`` (the json of a run on older code) the
-report puts those numbers beside this run's.
+1); a ratio far above is cycling.  A call of ``substep=True`` may take k substeps (the guard's choice), each
+with its own repair (its forces need the Delaunay triangulation at its start), and an edge held at its flip
+point flips at every substep and back, which the step-to-step count misses: the "ratio per substep",
+flips / (k x real changes), is the repair's own ratio.  The report gives per (p0, v0) the range over seeds of
+the per-seed mean flips and real changes per step, both ratios, the substeps per step, the wall time of the
+step calls alone and what else the step loop did (refined and adaptive steps, rebuilds).  With ``--before
+FILE`` (the json of a run on older code) the report puts those numbers beside this run's.
 """
 from __future__ import annotations
 
@@ -51,7 +54,7 @@ def fresh_edges(t):
 def run_case(p0, v0, seed, n, warmup, steps):
     """Per-call flips and real changes of one tissue; returns a dict of lists and counters."""
     t = Tissue.random(n, types=[CellType(p0=p0, v0=v0)], seed=seed)
-    out = {"p0": p0, "v0": v0, "seed": seed, "flips": [], "real": [], "error": None}
+    out = {"p0": p0, "v0": v0, "seed": seed, "flips": [], "real": [], "substeps": [], "error": None}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
@@ -59,15 +62,18 @@ def run_case(p0, v0, seed, n, warmup, steps):
                 t.step(1, DT, substep=True)
             s0 = t.stats
             e0 = fresh_edges(t)
-            w0 = time.perf_counter()
+            wall = 0.0
             for _ in range(steps):
-                f0 = t.stats_view()["flips"]
+                f0, k0 = t.stats_view()["flips"], t.stats_view()["steps"]
+                w0 = time.perf_counter()
                 t.step(1, DT, substep=True)
+                wall += time.perf_counter() - w0
                 out["flips"].append(int(t.stats_view()["flips"] - f0))
+                out["substeps"].append(int(t.stats_view()["steps"] - k0))
                 e1 = fresh_edges(t)
                 out["real"].append(len(e0 ^ e1) // 2)
                 e0 = e1
-            out["seconds_per_step"] = (time.perf_counter() - w0) / steps
+            out["seconds_per_step"] = wall / steps
         except SimulationError as exc:
             out["error"] = f"{exc.kind}: {str(exc)[:120]}"
             return out
@@ -91,10 +97,13 @@ def summarise(runs):
             fl = [float(np.mean(r["flips"])) for r in ok]
             re = [float(np.mean(r["real"])) for r in ok]
             ra = [f / max(x, 1e-9) for f, x in zip(fl, re)]
+            # per repair: flips / (substeps x real changes), each substep needing its own repair
+            rk = [sum(r["flips"]) / max(sum(k * x for k, x in zip(r["substeps"], r["real"])), 1e-9) for r in ok]
+            ks = [float(np.mean(r["substeps"])) for r in ok]
             d.update(flips=(min(fl), max(fl)), real=(min(re), max(re)), ratio=(min(ra), max(ra)),
+                     ratio_per_substep=(min(rk), max(rk)), substeps=(min(ks), max(ks)),
                      max_flips_one_step=max(max(r["flips"]) for r in ok),
                      seconds_per_step=max(r["seconds_per_step"] for r in ok),
-                     substeps_per_step=max(r["steps"] for r in ok) / len(ok[0]["flips"]),
                      refined=sum(r["refined_steps"] for r in ok), adaptive=sum(r["adaptive_steps"] for r in ok),
                      rebuilds=sum(r["rebuilds"] for r in ok))
         out.append(d)
@@ -112,8 +121,8 @@ def table_lines(summary, before=None):
     cols = ["p0", "v0"]
     if before is not None:
         cols += ["flips/step before", "ratio before"]
-    cols += ["flips/step", "real changes/step", "ratio", "max flips in one step", "refined / adaptive / rebuilds",
-             "ms/step"]
+    cols += ["flips/step", "real changes/step", "ratio", "substeps/step", "ratio per substep",
+             "max flips in one step", "refined / adaptive / rebuilds", "ms/step"]
     rows = []
     for d in summary:
         row = [f"{d['p0']:g}", f"{d['v0']:g}"]
@@ -124,10 +133,11 @@ def table_lines(summary, before=None):
             else:
                 row += [_rng(b["flips"]), _rng(b["ratio"], "{:.1f}×")]
         if "flips" in d:
-            row += [_rng(d["flips"]), _rng(d["real"]), _rng(d["ratio"], "{:.2f}×"), f"{d['max_flips_one_step']:,}",
+            row += [_rng(d["flips"]), _rng(d["real"]), _rng(d["ratio"], "{:.2f}×"), _rng(d["substeps"], "{:.1f}"),
+                    _rng(d["ratio_per_substep"], "{:.2f}×"), f"{d['max_flips_one_step']:,}",
                     f"{d['refined']} / {d['adaptive']} / {d['rebuilds']}", f"{1e3 * d['seconds_per_step']:.2f}"]
         else:
-            row += ["error"] * 6
+            row += ["error"] * 8
         if d["errors"]:
             row[-1] += f" ({len(d['errors'])} errors: {d['errors'][0][:60]})"
         rows.append(row)
@@ -172,6 +182,7 @@ def run_study(args):
         "triangulations built from scratch before and after the call (a lower bound).  Ranges are over seeds "
         "of the per-seed means; the ratio is flips / real changes; refined / adaptive / rebuilds: summed over "
         "seeds and measured calls.",
+        "ms/step: wall time of the step calls alone (the from-scratch builds excluded).",
         f"Load average at the end: {load:.2f} (2 cores, shared with other jobs: the ms/step are indicative).",
         f"Wall time of the study: {time.perf_counter() - w0:.0f} s.")
     if before is not None:
