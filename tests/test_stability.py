@@ -45,11 +45,23 @@ def test_a_call_that_stiffens_past_the_guard_warns():
         t.step(300, 0.01, substep=True)  # re-checks the guard every GUARD_EVERY steps instead
 
 
-def test_a_rebuild_storm_stops_with_the_tissue_as_before():
-    from tissue_env.sim import SimulationError
+def test_a_rebuild_storm_stops_with_the_tissue_as_before(monkeypatch):
+    """The driver's last resort.  p0 = 6 with the adaptive rescue off stormed until the tracked repair (issue
+    24.1), which no case of the study does now; so the kernel is made to report a failed repair after every
+    step (a flip of a non-convex quad), as a degenerate geometry would."""
+    from tissue_env.sim import SimulationError, codes, driver
 
+    real = driver.run_steps
+
+    def failing(n_steps, key, step0, n, table, cfg, state, geom, work, par, growth):
+        s, st, cell, n = real(1, key, step0, n, table, cfg, state, geom, work, par, growth)
+        if st == codes.OK:
+            work.counts[codes.C_REASON] = codes.R_NONCONVEX
+            st = codes.NEED_REBUILD
+        return s, st, cell, n
+
+    monkeypatch.setattr(driver, "run_steps", failing)
     t = stability.random_tissue(64, p0=6.0)
-    t.adaptive = False  # the last resort: with the adaptive rescue off, this sliver geometry storms
     before = t.positions
     with pytest.raises(SimulationError, match="rebuild storm") as e:
         t.step(300, 0.01, substep=True)

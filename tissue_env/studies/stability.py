@@ -193,7 +193,8 @@ EXPECTED = {
     "two neighbours dividing in one step": ("holds", "holds", "holds"),
     "growth lam = 10": ("holds", "holds", "holds"),
     "growth lam = 100": ("holds", "holds", "holds"),
-    "growth r0 = 50 (rate * dt = 1)": ("stops", "stops", "stops"),  # events; events; rebuild storm
+    # events; events; substeps hold (a rebuild storm until the tracked repair, issue 24.1)
+    "growth r0 = 50 (rate * dt = 1)": ("stops", "stops", "holds"),
     "runaway: lam = 0, r0 = 1": ("stops", "stops", "stops"),
     "collapse: a0 = n / 5": ("stops", "stops", "stops"),
 }
