@@ -10,7 +10,7 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test, render_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
 import tissue_env  # noqa: F401  (registers the ids)
-from tissue_env.envs import ENV_IDS, Shift, Therapy, TherapyConfig, preset
+from tissue_env.envs import ENV_IDS, Shift, Therapy, preset
 from tissue_env.envs.parallel_env import TherapyParallelEnv
 from tissue_env.envs.therapy_env import TherapyEnv
 from tissue_env.sim import SimulationError
@@ -44,7 +44,7 @@ def test_registered_ids_make_and_vectorise():
         assert env.observation_space.contains(obs)
         env.close()
     env = gym.make("tissue_env:tissue_env/Therapy-v0")
-    assert env.spec.max_episode_steps == TherapyConfig().horizon
+    assert env.spec.max_episode_steps is None  # no TimeLimit: each env ends at its own horizon (test_edges.py)
     for mode in ("sync", "async"):
         venv = gym.make_vec("tissue_env/Therapy-v0", num_envs=2, vectorization_mode=mode, **SMALL)
         obs, _ = venv.reset(seed=[5, 6])

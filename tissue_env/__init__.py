@@ -13,15 +13,15 @@ def _register():
     except ImportError:  # the simulator alone does not need Gymnasium
         return
     from .envs import ENV_IDS
-    from .envs.presets import preset
 
-    for env_id, name in ENV_IDS.items():
+    # no max_episode_steps (TimeLimit): every env ends its own episodes at its configured horizon (truncated,
+    # reason "horizon"), so gymnasium.make(id, horizon=250) runs 250 steps; a registered limit (the preset's
+    # horizon) truncated such an episode at 200 with reason "running", and make_vec's vector env likewise
+    for env_id in ENV_IDS:
         if env_id in gymnasium.registry:
             continue
-        horizon = preset(name).horizon
         gymnasium.register(id=env_id, entry_point="tissue_env.envs.therapy_env:make_registered",
-                           vector_entry_point="tissue_env.envs.vector_env:make_vector",
-                           max_episode_steps=horizon, kwargs={"preset": env_id})
+                           vector_entry_point="tissue_env.envs.vector_env:make_vector", kwargs={"preset": env_id})
 
 
 _register()

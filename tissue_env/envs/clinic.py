@@ -25,27 +25,85 @@ residents against the mutant.  Several therapies acting on one parameter add up.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 from types import MappingProxyType
+
+import numpy as np
 
 THERAPY_PARAMS = ("a0", "p0", "gamma", "K", "lam", "r0", "v0", "Dr")
 
 
+MAX_WEIGHT = 1e6   # every reward weight, failure charge and therapy cost: with MAX_HORIZON steps and at most 8
+# therapies the largest payment of an episode (failure charged to the horizon) stays below ~1e19, far from overflow
+
+
+def _plain(v):
+    """A numpy scalar as the Python number (or bool) it holds; anything else as it is.  So ``PK(tau=np.float32(4))``
+    stores the float 4.0, and arithmetic with it is the arithmetic of a Python float (NumPy 2 keeps float32 in
+    ``1.0 / np.float32(4)``)."""
+    if isinstance(v, np.generic):
+        if isinstance(v, np.bool_):
+            return bool(v)
+        if isinstance(v, np.integer):
+            return int(v)
+        if isinstance(v, np.floating):
+            return float(v)
+    return v
+
+
+def _plain_fields(obj):
+    """Replace every numpy-scalar field of a frozen dataclass by its Python value (before the checks)."""
+    for f in obj.__dataclass_fields__:
+        v = getattr(obj, f)
+        if isinstance(v, np.generic):
+            object.__setattr__(obj, f, _plain(v))
+
+
+def _show(v):
+    """``repr(v)``, except for an integer too long to print usefully (or at all: Python refuses str() of ints
+    over 4300 digits)."""
+    if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 100:
+        digits = int(v.bit_length() * math.log10(2)) + 1
+        return f"{'-' if v < 0 else ''}<an integer of about {digits} digits>"
+    return repr(v)
+
+
+def _real(v):
+    """``v`` as a Python int or float if it is a real number (numpy scalars included, bools excluded), else None."""
+    if isinstance(v, (bool, np.bool_)):
+        return None
+    if isinstance(v, numbers.Integral):
+        return int(v)
+    if isinstance(v, numbers.Real):
+        return float(v)
+    return None
+
+
 def _finite(name, v, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False):
-    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-    ok = ok and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
+    """Check a real number (int, float or numpy scalar) in the range; returns it as a Python int or float."""
+    x = _real(v)
+    try:
+        fin = x is not None and math.isfinite(x)
+    except OverflowError:   # an int beyond float range
+        fin = False
+    ok = fin and (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)
     if not ok:
         lb = "(" if lo_open else "["
         rb = ")" if hi_open else "]"
-        what = "a real number" if not isinstance(v, (int, float)) or isinstance(v, bool) else "a finite number"
+        what = "a real number" if x is None else "a finite number"
         where = "" if (lo == -math.inf and hi == math.inf) else f" in {lb}{lo:g}, {hi:g}{rb}"
-        raise ValueError(f"{name} = {v!r} is invalid; allowed: {what}{where}")
+        raise ValueError(f"{name} = {_show(v)} is invalid; allowed: {what}{where}")
+    return x
 
 
 def _int(name, v, lo, hi=None):
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+    """Check an integer (int or numpy integer) in [lo, hi]; returns it as a Python int."""
+    x = int(v) if isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_)) else None
+    if x is None or x < lo or (hi is not None and x > hi):
         rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-        raise ValueError(f"{name} = {v!r} is invalid; allowed: an integer {rng}")
+        raise ValueError(f"{name} = {_show(v)} is invalid; allowed: an integer {rng}")
+    return x
 
 
 def _range_pair(name, v, lo=-math.inf, hi=math.inf):
@@ -53,8 +111,8 @@ def _range_pair(name, v, lo=-math.inf, hi=math.inf):
         a, b = v
     except (TypeError, ValueError):
         raise ValueError(f"{name} = {v!r} is invalid; allowed: a pair (low, high)") from None
-    _finite(f"{name}[0]", a, lo, hi)
-    _finite(f"{name}[1]", b, lo, hi)
+    a = _finite(f"{name}[0]", a, lo, hi)
+    b = _finite(f"{name}[1]", b, lo, hi)
     if a > b:
         raise ValueError(f"{name} = {v!r} is invalid; allowed: low <= high")
     return (float(a), float(b))
@@ -69,6 +127,7 @@ class Shift:
     mode: str = "add"
 
     def __post_init__(self):
+        _plain_fields(self)
         if self.param not in THERAPY_PARAMS:
             raise ValueError(f"Shift.param = {self.param!r} is invalid; allowed: {list(THERAPY_PARAMS)}")
         _finite(f"Shift({self.param}).max_shift", self.max_shift)
@@ -101,6 +160,7 @@ class Therapy:
     toxicity: float = 0.0
 
     def __post_init__(self):
+        _plain_fields(self)
         if not (isinstance(self.name, str) and self.name.isidentifier()):
             raise ValueError(f"Therapy.name = {self.name!r} is invalid; allowed: a Python identifier")
         sh = self.shifts
@@ -115,7 +175,7 @@ class Therapy:
                              f"mapping {{param: max_shift}} or tuple of Shift")
         object.__setattr__(self, "shifts", sh)
         _finite(f"Therapy({self.name}).selectivity", self.selectivity, 0.0, 1.0)
-        _finite(f"Therapy({self.name}).cost", self.cost, 0.0)
+        _finite(f"Therapy({self.name}).cost", self.cost, 0.0, MAX_WEIGHT)
         if self.acts_on not in ("mutant", "resident"):
             raise ValueError(f"Therapy({self.name}).acts_on = {self.acts_on!r} is invalid; allowed: "
                              f"['mutant', 'resident']")
@@ -149,6 +209,7 @@ class PK:
     ec50: float = 1.0
 
     def __post_init__(self):
+        _plain_fields(self)
         _finite("PK.tau", self.tau, 0.0, 1e4, lo_open=True)
         _finite("PK.ec50", self.ec50, 0.0, 1e4, lo_open=True)
 
@@ -165,6 +226,7 @@ class Toxicity:
     tau: float = 10.0
 
     def __post_init__(self):
+        _plain_fields(self)
         _finite("Toxicity.limit", self.limit, 0.0, 1e6, lo_open=True)
         _finite("Toxicity.tau", self.tau, 0.0, 1e4, lo_open=True)
 
@@ -189,6 +251,7 @@ class Biopsy:
     marker_noise: float = 0.1
 
     def __post_init__(self):
+        _plain_fields(self)
         _int("Biopsy.every", self.every, 1)
         _int("Biopsy.cells", self.cells, 1)
         _int("Biopsy.delay", self.delay, 0)
@@ -206,6 +269,7 @@ class Variant:
     weight: float = 1.0
 
     def __post_init__(self):
+        _plain_fields(self)
         if not (isinstance(self.name, str) and self.name.isidentifier()):
             raise ValueError(f"Variant.name = {self.name!r} is invalid; allowed: a Python identifier")
         if not hasattr(self.shifts, "items"):
@@ -218,7 +282,7 @@ class Variant:
                                  f"{list(THERAPY_PARAMS)}")
             sh[p] = _range_pair(f"Variant({self.name}).shifts[{p!r}]", r)
         object.__setattr__(self, "shifts", MappingProxyType(sh))
-        _finite(f"Variant({self.name}).weight", self.weight, 0.0, lo_open=True)
+        _finite(f"Variant({self.name}).weight", self.weight, 0.0, MAX_WEIGHT, lo_open=True)
 
     def __reduce__(self):
         return (Variant, (self.name, dict(self.shifts), self.weight))
@@ -238,6 +302,7 @@ class Variation:
     toxicity_gain: tuple = (1.0, 1.0)
 
     def __post_init__(self):
+        _plain_fields(self)
         v = tuple(self.variants)
         if not all(isinstance(x, Variant) for x in v):
             raise ValueError(f"Variation.variants = {self.variants!r} is invalid; allowed: a tuple of Variant")
@@ -265,7 +330,10 @@ class RewardWeights:
     ``failure`` per remaining step up to the horizon (default: the largest
     per-step payment possible), so no policy gains by failing early.
     Extinction of every tumour cell ends the episode with a one-off
-    ``extinction`` bonus (the remaining steps cost nothing)."""
+    ``extinction`` bonus (the remaining steps cost nothing).  Every weight
+    (and ``Therapy.cost``) is at most :data:`MAX_WEIGHT` = 1e6, and the horizon
+    at most ``config.MAX_HORIZON``: so every reward, and every return, of an
+    accepted configuration is finite (``failure=1e308`` paid -inf)."""
 
     fraction: float = 1.0
     dose: float = 1.0
@@ -275,10 +343,11 @@ class RewardWeights:
     failure: float | None = None
 
     def __post_init__(self):
+        _plain_fields(self)
         for k in ("fraction", "dose", "resident_loss", "solidity", "extinction"):
-            _finite(f"RewardWeights.{k}", getattr(self, k), 0.0)
+            _finite(f"RewardWeights.{k}", getattr(self, k), 0.0, MAX_WEIGHT)
         if self.failure is not None:
-            _finite("RewardWeights.failure", self.failure, 0.0)
+            _finite("RewardWeights.failure", self.failure, 0.0, MAX_WEIGHT)
 
 
 def default_therapies():

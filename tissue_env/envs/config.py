@@ -15,7 +15,6 @@ levels in :mod:`.presets`.
 from __future__ import annotations
 
 import functools
-import itertools
 import math
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -34,6 +33,8 @@ from .clinic import (  # noqa: F401  the parts, importable from here as before
     Variation,
     _finite,
     _int,
+    _plain,
+    _plain_fields,
     _range_pair,
     default_therapies,
 )
@@ -43,6 +44,7 @@ ACTION_MODES = ("box", "symmetric", "discrete")
 TYPE_NAMES = ("r", "m", "x")      # resident, (drug-sensitive) mutant, resistant mutant: suffixes in observation names
 MAX_TYPES = len(TYPE_NAMES)
 MAX_N0 = 20_000                   # cells at the start of an episode
+MAX_HORIZON = 1_000_000           # control steps of an episode (with clinic.MAX_WEIGHT: every return finite)
 MAX_V0_DT = 0.05                  # self-propulsion per mechanics step, in cell spacings (the kept triangulation
 # follows moves well below a spacing; v0 * dt = 0.5 stormed with global rebuilds in the warm-up)
 WORK_BUDGET = 2e8                 # cell-steps (cells x mechanics steps, substeps included) per reset or control step
@@ -126,6 +128,7 @@ class TherapyConfig:
     def __post_init__(self):
         from ..sim.tissue import MIN_CELLS
 
+        _plain_fields(self)   # numpy scalars (np.int64 horizon, np.float32 f0) as the Python numbers they hold
         _int("TherapyConfig.n0", self.n0, 2 * MIN_CELLS, MAX_N0)
         for k in ("resident", "mutant"):
             if not isinstance(getattr(self, k), CellType):
@@ -135,6 +138,10 @@ class TherapyConfig:
         _finite("TherapyConfig.f0", self.f0, 0.0, 1.0, lo_open=True, hi_open=True)
         if round(self.f0 * self.n0) < 1:
             raise ValueError(f"TherapyConfig.f0 * n0 = {self.f0 * self.n0:g} gives no mutant; allowed: >= 0.5")
+        if round(self.f0 * self.n0) > self.n0 - 1:
+            raise ValueError(f"TherapyConfig.f0 = {self.f0!r} with n0 = {self.n0}: f0 * n0 = {self.f0 * self.n0:g} "
+                             f"makes every cell a mutant, no resident; allowed: round(f0 * n0) <= n0 - 1 (f0 < "
+                             f"{(self.n0 - 0.5) / self.n0:.6g} at this n0)")
         _finite("TherapyConfig.f_resistant", self.f_resistant, 0.0, 1.0, hi_open=True)
         _finite("TherapyConfig.mutation_rate", self.mutation_rate, 0.0, 1.0)
         if self.resistant is None and (self.f_resistant > 0 or self.mutation_rate > 0):
@@ -169,7 +176,7 @@ class TherapyConfig:
         if abs(k - round(k)) > 1e-9 * k:
             raise ValueError(f"TherapyConfig.control_interval = {self.control_interval!r} is invalid; allowed: a "
                              f"whole number of steps dt = {self.dt:g}")
-        _int("TherapyConfig.horizon", self.horizon, 1)
+        _int("TherapyConfig.horizon", self.horizon, 1, MAX_HORIZON)
         _finite("TherapyConfig.warmup", self.warmup, 0.0, 1000.0)
         _finite("TherapyConfig.warmup_dt_factor", self.warmup_dt_factor, 0.0, 4.0, lo_open=True)
         n_warm = self.warmup / self.dt_warmup
@@ -177,15 +184,22 @@ class TherapyConfig:
             raise ValueError(f"TherapyConfig.warmup = {self.warmup!r} is invalid with warmup_dt_factor = "
                              f"{self.warmup_dt_factor!r}; allowed: a whole number of warm-up steps of "
                              f"{self.dt_warmup:g}")
-        _finite("TherapyConfig.f_max", self.f_max, self.f0, 1.0, lo_open=True)
+        _finite("TherapyConfig.f_max", self.f_max, 0.0, 1.0, lo_open=True)
+        if self.f_max <= self.f0:   # the pair is wrong: name both (f0 = 0.99 alone is out of range at f_max 0.95)
+            raise ValueError(f"TherapyConfig.f0 = {self.f0!r} with f_max = {self.f_max!r} is invalid: the episode "
+                             f"would start fixed; allowed: f0 < f_max")
         if self.progression is not None:
-            _finite("TherapyConfig.progression", self.progression, self.f0, 1.0, lo_open=True)
+            _finite("TherapyConfig.progression", self.progression, 0.0, 1.0, lo_open=True)
+            if self.progression <= self.f0:
+                raise ValueError(f"TherapyConfig.f0 = {self.f0!r} with progression = {self.progression!r} is "
+                                 f"invalid: the episode would start progressed; allowed: f0 < progression")
         try:
             nb = tuple(self.n_bounds)
         except TypeError:
             nb = ()
         if len(nb) != 2:
             raise ValueError(f"TherapyConfig.n_bounds = {self.n_bounds!r} is invalid; allowed: (low, high)")
+        nb = tuple(_plain(x) for x in nb)
         _finite("TherapyConfig.n_bounds[0]", nb[0], 0.0, 1.0, lo_open=True, hi_open=True)
         _finite("TherapyConfig.n_bounds[1]", nb[1], 1.0, 100.0, lo_open=True)
         if nb[0] * self.n0 < MIN_CELLS:
@@ -241,52 +255,83 @@ class TherapyConfig:
                 raise ValueError(f"TherapyConfig.tumour_shifts: parameter {p!r} is invalid; allowed: "
                                  f"{list(THERAPY_PARAMS)}")
             _finite(f"TherapyConfig.tumour_shifts[{p!r}]", b, 0.0)
-        object.__setattr__(self, "tumour_shifts", MappingProxyType(dict(ts)))
+        object.__setattr__(self, "tumour_shifts", MappingProxyType({p: _plain(b) for p, b in ts.items()}))
         self._check_corners()
         self._check_work()
 
     # ----------------------------------------------------------- validation
-    def _patients(self):
-        """Every extreme patient: (variant name, {param: shift}, {param: factor})."""
+    def _extreme_corners(self, tumour=False):
+        """Corners of the box (each therapy effect 0 or 1, a variant with each of its shifts at an end, each
+        patient factor at 1 -+ spread, and with ``tumour`` each of the tumour agent's offsets at -+ its bound)
+        that hold, for every cell type and parameter, that parameter's smallest and its largest value over the
+        whole box: [(variant name, {param: shift}, {param: factor}, effects, {param: offset})].
+
+        A parameter of one type depends on its own factor, shift and offset only, as ``x (1 + S(e)) + A(e)`` with
+        ``x = base * factor + shift`` and S, A linear in the effects ``e`` (the therapies' "scale" and "add"
+        shifts): for a fixed x its extremes over the effects take each effect at 1 exactly when that therapy's
+        coefficient ``x * scale + add`` has the sign sought, and x's extremes are at the ends of the factor and
+        the shift.  So at most 2 x 4 corners per (variant, type, parameter) hold every extreme, instead of the
+        2^(therapies + factors + shifts + offsets) corners of the box (17.8 s at 4 therapies and 4 factors).
+        Every cell type's check is a range per field, so these corners pass exactly when every corner does."""
         var = self.variation
-        if var is None:
-            return [(None, {}, {})]
-        factors = [dict(zip(var.params, c)) for c in
-                   itertools.product(*[(1.0 - var.spread, 1.0 + var.spread)] * len(var.params))] if var.spread else [{}]
-        out = []
-        for v in var.variants or [None]:
-            sh = v.shifts if v is not None else {}
-            for ends in itertools.product(*[sh[p] for p in sh]):
-                for fac in factors:
-                    out.append((v.name if v is not None else None, dict(zip(sh, ends)), fac))
-        return out
+        th = self.therapies
+        spread = var.spread if var is not None else 0.0
+        fparams = tuple(var.params) if var is not None and spread else ()
+        variants = list(var.variants) if var is not None and var.variants else [None]
+        ts = self.tumour_shifts
+        tum = tuple(ts) if tumour else ()
+        base = [self.resident, self.mutant] + ([self.resistant] if self.resistant is not None else [])
+        out = {}
+        for v in variants:
+            vname = v.name if v is not None else None
+            vsh = dict(v.shifts) if v is not None else {}
+            wts = [t.weights(vname) for t in th]
+            for j, c in enumerate(base):
+                for p in THERAPY_PARAMS:
+                    ca, cs = [0.0] * len(th), [0.0] * len(th)   # per therapy: this parameter's add and scale
+                    for i, t in enumerate(th):
+                        if wts[i][j] != 0.0:
+                            for sh in t.shifts:
+                                if sh.param == p:
+                                    if sh.mode == "add":
+                                        ca[i] += wts[i][j] * sh.max_shift
+                                    else:
+                                        cs[i] += wts[i][j] * sh.max_shift
+                    facs = (1.0 - spread, 1.0 + spread) if p in fparams else (1.0,)
+                    ends = vsh[p] if (j == 1 and p in vsh) else (0.0,)
+                    for f in facs:
+                        for e in ends:
+                            x = getattr(c, p) * f + e
+                            for sign in (-1.0, 1.0):
+                                eff = tuple(1.0 if sign * (x * cs[i] + ca[i]) > 0 else 0.0 for i in range(len(th)))
+                                shifts = {q: (e if (q == p and j == 1) else lo) for q, (lo, _) in vsh.items()}
+                                fac = {q: (f if q == p else 1.0 - spread) for q in fparams}
+                                off = {q: (sign if (q == p and j == 1) else 1.0) * ts[q] for q in tum}
+                                key = (vname, tuple(shifts.items()), tuple(fac.items()), eff, tuple(off.items()))
+                                out.setdefault(key, (vname, shifts, fac, eff, off))
+        return list(out.values())
 
     def _check_corners(self, tumour=False):
         """Every corner of the effect box (and with ``tumour``, of the tumour
         agent's shifts) for every extreme patient gives valid cell types whose
-        motility stays within MAX_V0_DT of a cell spacing per step."""
-        tum = list(self.tumour_shifts) if tumour else []
-        ts = self.tumour_shifts
+        motility stays within MAX_V0_DT of a cell spacing per step (checked at the corners that hold every
+        parameter's extremes: :meth:`_extreme_corners`)."""
         names = [t.name for t in self.therapies]
-        corners = list(itertools.product((0.0, 1.0), repeat=len(self.therapies)))
-        for variant, shifts, fac in self._patients():
-            for eff in corners:
-                for signs in itertools.product((-1.0, 1.0), repeat=len(tum)) if tum else [()]:
-                    off = dict(zip(tum, (s * ts[p] for s, p in zip(signs, tum))))
-                    where = (f"{'TherapyConfig.tumour_shifts ' + str(off) + ' with ' if tum else 'TherapyConfig: '}"
-                             f"therapy effects {dict(zip(names, eff))}"
-                             + (f" for patient (variant {variant!r}, shifts {shifts}, factors {fac})"
-                                if variant or fac else ""))
-                    try:
-                        types = self.cell_types(eff, off, variant=variant, variant_shifts=shifts, factors=fac)
-                    except ValueError as e:
-                        raise ValueError(f"{where} give an invalid cell type: {e}") from None
-                    dtm = max(self.dt, self.dt_warmup)
-                    for name, ct in zip(TYPE_NAMES, types):
-                        if ct.v0 * dtm > MAX_V0_DT:
-                            raise ValueError(f"{where}: type {name!r} moves v0 * dt = {ct.v0:g} * {dtm:g} = "
-                                             f"{ct.v0 * dtm:.3g} cell spacings per step by itself; allowed: <= "
-                                             f"{MAX_V0_DT:g} (lower v0, dt or warmup_dt_factor)")
+        for variant, shifts, fac, eff, off in self._extreme_corners(tumour):
+            where = (f"{'TherapyConfig.tumour_shifts ' + str(off) + ' with ' if tumour else 'TherapyConfig: '}"
+                     f"therapy effects {dict(zip(names, eff))}"
+                     + (f" for patient (variant {variant!r}, shifts {shifts}, factors {fac})"
+                        if variant or fac else ""))
+            try:
+                types = self.cell_types(eff, off, variant=variant, variant_shifts=shifts, factors=fac)
+            except ValueError as e:
+                raise ValueError(f"{where} give an invalid cell type: {e}") from None
+            dtm = max(self.dt, self.dt_warmup)
+            for name, ct in zip(TYPE_NAMES, types):
+                if ct.v0 * dtm > MAX_V0_DT:
+                    raise ValueError(f"{where}: type {name!r} moves v0 * dt = {ct.v0:g} * {dtm:g} = "
+                                     f"{ct.v0 * dtm:.3g} cell spacings per step by itself; allowed: <= "
+                                     f"{MAX_V0_DT:g} (lower v0, dt or warmup_dt_factor)")
 
     def check_tumour_shifts(self):
         """Validate the tumour agent's shift bounds (TherapyParallelEnv(tumour=True) calls this)."""
@@ -296,11 +341,18 @@ class TherapyConfig:
         """Refuse a configuration whose reset or control step would exceed WORK_BUDGET cell-steps."""
         cells = self.n0 * self.n_bounds[1]
         steps = {"reset (warm-up)": self.warmup / self.dt_warmup, "control step": self.steps_per_control}
-        # substeps the step-size guard will ask for, from the stiffest type of a relaxed tissue (corners of the box)
+        # substeps the step-size guard will ask for, from the stiffest type of a relaxed tissue over the box: the
+        # guard's stiffness of a relaxed (hexagonal, unit-area) tissue grows with K and gamma and is convex in a0
+        # and p0 (K |a - a0| and gamma |p - p0| terms), so over the box it is at most the stiffness at the largest
+        # K and gamma and an end of a0 and of p0 (each over the extreme corners): an upper bound, 4 types per type
         k = 1
-        for variant, shifts, fac in self._patients():
-            for eff in itertools.product((0.0, 1.0), repeat=len(self.therapies)):
-                for ct in self.cell_types(eff, variant=variant, variant_shifts=shifts, factors=fac, kernel=True):
+        types = [self.cell_types(eff, variant=variant, variant_shifts=shifts, factors=fac, kernel=True)
+                 for variant, shifts, fac, eff, _ in self._extreme_corners()]
+        for j in range(self.n_types):
+            col = {p: [getattr(ts[j], p) for ts in types] for p in ("K", "gamma", "a0", "p0")}
+            for a0 in (min(col["a0"]), max(col["a0"])):
+                for p0 in (min(col["p0"]), max(col["p0"])):
+                    ct = CellType(K=max(col["K"]), gamma=max(col["gamma"]), a0=a0, p0=p0)
                     k = max(k, math.ceil(max(self.dt, self.dt_warmup) / _guard_dt(ct) - 1e-12))
         from ..sim.tissue import MAX_SUBSTEPS
 
