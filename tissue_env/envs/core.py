@@ -69,6 +69,8 @@ class TherapyCore:
         self.tumour = {p: 0.0 for p in cfg.tumour_shifts}
         self.t = 0
         self.ended = None
+        self.unusable = None         # why the env cannot step until reset() (a step interrupted after it advanced)
+        self._past_tissue = False    # within a step: the tissue has stepped
         self._types_key = None
         self._summary = None
         self._pk_decay = math.exp(-cfg.control_interval / cfg.pk.tau) if cfg.pk is not None else 0.0
@@ -121,6 +123,7 @@ class TherapyCore:
         self._summary = None
         self.t = 0
         self.ended = None
+        self.unusable = None
         summ = self.summary()
         self.n_res0 = max(1.0, float(summ[0, 0]))
         self._pending = []           # biopsies taken, not yet available: (available at, taken at, values)
@@ -182,15 +185,47 @@ class TherapyCore:
         self.tissue.types = self._cell_types()
         self._types_key = key
 
-    def step(self, doses, tumour=None):
-        """Advance one control interval; doses already validated.
-        Returns (reward, terminated, truncated, reason, error)."""
-        cfg = self.cfg
+    def check_steppable(self):
+        """RuntimeError unless a step may follow: after reset(), before the episode's end, not interrupted."""
         if self.tissue is None:
             raise RuntimeError("step() before reset()")
+        if self.unusable is not None:
+            raise RuntimeError(f"step() after {self.unusable}: the env is unusable until reset()")
         if self.ended is not None:
             raise RuntimeError(f"step() after the episode ended ({self.ended!r} at control step {self.t}); "
                                f"call reset()")
+
+    def step(self, doses, tumour=None):
+        """Advance one control interval; doses already validated.
+        Returns (reward, terminated, truncated, reason, error).
+
+        Interrupted (Ctrl-C's KeyboardInterrupt, or any exception the step does not turn into an end) while the
+        tissue is being stepped (or before): the tissue restores itself to the start of its call, and so does
+        everything this step had changed (doses, concentrations, effects, the tumour's offsets, the cell types;
+        toxicity, the clock and the biopsies move only after the tissue), so that the env is exactly as before
+        the step and the next step is the one an uninterrupted env takes.  Interrupted after the tissue has
+        advanced (the few Python lines after its step): ``unusable`` says so, and every step raises
+        RuntimeError until reset()."""
+        self.check_steppable()
+        tis = self.tissue
+        # what changes before the tissue's step (each replaced, never changed in place: references suffice)
+        saved = (self.doses, self.conc, self.effects, self.tumour, self._types_key, self._summary, tis.types)
+        steps0, saved_t = tis.time_steps, self.t
+        self._past_tissue = False
+        try:
+            return self._advance(doses, tumour)
+        except BaseException as e:
+            if self._past_tissue or tis.time_steps != steps0:   # the tissue had stepped: not to be had back
+                self.unusable = (f"the step from control step {saved_t} interrupted by {type(e).__name__} after "
+                                 f"the tissue had advanced")
+                raise
+            self.doses, self.conc, self.effects, self.tumour, self._types_key, self._summary, types = saved
+            if tis.types is not types:
+                tis.types = types
+            raise
+
+    def _advance(self, doses, tumour=None):
+        cfg = self.cfg
         self._summary = None
         self.doses = np.array(doses, dtype=np.float64)
         if tumour is not None:
@@ -214,6 +249,7 @@ class TherapyCore:
                 reason, err = "error", str(e)
         except WorkBudgetError as e:   # the doses are valid: the substep budget refuses the geometry's stiffness
             reason, err = "error", f"the simulator refused the step: {e}"
+        self._past_tissue = True   # from here on an interrupted step leaves the env unusable (see step)
         self.t += 1
         if cfg.toxicity is not None:
             self.tox = self.tox * self._tox_decay + self.patient.tox_gain * float(

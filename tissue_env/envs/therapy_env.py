@@ -142,19 +142,24 @@ class TherapyEnv(gym.Env):
         return self.observation(), info
 
     def step(self, action):
-        if self.core.tissue is None:
-            raise RuntimeError("step() before reset()")
-        if self.core.ended is not None:
-            raise RuntimeError(f"step() after the episode ended ({self.core.ended!r} at control step "
-                               f"{self.core.t}); call reset()")
+        self.core.check_steppable()   # after reset, before the end, not left unusable by an interrupted step
         return self.step_doses(self.codec.doses(action))  # validated before anything changes
 
     def step_doses(self, doses):
         """One control step with doses already validated by ``codec.doses`` (what :meth:`step` does after
-        its checks): the vector env's lanes call it with the rows of a batch validated as a whole."""
-        reward, terminated, truncated, reason, err = self.core.step(doses)
-        obs = self.observation()
-        info = self.core.info(reason, err)
+        its checks): the vector env's lanes call it with the rows of a batch validated as a whole.
+        Interrupted (Ctrl-C) within the tissue's step: the env is as before the call (``TherapyCore.step``);
+        later, once the step has advanced: unusable until reset() (every step raises RuntimeError saying so)."""
+        t0 = self.core.t
+        try:
+            reward, terminated, truncated, reason, err = self.core.step(doses)
+            obs = self.observation()
+            info = self.core.info(reason, err)
+        except BaseException as e:
+            if self.core.t != t0 and self.core.unusable is None:   # stepped, but the caller never saw it
+                self.core.unusable = (f"the step from control step {t0} interrupted by {type(e).__name__} after "
+                                      f"it had advanced")
+            raise
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
