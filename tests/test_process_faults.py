@@ -14,7 +14,9 @@ import pytest
 from tissue_env.sweep import ResultFileWarning, Run, load_results, run_sweep
 
 HERE = Path(__file__).resolve().parent
-ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(HERE)] + os.environ.get("PYTHONPATH", "").split(os.pathsep)))
+# the tests' helpers, and this tree's package (not another checkout's installed one: a worktree's children)
+ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(HERE), str(HERE.parent)]
+                                                  + os.environ.get("PYTHONPATH", "").split(os.pathsep)))
 
 DRIVER = r"""
 import signal
@@ -185,3 +187,134 @@ def test_interpreter_exit_with_a_stopped_worker_does_not_hang():
     assert p.returncode == 0, err[-2000:]
     pid = int(out.split()[0])
     assert _wait(lambda: _gone(pid), 5)
+
+
+# ---------------------------------------------------------------- evaluate()
+EVAL = dict(n0=40, horizon=3, control_interval=0.2, warmup=0.2)   # episodes of a few ms
+TASK = "tissue_env/Therapy-v0"
+FAULTS = {"sigkill": r"the worker was killed by SIGKILL \(as the OOM killer does\)", "exit": "SystemExit: 3",
+          "os_exit": "the worker exited with status 7", "keyboard": "KeyboardInterrupt",
+          "error": "ValueError: the agent failed"}
+
+
+def _faulty_at(monkeypatch, bad_seed, how):
+    """The agent of seed ``bad_seed``'s episode fails as ``how`` says (forked workers inherit the patch)."""
+    from _fault_fns import Faulty
+
+    from tissue_env import bench
+
+    real = bench.run_episode
+
+    def run(env, agent, seed):
+        return real(env, Faulty(agent, how) if seed == bad_seed else agent, seed)
+
+    monkeypatch.setattr(bench, "run_episode", run)
+
+
+def _clean(seeds):
+    from agents import NoTherapy
+    from tissue_env import bench
+
+    return bench.evaluate(lambda c: NoTherapy(c), TASK, seeds, overrides=EVAL)
+
+
+def test_a_forked_evaluation_gives_the_serial_episodes_in_seed_order():
+    from agents import NoTherapy
+    from tissue_env import bench
+
+    seeds = [7, 3, 3, 9, 1, 4, 2]   # a repeated seed: two records
+    assert bench.evaluate(lambda c: NoTherapy(c), TASK, seeds, overrides=EVAL, workers=2, chunk=2) == _clean(seeds)
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc to find the workers")
+@pytest.mark.parametrize("how", list(FAULTS))
+def test_a_worker_fault_names_the_seed_within_seconds_keeps_the_finished_episodes_and_leaves_no_worker(
+        monkeypatch, how):
+    from agents import NoTherapy
+    from tissue_env import bench
+
+    seeds = list(range(10))
+    clean = _clean(seeds)
+    _faulty_at(monkeypatch, 6, how)
+    before = set(_children(os.getpid()))
+    t0 = time.monotonic()
+    with pytest.raises(bench.EvaluationError, match=rf"the episode of seed 6 failed in worker pid \d+: {FAULTS[how]}; "
+                                                    rf"\d+ of 10 episodes finished") as ei:
+        bench.evaluate(lambda c: NoTherapy(c), TASK, seeds, overrides=EVAL, workers=2, chunk=2)
+    assert time.monotonic() - t0 < 20   # Pool.map waited forever on a dead worker
+    e = ei.value
+    got = [r["seed"] for r in e.records]
+    assert e.seed == 6 and 6 in e.pending and not set(got) & set(e.pending) and set(got) | set(e.pending) == set(seeds)
+    assert {0, 1, 2, 3} <= set(got)   # both workers had finished a chunk before seed 6's was handed out
+    assert got == sorted(got) and e.records == [clean[s] for s in got]   # the very episodes of a clean run
+    assert _wait(lambda: set(_children(os.getpid())) <= before, 5), set(_children(os.getpid())) - before
+    monkeypatch.undo()
+    assert sorted(e.records + _clean(e.pending), key=lambda r: r["seed"]) == clean   # resumed: complete
+
+
+def test_a_serial_fault_keeps_the_finished_episodes(monkeypatch):
+    from agents import NoTherapy
+    from tissue_env import bench
+
+    seeds = [5, 3, 8, 1]
+    clean = _clean(seeds)
+    _faulty_at(monkeypatch, 8, "error")
+    with pytest.raises(bench.EvaluationError, match=r"the episode of seed 8 failed: ValueError: the agent failed; "
+                                                    r"2 of 4 episodes finished") as ei:
+        bench.evaluate(lambda c: NoTherapy(c), TASK, seeds, overrides=EVAL)
+    assert ei.value.records == clean[:2] and ei.value.pending == [8, 1] and ei.value.seed == 8
+    assert isinstance(ei.value.__cause__, ValueError)
+    monkeypatch.undo()
+    _faulty_at(monkeypatch, 8, "keyboard")   # the caller's own Ctrl-C: KeyboardInterrupt as it is, records kept
+    with pytest.raises(KeyboardInterrupt) as ki:
+        bench.evaluate(lambda c: NoTherapy(c), TASK, seeds, overrides=EVAL)
+    assert ki.value.records == clean[:2] and ki.value.pending == [8, 1]
+
+
+def test_a_vector_evaluation_fault_keeps_the_finished_episodes():
+    from _fault_fns import FailsOnCall
+
+    from tissue_env import bench
+
+    seeds = list(range(6))
+    clean = _clean(seeds)
+    # 2 envs, 3 steps an episode: calls 1-3 run seeds 0 and 1 to their end, 4 starts 2 and 3, 5 fails
+    with pytest.raises(bench.EvaluationError, match=r"a batched step failed with the episodes of seeds \[2, 3\] in "
+                                                    r"flight: ValueError: the agent failed on call 5; 2 of 6") as ei:
+        bench.evaluate(FailsOnCall(5), TASK, seeds, overrides=EVAL, n_envs=2, workers=1)
+    e = ei.value
+    assert e.records == clean[:2] and e.pending == [2, 3, 4, 5] and e.seeds == [2, 3] and e.seed is None
+
+
+EVAL_DRIVER = r"""
+import os, signal, sys
+signal.signal(signal.SIGINT, signal.default_int_handler)
+sys.path.insert(0, os.environ["TESTS"])
+from _fault_fns import Faulty
+from agents import NoTherapy
+from tissue_env import bench
+bench.run_episode = (lambda real: lambda env, agent, seed: real(env, Faulty(agent, "slow"), seed))(bench.run_episode)
+bench.evaluate(lambda c: NoTherapy(c), "tissue_env/Therapy-v0", [1, 2, 3, 4], overrides=dict(n0=40, horizon=3,
+               control_interval=0.2, warmup=0.2), workers=2, chunk=1)
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="needs /proc to find the workers")
+def test_sigkill_of_the_evaluating_process_takes_its_workers_with_it(tmp_path):
+    env = dict(ENV, TISSUE_MARK=str(tmp_path / "mark"), TESTS=str(HERE))
+    p = subprocess.Popen([sys.executable, "-c", EVAL_DRIVER], env=env, cwd=tmp_path, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+    marks = lambda: sorted(tmp_path.glob("mark.*"))  # noqa: E731
+    try:
+        assert _wait(lambda: len(marks()) == 2, 90), p.communicate(timeout=5) if p.poll() is not None else "none"
+        workers = [int(m.suffix[1:]) for m in marks()]
+        assert set(workers) <= set(_children(p.pid))
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(10)
+        assert _wait(lambda: all(_gone(w) for w in workers), 5), [w for w in workers if not _gone(w)]
+    finally:
+        if p.poll() is None:
+            p.kill()
+        for m in marks():
+            if not _gone(int(m.suffix[1:])):
+                os.kill(int(m.suffix[1:]), signal.SIGKILL)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,11 +62,58 @@ def _agent(agent_or_factory, config):
     return agent_or_factory if hasattr(agent_or_factory, "predict") else agent_or_factory(config)
 
 
-def _worker(args):
-    task, overrides, factory, seeds = args
+class EvaluationError(RuntimeError):
+    """An evaluation that could not finish, raised as soon as one episode fails (an exception in the env or
+    the agent, or a worker process that died: SIGKILL as the OOM killer sends, ``sys.exit``, a
+    ``KeyboardInterrupt`` raised in a worker).  ``seed``: the failing episode's seed (``seeds``: every episode
+    in flight when a batched step failed; None when no episode was running); ``records``: the episodes that
+    finished, in the order of the seeds asked for; ``pending``: the seeds without a record (the failing one
+    included), so ``evaluate(agent, task, err.pending)`` resumes and ``err.records + that`` completes the
+    evaluation.  The cause, where there is one, is chained (``__cause__``)."""
+
+    def __init__(self, message, seed=None, records=(), pending=(), seeds=None):
+        super().__init__(message)
+        self.seed = seed
+        self.seeds = [seed] if seeds is None and seed is not None else list(seeds or [])
+        self.records = list(records)
+        self.pending = list(pending)
+
+
+def _partial(seeds, out):
+    """(records finished, seeds pending) from ``out`` (one slot per seed, None where not finished)."""
+    return [r for r in out if r is not None], [s for s, r in zip(seeds, out) if r is None]
+
+
+def _failed(what, seeds, out, seed=None, in_flight=None):
+    records, pending = _partial(seeds, out)
+    return EvaluationError(f"evaluate: {what}; {len(records)} of {len(seeds)} episodes finished (kept in "
+                           f".records; .pending lists the {len(pending)} seeds to run again)", seed=seed,
+                           records=records, pending=pending, seeds=in_flight)
+
+
+def _keep(exc, seeds, out):
+    """A KeyboardInterrupt / SystemExit of the caller itself goes on as it is, with the finished episodes
+    attached (``exc.records``, ``exc.pending``: as :class:`EvaluationError`'s)."""
+    exc.records, exc.pending = _partial(seeds, out)
+
+
+def _describe(exc):
+    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+
+
+def _serial(task, overrides, factory, seeds):
     env = _make_env(task, overrides)
     agent = _agent(factory, env.config)
-    return [run_episode(env, agent, s) for s in seeds]
+    out = [None] * len(seeds)
+    for i, s in enumerate(seeds):
+        try:
+            out[i] = run_episode(env, agent, s)
+        except Exception as e:
+            raise _failed(f"the episode of seed {s} failed: {_describe(e)}", seeds, out, seed=s) from e
+        except BaseException as e:   # Ctrl-C (or sys.exit) in this process: the caller's, kept as it is
+            _keep(e, seeds, out)
+            raise
+    return out
 
 
 def evaluate_vector(factory, task, seeds, overrides=None, n_envs=8, workers=None):
@@ -84,6 +132,7 @@ def evaluate_vector(factory, task, seeds, overrides=None, n_envs=8, workers=None
         venv = TherapyVectorEnv(n, preset=task, workers=workers, **kw)
     else:
         venv = TherapyVectorEnv(n, config=task, workers=workers, **kw)
+    out, seed_of = {}, []
     try:
         agent = _agent(factory, venv.config)
         queue = list(reversed(seeds))
@@ -93,7 +142,7 @@ def evaluate_vector(factory, task, seeds, overrides=None, n_envs=8, workers=None
         blank = next(o for o in obs if o is not None)
         acc = [[0.0, 0, 0.0, 0.0] for _ in range(n)]  # return, steps, dose, max toxicity
         start = np.ones(n, dtype=bool)
-        state, out = None, {}
+        state = None
         while any(s is not None for s in seed_of):
             batch = venv.batch_obs([o if o is not None else blank for o in obs])
             actions, state = agent.predict(batch, state, start.copy(), deterministic=True)
@@ -123,16 +172,174 @@ def evaluate_vector(factory, task, seeds, overrides=None, n_envs=8, workers=None
                 for i, r in enumerate(venv.run_each(cmds)):
                     if r is not None:
                         obs[i] = r[0]
+    except Exception as e:   # one bad episode (or lane) must not discard the finished ones
+        live = [s for s in seed_of if s is not None]
+        done = [out.get(s) for s in seeds]
+        raise _failed(f"a batched step failed with the episodes of seeds {live} in flight: {_describe(e)}", seeds,
+                      done, seed=live[0] if len(live) == 1 else None, in_flight=live) from e
+    except BaseException as e:
+        _keep(e, seeds, [out.get(s) for s in seeds])
+        raise
     finally:
         venv.close()
     return [out[s] for s in seeds]
 
 
-_JOB = None  # (task, overrides, factory) of the evaluation in flight: forked workers inherit it unpickled
+_JOB = None  # (env, factory) of the evaluation in flight: forked workers inherit it unpickled
+STOP_GRACE = 2.0   # seconds a stopped worker gets to exit after SIGTERM before SIGKILL
 
 
-def _forked(seeds):
-    return _worker((*_JOB, seeds))
+def _die_with_parent(parent_pid):
+    """In a forked worker: exit when the evaluating process is gone (Linux: the kernel's parent-death signal,
+    at once; elsewhere a watchdog thread, within ~0.25 s), and leave Ctrl-C to the parent."""
+    import signal
+
+    from .sweep import _watch_parent
+
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    _watch_parent(parent_pid)   # also covers a parent that died before the prctl above
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+
+def _child(conn, parent_pid):
+    """A forked worker: run the chunks of (index, seed) the parent sends, reporting each episode's start and
+    record; an exception (any: KeyboardInterrupt and SystemExit too) is reported and ends the worker."""
+    _die_with_parent(parent_pid)
+    env, factory = _JOB
+    i = None
+    try:
+        agent = _agent(factory, env.config)
+        while True:
+            work = conn.recv()
+            if work is None:
+                break
+            for i, s in work:
+                conn.send(("start", i))
+                rec = run_episode(env, agent, s)
+                conn.send(("done", i, rec))
+            i = None
+            conn.send(("idle",))
+    except BaseException as e:   # reported to the parent, which raises EvaluationError naming the seed
+        try:
+            conn.send(("error", i, _describe(e)))
+        except BaseException:
+            pass
+        os._exit(1)
+    os._exit(0)
+
+
+def _stop(procs):
+    """End every worker still alive: SIGTERM, then SIGKILL after STOP_GRACE (a stopped one, too); reap all."""
+    import time
+
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    end = time.monotonic() + STOP_GRACE
+    for p in procs:
+        p.join(max(0.0, end - time.monotonic()))
+    for p in procs:
+        if p.is_alive():
+            p.kill()
+            p.join(5.0)
+
+
+def _exit_text(code):
+    import signal
+
+    if code is None:
+        return "ended"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return f"was killed by {name}" + (" (as the OOM killer does)" if name == "SIGKILL" else "")
+    return f"exited with status {code}"
+
+
+def _evaluate_forked(task, overrides, factory, seeds, workers, chunk):
+    """:func:`evaluate` over ``workers`` forked processes, ``chunk`` seeds handed out at a time."""
+    from multiprocessing.connection import wait
+
+    global _JOB
+    env = _make_env(task, overrides)   # a bad configuration is refused here, before any worker starts
+    out = [None] * len(seeds)
+    todo = [list(enumerate(seeds))[k: k + chunk] for k in range(0, len(seeds), chunk)]
+    todo.reverse()
+    ctx = mp.get_context("fork")
+    procs, conns, running, alive = [], [], [], []
+    _JOB = (env, factory)
+    try:
+        for _ in range(min(workers, len(todo))):
+            a, b = ctx.Pipe()
+            p = ctx.Process(target=_child, args=(b, os.getpid()), daemon=True)
+            p.start()
+            b.close()
+            procs.append(p)
+            conns.append(a)
+            running.append(None)
+            alive.append(True)
+        for c in conns:
+            c.send(todo.pop())
+
+        def fail(w, what):
+            i = running[w]
+            s = seeds[i] if i is not None else None
+            where = f"the episode of seed {s}" if s is not None else "a worker between episodes"
+            return _failed(f"{where} failed in worker pid {procs[w].pid}: {what}", seeds, out, seed=s)
+
+        def handle(w, msg):
+            kind = msg[0]
+            if kind == "start":
+                running[w] = msg[1]
+            elif kind == "done":
+                out[msg[1]] = msg[2]
+                running[w] = None
+            elif kind == "error":
+                running[w] = msg[1]
+                raise fail(w, msg[2])
+            elif todo:   # idle
+                conns[w].send(todo.pop())
+            else:
+                conns[w].send(None)
+                alive[w] = False
+
+        while any(alive):
+            ready = wait([c for c, a in zip(conns, alive) if a] + [p.sentinel for p, a in zip(procs, alive) if a])
+            for w in range(len(procs)):
+                if not alive[w]:
+                    continue
+                c = conns[w]
+                if c in ready or procs[w].sentinel in ready:
+                    try:
+                        while alive[w] and c.poll():
+                            handle(w, c.recv())
+                    except (EOFError, OSError):
+                        pass
+                    if alive[w] and procs[w].sentinel in ready:   # gone without a word: killed, or os._exit
+                        procs[w].join(1.0)
+                        raise fail(w, f"the worker {_exit_text(procs[w].exitcode)}")
+    except EvaluationError:
+        _stop(procs)
+        raise
+    except BaseException as e:   # Ctrl-C in this process: stop the workers, keep what finished
+        _stop(procs)
+        _keep(e, seeds, out)
+        raise
+    finally:
+        _JOB = None
+        for c in conns:
+            c.close()
+    _stop(procs)
+    return out
 
 
 def evaluate(agent, task, seeds=TEST_SEEDS, overrides=None, workers=1, chunk=None, n_envs=None):
@@ -142,24 +349,25 @@ def evaluate(agent, task, seeds=TEST_SEEDS, overrides=None, workers=1, chunk=Non
     in seed order.  ``n_envs``: through the native vector env,
     :func:`evaluate_vector` (batched predict; ``workers`` lanes).  Otherwise
     ``workers > 1`` spreads the seeds over forked processes (where fork
-    exists; the agent is inherited, so a lambda will do)."""
-    global _JOB
+    exists; the agent is inherited, so a lambda will do).
+
+    Faults: the first episode that fails (an exception in the env or the
+    agent; a worker that dies, e.g. SIGKILL by the OOM killer, ``sys.exit``
+    or a ``KeyboardInterrupt`` raised in a worker) raises
+    :class:`EvaluationError` naming its seed, with the episodes that had
+    finished (``.records``) and the seeds still to run (``.pending``);
+    the other workers are stopped (and workers end with the evaluating
+    process, even a SIGKILLed one).  A Ctrl-C of the caller raises
+    KeyboardInterrupt as it is, with the same ``.records`` and ``.pending``."""
     factory = agent
     seeds = list(seeds)
     if n_envs is not None:
         return evaluate_vector(factory, task, seeds, overrides, n_envs=n_envs,
                                workers=None if workers <= 1 else workers)
     if workers <= 1 or len(seeds) < 2 or "fork" not in mp.get_all_start_methods():
-        return _worker((task, overrides, factory, seeds))
+        return _serial(task, overrides, factory, seeds)
     chunk = chunk or max(1, math.ceil(len(seeds) / (4 * workers)))
-    parts = [seeds[i: i + chunk] for i in range(0, len(seeds), chunk)]
-    _JOB = (task, overrides, factory)
-    try:
-        with mp.get_context("fork").Pool(workers) as pool:
-            out = pool.map(_forked, parts)
-    finally:
-        _JOB = None
-    return [r for part in out for r in part]
+    return _evaluate_forked(task, overrides, factory, seeds, workers, chunk)
 
 
 @dataclass(frozen=True)
