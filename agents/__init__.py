@@ -10,58 +10,17 @@ call of the PettingZoo env.
 import numpy as np
 
 from .base import Agent, ParallelAdapter, action_from_doses
+from .loading import ModelFileError, load_sb3
 from .mixture import MixturePredictor
 from .reference import AdaptiveTherapy, PhenotypeInference, ResidentLossFeedback, ToxicityAware, reference_policy
 from .scripted import ConstantDose, MeanField, NoTherapy, Threshold
 
 __all__ = ["Agent", "ParallelAdapter", "action_from_doses", "NoTherapy", "ConstantDose", "Threshold", "MeanField",
            "MixturePredictor", "AdaptiveTherapy", "ToxicityAware", "ResidentLossFeedback", "PhenotypeInference",
-           "reference_policy", "load_sb3", "check_spaces", "NormalizedObservations", "SCRIPTED"]
+           "reference_policy", "load_sb3", "ModelFileError", "check_spaces", "NormalizedObservations", "SCRIPTED"]
 
 SCRIPTED = {"no_therapy": NoTherapy, "constant": ConstantDose, "threshold": Threshold, "mean_field": MeanField,
             "mixture": MixturePredictor}
-
-
-def load_sb3(path, algo=None, device="cpu", env=None):
-    """Load a Stable-Baselines3 model saved by scripts/train/train_sb3.py.
-    ``algo`` (e.g. "PPO") is read from the sidecar ``<path>.json`` when not
-    given.  With ``env`` (an env, or a registered id), the model's
-    observation and action spaces must equal the env's: a model trained on
-    ``TherapySymmetric-v0`` (actions in [-1, 1]) would otherwise act on
-    ``Therapy-v0`` with its actions taken as doses.  Needs the ``rl`` extra."""
-    import json
-    from pathlib import Path
-
-    try:
-        import stable_baselines3 as sb3
-    except ModuleNotFoundError:
-        raise ModuleNotFoundError("load_sb3 needs stable-baselines3: install the 'rl' extra "
-                                  "(pip install 'tissue_env[rl]')") from None
-
-    p = Path(path)
-    meta_path = p.with_suffix(".json")
-    meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    if algo is None:
-        if "algo" not in meta:
-            raise ValueError(f"algo not given and {meta_path} missing; pass algo='PPO' (or the algorithm used)")
-        algo = meta.get("sb3_algo", meta["algo"])   # the zoo's "PPO-norm" is SB3's PPO behind VecNormalize
-    if hasattr(sb3, algo):
-        cls = getattr(sb3, algo)
-    else:
-        try:
-            import sb3_contrib
-        except ModuleNotFoundError:
-            sb3_contrib = None
-        if sb3_contrib is None or not hasattr(sb3_contrib, algo):
-            raise ValueError(f"algo = {algo!r} is invalid; allowed: an algorithm of stable_baselines3 (PPO, SAC, "
-                             f"...) or of sb3_contrib (RecurrentPPO, ...; pip install sb3-contrib)")
-        cls = getattr(sb3_contrib, algo)
-    model = cls.load(p, device=device)
-    if env is not None:
-        check_spaces(model, env, trained_on=meta.get("env"))
-    if meta.get("obs_norm") is not None:   # trained behind VecNormalize: apply its frozen statistics
-        model = NormalizedObservations(model, **meta["obs_norm"])
-    return model
 
 
 class NormalizedObservations:
@@ -80,6 +39,11 @@ class NormalizedObservations:
         if self.mean.shape != model.observation_space.shape or self.scale.shape != self.mean.shape:
             raise ValueError(f"obs_norm: mean {self.mean.shape} / var {self.scale.shape} do not match the model's "
                              f"observation space {model.observation_space.shape}")
+        if not (np.all(np.isfinite(self.mean)) and np.all(np.isfinite(self.scale)) and np.all(self.scale > 0)
+                and np.isfinite(self.clip_obs) and self.clip_obs > 0):
+            raise ValueError(f"obs_norm: mean, var (>= 0), epsilon and clip_obs (> 0) must be finite; got mean "
+                             f"{self.mean.tolist()}, sqrt(var + epsilon) {self.scale.tolist()}, clip_obs "
+                             f"{self.clip_obs!r}")
         self.observation_space = model.observation_space
         self.action_space = model.action_space
 

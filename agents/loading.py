@@ -1,0 +1,255 @@
+"""Loading Stable-Baselines3 models saved by the project's training scripts (or by RL Zoo), checked.
+
+:func:`load_sb3` reads a model ``.zip``, its sidecar ``<name>.json`` (``final.json`` beside ``final.zip``:
+the algorithm, the env, the frozen observation statistics of a VecNormalize run as ``obs_norm``) and a
+``vecnormalize.pkl`` where one was saved beside the model (RL Zoo: ``<log>/<env>.zip`` with
+``<log>/<env>/vecnormalize.pkl``; SB3's CheckpointCallback: ``<prefix>_vecnormalize_<N>_steps.pkl`` next to
+``<prefix>_<N>_steps.zip``).  Every broken file (missing, a directory, truncated or not a model, unreadable or
+malformed JSON, an unknown algorithm, statistics of the wrong shape, negative variance or NaN) raises
+:class:`ModelFileError`, a ValueError naming the file and what is wrong, before torch sees anything; a model
+trained behind VecNormalize never loads without its statistics.
+"""
+from __future__ import annotations
+
+import json
+import math
+import pickle
+import re
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+NORM = "-norm"   # the zoo's label of an algorithm trained behind VecNormalize (tissue_env.studies.zoo.NORM)
+STATS_KEYS = ("mean", "var", "epsilon", "clip_obs")
+
+
+class ModelFileError(ValueError):
+    """A model file, its sidecar JSON or its normalisation statistics cannot be used as they are; the message
+    names the file and what is wrong."""
+
+
+def _model_path(path):
+    p = Path(path)
+    if p.is_dir():
+        hint = f" ({p / 'final.zip'} is one)" if (p / "final.zip").is_file() else ""
+        raise ModelFileError(f"{p} is a directory; allowed: a model .zip saved by SB3's model.save(){hint}")
+    if p.is_file():
+        return p
+    if p.suffix != ".zip" and p.with_name(p.name + ".zip").is_file():   # SB3 accepts the name without .zip
+        return p.with_name(p.name + ".zip")
+    raise ModelFileError(f"{p}: no such file; allowed: a model .zip saved by SB3's model.save()")
+
+
+def _read_meta(p):
+    """(sidecar path, its JSON object or None when there is none)."""
+    mp = p.with_suffix(".json")
+    if not mp.exists():
+        return mp, None
+    try:
+        text = mp.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ModelFileError(f"{mp}: cannot be read: {e}") from None
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ModelFileError(f"{mp}: not valid JSON ({e})") from None
+    if not isinstance(meta, dict):
+        raise ModelFileError(f"{mp}: holds a JSON {type(meta).__name__}; allowed: an object with 'algo' (and "
+                             f"'env', 'obs_norm', ...)")
+    return mp, meta
+
+
+def algorithm(name, where="algo"):
+    """The SB3 (or sb3_contrib) algorithm class called ``name``; ValueError naming ``where`` it came from."""
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    err = ModelFileError if where != "algo" else ValueError
+    allowed = "an algorithm of stable_baselines3 (PPO, SAC, ...) or of sb3_contrib (RecurrentPPO, ...)"
+    if not isinstance(name, str) or not name.isidentifier() or name.startswith("_"):
+        raise err(f"{where} = {name!r} is invalid; allowed: {allowed}")
+    import stable_baselines3 as sb3
+
+    cls = getattr(sb3, name, None)
+    if cls is None:
+        try:
+            import sb3_contrib
+        except ModuleNotFoundError:
+            sb3_contrib = None
+        cls = getattr(sb3_contrib, name, None) if sb3_contrib is not None else None
+        if cls is None:
+            raise err(f"{where} = {name!r} is invalid; allowed: {allowed}"
+                      + ("" if sb3_contrib is not None else " (pip install sb3-contrib)"))
+    if not (isinstance(cls, type) and issubclass(cls, BaseAlgorithm)):
+        raise err(f"{where} = {name!r} is invalid (not an algorithm class); allowed: {allowed}")
+    return cls
+
+
+def _check_zip(p):
+    """A complete zip with what SB3's save() writes, before SB3 (whose answers are an AssertionError or a
+    torch RuntimeError) reads it."""
+    try:
+        with zipfile.ZipFile(p) as z:
+            names = set(z.namelist())
+            bad = z.testzip()
+    except Exception as e:   # BadZipFile, EOFError, NotImplementedError (a damaged compression field), ...
+        raise ModelFileError(f"{p}: not a readable zip archive ({type(e).__name__}: {e}): truncated, or not a "
+                             f"model saved by SB3") from None
+    if bad is not None:
+        raise ModelFileError(f"{p}: member {bad!r} is damaged (its CRC does not match): truncated or corrupt")
+    missing = sorted({"data", "policy.pth"} - names)
+    if missing:
+        raise ModelFileError(f"{p}: lacks {missing}: truncated, or not a zip written by an SB3 model's save()")
+
+
+def vecnormalize_candidates(p):
+    """Where a VecNormalize's statistics may lie for model ``p``, in order: SB3's CheckpointCallback's sibling
+    (``<prefix>_vecnormalize_<N>_steps.pkl``), RL Zoo's ``<dir>/<stem>/vecnormalize.pkl`` (beside the final
+    ``<dir>/<env>.zip``), ``<dir>/vecnormalize.pkl``; else every ``<dir>/*/vecnormalize.pkl`` (RL Zoo's
+    ``best_model.zip`` and checkpoints sit beside the ``<env>/`` folder)."""
+    d = p.parent
+    m = re.fullmatch(r"(.*)_(\d+)_steps", p.stem)
+    first = ([d / f"{m.group(1)}_vecnormalize_{m.group(2)}_steps.pkl"] if m else []) + [
+        d / p.stem / "vecnormalize.pkl", d / "vecnormalize.pkl"]
+    for c in first:
+        if c.is_file():
+            return [c]
+    return sorted(c for c in d.glob("*/vecnormalize.pkl") if c.is_file())
+
+
+def _stats_from_pkl(pkl):
+    """The observation statistics of a pickled VecNormalize (None if it did not normalise observations)."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    try:
+        with open(pkl, "rb") as fh:
+            vn = pickle.load(fh)   # SB3's own format (as trusted as the model zip beside it)
+    except Exception as e:
+        raise ModelFileError(f"{pkl}: cannot be read as SB3's VecNormalize: {type(e).__name__}: {e}") from None
+    if not isinstance(vn, VecNormalize):
+        raise ModelFileError(f"{pkl}: holds a {type(vn).__name__}; allowed: a VecNormalize saved by its save()")
+    if not vn.norm_obs:
+        return None
+    if isinstance(vn.obs_rms, dict):
+        raise ModelFileError(f"{pkl}: normalises a Dict observation ({sorted(vn.obs_rms)}); load_sb3 applies the "
+                             f"statistics of a Box observation only")
+    return {"mean": vn.obs_rms.mean, "var": vn.obs_rms.var, "epsilon": vn.epsilon, "clip_obs": vn.clip_obs}
+
+
+def check_stats(stats, shape, where):
+    """The statistics as NormalizedObservations takes them (float64 arrays of ``shape``, finite, var >= 0,
+    epsilon and clip_obs finite and > 0), or ModelFileError naming ``where`` they came from."""
+    if not isinstance(stats, dict):
+        raise ModelFileError(f"{where} = {stats!r:.80} is invalid; allowed: an object with {list(STATS_KEYS)}")
+    unknown = sorted(set(stats) - set(STATS_KEYS))
+    if unknown or "mean" not in stats or "var" not in stats:
+        raise ModelFileError(f"{where}: keys {sorted(stats)} are invalid; allowed: 'mean' and 'var', optionally "
+                             f"'epsilon' and 'clip_obs'")
+    out = {}
+    for k in ("mean", "var"):
+        try:
+            a = np.asarray(stats[k], dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ModelFileError(f"{where}.{k} is invalid: not an array of numbers") from None
+        if a.shape != tuple(shape):
+            raise ModelFileError(f"{where}.{k} has shape {a.shape}; allowed: the model's observation shape "
+                                 f"{tuple(shape)}")
+        bad = np.flatnonzero(~np.isfinite(a) | ((a < 0) if k == "var" else False))
+        if bad.size:
+            i = int(bad[0])
+            raise ModelFileError(f"{where}.{k}[{i}] = {float(a.flat[i])!r} is invalid; allowed: a finite number"
+                                 + (" >= 0 (a variance)" if k == "var" else ""))
+        out[k] = a
+    for k, default in (("epsilon", 1e-8), ("clip_obs", 10.0)):
+        v = stats.get(k, default)
+        ok = isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool)
+        if not (ok and math.isfinite(v) and v > 0):
+            raise ModelFileError(f"{where}.{k} = {v!r} is invalid; allowed: a finite number > 0")
+        out[k] = float(v)
+    return out
+
+
+def load_sb3(path, algo=None, device="cpu", env=None, vecnormalize=None):
+    """Load a Stable-Baselines3 model saved by scripts/train/train_sb3.py,
+    scripts/train/train_zoo.py or RL Zoo.  ``algo`` (e.g. "PPO") is read
+    from the sidecar ``<path>.json`` when not given.  With ``env`` (an env,
+    or a registered id), the model's observation and action spaces must
+    equal the env's: a model trained on ``TherapySymmetric-v0`` (actions in
+    [-1, 1]) would otherwise act on ``Therapy-v0`` with its actions taken as
+    doses.
+
+    Normalisation: a model trained behind VecNormalize acts on raw
+    observations through :class:`NormalizedObservations`, with the
+    statistics of ``obs_norm`` in the sidecar or of a ``vecnormalize.pkl``
+    saved beside the model (``vecnormalize``: its path; default: looked for
+    where RL Zoo and SB3's CheckpointCallback put it,
+    :func:`vecnormalize_candidates`).  Both present must agree; a model
+    labelled ``-norm`` without either is refused.  Every broken file raises
+    :class:`ModelFileError` naming it.  Needs the ``rl`` extra."""
+    try:
+        import stable_baselines3  # noqa: F401
+    except ModuleNotFoundError:
+        raise ModuleNotFoundError("load_sb3 needs stable-baselines3: install the 'rl' extra "
+                                  "(pip install 'tissue_env[rl]')") from None
+    from . import NormalizedObservations, check_spaces
+
+    p = _model_path(path)
+    mp, meta = _read_meta(p)
+    labelled = None   # the '-norm' label that says the model was trained behind VecNormalize
+    if meta is not None:
+        labelled = next((f"{k} = {meta[k]!r}" for k in ("algo", "label", "sb3_algo")
+                         if isinstance(meta.get(k), str) and meta[k].endswith(NORM)), None)
+    if algo is None:
+        if meta is None:
+            raise ModelFileError(f"{p}: the algorithm is unknown: its sidecar {mp} is missing; pass algo='PPO' "
+                                 f"(or the algorithm used)")
+        key = "sb3_algo" if "sb3_algo" in meta else "algo"
+        if key not in meta:
+            raise ModelFileError(f"{mp}: no 'algo' key (keys {sorted(meta)}); allowed: 'algo' naming the "
+                                 f"algorithm, or pass algo='PPO' (or the algorithm used)")
+        name = meta[key]
+        if key == "algo" and isinstance(name, str) and name.endswith(NORM):   # the zoo's "PPO-norm": SB3's PPO
+            name = name[: -len(NORM)]
+        cls = algorithm(name, f"{mp}: {key}")
+    else:
+        cls = algorithm(algo)
+    _check_zip(p)
+    try:
+        model = cls.load(p, device=device)
+    except ImportError:
+        raise
+    except Exception as e:   # the zip's content is not a model of this algorithm
+        raise ModelFileError(f"{p}: SB3 could not load it as {cls.__name__}: {type(e).__name__}: {e}") from e
+    if env is not None:
+        trained_on = meta.get("env") if meta is not None and isinstance(meta.get("env"), str) else None
+        check_spaces(model, env, trained_on=trained_on)
+    shape = model.observation_space.shape
+    stats, source = None, None
+    if meta is not None and meta.get("obs_norm") is not None:
+        stats, source = check_stats(meta["obs_norm"], shape, f"{mp}: obs_norm"), mp
+    if vecnormalize is not None:
+        pkls = [Path(vecnormalize)]
+        if not pkls[0].is_file():
+            raise ModelFileError(f"vecnormalize = {str(vecnormalize)!r}: no such file")
+    else:
+        pkls = vecnormalize_candidates(p)
+    if len(pkls) > 1:
+        raise ModelFileError(f"{p}: several VecNormalize statistics beside it ({[str(c) for c in pkls]}); pass "
+                             f"vecnormalize= the one it was trained with")
+    if pkls:
+        found = _stats_from_pkl(pkls[0])
+        if found is not None:
+            found = check_stats(found, shape, str(pkls[0]))
+            if stats is not None and not all(np.array_equal(stats[k], found[k]) for k in STATS_KEYS):
+                raise ModelFileError(f"{mp}: obs_norm and {pkls[0]} hold different statistics; allowed: one set "
+                                     f"(which was the model trained with?)")
+            stats, source = found, pkls[0]
+        elif stats is None:
+            source = pkls[0]   # a VecNormalize of rewards only: the observations are the model's as they are
+    if stats is None and source is None and labelled is not None:
+        raise ModelFileError(f"{mp}: {labelled} says the model was trained behind VecNormalize, but no statistics "
+                             f"are there: no obs_norm in it and no vecnormalize.pkl beside {p.name}; refusing to "
+                             f"act on raw observations")
+    if stats is not None:
+        model = NormalizedObservations(model, **stats)
+    return model
