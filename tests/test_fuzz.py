@@ -249,3 +249,121 @@ def test_fuzz_save_file_meta(which, key, value):
     buf = io.BytesIO()
     np.savez(buf, **d)
     _load_and_check(buf.getvalue())
+
+
+# ----------------------------------------------------------------------------------------- model files
+# what agents.load_sb3 reads: a model zip, its sidecar final.json and a vecnormalize.pkl beside it (issue 24,
+# point 6): each either loads (obs statistics applied wherever there are some) or is refused with a
+# ModelFileError naming the file; never another exception (AssertionError, torch's RuntimeError, TypeError,
+# JSONDecodeError, a path that becomes nope.zip.zip, statistics that fail later inside torch)
+@lru_cache(maxsize=1)
+def _model_blobs():
+    """(zip bytes, observation size, vecnormalize.pkl bytes) of a tiny PPO on the easy task."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from tissue_env.envs.therapy_env import make_registered
+
+    env = make_registered("tissue_env/TherapyEasy-v0")
+    model = sb3.PPO("MlpPolicy", env, n_steps=16, batch_size=16, device="cpu", seed=0, policy_kwargs={"net_arch": [4]})
+    buf = io.BytesIO()
+    model.save(buf)
+    vn = VecNormalize(DummyVecEnv([lambda: env]), norm_obs=True, norm_reward=False)
+    path = _DIR / "vn.pkl"
+    vn.save(str(path))
+    return buf.getvalue(), env.observation_space.shape[0], path.read_bytes()
+
+
+json_values = st.recursive(st.none() | st.booleans() | st.floats() | st.integers(-2, 10 ** 30) | st.text(max_size=6)
+                           | st.sampled_from(["PPO", "SAC", "PPO-norm", "__name__", "common", "BaseAlgorithm"]),
+                           lambda c: st.lists(c, max_size=3) | st.dictionaries(st.text(max_size=5), c, max_size=3),
+                           max_leaves=6)
+
+
+@st.composite
+def obs_norms(draw, dim):
+    def arr(good):
+        kind = draw(st.sampled_from(["ok", "ok", "short", "nan", "neg", "inf", "junk"]))
+        a = [float(draw(st.floats(0.01, 2.0))) if good else float(draw(st.floats(-2, 2))) for _ in range(dim)]
+        if kind == "short":
+            a = a[:-1]
+        elif kind in ("nan", "neg", "inf"):
+            a[draw(st.integers(0, dim - 1))] = {"nan": math.nan, "neg": -1.0, "inf": math.inf}[kind]
+        elif kind == "junk":
+            a = draw(json_values)
+        return a
+    out = {"mean": arr(False), "var": arr(True)}
+    for k in ("epsilon", "clip_obs"):
+        if draw(st.booleans()):
+            out[k] = draw(st.sampled_from([1e-8, 10.0, 0, -1.0, math.nan, "x", True]))
+    if draw(st.integers(0, 5)) == 0:
+        out[draw(st.text(max_size=4))] = 1
+    return out
+
+
+@st.composite
+def model_dirs(draw):
+    blob, dim, pkl = _model_blobs()
+    d = Path(tempfile.mkdtemp(dir=_DIR))
+    zkind = draw(st.sampled_from(["ok", "ok", "ok", "truncate", "flip", "zero", "missing", "dir"]))
+    rng = np.random.default_rng(draw(st.integers(0, 2 ** 32 - 1)))
+    data = bytearray(blob)
+    if zkind == "truncate":
+        data = data[: int(rng.integers(0, len(data)))]
+    elif zkind == "flip":
+        for _ in range(int(rng.integers(1, 8))):
+            i = int(rng.integers(len(data)))
+            data[i] ^= int(rng.integers(1, 256))
+    elif zkind == "zero":
+        i = int(rng.integers(len(data)))
+        data[i: i + int(rng.integers(1, 200))] = bytes(min(len(data) - i, 200))[: len(data[i: i + 200])]
+    name = draw(st.sampled_from(["final.zip", "tissue_env-TherapyEasy-v0.zip", "best_model.zip", "m_64_steps.zip"]))
+    if zkind != "missing":
+        (d / name).write_bytes(bytes(data))
+    meta = draw(st.none() | st.fixed_dictionaries({}, optional={
+        "algo": st.sampled_from(["PPO", "PPO-norm", "SAC"]) | json_values, "sb3_algo": st.just("PPO") | json_values,
+        "label": st.sampled_from(["PPO", "PPO-norm"]) | json_values, "env": json_values,
+        "obs_norm": st.none() | obs_norms(dim) | json_values}) | json_values | st.text(max_size=20))
+    if meta is not None:
+        side = (d / name).with_suffix(".json")
+        side.write_text(meta if isinstance(meta, str) else json.dumps(meta))
+    where = draw(st.sampled_from([None, None, "beside", "zoo", "checkpoint", "junk"]))
+    if where is not None:
+        target = {"beside": d / "vecnormalize.pkl", "zoo": d / Path(name).stem / "vecnormalize.pkl",
+                  "checkpoint": d / "m_vecnormalize_64_steps.pkl", "junk": d / "vecnormalize.pkl"}[where]
+        target.parent.mkdir(exist_ok=True)
+        target.write_bytes(pkl if where != "junk" else bytes(rng.integers(0, 256, 64, dtype=np.uint8)))
+    path = d if zkind == "dir" else d / draw(st.sampled_from([name, Path(name).stem]))
+    return path, meta, where
+
+
+@examples(30)
+@given(case=model_dirs(), algo=st.none() | st.sampled_from(["PPO", "SAC", "__class__", "nope"]))
+def test_fuzz_model_files(case, algo):
+    from agents import ModelFileError, NormalizedObservations, load_sb3
+
+    path, meta, where = case
+    try:
+        with budget():
+            m = load_sb3(path, algo=algo)
+    except ModelFileError as e:
+        assert str(path.parent if path.name not in str(e) else path) in str(e) or "vecnormalize" in str(e), str(e)
+        event("model file: refused (ModelFileError)")
+        return
+    except ValueError as e:   # the algo argument itself (not the file)
+        assert algo is not None and str(e).startswith(f"algo = {algo!r} is invalid"), str(e)
+        event("model file: refused (algo argument)")
+        return
+    event("model file: loaded")
+    assert hasattr(m, "predict")
+    norm = isinstance(meta, dict) and any(isinstance(meta.get(k), str) and meta[k].endswith("-norm")
+                                          for k in ("algo", "label", "sb3_algo"))
+    findable = where in ("beside", "zoo") or (where == "checkpoint" and path.name.startswith("m_64"))
+    has_stats = (isinstance(meta, dict) and meta.get("obs_norm") is not None) or findable
+    assert not norm or has_stats   # a '-norm' model never loads without statistics
+    if isinstance(meta, dict) and meta.get("obs_norm") is not None:
+        assert isinstance(m, NormalizedObservations)   # the sidecar's statistics are applied, never dropped
+    if isinstance(m, NormalizedObservations):
+        obs = np.zeros(m.observation_space.shape, np.float32)
+        a, _ = m.predict(obs)
+        assert np.all(np.isfinite(a))

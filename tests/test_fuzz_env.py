@@ -10,7 +10,7 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from tissue_env.envs import PK, Biopsy, Therapy, TherapyEnv, Toxicity, preset
@@ -149,3 +149,182 @@ def test_random_actions_are_refused_clearly_before_anything_moves_or_accepted(en
     assert doses.shape == (2,) and np.all((0 <= doses) & (doses <= 1))
     obs, r, *_ = env.step(action)
     assert np.all(np.isfinite(obs)) and math.isfinite(r)
+
+
+# ------------------------------------------------------------------ task configurations at the edges
+# issue 24, points 3 and 5: reward weights whose rewards overflow, ints beyond float range, numpy scalars,
+# horizons without bound, f0 at its ends, many therapies and patient parameters (the corner check was
+# exponential in them).  Each drawn configuration is built twice, once with numpy scalars where Python numbers
+# were drawn: both refused with a ValueError naming what is wrong, or both the same configuration; it builds
+# within a second, and an episode of it pays finite rewards (the failure charge to the horizon included).
+EDGE = settings(max_examples=600 if LONG else 40, deadline=None, derandomize=not LONG,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+big = st.sampled_from([0, 1, 1e6, 1e6 + 1, 1e300, 1e308, 10 ** 400, -(10 ** 400), math.inf, math.nan])
+weight = st.one_of(st.floats(0, 10), big)
+unit = st.one_of(st.floats(0.01, 0.999), st.sampled_from([0.985, 0.99, 0.995, 0.999, 1.0, 10 ** 400]))
+TH_PARAMS = ("a0", "p0", "gamma", "K", "lam", "r0", "v0", "Dr")
+
+
+@st.composite
+def edge_configs(draw):
+    kw = {"n0": draw(st.integers(16, 100)), "control_interval": 0.05, "warmup": 0.2}
+    if draw(st.booleans()):
+        kw["reward"] = ("rw", {k: draw(weight) for k in draw(st.sets(st.sampled_from(
+            ["fraction", "dose", "resident_loss", "solidity", "extinction", "failure"]), max_size=4))})
+    if draw(st.booleans()):
+        kw["horizon"] = draw(st.integers(1, 30) | st.sampled_from([10 ** 6, 10 ** 6 + 1, 10 ** 400]))
+    if draw(st.booleans()):
+        kw["f0"] = draw(unit)
+    if draw(st.booleans()):
+        kw["f_max"] = draw(unit)
+    if draw(st.booleans()):
+        kw["progression"] = draw(st.none() | unit)
+    if draw(st.booleans()):
+        kw["pk"] = ("pk", draw(st.floats(0.1, 20) | big), draw(st.floats(0.1, 5) | big))
+    n_th = draw(st.integers(1, 6))
+    kw["therapies"] = [("th", f"t{i}", draw(st.sampled_from(TH_PARAMS[:4])), draw(st.floats(-0.3, 0.3)),
+                        draw(st.sampled_from(["add", "scale"])), draw(st.floats(0, 1)), draw(st.floats(0, 1) | big))
+                       for i in range(n_th)]
+    if draw(st.booleans()):
+        vs = [(f"v{i}", {p: (0.0, draw(st.floats(0, 0.1))) for p in draw(st.sets(st.sampled_from(TH_PARAMS[:4]),
+                                                                                 min_size=1, max_size=3))})
+              for i in range(draw(st.integers(0, 2)))]
+        kw["variation"] = ("var", vs, draw(st.floats(0, 0.3)), draw(st.sets(st.sampled_from(TH_PARAMS), min_size=1)))
+    return kw
+
+
+def _materialise(kw, wrap):
+    """The drawn fields as TherapyConfig arguments; ``wrap``: numpy scalars for every real number drawn."""
+    from tissue_env.envs import RewardWeights, Shift, Variant, Variation
+
+    def num(v):
+        if not wrap or isinstance(v, bool) or not isinstance(v, (int, float)):
+            return v
+        if isinstance(v, int):
+            return np.int64(v) if -2 ** 63 <= v < 2 ** 63 else v
+        return np.float64(v)
+
+    out = {}
+    for k, v in kw.items():
+        if k == "reward":
+            out[k] = RewardWeights(**{f: num(x) for f, x in v[1].items()})
+        elif k == "pk":
+            out[k] = PK(tau=num(v[1]), ec50=num(v[2]))
+        elif k == "therapies":
+            out[k] = tuple(Therapy(n, (Shift(p, num(m), mode),), selectivity=num(sel), cost=num(c))
+                           for _, n, p, m, mode, sel, c in v)
+        elif k == "variation":
+            _, vs, spread, params = v
+            out[k] = Variation(variants=tuple(Variant(n, {p: (num(a), num(b)) for p, (a, b) in sh.items()})
+                                              for n, sh in vs), spread=num(spread), params=tuple(sorted(params)))
+        else:
+            out[k] = num(v)
+    return out
+
+
+def _outcome(kw, wrap):
+    import time as _time
+
+    t0 = _time.perf_counter()
+    try:
+        cfg = preset(**_materialise(kw, wrap))
+    except ValueError as e:   # never OverflowError, TypeError: a ValueError naming the field and the range
+        msg = str(e)
+        assert "allowed" in msg and "=" in msg, msg
+        assert "a real number" not in msg or not wrap, msg   # numpy scalars are real numbers
+        return ("refused", msg.split(" = ")[0].split(":")[0])
+    finally:
+        assert _time.perf_counter() - t0 < 2.0, "construction took over 2 s (the corner check)"
+    return ("ok", cfg)
+
+
+@EDGE
+@given(edge_configs(), st.integers(0, 3))
+def test_fuzz_task_configurations_at_the_edges(kw, seed):
+    a, b = _outcome(kw, False), _outcome(kw, True)
+    assert a[0] == b[0] and (a[0] == "refused" or a[1] == b[1]), (a, b)   # numpy scalars: the same outcome
+    if a[0] == "refused":
+        event(f"edge config: refused ({a[1]})")
+        return
+    event("edge config: ran")
+    cfg = a[1]
+    env = TherapyEnv(cfg)
+    try:
+        env.reset(seed=seed)
+    except SimulationError as e:
+        assert "reset(seed=" in str(e)
+        event("edge config: reset refused (SimulationError)")
+        return
+    ret = 0.0
+    for _ in range(8):
+        obs, r, term, trunc, info = env.step(env.action_space.sample())
+        assert math.isfinite(r) and np.all(np.isfinite(obs)), (r, info)
+        ret += r
+        if term or trunc:
+            break
+    assert math.isfinite(ret) and info["control_step"] <= cfg.horizon
+    assert 0 < info["f"] < 1 or info["reason"] != "running"   # a tissue with residents and a tumour
+
+
+# ------------------------------------------------------------------------------------- evaluation faults
+# issue 24, point 2: a fault at any episode (a killed or exiting worker, a KeyboardInterrupt or an exception
+# in the agent), on any path (serial, forked workers, the vector env), ends within seconds with an
+# EvaluationError that names the seed and keeps every finished episode, bit for bit a clean run's
+FAULT = settings(max_examples=60 if LONG else 6, deadline=None, derandomize=not LONG,
+                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+EVAL = dict(n0=40, horizon=3, control_interval=0.2, warmup=0.2)
+
+
+@pytest.fixture(scope="module")
+def clean_run():
+    from agents import NoTherapy
+    from tissue_env import bench
+
+    return {r["seed"]: r for r in bench.evaluate(lambda c: NoTherapy(c), "tissue_env/Therapy-v0", range(8),
+                                                  overrides=EVAL)}
+
+
+@FAULT
+@given(path=st.sampled_from(["serial", "forked", "vector"]), n=st.integers(2, 8), bad=st.integers(0, 7),
+       how=st.sampled_from(["sigkill", "exit", "os_exit", "keyboard", "error"]), chunk=st.integers(1, 3))
+def test_fuzz_evaluation_faults(clean_run, path, n, bad, how, chunk):
+    import sys
+    import time as _time
+
+    sys.path.insert(0, os.path.dirname(__file__))
+    from _fault_fns import FailsOnCall, Faulty
+
+    from agents import NoTherapy
+    from tissue_env import bench
+
+    seeds = list(range(n))
+    bad = bad % n
+    if path == "serial" and how in ("sigkill", "exit", "os_exit"):
+        how = "error"   # in this process: a kill would end the test run itself
+    real = bench.run_episode
+    bench.run_episode = lambda env, agent, s: real(env, Faulty(agent, how) if s == bad else agent, s)
+    t0 = _time.monotonic()
+    try:
+        if path == "vector":   # fails inside the batched loop, at one of its ~3 n / 2 predict calls
+            agent, kw = FailsOnCall(1 + (3 * bad + chunk) % (3 * ((n + 1) // 2))), dict(n_envs=2, workers=1)
+        else:
+            agent, kw = (lambda c: NoTherapy(c)), dict(workers=2 if path == "forked" else 1, chunk=chunk)
+        try:
+            bench.evaluate(agent, "tissue_env/Therapy-v0", seeds, overrides=EVAL, **kw)
+        except (bench.EvaluationError, KeyboardInterrupt) as e:
+            err = e
+        else:
+            assert path == "vector", "no fault raised"   # the vector path: every episode may have ended early
+            event("evaluation fault: none reached (episodes ended early)")
+            return
+    finally:
+        bench.run_episode = real
+    assert _time.monotonic() - t0 < 30
+    event(f"evaluation fault: {path} {type(err).__name__}")
+    if isinstance(err, KeyboardInterrupt):
+        assert path == "serial" and how == "keyboard"
+    elif path != "vector":
+        assert err.seed == bad and f"seed {bad}" in str(err)
+    got = [r["seed"] for r in err.records]
+    assert set(got).isdisjoint(err.pending) and set(got) | set(err.pending) == set(seeds) and got == sorted(got)
+    assert all(r == clean_run[r["seed"]] for r in err.records)   # the very episodes of a clean run
