@@ -3,7 +3,9 @@ a ValueError with a message, or a working env with finite observations;
 never another exception type, NaN, or a hang past the work budget.
 
 Bounded for CI; ``TISSUE_FUZZ=1`` (or ``pytest --fuzz`` where the conftest
-offers it) raises the example counts for a longer run.
+offers it) raises the example counts for a longer run (``TISSUE_FUZZ_EXAMPLES`` per test, where set).
+Also: task configurations at the edges, evaluation faults (issue 24, points 2-5); model files are fuzzed
+in tests/test_fuzz.py.
 """
 import math
 import os
@@ -17,9 +19,10 @@ from tissue_env.envs import PK, Biopsy, Therapy, TherapyEnv, Toxicity, preset
 from tissue_env.sim import CellType, SimulationError
 
 LONG = os.environ.get("TISSUE_FUZZ") == "1"
-CFG = settings(max_examples=600 if LONG else 100, deadline=None, derandomize=not LONG,
+LONG_N = int(os.environ.get("TISSUE_FUZZ_EXAMPLES", "0"))   # with TISSUE_FUZZ=1: examples per test (0: each test's)
+CFG = settings(max_examples=(LONG_N or 600) if LONG else 100, deadline=None, derandomize=not LONG,
                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
-ACT = settings(max_examples=2000 if LONG else 150, deadline=None, derandomize=not LONG,
+ACT = settings(max_examples=(LONG_N or 2000) if LONG else 150, deadline=None, derandomize=not LONG,
                suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 weird = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10 ** 30, 10 ** 30),
@@ -157,7 +160,7 @@ def test_random_actions_are_refused_clearly_before_anything_moves_or_accepted(en
 # exponential in them).  Each drawn configuration is built twice, once with numpy scalars where Python numbers
 # were drawn: both refused with a ValueError naming what is wrong, or both the same configuration; it builds
 # within a second, and an episode of it pays finite rewards (the failure charge to the horizon included).
-EDGE = settings(max_examples=600 if LONG else 40, deadline=None, derandomize=not LONG,
+EDGE = settings(max_examples=(LONG_N or 600) if LONG else 40, deadline=None, derandomize=not LONG,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 big = st.sampled_from([0, 1, 1e6, 1e6 + 1, 1e300, 1e308, 10 ** 400, -(10 ** 400), math.inf, math.nan])
 weight = st.one_of(st.floats(0, 10), big)
@@ -270,7 +273,7 @@ def test_fuzz_task_configurations_at_the_edges(kw, seed):
 # issue 24, point 2: a fault at any episode (a killed or exiting worker, a KeyboardInterrupt or an exception
 # in the agent), on any path (serial, forked workers, the vector env), ends within seconds with an
 # EvaluationError that names the seed and keeps every finished episode, bit for bit a clean run's
-FAULT = settings(max_examples=60 if LONG else 6, deadline=None, derandomize=not LONG,
+FAULT = settings(max_examples=(LONG_N or 60) if LONG else 6, deadline=None, derandomize=not LONG,
                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 EVAL = dict(n0=40, horizon=3, control_interval=0.2, warmup=0.2)
 
