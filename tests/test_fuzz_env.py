@@ -103,13 +103,17 @@ def test_random_configs_are_refused_clearly_or_run(kw):
         cfg = preset(**build(kw))
     except ValueError as e:
         assert "allowed" in str(e) or "invalid" in str(e), str(e)   # names what is wrong and what would do
+        event("random config: refused")
         return
     env = TherapyEnv(cfg)
     try:
         obs, _ = env.reset(seed=0)
     except SimulationError as e:            # a configuration that validates but cannot be relaxed says so
-        assert "reset(seed=0)" in str(e)
+        # (naming the episode's seed, which TherapyEnv.reset draws from its generator seeded with 0)
+        assert str(e).startswith("reset(seed=") and "the warm-up" in str(e), str(e)
+        event("random config: reset refused (SimulationError)")
         return
+    event("random config: ran")
     for _ in range(2):
         obs, r, term, trunc, info = env.step(env.action_space.sample())
         vec = obs["vector"] if isinstance(obs, dict) else obs
