@@ -107,3 +107,8 @@ def test_rl_zoo_trains_and_replays_a_task_id_with_the_shipped_file(tmp_path):
     r = subprocess.run(enjoy, capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     assert "Loading running average" in r.stdout
+    # the package's own loader finds RL Zoo's statistics and applies them (never loads silently without them)
+    from agents import NormalizedObservations, load_sb3
+
+    agent = load_sb3(run / "tissue_env-TherapyToxicity-v0.zip", algo="PPO", env=TOX)
+    assert isinstance(agent, NormalizedObservations)
