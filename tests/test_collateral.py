@@ -57,4 +57,5 @@ def test_reference_beats_the_best_constant_on_a_few_dozen_seeds():
     assert paired(ref, best).mean > 0
 
 
-BEST_CONSTANT = [0.4, 1.0, 0.8]   # the best constant of scripts/studies/discrimination.py on the test seeds
+BEST_CONSTANT = [0.4, 1.0, 0.8]   # the top-5 constant best on the test seeds (discrimination before the validation
+# split chose it there); on test seeds it beats the validation choice (0.4, 1.0, 0.6): the harder comparison
