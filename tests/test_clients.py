@@ -401,3 +401,27 @@ def test_the_vector_envs_work_on_the_gymnasium_floor(tmp_path):
     run = subprocess.run([sys.executable, str(root / "tests" / "_gymnasium_floor.py"), version], env=env,
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0 and f"floor ok {version}" in run.stdout, run.stdout[-2000:] + run.stderr[-4000:]
+
+
+def test_vector_envs_take_the_fidelity_level_of_a_preset():
+    """``fidelity=`` is a preset's option, not a config field: the native vector env (and SB3's NativeVecEnv,
+    what train_sb3 builds from ``--env-kwargs '{"fidelity": "faster"}'``) take it with a preset id and give
+    the single env's episodes; with a config it is refused."""
+    import gymnasium as gym
+
+    from tissue_env.envs import preset
+    from tissue_env.envs.sb3 import make_sb3_vec_env
+    from tissue_env.envs.vector_env import TherapyVectorEnv
+
+    tid = "tissue_env/TherapyEasy-v0"
+    venv = TherapyVectorEnv(2, preset=tid, workers=1, fidelity="faster")
+    try:
+        assert venv.config.dt == preset(tid, fidelity="faster").dt != preset(tid).dt
+        obs, _ = venv.reset(seed=3)
+    finally:
+        venv.close()
+    np.testing.assert_array_equal(obs[1], gym.make(tid, fidelity="faster").reset(seed=4)[0])
+    sb3venv = make_sb3_vec_env(tid, n_envs=2, env_kwargs={"fidelity": "faster", "patients": "train"}, workers=1)
+    sb3venv.close()
+    with pytest.raises(ValueError, match="fidelity"):
+        TherapyVectorEnv(2, config=preset(tid), workers=1, fidelity="faster")

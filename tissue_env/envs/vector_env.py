@@ -122,10 +122,12 @@ class TherapyVectorEnv(VectorEnv):
         from .therapy_env import make_registered
 
         self._lanes = []
-        unknown = sorted(set(overrides) - set(TherapyConfig.__dataclass_fields__))
+        # a preset also takes its fidelity level (presets.preset); a given config already has one
+        known = set(TherapyConfig.__dataclass_fields__) | ({"fidelity"} if config is None else set())
+        unknown = sorted(set(overrides) - known)
         if unknown:
             raise ValueError(f"TherapyVectorEnv: unknown option(s) {unknown}; allowed: the vector env's own "
-                             f"{list(VECTOR_OPTIONS)} or TherapyConfig fields "
+                             f"{list(VECTOR_OPTIONS)}, 'fidelity' with a preset, or TherapyConfig fields "
                              f"{sorted(TherapyConfig.__dataclass_fields__)}")
         try:
             autoreset_mode = AutoresetMode(autoreset_mode)
