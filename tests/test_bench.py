@@ -46,7 +46,10 @@ def test_the_patients_option_draws_every_episode_from_its_split_reproducibly():
 
     env = gym.make("tissue_env/TherapyEasy-v0", patients="train")
     obs0, _ = env.reset(seed=5)
-    first = [env.unwrapped.patient] + [env.reset()[1] and env.unwrapped.patient for _ in range(7)]
+    first = [env.unwrapped.patient]
+    for _ in range(7):
+        env.reset()
+        first.append(env.unwrapped.patient)
     assert all(p in TRAIN_SEEDS for p in first) and len(set(first)) > 1
     again, _ = env.reset(seed=5)
     assert env.unwrapped.patient == first[0]

@@ -99,8 +99,7 @@ def main(argv=None):
 
     import tissue_env  # noqa: F401
 
-    many = torch.get_num_threads() if "TISSUE_TORCH_THREADS" not in os.environ else os.cpu_count()
-    many = max(2, many)
+    many = max(2, torch.get_num_threads())   # torch's own default here (nothing has set it yet): one per core
     load = os.getloadavg()[0]
     blocks = [("env", None)] + [(a, k) for a in args.algos.split(",") for k in (1, many)]
     rows, js = [], {"command": args.command, "load_before": load, "steps": args.steps, "results": {}}
