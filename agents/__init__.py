@@ -5,19 +5,24 @@ Scripted: :class:`NoTherapy`, :class:`ConstantDose`, :class:`Threshold`,
 :class:`MeanField`, :class:`MixturePredictor`.  RL: :func:`load_sb3` loads a
 model trained by ``scripts/train/train_sb3.py`` or ``scripts/train/train_zoo.py`` (SB3 models already answer
 ``predict``).  :class:`ParallelAdapter` gives any of them the dict-in/dict-out
-call of the PettingZoo env.
+call of the PettingZoo env.  Offline track: :func:`behaviour_policy` (the
+clinicians whose records make the datasets), :func:`load_offline` (agents
+learned from them).
 """
 import numpy as np
 
 from .base import Agent, ParallelAdapter, action_from_doses
+from .behaviour import BEHAVIOURS, Behaviour, behaviour_policy
 from .loading import ModelFileError, load_sb3
 from .mixture import MixturePredictor
+from .offline import OfflineAgent, load_offline
 from .reference import AdaptiveTherapy, PhenotypeInference, ResidentLossFeedback, ToxicityAware, reference_policy
 from .scripted import ConstantDose, MeanField, NoTherapy, Threshold
 
 __all__ = ["Agent", "ParallelAdapter", "action_from_doses", "NoTherapy", "ConstantDose", "Threshold", "MeanField",
            "MixturePredictor", "AdaptiveTherapy", "ToxicityAware", "ResidentLossFeedback", "PhenotypeInference",
-           "reference_policy", "load_sb3", "ModelFileError", "check_spaces", "NormalizedObservations", "SCRIPTED"]
+           "reference_policy", "load_sb3", "behaviour_policy", "Behaviour", "BEHAVIOURS",
+           "load_offline", "OfflineAgent", "ModelFileError", "check_spaces", "NormalizedObservations", "SCRIPTED"]
 
 SCRIPTED = {"no_therapy": NoTherapy, "constant": ConstantDose, "threshold": Threshold, "mean_field": MeanField,
             "mixture": MixturePredictor}

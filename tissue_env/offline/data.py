@@ -1,0 +1,260 @@
+"""Datasets of logged treatments in Minari's format.
+
+One dataset per task and behaviour policy (:data:`agents.behaviour.BEHAVIOURS`),
+id ``tissue_env/<task>/<behaviour>-v0``, made on training patients
+(``patients="train"``: episode ``i`` is ``reset(seed=i)``, whose patient is a
+draw from ``TRAIN_SEEDS``) at the ``faster`` fidelity.  Besides the env's own
+infos (stable keys: ``reason``, ``doses``, ``f``, ...), every step's info
+carries what importance sampling needs:
+
+- ``behaviour_prob``: the probability the behaviour gave the action it took
+  (NaN in the reset entry, which has no action);
+- ``action_index``: the action's index on the dose grid (-1 at reset);
+- ``clinician``: who prescribed (the mixture's clinician, 0 otherwise);
+- ``patient``: the patient's seed (a member of ``TRAIN_SEEDS``).
+
+Minari stores ``infos`` with one entry per observation: entry ``t + 1`` is
+the info of step ``t`` (entry 0 the reset's), so the probability of action
+``t`` is ``infos["behaviour_prob"][t + 1]``.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import multiprocessing as mp
+import os
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+FIDELITY = "faster"
+TASKS = ("resistance", "toxicity", "collateral", "hidden")
+EXTRA_INFO = ("behaviour_prob", "action_index", "clinician", "patient")
+
+
+def task_id(task: str) -> str:
+    from ..envs import ENV_IDS
+
+    if task in ENV_IDS:
+        return task
+    for k, v in ENV_IDS.items():
+        if v == task:
+            return k
+    raise ValueError(f"task = {task!r} is invalid; allowed: {list(TASKS)} or their ids")
+
+
+def task_name(task: str) -> str:
+    from ..envs import ENV_IDS
+
+    return ENV_IDS.get(task, task)
+
+
+def dataset_id(task: str, behaviour: str) -> str:
+    return f"tissue_env/{task_name(task)}/{behaviour}-v0"
+
+
+def make_env(task: str, fidelity: str = FIDELITY, **overrides):
+    """``gym.make`` of the task's id (its spec names the id and the overrides, which Minari records)."""
+    import gymnasium as gym
+
+    from .. import envs  # noqa: F401  (registers the ids)
+
+    return gym.make(task_id(task), fidelity=fidelity, **overrides)
+
+
+@contextmanager
+def minari_root(root):
+    """Minari reads its datasets' folder from ``MINARI_DATASETS_PATH``: set it to ``root`` for the block."""
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(Path(root).resolve())
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("MINARI_DATASETS_PATH", None)
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def record_episode(env, policy, seed: int) -> dict:
+    """One logged episode of ``policy`` (a :class:`agents.behaviour.Behaviour`) from ``env.reset(seed=seed)``:
+    arrays of observations (T + 1), actions (T), rewards, terminations, truncations, and infos (T + 1 per key)."""
+    obs, info = env.reset(seed=int(seed))
+    patient = int(env.unwrapped.patient)
+    observations, actions, rewards, terms, truncs = [obs], [], [], [], []
+    infos = [dict(info, behaviour_prob=math.nan, action_index=-1, clinician=-1, patient=patient)]
+    state, start = None, True
+    while True:
+        a, state = policy.predict(obs, state, np.array([start]))
+        start = False
+        p = float(policy.last_p[0][policy.last_index[0]])
+        extra = dict(behaviour_prob=p, action_index=int(policy.last_index[0]),
+                     clinician=int(policy.last_clinician[0]), patient=patient)
+        obs, r, term, trunc, info = env.step(a)
+        observations.append(obs)
+        actions.append(np.asarray(a, np.float32))
+        rewards.append(float(r))
+        terms.append(bool(term))
+        truncs.append(bool(trunc))
+        infos.append(dict(info, **extra))
+        if term or trunc:
+            break
+    keys = infos[0].keys()
+    return {"seed": int(seed), "observations": np.array(observations, np.float32),
+            "actions": np.array(actions, np.float32), "rewards": np.array(rewards, np.float64),
+            "terminations": np.array(terms), "truncations": np.array(truncs),
+            "infos": {k: _stack([i[k] for i in infos]) for k in keys}}
+
+
+def _stack(values):
+    if isinstance(values[0], str):   # HDF5 keeps bytes, not numpy's unicode
+        return np.array([v.encode() for v in values], dtype="S")
+    return np.asarray(values)
+
+
+_JOB = None
+
+
+def _work(seeds):
+    task, behaviour, fidelity, policy_seed = _JOB
+    from agents.behaviour import behaviour_policy
+
+    env = make_env(task, fidelity, patients="train")
+    pol = behaviour_policy(task_id(task), behaviour, env.unwrapped.config, seed=policy_seed)
+    out = [record_episode(env, pol, s) for s in seeds]
+    env.close()
+    return out
+
+
+def generate(task: str, behaviour: str, episodes: int = 1000, workers: int = 2, fidelity: str = FIDELITY,
+             policy_seed: int = 0, progress: bool = True, first_seed: int = 0):
+    """Episodes ``first_seed .. first_seed + episodes - 1`` of ``behaviour`` on ``task`` (training patients),
+    over ``workers`` forked processes; returns the list of episode dicts (:func:`record_episode`)."""
+    global _JOB
+    from tqdm import tqdm
+
+    seeds = list(range(first_seed, first_seed + episodes))
+    chunk = 10
+    chunks = [seeds[i:i + chunk] for i in range(0, len(seeds), chunk)]
+    _JOB = (task, behaviour, fidelity, policy_seed)
+    bar = tqdm(total=len(seeds), desc=f"{task_name(task)}/{behaviour}", unit="ep", disable=not progress)
+    out = []
+    try:
+        if workers <= 1 or "fork" not in mp.get_all_start_methods():
+            for c in chunks:
+                out.extend(_work(c))
+                bar.update(len(c))
+        else:
+            with mp.get_context("fork").Pool(workers) as pool:
+                for eps in pool.imap(_work, chunks):
+                    out.extend(eps)
+                    bar.update(len(eps))
+    finally:
+        bar.close()
+        _JOB = None
+    return out
+
+
+def write_dataset(episodes, task: str, behaviour: str, root, fidelity: str = FIDELITY, description=None):
+    """Write the episodes as the Minari dataset :func:`dataset_id` under ``root`` (replacing one there)."""
+    import warnings
+
+    import minari
+    from minari.data_collector.episode_buffer import EpisodeBuffer
+
+    did = dataset_id(task, behaviour)
+    env = make_env(task, fidelity, patients="train")
+    buffers = [EpisodeBuffer(id=i, seed=e["seed"], observations=e["observations"], actions=e["actions"],
+                             rewards=list(e["rewards"]), terminations=list(e["terminations"]),
+                             truncations=list(e["truncations"]), infos=e["infos"])
+               for i, e in enumerate(episodes)]
+    with minari_root(root):
+        try:
+            minari.delete_dataset(did)
+        except (FileNotFoundError, ValueError, OSError):
+            pass
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")   # Minari's advice to give an eval_env and a longer description
+            ds = minari.create_dataset_from_buffers(
+                dataset_id=did, buffer=buffers, env=env.spec, observation_space=env.observation_space,
+                action_space=env.action_space, algorithm_name=f"behaviour:{behaviour}",
+                author="tissue_env", author_email="tissue_env@users.noreply.github.com",
+                code_permalink="tissue_env/offline/data.py",
+                description=description or (f"{behaviour} treatments of {task_name(task)} patients drawn from "
+                                             f"TRAIN_SEEDS at fidelity {fidelity!r}; infos carry behaviour_prob, "
+                                             f"action_index, clinician and patient"),
+                requirements=["tissue_env"])
+    env.close()
+    return ds
+
+
+def load(task: str, behaviour: str, root):
+    import minari
+
+    with minari_root(root):
+        return minari.load_dataset(dataset_id(task, behaviour))
+
+
+def dataset_files(task: str, behaviour: str, root):
+    base = Path(root) / dataset_id(task, behaviour)
+    return sorted(p for p in base.rglob("*") if p.is_file())
+
+
+def manifest_entry(task: str, behaviour: str, root, episodes, seconds, workers, fidelity=FIDELITY):
+    files = dataset_files(task, behaviour, root)
+    steps = int(sum(len(e["rewards"]) for e in episodes))
+    rets = np.array([e["rewards"].sum() for e in episodes])
+    return {"dataset_id": dataset_id(task, behaviour), "task_id": task_id(task), "behaviour": behaviour,
+            "fidelity": fidelity, "patients": "train", "episodes": len(episodes), "steps": steps,
+            "return_mean": float(rets.mean()), "return_std": float(rets.std()),
+            "seconds": round(float(seconds), 1), "workers": workers,
+            "files": [{"path": str(p.relative_to(root)), "bytes": p.stat().st_size,
+                       "sha256": hashlib.sha256(p.read_bytes()).hexdigest()} for p in files]}
+
+
+def make(task, behaviour, root, episodes=1000, workers=2, fidelity=FIDELITY, progress=True):
+    """Generate and write one dataset; returns its manifest entry."""
+    t = time.perf_counter()
+    eps = generate(task, behaviour, episodes, workers, fidelity, progress=progress)
+    seconds = time.perf_counter() - t
+    write_dataset(eps, task, behaviour, root, fidelity)
+    return manifest_entry(task, behaviour, root, eps, seconds, workers, fidelity)
+
+
+def transitions(dataset, grid):
+    """A dataset as flat arrays of transitions: obs, action index (the grid's), doses, reward, next_obs,
+    done (termination or truncation: the tasks' horizon is part of the task, and ``time_fraction`` is
+    observed), behaviour_prob; and per-transition ``episode`` and ``t``."""
+    obs, nobs, idx, dose, rew, done, prob, ep, tt = [], [], [], [], [], [], [], [], []
+    for j, e in enumerate(dataset.iterate_episodes()):
+        o = np.asarray(e.observations, np.float32)
+        n = len(e.rewards)
+        obs.append(o[:-1])
+        nobs.append(o[1:])
+        d = grid.codec.doses_batch(np.asarray(e.actions, np.float32).reshape(n, -1))
+        dose.append(d)
+        ai = np.asarray(e.infos["action_index"])[1:]
+        idx.append(np.where(ai >= 0, ai, grid.indices(d)))
+        rew.append(np.asarray(e.rewards, np.float64))
+        dn = np.asarray(e.terminations, bool) | np.asarray(e.truncations, bool)
+        done.append(dn)
+        prob.append(np.asarray(e.infos["behaviour_prob"], np.float64)[1:])
+        ep.append(np.full(n, j))
+        tt.append(np.arange(n))
+    cat = np.concatenate
+    return {"obs": cat(obs), "next_obs": cat(nobs), "action": cat(idx).astype(np.int64), "doses": cat(dose),
+            "reward": cat(rew), "done": cat(done), "behaviour_prob": cat(prob), "episode": cat(ep),
+            "t": cat(tt)}
+
+
+def write_manifest(entries, path):
+    path = Path(path)
+    old = json.loads(path.read_text()) if path.exists() else {}
+    old.setdefault("schema", "tissue_env.offline_manifest/1")
+    ds = old.setdefault("datasets", {})
+    for e in entries:
+        ds[e["dataset_id"]] = e
+    path.write_text(json.dumps(old, indent=1, sort_keys=True) + "\n")

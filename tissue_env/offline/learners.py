@@ -1,0 +1,227 @@
+"""Offline learners on logged transitions (:func:`tissue_env.offline.data.transitions`), in plain torch.
+
+- ``bc``: behaviour cloning, a softmax classifier over the dose grid (cross-entropy);
+- ``cql``: discrete conservative Q-learning (Kumar et al. 2020): double-DQN targets plus
+  ``alpha * (logsumexp_a Q(s, a) - Q(s, a_data))``, alpha = 1;
+- ``iql``: implicit Q-learning (Kostrikov et al. 2022): V by expectile regression (tau = 0.7) on the
+  target critics' min, Q on ``r + gamma V(s')``, a softmax policy over the grid extracted by
+  advantage-weighted regression (``exp(beta A)``, beta = 3, clipped at 100);
+- ``td3bc``: TD3+BC (Fujimoto & Gu 2021) on continuous doses (sigmoid actor in [0, 1]^k, twin critics,
+  ``lambda = alpha / mean|Q|`` with alpha = 2.5, target-policy noise 0.2 clipped at 0.5, actor every 2
+  updates).
+
+Every learner: observations standardised with the dataset's mean and standard deviation, rewards divided
+by ``reward_scale`` (a tenth of the spread of the dataset's episode returns, at least 1), gamma 0.99,
+two hidden layers of 256, Adam 3e-4, batch 256, Polyak 0.005; the hyper-parameters are the papers'
+defaults, not tuned here (nothing is chosen on the test patients).  A greedy policy comes out:
+``argmax`` over the grid (bc, cql, iql) or the actor's doses (td3bc).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+LEARNERS = ("bc", "cql", "iql", "td3bc")
+HYPER = {"hidden": 256, "lr": 3e-4, "batch": 256, "gamma": 0.99, "polyak": 0.005, "cql_alpha": 1.0,
+         "iql_tau": 0.7, "iql_beta": 3.0, "iql_clip": 100.0, "td3_alpha": 2.5, "td3_noise": 0.2,
+         "td3_clip": 0.5, "td3_delay": 2}
+
+
+def mlp(n_in, n_out, hidden=256, layers=2):
+    dims = [n_in] + [hidden] * layers
+    mods = []
+    for a, b in zip(dims[:-1], dims[1:]):
+        mods += [nn.Linear(a, b), nn.ReLU()]
+    mods.append(nn.Linear(dims[-1], n_out))
+    return nn.Sequential(*mods)
+
+
+def obs_stats(obs):
+    mean = obs.mean(0)
+    std = obs.std(0)
+    std = np.where(std > 1e-6, std, 1.0)
+    return mean.astype(np.float32), std.astype(np.float32)
+
+
+def reward_scale(data):
+    rets = np.bincount(data["episode"], weights=data["reward"])
+    return float(max(1.0, (rets.max() - rets.min()) / 10.0))
+
+
+class _Tensors:
+    def __init__(self, data, mean, std, scale, k):
+        f = lambda x: torch.as_tensor(x, dtype=torch.float32)  # noqa: E731
+        self.obs = f((data["obs"] - mean) / std)
+        self.next_obs = f((data["next_obs"] - mean) / std)
+        self.action = torch.as_tensor(data["action"], dtype=torch.int64)
+        self.doses = f(np.asarray(data["doses"]).reshape(-1, k))
+        self.reward = f(data["reward"] / scale)
+        self.done = f(data["done"].astype(np.float32))
+        self.n = len(self.obs)
+
+    def sample(self, gen, batch):
+        i = torch.randint(0, self.n, (batch,), generator=gen)
+        return self.obs[i], self.action[i], self.doses[i], self.reward[i], self.next_obs[i], self.done[i]
+
+
+def _polyak(target, source, tau):
+    with torch.no_grad():
+        for t, s in zip(target.parameters(), source.parameters()):
+            t.mul_(1 - tau).add_(s, alpha=tau)
+
+
+def _copy(net):
+    import copy
+
+    c = copy.deepcopy(net)
+    for p in c.parameters():
+        p.requires_grad_(False)
+    return c
+
+
+def fit(learner, data, n_actions, k, steps=20000, seed=0, hyper=None, log_every=1000, threads=1):
+    """Train ``learner`` on ``data``; returns ``(networks: {name: module}, meta)`` where meta has obs_mean,
+    obs_std, reward_scale, the hyper-parameters and the loss log."""
+    if learner not in LEARNERS:
+        raise ValueError(f"learner = {learner!r} is invalid; allowed: {list(LEARNERS)}")
+    if steps < 1:
+        raise ValueError(f"steps = {steps!r} is invalid; allowed: an integer >= 1")
+    h = dict(HYPER, **(hyper or {}))
+    torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    mean, std = obs_stats(data["obs"])
+    scale = reward_scale(data)
+    T = _Tensors(data, mean, std, scale, k)
+    d = T.obs.shape[1]
+    H, g, B = h["hidden"], h["gamma"], h["batch"]
+    log = []
+    t0 = time.perf_counter()
+    if learner == "bc":
+        pi = mlp(d, n_actions, H)
+        opt = torch.optim.Adam(pi.parameters(), lr=h["lr"])
+        for it in range(steps):
+            o, a, *_ = T.sample(gen, B)
+            loss = F.cross_entropy(pi(o), a)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            if (it + 1) % log_every == 0:
+                log.append({"step": it + 1, "loss": float(loss.detach())})
+        nets = {"policy": pi}
+    elif learner == "cql":
+        q = mlp(d, n_actions, H)
+        qt = _copy(q)
+        opt = torch.optim.Adam(q.parameters(), lr=h["lr"])
+        for it in range(steps):
+            o, a, _, r, o2, dn = T.sample(gen, B)
+            with torch.no_grad():
+                a2 = q(o2).argmax(1, keepdim=True)
+                y = r + g * (1 - dn) * qt(o2).gather(1, a2).squeeze(1)
+            qs = q(o)
+            qa = qs.gather(1, a[:, None]).squeeze(1)
+            td = F.smooth_l1_loss(qa, y)
+            cons = (torch.logsumexp(qs, 1) - qa).mean()
+            loss = td + h["cql_alpha"] * cons
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            _polyak(qt, q, h["polyak"])
+            if (it + 1) % log_every == 0:
+                log.append({"step": it + 1, "td": float(td.detach()), "conservative": float(cons.detach())})
+        nets = {"q": q}
+    elif learner == "iql":
+        q1, q2, v, pi = mlp(d, n_actions, H), mlp(d, n_actions, H), mlp(d, 1, H), mlp(d, n_actions, H)
+        q1t, q2t = _copy(q1), _copy(q2)
+        oq = torch.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=h["lr"])
+        ov = torch.optim.Adam(v.parameters(), lr=h["lr"])
+        op = torch.optim.Adam(pi.parameters(), lr=h["lr"])
+        tau = h["iql_tau"]
+        for it in range(steps):
+            o, a, _, r, o2, dn = T.sample(gen, B)
+            with torch.no_grad():
+                qmin = torch.min(q1t(o), q2t(o)).gather(1, a[:, None]).squeeze(1)
+            u = qmin - v(o).squeeze(1)
+            lv = (torch.abs(tau - (u < 0).float()) * u ** 2).mean()
+            ov.zero_grad()
+            lv.backward()
+            ov.step()
+            with torch.no_grad():
+                y = r + g * (1 - dn) * v(o2).squeeze(1)
+                adv = qmin - v(o).squeeze(1)
+                w = torch.clamp(torch.exp(h["iql_beta"] * adv), max=h["iql_clip"])
+            lq = F.mse_loss(q1(o).gather(1, a[:, None]).squeeze(1), y) + \
+                F.mse_loss(q2(o).gather(1, a[:, None]).squeeze(1), y)
+            oq.zero_grad()
+            lq.backward()
+            oq.step()
+            lp = -(w * F.log_softmax(pi(o), 1).gather(1, a[:, None]).squeeze(1)).mean()
+            op.zero_grad()
+            lp.backward()
+            op.step()
+            _polyak(q1t, q1, h["polyak"])
+            _polyak(q2t, q2, h["polyak"])
+            if (it + 1) % log_every == 0:
+                log.append({"step": it + 1, "v": float(lv.detach()), "q": float(lq.detach()),
+                            "policy": float(lp.detach())})
+        nets = {"policy": pi, "q1": q1, "v": v}
+    else:   # td3bc
+        actor = nn.Sequential(mlp(d, k, H), nn.Sigmoid())
+        c1, c2 = mlp(d + k, 1, H), mlp(d + k, 1, H)
+        at, c1t, c2t = _copy(actor), _copy(c1), _copy(c2)
+        oa = torch.optim.Adam(actor.parameters(), lr=h["lr"])
+        oc = torch.optim.Adam(list(c1.parameters()) + list(c2.parameters()), lr=h["lr"])
+        for it in range(steps):
+            o, _, x, r, o2, dn = T.sample(gen, B)
+            with torch.no_grad():
+                noise = (torch.randn(x.shape, generator=gen) * h["td3_noise"]).clamp(-h["td3_clip"], h["td3_clip"])
+                x2 = (at(o2) + noise).clamp(0.0, 1.0)
+                s2 = torch.cat([o2, x2], 1)
+                y = r + g * (1 - dn) * torch.min(c1t(s2), c2t(s2)).squeeze(1)
+            s = torch.cat([o, x], 1)
+            lc = F.mse_loss(c1(s).squeeze(1), y) + F.mse_loss(c2(s).squeeze(1), y)
+            oc.zero_grad()
+            lc.backward()
+            oc.step()
+            if it % h["td3_delay"] == 0:
+                pa = actor(o)
+                qv = c1(torch.cat([o, pa], 1))
+                lam = h["td3_alpha"] / qv.abs().mean().detach().clamp(min=1e-6)
+                la = -lam * qv.mean() + F.mse_loss(pa, x)
+                oa.zero_grad()
+                la.backward()
+                oa.step()
+                _polyak(at, actor, h["polyak"])
+                _polyak(c1t, c1, h["polyak"])
+                _polyak(c2t, c2, h["polyak"])
+            if (it + 1) % log_every == 0:
+                log.append({"step": it + 1, "critic": float(lc.detach()), "actor": float(la.detach())})
+        nets = {"actor": actor, "q1": c1}
+    meta = {"obs_mean": mean.tolist(), "obs_std": std.tolist(), "reward_scale": scale, "hyper": h,
+            "steps": steps, "seed": seed, "log": log, "seconds": round(time.perf_counter() - t0, 1),
+            "n_transitions": T.n, "n_actions": n_actions, "k": k, "obs_dim": d}
+    return nets, meta
+
+
+def build(learner, obs_dim, n_actions, k, hidden=256):
+    """Empty networks of a learner's policy (what :func:`policy_net` reads), for loading saved weights."""
+    if learner in ("bc", "iql"):
+        return {"policy": mlp(obs_dim, n_actions, hidden)}
+    if learner == "cql":
+        return {"q": mlp(obs_dim, n_actions, hidden)}
+    if learner == "td3bc":
+        return {"actor": nn.Sequential(mlp(obs_dim, k, hidden), nn.Sigmoid())}
+    raise ValueError(f"learner = {learner!r} is invalid; allowed: {list(LEARNERS)}")
+
+
+def policy_net(learner, nets):
+    return nets["q"] if learner == "cql" else nets["actor"] if learner == "td3bc" else nets["policy"]
+
+
+def finite(x):
+    return x is not None and math.isfinite(x)

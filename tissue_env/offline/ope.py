@@ -1,0 +1,190 @@
+"""Off-policy evaluation from logged episodes: fitted Q evaluation (FQE),
+per-decision importance sampling (PDIS), weighted importance sampling (WIS,
+trajectory-wise self-normalised) and the per-decision doubly robust
+estimator (DR, Jiang & Li 2016, with FQE's Q), of the undiscounted return
+(gamma = 1: the tasks' return), for several candidate policies at once.
+
+A candidate is anything with ``predict``; its probability of each logged
+action comes from replaying it along the logged observations
+(:func:`replay_probs`: its own memory built from what it would have seen),
+as a distribution over the dose grid: the one-hot of its rounded dose for a
+deterministic policy, ``last_p`` for a stochastic one
+(:class:`agents.behaviour.Behaviour`).  The behaviour's probability is the
+one logged (``behaviour_prob``).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from .learners import obs_stats, reward_scale
+
+
+def episodes(dataset):
+    """Logged episodes as dicts: obs (T + 1, d), action (T,) grid indices, reward (T,), prob (T,)."""
+    out = []
+    for e in dataset.iterate_episodes():
+        out.append({"obs": np.asarray(e.observations, np.float64),
+                    "action": np.asarray(e.infos["action_index"], np.int64)[1:],
+                    "reward": np.asarray(e.rewards, np.float64),
+                    "prob": np.asarray(e.infos["behaviour_prob"], np.float64)[1:]})
+    return out
+
+
+def replay_probs(policy, eps, grid):
+    """Per episode, the candidate's distribution over the grid at each of its T decisions (T, A); all
+    episodes advance together, one batched ``predict`` per time step (the memory of each passed back)."""
+    if hasattr(policy, "reset"):
+        policy.reset()
+    T = max(len(e["action"]) for e in eps)
+    out = [np.zeros((len(e["action"]), grid.n)) for e in eps]
+    states = [None] * len(eps)
+    for t in range(T):
+        live = [i for i, e in enumerate(eps) if len(e["action"]) > t]
+        obs = np.stack([eps[i]["obs"][t] for i in live])
+        st = [states[i] for i in live]
+        a, new = policy.predict(obs, None if all(s is None for s in st) else st,
+                                np.full(len(live), t == 0), deterministic=True)
+        p = getattr(policy, "last_p", None)
+        if p is None or len(p) != len(live):
+            p = np.eye(grid.n)[grid.indices(grid.codec.doses_batch(np.asarray(a).reshape(len(live), -1)))]
+        for j, i in enumerate(live):
+            out[i][t] = p[j]
+            states[i] = None if new is None else new[j]
+    return out
+
+
+def importance(eps, probs):
+    """PDIS and WIS estimates (and the effective sample size of the trajectory weights)."""
+    pdis, G, W = [], [], []
+    for e, p in zip(eps, probs):
+        rho = p[np.arange(len(e["action"])), e["action"]] / e["prob"]
+        w = np.cumprod(rho)
+        pdis.append(float(np.sum(w * e["reward"])))
+        G.append(float(e["reward"].sum()))
+        W.append(float(w[-1]))
+    G, W = np.array(G), np.array(W)
+    wis = float(np.sum(W * G) / W.sum()) if W.sum() > 0 else math.nan
+    ess = float(W.sum() ** 2 / np.sum(W ** 2)) if W.sum() > 0 else 0.0
+    return {"pdis": float(np.mean(pdis)), "wis": wis, "ess": ess, "matched": int(np.sum(W > 0))}
+
+
+class _Ensemble(torch.nn.Module):
+    """C independent MLPs (two hidden layers) evaluated in one batched call."""
+
+    def __init__(self, C, d, A, H):
+        super().__init__()
+        def lin(i, o):
+            b = 1 / math.sqrt(i)
+            return (torch.nn.Parameter(torch.empty(C, i, o).uniform_(-b, b)),
+                    torch.nn.Parameter(torch.empty(C, 1, o).uniform_(-b, b)))
+        self.w1, self.b1 = lin(d, H)
+        self.w2, self.b2 = lin(H, H)
+        self.w3, self.b3 = lin(H, A)
+
+    def forward(self, x):   # x (B, d) shared, or (C, B, d)
+        if x.dim() == 2:
+            x = x.expand(self.w1.shape[0], *x.shape)
+        x = F.relu(torch.baddbmm(self.b1, x, self.w1))
+        x = F.relu(torch.baddbmm(self.b2, x, self.w2))
+        return torch.baddbmm(self.b3, x, self.w3)
+
+
+def fqe(eps, probs_list, n_actions, steps=8000, hidden=128, batch=256, lr=3e-4, polyak=0.02, seed=0,
+        threads=1):
+    """FQE of C candidates at once (C independent networks): Q_c(s, a) fitted to
+    ``r + (1 - done) sum_a' pi_c(a'|s') Q_c^target(s', a')`` on the logged transitions, gamma = 1.
+    Returns (values (C,): the mean over the logged first observations of ``sum_a pi_c(a|s0) Q_c(s0, a)``,
+    q (C, N, A) on every logged observation, in the episodes' order)."""
+    torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    C = len(probs_list)
+    obs = np.concatenate([e["obs"][:-1] for e in eps])
+    nobs = np.concatenate([e["obs"][1:] for e in eps])
+    act = np.concatenate([e["action"] for e in eps])
+    rew = np.concatenate([e["reward"] for e in eps])
+    done = np.concatenate([np.r_[np.zeros(len(e["action"]) - 1), 1.0] for e in eps])
+    first = np.cumsum([0] + [len(e["action"]) for e in eps])[:-1]
+    scale = reward_scale({"episode": np.concatenate([np.full(len(e["action"]), i) for i, e in enumerate(eps)]),
+                          "reward": rew})
+    # pi_c at the next observation (zero after the last step: done)
+    P = np.zeros((C, len(obs), n_actions), np.float32)
+    for c, probs in enumerate(probs_list):
+        cat = np.concatenate(probs)
+        P[c, :-1] = cat[1:]
+    P[:, done.astype(bool)] = 0.0
+    P0 = np.stack([np.concatenate(probs)[first] for probs in probs_list]).astype(np.float32)
+    mean, std = obs_stats(obs)
+    f = lambda x: torch.as_tensor(x, dtype=torch.float32)  # noqa: E731
+    X, X2, Rw, D = f((obs - mean) / std), f((nobs - mean) / std), f(rew / scale), f(done)
+    Ac, Pn = torch.as_tensor(act), torch.as_tensor(P)
+    net = _Ensemble(C, X.shape[1], n_actions, hidden)
+    tgt = _Ensemble(C, X.shape[1], n_actions, hidden)
+    tgt.load_state_dict(net.state_dict())
+    for p in tgt.parameters():
+        p.requires_grad_(False)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    N = len(X)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        i = torch.randint(0, N, (batch,), generator=gen)
+        with torch.no_grad():
+            y = Rw[i] + (1 - D[i]) * (Pn[:, i] * tgt(X2[i])).sum(-1)       # (C, B)
+        q = net(X[i]).gather(2, Ac[i].expand(C, -1)[..., None]).squeeze(-1)
+        loss = F.mse_loss(q, y, reduction="sum") / batch
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        with torch.no_grad():
+            for a, b in zip(tgt.parameters(), net.parameters()):
+                a.mul_(1 - polyak).add_(b, alpha=polyak)
+    with torch.no_grad():
+        Q = torch.cat([net(X[j:j + 4096]) for j in range(0, N, 4096)], 1).numpy() * scale
+    values = (P0 * Q[:, first]).sum(-1).mean(1)
+    return values, Q, {"seconds": round(time.perf_counter() - t0, 1), "reward_scale": scale, "steps": steps}
+
+
+def doubly_robust(eps, probs, Q):
+    """Per-decision DR with Q (N, A) on the logged observations (episodes' order), gamma = 1."""
+    out, j = [], 0
+    for e, p in zip(eps, probs):
+        T = len(e["action"])
+        q = Q[j:j + T]
+        j += T
+        rho = p[np.arange(T), e["action"]] / e["prob"]
+        w = np.cumprod(rho)
+        w_prev = np.r_[1.0, w[:-1]]
+        v = (p * q).sum(1)
+        qa = q[np.arange(T), e["action"]]
+        out.append(float(np.sum(w * e["reward"] - (w * qa - w_prev * v))))
+    return float(np.mean(out))
+
+
+def coverage(probs, behaviour_probs):
+    """How well the data covers a candidate: the mean over the logged decisions of the behaviour's
+    probability of what the candidate would do there (1: the behaviour always did it; 1 / A: random)."""
+    num = sum(float((p * b).sum()) for p, b in zip(probs, behaviour_probs))
+    return num / sum(len(p) for p in probs)
+
+
+def estimate(eps, candidates, grid, fqe_steps=8000, seed=0, behaviour=None):
+    """Every estimator for every candidate ({name: policy}) from the logged episodes:
+    {name: {fqe, pdis, wis, dr, ess, matched, coverage}} (coverage: :func:`coverage`, with ``behaviour``,
+    the policy that made the data, replayed; NaN without it)."""
+    names = list(candidates)
+    probs = [replay_probs(candidates[n], eps, grid) for n in names]
+    pb = replay_probs(behaviour, eps, grid) if behaviour is not None else None
+    values, Q, info = fqe(eps, probs, grid.n, steps=fqe_steps, seed=seed)
+    out = {}
+    for c, n in enumerate(names):
+        r = importance(eps, probs[c])
+        r["fqe"] = float(values[c])
+        r["dr"] = doubly_robust(eps, probs[c], Q[c])
+        r["coverage"] = coverage(probs[c], pb) if pb is not None else float("nan")
+        out[n] = r
+    return out, info
