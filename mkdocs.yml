@@ -57,6 +57,7 @@ nav:
   - Environments: envs.md
   - Therapy tasks: tasks.md
   - Benchmark: benchmark.md
+  - Offline RL: offline.md
   - Simulator: simulator.md
   - Numerics: numerics.md
   - Speed: speed.md
@@ -68,3 +69,4 @@ nav:
       - tissue_env.envs: api/envs.md
       - tissue_env.bench: api/bench.md
       - agents: api/agents.md
+      - tissue_env.offline: api/offline.md

@@ -96,8 +96,9 @@ class _Ensemble(torch.nn.Module):
 
 def fqe(eps, probs_list, n_actions, steps=8000, hidden=128, batch=256, lr=3e-4, polyak=0.02, seed=0,
         threads=1):
-    """FQE of C candidates at once (C independent networks): Q_c(s, a) fitted to
-    ``r + (1 - done) sum_a' pi_c(a'|s') Q_c^target(s', a')`` on the logged transitions, gamma = 1.
+    """FQE of C candidates at once (C independent networks): Q_c(s, a) fitted (Huber loss) to
+    ``r + (1 - done) sum_a' pi_c(a'|s') Q_c^target(s', a')`` on the logged transitions, gamma = 1, the target
+    clipped to the span of the logged returns (10 % beyond; at most 0 when no logged reward is positive).
     Returns (values (C,): the mean over the logged first observations of ``sum_a pi_c(a|s0) Q_c(s0, a)``,
     q (C, N, A) on every logged observation, in the episodes' order)."""
     torch.set_num_threads(threads)
@@ -119,6 +120,15 @@ def fqe(eps, probs_list, n_actions, steps=8000, hidden=128, batch=256, lr=3e-4, 
         P[c, :-1] = cat[1:]
     P[:, done.astype(bool)] = 0.0
     P0 = np.stack([np.concatenate(probs)[first] for probs in probs_list]).astype(np.float32)
+    # the targets are clipped to the span of the logged returns (10 % beyond either end; at most 0 when no
+    # reward is positive, as in every task): with gamma = 1 the extrapolated Q of actions the data never took
+    # otherwise feeds on itself and diverges (the deadly triad); no policy's remaining return leaves that span
+    # far, since the data include failures charged to the horizon
+    rets = np.array([e["reward"].sum() for e in eps])
+    spread = max(float(np.ptp(rets)), 1.0)
+    lo, hi = float(rets.min()) - 0.1 * spread, float(rets.max()) + 0.1 * spread
+    if rew.max() <= 0:
+        hi = min(hi, 0.0)
     mean, std = obs_stats(obs)
     f = lambda x: torch.as_tensor(x, dtype=torch.float32)  # noqa: E731
     X, X2, Rw, D = f((obs - mean) / std), f((nobs - mean) / std), f(rew / scale), f(done)
@@ -134,9 +144,9 @@ def fqe(eps, probs_list, n_actions, steps=8000, hidden=128, batch=256, lr=3e-4, 
     for _ in range(steps):
         i = torch.randint(0, N, (batch,), generator=gen)
         with torch.no_grad():
-            y = Rw[i] + (1 - D[i]) * (Pn[:, i] * tgt(X2[i])).sum(-1)       # (C, B)
+            y = (Rw[i] + (1 - D[i]) * (Pn[:, i] * tgt(X2[i])).sum(-1)).clamp(lo / scale, hi / scale)   # (C, B)
         q = net(X[i]).gather(2, Ac[i].expand(C, -1)[..., None]).squeeze(-1)
-        loss = F.mse_loss(q, y, reduction="sum") / batch
+        loss = F.smooth_l1_loss(q, y, reduction="sum") / batch
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -144,9 +154,10 @@ def fqe(eps, probs_list, n_actions, steps=8000, hidden=128, batch=256, lr=3e-4, 
             for a, b in zip(tgt.parameters(), net.parameters()):
                 a.mul_(1 - polyak).add_(b, alpha=polyak)
     with torch.no_grad():
-        Q = torch.cat([net(X[j:j + 4096]) for j in range(0, N, 4096)], 1).numpy() * scale
+        Q = np.clip(torch.cat([net(X[j:j + 4096]) for j in range(0, N, 4096)], 1).numpy() * scale, lo, hi)
     values = (P0 * Q[:, first]).sum(-1).mean(1)
-    return values, Q, {"seconds": round(time.perf_counter() - t0, 1), "reward_scale": scale, "steps": steps}
+    return values, Q, {"seconds": round(time.perf_counter() - t0, 1), "reward_scale": scale, "steps": steps,
+                       "target_range": [lo, hi]}
 
 
 def doubly_robust(eps, probs, Q):

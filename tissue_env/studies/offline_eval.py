@@ -98,13 +98,19 @@ def truth(task, name, factory, key, seeds, runs, workers):
 
 
 def spearman(x, y):
+    """Rank correlation of estimates ``x`` with truths ``y`` over every candidate; an estimate that is not
+    defined (WIS when no logged trajectory follows the candidate) ranks last (tied), as a user who cannot score
+    a policy would not pick it."""
     from scipy.stats import spearmanr
 
     x, y = np.asarray(x, float), np.asarray(y, float)
-    ok = np.isfinite(x) & np.isfinite(y)
-    if ok.sum() < 3 or np.ptp(x[ok]) == 0:
+    ok = np.isfinite(x)
+    if ok.sum() == 0 or len(x) < 3:
         return math.nan
-    return float(spearmanr(x[ok], y[ok]).statistic)
+    x = np.where(ok, x, x[ok].min() - 1.0)
+    if np.ptp(x) == 0:
+        return math.nan
+    return float(spearmanr(x, y).statistic)
 
 
 def ope_candidates(b):
@@ -137,6 +143,7 @@ def run_ope(job):
     info["seconds_total"] = round(time.perf_counter() - t, 1)
     info["episodes"] = len(eps)
     info["data_return"] = float(np.mean([e["reward"].sum() for e in eps]))
+    info["keys"] = {n: facs[n][1] for n in names}
     return b, est, info
 
 
@@ -192,14 +199,26 @@ def run_study(args):
         if not args.skip_ope:
             import multiprocessing as mp
 
-            jobs = [(task, b, args.root, args.models, args.fqe_steps) for b in BEHAVIOURS
-                    if all(f"{lr}-{b}" in facs for lr in LEARNERS)]
+            prev = report["tasks"].get(data.task_name(task), {}).get("ope", {})
+            jobs, kept = [], []
+            for b in BEHAVIOURS:
+                if not all(f"{lr}-{b}" in facs for lr in LEARNERS):
+                    continue
+                keys = {n: facs[n][1] for n in ope_candidates(b) if n in facs}
+                o = prev.get(b)
+                if o and o["info"].get("steps") == args.fqe_steps and set(o["estimates"]) == set(keys) and \
+                        o["info"].get("keys", keys) == keys:
+                    kept.append((b, o["estimates"], dict(o["info"], keys=keys)))   # the same candidates: kept
+                else:
+                    jobs.append((task, b, args.root, args.models, args.fqe_steps))
             if args.workers <= 1:
                 done = map(run_ope, jobs)
             else:
                 pool = mp.get_context("fork").Pool(args.workers)
                 done = pool.imap(run_ope, jobs)
-            for b, est, info in done:
+            import itertools
+
+            for b, est, info in itertools.chain(kept, done):
                 names = list(est)
                 true = np.array([iv[n].mean for n in names])
                 rows = {}
@@ -265,6 +284,13 @@ def plot(rep, path):
     return True
 
 
+def _num(x, d=1):
+    """A number for a table: fixed point, or scientific where importance weights made it huge."""
+    if x is None or not np.isfinite(x):
+        return "nan"
+    return f"{x:.{d}e}" if abs(x) >= 1e5 else f"{x:.{d}f}"
+
+
 def _iv(d):
     return f"{d['mean']:.2f} [{d['lo']:.2f}, {d['hi']:.2f}]"
 
@@ -305,14 +331,14 @@ def render(rep):
                 for m in METHODS:
                     r = o["methods"][m]
                     agg[m].append((r["spearman"], r["rmse"]))
-                    L.append(f"| {b} | {m} | {r['spearman']:.2f} | {r['rmse']:.1f} | {r['bias']:.1f} | "
+                    L.append(f"| {b} | {m} | {r['spearman']:.2f} | {_num(r['rmse'])} | {_num(r['bias'])} | "
                              f"{r['defined']}/{len(o['truth'])} | {r['pick']} | {r['regret']:.1f} |")
             score = {m: (np.nanmean([s for s, _ in v]) if any(np.isfinite(s) for s, _ in v) else -np.inf,
                          np.nanmean([e for _, e in v])) for m, v in agg.items()}
             best = max(METHODS, key=lambda m: (score[m][0], -score[m][1]))
             targets["ope"][task] = (best, score[best])
             L += ["", f"Best-ranking OPE method on {task}: **{best}** (mean rank correlation "
-                      f"{score[best][0]:.2f} over the datasets, mean RMSE {score[best][1]:.1f}).", ""]
+                      f"{score[best][0]:.2f} over the datasets, mean RMSE {_num(score[best][1])}).", ""]
             L += ["Estimates against the truth (per dataset; candidates' true returns in the first row):", ""]
             for b, o in tr["ope"].items():
                 names = list(o["truth"])
@@ -322,14 +348,14 @@ def render(rep):
                       "|---|---|" + "---|" * len(METHODS) + "---|---|"]
                 for n in names:
                     e = o["estimates"][n]
-                    L.append(f"| {n} | {o['truth'][n]:.2f} | " + " | ".join(f"{e[m]:.2f}" for m in METHODS) +
+                    L.append(f"| {n} | {o['truth'][n]:.2f} | " + " | ".join(_num(e[m], 2) for m in METHODS) +
                              f" | {e['matched']} / {e['ess']:.1f} | {e.get('coverage', math.nan):.2f} |")
                 L += ["", "</details>", ""]
     L += ["![estimate against truth](offline_ope.png)", "", "## Targets", "",
           f"- An offline learner beats the behaviour that generated its data on {len(targets['beats_behaviour'])} of "
           f"{len(rep['tasks'])} tasks ({', '.join(targets['beats_behaviour']) or 'none'}; target: >= 2 of 4).",
           "- Best-ranking OPE method per task: " + "; ".join(
-              f"{t}: {m} (rank corr. {s[0]:.2f}, RMSE {s[1]:.1f})" for t, (m, s) in targets["ope"].items()) + ".",
+              f"{t}: {m} (rank corr. {s[0]:.2f}, RMSE {_num(s[1])})" for t, (m, s) in targets["ope"].items()) + ".",
           ""]
     return L
 
