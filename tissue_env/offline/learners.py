@@ -18,7 +18,6 @@ defaults, not tuned here (nothing is chosen on the test patients).  A greedy pol
 """
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -84,7 +83,7 @@ def _copy(net):
     return c
 
 
-def fit(learner, data, n_actions, k, steps=20000, seed=0, hyper=None, log_every=1000, threads=1):
+def fit(learner, data, n_actions, k, steps=20000, seed=0, hyper=None, log_every=1000, threads=None):
     """Train ``learner`` on ``data``; returns ``(networks: {name: module}, meta)`` where meta has obs_mean,
     obs_std, reward_scale, the hyper-parameters and the loss log."""
     if learner not in LEARNERS:
@@ -92,7 +91,9 @@ def fit(learner, data, n_actions, k, steps=20000, seed=0, hyper=None, log_every=
     if steps < 1:
         raise ValueError(f"steps = {steps!r} is invalid; allowed: an integer >= 1")
     h = dict(HYPER, **(hyper or {}))
-    torch.set_num_threads(threads)
+    from ..training import torch_threads
+
+    n_threads = torch_threads(threads)   # one by default: the workers beside it keep their cores
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     mean, std = obs_stats(data["obs"])
@@ -204,7 +205,7 @@ def fit(learner, data, n_actions, k, steps=20000, seed=0, hyper=None, log_every=
         nets = {"actor": actor, "q1": c1}
     meta = {"obs_mean": mean.tolist(), "obs_std": std.tolist(), "reward_scale": scale, "hyper": h,
             "steps": steps, "seed": seed, "log": log, "seconds": round(time.perf_counter() - t0, 1),
-            "n_transitions": T.n, "n_actions": n_actions, "k": k, "obs_dim": d}
+            "n_transitions": T.n, "n_actions": n_actions, "k": k, "obs_dim": d, "torch_threads": n_threads}
     return nets, meta
 
 
@@ -222,6 +223,3 @@ def build(learner, obs_dim, n_actions, k, hidden=256):
 def policy_net(learner, nets):
     return nets["q"] if learner == "cql" else nets["actor"] if learner == "td3bc" else nets["policy"]
 
-
-def finite(x):
-    return x is not None and math.isfinite(x)

@@ -95,13 +95,15 @@ class _Ensemble(torch.nn.Module):
 
 
 def fqe(eps, probs_list, n_actions, steps=8000, hidden=128, batch=256, lr=3e-4, polyak=0.02, seed=0,
-        threads=1):
+        threads=None):
     """FQE of C candidates at once (C independent networks): Q_c(s, a) fitted (Huber loss) to
     ``r + (1 - done) sum_a' pi_c(a'|s') Q_c^target(s', a')`` on the logged transitions, gamma = 1, the target
     clipped to the span of the logged returns (10 % beyond; at most 0 when no logged reward is positive).
     Returns (values (C,): the mean over the logged first observations of ``sum_a pi_c(a|s0) Q_c(s0, a)``,
     q (C, N, A) on every logged observation, in the episodes' order)."""
-    torch.set_num_threads(threads)
+    from ..training import torch_threads
+
+    torch_threads(threads)
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     C = len(probs_list)

@@ -32,12 +32,9 @@ SCRIPTED = ("no-therapy", "best-constant", "threshold", "reference")
 
 
 def _set_threads():
-    try:
-        import torch
+    from tissue_env.training import torch_threads
 
-        torch.set_num_threads(1)
-    except ImportError:
-        pass
+    torch_threads()   # one torch thread by default ($TISSUE_TORCH_THREADS): the other workers keep their cores
 
 
 def factories(task, models):
