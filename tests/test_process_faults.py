@@ -245,7 +245,9 @@ def test_a_worker_fault_names_the_seed_within_seconds_keeps_the_finished_episode
     e = ei.value
     got = [r["seed"] for r in e.records]
     assert e.seed == 6 and 6 in e.pending and not set(got) & set(e.pending) and set(got) | set(e.pending) == set(seeds)
-    assert {0, 1, 2, 3} <= set(got)   # both workers had finished a chunk before seed 6's was handed out
+    # seed 6's chunk [6, 7] is handed out only when a worker reports its second chunk done: two of the chunks
+    # [0, 1], [2, 3], [4, 5] are complete whichever worker was slower (the other may be cut off mid-chunk)
+    assert sum({a, a + 1} <= set(got) for a in (0, 2, 4)) >= 2, got
     assert got == sorted(got) and e.records == [clean[s] for s in got]   # the very episodes of a clean run
     assert _wait(lambda: set(_children(os.getpid())) <= before, 5), set(_children(os.getpid())) - before
     monkeypatch.undo()
