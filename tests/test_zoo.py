@@ -144,3 +144,25 @@ def test_the_search_scores_trials_on_validation_and_resumes(tmp_path, monkeypatc
     second = tune.main(args + ["--trials", "2"])
     assert [t["number"] for t in second["trials"]] == [0, 1] and second["trials"][0] == first["trials"][0]
     assert second["best"]["hyper"]["policy_kwargs"]["net_arch"] in tune.ARCHS.values()
+
+
+def test_the_headline_shows_the_agent_chosen_on_validation_not_the_best_on_test():
+    """The leaderboard's headline reports the protocol's agent (the ``-long`` runs of the family chosen on
+    validation) even where a stated-budget algorithm did better on the test patients; a task without long
+    runs falls back to the best on test and says so."""
+    from tissue_env.studies.leaderboard import headline
+
+    def row(task, agent, mean):
+        return {"task": task, "agent": agent, "mean": mean, "return": f"{mean:.1f}", "paired": "+1",
+                "paired_lo": 1.0, "minus_reference": "-1"}
+
+    base = [row(t, a, -100.0) for t in ("toxicity", "hidden") for a in ("no_therapy", "best_constant", "reference")]
+    rows = base + [row("toxicity", "PPO-norm (mean of 3 seeds)", -3.6),
+                   row("toxicity", "PPO-norm-long (mean of 5 seeds)", -4.5),
+                   row("hidden", "PPO (mean of 3 seeds)", -50.0),
+                   row("hidden", "SAC (mean of 3 seeds)", -40.0)]
+    text = "\n".join(headline(rows, ["toxicity", "hidden"]))
+    tox = next(line for line in text.splitlines() if "TherapyToxicity" in line)
+    hid = next(line for line in text.splitlines() if "TherapyHidden" in line)
+    assert "PPO-norm-long (5 seeds) -4.5" in tox and "-3.6" not in tox
+    assert "SAC (3 seeds; chosen on test) -40.0" in hid

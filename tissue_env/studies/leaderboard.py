@@ -234,20 +234,27 @@ def algo_mean(records_by_seed):
 
 
 def headline(rows, tasks):
-    """One row per task: the baselines, and the best trained algorithm (by its mean over training seeds)."""
+    """One row per task: the baselines and the protocol's agent, the family chosen on validation patients
+    trained long (``<algo>-long``, mean over its training seeds); where a task has no long run yet, the
+    best stated-budget algorithm by its test mean, marked as chosen on test (not a result)."""
     out = []
     for t in tasks:
         rs = {r["agent"]: r for r in rows if r["task"] == t}
         if not rs:
             continue
         algos = [r for a, r in rs.items() if "(mean of" in a]
-        best = max(algos, key=lambda r: r["mean"]) if algos else None
+        long = [r for r in algos if r["agent"].split(" ")[0].endswith("-long")]
+        best = max(long or algos, key=lambda r: r["mean"]) if algos else None
+        name = "-"
+        if best:
+            n = best["agent"].split("(mean of ")[1].split(" ")[0]
+            name = f"{best['agent'].split(' ')[0]} ({n} seeds{'' if long else '; chosen on test'}) {best['return']}"
         out.append([task_id(t).split("/")[-1], rs["no_therapy"]["return"], rs["best_constant"]["return"],
-                    rs["reference"]["return"], rs["oracle"]["return"] if "oracle" in rs else "-",
-                    f"{best['agent'].split(' ')[0]} {best['return']}" if best else "-",
+                    rs["reference"]["return"], rs["oracle"]["return"] if "oracle" in rs else "-", name,
                     best["paired"] + (" **beats**" if best["paired_lo"] > 0 else "") if best else "-",
                     best["minus_reference"] if best else "-"])
-    return report.table(["task", "no therapy", "best constant", "reference", "oracle", "best trained (mean of seeds)",
+    return report.table(["task", "no therapy", "best constant", "reference", "oracle",
+                         "trained: family chosen on validation, long runs (mean of seeds)",
                          "trained - constant", "trained - reference"], out)
 
 
@@ -408,7 +415,11 @@ def main(argv=None):
         f"Evaluation wall time of the runs done in this call: {wall / 60:.1f} min; each run's own in "
         "results/leaderboard_runs/. Training wall times come from the training runs (models/zoo/*/*/final.json), "
         "which shared the 2 cores with other runs: they state the budget, they are not benchmarks.")
-    lines += ["", "## Headline", ""] + headline(rows, tasks)
+    lines += ["", "## Headline", "",
+              "The trained row is the protocol's agent: per task the family chosen on validation patients "
+              "(results/family_choice.md), trained until its validation curve is flat, its checkpoint chosen on "
+              "validation patients; it meets these test patients once. The stated-budget rows below predate "
+              "the validation split (docs/benchmark.md).", ""] + headline(rows, tasks)
     aggs = {}
     if set(scores["tasks"]) == set(TASKS):
         aggs = rl_report.aggregates(scores, list(TASKS), plot=out / "performance_profile.png")
