@@ -49,3 +49,18 @@ def test_iqm_optimality_gap_and_probability_of_improvement_on_known_cases():
     assert g["half"]["p_improve_reference"] == pytest.approx(0.0)
     lo, hi = g["half"]["iqm_ci"]
     assert lo <= 0.5 <= hi
+
+
+def test_the_long_runs_of_the_families_chosen_per_task_aggregate_as_one_agent():
+    """The protocol's agent uses PPO-norm on one task and SAC on another; across the tasks its runs are one
+    algorithm (``chosen-long``), with the training seeds present on every task."""
+    s = {"schema": rl_report.SCHEMA, "tasks": {}, "runs": []}
+    for t, fam in zip(TASKS, ("PPO-norm", "PPO-norm", "SAC", "PPO-norm")):
+        for seed in ((0, 1) if t != "c" else (0,)):
+            recs = [{"seed": 1, "return": 8.0}]
+            s["runs"].append(rl_report.run_entry(f"{fam}-long", seed, t, f"id/{t}", recs, 0.0, 10.0))
+    s["runs"].append(rl_report.run_entry("reference", None, "a", "id/a", [{"seed": 1, "return": 10.0}], 0.0, 10.0))
+    g = rl_report.aggregates(s, TASKS, reps=200)
+    assert "PPO-norm-long" not in g and "SAC-long" not in g
+    assert g[rl_report.CHOSEN_LONG]["runs"] == 1                 # seed 1 has no run on task c
+    assert g[rl_report.CHOSEN_LONG]["iqm"] == pytest.approx(0.8)

@@ -9,7 +9,9 @@ optimality gap (the mean shortfall below 1) of the runs' scores with 95 %
 stratified-bootstrap intervals over training seeds (``rly.get_interval_estimates``),
 the probability of improvement over the reference and over the best constant
 dose (deterministic policies: one run each), and a performance profile
-(fraction of runs whose score exceeds tau).
+(fraction of runs whose score exceeds tau).  ``chosen-long`` is the
+benchmark's protocol agent as one algorithm: on each task the long runs of
+the family chosen there on validation patients (``PPO-norm-long``, ``SAC-long``).
 
 ``scores.json`` (schema ``tissue_env.scores/1``): ``tasks`` ({task: env id,
 the no-therapy and reference means that set the scale, the best constant's
@@ -49,6 +51,9 @@ def run_entry(algorithm, seed, task, env_id, records, zero, one, meta=None):
             "episodes": eps, "mean_return": mean, "score": (mean - zero) / (one - zero)}
 
 
+CHOSEN_LONG = "chosen-long"   # aggregates: the ``<family>-long`` runs of each task as one algorithm
+
+
 def rliable_matrix(scores, algorithm, tasks):
     """The (training seeds x tasks) matrix of an algorithm's normalised scores (rows: seeds present on every
     task, in seed order); None if some task has no run."""
@@ -72,6 +77,12 @@ def aggregates(scores, tasks, plot=None, reps=REPS, seed=0):
 
     algos = sorted({r["algorithm"] for r in scores["runs"]})
     mats = {a: m for a in algos if (m := rliable_matrix(scores, a, tasks)) is not None}
+    # the protocol's agent: per task the long runs of the family chosen on validation (PPO-norm-long on one
+    # task, SAC-long on another), as one algorithm across the tasks
+    chosen = {"runs": [dict(r, algorithm=CHOSEN_LONG) for r in scores["runs"]
+                       if str(r["algorithm"]).endswith("-long")]}
+    if (m := rliable_matrix(chosen, CHOSEN_LONG, tasks)) is not None:
+        mats[CHOSEN_LONG] = m
     if not mats:
         return {}
     rs = np.random.RandomState(seed)
