@@ -144,6 +144,11 @@ def test_the_search_scores_trials_on_validation_and_resumes(tmp_path, monkeypatc
     second = tune.main(args + ["--trials", "2"])
     assert [t["number"] for t in second["trials"]] == [0, 1] and second["trials"][0] == first["trials"][0]
     assert second["best"]["hyper"]["policy_kwargs"]["net_arch"] in tune.ARCHS.values()
+    # the zoo's own HYPER, trained and scored as a trial once, is what the best trial is compared with
+    base = json.loads((tmp_path / "trials" / "toxicity-PPO-baseline" / "baseline.json").read_text())
+    assert second["baseline"]["value"] == first["baseline"]["value"] == base["value"]
+    assert second["baseline"]["hyper"] == zoo.HYPER["PPO"]
+    assert second["best_minus_baseline"] == pytest.approx(second["best"]["value"] - base["value"])
 
 
 def test_the_headline_shows_the_agent_chosen_on_validation_not_the_best_on_test():

@@ -12,8 +12,10 @@ validation mean (the same rule that picks a run's ``final.zip``).  The study
 lives in ``<out>/<task>-<family>.db`` (SQLite): a stopped search resumes
 where it was, a finished trial is never trained again, and the interrupted
 one restarts.  Writes ``<out>/<task>-<family>.json`` (every trial, the best
-parameters as SB3 keyword arguments, the budget spent): a zoo run takes them
-as its config's ``hyper`` (written in its ``final.json``).  The long runs
+parameters as SB3 keyword arguments, the budget spent, and the baseline: the
+zoo's own ``HYPER`` trained and scored the same way, which a search result
+must beat to be worth adopting): a zoo run takes them as its config's
+``hyper`` (written in its ``final.json``).  The long runs
 started before any search use :data:`zoo.HYPER`.  No test patient is used.
 """
 from __future__ import annotations
@@ -67,6 +69,25 @@ def objective(task, family, budget, out):
     return run
 
 
+def baseline(task, family, budget, out):
+    """The zoo's own :data:`zoo.HYPER` trained and scored exactly as a trial (same budget, checkpoints and
+    validation seeds): what a search result must beat to be worth adopting.  Cached in
+    ``<out>/trials/<task>-<family>-baseline/baseline.json``; a stopped one starts again."""
+    from . import zoo
+
+    folder = out / "trials" / f"{task}-{family}-baseline"
+    done = folder / "baseline.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    shutil.rmtree(folder, ignore_errors=True)
+    res = zoo.train_one({"task": task, "algo": family, "label": family, "timesteps": budget,
+                         "every": max(1, budget // 4), "out": str(folder)}, 0)
+    got = {"value": max(c["mean"] for c in res["curve"]), "hyper": zoo.HYPER[family.removesuffix(zoo.NORM)],
+           "curve": res["curve"], "wall_s": res["wall_s"]}
+    done.write_text(json.dumps(got, indent=1))
+    return got
+
+
 def main(argv=None):
     import optuna
 
@@ -93,11 +114,14 @@ def main(argv=None):
         study.optimize(objective(args.task, args.family, args.budget, out), n_trials=args.trials - done)
     trials = [{"number": t.number, "value": t.value, "params": t.params, "wall_s": t.user_attrs.get("wall_s")}
               for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    base = baseline(args.task, args.family, args.budget, out)
     best = study.best_trial
     summary = {"command": args.command, "task": args.task, "family": args.family, "budget_per_trial": args.budget,
                "trials": trials, "best": {"value": best.value, "params": best.params,
                                           "hyper": space(optuna.trial.FixedTrial(best.params), args.family)},
-               "env_steps_spent": args.budget * len(trials), "valid_seeds": args.valid}
+               "baseline": {k: base[k] for k in ("value", "hyper", "wall_s")},
+               "best_minus_baseline": best.value - base["value"],
+               "env_steps_spent": args.budget * (len(trials) + 1), "valid_seeds": args.valid}
     (out / f"{name}.json").write_text(json.dumps(summary, indent=1))
     print(json.dumps(summary["best"], indent=1))
     return summary
