@@ -171,3 +171,22 @@ def test_the_headline_shows_the_agent_chosen_on_validation_not_the_best_on_test(
     hid = next(line for line in text.splitlines() if "TherapyHidden" in line)
     assert "PPO-norm-long (5 seeds) -4.5" in tox and "-3.6" not in tox
     assert "SAC (3 seeds; chosen on test) -40.0" in hid
+
+
+def test_the_leaderboard_splits_the_biopsy_task_by_the_hidden_phenotype():
+    """A policy that cures every a0 patient and no p0 patient must show it per variant; tasks whose
+    episodes all carry one variant get no such table."""
+    from tissue_env.studies.leaderboard import by_variant
+
+    def rec(v, outcome, ret):
+        return {"variant": v, "outcome": outcome, "return": ret, "dose": 10.0}
+
+    per = {"reference": [rec("a0", "extinct", -2.0), rec("p0", "extinct", -4.0)],
+           "PPO-norm-long (mean of 2 seeds)": [rec("a0", "extinct", -1.0), rec("p0", "horizon", -50.0)] * 2,
+           "PPO-norm-long_s0": [rec("a0", "extinct", -1.0), rec("p0", "horizon", -50.0)]}
+    text = "\n".join(by_variant(per, list(per)))
+    row = next(line for line in text.splitlines() if line.startswith("| PPO-norm-long (mean"))
+    assert "2/2 cured, -1.0" in row and "0/2 cured, -50.0" in row
+    assert "PPO-norm-long_s0" not in text
+    assert by_variant({"reference": [{"outcome": "extinct", "return": 1.0, "dose": 0.0}]}, ["reference"]) == []
+    assert by_variant({"reference": [rec("m", "extinct", -1.0)] * 3}, ["reference"]) == []

@@ -258,6 +258,29 @@ def headline(rows, tasks):
                          "trained - constant", "trained - reference"], out)
 
 
+def by_variant(per, order):
+    """Where a task's patients carry a hidden variant (the biopsy task's mutant phenotype): per agent and
+    variant, the patients, cures, mean return and mean dose (an algorithm's seeds pooled), so that a policy
+    that treats one phenotype and misses the other shows it.  Empty for tasks with one variant."""
+    variants = sorted({r["variant"] for rec in per.values() for r in rec if r.get("variant") is not None})
+    if len(variants) < 2:   # the other tasks draw one mutant kind: nothing to split
+        return []
+    body = []
+    for agent in order:
+        if agent not in per or "_s" in agent.split(" ")[0]:
+            continue
+        cells = []
+        for v in variants:
+            rs = [r for r in per[agent] if r.get("variant") == v]
+            cured = sum(r["outcome"] == "extinct" for r in rs)
+            cells.append(f"{cured}/{len(rs)} cured, {np.mean([r['return'] for r in rs]):.1f}, dose "
+                         f"{np.mean([r['dose'] for r in rs]):.1f}" if rs else "-")
+        body.append([agent] + cells)
+    return (["", "By the mutant's hidden phenotype (the variant the env drew; an algorithm's seeds pooled): "
+             "episodes cured / episodes, mean return, mean dose.", ""]
+            + report.table(["agent"] + [f"variant {v}" for v in variants], body))
+
+
 def _verdict(lo, hi):
     return "beats" if lo > 0 else "is below" if hi < 0 else "is not told apart from"
 
@@ -381,6 +404,7 @@ def main(argv=None):
     zoo_models = {} if args.scripted_only else models(args.models)
     rows, failed = [], []
     scores = {"schema": rl_report.SCHEMA, "command": args.command, "tasks": {}, "runs": []}
+    raw = {}
     for t in tasks:
         per = {}
         by_algo = {}
@@ -401,6 +425,7 @@ def main(argv=None):
             pooled[name] = [r for rec in recs for r in rec]
         if "no_therapy" in per and "best_constant" in per:
             rows += rows_for(t, per, pooled)
+        raw[t] = {a: pooled.get(a, rec) for a, rec in per.items()}
         if "no_therapy" in per and "reference" in per:
             add_scores(scores, t, todo, res, per)
     lines = report.header(
@@ -451,6 +476,7 @@ def main(argv=None):
               f"{r['extinct'][0]} [{100 * r['extinct'][1][0]:.0f}-{100 * r['extinct'][1][1]:.0f} %]",
               f"{r['failure'][0]} [{100 * r['failure'][1][0]:.0f}-{100 * r['failure'][1][1]:.0f} %]",
               f"{r['steps']:.0f}", f"{r['dose']:.1f}"] for r in sorted(rs, key=lambda r: -r["mean"])])
+        lines += by_variant(raw.get(t, {}), [r["agent"] for r in sorted(rs, key=lambda r: -r["mean"])])
     lines += ["", "## Reading (generated from the rows above)", ""] + reading(rows, tasks)
     if failed:
         lines += ["", "Runs that failed: " + "; ".join(f"{k}: {e.splitlines()[-1]}" for k, e in failed)]
