@@ -22,7 +22,7 @@ def test_the_diagnostic_logs_every_dose_of_every_episode_and_splits_by_phenotype
         # the oracle knows the phenotype: it gives only the matching therapy
         if name == "oracle":
             for e in eps:
-                k = hidden_policy.RIGHT[e["variant"]]
+                k = {"a0": 0, "p0": 1}[e["variant"]]   # raise_a0 acts on a0 mutants, lower_p0 on p0 ones
                 assert np.array(e["doses"])[:, 1 - k].max() == 0.0 < np.array(e["doses"])[:, k].mean()
     cured = {(r[0], r[1]): r[2] for r in rows}
     assert sum(int(c.split("/")[1]) for (a, _), c in cured.items() if a == "reference") == 3

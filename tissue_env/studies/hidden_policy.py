@@ -23,7 +23,6 @@ from . import cli, report
 
 SCRIPT = "scripts/studies/hidden_policy.py"
 TASK = "hidden"
-RIGHT = {"a0": 0, "p0": 1}   # the therapy index that acts on each phenotype's mutant (raise_a0, lower_p0)
 
 
 class Logged:
@@ -41,40 +40,46 @@ class Logged:
 def trace(make_agent, tid, seeds, overrides=None):
     """Per seed: the episode's record (tissue_env.bench.run_episode) and its (steps x therapies) doses;
     ``make_agent(config)`` builds the agent for the env's config (``overrides`` applied, as the leaderboard
-    runs it)."""
+    runs it).  One serial evaluation: the logged actions are cut into episodes by the records' step counts."""
     from tissue_env.bench import evaluate
 
-    out, logs = [], []
+    logs = []
 
     def factory(config):
         logs.append(Logged(make_agent(config)))
         return logs[-1]
 
-    for s in seeds:
-        rec = evaluate(factory, tid, [s], overrides=overrides)[0]
-        out.append((rec, np.array(logs[-1].actions)))
-    return out
+    recs = evaluate(factory, tid, seeds, overrides=overrides)
+    doses = np.split(np.array(logs[0].actions), np.cumsum([r["steps"] for r in recs])[:-1])
+    return list(zip(recs, doses))
 
 
-def rows_for(name, episodes, early):
+def matching(config):
+    """{phenotype: the index of the therapy that acts on its mutant} (``Therapy.target``)."""
+    return {t.target: i for i, t in enumerate(config.therapies) if t.target is not None}
+
+
+def rows_for(name, episodes, early, right):
     rows = []
     for v in sorted({r["variant"] for r, _ in episodes}):
         eps = [(r, a) for r, a in episodes if r["variant"] == v]
-        k = RIGHT.get(v)
+        k = right.get(v)
         per_step = [a.mean(axis=0) for _, a in eps]
         first = [a[:early].mean(axis=0) for _, a in eps]
-        right = [float(np.mean(a[:, k] > a[:, 1 - k])) for _, a in eps] if k is not None else [np.nan]
+        larger = ([float(np.mean(a[:, k] > np.delete(a, k, axis=1).max(axis=1))) for _, a in eps]
+                  if k is not None else [np.nan])
         rows.append([name, v, f"{sum(r['outcome'] == 'extinct' for r, _ in eps)}/{len(eps)}",
                      f"{np.mean([r['return'] for r, _ in eps]):.1f}",
                      " / ".join(f"{x:.2f}" for x in np.mean(per_step, axis=0)),
                      " / ".join(f"{x:.2f}" for x in np.mean(first, axis=0)),
-                     f"{100 * np.mean(right):.0f} %", f"{np.mean([r['steps'] for r, _ in eps]):.0f}"])
+                     f"{100 * np.mean(larger):.0f} %", f"{np.mean([r['steps'] for r, _ in eps]):.0f}"])
     return rows
 
 
 def main(argv=None):
     from agents import load_sb3
     from tissue_env.bench import VALID_SEEDS
+    from tissue_env.envs.therapy_env import make_registered
     from tissue_env.training import torch_threads
 
     from .leaderboard import scripted_agent, task_id
@@ -86,6 +91,7 @@ def main(argv=None):
     args = cli.parse(ap, SCRIPT, argv)
     torch_threads()
     tid = task_id(TASK)
+    right = matching(make_registered(tid).config)
     seeds = list(VALID_SEEDS[:args.valid])
     agents = {}
     for name in ("reference", "oracle"):
@@ -97,7 +103,7 @@ def main(argv=None):
     rows, raw = [], {}
     for name, (fac, over) in agents.items():
         eps = trace(fac, tid, seeds, over)
-        rows += rows_for(name, eps, args.early)
+        rows += rows_for(name, eps, args.early, right)
         raw[name] = [dict(r, doses=a.tolist()) for r, a in eps]
     lines = report.header(
         "The biopsy task: what each agent gives each hidden phenotype", args.command,

@@ -11,6 +11,7 @@ reports."""
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import time
@@ -213,8 +214,6 @@ def run_study(args):
             else:
                 pool = mp.get_context("fork").Pool(args.workers)
                 done = pool.imap(run_ope, jobs)
-            import itertools
-
             for b, est, info in itertools.chain(kept, done):
                 names = list(est)
                 true = np.array([iv[n].mean for n in names])

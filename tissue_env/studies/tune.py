@@ -52,16 +52,22 @@ def space(trial, family):
                 train_freq=1, gradient_steps=1, policy_kwargs={"net_arch": arch})
 
 
-def objective(task, family, budget, out):
+def _train(task, family, budget, folder, hyper, seed):
+    """One trial's zoo run from scratch (an interrupted one starts again) -> (its best validation point,
+    the zoo's result); ``hyper`` None: the zoo's own HYPER."""
     from . import zoo
 
+    shutil.rmtree(folder, ignore_errors=True)
+    config = {"task": task, "algo": family, "label": family, "timesteps": budget, "every": max(1, budget // 4),
+              "out": str(folder)}
+    res = zoo.train_one(config if hyper is None else dict(config, hyper=hyper), seed)
+    return max(c["mean"] for c in res["curve"]), res
+
+
+def objective(task, family, budget, out):
     def run(trial):
-        hyper = space(trial, family)
-        folder = out / "trials" / f"{task}-{family}-{trial.number}"
-        shutil.rmtree(folder, ignore_errors=True)   # an interrupted trial starts again from scratch
-        res = zoo.train_one({"task": task, "algo": family, "label": family, "timesteps": budget,
-                             "every": max(1, budget // 4), "out": str(folder), "hyper": hyper}, trial.number)
-        best = max(c["mean"] for c in res["curve"])
+        best, res = _train(task, family, budget, out / "trials" / f"{task}-{family}-{trial.number}",
+                           space(trial, family), trial.number)
         trial.set_user_attr("curve", res["curve"])
         trial.set_user_attr("wall_s", res["wall_s"])
         return best
@@ -79,11 +85,9 @@ def baseline(task, family, budget, out):
     done = folder / "baseline.json"
     if done.exists():
         return json.loads(done.read_text())
-    shutil.rmtree(folder, ignore_errors=True)
-    res = zoo.train_one({"task": task, "algo": family, "label": family, "timesteps": budget,
-                         "every": max(1, budget // 4), "out": str(folder)}, 0)
-    got = {"value": max(c["mean"] for c in res["curve"]), "hyper": zoo.HYPER[family.removesuffix(zoo.NORM)],
-           "curve": res["curve"], "wall_s": res["wall_s"]}
+    value, res = _train(task, family, budget, folder, None, 0)   # seed 0, as trial 0
+    got = {"value": value, "hyper": zoo.HYPER[family.removesuffix(zoo.NORM)], "curve": res["curve"],
+           "wall_s": res["wall_s"]}
     done.write_text(json.dumps(got, indent=1))
     return got
 
