@@ -190,3 +190,21 @@ def test_the_leaderboard_splits_the_biopsy_task_by_the_hidden_phenotype():
     assert "PPO-norm-long_s0" not in text
     assert by_variant({"reference": [{"outcome": "extinct", "return": 1.0, "dose": 0.0}]}, ["reference"]) == []
     assert by_variant({"reference": [rec("m", "extinct", -1.0)] * 3}, ["reference"]) == []
+
+
+def test_the_leaderboard_counts_toxicity_failures_and_the_return_without_them():
+    """One toxicity failure among cures decides a mean; the table shows how many and what the rest scored,
+    per single seed too; tasks without toxicity get no such table."""
+    from tissue_env.studies.leaderboard import toxicity_table
+
+    def rec(outcome, ret, tox):
+        return {"outcome": outcome, "return": ret, "toxicity_max": tox}
+
+    per = {"PPO-norm-long_s2": [rec("extinct", -3.0, 0.9), rec("extinct", -5.0, 0.95), rec("toxicity", -140.0, 1.01)],
+           "reference": [rec("extinct", -2.7, 0.9)] * 3}
+    text = "\n".join(toxicity_table(per, list(per)))
+    row = next(line for line in text.splitlines() if line.startswith("| PPO-norm-long_s2"))
+    # peak toxicity: numpy's linear quantiles of 0.9, 0.95, 1.01
+    assert "| 1/3 | -4.00 |" in row and row.rstrip(" |").endswith("0.950 / 0.998 / 1.009")
+    assert "| reference | 0/3 | -2.70 | 0.900 / 0.900 / 0.900 |" in text
+    assert toxicity_table({"reference": [rec("extinct", -1.0, 0.0)]}, ["reference"]) == []

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from pathlib import Path
 
@@ -258,6 +259,31 @@ def headline(rows, tasks):
                          "trained - constant", "trained - reference"], out)
 
 
+SEED_ROW = re.compile(r"_s\d+$")   # a single training seed's row (its model folder, ``<label>_s<seed>``)
+
+
+def toxicity_table(per, order):
+    """Where the task tracks toxicity: per agent (single seeds too), the episodes ended by the toxicity
+    limit, the mean return of the others, and the peak toxicity (fraction of the limit) across episodes.  A
+    failure is charged to the horizon (~-140 here), so a rare one decides the mean; this shows how rare, and
+    how close to the limit a policy doses.  Empty where no episode had any toxicity."""
+    if not any(r.get("toxicity_max", 0.0) > 0 for rec in per.values() for r in rec):
+        return []
+    body = []
+    for agent in order:
+        rec = per.get(agent)
+        if not rec:
+            continue
+        rest = [r["return"] for r in rec if r["outcome"] != "toxicity"]
+        peak = np.quantile([r["toxicity_max"] for r in rec], [0.5, 0.9, 0.99])
+        body.append([agent, f"{len(rec) - len(rest)}/{len(rec)}", f"{np.mean(rest):.2f}" if rest else "-",
+                     " / ".join(f"{q:.3f}" for q in peak)])
+    return (["", "Toxicity (an algorithm's seeds pooled): episodes ended by the toxicity limit, the mean return "
+             "of the other episodes, and the peak toxicity as a fraction of the limit (median / 90th / 99th "
+             "percentile over episodes).", ""]
+            + report.table(["agent", "toxicity failures", "return without them", "peak toxicity"], body))
+
+
 def by_variant(per, order):
     """Where a task's patients carry a hidden variant (the biopsy task's mutant phenotype): per agent and
     variant, the patients, cures, mean return and mean dose (an algorithm's seeds pooled), so that a policy
@@ -267,7 +293,7 @@ def by_variant(per, order):
         return []
     body = []
     for agent in order:
-        if agent not in per or "_s" in agent.split(" ")[0]:
+        if agent not in per or SEED_ROW.search(agent):
             continue
         cells = []
         for v in variants:
@@ -363,7 +389,7 @@ def plot_board(rows, path):
     tasks = [t for t in TASKS if any(r["task"] == t for r in rows)]
     fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False)
     for ax, t in zip(axes[0], tasks):
-        rs = [r for r in rows if r["task"] == t and "_s" not in r["agent"]]
+        rs = [r for r in rows if r["task"] == t and not SEED_ROW.search(r["agent"])]
         ax.barh([r["agent"] for r in rs], [max(-1.0, r["score"]) for r in rs], color="tab:blue")
         ax.axvline(0, color="k", lw=0.8)
         ax.axvline(1, color="k", lw=0.8, ls=":")
@@ -476,7 +502,8 @@ def main(argv=None):
               f"{r['extinct'][0]} [{100 * r['extinct'][1][0]:.0f}-{100 * r['extinct'][1][1]:.0f} %]",
               f"{r['failure'][0]} [{100 * r['failure'][1][0]:.0f}-{100 * r['failure'][1][1]:.0f} %]",
               f"{r['steps']:.0f}", f"{r['dose']:.1f}"] for r in sorted(rs, key=lambda r: -r["mean"])])
-        lines += by_variant(raw.get(t, {}), [r["agent"] for r in sorted(rs, key=lambda r: -r["mean"])])
+        order = [r["agent"] for r in sorted(rs, key=lambda r: -r["mean"])]
+        lines += by_variant(raw.get(t, {}), order) + toxicity_table(raw.get(t, {}), order)
     lines += ["", "## Reading (generated from the rows above)", ""] + reading(rows, tasks)
     if failed:
         lines += ["", "Runs that failed: " + "; ".join(f"{k}: {e.splitlines()[-1]}" for k, e in failed)]
