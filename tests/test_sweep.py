@@ -35,6 +35,26 @@ def test_runs_resume_and_failures_are_recorded(tmp_path):
     assert CALLS == []
 
 
+def test_a_result_computed_for_another_matched_input_is_computed_again(tmp_path):
+    """``match``: a finished result whose config differs in a matched key (a retrained model's fingerprint) is
+    set aside and recomputed; other config changes, and runs without the key, keep their results."""
+    from tissue_env.sweep import ResultFileWarning
+
+    runs = [Run("a", {"x": 1, "sha": "old"}, 0), Run("b", {"x": 2}, 0)]
+    run_sweep(runs, counting, tmp_path, workers=1, progress=False, match=("sha",))
+    CALLS.clear()
+    run_sweep(runs, counting, tmp_path, workers=1, progress=False, match=("sha",))
+    assert CALLS == []
+    new = [Run("a", {"x": 3, "sha": "new"}, 0), Run("b", {"x": 2}, 0)]
+    with pytest.warns(ResultFileWarning, match="another sha"):
+        out = run_sweep(new, counting, tmp_path, workers=1, progress=False, match=("sha",))
+    assert CALLS == [0] and out["a"]["result"] == {"y": 9} and out["a"]["config"]["sha"] == "new"
+    assert (tmp_path / "a.json.bad-0").exists()
+    CALLS.clear()
+    run_sweep([Run("a", {"x": 4, "sha": "new"}, 0)], counting, tmp_path, workers=1, progress=False)
+    assert CALLS == []   # without match the key alone decides, as before
+
+
 def test_process_pool_gives_the_same_results(tmp_path):
     runs = [Run(f"k{i}", {"x": i}, seed=10 * i) for i in range(6)]
     a = run_sweep(runs, square, tmp_path / "a", workers=1, progress=False)

@@ -162,11 +162,17 @@ def load_results(out_dir) -> dict:
     return out
 
 
-def _done(path: Path, retry_failed: bool) -> bool:
+def _done(path: Path, retry_failed: bool, run=None, match=()) -> bool:
     if not path.exists():
         return False
     r = _read_result(path)
     if r is None:
+        return False
+    cfg = _jsonable(run.config) if run is not None else {}
+    moved = [k for k in match if (r.get("config") or {}).get(k) != cfg.get(k)]
+    if moved:   # computed for another input (e.g. a retrained model): not this run's result
+        _set_aside(path, "computed for another " + ", ".join(
+            f"{k} ({(r.get('config') or {}).get(k)!r}, now {cfg.get(k)!r})" for k in moved))
         return False
     return r["ok"] or not retry_failed
 
@@ -188,9 +194,14 @@ BACKENDS = ("local", "ray")
 
 
 def run_sweep(runs, fn, out_dir, backend="local", workers=None, progress=True, desc="runs",
-              retry_failed=True, address=None, cpus_per_run=1) -> dict:
+              retry_failed=True, address=None, cpus_per_run=1, match=()) -> dict:
     """Run what is not yet done (and, with ``retry_failed``, what failed
     before); return every result (old and new) by key.
+
+    ``match``: config keys whose stored value must equal the run's for a
+    finished result to count (e.g. a fingerprint of the model it evaluated);
+    a result computed for another value is set aside as ``<key>.json.bad-<n>``
+    with a :class:`ResultFileWarning` and computed again.
 
     ``backend="ray"``: each run is a Ray task with ``cpus_per_run`` CPUs, on
     the cluster at ``address`` (``ray.init(address=...)``; None starts a local
@@ -205,7 +216,7 @@ def run_sweep(runs, fn, out_dir, backend="local", workers=None, progress=True, d
         raise ValueError(f"backend = {backend!r} is invalid; allowed: {list(BACKENDS)}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    todo = [r for r in runs if not _done(out / f"{r.key}.json", retry_failed)]
+    todo = [r for r in runs if not _done(out / f"{r.key}.json", retry_failed, r, match)]
     if workers is None:
         workers = os.cpu_count() or 1
     if not (isinstance(workers, int) and workers >= 1):

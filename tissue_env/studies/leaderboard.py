@@ -21,7 +21,9 @@ policy and the oracle.  Trained agents: every model under ``--models``
 row per algorithm (the mean over its training seeds, episode by episode, so
 that the paired difference is that of the algorithm) and one per training
 seed.  Each (task, agent) is a run of ``tissue_env.sweep``
-(results/leaderboard_runs/): an interrupted leaderboard resumes.  Writes
+(results/leaderboard_runs/): an interrupted leaderboard resumes, and a
+retrained model (another final.zip: its fingerprint is in the run's config,
+:func:`model_sha`) is evaluated again instead of reusing the old result.  Writes
 results/leaderboard.{md,json,png} and results/learning_curves.png.
 
 Adding an agent: write a class with SB3's ``predict(obs, state,
@@ -142,6 +144,14 @@ def evaluate_one(config, seed):
     return {"records": rec, "seconds": time.perf_counter() - c0}
 
 
+def model_sha(folder):
+    """A trained model's fingerprint (SHA-256 of its final.zip, 16 hex digits): a leaderboard result computed
+    for another final.zip (the run was retrained) is not reused."""
+    import hashlib
+
+    return hashlib.sha256((Path(folder) / "final.zip").read_bytes()).hexdigest()[:16]
+
+
 def runs(tasks, test, results, model_root, scripted_only):
     from tissue_env.sweep import Run
 
@@ -154,7 +164,8 @@ def runs(tasks, test, results, model_root, scripted_only):
         for algo, dirs in sorted(zoo.get(t, {}).items()):
             for d in dirs:
                 out.append(Run(f"{t}-{Path(d).name}-n{test}", {"task": t, "agent": Path(d).name, "label": algo,
-                                                             "model": d, "test": test, "results": results}))
+                                                             "model": d, "model_sha": model_sha(d), "test": test,
+                                                             "results": results}))
     return out
 
 
@@ -425,7 +436,7 @@ def main(argv=None):
     todo = runs(tasks, args.test, args.discrimination, args.models, args.scripted_only)
     c0 = time.time()
     res = run_sweep(todo, evaluate_one, out / "leaderboard_runs", workers=args.workers, desc="leaderboard",
-                    **backend_kwargs(args))
+                    match=("model_sha",), **backend_kwargs(args))
     wall = time.time() - c0
     zoo_models = {} if args.scripted_only else models(args.models)
     rows, failed = [], []
