@@ -208,3 +208,49 @@ def test_the_leaderboard_counts_toxicity_failures_and_the_return_without_them():
     assert "| 1/3 | -4.00 |" in row and row.rstrip(" |").endswith("0.950 / 0.998 / 1.009")
     assert "| reference | 0/3 | -2.70 | 0.900 / 0.900 / 0.900 |" in text
     assert toxicity_table({"reference": [rec("extinct", -1.0, 0.0)]}, ["reference"]) == []
+
+
+def test_a_long_run_chooses_its_checkpoint_again_on_more_validation_patients(tmp_path, monkeypatch):
+    """Two-stage choice (zoo.rescore): the curve's best k points are scored again on the rescore seeds, the best
+    mean there becomes final.zip (the saved model scores exactly that), and final.json lists what was scored."""
+    _tiny(monkeypatch)
+    cfg = {"task": "toxicity", "algo": "PPO-norm", "label": "PPO-norm-long", "timesteps": 512, "every": 128,
+           "rescore": 2, "rescore_seeds": 3, "out": str(tmp_path)}
+    zoo.train_one(cfg, 0)
+    d = tmp_path / "toxicity" / "PPO-norm-long_s0"
+    meta = json.loads((d / "final.json").read_text())
+    curve, sel = meta["curve"], meta["selected"]
+    assert [c["steps"] for c in curve] == [128, 256, 384, 512]
+    top = sorted(curve, key=lambda c: (-c["mean"], c["steps"]))[:2]
+    assert [e["steps"] for e in sel["rescored"]] == [c["steps"] for c in top]
+    assert [e["curve_mean"] for e in sel["rescored"]] == [c["mean"] for c in top]
+    chosen = max(sel["rescored"], key=lambda e: (e["mean"], -e["steps"]))
+    assert sel["steps"] == chosen["steps"] and sel["rescore_seeds"] == [bench.VALID_SEEDS[0], bench.VALID_SEEDS[2]]
+    assert all(sum(e["outcomes"].values()) == 3 for e in sel["rescored"])
+    agent = load_sb3(d / "final.zip", env=env_id("toxicity"))
+    got = [r["return"] for r in bench.evaluate(agent, env_id("toxicity"), list(bench.VALID_SEEDS[:3]))]
+    assert np.mean(got) == pytest.approx(chosen["mean"])
+    assert not (d / "checkpoints").exists()
+
+
+def test_the_leaderboard_fingerprints_each_model_so_a_retrained_one_is_evaluated_again(tmp_path):
+    """leaderboard.runs puts the SHA-256 of final.zip in each trained run's config and the sweep matches on it
+    (tissue_env.sweep's ``match``, tests/test_sweep.py): a retrained run does not inherit its old test result."""
+    from pathlib import Path
+
+    from tissue_env.studies import leaderboard
+
+    d = tmp_path / "models" / "toxicity" / "PPO-norm-long_s0"
+    d.mkdir(parents=True)
+    (d / "final.json").write_text(json.dumps({"task": "toxicity", "algo": "PPO-norm", "label": "PPO-norm-long"}))
+    (d / "final.zip").write_bytes(b"first model")
+
+    def sha():
+        todo = leaderboard.runs(["toxicity"], 3, str(Path(__file__).resolve().parents[1] / "results"),
+                                tmp_path / "models", False)   # the shipped best constants
+        return [r.config["model_sha"] for r in todo if "model" in r.config]
+
+    first = sha()
+    assert len(first) == 1 and len(first[0]) == 16
+    (d / "final.zip").write_bytes(b"retrained model")
+    assert sha() != first

@@ -11,7 +11,9 @@ at :data:`TRAIN_FIDELITY`; every ``--every`` env steps a checkpoint is saved
 and scored on the first :data:`CURVE_SEEDS` *validation* seeds
 (``VALID_SEEDS``) at the reference fidelity: that is the learning curve, and
 the checkpoint with the best validation score becomes the run's
-``final.zip`` (the last one is kept as ``last.zip``).  Test patients are met
+``final.zip`` (the last one is kept as ``last.zip``); a long run chooses
+in two stages (:func:`rescore`: the curve's best five points scored again
+on all 100 validation seeds).  Test patients are met
 once, by the leaderboard, per final model.  Budgets (env steps) are fixed
 per algorithm in :data:`BUDGET` (times ``--scale``).  ``--long`` trains the
 agent family chosen for each task on validation (:data:`LONG_FAMILY`,
@@ -74,7 +76,8 @@ TRAIN_FIDELITY = "faster"   # validated for these tasks' policies (results/fidel
                             # validation split were trained at "fast" (their final.json says so)
 # the long runs (--long): the family chosen per task on validation seeds (scripts/train/choose_family.py,
 # results/family_choice.json), trained until flat(), with LONG_SEEDS training seeds
-LONG = {"min_steps": 500_000, "max_steps": 2_000_000, "every": 25_000}
+LONG = {"min_steps": 500_000, "max_steps": 2_000_000, "every": 25_000,
+        "rescore": 5}   # the checkpoint: the curve's 5 best points scored again on all VALID_SEEDS (rescore())
 LONG_SEEDS = (0, 1, 2, 3, 4)
 FAMILY_CHOICE = Path("results") / "family_choice.json"
 REWARD_SCALE = 0.1   # training only: returns of O(100) made O(10) for the value nets; the optimum is unchanged
@@ -241,6 +244,19 @@ class ZooRun:
 
         return NormalizedObservations(model, **obs_norm(venv))
 
+    def load(self, stem):
+        """The agent of a kept checkpoint (``<stem>.zip``, with its frozen observation statistics)."""
+        model = self.Algo.load(self.ckpt / f"{stem}.zip", device="cpu")
+        if not self.norm:
+            return model
+        import pickle
+
+        from agents import NormalizedObservations
+        from tissue_env.training import obs_norm
+
+        with open(self.ckpt / f"{stem}_vecnormalize.pkl", "rb") as fh:
+            return NormalizedObservations(model, **obs_norm(pickle.load(fh)))   # our own file, from _save
+
     def _save(self, model, stem):
         tmp = self.ckpt / f".{stem}.tmp.zip"
         model.save(tmp)
@@ -249,8 +265,10 @@ class ZooRun:
             model.get_vec_normalize_env().save(str(self.ckpt / f"{stem}_vecnormalize.pkl"))
 
     def point(self, model):
-        """Checkpoint, score on the validation seeds, record."""
+        """Checkpoint, score on the validation seeds, record (every point's checkpoint is kept as
+        ``m_<steps>.zip`` until the run ends, for :func:`rescore`)."""
         self._save(model, "latest")
+        self._save(model, f"m_{int(model.num_timesteps)}")
         if hasattr(model, "save_replay_buffer"):
             model.save_replay_buffer(self.ckpt / "latest_replay_buffer.pkl")
         iv = t_interval([r["return"] for r in evaluate(self.agent(model, model.get_vec_normalize_env()),
@@ -264,6 +282,32 @@ class ZooRun:
         tmp = self.progress.with_name(".progress.json.tmp")
         tmp.write_text(json.dumps({"curve": self.curve, "wall_s": self.wall}))
         os.replace(tmp, self.progress)
+
+
+def rescore(run, k, seeds):
+    """The second stage of a long run's checkpoint choice: the ``k`` curve points with the best means on the
+    curve's validation seeds, each scored again on ``seeds`` (all the validation patients); the best mean there
+    is chosen (ties: the earlier point).  A failure that ends one episode in 50 (toxicity's limit, ~-140 in one
+    step) is seen by 30 patients less often than not; 100 see it in ~87 % of cases, and it shows in the mean.
+    Returns the chosen checkpoint's stem and steps, and every scored entry (``steps``, ``curve_mean``, ``mean``,
+    ``lo``, ``hi``, ``outcomes``).  A point whose checkpoint was not kept (a run resumed from before points
+    kept theirs) is scored from ``best.zip`` if it is the curve's best, else left out."""
+    from collections import Counter
+
+    best = max(run.curve, key=lambda c: c["mean"])
+    scored = []
+    for c in sorted(run.curve, key=lambda c: (-c["mean"], c["steps"]))[:k]:
+        stem = f"m_{c['steps']}"
+        if not (run.ckpt / f"{stem}.zip").exists():
+            if c is not best:
+                continue
+            stem = "best"
+        recs = evaluate(run.load(stem), run.env_id, seeds)
+        iv = t_interval([r["return"] for r in recs])
+        scored.append({"steps": c["steps"], "stem": stem, "curve_mean": c["mean"], "mean": iv.mean, "lo": iv.lo,
+                       "hi": iv.hi, "outcomes": dict(Counter(r["outcome"] for r in recs))})
+    pick = max(scored, key=lambda e: (e["mean"], -e["steps"]))
+    return pick["stem"], pick["steps"], [{k: v for k, v in e.items() if k != "stem"} for e in scored]
 
 
 def train_one(config, seed):
@@ -316,22 +360,31 @@ def train_one(config, seed):
         run.point(model)
     venv.close()
     best = max(run.curve, key=lambda c: c["mean"])
+    selected = {"steps": best["steps"], "rule": "best validation mean of the curve's checkpoints"}
+    stem = "best"
+    if config.get("rescore"):
+        k = int(config["rescore"])
+        seeds = list(VALID_SEEDS[:int(config.get("rescore_seeds", len(VALID_SEEDS)))])
+        stem, steps, scored = rescore(run, k, seeds)
+        selected = {"steps": steps, "rule": f"the curve's {k} best points (on {len(run.seeds)} validation "
+                    f"seeds) scored again on {len(seeds)} validation seeds; the best mean there",
+                    "rescore_seeds": [seeds[0], seeds[-1]], "rescored": scored}
     shutil.copyfile(run.ckpt / "latest.zip", out / "last.zip")
-    shutil.copyfile(run.ckpt / "best.zip", out / "final.zip")
+    shutil.copyfile(run.ckpt / f"{stem}.zip", out / "final.zip")
     stats = None
     if norm:
         import pickle
 
-        with open(run.ckpt / "best_vecnormalize.pkl", "rb") as fh:
+        with open(run.ckpt / f"{stem}_vecnormalize.pkl", "rb") as fh:
             stats = obs_norm(pickle.load(fh))   # our own file, written by this run
-        shutil.copyfile(run.ckpt / "best_vecnormalize.pkl", out / "vecnormalize.pkl")
+        shutil.copyfile(run.ckpt / f"{stem}_vecnormalize.pkl", out / "vecnormalize.pkl")
     probe = make_registered(env_id)
     meta = {"algo": algo, "sb3_algo": algo.removesuffix(NORM), "label": label, "env": env_id, "task": task,
             "train_fidelity": fidelity, "patients": "train",
             "observation_space": repr(probe.observation_space), "action_space": repr(probe.action_space),
             "seed": seed, "train_seeds": [TRAIN_SEEDS[0], TRAIN_SEEDS[-1]], "timesteps": int(model.num_timesteps),
             "budget": budget, "min_steps": min_steps, "stopped": "flat" if stop(run.curve) else "budget",
-            "selected": {"steps": best["steps"], "rule": "best validation mean of the curve's checkpoints"},
+            "selected": selected,
             "n_envs": N_ENVS, "reward_scale": REWARD_SCALE, "hyper": hyper, "obs_norm": stats, "wall_s": run.wall,
             "commit": commit(), "torch_threads": threads,
             "curve_seeds": [run.seeds[0], run.seeds[-1]], "curve_split": "valid", "curve": run.curve}
@@ -373,7 +426,8 @@ def long_runs(tasks, seeds, out, choice=FAMILY_CHOICE):
         raise SystemExit(f"{choice}: no family chosen for {missing}; run scripts/train/choose_family.py")
     return [Run(f"{t}-{chosen[t]}-long-s{s}", {"task": t, "algo": chosen[t], "label": f"{chosen[t]}-long",
                                                 "timesteps": LONG["max_steps"], "min_steps": LONG["min_steps"],
-                                                "every": LONG["every"], "out": str(out)}, s)
+                                                "every": LONG["every"], "rescore": LONG["rescore"],
+                                                "out": str(out)}, s)
             for s in seeds for t in tasks]   # seed-major: every task gets its first seeds early
 
 
