@@ -254,3 +254,25 @@ def test_the_leaderboard_fingerprints_each_model_so_a_retrained_one_is_evaluated
     assert len(first) == 1 and len(first[0]) == 16
     (d / "final.zip").write_bytes(b"retrained model")
     assert sha() != first
+
+
+def test_the_leaderboard_shows_what_the_second_stage_of_the_checkpoint_choice_changed(tmp_path):
+    """checkpoint_choice: per long run, the curve's best point, that point on all validation seeds and the one
+    chosen there, with failures counted as the leaderboard counts them; a run chosen by the curve alone says so."""
+    from tissue_env.studies.leaderboard import checkpoint_choice
+
+    curve = [{"steps": 25000, "mean": -4.0}, {"steps": 50000, "mean": -3.0}, {"steps": 75000, "mean": -3.5}]
+    new, old = tmp_path / "PPO-norm-long_s0", tmp_path / "PPO-norm-long_s1"
+    new.mkdir()
+    old.mkdir()
+    (new / "final.json").write_text(json.dumps({"curve": curve, "selected": {
+        "steps": 75000, "rescore_seeds": [50000, 50099], "rescored": [
+            {"steps": 50000, "curve_mean": -3.0, "mean": -5.8, "outcomes": {"extinct": 98, "toxicity": 2}},
+            {"steps": 75000, "curve_mean": -3.5, "mean": -3.4, "outcomes": {"extinct": 99, "horizon": 1}}]}}))
+    (old / "final.json").write_text(json.dumps({"curve": curve, "selected": {"steps": 50000}}))
+    text = "\n".join(checkpoint_choice([new, old]))
+    row = next(line for line in text.splitlines() if line.startswith("| PPO-norm-long_s0"))
+    assert "50k (-3.00)" in row and "50k: -5.80, 2 failed" in row and "75k: -3.40, 0 failed" in row
+    assert "2 points on 100 validation seeds" in row
+    assert "the curve alone" in next(line for line in text.splitlines() if line.startswith("| PPO-norm-long_s1"))
+    assert checkpoint_choice([]) == []

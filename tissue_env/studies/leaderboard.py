@@ -51,6 +51,9 @@ TASKS = ("resistance", "toxicity", "collateral", "hidden")
 SCRIPTED = ("no_therapy", "full_dose", "best_constant", "threshold", "mean_field", "mixture", "reference", "oracle")
 
 
+FAILED = ("fixed", "progression", "toxicity", "collapse", "error")   # the outcomes the "failed" columns count
+
+
 def best_constant(task, results="results"):
     """The task's best constant dose on TRAIN_SEEDS (results/discrimination.json, else found again)."""
     store = Path(results) / "discrimination.json"
@@ -222,7 +225,7 @@ def rows_for(task, res, pooled=None):
             n = len(pooled[agent])
             oc = {k: (v, wilson(v, n)) for k, v in outcomes(pooled[agent]).items()}
             row["extinct"] = oc.get("extinct", (0, wilson(0, n)))
-        fail = sum(v for k, (v, _) in oc.items() if k in ("fixed", "progression", "toxicity", "collapse", "error"))
+        fail = sum(v for k, (v, _) in oc.items() if k in FAILED)
         row["failure"] = (fail, wilson(fail, n))
         row["outcomes"] = {k: v for k, (v, _) in oc.items()}
         rows.append(row)
@@ -293,6 +296,41 @@ def toxicity_table(per, order):
              "of the other episodes, and the peak toxicity as a fraction of the limit (median / 90th / 99th "
              "percentile over episodes).", ""]
             + report.table(["agent", "toxicity failures", "return without them", "peak toxicity"], body))
+
+
+def checkpoint_choice(model_dirs):
+    """The long runs' checkpoint choice, from their final.json (validation patients only): the point the curve
+    alone would choose (best mean on its 30 validation seeds) and the point chosen by scoring the curve's best
+    points again on all the validation seeds (tissue_env.studies.zoo.rescore), with each one's mean and
+    failures there.  Runs chosen by the curve alone say so."""
+    body = []
+    for d in model_dirs:
+        meta = json.loads((Path(d) / "final.json").read_text())
+        sel = meta.get("selected", {})
+        scored = sel.get("rescored")
+        curve_best = max(meta["curve"], key=lambda c: c["mean"])
+        if not scored:
+            body.append([Path(d).name, f"{curve_best['steps'] // 1000}k ({curve_best['mean']:.2f})", "-", "-",
+                         "the curve alone (before the second stage)"])
+            continue
+
+        def cell(e):
+            bad = sum(n for o, n in e["outcomes"].items() if o in FAILED)
+            return f"{e['steps'] // 1000}k: {e['mean']:.2f}, {bad} failed"
+
+        first = next(e for e in scored if e["steps"] == curve_best["steps"]) if any(
+            e["steps"] == curve_best["steps"] for e in scored) else None
+        pick = next(e for e in scored if e["steps"] == sel["steps"])
+        n = sel["rescore_seeds"][1] - sel["rescore_seeds"][0] + 1
+        body.append([Path(d).name, f"{curve_best['steps'] // 1000}k ({curve_best['mean']:.2f})",
+                     cell(first) if first else "-", cell(pick),
+                     f"{len(scored)} points on {n} validation seeds"])
+    if not body:
+        return []
+    return (["", "Checkpoint choice of the long runs (validation patients only; final.json's `selected`): the "
+             "curve's best point (mean on its 30 seeds), that point scored on all the validation seeds, and "
+             "the point chosen there (mean, episodes failed).", ""]
+            + report.table(["run", "curve's best", "it, on all validation seeds", "chosen", "scored"], body))
 
 
 def by_variant(per, order):
@@ -515,6 +553,8 @@ def main(argv=None):
               f"{r['steps']:.0f}", f"{r['dose']:.1f}"] for r in sorted(rs, key=lambda r: -r["mean"])])
         order = [r["agent"] for r in sorted(rs, key=lambda r: -r["mean"])]
         lines += by_variant(raw.get(t, {}), order) + toxicity_table(raw.get(t, {}), order)
+        lines += checkpoint_choice([d for a, ds in sorted(zoo_models.get(t, {}).items()) if a.endswith("-long")
+                                    for d in ds])
     lines += ["", "## Reading (generated from the rows above)", ""] + reading(rows, tasks)
     if failed:
         lines += ["", "Runs that failed: " + "; ".join(f"{k}: {e.splitlines()[-1]}" for k, e in failed)]
