@@ -276,3 +276,32 @@ def test_the_leaderboard_shows_what_the_second_stage_of_the_checkpoint_choice_ch
     assert "2 points on 100 validation seeds" in row
     assert "the curve alone" in next(line for line in text.splitlines() if line.startswith("| PPO-norm-long_s1"))
     assert checkpoint_choice([]) == []
+
+
+def test_a_run_trained_before_the_validation_split_is_trained_again(tmp_path, monkeypatch):
+    """A stated-budget run's stored result without ``curve_split: valid`` (its curve and checkpoint were scored
+    on test seeds) is set aside and the run trained again; a result of the validation protocol is kept."""
+    from tissue_env.sweep import ResultFileWarning
+
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    old = {"task": "toxicity", "algo": "PPO", "timesteps": 60000, "out": str(tmp_path)}   # a pre-split config
+    kept = {"algo": "PPO", "task": "toxicity", "timesteps": 1, "wall_s": 0.0,
+            "curve": [{"steps": 1, "mean": 0.0, "lo": 0.0, "hi": 0.0}]}
+    for s, cfg in ((0, old), (1, old | {"label": "PPO", "timesteps": zoo.BUDGET["PPO"], "curve_split": "valid"})):
+        (runs / f"toxicity-PPO-s{s}.json").write_text(json.dumps(
+            {"ok": True, "key": f"toxicity-PPO-s{s}", "seed": s, "config": cfg, "result": kept | {"seed": s}}))
+    trained = []
+
+    def fake(config, seed):
+        trained.append((config["label"], seed, config["curve_split"]))
+        return kept | {"seed": seed}
+
+    monkeypatch.setattr(zoo, "train_one", fake)
+    with pytest.warns(ResultFileWarning, match="curve_split"):
+        res = zoo.main(["--tasks", "toxicity", "--algos", "PPO", "--seeds", "0,1", "--out", str(tmp_path),
+                        "--workers", "1"])
+    assert ("PPO", 0, "valid") in trained and ("PPO", 1, "valid") not in trained   # the kept one is not retrained
+    assert all(split == "valid" for *_, split in trained)   # every stated-budget run (PPOx4 too) carries the key
+    assert res["toxicity-PPO-s0"]["config"]["curve_split"] == "valid"
+    assert list(runs.glob("toxicity-PPO-s0.json.bad-*"))

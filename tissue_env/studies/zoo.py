@@ -395,12 +395,16 @@ def train_one(config, seed):
 
 def runs(tasks, algos, seeds, scale, out):
     """One run per (task, algorithm, seed); a budget other than BUDGET (``scale`` != 1) is its own agent,
-    labelled e.g. ``PPOx4`` (its own models and results, next to the 1x ones)."""
+    labelled e.g. ``PPOx4`` (its own models and results, next to the 1x ones).  Each config says
+    ``curve_split: "valid"`` and :func:`main` matches on it: a stored result of a run trained before the
+    validation split (curves and checkpoint scored on test seeds, no such key) is not this run's result,
+    and the run is trained again."""
     from tissue_env.sweep import Run
 
     tag = "" if scale == 1 else f"x{scale:g}"
     return [Run(f"{t}-{a}{tag}-s{s}", {"task": t, "algo": a, "label": f"{a}{tag}",
-                                         "timesteps": int(BUDGET[a] * scale), "out": str(out)}, s)
+                                         "timesteps": int(BUDGET[a] * scale), "curve_split": "valid",
+                                         "out": str(out)}, s)
             for t in tasks for a in PLAN[t] if a in algos for s in seeds]
 
 
@@ -453,7 +457,7 @@ def main(argv=None):
         todo = plan(tasks, args.algos.split(","), seeds or [0, 1, 2], args.scale, args.out)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     res = run_sweep(todo, train_one, Path(args.out) / "runs", workers=args.workers, desc="training",
-                    **backend_kwargs(args))
+                    match=() if args.long else ("curve_split",), **backend_kwargs(args))
     for k, r in sorted(res.items()):
         if "error" in r:
             print(f"{k}: FAILED {r['error'].splitlines()[-1]}")
