@@ -11,7 +11,11 @@ its training seeds and episodes; the family (the algorithm, a budget
 suffix ``xN`` dropped) of the best-scoring label is the task's choice for
 ``train_zoo.py --long``.  Self-play PPO is scored but not a candidate (its
 runs are a two-agent game, not the single-agent task the long runs train
-on).  Writes results/family_choice.{md,json}; test patients are not used.
+on).  The long runs (``<family>-long``) are not scored: they are what the
+choice is for.  A stored score is reused only for the model it scored
+(matched on :func:`~tissue_env.studies.leaderboard.model_sha`): a retrained
+run is scored again.  Writes results/family_choice.{md,json}; test patients
+are not used.
 """
 from __future__ import annotations
 
@@ -20,7 +24,8 @@ import re
 from pathlib import Path
 
 from . import cli, report
-from .leaderboard import TASKS, evaluate_one, models
+from .leaderboard import TASKS, evaluate_one, model_sha, models
+from .zoo import LONG_SUFFIX
 
 SCRIPT = "scripts/train/choose_family.py"
 NOT_CANDIDATES = ("SelfPlayPPO",)
@@ -41,12 +46,14 @@ def main(argv=None):
     ap.add_argument("--tasks", default=",".join(TASKS))
     args = cli.parse(ap, SCRIPT, argv)
     tasks = [t for t in args.tasks.split(",") if t]
-    found = models(args.models)
+    found = {t: {lab: dirs for lab, dirs in by.items() if not lab.endswith(LONG_SUFFIX)}
+             for t, by in models(args.models).items()}
     todo = [Run(f"{t}-{Path(d).name}-valid{args.valid}",
-                {"task": t, "agent": lab, "label": lab, "model": d, "test": args.valid, "split": "valid"})
+                {"task": t, "agent": lab, "label": lab, "model": d, "model_sha": model_sha(d), "test": args.valid,
+                 "split": "valid"})
             for t in tasks for lab, dirs in sorted(found.get(t, {}).items()) for d in dirs]
     res = run_sweep(todo, evaluate_one, Path(args.out) / "family_choice_runs", workers=args.workers,
-                    desc="validation", **backend_kwargs(args))
+                    desc="validation", match=("model_sha",), **backend_kwargs(args))
     rows, chosen, js = [], {}, {"command": args.command, "valid_seeds": [VALID_SEEDS[0], VALID_SEEDS[args.valid - 1]],
                                 "scores": {}}
     for t in tasks:

@@ -80,6 +80,7 @@ LONG = {"min_steps": 500_000, "max_steps": 2_000_000, "every": 25_000,
         "rescore": 5}   # the checkpoint: the curve's 5 best points scored again on all VALID_SEEDS (rescore())
 LONG_SEEDS = (0, 1, 2, 3, 4)
 FAMILY_CHOICE = Path("results") / "family_choice.json"
+LONG_SUFFIX = "-long"   # a long run's label: its family + this (e.g. PPO-norm-long)
 REWARD_SCALE = 0.1   # training only: returns of O(100) made O(10) for the value nets; the optimum is unchanged
 HYPER = {
     "PPO": dict(n_steps=256, batch_size=128, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
@@ -428,7 +429,7 @@ def long_runs(tasks, seeds, out, choice=FAMILY_CHOICE):
     missing = [t for t in tasks if t not in chosen]
     if missing:
         raise SystemExit(f"{choice}: no family chosen for {missing}; run scripts/train/choose_family.py")
-    return [Run(f"{t}-{chosen[t]}-long-s{s}", {"task": t, "algo": chosen[t], "label": f"{chosen[t]}-long",
+    return [Run(f"{t}-{chosen[t]}{LONG_SUFFIX}-s{s}", {"task": t, "algo": chosen[t], "label": chosen[t] + LONG_SUFFIX,
                                                 "timesteps": LONG["max_steps"], "min_steps": LONG["min_steps"],
                                                 "every": LONG["every"], "rescore": LONG["rescore"],
                                                 "out": str(out)}, s)
