@@ -45,6 +45,7 @@ from tissue_env.bench import Interval, evaluate, outcomes, paired, summary, wils
 from tissue_env.envs import env_id as task_id
 
 from . import cli, report, rl_report
+from .zoo import LONG_SUFFIX
 
 SCRIPT = "scripts/benchmark_therapies.py"
 TASKS = ("resistance", "toxicity", "collateral", "hidden")
@@ -318,8 +319,7 @@ def checkpoint_choice(model_dirs):
             bad = sum(n for o, n in e["outcomes"].items() if o in FAILED)
             return f"{e['steps'] // 1000}k: {e['mean']:.2f}, {bad} failed"
 
-        first = next(e for e in scored if e["steps"] == curve_best["steps"]) if any(
-            e["steps"] == curve_best["steps"] for e in scored) else None
+        first = next((e for e in scored if e["steps"] == curve_best["steps"]), None)
         pick = next(e for e in scored if e["steps"] == sel["steps"])
         n = sel["rescore_seeds"][1] - sel["rescore_seeds"][0] + 1
         body.append([Path(d).name, f"{curve_best['steps'] // 1000}k ({curve_best['mean']:.2f})",
@@ -553,7 +553,7 @@ def main(argv=None):
               f"{r['steps']:.0f}", f"{r['dose']:.1f}"] for r in sorted(rs, key=lambda r: -r["mean"])])
         order = [r["agent"] for r in sorted(rs, key=lambda r: -r["mean"])]
         lines += by_variant(raw.get(t, {}), order) + toxicity_table(raw.get(t, {}), order)
-        lines += checkpoint_choice([d for a, ds in sorted(zoo_models.get(t, {}).items()) if a.endswith("-long")
+        lines += checkpoint_choice([d for a, ds in sorted(zoo_models.get(t, {}).items()) if a.endswith(LONG_SUFFIX)
                                     for d in ds])
     lines += ["", "## Reading (generated from the rows above)", ""] + reading(rows, tasks)
     if failed:
