@@ -98,8 +98,47 @@ def test_a_stopped_run_continues_from_its_last_checkpoint(tmp_path, monkeypatch)
     assert calls == [512]                       # the first point was not trained or measured again
     assert [c["steps"] for c in meta["curve"]] == [256, 512] and meta["curve"][0] == first[0]
     assert meta["timesteps"] == 512
+    assert meta["resumes"] == [{"steps": 256}]   # on-policy: nothing else to bring back
     best = max(meta["curve"], key=lambda c: c["mean"])
     assert meta["selected"]["steps"] == best["steps"]
+
+
+@pytest.mark.parametrize("buffer_kept", [True, False])
+def test_a_resumed_off_policy_run_says_whether_its_replay_buffer_came_back(tmp_path, monkeypatch, buffer_kept):
+    """The replay buffer is not committed with a checkpoint (large), so a SAC run resumed on a fresh machine
+    starts it empty: final.json's ``resumes`` says so, and with the buffer kept the resumed model has it."""
+    monkeypatch.setattr(zoo, "CURVE_SEEDS", 2)
+    monkeypatch.setattr(zoo, "HYPER", {**zoo.HYPER, "SAC": dict(zoo.HYPER["SAC"], learning_starts=32, batch_size=16,
+                                                                    buffer_size=2000)})
+    cfg = {"task": "toxicity", "algo": "SAC", "label": "SAC", "timesteps": 256, "every": 128, "out": str(tmp_path)}
+    real, saved = zoo.ZooRun.point, []
+
+    def dies_after_first(self, model):
+        real(self, model)
+        saved.append(model.replay_buffer.size())
+        raise RuntimeError("killed")
+
+    monkeypatch.setattr(zoo.ZooRun, "point", dies_after_first)
+    with pytest.raises(RuntimeError, match="killed"):
+        zoo.train_one(cfg, 0)
+    ckpt = tmp_path / "toxicity" / "SAC_s0" / "checkpoints"
+    if not buffer_kept:
+        (ckpt / "latest_replay_buffer.pkl").unlink()
+    from stable_baselines3 import SAC
+
+    loaded, real_load = [], SAC.load_replay_buffer
+
+    def load(self, path, **kw):   # the buffer's rows before and after (SB3 counts rows per env)
+        loaded.append(self.replay_buffer.size())
+        real_load(self, path, **kw)
+        loaded.append(self.replay_buffer.size())
+
+    monkeypatch.setattr(SAC, "load_replay_buffer", load)
+    monkeypatch.setattr(zoo.ZooRun, "point", real)
+    zoo.train_one(cfg, 0)
+    meta = json.loads((tmp_path / "toxicity" / "SAC_s0" / "final.json").read_text())
+    assert meta["resumes"] == [{"steps": 128, "replay_buffer": buffer_kept}]
+    assert saved[0] > 0 and loaded == ([0, saved[0]] if buffer_kept else [])
 
 
 def test_the_stopping_rule_waits_for_the_minimum_and_a_flat_last_third():

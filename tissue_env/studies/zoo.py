@@ -219,7 +219,9 @@ def _validation_callback(run, every, stop):
 class ZooRun:
     """One training run's files: ``checkpoints/latest.zip`` (+ ``latest_vecnormalize.pkl``,
     ``latest_replay_buffer.pkl``), ``best.zip`` (+ ``best_vecnormalize.pkl``) and ``progress.json``
-    (the curve so far and the wall time spent), all rewritten atomically at every curve point."""
+    (the curve so far, the wall time spent and every resume), all rewritten atomically at every curve point.
+    A resume is recorded with its step and, for an off-policy run, whether its replay buffer came back
+    (the buffer is not committed with a checkpoint: a run resumed on another machine starts it empty)."""
 
     def __init__(self, out, Algo, env_id, seeds, norm):
         self.out, self.Algo, self.env_id, self.seeds, self.norm = out, Algo, env_id, seeds, norm
@@ -229,6 +231,7 @@ class ZooRun:
         saved = json.loads(self.progress.read_text()) if self.progress.exists() else {}
         self.curve = saved.get("curve", [])
         self.wall = float(saved.get("wall_s", 0.0))
+        self.resumes = saved.get("resumes", [])
         self.started = time.perf_counter()
 
     def model_steps(self):
@@ -281,7 +284,7 @@ class ZooRun:
         self.wall += now - self.started
         self.started = now
         tmp = self.progress.with_name(".progress.json.tmp")
-        tmp.write_text(json.dumps({"curve": self.curve, "wall_s": self.wall}))
+        tmp.write_text(json.dumps({"curve": self.curve, "wall_s": self.wall, "resumes": self.resumes}))
         os.replace(tmp, self.progress)
 
 
@@ -345,8 +348,13 @@ def train_one(config, seed):
         if norm:
             venv = VecNormalize.load(str(run.ckpt / "latest_vecnormalize.pkl"), venv)
         model = Algo.load(run.ckpt / "latest.zip", env=venv, device="cpu")
-        if hasattr(model, "load_replay_buffer") and (run.ckpt / "latest_replay_buffer.pkl").exists():
-            model.load_replay_buffer(run.ckpt / "latest_replay_buffer.pkl")
+        resume = {"steps": int(model.num_timesteps)}
+        if hasattr(model, "load_replay_buffer"):
+            buffer = run.ckpt / "latest_replay_buffer.pkl"
+            resume["replay_buffer"] = buffer.exists()
+            if buffer.exists():
+                model.load_replay_buffer(buffer)
+        run.resumes.append(resume)
         venv.seed(seed + 7919 * model.num_timesteps)   # fresh patients after a restart, still reproducible
     else:
         if norm:
@@ -388,7 +396,8 @@ def train_one(config, seed):
             "selected": selected,
             "n_envs": N_ENVS, "reward_scale": REWARD_SCALE, "hyper": hyper, "obs_norm": stats, "wall_s": run.wall,
             "commit": commit(), "torch_threads": threads,
-            "curve_seeds": [run.seeds[0], run.seeds[-1]], "curve_split": "valid", "curve": run.curve}
+            "curve_seeds": [run.seeds[0], run.seeds[-1]], "curve_split": "valid", "curve": run.curve,
+            "resumes": run.resumes}
     (out / "final.json").write_text(json.dumps(meta, indent=1))
     shutil.rmtree(run.ckpt, ignore_errors=True)
     return {k: meta[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
