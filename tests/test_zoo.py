@@ -70,21 +70,29 @@ def _tiny(monkeypatch):
                                                                     n_epochs=1)})
 
 
+def _killed_after_first_point(monkeypatch, cfg, at_kill=lambda model: None):
+    """Train ``cfg`` (seed 0) until its first curve point is saved, then kill it; returns the real
+    ``ZooRun.point`` (still patched out: the caller restores it as it needs)."""
+    real = zoo.ZooRun.point
+
+    def dies_after_first(self, model):
+        real(self, model)
+        at_kill(model)
+        raise RuntimeError("killed")
+
+    monkeypatch.setattr(zoo.ZooRun, "point", dies_after_first)
+    with pytest.raises(RuntimeError, match="killed"):
+        zoo.train_one(cfg, 0)
+    return real
+
+
 def test_a_stopped_run_continues_from_its_last_checkpoint(tmp_path, monkeypatch):
     """A run killed after its first curve point resumes from that checkpoint: the point is not measured
     again, the step counter carries on, and the run ends with the whole curve (both points), the best
     checkpoint as final.zip."""
     _tiny(monkeypatch)
     cfg = {"task": "toxicity", "algo": "PPO", "label": "PPO", "timesteps": 512, "every": 256, "out": str(tmp_path)}
-    real = zoo.ZooRun.point
-
-    def dies_after_first(self, model):
-        real(self, model)
-        raise RuntimeError("killed")
-
-    monkeypatch.setattr(zoo.ZooRun, "point", dies_after_first)
-    with pytest.raises(RuntimeError, match="killed"):
-        zoo.train_one(cfg, 0)
+    real = _killed_after_first_point(monkeypatch, cfg)
     d = tmp_path / "toxicity" / "PPO_s0"
     first = json.loads((d / "progress.json").read_text())["curve"]
     assert [c["steps"] for c in first] == [256] and (d / "checkpoints" / "latest.zip").exists()
@@ -111,16 +119,8 @@ def test_a_resumed_off_policy_run_says_whether_its_replay_buffer_came_back(tmp_p
     monkeypatch.setattr(zoo, "HYPER", {**zoo.HYPER, "SAC": dict(zoo.HYPER["SAC"], learning_starts=32, batch_size=16,
                                                                     buffer_size=2000)})
     cfg = {"task": "toxicity", "algo": "SAC", "label": "SAC", "timesteps": 256, "every": 128, "out": str(tmp_path)}
-    real, saved = zoo.ZooRun.point, []
-
-    def dies_after_first(self, model):
-        real(self, model)
-        saved.append(model.replay_buffer.size())
-        raise RuntimeError("killed")
-
-    monkeypatch.setattr(zoo.ZooRun, "point", dies_after_first)
-    with pytest.raises(RuntimeError, match="killed"):
-        zoo.train_one(cfg, 0)
+    saved = []
+    real = _killed_after_first_point(monkeypatch, cfg, lambda model: saved.append(model.replay_buffer.size()))
     ckpt = tmp_path / "toxicity" / "SAC_s0" / "checkpoints"
     if not buffer_kept:
         (ckpt / "latest_replay_buffer.pkl").unlink()
