@@ -249,6 +249,25 @@ def test_the_leaderboard_counts_toxicity_failures_and_the_return_without_them():
     assert toxicity_table({"reference": [rec("extinct", -1.0, 0.0)]}, ["reference"]) == []
 
 
+def test_the_leaderboard_states_the_budget_every_seed_ran(tmp_path):
+    """Long runs stop where their curves go flat, so seeds of one algorithm differ in env steps: the budget line
+    gives the range, not the first seed's; equal budgets stay one number; SelfPlayPPO counts agent steps."""
+    from tissue_env.studies.leaderboard import budget_of
+
+    def run(name, steps, wall, algo="SAC"):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "final.json").write_text(json.dumps({"timesteps": steps, "wall_s": wall, "algo": algo,
+                                                  "train_fidelity": "faster"}))
+        return d
+
+    long = [run("a", 750000, 600.0), run("b", 500000, 300.0)]
+    assert budget_of(long) == "500k-750k env steps (faster), 7.5 min each, 2 seeds"
+    same = [run("c", 60416, 120.0), run("d", 60416, 240.0)]
+    assert budget_of(same) == "60k env steps (faster), 3.0 min each, 2 seeds"
+    assert budget_of([run("e", 120832, 60.0, "SelfPlayPPO")]).startswith("120k agent steps (2 per env step)")
+
+
 def test_a_long_run_chooses_its_checkpoint_again_on_more_validation_patients(tmp_path, monkeypatch):
     """Two-stage choice (zoo.rescore): the curve's best k points are scored again on the rescore seeds, the best
     mean there becomes final.zip (the saved model scores exactly that), and final.json lists what was scored."""

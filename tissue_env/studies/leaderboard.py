@@ -389,11 +389,14 @@ def reading(rows, tasks):
 
 
 def budget_of(model_dirs):
+    """The training budget of one algorithm's seeds: env steps (a range where its seeds stopped at different
+    points, as long runs do when their curves go flat), fidelity, mean wall time and the seed count."""
     metas = [json.loads((Path(d) / "final.json").read_text()) for d in model_dirs]
-    steps = metas[0]["timesteps"]
+    lo, hi = min(m["timesteps"] for m in metas) // 1000, max(m["timesteps"] for m in metas) // 1000
+    steps = f"{lo}k" if lo == hi else f"{lo}k-{hi}k"
     wall = np.mean([m["wall_s"] for m in metas])
     what = "agent steps (2 per env step)" if metas[0]["algo"] == "SelfPlayPPO" else "env steps"
-    return f"{steps // 1000}k {what} ({metas[0]['train_fidelity']}), {wall / 60:.1f} min each, {len(metas)} seeds"
+    return f"{steps} {what} ({metas[0]['train_fidelity']}), {wall / 60:.1f} min each, {len(metas)} seeds"
 
 
 def plot_curves(zoo, path):
