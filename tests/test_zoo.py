@@ -268,6 +268,30 @@ def test_the_leaderboard_states_the_budget_every_seed_ran(tmp_path):
     assert budget_of([run("e", 120832, 60.0, "SelfPlayPPO")]).startswith("120k agent steps (2 per env step)")
 
 
+def test_the_headline_says_which_stated_budget_models_predate_the_validation_split(tmp_path):
+    """The sentence comes from the models' final.json, so it cannot go stale: it names the models whose curves
+    scored test seeds, and says all chose on validation once none is left; long runs are not counted."""
+    from tissue_env.studies.leaderboard import models, split_note
+
+    def run(task, name, **meta):
+        d = tmp_path / task / name
+        d.mkdir(parents=True)
+        (d / "final.zip").write_bytes(b"")
+        meta = {"task": task, "algo": "PPO", "label": name.rsplit("_s", 1)[0], **meta}
+        (d / "final.json").write_text(json.dumps(meta))
+        return d
+
+    run("toxicity", "PPO_s0", curve_split="valid")
+    old = run("hidden", "RecurrentPPO_s1")
+    run("hidden", "PPO-norm-long_s0")
+    note = split_note(models(tmp_path))
+    assert note.startswith("1 of the 2 stated-budget models") and note.endswith("hidden/RecurrentPPO_s1.")
+    retrained = {"task": "hidden", "algo": "PPO", "label": "RecurrentPPO", "curve_split": "valid"}
+    (old / "final.json").write_text(json.dumps(retrained))
+    assert split_note(models(tmp_path)).startswith("The 2 stated-budget models below chose their checkpoints on "
+                                                   "validation patients")
+
+
 def test_a_long_run_chooses_its_checkpoint_again_on_more_validation_patients(tmp_path, monkeypatch):
     """Two-stage choice (zoo.rescore): the curve's best k points are scored again on the rescore seeds, the best
     mean there becomes final.zip (the saved model scores exactly that), and final.json lists what was scored."""

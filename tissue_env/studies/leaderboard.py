@@ -117,6 +117,21 @@ def models(root):
     return out
 
 
+def split_note(zoo):
+    """The headline's sentence on how the stated-budget rows were chosen: from each model's final.json
+    ``curve_split`` (absent in runs trained before the validation split, whose curves scored test seeds)."""
+    stated = [d for per in zoo.values() for label, dirs in per.items() if not label.endswith("-long") for d in dirs]
+    old = [d for d in stated if json.loads((Path(d) / "final.json").read_text()).get("curve_split") != "valid"]
+    if not stated:
+        return ""
+    if not old:
+        return (f"The {len(stated)} stated-budget models below chose their checkpoints on validation patients too, "
+                "at the budgets their training lines state.")
+    names = ", ".join(f"{Path(d).parent.name}/{Path(d).name}" for d in old)
+    return (f"{len(old)} of the {len(stated)} stated-budget models below predate the validation split (their "
+            f"learning curves scored test seeds; docs/benchmark.md): {names}.")
+
+
 def evaluate_one(config, seed):
     """One sweep run: an agent on a task's test seeds (``config["split"]``: another split's) -> its records."""
     from tissue_env.bench import SPLITS
@@ -521,8 +536,8 @@ def main(argv=None):
     lines += ["", "## Headline", "",
               "The trained row is the protocol's agent: per task the family chosen on validation patients "
               "(results/family_choice.md), trained until its validation curve is flat, its checkpoint chosen on "
-              "validation patients; it meets these test patients once. The stated-budget rows below predate "
-              "the validation split (docs/benchmark.md).", ""] + headline(rows, tasks)
+              "validation patients; it meets these test patients once. " + split_note(zoo_models), ""] \
+        + headline(rows, tasks)
     aggs = {}
     if set(scores["tasks"]) == set(TASKS):
         aggs = rl_report.aggregates(scores, list(TASKS), plot=out / "performance_profile.png")
