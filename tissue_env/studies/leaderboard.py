@@ -117,11 +117,17 @@ def models(root):
     return out
 
 
+def curve_split(meta):
+    """The patient split a model's learning curve (and so its checkpoint) was scored on, from its final.json;
+    runs trained before the validation split do not say, and scored test seeds."""
+    return meta.get("curve_split", "test")
+
+
 def split_note(zoo):
-    """The headline's sentence on how the stated-budget rows were chosen: from each model's final.json
-    ``curve_split`` (absent in runs trained before the validation split, whose curves scored test seeds)."""
-    stated = [d for per in zoo.values() for label, dirs in per.items() if not label.endswith("-long") for d in dirs]
-    old = [d for d in stated if json.loads((Path(d) / "final.json").read_text()).get("curve_split") != "valid"]
+    """The headline's sentence on how the stated-budget rows were chosen, from each model's :func:`curve_split`."""
+    stated = [d for per in zoo.values() for label, dirs in per.items() if not label.endswith(LONG_SUFFIX)
+              for d in dirs]
+    old = [d for d in stated if curve_split(json.loads((Path(d) / "final.json").read_text())) != "valid"]
     if not stated:
         return ""
     if not old:
@@ -433,7 +439,7 @@ def plot_curves(zoo, path):
             steps = np.array([p["steps"] for p in curves[0][:n]]) / per_env_step
             vals = np.array([[p["mean"] for p in c[:n]] for c in curves])
             m = vals.mean(axis=0)
-            split = metas[0].get("curve_split", "test")   # runs before the validation split scored test seeds
+            split = curve_split(metas[0])
             line, = ax.plot(steps, m, marker="o", ls="-" if split == "valid" else "--",
                             label=f"{algo} ({len(vals)} seeds, {split} curve)")
             ax.fill_between(steps, vals.min(axis=0), vals.max(axis=0), color=line.get_color(), alpha=0.2)
