@@ -280,7 +280,7 @@ def headline(rows, tasks):
         if not rs:
             continue
         algos = [r for a, r in rs.items() if "(mean of" in a]
-        long = [r for r in algos if r["agent"].split(" ")[0].endswith("-long")]
+        long = [r for r in algos if r["agent"].split(" ")[0].endswith(LONG_SUFFIX)]
         best = max(long or algos, key=lambda r: r["mean"]) if algos else None
         name = "-"
         if best:

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .zoo import LONG_SUFFIX
+
 SCHEMA = "tissue_env.scores/1"
 REPS = 20_000
 
@@ -80,7 +82,7 @@ def aggregates(scores, tasks, plot=None, reps=REPS, seed=0):
     # the protocol's agent: per task the long runs of the family chosen on validation (PPO-norm-long on one
     # task, SAC-long on another), as one algorithm across the tasks
     chosen = {"runs": [dict(r, algorithm=CHOSEN_LONG) for r in scores["runs"]
-                       if str(r["algorithm"]).endswith("-long")]}
+                       if str(r["algorithm"]).endswith(LONG_SUFFIX)]}
     if (m := rliable_matrix(chosen, CHOSEN_LONG, tasks)) is not None:
         mats[CHOSEN_LONG] = m
     if not mats:
