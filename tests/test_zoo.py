@@ -166,7 +166,8 @@ def test_long_runs_train_the_family_chosen_on_validation(tmp_path):
 
 def test_the_search_scores_trials_on_validation_and_resumes(tmp_path, monkeypatch):
     """tune_zoo: each trial is a zoo run whose objective is its best validation point; a second call with more
-    trials trains only the new ones (the SQLite study persists)."""
+    trials trains only the new ones (the SQLite study persists), retries a trial a stopped search left running
+    once, and draws new parameters rather than the first call's again."""
     pytest.importorskip("optuna")
     from tissue_env.studies import tune
 
@@ -180,14 +181,25 @@ def test_the_search_scores_trials_on_validation_and_resumes(tmp_path, monkeypatc
     curve = json.loads((tmp_path / "trials" / "toxicity-PPO-0" / "toxicity" / "PPO_s0" / "final.json").read_text())
     assert curve["curve_split"] == "valid"
     assert first["trials"][0]["value"] == pytest.approx(max(c["mean"] for c in curve["curve"]))
+    # a trial left running by a stopped search (as a killed process leaves it) is trained again, once
+    import optuna
+    study = optuna.load_study(study_name="toxicity-PPO", storage=f"sqlite:///{tmp_path / 'toxicity-PPO.db'}")
+    stale = study.ask()
+    real(stale, "PPO")
     second = tune.main(args + ["--trials", "2"])
-    assert [t["number"] for t in second["trials"]] == [0, 1] and second["trials"][0] == first["trials"][0]
-    assert second["best"]["hyper"]["policy_kwargs"]["net_arch"] in tune.ARCHS.values()
+    assert [t["number"] for t in second["trials"]] == [0, 2] and second["trials"][0] == first["trials"][0]
+    assert second["trials"][1]["params"] == stale.params
+    assert study.trials[stale.number].state == optuna.trial.TrialState.FAIL
+    # a resumed search draws new parameters, not the first call's draws again, and no stale trial comes back
+    third = tune.main(args + ["--trials", "3"])
+    assert [t["number"] for t in third["trials"]] == [0, 2, 3]
+    assert third["trials"][2]["params"] not in [t["params"] for t in third["trials"][:2]]
+    assert third["best"]["hyper"]["policy_kwargs"]["net_arch"] in tune.ARCHS.values()
     # the zoo's own HYPER, trained and scored as a trial once, is what the best trial is compared with
     base = json.loads((tmp_path / "trials" / "toxicity-PPO-baseline" / "baseline.json").read_text())
-    assert second["baseline"]["value"] == first["baseline"]["value"] == base["value"]
-    assert second["baseline"]["hyper"] == zoo.HYPER["PPO"]
-    assert second["best_minus_baseline"] == pytest.approx(second["best"]["value"] - base["value"])
+    assert third["baseline"]["value"] == first["baseline"]["value"] == base["value"]
+    assert third["baseline"]["hyper"] == zoo.HYPER["PPO"]
+    assert third["best_minus_baseline"] == pytest.approx(third["best"]["value"] - base["value"])
 
 
 def test_the_headline_shows_the_agent_chosen_on_validation_not_the_best_on_test():

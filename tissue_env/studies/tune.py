@@ -10,13 +10,15 @@ fidelity, 4 checkpoints scored on ``--valid`` validation seeds) for
 ``--budget`` env steps, and its objective is the run's selected checkpoint's
 validation mean (the same rule that picks a run's ``final.zip``).  The study
 lives in ``<out>/<task>-<family>.db`` (SQLite): a stopped search resumes
-where it was, a finished trial is never trained again, and the interrupted
-one restarts.  Writes ``<out>/<task>-<family>.json`` (every trial, the best
-parameters as SB3 keyword arguments, the budget spent, and the baseline: the
-zoo's own ``HYPER`` trained and scored the same way, which a search result
-must beat to be worth adopting): a zoo run takes them as its config's
-``hyper`` (written in its ``final.json``).  The long runs
-started before any search use :data:`zoo.HYPER`.  No test patient is used.
+where it was (its sampler seeded by the trials it holds, so the new trials
+are new draws), a finished trial is never trained again, and the interrupted
+one restarts once (the stale one is marked failed).  Writes
+``<out>/<task>-<family>.json`` (every trial, the best parameters as SB3
+keyword arguments, the budget spent, and the baseline: the zoo's own
+``HYPER`` trained and scored the same way, which a search result must beat
+to be worth adopting): a zoo run takes them as its config's ``hyper``
+(written in its ``final.json``).  The long runs started before any search
+use :data:`zoo.HYPER`.  No test patient is used.
 """
 from __future__ import annotations
 
@@ -109,10 +111,14 @@ def main(argv=None):
     zoo.CURVE_SEEDS = args.valid
     name = f"{args.task}-{args.family}"
     study = optuna.create_study(study_name=name, storage=f"sqlite:///{out / (name + '.db')}", direction="maximize",
-                                load_if_exists=True, sampler=optuna.samplers.TPESampler(seed=0))
-    for t in study.trials:   # a trial that was running when the search stopped is tried again
-        if t.state == optuna.trial.TrialState.RUNNING:
+                                load_if_exists=True)
+    # seeded by the trials already in the study: a resumed search with the first call's seed would draw the
+    # first call's parameters again (TPE's start-up trials are random draws from the seeded generator)
+    study.sampler = optuna.samplers.TPESampler(seed=len(study.trials))
+    for t in study.trials:   # a trial that was running when the search stopped is tried again, once: it is
+        if t.state == optuna.trial.TrialState.RUNNING:   # marked failed, so a later resume does not re-queue it
             study.enqueue_trial(t.params, skip_if_exists=False)
+            study.tell(t.number, state=optuna.trial.TrialState.FAIL)
     done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
     if done < args.trials:
         study.optimize(objective(args.task, args.family, args.budget, out), n_trials=args.trials - done)
