@@ -181,11 +181,19 @@ def test_the_search_scores_trials_on_validation_and_resumes(tmp_path, monkeypatc
     curve = json.loads((tmp_path / "trials" / "toxicity-PPO-0" / "toxicity" / "PPO_s0" / "final.json").read_text())
     assert curve["curve_split"] == "valid"
     assert first["trials"][0]["value"] == pytest.approx(max(c["mean"] for c in curve["curve"]))
-    # a trial left running by a stopped search (as a killed process leaves it) is trained again, once
+    # a trial left running by a stopped search (a killed process: its heartbeat stops) is trained again, once
+    import time
+
     import optuna
-    study = optuna.load_study(study_name="toxicity-PPO", storage=f"sqlite:///{tmp_path / 'toxicity-PPO.db'}")
-    stale = study.ask()
+    monkeypatch.setattr(tune, "HEARTBEAT_S", 1)
+    monkeypatch.setattr(tune, "GRACE_S", 1)
+    storage = tune.storage(tmp_path / "toxicity-PPO.db")
+    study = optuna.load_study(study_name="toxicity-PPO", storage=storage)
+    with pytest.warns(UserWarning, match="Heartbeat"):   # Optuna: heartbeats are meant for optimize(), as in tune
+        stale = study.ask()
     real(stale, "PPO")
+    storage.record_heartbeat(stale._trial_id)
+    time.sleep(2 * tune.GRACE_S)
     second = tune.main(args + ["--trials", "2"])
     assert [t["number"] for t in second["trials"]] == [0, 2] and second["trials"][0] == first["trials"][0]
     assert second["trials"][1]["params"] == stale.params

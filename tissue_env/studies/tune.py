@@ -12,7 +12,7 @@ validation mean (the same rule that picks a run's ``final.zip``).  The study
 lives in ``<out>/<task>-<family>.db`` (SQLite): a stopped search resumes
 where it was (its sampler seeded by the trials it holds, so the new trials
 are new draws), a finished trial is never trained again, and the interrupted
-one restarts once (the stale one is marked failed).  Writes
+one restarts once (:func:`storage`).  Writes
 ``<out>/<task>-<family>.json`` (every trial, the best parameters as SB3
 keyword arguments, the budget spent, and the baseline: the zoo's own
 ``HYPER`` trained and scored the same way, which a search result must beat
@@ -29,6 +29,7 @@ from pathlib import Path
 from . import cli
 
 SCRIPT = "scripts/train/tune_zoo.py"
+HEARTBEAT_S, GRACE_S = 60, 180   # a trial beats every minute; three missed beats mean its process is gone
 ARCHS = {"64x64": [64, 64], "128x128": [128, 128], "256x256": [256, 256]}
 
 
@@ -94,6 +95,21 @@ def baseline(task, family, budget, out):
     return got
 
 
+def storage(path):
+    """The study's SQLite storage with Optuna's trial heartbeat: a trial whose process died (killed, machine
+    restarted) stops beating, the next trial start marks it failed after :data:`GRACE_S` and queues its
+    parameters once more (``RetryHeartbeatStaleTrialCallback``), so an interrupted trial restarts once."""
+    import warnings
+
+    import optuna
+
+    with warnings.catch_warnings():   # Optuna marks the heartbeat experimental (since 2.9)
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return optuna.storages.RDBStorage(
+            f"sqlite:///{path}", heartbeat_interval=HEARTBEAT_S, grace_period=GRACE_S,
+            heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=1))
+
+
 def main(argv=None):
     import optuna
 
@@ -110,15 +126,11 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     zoo.CURVE_SEEDS = args.valid
     name = f"{args.task}-{args.family}"
-    study = optuna.create_study(study_name=name, storage=f"sqlite:///{out / (name + '.db')}", direction="maximize",
+    study = optuna.create_study(study_name=name, storage=storage(out / (name + ".db")), direction="maximize",
                                 load_if_exists=True)
     # seeded by the trials already in the study: a resumed search with the first call's seed would draw the
     # first call's parameters again (TPE's start-up trials are random draws from the seeded generator)
     study.sampler = optuna.samplers.TPESampler(seed=len(study.trials))
-    for t in study.trials:   # a trial that was running when the search stopped is tried again, once: it is
-        if t.state == optuna.trial.TrialState.RUNNING:   # marked failed, so a later resume does not re-queue it
-            study.enqueue_trial(t.params, skip_if_exists=False)
-            study.tell(t.number, state=optuna.trial.TrialState.FAIL)
     done = sum(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
     if done < args.trials:
         study.optimize(objective(args.task, args.family, args.budget, out), n_trials=args.trials - done)
