@@ -67,6 +67,7 @@ nav:
   - API reference:
       - tissue_env.sim: api/sim.md
       - tissue_env.envs: api/envs.md
-      - tissue_env.bench: api/bench.md
+      - tissue_env.evaluation: api/evaluation.md
       - agents: api/agents.md
       - tissue_env.offline: api/offline.md
+      - tissue_env.training: api/training.md

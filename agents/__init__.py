@@ -3,7 +3,8 @@ episode_start=None, deterministic=True) -> (action, state)`` (SB3's).
 
 Scripted: :class:`NoTherapy`, :class:`ConstantDose`, :class:`Threshold`,
 :class:`MeanField`, :class:`MixturePredictor`.  RL: :func:`load_sb3` loads a
-model trained by ``scripts/train/train_sb3.py`` or ``scripts/train/train_zoo.py`` (SB3 models already answer
+model trained by ``python -m tissue_env.training.sb3`` or
+``python -m tissue_env.training.zoo`` (SB3 models already answer
 ``predict``).  :class:`ParallelAdapter` gives any of them the dict-in/dict-out
 call of the PettingZoo env.  Offline track: :func:`behaviour_policy` (the
 clinicians whose records make the datasets), :func:`load_offline` (agents

@@ -45,7 +45,7 @@ MIXTURE = ("best-constant", "half-dose", "threshold", "reference")
 
 def best_constant(task_id: str, k: int):
     """The best constant dose of the task's grid, chosen on the validation patients
-    (results/discrimination.json, ``python scripts/studies/discrimination.py``); half of every therapy
+    (results/discrimination.json, ``python -m studies.tasks.discrimination``); half of every therapy
     where that file is absent."""
     from tissue_env.envs import ENV_IDS
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-NORM = "-norm"   # the zoo's label of an algorithm trained behind VecNormalize (tissue_env.studies.zoo.NORM)
+NORM = "-norm"   # the zoo's label of an algorithm trained behind VecNormalize (tissue_env.training.zoo.NORM)
 STATS_KEYS = ("mean", "var", "epsilon", "clip_obs")
 
 
@@ -170,8 +170,8 @@ def check_stats(stats, shape, where):
 
 
 def load_sb3(path, algo=None, device="cpu", env=None, vecnormalize=None):
-    """Load a Stable-Baselines3 model saved by scripts/train/train_sb3.py,
-    scripts/train/train_zoo.py or RL Zoo.  ``algo`` (e.g. "PPO") is read
+    """Load a Stable-Baselines3 model saved by python -m tissue_env.training.sb3,
+    python -m tissue_env.training.zoo or RL Zoo.  ``algo`` (e.g. "PPO") is read
     from the sidecar ``<path>.json`` when not given.  With ``env`` (an env,
     or a registered id), the model's observation and action spaces must
     equal the env's: a model trained on ``TherapySymmetric-v0`` (actions in

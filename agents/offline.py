@@ -1,4 +1,4 @@
-"""Agents learned offline (``scripts/offline/train_offline.py``): :func:`load_offline` reads
+"""Agents learned offline (``python -m studies.offline.train``): :func:`load_offline` reads
 ``models/offline/<task>/<learner>-<dataset>/`` (``final.json`` and ``policy.pt``) and returns an agent on
 the package's one call, ``predict(obs, state=None, episode_start=None, deterministic=True)``."""
 from __future__ import annotations
@@ -67,7 +67,7 @@ def load_offline(path, env=None):
         meta = json.loads((path / "final.json").read_text())
     except (OSError, ValueError) as e:
         raise ModelFileError(f"{path / 'final.json'}: cannot read it ({e}); allowed: a folder written by "
-                             f"scripts/offline/train_offline.py") from e
+                             f"-m studies.offline.train") from e
     missing = [k for k in FINAL_KEYS if k not in meta]
     if missing:
         raise ModelFileError(f"{path / 'final.json'}: missing {missing}")

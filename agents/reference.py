@@ -24,7 +24,7 @@ class AdaptiveTherapy(Agent):
     ``restart_at`` x b0.  Zhang's trial used 0.5 and 1.0; the defaults, 1.1
     and 1.3, contain the tumour near its starting burden instead (treat only
     when it nears progression), which holds a resistant clone back longer in
-    the resistance task (scripts/studies/discrimination.py).
+    the resistance task (python -m studies.tasks.discrimination).
     ``mode="hold"``: hold the sensitive fraction (``f_m`` where a
     resistant type is observed, else b) at its starting value with a
     proportional-integral rule, ``dose = clip(d0 + kp e + ki sum e)``,
@@ -205,7 +205,7 @@ class PhenotypeInference(Agent):
     inferred phenotype, says makes its selection coefficient negative
     (``predictor="mixture"``; ``"full"`` doses it fully).
 
-    Inference (measured: scripts/studies/discrimination.py prints the gaps): in the
+    Inference (measured: python -m studies.tasks.discrimination prints the gaps): in the
     solid resident tissue a0 mutants are smaller than the residents, p0
     mutants larger (their shape index gap is within the biopsy noise).  The
     agent averages the mutant-minus-resident area gap of the biopsies taken

@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode
 
 import tissue_env  # noqa: F401
 from agents import ConstantDose
-from tissue_env.bench import evaluate
+from tissue_env.evaluation import evaluate
 
 assert gym.__version__ == sys.argv[1], (gym.__version__, sys.argv[1])
 

@@ -166,7 +166,7 @@ def test_constant_right_therapy_beats_no_therapy():
 @pytest.mark.slow
 def test_ppo_learns_on_the_easy_scene_and_resumes(tmp_path):
     out = tmp_path / "ppo"
-    cmd = [sys.executable, str(ROOT / "scripts" / "train" / "train_sb3.py"), "--algo", "PPO",
+    cmd = [sys.executable, "-m", "tissue_env.training.sb3", "--algo", "PPO",
            "--env", "tissue_env/TherapyEasy-v0",
            "--timesteps", "4096", "--n-envs", "2", "--vec", "native", "--eval-freq", "2048", "--eval-episodes", "2",
            "--checkpoint-freq", "2048", "--algo-kwargs", '{"n_steps": 256, "batch_size": 128, "learning_rate": 0.001}',
@@ -202,7 +202,7 @@ def test_scripted_registry_is_complete():
 def test_supersuit_truncation_is_restored_for_sb3():
     import supersuit as ss
 
-    from tissue_env.studies.train_multiagent import RestoreTruncation
+    from tissue_env.training.multiagent import RestoreTruncation
 
     env = ss.agent_indicator_v0(TherapyParallelEnv(preset(action="symmetric", **{**FAST, "horizon": 3}),
                                                    tumour=True), type_only=False)

@@ -1,4 +1,4 @@
-"""The benchmark protocol (tissue_env.bench): what a leaderboard number rests on.
+"""The benchmark protocol (tissue_env.evaluation): what a leaderboard number rests on.
 
 Seeds for training and for reporting are disjoint; the intervals cover a known
 mean as often as they claim; paired differences pair the same patients; the
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from agents import ConstantDose, Threshold, reference_policy
-from tissue_env import bench
-from tissue_env.bench import (
+from tissue_env import evaluation as bench
+from tissue_env.evaluation import (
     TEST_SEEDS,
     TRAIN_SEEDS,
     bootstrap_interval,
@@ -28,7 +28,7 @@ TOX = "tissue_env/TherapyToxicity-v0"
 
 
 def test_train_validation_and_test_seeds_are_disjoint_and_large_enough():
-    from tissue_env.bench import SPLITS, VALID_SEEDS
+    from tissue_env.evaluation import SPLITS, VALID_SEEDS
 
     assert not set(TRAIN_SEEDS) & set(TEST_SEEDS)
     assert not set(VALID_SEEDS) & set(TEST_SEEDS) and not set(VALID_SEEDS) & set(TRAIN_SEEDS)
@@ -41,8 +41,8 @@ def test_the_patients_option_draws_every_episode_from_its_split_reproducibly():
     of a plain env), ``reset(seed=s)`` restarts the draws; the native vector env's workers draw too."""
     import gymnasium as gym
 
-    from tissue_env.bench import VALID_SEEDS
     from tissue_env.envs.vector_env import TherapyVectorEnv
+    from tissue_env.evaluation import VALID_SEEDS
 
     env = gym.make("tissue_env/TherapyEasy-v0", patients="train")
     obs0, _ = env.reset(seed=5)

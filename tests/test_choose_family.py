@@ -1,10 +1,10 @@
-"""The family choice behind the long runs (scripts/train/choose_family.py): what it scores and when it
+"""The family choice behind the long runs (python -m studies.benchmark.choose_family): what it scores and when it
 scores again."""
 import json
 
 import pytest
 
-from tissue_env.studies import choose_family
+from studies.benchmark import choose_family
 from tissue_env.sweep import ResultFileWarning
 
 

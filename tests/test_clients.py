@@ -12,13 +12,13 @@ import pytest
 
 import tissue_env  # noqa: F401  (registers the ids)
 from agents import AdaptiveTherapy, ConstantDose, NoTherapy, Threshold, reference_policy
-from tissue_env.bench import _make_env, evaluate, run_episode
 from tissue_env.envs import ENV_IDS, preset
 from tissue_env.envs.codec import ACTION_TOL, ActionCodec
 from tissue_env.envs.parallel_env import TherapyParallelEnv
 from tissue_env.envs.tasks import TASK_CARDS
 from tissue_env.envs.therapy_env import TherapyEnv
 from tissue_env.envs.vector_env import TherapyVectorEnv
+from tissue_env.evaluation import _make_env, evaluate, run_episode
 
 SMALL = dict(n0=40, horizon=12, control_interval=0.5, warmup=0.5)
 QUICK = dict(horizon=8, warmup=0.5)

@@ -1,13 +1,13 @@
 """The collateral task: its reference policy reads each patient's resident a0
 from the tissue's mechanics and doses the poorly selective therapy as hard as
-that patient's tissue can take; a constant dose cannot (scripts/studies/discrimination.py
+that patient's tissue can take; a constant dose cannot (python -m studies.tasks.discrimination
 measures it on 100 test seeds: results/discrimination.md)."""
 import numpy as np
 import pytest
 
 from agents import ConstantDose, ResidentLossFeedback, reference_policy
-from tissue_env.bench import TRAIN_SEEDS, evaluate, paired
 from tissue_env.envs.therapy_env import make_registered
+from tissue_env.evaluation import TRAIN_SEEDS, evaluate, paired
 
 TASK = "tissue_env/TherapyCollateral-v0"
 

@@ -62,9 +62,9 @@ def test_pictures_study_draws_a_task_card(tmp_path):
     pytest.importorskip("matplotlib")
     from PIL import Image
 
-    from tissue_env.studies import pictures
+    from studies.tasks import pictures
 
     pictures.main(["--out", str(tmp_path), "--no-gif", "--tasks", "collateral"])
     with Image.open(tmp_path / "task_collateral.png") as im:
-        assert im.info["Description"].startswith("python scripts/studies/pictures.py")
+        assert im.info["Description"].startswith("python -m studies.tasks.pictures")
         assert im.size[0] > 1000

@@ -10,7 +10,7 @@ own repair (its forces need the Delaunay triangulation at its start), and an edg
 vertex (the perimeter term's one-sided force can hold it there) flips at every substep and back, which the
 step-to-step count misses.  Why RATIO = 3: repair by repair the flips are 1.0-1.2x the edges that differ between
 from-scratch triangulations (test_each_repair_flips_about_the_real_changes asserts <= 1.5x); the rest is slack
-for those flip-and-back edges.  Real changes are counted as in scripts/studies/flip_cycling.py.
+for those flip-and-back edges.  Real changes are counted as in python -m studies.numerics.flip_cycling.
 """
 import time
 import warnings

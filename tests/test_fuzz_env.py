@@ -285,7 +285,7 @@ EVAL = dict(n0=40, horizon=3, control_interval=0.2, warmup=0.2)
 @pytest.fixture(scope="module")
 def clean_run():
     from agents import NoTherapy
-    from tissue_env import bench
+    from tissue_env import evaluation as bench
 
     return {r["seed"]: r for r in bench.evaluate(lambda c: NoTherapy(c), "tissue_env/Therapy-v0", range(8),
                                                   overrides=EVAL)}
@@ -302,7 +302,7 @@ def test_fuzz_evaluation_faults(clean_run, path, n, bad, how, chunk):
     from _fault_fns import FailsOnCall, Faulty
 
     from agents import NoTherapy
-    from tissue_env import bench
+    from tissue_env import evaluation as bench
 
     seeds = list(range(n))
     bad = bad % n

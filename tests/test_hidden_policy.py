@@ -1,4 +1,4 @@
-"""The biopsy task's per-phenotype diagnostic (tissue_env.studies.hidden_policy)."""
+"""The biopsy task's per-phenotype diagnostic (studies.tasks.hidden_policy)."""
 from __future__ import annotations
 
 import json
@@ -7,8 +7,8 @@ import numpy as np
 
 
 def test_the_diagnostic_logs_every_dose_of_every_episode_and_splits_by_phenotype(tmp_path):
-    from tissue_env.bench import VALID_SEEDS
-    from tissue_env.studies import hidden_policy
+    from studies.tasks import hidden_policy
+    from tissue_env.evaluation import VALID_SEEDS
 
     rows = hidden_policy.main(["--valid", "3", "--models", str(tmp_path / "none"), "--out", str(tmp_path)])
     got = json.loads((tmp_path / "hidden_policy.json").read_text())

@@ -9,7 +9,7 @@ import pytest
 import agents
 import tissue_env  # noqa: F401
 from agents.behaviour import BEHAVIOURS, behaviour_policy
-from tissue_env import bench
+from tissue_env import evaluation as bench
 from tissue_env.envs.presets import preset
 from tissue_env.offline import data, ope
 from tissue_env.offline.grid import DoseGrid, OnGrid
@@ -93,7 +93,7 @@ def test_dataset_round_trip_keeps_spaces_infos_and_probabilities(tiny):
 
 
 def test_manifest_lists_checksums_and_keeps_intact_datasets(tmp_path, capsys):
-    from tissue_env.studies import offline_datasets as od
+    from studies.offline import datasets as od
 
     argv = ["--root", str(tmp_path / "d"), "--out", str(tmp_path / "r"), "--tasks", "toxicity",
             "--behaviours", "random", "--episodes", "2", "--workers", "1"]
@@ -141,7 +141,7 @@ def test_ope_estimators_find_known_values():
 
 
 def test_tiny_train_load_and_evaluate(tiny, tmp_path):
-    from tissue_env.studies import offline_train
+    from studies.offline import train as offline_train
 
     root, _ = tiny
     offline_train.main(["--root", str(root / "data"), "--models", str(tmp_path / "m"), "--manifest",

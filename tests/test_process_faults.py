@@ -201,7 +201,7 @@ def _faulty_at(monkeypatch, bad_seed, how):
     """The agent of seed ``bad_seed``'s episode fails as ``how`` says (forked workers inherit the patch)."""
     from _fault_fns import Faulty
 
-    from tissue_env import bench
+    from tissue_env import evaluation as bench
 
     real = bench.run_episode
 
@@ -213,14 +213,14 @@ def _faulty_at(monkeypatch, bad_seed, how):
 
 def _clean(seeds):
     from agents import NoTherapy
-    from tissue_env import bench
+    from tissue_env import evaluation as bench
 
     return bench.evaluate(lambda c: NoTherapy(c), TASK, seeds, overrides=EVAL)
 
 
 def test_a_forked_evaluation_gives_the_serial_episodes_in_seed_order():
     from agents import NoTherapy
-    from tissue_env import bench
+    from tissue_env import evaluation as bench
 
     seeds = [7, 3, 3, 9, 1, 4, 2]   # a repeated seed: two records
     assert bench.evaluate(lambda c: NoTherapy(c), TASK, seeds, overrides=EVAL, workers=2, chunk=2) == _clean(seeds)
@@ -231,7 +231,7 @@ def test_a_forked_evaluation_gives_the_serial_episodes_in_seed_order():
 def test_a_worker_fault_names_the_seed_within_seconds_keeps_the_finished_episodes_and_leaves_no_worker(
         monkeypatch, how):
     from agents import NoTherapy
-    from tissue_env import bench
+    from tissue_env import evaluation as bench
 
     seeds = list(range(10))
     clean = _clean(seeds)
@@ -256,7 +256,7 @@ def test_a_worker_fault_names_the_seed_within_seconds_keeps_the_finished_episode
 
 def test_a_serial_fault_keeps_the_finished_episodes(monkeypatch):
     from agents import NoTherapy
-    from tissue_env import bench
+    from tissue_env import evaluation as bench
 
     seeds = [5, 3, 8, 1]
     clean = _clean(seeds)
@@ -276,7 +276,7 @@ def test_a_serial_fault_keeps_the_finished_episodes(monkeypatch):
 def test_a_vector_evaluation_fault_keeps_the_finished_episodes():
     from _fault_fns import FailsOnCall
 
-    from tissue_env import bench
+    from tissue_env import evaluation as bench
 
     seeds = list(range(6))
     clean = _clean(seeds)
@@ -294,7 +294,7 @@ signal.signal(signal.SIGINT, signal.default_int_handler)
 sys.path.insert(0, os.environ["TESTS"])
 from _fault_fns import Faulty
 from agents import NoTherapy
-from tissue_env import bench
+from tissue_env import evaluation as bench
 bench.run_episode = (lambda real: lambda env, agent, seed: real(env, Faulty(agent, "slow"), seed))(bench.run_episode)
 bench.evaluate(lambda c: NoTherapy(c), "tissue_env/Therapy-v0", [1, 2, 3, 4], overrides=dict(n0=40, horizon=3,
                control_interval=0.2, warmup=0.2), workers=2, chunk=1)

@@ -74,7 +74,7 @@ def test_a_killed_sweep_resumes_with_the_remaining_runs_only(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("multi", [False, True])
 def test_rllib_ppo_trains_on_both_envs(tmp_path, multi):
-    cmd = [sys.executable, str(ROOT / "scripts" / "train" / "train_rllib.py"), "--preset", "easy", "--iterations", "1",
+    cmd = [sys.executable, "-m", "tissue_env.training.rllib", "--preset", "easy", "--iterations", "1",
            "--env-runners", "1", "--batch", "128", "--num-cpus", "2", "--out", str(tmp_path / "m")]
     if multi:
         cmd += ["--multiagent", "--tumour"]

@@ -1,4 +1,4 @@
-"""The leaderboard's rliable aggregates and its scores file (tissue_env.studies.rl_report)."""
+"""The leaderboard's rliable aggregates and its scores file (studies.benchmark.rl_report)."""
 from __future__ import annotations
 
 import json
@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("rliable")
 
-from tissue_env.studies import rl_report  # noqa: E402
+from studies.benchmark import rl_report  # noqa: E402
 
 TASKS = ["a", "b", "c", "d"]
 

@@ -14,7 +14,7 @@ pytest.importorskip("rl_zoo3")
 
 import torch  # noqa: E402
 
-from tissue_env.studies import rlzoo  # noqa: E402
+from tissue_env.training import rlzoo  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TOX = "tissue_env/TherapyToxicity-v0"
@@ -29,7 +29,7 @@ def test_the_shipped_rl_zoo_files_are_the_zoo_settings(algo):
     from tissue_env.envs import ENV_IDS
 
     shipped = (rlzoo.FOLDER / f"{algo}.yml").read_text()
-    assert shipped == rlzoo.render(algo), "run: python scripts/train/rlzoo_hyperparams.py"
+    assert shipped == rlzoo.render(algo), "run: python -m tissue_env.training.rlzoo"
     entries = yaml.safe_load(shipped)
     want = {i for i, name in ENV_IDS.items() if not (algo == "sac" and name == "discrete")}
     assert set(entries) == want
@@ -69,8 +69,8 @@ def test_torch_threads_default_to_one_and_the_callback_sets_them(monkeypatch):
 def test_train_sb3_trains_on_training_patients_with_one_torch_thread(tmp_path, monkeypatch):
     """The documented entry: one torch thread by default, training patients, validation patients for its
     evaluations, all written in final.json."""
-    from tissue_env.studies import train_sb3
     from tissue_env.training import THREADS_ENV
+    from tissue_env.training import sb3 as train_sb3
 
     monkeypatch.delenv(THREADS_ENV, raising=False)
     before = torch.get_num_threads()

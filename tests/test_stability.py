@@ -1,9 +1,9 @@
-"""Every row of the stability study (tissue_env/studies/stability.py) at CI
+"""Every row of the stability study (studies/numerics/stability.py) at CI
 size: the verdict at dt = 0.01, at the guard's dt and with substeps is what
 the table says (holds / refused / stops), never a failure."""
 import pytest
 
-from tissue_env.studies import stability
+from studies.numerics import stability
 
 CASES = stability.cases("small")
 

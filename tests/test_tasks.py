@@ -1,7 +1,7 @@
 """The therapy tasks: the clinic's state (PK, toxicity, biopsies, patients),
 rewards without a fail-fast exploit, the one action codec and observation
 layout, and, at CI size, that every task's reference policy beats its best
-constant dose (the full table: scripts/studies/discrimination.py)."""
+constant dose (the full table: python -m studies.tasks.discrimination)."""
 import dataclasses
 import math
 
@@ -11,13 +11,13 @@ import pytest
 
 import tissue_env  # noqa: F401
 from agents import ConstantDose, NoTherapy, reference_policy
-from tissue_env.bench import TEST_SEEDS, TRAIN_SEEDS, evaluate, paired, returns
 from tissue_env.envs import ENV_IDS, PK, TASKS, Biopsy, Therapy, TherapyEnv, Toxicity, Variant, Variation, preset
 from tissue_env.envs import env_id as envs_env_id
 from tissue_env.envs.codec import ActionCodec
 from tissue_env.envs.config import WORK_BUDGET, UnknownFieldError
 from tissue_env.envs.layout import obs_layout
 from tissue_env.envs.tasks import TASK_CARDS
+from tissue_env.evaluation import TEST_SEEDS, TRAIN_SEEDS, evaluate, paired, returns
 from tissue_env.sim import CellType, WorkBudgetError
 
 NEW = [f"tissue_env/{c.id}" for c in TASK_CARDS.values()]
@@ -422,8 +422,8 @@ def test_fidelity_levels_set_dt_and_resets_and_stay_reproducible():
 
 @pytest.mark.slow
 def test_every_fidelity_level_agrees_with_the_reference_on_the_toxicity_task():
+    from studies.tasks.fidelity import welch
     from tissue_env.envs.config import FIDELITY
-    from tissue_env.studies.fidelity import welch
 
     seeds = list(TEST_SEEDS[:24])
     pol = lambda c: reference_policy("tissue_env/TherapyToxicity-v0", c)  # noqa: E731

@@ -1,4 +1,4 @@
-"""The benchmark's training runs (tissue_env.studies.zoo): what a run saves is what the leaderboard loads."""
+"""The benchmark's training runs (tissue_env.training.zoo): what a run saves is what the leaderboard loads."""
 import json
 
 import numpy as np
@@ -7,9 +7,9 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 from agents import NormalizedObservations, load_sb3  # noqa: E402
-from tissue_env import bench  # noqa: E402
+from tissue_env import evaluation as bench  # noqa: E402
 from tissue_env.envs import env_id  # noqa: E402
-from tissue_env.studies import zoo  # noqa: E402
+from tissue_env.training import zoo  # noqa: E402
 
 
 def test_a_normalized_run_saves_its_statistics_and_the_loaded_agent_applies_them(tmp_path, monkeypatch):
@@ -169,7 +169,7 @@ def test_the_search_scores_trials_on_validation_and_resumes(tmp_path, monkeypatc
     trials trains only the new ones (the SQLite study persists), retries a trial a stopped search left running
     once, and draws new parameters rather than the first call's again."""
     pytest.importorskip("optuna")
-    from tissue_env.studies import tune
+    from tissue_env.training import tune
 
     _tiny(monkeypatch)
     real = tune.space
@@ -214,7 +214,7 @@ def test_the_headline_shows_the_agent_chosen_on_validation_not_the_best_on_test(
     """The leaderboard's headline reports the protocol's agent (the ``-long`` runs of the family chosen on
     validation) even where a stated-budget algorithm did better on the test patients; a task without long
     runs falls back to the best on test and says so."""
-    from tissue_env.studies.leaderboard import headline
+    from studies.benchmark.leaderboard import headline
 
     def row(task, agent, mean):
         return {"task": task, "agent": agent, "mean": mean, "return": f"{mean:.1f}", "paired": "+1",
@@ -235,7 +235,7 @@ def test_the_headline_shows_the_agent_chosen_on_validation_not_the_best_on_test(
 def test_the_leaderboard_splits_the_biopsy_task_by_the_hidden_phenotype():
     """A policy that cures every a0 patient and no p0 patient must show it per variant; tasks whose
     episodes all carry one variant get no such table."""
-    from tissue_env.studies.leaderboard import by_variant
+    from studies.benchmark.leaderboard import by_variant
 
     def rec(v, outcome, ret):
         return {"variant": v, "outcome": outcome, "return": ret, "dose": 10.0}
@@ -254,7 +254,7 @@ def test_the_leaderboard_splits_the_biopsy_task_by_the_hidden_phenotype():
 def test_the_leaderboard_counts_toxicity_failures_and_the_return_without_them():
     """One toxicity failure among cures decides a mean; the table shows how many and what the rest scored,
     per single seed too; tasks without toxicity get no such table."""
-    from tissue_env.studies.leaderboard import toxicity_table
+    from studies.benchmark.leaderboard import toxicity_table
 
     def rec(outcome, ret, tox):
         return {"outcome": outcome, "return": ret, "toxicity_max": tox}
@@ -272,7 +272,7 @@ def test_the_leaderboard_counts_toxicity_failures_and_the_return_without_them():
 def test_the_leaderboard_states_the_budget_every_seed_ran(tmp_path):
     """Long runs stop where their curves go flat, so seeds of one algorithm differ in env steps: the budget line
     gives the range, not the first seed's; equal budgets stay one number; SelfPlayPPO counts agent steps."""
-    from tissue_env.studies.leaderboard import budget_of
+    from studies.benchmark.leaderboard import budget_of
 
     def run(name, steps, wall, algo="SAC"):
         d = tmp_path / name
@@ -291,7 +291,7 @@ def test_the_leaderboard_states_the_budget_every_seed_ran(tmp_path):
 def test_the_headline_says_which_stated_budget_models_predate_the_validation_split(tmp_path):
     """The sentence comes from the models' final.json, so it cannot go stale: it names the models whose curves
     scored test seeds, and says all chose on validation once none is left; long runs are not counted."""
-    from tissue_env.studies.leaderboard import models, split_note
+    from studies.benchmark.leaderboard import models, split_note
 
     def run(task, name, **meta):
         d = tmp_path / task / name
@@ -340,7 +340,7 @@ def test_the_leaderboard_fingerprints_each_model_so_a_retrained_one_is_evaluated
     (tissue_env.sweep's ``match``, tests/test_sweep.py): a retrained run does not inherit its old test result."""
     from pathlib import Path
 
-    from tissue_env.studies import leaderboard
+    from studies.benchmark import leaderboard
 
     d = tmp_path / "models" / "toxicity" / "PPO-norm-long_s0"
     d.mkdir(parents=True)
@@ -361,7 +361,7 @@ def test_the_leaderboard_fingerprints_each_model_so_a_retrained_one_is_evaluated
 def test_the_leaderboard_shows_what_the_second_stage_of_the_checkpoint_choice_changed(tmp_path):
     """checkpoint_choice: per long run, the curve's best point, that point on all validation seeds and the one
     chosen there, with failures counted as the leaderboard counts them; a run chosen by the curve alone says so."""
-    from tissue_env.studies.leaderboard import checkpoint_choice
+    from studies.benchmark.leaderboard import checkpoint_choice
 
     curve = [{"steps": 25000, "mean": -4.0}, {"steps": 50000, "mean": -3.0}, {"steps": 75000, "mean": -3.5}]
     new, old = tmp_path / "PPO-norm-long_s0", tmp_path / "PPO-norm-long_s1"

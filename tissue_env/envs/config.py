@@ -445,7 +445,7 @@ class TherapyConfig:
 
 
 # Fidelity levels: overrides of a task's reference configuration that make an episode cheaper.  "fast"
-# doubles dt (the stability bound of these scenes is about 0.04; scripts/studies/work_precision.py found
+# doubles dt (the stability bound of these scenes is about 0.04; python -m studies.numerics.work_precision found
 # dt = 0.02 matching dt = 0.01 on q, N and s within sampling error), builds resets from relaxed templates
 # (copies: no triangulation build) and takes the warm-up's mechanics-only steps at 2 x its dt (0.04, under
 # the guard's bound of 0.043-0.045 for these scenes; the guard splits a step a stiffer patient cannot take).
@@ -454,7 +454,7 @@ class TherapyConfig:
 # (results/fidelity.md's history in docs/tasks.md).  "faster" takes dt x 2.5 (0.025, 40 steps per control
 # interval) with the same warm-up (1.6 x 0.025 = 0.04).  Both agree with the reference on all four tasks,
 # both policies, since the templates are relaxed mechanically once.  Each level is validated on every
-# task's own outcomes: scripts/studies/fidelity.py, results/fidelity.md.  Evaluate at "reference" and say
+# task's own outcomes: python -m studies.tasks.fidelity, results/fidelity.md.  Evaluate at "reference" and say
 # so when reporting another level.
 FIDELITY = {"reference": {}, "fast": {"dt_factor": 2.0, "relax": "template", "warmup_dt_factor": 2.0},
             "faster": {"dt_factor": 2.5, "relax": "template", "warmup_dt_factor": 1.6}}

@@ -54,7 +54,7 @@ class Group:
         if cmd == "each":  # arg per env: ("step", doses), ("reset", seed) or None (leave it alone)
             return [None if a is None else self._step(e, a[1]) if a[0] == "step" else e.reset(seed=a[1])
                     for e, a in zip(self.envs, arg)]
-        if cmd == "ping":  # a round trip with no work (scripts/bench/bench_env.py times the channel with it)
+        if cmd == "ping":  # a round trip with no work (python -m studies.speed.bench_env times the channel with it)
             return None
         if cmd == "render":
             return [e.render() for e in self.envs]

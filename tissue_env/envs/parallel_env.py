@@ -71,7 +71,7 @@ class TherapyParallelEnv(ParallelEnv):
     from a registered id: ``tissue_env.make_parallel(task_id, tumour=False,
     render_mode=None, **overrides)``.
     AEC: ``pettingzoo.utils.conversions.parallel_to_aec``.  For one shared
-    policy: ``tissue_env.studies.train_multiagent.IndicatedParallelEnv``.
+    policy: ``tissue_env.training.multiagent.IndicatedParallelEnv``.
 
     ## Version History
     - v0: clinicians per therapy, the adaptive tumour, the tasks' configurations.
@@ -150,7 +150,7 @@ class TherapyParallelEnv(ParallelEnv):
         if self.render_mode == "human":
             self.render()
         # without "end": SuperSuit's vector env merges the reset's info over the last step's, and "end" is how
-        # the episode ended there (tissue_env.studies.train_multiagent.RestoreTruncation reads it)
+        # the episode ended there (tissue_env.training.multiagent.RestoreTruncation reads it)
         info.pop("end")
         return obs, {a: dict(info) for a in self.agents}
 

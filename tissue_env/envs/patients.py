@@ -1,7 +1,7 @@
 """The patient splits: which env seeds are whose.
 
 A seed fixes the patient (the drawn phenotype and parameters) and the
-initial tissue.  The benchmark (:mod:`tissue_env.bench`) keeps three
+initial tissue.  The benchmark (:mod:`tissue_env.evaluation`) keeps three
 disjoint sets: ``TRAIN_SEEDS`` to train on (and to score a grid of constant
 doses), ``VALID_SEEDS`` for everything a training run chooses (learning
 curves, checkpoint choice, early stopping, hyper-parameters, which agent

@@ -3,7 +3,7 @@
 Each task is a preset of :class:`~tissue_env.envs.config.TherapyConfig`
 registered as ``tissue_env/<id>`` and described by a :class:`TaskCard`: what
 the clinician faces, what the reward charges, how the episode ends, and the
-trade-off that makes a constant dose fail.  ``scripts/studies/discrimination.py``
+trade-off that makes a constant dose fail.  ``python -m studies.tasks.discrimination``
 measures each trade-off (the best constant dose of a grid against the task's
 reference policy, on common seeds: results/discrimination.md); the reference
 policies live in ``agents`` (``agents.reference_policy(task_id, config)``).

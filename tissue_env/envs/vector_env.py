@@ -10,7 +10,7 @@ process, which may not start children, gets).  It is the
 num_envs)`` builds it by default (``vectorization_mode="sync"`` /
 ``"async"`` still give Gymnasium's).
 
-Why processes, shared memory and polling (``scripts/bench/bench_env.py``,
+Why processes, shared memory and polling (``python -m studies.speed.bench_env``,
 results/bench_env.md): on a 2-core VM an env step is ~1.5 ms, and what costs
 a vector step more than its share is the Python parts of two envs taking
 turns on one GIL (the threads backend), waking a process that sleeps in the
@@ -327,7 +327,7 @@ class TherapyVectorEnv(VectorEnv):
             return None
         return tuple(self._run("render", lambda ids: None))
 
-    # ------------------------------------- the lane pool (for sb3.py and tissue_env.bench)
+    # ------------------------------------- the lane pool (for sb3.py and tissue_env.evaluation)
     def run_each(self, commands):
         """One command per env, every lane at once, no autoreset: ``commands[i]``
         is ``("step", doses)`` (doses in [0, 1], e.g. from :meth:`doses`),
@@ -352,7 +352,7 @@ class TherapyVectorEnv(VectorEnv):
 
     def ping(self):
         """One command / reply round trip with no work through every worker lane
-        (scripts/bench/bench_env.py times the channel with it)."""
+        (python -m studies.speed.bench_env times the channel with it)."""
         for lane in self._lanes:
             lane.submit("ping", None)
         for lane in self._lanes:

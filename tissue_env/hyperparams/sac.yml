@@ -1,5 +1,5 @@
 # RL Zoo hyper-parameters: the tissue_env benchmark's SAC settings for every task id.
-# Written by scripts/train/rlzoo_hyperparams.py from tissue_env/studies/zoo.py; do not edit by hand.
+# Written by python -m tissue_env.training.rlzoo from tissue_env/training/zoo.py; do not edit by hand.
 tissue_env/Therapy-v0:
   batch_size: 128
   buffer_size: 100000

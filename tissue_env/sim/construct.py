@@ -18,7 +18,7 @@ from .rng import key_from_seed
 
 MIN_CELLS = 8           # fewest cells accepted (tests/test_triangulation.py builds and runs it)
 MIN_SEPARATION = 1e-5   # in mean cell spacings sqrt(box area / n): closer pairs repel harder than 1024
-                        # substeps resolve (scripts/studies/stability.py: 1e-6 blew up in 1 of 3 starts, 1e-5 never)
+                        # substeps resolve (studies.numerics.stability: 1e-6 blew up in 1 of 3 starts, 1e-5 never)
 
 
 def real_array(name, x):

@@ -83,7 +83,7 @@ def _count(t):
         st[key] = st.get(key, 0) + int(c[slot])
 
 
-PAR_MIN_CELLS = 4096    # below this, threads="auto" runs single-threaded (scripts/bench/bench_sim.py)
+PAR_MIN_CELLS = 4096    # below this, threads="auto" runs single-threaded (python -m studies.speed.bench_sim)
 
 
 def thread_count(t):

@@ -93,7 +93,7 @@ def noise(n, pol, ctype, sq, key, gstep):
     RNG), applied to the unit vector n = (cos theta, sin theta) as a rotation.
 
     The threaded pass (parallel.noise_par) repeats this five-line body on purpose: one shared body, inlined
-    or called, made the whole step loop 5-7 % slower (scripts/bench/step_ab.py, 5 rounds: 688 vs 650 and
+    or called, made the whole step loop 5-7 % slower (python -m studies.speed.step_ab, 5 rounds: 688 vs 650 and
     711 vs 676 us per step(50) at 100 cells), an effect on the compiled loop, not on the noise itself."""
     for i in range(0, n, 2):
         z1, z2 = normal_pair(key, gstep, i >> 1)
@@ -557,6 +557,6 @@ def run_steps(n_steps, key, step0, n, table, cfg, state, geom, work, par, growth
 # guard uses GUARD_SCALE * mechanics.local_stiffness (a per-cell sum over the
 # cell's Voronoi vertices of |dh/dr|^2 times the energy's curvature in h).
 # GUARD_SCALE is calibrated against power iteration on the Hessian
-# (Tissue.hessian_lambda_max) by scripts/studies/calibrate_guard.py; the test suite
+# (Tissue.hessian_lambda_max) by python -m studies.numerics.calibrate_guard; the test suite
 # checks estimate >= measured on fresh configurations.
 GUARD_SCALE = 0.8

@@ -18,7 +18,7 @@ Linearising, ``P - P_h = -[(a - a0) + beta (p - p0)] + const``, so only
 and stretched ones die, a positive feedback with no stable cell number.
 Cells below the homeostatic pressure grow, as in Basan et al. (2009); with
 this sign and P_h from :func:`homeostatic_pressure`, N stays at N0
-(tests/test_growth.py, scripts/studies/fig2_growth.py).
+(tests/test_growth.py, python -m studies.paper.fig2_growth).
 
 ``lam = 0`` leaves pure demographic noise at rate r0.  Rates are frozen over
 one mechanics step and computed from the areas and perimeters at the start of

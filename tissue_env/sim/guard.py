@@ -12,7 +12,7 @@ it), :func:`substeps` decides how many substeps each step needs:
 * the work budget: more than ``max_substeps`` substeps per step is refused up
   front (``ValueError``), or within a call ``SimulationError(kind="budget")``.
 
-:func:`stiffness` is calibrated by scripts/studies/calibrate_guard.py.
+:func:`stiffness` is calibrated by python -m studies.numerics.calibrate_guard.
 """
 from __future__ import annotations
 

@@ -24,7 +24,7 @@ from .params import COL
 
 EDGE_EPS = 1e-12
 # relative weight of the area terms in local_stiffness (calibrated with the
-# perimeter terms by scripts/studies/calibrate_guard.py: the bare sums overshoot the
+# perimeter terms by python -m studies.numerics.calibrate_guard: the bare sums overshoot the
 # area part of lambda_max ~4x more than the perimeter part)
 K_WEIGHT = 0.25
 _K = COL["K"]

@@ -346,7 +346,7 @@ class Tissue:
         isolated stiff pockets (a near-coincident pair in the fluid) exceed
         their local limit at the paper's dt without blowing up, since their
         overshoot saturates; the displacement bound in :meth:`step` catches a
-        real blow-up.  Calibrated by scripts/studies/calibrate_guard.py: the guard's
+        real blow-up.  Calibrated by python -m studies.numerics.calibrate_guard: the guard's
         dt is below the measured blow-up dt by a factor 2 or more.
         """
         return guard.stiffness(self)
@@ -459,7 +459,7 @@ class Tissue:
         from the single-thread kernels at round-off, so bitwise
         reproducibility holds per setting.  ``"auto"`` uses all of numba's
         threads (``NUMBA_NUM_THREADS``) while ``n >= driver.PAR_MIN_CELLS``, else
-        one: scripts/bench/bench_sim.py measured two threads slower than one
+        one: python -m studies.speed.bench_sim measured two threads slower than one
         below 4096 cells.  It never looks at the machine's load (a trajectory
         must not depend on what else runs): on a shared machine, set an
         integer, or ``NUMBA_NUM_THREADS``.

@@ -1,0 +1,1 @@
+"""Studies: benchmark (not shipped; run each as ``python -m studies.benchmark.<name>``)."""

@@ -1,0 +1,596 @@
+"""The therapy benchmark's leaderboard: every baseline and every trained
+agent on every task, on the same held-out seeds.
+
+    python -m studies.benchmark.leaderboard [--train] [--test 100] [--tasks ...] [--workers 2]
+        [--models models/zoo] [--scripted-only]
+
+Protocol (``tissue_env.evaluation``): each agent runs the first ``--test`` of
+``TEST_SEEDS`` at the reference fidelity, deterministic actions; paired
+differences are seed by seed against the task's best constant dose (the
+constant chosen on ``TRAIN_SEEDS`` by the grid of results/discrimination.md,
+read from results/discrimination.json, or found again here if that file is
+missing); normalised score: 0 = no therapy, 1 = the task's oracle where one
+is defined, else its reference policy.  Outcome rates carry 95 % Wilson
+intervals.  Baselines: no therapy, full dose, the best constant, a threshold
+rule (bang-bang with hysteresis on the tumour burden: on above 1.2 f0, off
+below 0.8 f0), the mean-field predictor as a controller (re-decides every step
+from the observed shape), the no-growth-mixture predictor (exact-observation
+tasks; on the hidden task it drives the reference's dose), the reference
+policy and the oracle.  Trained agents: every model under ``--models``
+(``python -m tissue_env.training.zoo``; ``--train`` runs it first, resumably), one
+row per algorithm (the mean over its training seeds, episode by episode, so
+that the paired difference is that of the algorithm) and one per training
+seed.  Each (task, agent) is a run of ``tissue_env.sweep``
+(results/leaderboard_runs/): an interrupted leaderboard resumes, and a
+retrained model (another final.zip: its fingerprint is in the run's config,
+:func:`model_sha`) is evaluated again instead of reusing the old result.  Writes
+results/leaderboard.{md,json,png} and results/learning_curves.png.
+
+Adding an agent: write a class with SB3's ``predict(obs, state,
+episode_start, deterministic) -> (action, state)`` and call
+``tissue_env.evaluation.evaluate(agent, task_id)``; ``summary(records,
+baseline=...)`` gives the row.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+
+from studies import report
+from studies.benchmark import rl_report
+from tissue_env import cli
+from tissue_env.envs import env_id as task_id
+from tissue_env.evaluation import Interval, evaluate, outcomes, paired, summary, wilson
+from tissue_env.training.zoo import LONG_SUFFIX
+
+SCRIPT = "-m studies.benchmark.leaderboard"
+TASKS = ("resistance", "toxicity", "collateral", "hidden")
+SCRIPTED = ("no_therapy", "full_dose", "best_constant", "threshold", "mean_field", "mixture", "reference", "oracle")
+
+
+FAILED = ("fixed", "progression", "toxicity", "collapse", "error")   # the outcomes the "failed" columns count
+
+
+def best_constant(task, results="results"):
+    """The task's best constant dose on TRAIN_SEEDS (results/discrimination.json, else found again)."""
+    store = Path(results) / "discrimination.json"
+    if store.exists():
+        saved = json.loads(store.read_text())
+        if task in saved:
+            return [float(x) for x in saved[task]["row"]["best_constant"]]
+    from agents import ConstantDose
+    from studies.tasks.discrimination import levels_for
+    from tissue_env.envs.therapy_env import make_registered
+    from tissue_env.evaluation import TRAIN_SEEDS, best_constants, constant_grid
+
+    k = len(make_registered(task_id(task)).config.therapies)
+    (d, _), = best_constants(ConstantDose, task_id(task), constant_grid(k, levels_for(k)), TRAIN_SEEDS[:24])
+    return list(d)
+
+
+def scripted_agent(task, name, results="results"):
+    """(factory, overrides) of a baseline, or None where it does not apply."""
+    from agents import ConstantDose, MeanField, MixturePredictor, Threshold, reference_policy
+    from tissue_env.envs.therapy_env import make_registered
+
+    tid = task_id(task)
+    cfg = make_registered(tid).config
+    k = len(cfg.therapies)
+    exact = cfg.observation != "biopsy"
+    if name == "no_therapy":
+        return lambda c: ConstantDose(c, [0.0] * k), None
+    if name == "full_dose":
+        return lambda c: ConstantDose(c, [1.0] * k), None
+    if name == "best_constant":
+        d = best_constant(task, results)
+        return lambda c: ConstantDose(c, d), None
+    if name == "threshold":
+        f0 = cfg.f0 + getattr(cfg, "f_resistant", 0.0)
+        return lambda c: Threshold(c, f_on=min(1.0, 1.2 * f0), f_off=0.8 * f0, therapies=tuple(range(k))), None
+    if name == "mean_field":
+        return (lambda c: MeanField(c), None) if exact else None
+    if name == "mixture":
+        if not exact:   # on the biopsy task the predictor-driven controller is the reference itself
+            return None
+        return lambda c: MixturePredictor(c, levels=5 if k <= 2 else 3), None
+    if name == "reference":
+        return lambda c: reference_policy(tid, c), None
+    if name == "oracle":
+        from studies.tasks.discrimination import oracle
+
+        return oracle(task)
+    raise ValueError(f"agent {name!r} unknown; allowed: {SCRIPTED}")
+
+
+def models(root):
+    """{task: {algo: [model dirs]}} of the trained models under ``root``."""
+    out = {}
+    for meta in sorted(Path(root).glob("*/*/final.json")):
+        m = json.loads(meta.read_text())
+        if (meta.parent / "final.zip").exists():
+            out.setdefault(m["task"], {}).setdefault(m.get("label", m["algo"]), []).append(str(meta.parent))
+    return out
+
+
+def curve_split(meta):
+    """The patient split a model's learning curve (and so its checkpoint) was scored on, from its final.json;
+    runs trained before the validation split do not say, and scored test seeds."""
+    return meta.get("curve_split", "test")
+
+
+def split_note(zoo):
+    """The headline's sentence on how the stated-budget rows were chosen, from each model's :func:`curve_split`."""
+    stated = [d for per in zoo.values() for label, dirs in per.items() if not label.endswith(LONG_SUFFIX)
+              for d in dirs]
+    old = [d for d in stated if curve_split(json.loads((Path(d) / "final.json").read_text())) != "valid"]
+    if not stated:
+        return ""
+    if not old:
+        return (f"The {len(stated)} stated-budget models below chose their checkpoints on validation patients too, "
+                "at the budgets their training lines state.")
+    names = ", ".join(f"{Path(d).parent.name}/{Path(d).name}" for d in old)
+    return (f"{len(old)} of the {len(stated)} stated-budget models below predate the validation split (their "
+            f"learning curves scored test seeds; docs/benchmark.md): {names}.")
+
+
+def evaluate_one(config, seed):
+    """One sweep run: an agent on a task's test seeds (``config["split"]``: another split's) -> its records."""
+    from tissue_env.evaluation import SPLITS
+
+    task, agent, n = config["task"], config["agent"], int(config["test"])
+    seeds = list(SPLITS[config.get("split", "test")][:n])
+    tid = task_id(task)
+    c0 = time.perf_counter()
+    if "model" in config:
+        from agents import load_sb3
+        from tissue_env.training import torch_threads
+
+        torch_threads()
+        if config.get("label", "").startswith("SelfPlayPPO"):   # the clinician of the zero-sum game, on the plain task
+            from stable_baselines3 import PPO
+
+            from tissue_env.training.zoo import SelfPlayClinician
+
+            meta = json.loads((Path(config["model"]) / "final.json").read_text())
+            model = SelfPlayClinician(PPO.load(Path(config["model"]) / "final.zip", device="cpu"),
+                                      len(meta["tumour_shifts"]))
+        else:
+            model = load_sb3(Path(config["model"]) / "final.zip", env=tid)
+        rec = evaluate(model, tid, seeds, n_envs=config.get("n_envs", 4), workers=1)
+    else:
+        spec = scripted_agent(task, agent, config["results"])
+        fac, over = spec
+        rec = evaluate(fac, tid, seeds, overrides=over)
+    return {"records": rec, "seconds": time.perf_counter() - c0}
+
+
+def model_sha(folder):
+    """A trained model's fingerprint (SHA-256 of its final.zip, 16 hex digits): a leaderboard result computed
+    for another final.zip (the run was retrained) is not reused."""
+    import hashlib
+
+    return hashlib.sha256((Path(folder) / "final.zip").read_bytes()).hexdigest()[:16]
+
+
+def runs(tasks, test, results, model_root, scripted_only):
+    from tissue_env.sweep import Run
+
+    out = []
+    zoo = {} if scripted_only else models(model_root)
+    for t in tasks:
+        for a in SCRIPTED:
+            if scripted_agent(t, a, results) is not None:
+                out.append(Run(f"{t}-{a}-n{test}", {"task": t, "agent": a, "test": test, "results": results}))
+        for algo, dirs in sorted(zoo.get(t, {}).items()):
+            for d in dirs:
+                out.append(Run(f"{t}-{Path(d).name}-n{test}", {"task": t, "agent": Path(d).name, "label": algo,
+                                                             "model": d, "model_sha": model_sha(d), "test": test,
+                                                             "results": results}))
+    return out
+
+
+def add_scores(scores, task, todo, res, per):
+    """The task's runs in the scores file (studies.benchmark.rl_report): every trained model's and every
+    scripted policy's episodes on the test seeds, with their normalised scores."""
+    zero, one = rl_report.scale(per)
+    tid = task_id(task)
+    base = per.get("best_constant")
+    scores["tasks"][task] = {"env_id": tid, "no_therapy": zero, "reference": one,
+                             "best_constant": float(np.mean([r["return"] for r in base])) if base else None}
+    for r in todo:
+        got = res.get(r.key, {})
+        if r.config["task"] != task or not got.get("ok"):
+            continue
+        recs = got["result"]["records"]
+        if "label" in r.config:
+            meta = json.loads((Path(r.config["model"]) / "final.json").read_text())
+            scores["runs"].append(rl_report.run_entry(r.config["label"], int(meta["seed"]), task, tid, recs, zero,
+                                                      one, meta))
+        else:
+            scores["runs"].append(rl_report.run_entry(r.config["agent"], None, task, tid, recs, zero, one))
+
+
+def _fmt(iv: Interval):
+    return f"{iv.mean:.1f} [{iv.lo:.1f}, {iv.hi:.1f}]"
+
+
+def rows_for(task, res, pooled=None):
+    """The task's leaderboard rows (dicts), from {agent: records}; ``pooled``:
+    {agent: every episode of its training seeds} for the algorithm rows, whose
+    outcome counts are then over all of them (their returns are per-seed means)."""
+    pooled = pooled or {}
+    base = res.get("best_constant")
+    zero = float(np.mean([r["return"] for r in res["no_therapy"]]))
+    top = "oracle" if "oracle" in res else "reference"
+    one = float(np.mean([r["return"] for r in res[top]]))
+    rows = []
+    for agent, rec in res.items():
+        s = summary(rec, baseline=base if agent != "best_constant" else None, zero=zero, one=one)
+        n = s["n"]
+        oc = s["outcomes"]
+        vs_ref = paired(rec, res["reference"]) if agent != "reference" else None
+        row = {"task": task, "agent": agent, "n": n, "return": _fmt(s["mean"]), "mean": s["mean"].mean,
+               "minus_reference": _fmt(vs_ref) if vs_ref else "-",
+               "ref_lo": vs_ref.lo if vs_ref else math.nan, "ref_hi": vs_ref.hi if vs_ref else math.nan,
+               "paired_mean": s["paired"].mean if "paired" in s else math.nan,
+               "score": s["score"], "paired": _fmt(s["paired"]) if "paired" in s else "-",
+               "paired_lo": s["paired"].lo if "paired" in s else math.nan,
+               "paired_hi": s["paired"].hi if "paired" in s else math.nan,
+               "extinct": oc.get("extinct", (0, (0.0, 0.0))), "failure": None, "steps": s["steps"], "dose": s["dose"],
+               "one": top}
+        if agent in pooled:
+            n = len(pooled[agent])
+            oc = {k: (v, wilson(v, n)) for k, v in outcomes(pooled[agent]).items()}
+            row["extinct"] = oc.get("extinct", (0, wilson(0, n)))
+        fail = sum(v for k, (v, _) in oc.items() if k in FAILED)
+        row["failure"] = (fail, wilson(fail, n))
+        row["outcomes"] = {k: v for k, (v, _) in oc.items()}
+        rows.append(row)
+    return rows
+
+
+def algo_mean(records_by_seed):
+    """An algorithm's records: per test seed, the mean return over its training seeds."""
+    by_seed = {}
+    for rec in records_by_seed:
+        for r in rec:
+            by_seed.setdefault(r["seed"], []).append(r)
+    out = []
+    for _, rs in sorted(by_seed.items()):
+        r = dict(rs[0])
+        r["return"] = float(np.mean([x["return"] for x in rs]))
+        r["steps"] = float(np.mean([x["steps"] for x in rs]))
+        r["dose"] = float(np.mean([x["dose"] for x in rs]))
+        out.append(r)
+    return out
+
+
+def headline(rows, tasks):
+    """One row per task: the baselines and the protocol's agent, the family chosen on validation patients
+    trained long (``<algo>-long``, mean over its training seeds); where a task has no long run yet, the
+    best stated-budget algorithm by its test mean, marked as chosen on test (not a result)."""
+    out = []
+    for t in tasks:
+        rs = {r["agent"]: r for r in rows if r["task"] == t}
+        if not rs:
+            continue
+        algos = [r for a, r in rs.items() if "(mean of" in a]
+        long = [r for r in algos if r["agent"].split(" ")[0].endswith(LONG_SUFFIX)]
+        best = max(long or algos, key=lambda r: r["mean"]) if algos else None
+        name = "-"
+        if best:
+            n = best["agent"].split("(mean of ")[1].split(" ")[0]
+            name = f"{best['agent'].split(' ')[0]} ({n} seeds{'' if long else '; chosen on test'}) {best['return']}"
+        out.append([task_id(t).split("/")[-1], rs["no_therapy"]["return"], rs["best_constant"]["return"],
+                    rs["reference"]["return"], rs["oracle"]["return"] if "oracle" in rs else "-", name,
+                    best["paired"] + (" **beats**" if best["paired_lo"] > 0 else "") if best else "-",
+                    best["minus_reference"] if best else "-"])
+    return report.table(["task", "no therapy", "best constant", "reference", "oracle",
+                         "trained: family chosen on validation, long runs (mean of seeds)",
+                         "trained - constant", "trained - reference"], out)
+
+
+SEED_ROW = re.compile(r"_s\d+$")   # a single training seed's row (its model folder, ``<label>_s<seed>``)
+
+
+def toxicity_table(per, order):
+    """Where the task tracks toxicity: per agent (single seeds too), the episodes ended by the toxicity
+    limit, the mean return of the others, and the peak toxicity (fraction of the limit) across episodes.  A
+    failure is charged to the horizon (~-140 here), so a rare one decides the mean; this shows how rare, and
+    how close to the limit a policy doses.  Empty where no episode had any toxicity."""
+    if not any(r.get("toxicity_max", 0.0) > 0 for rec in per.values() for r in rec):
+        return []
+    body = []
+    for agent in order:
+        rec = per.get(agent)
+        if not rec:
+            continue
+        rest = [r["return"] for r in rec if r["outcome"] != "toxicity"]
+        peak = np.quantile([r["toxicity_max"] for r in rec], [0.5, 0.9, 0.99])
+        body.append([agent, f"{len(rec) - len(rest)}/{len(rec)}", f"{np.mean(rest):.2f}" if rest else "-",
+                     " / ".join(f"{q:.3f}" for q in peak)])
+    return (["", "Toxicity (an algorithm's seeds pooled): episodes ended by the toxicity limit, the mean return "
+             "of the other episodes, and the peak toxicity as a fraction of the limit (median / 90th / 99th "
+             "percentile over episodes).", ""]
+            + report.table(["agent", "toxicity failures", "return without them", "peak toxicity"], body))
+
+
+def checkpoint_choice(model_dirs):
+    """The long runs' checkpoint choice, from their final.json (validation patients only): the point the curve
+    alone would choose (best mean on its 30 validation seeds) and the point chosen by scoring the curve's best
+    points again on all the validation seeds (tissue_env.training.zoo.rescore), with each one's mean and
+    failures there.  Runs chosen by the curve alone say so."""
+    body = []
+    for d in model_dirs:
+        meta = json.loads((Path(d) / "final.json").read_text())
+        sel = meta.get("selected", {})
+        scored = sel.get("rescored")
+        curve_best = max(meta["curve"], key=lambda c: c["mean"])
+        if not scored:
+            body.append([Path(d).name, f"{curve_best['steps'] // 1000}k ({curve_best['mean']:.2f})", "-", "-",
+                         "the curve alone (before the second stage)"])
+            continue
+
+        def cell(e):
+            bad = sum(n for o, n in e["outcomes"].items() if o in FAILED)
+            return f"{e['steps'] // 1000}k: {e['mean']:.2f}, {bad} failed"
+
+        first = next((e for e in scored if e["steps"] == curve_best["steps"]), None)
+        pick = next(e for e in scored if e["steps"] == sel["steps"])
+        n = sel["rescore_seeds"][1] - sel["rescore_seeds"][0] + 1
+        body.append([Path(d).name, f"{curve_best['steps'] // 1000}k ({curve_best['mean']:.2f})",
+                     cell(first) if first else "-", cell(pick),
+                     f"{len(scored)} points on {n} validation seeds"])
+    if not body:
+        return []
+    return (["", "Checkpoint choice of the long runs (validation patients only; final.json's `selected`): the "
+             "curve's best point (mean on its 30 seeds), that point scored on all the validation seeds, and "
+             "the point chosen there (mean, episodes failed).", ""]
+            + report.table(["run", "curve's best", "it, on all validation seeds", "chosen", "scored"], body))
+
+
+def by_variant(per, order):
+    """Where a task's patients carry a hidden variant (the biopsy task's mutant phenotype): per agent and
+    variant, the patients, cures, mean return and mean dose (an algorithm's seeds pooled), so that a policy
+    that treats one phenotype and misses the other shows it.  Empty for tasks with one variant."""
+    variants = sorted({r["variant"] for rec in per.values() for r in rec if r.get("variant") is not None})
+    if len(variants) < 2:   # the other tasks draw one mutant kind: nothing to split
+        return []
+    body = []
+    for agent in order:
+        if agent not in per or SEED_ROW.search(agent):
+            continue
+        cells = []
+        for v in variants:
+            rs = [r for r in per[agent] if r.get("variant") == v]
+            cured = sum(r["outcome"] == "extinct" for r in rs)
+            cells.append(f"{cured}/{len(rs)} cured, {np.mean([r['return'] for r in rs]):.1f}, dose "
+                         f"{np.mean([r['dose'] for r in rs]):.1f}" if rs else "-")
+        body.append([agent] + cells)
+    return (["", "By the mutant's hidden phenotype (the variant the env drew; an algorithm's seeds pooled): "
+             "episodes cured / episodes, mean return, mean dose.", ""]
+            + report.table(["agent"] + [f"variant {v}" for v in variants], body))
+
+
+def _verdict(lo, hi):
+    return "beats" if lo > 0 else "is below" if hi < 0 else "is not told apart from"
+
+
+def reading(rows, tasks):
+    """Per task: who beats the best constant (paired interval above 0) and by
+    what share of the headroom between the constant and the score's 1."""
+    out = []
+    for t in tasks:
+        rs = {r["agent"]: r for r in rows if r["task"] == t}
+        if not rs:
+            continue
+        const, top = rs["best_constant"], rs[rs["best_constant"]["one"]]
+        head = top["mean"] - const["mean"]
+        win = [r for r in rs.values() if r["paired_lo"] > 0]
+        trained = [r for a, r in rs.items() if "(mean of" in a]
+        parts = [f"**{task_id(t)}** (best constant {const['return']}, {const['one']} {top['return']}; "
+                 f"headroom {head:.1f})"]
+        if win:
+            parts.append("beat the best constant: " + ", ".join(
+                f"{r['agent']} by {r['paired']} ({100 * r['paired_mean'] / head:.0f} % of the headroom)"
+                if head > 0 else f"{r['agent']} by {r['paired']}" for r in sorted(win, key=lambda r: -r["mean"])))
+        else:
+            parts.append("nothing beats the best constant with an interval above 0")
+        for r in trained:
+            verdict = _verdict(r["paired_lo"], r["paired_hi"])
+            ref = _verdict(r["ref_lo"], r["ref_hi"])
+            parts.append(f"{r['agent']} {verdict} the best constant and {ref} the reference ({r['minus_reference']})")
+        out.append("- " + "; ".join(parts) + ".")
+    return out
+
+
+def budget_of(model_dirs):
+    """The training budget of one algorithm's seeds: env steps (a range where its seeds stopped at different
+    points, as long runs do when their curves go flat), fidelity, mean wall time and the seed count."""
+    metas = [json.loads((Path(d) / "final.json").read_text()) for d in model_dirs]
+    lo, hi = min(m["timesteps"] for m in metas) // 1000, max(m["timesteps"] for m in metas) // 1000
+    steps = f"{lo}k" if lo == hi else f"{lo}k-{hi}k"
+    wall = np.mean([m["wall_s"] for m in metas])
+    what = "agent steps (2 per env step)" if metas[0]["algo"] == "SelfPlayPPO" else "env steps"
+    return f"{steps} {what} ({metas[0]['train_fidelity']}), {wall / 60:.1f} min each, {len(metas)} seeds"
+
+
+def plot_curves(zoo, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = [t for t in TASKS if t in zoo]
+    if not tasks:
+        return None
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.4), squeeze=False)
+    for ax, t in zip(axes[0], tasks):
+        for algo, dirs in sorted(zoo[t].items()):
+            metas = [json.loads((Path(d) / "final.json").read_text()) for d in dirs]
+            curves = [m["curve"] for m in metas]
+            per_env_step = 2 if metas[0].get("algo") == "SelfPlayPPO" else 1   # it counts agent steps: 2 per env step
+            n = min(len(c) for c in curves)   # long runs stop when flat: the points every seed has
+            steps = np.array([p["steps"] for p in curves[0][:n]]) / per_env_step
+            vals = np.array([[p["mean"] for p in c[:n]] for c in curves])
+            m = vals.mean(axis=0)
+            split = curve_split(metas[0])
+            line, = ax.plot(steps, m, marker="o", ls="-" if split == "valid" else "--",
+                            label=f"{algo} ({len(vals)} seeds, {split} curve)")
+            ax.fill_between(steps, vals.min(axis=0), vals.max(axis=0), color=line.get_color(), alpha=0.2)
+        ax.set_title(task_id(t).split("/")[-1], fontsize=9)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("return on 30 curve seeds")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_board(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = [t for t in TASKS if any(r["task"] == t for r in rows)]
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False)
+    for ax, t in zip(axes[0], tasks):
+        rs = [r for r in rows if r["task"] == t and not SEED_ROW.search(r["agent"])]
+        ax.barh([r["agent"] for r in rs], [max(-1.0, r["score"]) for r in rs], color="tab:blue")
+        ax.axvline(0, color="k", lw=0.8)
+        ax.axvline(1, color="k", lw=0.8, ls=":")
+        ax.set_title(task_id(t).split("/")[-1], fontsize=9)
+        ax.set_xlabel(f"normalised score (1 = {rs[0]['one']})", fontsize=8)
+        ax.tick_params(labelsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None):
+    from tissue_env.sweep import backend_kwargs, run_sweep
+
+    ap = cli.parser(__doc__, workers=True, sweep=True)
+    ap.add_argument("--tasks", default=",".join(TASKS))
+    ap.add_argument("--test", type=int, default=100, help="test seeds (the first N of TEST_SEEDS)")
+    ap.add_argument("--models", default="models/zoo", help="trained models (python -m tissue_env.training.zoo)")
+    ap.add_argument("--train", action="store_true", help="train the zoo first (resumable)")
+    ap.add_argument("--scripted-only", action="store_true", help="baselines only, no trained agents")
+    ap.add_argument("--discrimination", default="results", help="folder of discrimination.json (the best constants)")
+    args = cli.parse(ap, SCRIPT, argv)
+    tasks = [t for t in args.tasks.split(",") if t]
+    bad = [t for t in tasks if t not in TASKS]
+    if bad:
+        raise SystemExit(f"--tasks: {bad} unknown; allowed: {list(TASKS)}")
+    if args.train:
+        from tissue_env.training import zoo
+
+        zoo.main(["--tasks", ",".join(tasks), "--workers", str(args.workers), "--out", args.models])
+    out = Path(args.out)
+    todo = runs(tasks, args.test, args.discrimination, args.models, args.scripted_only)
+    c0 = time.time()
+    res = run_sweep(todo, evaluate_one, out / "leaderboard_runs", workers=args.workers, desc="leaderboard",
+                    match=("model_sha",), **backend_kwargs(args))
+    wall = time.time() - c0
+    zoo_models = {} if args.scripted_only else models(args.models)
+    rows, failed = [], []
+    scores = {"schema": rl_report.SCHEMA, "command": args.command, "tasks": {}, "runs": []}
+    raw = {}
+    for t in tasks:
+        per = {}
+        by_algo = {}
+        for r in todo:
+            if r.config["task"] != t:
+                continue
+            got = res.get(r.key, {})
+            if not got.get("ok"):
+                failed.append((r.key, got.get("error", "missing")))
+                continue
+            per[r.config["agent"]] = got["result"]["records"]
+            if "label" in r.config:
+                by_algo.setdefault(r.config["label"], []).append(got["result"]["records"])
+        pooled = {}
+        for algo, recs in sorted(by_algo.items()):
+            name = f"{algo} (mean of {len(recs)} seeds)"
+            per[name] = algo_mean(recs)
+            pooled[name] = [r for rec in recs for r in rec]
+        if "no_therapy" in per and "best_constant" in per:
+            rows += rows_for(t, per, pooled)
+        raw[t] = {a: pooled.get(a, rec) for a, rec in per.items()}
+        if "no_therapy" in per and "reference" in per:
+            add_scores(scores, t, todo, res, per)
+    lines = report.header(
+        "Therapy benchmark: leaderboard", args.command,
+        f"{args.test} test seeds per task (`tissue_env.evaluation.TEST_SEEDS[:{args.test}]`), reference fidelity, "
+        "deterministic actions. Return: mean [95 % t interval]; score: 0 = no therapy, 1 = the oracle (or the "
+        "reference where no oracle is defined); paired: agent - best constant dose, seed by seed, 95 % t "
+        "interval; extinct / failed: count of episodes with a 95 % Wilson interval of the rate (failed = "
+        "fixation, progression, toxicity, collapse or a numerical error). An algorithm's row averages its "
+        "training seeds' returns seed by seed (its extinct / failed counts are over all its seeds' episodes); "
+        "`*_sN` rows are the single training seeds. "
+        f"Evaluation wall time of the runs done in this call: {wall / 60:.1f} min; each run's own in "
+        "results/leaderboard_runs/. Training wall times come from the training runs (models/zoo/*/*/final.json), "
+        "which shared the 2 cores with other runs: they state the budget, they are not benchmarks.")
+    lines += ["", "## Headline", "",
+              "The trained row is the protocol's agent: per task the family chosen on validation patients "
+              "(results/family_choice.md), trained until its validation curve is flat, its checkpoint chosen on "
+              "validation patients; it meets these test patients once. " + split_note(zoo_models), ""] \
+        + headline(rows, tasks)
+    aggs = {}
+    if set(scores["tasks"]) == set(TASKS):
+        aggs = rl_report.aggregates(scores, list(TASKS), plot=out / "performance_profile.png")
+        scores["aggregates"] = aggs
+    if aggs:
+        lines += ["", "## Across the four tasks (rliable)", "",
+                  "Normalised score per run and task: (mean return - no therapy) / (reference - no therapy) over "
+                  "the test seeds (0 = no therapy, 1 = the reference policy). For every algorithm with runs on all "
+                  "four tasks: interquartile mean and optimality gap of the runs x tasks scores with 95 % stratified "
+                  "bootstrap intervals over training seeds, and the probability of improvement over the reference "
+                  "and over the best constant (Agarwal et al. 2021, `rliable`; deterministic policies count as one "
+                  "run). Performance profiles: results/performance_profile.png; every run's episodes: "
+                  "results/scores.json (schema in studies/benchmark/rl_report.py).", ""]
+        lines += rl_report.table(aggs)
+    for t in tasks:
+        rs = [r for r in rows if r["task"] == t]
+        if not rs:
+            continue
+        lines += ["", f"## {task_id(t)}", ""]
+        if t in zoo_models:
+            lines += ["Training budgets: " + "; ".join(f"{a}: {budget_of(d)}" for a, d in
+                                                       sorted(zoo_models[t].items())), ""]
+        lines += report.table(
+            ["agent", "return", "score", "minus best constant (paired)", "minus reference (paired)", "extinct",
+             "failed", "steps", "dose"],
+            [[r["agent"], r["return"], f"{r['score']:.2f}",
+              r["paired"] + (" **beats**" if r["paired_lo"] > 0 else ""),
+              r["minus_reference"] + (" **beats**" if r["ref_lo"] > 0 else ""),
+              f"{r['extinct'][0]} [{100 * r['extinct'][1][0]:.0f}-{100 * r['extinct'][1][1]:.0f} %]",
+              f"{r['failure'][0]} [{100 * r['failure'][1][0]:.0f}-{100 * r['failure'][1][1]:.0f} %]",
+              f"{r['steps']:.0f}", f"{r['dose']:.1f}"] for r in sorted(rs, key=lambda r: -r["mean"])])
+        order = [r["agent"] for r in sorted(rs, key=lambda r: -r["mean"])]
+        lines += by_variant(raw.get(t, {}), order) + toxicity_table(raw.get(t, {}), order)
+        lines += checkpoint_choice([d for a, ds in sorted(zoo_models.get(t, {}).items()) if a.endswith(LONG_SUFFIX)
+                                    for d in ds])
+    lines += ["", "## Reading (generated from the rows above)", ""] + reading(rows, tasks)
+    if failed:
+        lines += ["", "Runs that failed: " + "; ".join(f"{k}: {e.splitlines()[-1]}" for k, e in failed)]
+    report.write(out / "leaderboard.md", lines, echo=False)
+    (out / "leaderboard.json").write_text(json.dumps(rows, indent=1, default=float))
+    rl_report.write(scores, out / "scores.json")
+    plot_board(rows, out / "leaderboard.png")
+    if zoo_models:
+        plot_curves(zoo_models, out / "learning_curves.png")
+    print("\n".join(lines))
+    return rows
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Studies: numerics (not shipped; run each as ``python -m studies.numerics.<name>``)."""

@@ -1,0 +1,1 @@
+"""Studies: offline (not shipped; run each as ``python -m studies.offline.<name>``)."""

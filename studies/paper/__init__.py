@@ -1,0 +1,1 @@
+"""Studies: paper (not shipped; run each as ``python -m studies.paper.<name>``)."""

@@ -1,0 +1,1 @@
+"""Studies: speed (not shipped; run each as ``python -m studies.speed.<name>``)."""

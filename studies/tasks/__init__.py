@@ -1,0 +1,1 @@
+"""Studies: tasks (not shipped; run each as ``python -m studies.tasks.<name>``)."""

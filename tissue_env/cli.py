@@ -1,0 +1,55 @@
+"""One command-line convention for every study.
+
+Every study's parser comes from :func:`parser`: the module's docstring as its
+help, ``--out`` (the folder for results, default ``results``), and on request
+``--workers`` and the sweep backend options (``--backend``, ``--address``,
+``--cpus-per-run``).  :func:`parse` keeps the command as it was typed
+(``args.command``, written at the top of the report) so that every report
+says how to make it again.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Iterable, Iterator, Sequence
+from typing import TypeVar
+
+from tissue_env.sweep import add_arguments as add_sweep_arguments
+
+T = TypeVar("T")
+
+
+def parser(doc: str | None, *, workers: bool = False, sweep: bool = False,
+           out: str | None = "results") -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    if out is not None:
+        ap.add_argument("--out", default=out, help=f"folder for the results (default: {out})")
+    if workers:
+        ap.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
+    if sweep:
+        add_sweep_arguments(ap)
+    return ap
+
+
+def parse(ap: argparse.ArgumentParser, script: str, argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """Parse ``argv`` (default: the process's arguments) and record
+    ``args.command``: ``python <script> <arguments>``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = ap.parse_args(argv)
+    args.command = " ".join(["python", script, *argv])
+    return args
+
+
+def progress(items: Iterable[T], desc: str, total: int | None = None, unit: str = "run") -> Iterator[T]:
+    """A progress bar over ``items`` (tqdm, on stderr; output lines go through
+    :func:`say` so that they do not break the bar)."""
+    from tqdm import tqdm
+
+    yield from tqdm(items, desc=desc, total=total, unit=unit, dynamic_ncols=True)
+
+
+def say(text: str) -> None:
+    """Print a line above any progress bar."""
+    from tqdm import tqdm
+
+    tqdm.write(text)

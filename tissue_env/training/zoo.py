@@ -1,0 +1,479 @@
+"""Train the benchmark's RL agents: every algorithm of :data:`PLAN` on every
+therapy task, several training seeds each, resumably (one sweep run per
+(task, algorithm, seed), and inside a run from its last checkpoint).
+
+    python -m tissue_env.training.zoo [--tasks resistance,hidden] [--algos PPO,SAC] [--seeds 0,1,2]
+        [--scale 1.0] [--long] [--workers 2] [--out models/zoo]
+
+Protocol (the leaderboard's, tissue_env.evaluation): training episodes draw their
+patients from the training split only (the env option ``patients="train"``),
+at :data:`TRAIN_FIDELITY`; every ``--every`` env steps a checkpoint is saved
+and scored on the first :data:`CURVE_SEEDS` *validation* seeds
+(``VALID_SEEDS``) at the reference fidelity: that is the learning curve, and
+the checkpoint with the best validation score becomes the run's
+``final.zip`` (the last one is kept as ``last.zip``); a long run chooses
+in two stages (:func:`rescore`: the curve's best five points scored again
+on all 100 validation seeds).  Test patients are met
+once, by the leaderboard, per final model.  Budgets (env steps) are fixed
+per algorithm in :data:`BUDGET` (times ``--scale``).  ``--long`` trains the
+agent family chosen for each task on validation (:data:`LONG_FAMILY`,
+results/family_choice.md) until its validation curve has been flat for the
+last third of the run (:func:`flat`), at least ``LONG["min_steps"]`` and at
+most ``LONG["max_steps"]`` env steps, labelled ``<algo>-long``.
+
+``<algo>-norm`` (``PPO-norm``) is the algorithm behind SB3's VecNormalize on
+observations (see :data:`NORM`).  Rewards are scaled by :data:`REWARD_SCALE`
+for training only (``tissue_env.envs.wrappers.ScaleReward``); torch runs one
+thread (``tissue_env.training.torch_threads``, written in ``final.json``).
+
+Each run writes ``<out>/<task>/<label>_s<seed>/final.zip`` and ``final.json``
+(algorithm, env id, its fidelity, observation and action spaces, training
+and validation seeds, budget, hyper-parameters, torch threads, wall time,
+commit, the learning curve, the chosen checkpoint); ``agents.load_sb3``
+reads both and refuses an env whose spaces differ.  While it runs,
+``checkpoints/`` holds the latest checkpoint and ``progress.json`` the curve
+so far: a stopped run continues from there.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tissue_env import cli
+from tissue_env.envs import env_id as task_id
+from tissue_env.evaluation import TRAIN_SEEDS, VALID_SEEDS, evaluate, t_interval
+
+SCRIPT = "-m tissue_env.training.zoo"
+TASKS = ("resistance", "toxicity", "collateral", "hidden")
+PLAN = {"resistance": ("PPO", "SAC", "SelfPlayPPO", "PPO-norm"), "toxicity": ("PPO", "SAC", "PPO-norm"),
+        "collateral": ("PPO", "SAC", "PPO-norm"), "hidden": ("PPO", "SAC", "RecurrentPPO", "PPO-norm")}
+BUDGET = {"PPO": 60_000, "SAC": 30_000, "RecurrentPPO": 60_000,   # env steps per training run
+          "SelfPlayPPO": 120_000,   # agent steps: two agents (clinician, tumour) per env step
+          "PPO-norm": 120_000}
+# "<algo>-norm": the algorithm behind SB3's VecNormalize (observations only: running mean and variance of each
+# observation entry, clipped at +-CLIP_OBS standard deviations; rewards left as they are).  The tasks'
+# observations mix entries of very different size and spread (a time fraction, doses in [0, 1], cell areas ~1
+# whose phenotype signal is a gap of ~0.1, shape indices ~3.8 whose gap is ~0.05), which raw inputs hide from a
+# small network.  The frozen statistics are saved in final.json ("obs_norm") and applied by agents.load_sb3.
+NORM = "-norm"
+CLIP_OBS = 10.0
+# larger budgets trained next to the 1x ones (own labels, e.g. PPOx4), added after the first learning curves
+# were still rising (docs/benchmark.md); a plain run of this module trains them too, so that the leaderboard
+# regenerates from one command
+SCALED = (("toxicity", "PPO", 4.0), ("collateral", "SAC", 2.0))
+N_ENVS = 4
+CURVE_POINTS = 5
+CURVE_SEEDS = 30
+TRAIN_FIDELITY = "faster"   # validated for these tasks' policies (results/fidelity.md); models before the
+                            # validation split were trained at "fast" (their final.json says so)
+# the long runs (--long): the family chosen per task on validation seeds (python -m studies.benchmark.choose_family,
+# results/family_choice.json), trained until flat(), with LONG_SEEDS training seeds
+LONG = {"min_steps": 500_000, "max_steps": 2_000_000, "every": 25_000,
+        "rescore": 5}   # the checkpoint: the curve's 5 best points scored again on all VALID_SEEDS (rescore())
+LONG_SEEDS = (0, 1, 2, 3, 4)
+FAMILY_CHOICE = Path("results") / "family_choice.json"
+LONG_SUFFIX = "-long"   # a long run's label: its family + this (e.g. PPO-norm-long)
+REWARD_SCALE = 0.1   # training only: returns of O(100) made O(10) for the value nets; the optimum is unchanged
+HYPER = {
+    "PPO": dict(n_steps=256, batch_size=128, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
+                policy_kwargs={"net_arch": [64, 64]}),
+    "SAC": dict(learning_starts=1000, buffer_size=100_000, batch_size=128, learning_rate=1e-3, gamma=0.99,
+                train_freq=1, gradient_steps=1, policy_kwargs={"net_arch": [64, 64]}),
+    "SelfPlayPPO": dict(n_steps=256, batch_size=128, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
+                        policy_kwargs={"net_arch": [64, 64]}),
+    "RecurrentPPO": dict(n_steps=256, batch_size=128, n_epochs=10, learning_rate=3e-4, gamma=0.99,
+                         gae_lambda=0.95, policy_kwargs={"net_arch": [64, 64], "lstm_hidden_size": 64}),
+}
+
+
+class SelfPlayClinician:
+    """The self-play policy as a single-agent controller for the plain task
+    (``TherapyResistance-v0``, Box(0, 1) doses): its observation extended by
+    the tumour's offset (0: a tumour that does not adapt) and the clinician's
+    indicator, its symmetric action turned into a dose."""
+
+    def __init__(self, model, n_shifts=1, n_agents=2):
+        self.model = model
+        self.tail = np.concatenate([np.zeros(n_shifts), np.eye(n_agents)[0]]).astype(np.float32)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(obs, np.float32)
+        ext = np.concatenate([obs, np.broadcast_to(self.tail, obs.shape[:-1] + self.tail.shape)], axis=-1)
+        a, _ = self.model.predict(ext, deterministic=deterministic)
+        return (np.asarray(a, np.float32) + 1.0) / 2.0, None
+
+
+def train_self_play(config, seed):
+    """SelfPlayPPO: the resistance task's clinician against an adaptive tumour."""
+    import supersuit as ss
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CheckpointCallback
+
+    from tissue_env.envs import preset
+    from tissue_env.training import torch_threads
+    from tissue_env.training.multiagent import IndicatedParallelEnv, RestoreTruncation
+
+    threads = torch_threads()
+    task, budget = config["task"], int(config["timesteps"])
+    env_id = task_id(task)
+    out = Path(config["out"]) / task / f"SelfPlayPPO_s{seed}"
+    ckpt = out / "checkpoints"
+    shutil.rmtree(ckpt, ignore_errors=True)
+    ckpt.mkdir(parents=True, exist_ok=True)
+    cfg = preset(task, fidelity=TRAIN_FIDELITY, action="symmetric")
+    venv = ss.pettingzoo_env_to_vec_env_v1(IndicatedParallelEnv(cfg, tumour=True, seeds=TRAIN_SEEDS))
+    venv = RestoreTruncation(ss.concat_vec_envs_v1(venv, N_ENVS // 2, num_cpus=0, base_class="stable_baselines3"))
+    venv.seed(seed)
+    model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **HYPER["SelfPlayPPO"])
+    every = max(1, budget // CURVE_POINTS // N_ENVS)
+    c0 = time.perf_counter()
+    model.learn(total_timesteps=budget, callback=CheckpointCallback(every, str(ckpt), name_prefix="m"))
+    wall = time.perf_counter() - c0
+    model.save(out / "final.zip")
+    seeds = VALID_SEEDS[:CURVE_SEEDS]
+    curve = []
+    for p in sorted(ckpt.glob("m_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1])):
+        agent = SelfPlayClinician(PPO.load(p, device="cpu"), len(cfg.tumour_shifts))
+        iv = t_interval([r["return"] for r in evaluate(agent, env_id, seeds)])
+        curve.append({"steps": int(p.stem.split("_")[1]), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
+    shutil.rmtree(ckpt, ignore_errors=True)
+    meta = {"algo": "SelfPlayPPO", "sb3_algo": "PPO", "env": env_id, "task": task, "train_fidelity": TRAIN_FIDELITY,
+            "multiagent": "TherapyParallelEnv(tumour=True), shared PPO policy, one-hot agent indicator, "
+                          "action='symmetric'", "tumour_shifts": dict(cfg.tumour_shifts),
+            "observation_space": "the task's + tumour offsets + 2 indicators", "action_space": "Box(-1, 1, (1,))",
+            "seed": seed, "train_seeds": [TRAIN_SEEDS[0], TRAIN_SEEDS[-1]], "timesteps": int(model.num_timesteps),
+            "n_envs": N_ENVS // 2, "hyper": HYPER["SelfPlayPPO"], "wall_s": wall, "commit": commit(),
+            "curve_seeds": [seeds[0], seeds[-1]], "curve_split": "valid", "curve": curve,
+            "torch_threads": threads,
+            "curve_note": "clinician's return on the plain task (a tumour that does not adapt); steps are agent "
+                          "steps (two per env step)"}
+    (out / "final.json").write_text(json.dumps(meta, indent=1))
+    return {k: meta[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
+
+
+def algorithm(name):
+    name = name.removesuffix(NORM)
+    if name == "RecurrentPPO":
+        import sb3_contrib
+
+        return sb3_contrib.RecurrentPPO, "MlpLstmPolicy"
+    import stable_baselines3 as sb3
+
+    return getattr(sb3, name), "MlpPolicy"
+
+
+def commit():
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def flat(curve, min_steps):
+    """The stopping rule of a long run: at least ``min_steps`` env steps, and
+    the best validation mean of the last third of the run (points after 2/3
+    of the steps so far) no higher than the best before it plus that best
+    point's 95 % half-width (the validation noise of one point)."""
+    if not curve or curve[-1]["steps"] < min_steps:
+        return False
+    cut = 2.0 * curve[-1]["steps"] / 3.0
+    before = [c for c in curve if c["steps"] <= cut]
+    last = [c for c in curve if c["steps"] > cut]
+    if not before or not last:
+        return False
+    best = max(before, key=lambda c: c["mean"])
+    half = (best["hi"] - best["lo"]) / 2.0 if math.isfinite(best["hi"] - best["lo"]) else 0.0
+    return max(c["mean"] for c in last) <= best["mean"] + half
+
+
+def _validation_callback(run, every, stop):
+    """The SB3 callback of a zoo run: every ``every`` env steps, :meth:`ZooRun.point` (checkpoint, validation
+    score, ``progress.json``, ``best.zip``); training stops when ``stop(curve)`` says so."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _Curve(BaseCallback):
+        def __init__(self):
+            super().__init__(0)
+            self.next = (run.model_steps() // every + 1) * every
+
+        def _on_step(self):
+            if self.model.num_timesteps < self.next:
+                return True
+            self.next += every
+            run.point(self.model)
+            return not stop(run.curve)
+
+    return _Curve()
+
+
+class ZooRun:
+    """One training run's files: ``checkpoints/latest.zip`` (+ ``latest_vecnormalize.pkl``,
+    ``latest_replay_buffer.pkl``), ``best.zip`` (+ ``best_vecnormalize.pkl``) and ``progress.json``
+    (the curve so far, the wall time spent and every resume), all rewritten atomically at every curve point.
+    A resume is recorded with its step and, for an off-policy run, whether its replay buffer came back
+    (the buffer is not committed with a checkpoint: a run resumed on another machine starts it empty)."""
+
+    def __init__(self, out, Algo, env_id, seeds, norm):
+        self.out, self.Algo, self.env_id, self.seeds, self.norm = out, Algo, env_id, seeds, norm
+        self.ckpt = out / "checkpoints"
+        self.ckpt.mkdir(parents=True, exist_ok=True)
+        self.progress = out / "progress.json"
+        saved = json.loads(self.progress.read_text()) if self.progress.exists() else {}
+        self.curve = saved.get("curve", [])
+        self.wall = float(saved.get("wall_s", 0.0))
+        self.resumes = saved.get("resumes", [])
+        self.started = time.perf_counter()
+
+    def model_steps(self):
+        return self.curve[-1]["steps"] if self.curve else 0
+
+    def resumable(self):
+        return bool(self.curve) and (self.ckpt / "latest.zip").exists()
+
+    def agent(self, model, venv):
+        if not self.norm:
+            return model
+        from agents import NormalizedObservations
+        from tissue_env.training import obs_norm
+
+        return NormalizedObservations(model, **obs_norm(venv))
+
+    def load(self, stem):
+        """The agent of a kept checkpoint (``<stem>.zip``, with its frozen observation statistics)."""
+        model = self.Algo.load(self.ckpt / f"{stem}.zip", device="cpu")
+        if not self.norm:
+            return model
+        import pickle
+
+        from agents import NormalizedObservations
+        from tissue_env.training import obs_norm
+
+        with open(self.ckpt / f"{stem}_vecnormalize.pkl", "rb") as fh:
+            return NormalizedObservations(model, **obs_norm(pickle.load(fh)))   # our own file, from _save
+
+    def _save(self, model, stem):
+        tmp = self.ckpt / f".{stem}.tmp.zip"
+        model.save(tmp)
+        os.replace(tmp, self.ckpt / f"{stem}.zip")
+        if self.norm:
+            model.get_vec_normalize_env().save(str(self.ckpt / f"{stem}_vecnormalize.pkl"))
+
+    def point(self, model):
+        """Checkpoint, score on the validation seeds, record (every point's checkpoint is kept as
+        ``m_<steps>.zip`` until the run ends, for :func:`rescore`)."""
+        self._save(model, "latest")
+        self._save(model, f"m_{int(model.num_timesteps)}")
+        if hasattr(model, "save_replay_buffer"):
+            model.save_replay_buffer(self.ckpt / "latest_replay_buffer.pkl")
+        iv = t_interval([r["return"] for r in evaluate(self.agent(model, model.get_vec_normalize_env()),
+                                                        self.env_id, self.seeds)])
+        if not self.curve or iv.mean > max(c["mean"] for c in self.curve):   # ties: the earlier point stays best
+            self._save(model, "best")
+        self.curve.append({"steps": int(model.num_timesteps), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
+        now = time.perf_counter()
+        self.wall += now - self.started
+        self.started = now
+        tmp = self.progress.with_name(".progress.json.tmp")
+        tmp.write_text(json.dumps({"curve": self.curve, "wall_s": self.wall, "resumes": self.resumes}))
+        os.replace(tmp, self.progress)
+
+
+def rescore(run, k, seeds):
+    """The second stage of a long run's checkpoint choice: the ``k`` curve points with the best means on the
+    curve's validation seeds, each scored again on ``seeds`` (all the validation patients); the best mean there
+    is chosen (ties: the earlier point).  A failure that ends one episode in 50 (toxicity's limit, ~-140 in one
+    step) is seen by 30 patients less often than not; 100 see it in ~87 % of cases, and it shows in the mean.
+    Returns the chosen checkpoint's stem and steps, and every scored entry (``steps``, ``curve_mean``, ``mean``,
+    ``lo``, ``hi``, ``outcomes``).  A point whose checkpoint was not kept (a run resumed from before points
+    kept theirs) is scored from ``best.zip`` if it is the curve's best, else left out."""
+    from collections import Counter
+
+    best = max(run.curve, key=lambda c: c["mean"])
+    scored = []
+    for c in sorted(run.curve, key=lambda c: (-c["mean"], c["steps"]))[:k]:
+        stem = f"m_{c['steps']}"
+        if not (run.ckpt / f"{stem}.zip").exists():
+            if c is not best:
+                continue
+            stem = "best"
+        recs = evaluate(run.load(stem), run.env_id, seeds)
+        iv = t_interval([r["return"] for r in recs])
+        scored.append({"steps": c["steps"], "stem": stem, "curve_mean": c["mean"], "mean": iv.mean, "lo": iv.lo,
+                       "hi": iv.hi, "outcomes": dict(Counter(r["outcome"] for r in recs))})
+    pick = max(scored, key=lambda e: (e["mean"], -e["steps"]))
+    return pick["stem"], pick["steps"], [{k: v for k, v in e.items() if k != "stem"} for e in scored]
+
+
+def train_one(config, seed):
+    """One training run (a sweep run): train (from the last checkpoint if there is one), score each
+    checkpoint on validation patients, keep the best as ``final.zip``, save its metadata."""
+    if config["algo"] == "SelfPlayPPO":
+        return train_self_play(config, seed)
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from tissue_env.envs.therapy_env import make_registered
+    from tissue_env.envs.wrappers import ScaleReward
+    from tissue_env.training import obs_norm, torch_threads
+
+    threads = torch_threads()
+    task, algo, budget = config["task"], config["algo"], int(config["timesteps"])
+    min_steps = int(config.get("min_steps", budget))
+    every = int(config.get("every", max(1, budget // CURVE_POINTS)))
+    env_id = task_id(task)
+    label = config.get("label", algo)
+    fidelity = config.get("fidelity", TRAIN_FIDELITY)
+    out = Path(config["out"]) / task / f"{label}_s{seed}"
+    norm = algo.endswith(NORM)
+    Algo, policy = algorithm(algo)
+    hyper = config.get("hyper") or HYPER[algo.removesuffix(NORM)]   # a tuning trial brings its own
+    run = ZooRun(out, Algo, env_id, list(VALID_SEEDS[:CURVE_SEEDS]), norm)
+
+    def make():   # the monitor logs unscaled returns
+        return ScaleReward(Monitor(make_registered(env_id, fidelity=fidelity, patients="train")),
+                           REWARD_SCALE)
+
+    venv = DummyVecEnv([make for _ in range(N_ENVS)])
+    if run.resumable():
+        if norm:
+            venv = VecNormalize.load(str(run.ckpt / "latest_vecnormalize.pkl"), venv)
+        model = Algo.load(run.ckpt / "latest.zip", env=venv, device="cpu")
+        resume = {"steps": int(model.num_timesteps)}
+        if hasattr(model, "load_replay_buffer"):
+            buffer = run.ckpt / "latest_replay_buffer.pkl"
+            resume["replay_buffer"] = buffer.exists()
+            if buffer.exists():
+                model.load_replay_buffer(buffer)
+        run.resumes.append(resume)
+        venv.seed(seed + 7919 * model.num_timesteps)   # fresh patients after a restart, still reproducible
+    else:
+        if norm:
+            venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=CLIP_OBS)
+        venv.seed(seed)
+        model = Algo(policy, venv, seed=seed, device="cpu", verbose=0, **hyper)
+    stop = (lambda curve: flat(curve, min_steps)) if min_steps < budget else (lambda curve: False)
+    if model.num_timesteps < budget and not stop(run.curve):
+        model.learn(total_timesteps=budget - model.num_timesteps, reset_num_timesteps=False,
+                    callback=_validation_callback(run, every, stop))
+    if not run.curve or run.curve[-1]["steps"] < model.num_timesteps:
+        run.point(model)
+    venv.close()
+    best = max(run.curve, key=lambda c: c["mean"])
+    selected = {"steps": best["steps"], "rule": "best validation mean of the curve's checkpoints"}
+    stem = "best"
+    if config.get("rescore"):
+        k = int(config["rescore"])
+        seeds = list(VALID_SEEDS[:int(config.get("rescore_seeds", len(VALID_SEEDS)))])
+        stem, steps, scored = rescore(run, k, seeds)
+        selected = {"steps": steps, "rule": f"the curve's {k} best points (on {len(run.seeds)} validation "
+                    f"seeds) scored again on {len(seeds)} validation seeds; the best mean there",
+                    "rescore_seeds": [seeds[0], seeds[-1]], "rescored": scored}
+    shutil.copyfile(run.ckpt / "latest.zip", out / "last.zip")
+    shutil.copyfile(run.ckpt / f"{stem}.zip", out / "final.zip")
+    stats = None
+    if norm:
+        import pickle
+
+        with open(run.ckpt / f"{stem}_vecnormalize.pkl", "rb") as fh:
+            stats = obs_norm(pickle.load(fh))   # our own file, written by this run
+        shutil.copyfile(run.ckpt / f"{stem}_vecnormalize.pkl", out / "vecnormalize.pkl")
+    probe = make_registered(env_id)
+    meta = {"algo": algo, "sb3_algo": algo.removesuffix(NORM), "label": label, "env": env_id, "task": task,
+            "train_fidelity": fidelity, "patients": "train",
+            "observation_space": repr(probe.observation_space), "action_space": repr(probe.action_space),
+            "seed": seed, "train_seeds": [TRAIN_SEEDS[0], TRAIN_SEEDS[-1]], "timesteps": int(model.num_timesteps),
+            "budget": budget, "min_steps": min_steps, "stopped": "flat" if stop(run.curve) else "budget",
+            "selected": selected,
+            "n_envs": N_ENVS, "reward_scale": REWARD_SCALE, "hyper": hyper, "obs_norm": stats, "wall_s": run.wall,
+            "commit": commit(), "torch_threads": threads,
+            "curve_seeds": [run.seeds[0], run.seeds[-1]], "curve_split": "valid", "curve": run.curve,
+            "resumes": run.resumes}
+    (out / "final.json").write_text(json.dumps(meta, indent=1))
+    shutil.rmtree(run.ckpt, ignore_errors=True)
+    return {k: meta[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
+
+
+def runs(tasks, algos, seeds, scale, out):
+    """One run per (task, algorithm, seed); a budget other than BUDGET (``scale`` != 1) is its own agent,
+    labelled e.g. ``PPOx4`` (its own models and results, next to the 1x ones).  Each config says
+    ``curve_split: "valid"`` and :func:`main` matches on it: a stored result of a run trained before the
+    validation split (curves and checkpoint scored on test seeds, no such key) is not this run's result,
+    and the run is trained again."""
+    from tissue_env.sweep import Run
+
+    tag = "" if scale == 1 else f"x{scale:g}"
+    return [Run(f"{t}-{a}{tag}-s{s}", {"task": t, "algo": a, "label": f"{a}{tag}",
+                                         "timesteps": int(BUDGET[a] * scale), "curve_split": "valid",
+                                         "out": str(out)}, s)
+            for t in tasks for a in PLAN[t] if a in algos for s in seeds]
+
+
+def plan(tasks, algos, seeds, scale, out):
+    """The runs of one call: :func:`runs` at ``scale``, and at scale 1 also the :data:`SCALED` agents."""
+    todo = runs(tasks, algos, seeds, scale, out)
+    if scale == 1:
+        todo += [r for t, a, k in SCALED if t in tasks and a in algos for r in runs([t], [a], seeds, k, out)]
+    return todo
+
+
+DEFAULT_ALGOS = "PPO,SAC,RecurrentPPO,SelfPlayPPO,PPO-norm"
+
+
+def long_runs(tasks, seeds, out, choice=FAMILY_CHOICE):
+    """The long runs: per task the family of ``choice`` (results/family_choice.json), labelled
+    ``<algo>-long``, trained until :func:`flat` between ``LONG["min_steps"]`` and ``LONG["max_steps"]``."""
+    from tissue_env.sweep import Run
+
+    chosen = json.loads(Path(choice).read_text())["chosen"]
+    missing = [t for t in tasks if t not in chosen]
+    if missing:
+        raise SystemExit(f"{choice}: no family chosen for {missing}; run python -m studies.benchmark.choose_family")
+    return [Run(f"{t}-{chosen[t]}{LONG_SUFFIX}-s{s}", {"task": t, "algo": chosen[t], "label": chosen[t] + LONG_SUFFIX,
+                                                "timesteps": LONG["max_steps"], "min_steps": LONG["min_steps"],
+                                                "every": LONG["every"], "rescore": LONG["rescore"],
+                                                "out": str(out)}, s)
+            for s in seeds for t in tasks]   # seed-major: every task gets its first seeds early
+
+
+def main(argv=None):
+    from tissue_env.sweep import backend_kwargs, run_sweep
+
+    ap = cli.parser(__doc__, out="models/zoo", workers=True, sweep=True)
+    ap.add_argument("--tasks", default=",".join(TASKS))
+    ap.add_argument("--algos", default=DEFAULT_ALGOS)
+    ap.add_argument("--seeds", default=None, help="training seeds (default 0,1,2; with --long LONG_SEEDS)")
+    ap.add_argument("--scale", type=float, default=1.0, help="budget factor (1 = BUDGET)")
+    ap.add_argument("--long", action="store_true",
+                    help="the long runs of the family chosen on validation (LONG; seeds default LONG_SEEDS)")
+    args = cli.parse(ap, SCRIPT, argv)
+    tasks = [t for t in args.tasks.split(",") if t]
+    bad = [t for t in tasks if t not in PLAN]
+    if bad:
+        raise SystemExit(f"--tasks: {bad} unknown; allowed: {list(PLAN)}")
+    seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else None
+    if args.long:
+        todo = long_runs(tasks, seeds or LONG_SEEDS, args.out)
+    else:
+        todo = plan(tasks, args.algos.split(","), seeds or [0, 1, 2], args.scale, args.out)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    res = run_sweep(todo, train_one, Path(args.out) / "runs", workers=args.workers, desc="training",
+                    match=() if args.long else ("curve_split",), **backend_kwargs(args))
+    for k, r in sorted(res.items()):
+        if "error" in r:
+            print(f"{k}: FAILED {r['error'].splitlines()[-1]}")
+        else:
+            r = r["result"]
+            print(f"{k}: {r['timesteps']} steps in {r['wall_s']:.0f} s; final curve point {r['curve'][-1]['mean']:.1f}")
+    return res
+
+
+if __name__ == "__main__":
+    main()
