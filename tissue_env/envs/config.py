@@ -468,8 +468,11 @@ class UnknownFieldError(ValueError, TypeError):
 def check_fields(overrides):
     unknown = sorted(set(overrides) - set(TherapyConfig.__dataclass_fields__))
     if unknown:
-        raise UnknownFieldError(f"TherapyConfig has no field(s) {unknown}; allowed: "
-                                f"{list(TherapyConfig.__dataclass_fields__)}")
+        # worded as Python's own TypeError ("got an unexpected keyword argument 'x'"): clients that retry
+        # without an option they add themselves (torchrl's GymEnv adds frameskip) look for that phrase
+        said = ", ".join(f"an unexpected keyword argument {k!r}" for k in unknown)
+        raise UnknownFieldError(f"TherapyConfig.__init__() got {said}: TherapyConfig has no field(s) {unknown}; "
+                                f"allowed: {list(TherapyConfig.__dataclass_fields__)}")
 
 
 def _config_from_fields(kw):
