@@ -19,11 +19,12 @@ from .config import (
     default_therapies,
 )
 from .presets import preset, preset_names
+from .snapshot import copy_env
 from .tasks import TASK_CARDS
 
 __all__ = ["TherapyEnv", "TherapyParallelEnv", "TherapyConfig", "Therapy", "Shift", "RewardWeights", "PK",
            "Toxicity", "Biopsy", "Variant", "Variation", "default_therapies", "ENV_IDS", "env_id", "PRESETS", "TASKS",
-           "preset"]
+           "preset", "copy_env"]
 
 PRESETS = preset_names()
 
