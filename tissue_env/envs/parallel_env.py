@@ -24,7 +24,7 @@ from .codec import ActionCodec, _real, _unmask, tolerance
 from .config import TherapyConfig
 from .core import TherapyCore
 from .layout import obs_layout
-from .rendering import FrameRenderer, check_render_mode
+from .rendering import FrameRenderer, check_render_mode, render_modes
 from .therapy_env import _seed_from
 
 
@@ -77,7 +77,7 @@ class TherapyParallelEnv(ParallelEnv):
     - v0: clinicians per therapy, the adaptive tumour, the tasks' configurations.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10, "name": "tissue_env_therapy_v0",
+    metadata = {"render_modes": render_modes(), "render_fps": 10, "name": "tissue_env_therapy_v0",
                 "is_parallelizable": True}
 
     def __init__(self, config: TherapyConfig | None = None, tumour=False, render_mode=None):

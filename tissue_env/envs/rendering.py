@@ -2,24 +2,46 @@
 in a matplotlib window for render_mode "human"."""
 from __future__ import annotations
 
+import importlib.util
+
 _NON_INTERACTIVE = ("agg", "pdf", "ps", "svg", "cairo", "template", "pgf")
 
 
-def require_matplotlib(what):
-    """Raise ImportError at construction, not at the first frame, when matplotlib is missing."""
-    import importlib.util
+def render_modes() -> list[str]:
+    """The render modes this install can honour, for an env's ``metadata["render_modes"]``.
 
+    ``"rgb_array"`` always (the frame is drawn with numpy); ``"human"`` only where matplotlib is installed
+    (the ``plot`` extra), looked up without importing it.  Gymnasium's ``check_env`` builds one env per
+    listed mode, so a mode that cannot be built must not be listed.
+
+    :returns: ``["rgb_array", "human"]`` or ``["rgb_array"]``.
+    """
+    return ["rgb_array"] + (["human"] if importlib.util.find_spec("matplotlib") is not None else [])
+
+
+def require_matplotlib(what):
+    """Raise ImportError at construction, not at the first frame, when matplotlib is missing.
+
+    :param what: what needs it, for the message (e.g. ``"render_mode='human'"``).
+    :raises ImportError: naming the extra to install.
+    """
     if importlib.util.find_spec("matplotlib") is None:
         raise ImportError(f"{what} draws with matplotlib, which is not installed; install the 'plot' extra "
                           f"(pip install 'tissue_env[plot]') or use render_mode='rgb_array'")
 
 
 def check_render_mode(render_mode, modes):
-    """An env's ``render_mode`` argument: None or one of ``modes``; "human" needs matplotlib (checked now)."""
-    if render_mode not in (None, *modes):
-        raise ValueError(f"render_mode = {render_mode!r} is invalid; allowed: {list(modes)} or None")
+    """Check an env's ``render_mode`` argument: None or one of ``modes``; "human" needs matplotlib (checked now).
+
+    :param render_mode: the argument.
+    :param modes: the env's ``metadata["render_modes"]``.
+    :raises ImportError: for "human" without matplotlib (naming the extra).
+    :raises ValueError: for any other value outside ``modes``.
+    """
     if render_mode == "human":
         require_matplotlib("render_mode='human'")
+    if render_mode not in (None, *modes):
+        raise ValueError(f"render_mode = {render_mode!r} is invalid; allowed: {list(modes)} or None")
 
 
 class FrameRenderer:

@@ -11,7 +11,7 @@ from .config import TherapyConfig
 from .core import TherapyCore
 from .layout import obs_layout
 from .patients import PatientDraw
-from .rendering import FrameRenderer, check_render_mode
+from .rendering import FrameRenderer, check_render_mode, render_modes
 
 __all__ = ["TherapyEnv", "ACTION_TOL", "action_space", "observation_space", "doses_from_action", "make_registered"]
 
@@ -95,7 +95,7 @@ class TherapyEnv(gym.Env):
       phenotype) and the sanity presets; failures charged to the horizon.
     """
 
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+    metadata = {"render_modes": render_modes(), "render_fps": 10}   # "human" where matplotlib is
 
     def __init__(self, config: TherapyConfig | None = None, render_mode=None, **overrides):
         if config is None:
