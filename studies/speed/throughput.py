@@ -17,10 +17,15 @@ others (the template level's pool of 128 relaxed tissues is built in the
 first ones), median, against the median env step of the same env.  Outside
 the step loop: ``1 - (time in run_steps) / (env step time)`` from
 ``Tissue.kernel_seconds`` (the guard's and the observation's own compiled
-calls count as outside).  The ODE env of the comparison (DTRGym's AhnChemo,
-~2,400 env steps/s on this machine, the figure of the issue that asked for
-this) is not measured here: DTRGym is not on the package registry.  Nothing
-else should run meanwhile: the report gives the load average before the start.
+calls count as outside).  The ODE env of the comparison is measured side by
+side, in the same interleaved rounds: :class:`OdeChemoEnv`, a Gymnasium env
+on the four-state chemotherapy ODE of de Pillis & Radunskaya (2003) that
+DTRGym's AhnChemo env integrates (normal, tumour and immune cells and the
+drug; one env step = one day by ``scipy.integrate.odeint``; DTRGym itself is
+not on the package registry), one env on one core.  Nothing else should run
+meanwhile; the report gives what was measured of the machine's load: the
+1-minute load average before the start and at the end, and the share of the
+cores busy over the run (``/proc/stat``; this run's own processes included).
 """
 from __future__ import annotations
 
@@ -34,7 +39,6 @@ from studies import report
 from tissue_env import cli
 
 SCRIPT = "-m studies.speed.throughput"
-ODE_STEPS_PER_S = 2400.0
 OPEN = dict(horizon=10 ** 6, f_max=1.0, n_bounds=(0.1, 20.0))
 
 
@@ -51,6 +55,58 @@ def _open(env_id):
     return kw
 
 
+class OdeChemoEnv:
+    """A therapy env on an ODE, for scale: de Pillis & Radunskaya's (2003)
+    chemotherapy model as DTRGym's AhnChemo env uses it, normal cells N,
+    tumour T, immune cells I and drug C::
+
+        N' = r2 N (1 - b2 N) - c4 T N - a3 (1 - e^-C) N
+        T' = r1 T (1 - b1 T) - c2 I T - c3 T N - a2 (1 - e^-C) T
+        I' = s + rho I T / (alpha + T) - c1 I T - d1 I - a1 (1 - e^-C) I
+        C' = -d2 C + u
+
+    One step integrates one day at dose ``u = action[0]`` (in [0, 1]) with
+    ``scipy.integrate.odeint``; observation (N, T, I, C), reward -T - 0.1 u;
+    the episode never ends (as the throughput blocks' therapy envs).
+    """
+
+    P = dict(a1=0.2, a2=0.3, a3=0.1, b1=1.0, b2=1.0, c1=1.0, c2=0.5, c3=1.0, c4=1.0, d1=0.2, d2=1.0, r1=1.5,
+             r2=1.0, s=0.33, alpha=0.3, rho=0.01)
+    X0 = (1.0, 0.7, 0.15, 0.0)
+
+    def __init__(self):
+        import gymnasium as gym
+
+        self.action_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
+        self.observation_space = gym.spaces.Box(0.0, np.inf, (4,), np.float32)
+        self.x = np.array(self.X0)
+
+    @classmethod
+    def rhs(cls, x, t, u):
+        p = cls.P
+        n, tu, im, c = x
+        kill = 1.0 - np.exp(-c)
+        return (p["r2"] * n * (1 - p["b2"] * n) - p["c4"] * tu * n - p["a3"] * kill * n,
+                p["r1"] * tu * (1 - p["b1"] * tu) - p["c2"] * im * tu - p["c3"] * tu * n - p["a2"] * kill * tu,
+                p["s"] + p["rho"] * im * tu / (p["alpha"] + tu) - p["c1"] * im * tu - p["d1"] * im
+                - p["a1"] * kill * im,
+                -p["d2"] * c + u)
+
+    def reset(self, seed=None):
+        self.x = np.array(self.X0)
+        return self.x.astype(np.float32), {}
+
+    def step(self, action):
+        from scipy.integrate import odeint
+
+        u = float(np.clip(action[0], 0.0, 1.0))
+        self.x = odeint(self.rhs, self.x, (0.0, 1.0), args=(u,))[-1]
+        return self.x.astype(np.float32), float(-self.x[1] - 0.1 * u), False, False, {}
+
+    def close(self):
+        pass
+
+
 class Block:
     def __init__(self, env_id, fidelity, mode, n):
         from tissue_env.envs.sb3 import make_sb3_vec_env
@@ -59,7 +115,13 @@ class Block:
 
         kw = dict(_open(env_id), fidelity=fidelity)
         self.mode, self.n = mode, n
-        if mode == "single":   # the same n episodes as the vector envs', stepped in turn by this process
+        if mode == "ode":   # the ODE env of the comparison: n episodes in turn, as "single"
+            self.envs = [OdeChemoEnv() for _ in range(n)]
+            for e in self.envs:
+                e.reset()
+            self.env = self.envs[0]
+            k = 1
+        elif mode == "single":   # the same n episodes as the vector envs', stepped in turn by this process
             self.envs = [make_registered(env_id, **kw) for _ in range(n)]
             for i, e in enumerate(self.envs):
                 e.reset(seed=i)
@@ -75,13 +137,13 @@ class Block:
             k = self.env.action_space.shape[0]
         d = np.zeros(k, np.float32)
         d[0] = 0.5
-        self.a = d if mode == "single" else np.tile(d, (n, 1))
+        self.a = d if mode in ("single", "ode") else np.tile(d, (n, 1))
         self.run(10)
 
     def run(self, k):
         c = time.perf_counter()
         for _ in range(max(1, k // self.n)):
-            if self.mode == "single":
+            if self.mode in ("single", "ode"):
                 for e in self.envs:
                     out = e.step(self.a)
                     if out[2] or out[3]:   # an episode that ends anyway (extinction): the vector envs reset too
@@ -137,6 +199,27 @@ def reset_cost(env_id, fidelity, k=300, warm=200):
     return float(np.median(ts)), float(np.median(st))
 
 
+def cpu_ticks():
+    """(busy, total) clock ticks of all cores since boot from ``/proc/stat``,
+    or None where there is none (not Linux)."""
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    idle = v[3] + (v[4] if len(v) > 4 else 0)   # idle + iowait
+    return sum(v) - idle, sum(v)
+
+
+def load_note(load0, load1, t0, t1):
+    """The measured load of the run, in words."""
+    busy = "not measured (no /proc/stat)"
+    if t0 is not None and t1 is not None and t1[1] > t0[1]:
+        busy = f"{(t1[0] - t0[0]) / (t1[1] - t0[1]) * 100:.0f} %"
+    return (f"Load average (1 min) before the start {load0:.2f}, at the end {load1:.2f}; cores busy over the run "
+            f"{busy} of {os.cpu_count()} (this run's own processes included).")
+
+
 def med(xs, f="{:.0f}"):
     return f"{f.format(np.median(xs))} ({f.format(min(xs))}-{f.format(max(xs))})"
 
@@ -154,8 +237,9 @@ def main(argv=None):
     ap.add_argument("--envs", type=int, default=8)
     args = cli.parse(ap, SCRIPT, argv)
     load = os.getloadavg()[0]
+    ticks = cpu_ticks()
     fids = args.fidelities.split(",")
-    modes = [("single", args.envs), ("native", args.envs), ("sb3", args.envs)]
+    modes = [("single", args.envs), ("native", args.envs), ("sb3", args.envs), ("ode", args.envs)]
     rows = []
     for env_id in report.progress(args.ids, "ids", unit="id"):
         for fid in fids:
@@ -172,24 +256,28 @@ def main(argv=None):
             rows.append(dict(id=env_id, fidelity=fid, rates=rates, ratio=ratio, outside=float(np.median(outside)),
                              step_ms=float(np.median(step_s)) * 1e3, reset_ms=rs * 1e3, reset_steps=rs / ss))
             report.say(f"{env_id} {fid}: single {med(rates['single'])}, {args.envs} envs {med(rates['native'])} "
-                       f"({np.median(ratio['native']):.2f}x), outside {np.median(outside) * 100:.0f} %, "
+                       f"({np.median(ratio['native']):.2f}x), ODE env {med(rates['ode'])}, "
+                       f"outside {np.median(outside) * 100:.0f} %, "
                        f"reset {rs * 1e3:.2f} ms = {rs / ss:.2f} steps")
+    note = load_note(load, os.getloadavg()[0], ticks, cpu_ticks())
     lines = report.header(
         "Training throughput: env steps per second, lanes, reset and overhead, per fidelity", args.command,
-        f"Load average before the start: {load:.2f}; nothing else ran.  {args.steps} env steps per block, "
+        f"{note}  {args.steps} env steps per block, "
         f"{args.rounds} interleaved rounds; rates median (min-max) over rounds; speed-up: median (min-max) of the "
         f"per-round ratios to one env.  A vector env's rate counts env steps (vector steps x envs).  Reset: median "
         f"of 300 fresh seeds after 200 others, in env steps (median step of the same env).  Outside: share of an "
-        f"env step outside the compiled step loop (median of 3 x {args.steps} steps).  Reference point: an ODE "
-        f"therapy env (DTRGym's AhnChemo) at ~{ODE_STEPS_PER_S:.0f} env steps/s on this machine (the issue's "
-        f"figure, not measured here: DTRGym is not on the registry).")
+        f"env step outside the compiled step loop (median of 3 x {args.steps} steps).  ODE env: the four-state "
+        f"chemotherapy ODE of de Pillis & Radunskaya (2003) that DTRGym's AhnChemo integrates (this script's "
+        f"OdeChemoEnv, one day per step by scipy's odeint), {args.envs} episodes in turn on one core, in the same "
+        f"rounds; 'one core vs ODE env': median of the per-round ratios of the one-core rate to the ODE env's.")
     lines += report.table(
         ["id", "fidelity", f"one core, {args.envs} envs in turn (steps/s)", f"native, {args.envs} envs", "speed-up",
-         f"SB3 NativeVecEnv, {args.envs} envs", "speed-up", "vs ODE env", "env step (ms)", "outside step loop",
+         f"SB3 NativeVecEnv, {args.envs} envs", "speed-up", "ODE env, one core", "one core vs ODE env",
+         "env step (ms)", "outside step loop",
          "reset (ms)", "reset (env steps)"],
         [[r["id"], r["fidelity"], med(r["rates"]["single"]), med(r["rates"]["native"]),
           med(r["ratio"]["native"], "{:.2f}"), med(r["rates"]["sb3"]), med(r["ratio"]["sb3"], "{:.2f}"),
-          f"{np.median(r['rates']['native']) / ODE_STEPS_PER_S:.2f}x", f"{r['step_ms']:.2f}",
+          med(r["rates"]["ode"]), med(1.0 / r["ratio"]["ode"], "{:.2f}"), f"{r['step_ms']:.2f}",
           f"{r['outside'] * 100:.0f} %", f"{r['reset_ms']:.2f}", f"{r['reset_steps']:.2f}"] for r in rows])
     report.write(os.path.join(args.out, "throughput.md"), lines, echo=True)
 
