@@ -50,6 +50,20 @@ def test_tasks_are_listed_and_documented_and_every_id_has_a_line():
     assert "## Episode End" in TherapyEnv.__doc__ and "## Version History" in TherapyEnv.__doc__
 
 
+def test_task_cards_carry_no_measured_figures():
+    """A card is shipped text that results/discrimination.md prints under its
+    own table: a measured return or interval written into it goes stale on
+    the next run (the collateral card kept pre-Delaunay-fix figures), so the
+    figures stay in the results file."""
+    import re
+
+    interval = re.compile(r"[-+]?\d+\.\d+ \[[-+]?\d+\.\d+, [-+]?\d+\.\d+\]")
+    for name, card in TASK_CARDS.items():
+        text = card.text()
+        assert not interval.search(text), f"{name}: card quotes {interval.search(text).group()}"
+        assert "Measured on" not in text, f"{name}: card quotes a measurement"
+
+
 def test_reference_policy_for_every_task_and_a_clear_error_otherwise():
     for env_id in NEW:
         cfg = gym.make(env_id).unwrapped.config

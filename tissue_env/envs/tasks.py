@@ -98,10 +98,7 @@ TASK_CARDS = {
                  "tissue collapses once their a0 plus 0.35 x dose passes ~1 / 0.75, i.e. at a dose that depends on "
                  "the patient's own a0 (about 0.4 for the largest, 1 for the smallest). A constant dose safe for "
                  "every patient cures most of them slowly and needs protect (fluidity) to do it; a stronger one "
-                 "collapses the tissue of some. Measured on 100 test seeds: no therapy -656 (all fixed), the best "
-                 "constant of the 6^3 grid (0.4, 1, 0.8) -32.6 (3 collapses), the reference -10.5 (all cured); "
-                 "reference - constant +22.1 [1.7, 42.5], +4.2 [2.3, 6.1] on the 97 seeds where the constant does "
-                 "not collapse.",
+                 "collapses the tissue of some (measured: results/discrimination.md).",
         reference="read the residents' preferred area from their observed mean area, perimeter and pressure "
                   "(P = -K (a - a0) - Gamma p (p - p0) / (2 a) solved for a0, less the shift of the last doses; "
                   "within ~0.01 of the patient's a0 from the first step) and dose raise_a0 at the largest level "
