@@ -17,13 +17,15 @@ from .behaviour import BEHAVIOURS, Behaviour, behaviour_policy
 from .loading import ModelFileError, load_sb3
 from .mixture import MixturePredictor
 from .offline import OfflineAgent, load_offline
+from .planner import Planner
 from .reference import AdaptiveTherapy, PhenotypeInference, ResidentLossFeedback, ToxicityAware, reference_policy
 from .scripted import ConstantDose, MeanField, NoTherapy, Threshold
 
 __all__ = ["Agent", "ParallelAdapter", "action_from_doses", "NoTherapy", "ConstantDose", "Threshold", "MeanField",
            "MixturePredictor", "AdaptiveTherapy", "ToxicityAware", "ResidentLossFeedback", "PhenotypeInference",
            "reference_policy", "load_sb3", "behaviour_policy", "Behaviour", "BEHAVIOURS",
-           "load_offline", "OfflineAgent", "ModelFileError", "check_spaces", "NormalizedObservations", "SCRIPTED"]
+           "load_offline", "OfflineAgent", "ModelFileError", "check_spaces", "NormalizedObservations", "SCRIPTED",
+           "Planner"]
 
 SCRIPTED = {"no_therapy": NoTherapy, "constant": ConstantDose, "threshold": Threshold, "mean_field": MeanField,
             "mixture": MixturePredictor}

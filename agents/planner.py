@@ -1,0 +1,263 @@
+"""A planner that uses the simulator itself: model-predictive control over
+copies of the live env (an upper reference for what a therapy can do).
+
+At each control step :meth:`Planner.plan` copies the patient's full
+simulator state (:func:`tissue_env.envs.copy_env`), rolls candidate dose
+sequences of ``horizon`` control steps forward on ``futures`` copies each
+(every copy reseeded: births, deaths, polarity noise and biopsies drawn
+anew; the same ``futures`` seeds for every candidate of a decision, so
+candidates are compared on common random numbers), scores a candidate by
+its mean summed reward over its futures, and returns the first dose of the
+best; the next step plans again, warm-started from the rest of that plan.
+
+Search: ``method="cem"`` (cross-entropy method: ``iterations`` rounds of
+``candidates`` sequences drawn from a Gaussian per (step, therapy) clipped
+to [0, 1], refitted to the best ``elite_frac``) or ``"shooting"`` (random
+shooting: ``candidates`` uniform sequences, one round).  One candidate of
+the first round is the previous plan shifted by one step (its last dose
+held), so a plan found once is kept until a better one is, and (with up to
+3 therapies) the next ones are the constant plans at the corners of the
+dose box (each therapy off or at full dose), so the bang-bang answers are
+always among those scored (room allowing: one slot stays random).  Budget per
+decision: ``horizon x candidates x futures x iterations`` simulated control
+steps (:attr:`Planner.budget`).
+
+It sees what no agent does: the whole simulator state (the patient's
+parameters, every cell) and its dynamics, not the future's randomness (the
+copies never take the live env's own noise stream).  It may plan at a
+cheaper fidelity than the env it acts on (``fidelity="fast"``: the copies
+step with the env's ``dt`` times the level's factor,
+:data:`tissue_env.envs.config.FIDELITY`; the level is applied to the live
+env's configuration, so plan on an env at "reference").
+
+Its call is :meth:`Planner.act` ``(env) -> action`` on the live env (it
+needs the state, not the observation), so it has no SB3 ``predict``:
+:func:`tissue_env.evaluation.evaluate` builds its own envs and hands the
+agent observations only; :meth:`Planner.episode` runs one episode and
+returns the record ``evaluate`` gives per seed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from tissue_env.envs.config import FIDELITY
+from tissue_env.envs.snapshot import copy_env
+
+__all__ = ["Planner", "METHODS"]
+
+METHODS = ("cem", "shooting")
+_STD0 = 0.5       # CEM: the sampling spread of every round's first draw (doses live in [0, 1])
+_STD_MIN = 0.05   # CEM: the spread never shrinks below this (keeps exploring within a decision)
+
+
+def _int(name, v, lo):
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < lo:
+        raise ValueError(f"{name} = {v!r} is invalid; allowed: an integer >= {lo}")
+    return int(v)
+
+
+def _base(env):
+    from tissue_env.envs.therapy_env import TherapyEnv
+
+    base = getattr(env, "unwrapped", env)
+    if not isinstance(base, TherapyEnv):
+        raise ValueError(f"env = {env!r} is invalid; allowed: a TherapyEnv or a Gymnasium wrapper of one")
+    return base
+
+
+class Planner:
+    """Model-predictive control on copies of the live env (see the module docstring).
+
+    :param horizon: doses in each candidate sequence (>= 1); the plan looks ``horizon x hold`` control steps ahead.
+    :param hold: control steps each dose of a plan is held (>= 1); the planner decides every ``hold`` steps (the
+        first dose of the best plan is given for ``hold`` steps, then it plans again).
+    :param candidates: dose sequences scored per round (>= 1; CEM needs >= 2).
+    :param futures: stochastic futures (reseeded copies) per candidate (>= 1).
+    :param iterations: CEM rounds per decision (>= 1; "shooting": exactly 1).
+    :param method: "cem" or "shooting".
+    :param elite_frac: CEM: the fraction of a round's candidates its Gaussian is refitted to, in (0, 1].
+    :param fidelity: the level (:data:`~tissue_env.envs.config.FIDELITY`) the copies step at, applied to the
+        live env's configuration ("reference": the env's own; "fast": twice its dt).
+    :param seed: the planner's own randomness (candidate draws and the futures' seeds), an integer >= 0.
+    :raises ValueError: any parameter outside what is allowed (named, with its value), before anything is set.
+    """
+
+    def __init__(self, horizon=4, hold=5, candidates=16, futures=2, iterations=2, method="cem", elite_frac=0.25,
+                 fidelity="fast", seed=0):
+        horizon = _int("horizon", horizon, 1)
+        hold = _int("hold", hold, 1)
+        candidates = _int("candidates", candidates, 1)
+        futures = _int("futures", futures, 1)
+        iterations = _int("iterations", iterations, 1)
+        seed = _int("seed", seed, 0)
+        if method not in METHODS:
+            raise ValueError(f"method = {method!r} is invalid; allowed: {list(METHODS)}")
+        if method == "cem" and candidates < 2:
+            raise ValueError(f"candidates = {candidates!r} is invalid for method 'cem'; allowed: an integer >= 2 "
+                             f"(its elites are refitted)")
+        if method == "shooting" and iterations != 1:
+            raise ValueError(f"iterations = {iterations!r} is invalid for method 'shooting'; allowed: 1 (draw more "
+                             f"candidates instead)")
+        if isinstance(elite_frac, (bool, np.bool_)) or not isinstance(elite_frac, (int, float, np.floating)) or \
+                not (0 < elite_frac <= 1):
+            raise ValueError(f"elite_frac = {elite_frac!r} is invalid; allowed: a number in (0, 1]")
+        if fidelity not in FIDELITY:
+            raise ValueError(f"fidelity = {fidelity!r} is invalid; allowed: {list(FIDELITY)}")
+        self.horizon, self.hold, self.candidates, self.futures = horizon, hold, candidates, futures
+        self.iterations = iterations
+        self.method, self.elite_frac, self.fidelity, self.seed = method, float(elite_frac), fidelity, seed
+        self.n_elite = max(1, int(math.ceil(self.elite_frac * candidates)))
+        self._future_seeds = [int(np.random.SeedSequence([seed, 1, j]).generate_state(1)[0]) for j in
+                              range(futures)]
+        self._configs = {}   # live config -> planning config
+        self.reset()
+
+    @property
+    def budget(self) -> int:
+        """Simulated control steps per control step of the episode: horizon x candidates x futures x iterations
+        (a decision, every ``hold`` steps, simulates ``hold`` times as many)."""
+        return self.horizon * self.candidates * self.futures * self.iterations
+
+    def reset(self):
+        """Forget the warm start and restart the planner's random stream (a new episode)."""
+        self._rng = np.random.default_rng([self.seed, 0])
+        # an episode is known by its tissue (reset builds a new one; a step never replaces it)
+        self._warm = None      # (tissue, control step it is for, the previous plan shifted by one block)
+        self._now = None       # (tissue, the control steps it is for, the doses being held)
+        self.last_score = None  # the mean return over its futures of the last plan chosen
+
+    # ------------------------------------------------------------ planning
+    def _plan_config(self, cfg):
+        pc = self._configs.get(id(cfg))
+        if pc is None or pc[0] is not cfg:
+            # mid-episode only the step size matters (the level's relax / warm-up settings act at reset)
+            f = FIDELITY[self.fidelity].get("dt_factor", 1.0)
+            pc = self._configs[id(cfg)] = (cfg, dataclasses.replace(cfg, dt=cfg.dt * f) if f != 1.0 else cfg)
+        return pc[1]
+
+    def _rollouts(self, base, plan_cfg, seqs):
+        """Mean return over the futures of each dose sequence (C, H, k), on common random numbers."""
+        scores = np.zeros(len(seqs))
+        for s in self._future_seeds:
+            for c, seq in enumerate(seqs):
+                e = copy_env(base, seed=s)
+                if plan_cfg is not base.config:
+                    e.config = e.core.cfg = plan_cfg
+                core, ret, end = e.core, 0.0, False
+                for d in seq:
+                    for _ in range(self.hold):
+                        r, term, trunc, _, _ = core.step(d)
+                        ret += r
+                        if term or trunc:
+                            end = True
+                            break
+                    if end:
+                        break
+                scores[c] += ret
+        return scores / len(self._future_seeds)
+
+    @staticmethod
+    def _corners(k):
+        """The constant plans at the corners of the dose box (each therapy off or full), for k <= 3."""
+        if k > 3:
+            return []
+        return [np.array([(m >> j) & 1 for j in range(k)], float) for m in range(2 ** k)]
+
+    def _grid(self, codec, seqs):
+        """Sequences as the env will dose them: through its action space and back (a discrete env's levels)."""
+        flat = seqs.reshape(-1, seqs.shape[-1])
+        return np.array([codec.doses(codec.action(d)) for d in flat]).reshape(seqs.shape)
+
+    def plan(self, env) -> np.ndarray:
+        """The doses (k,) in [0, 1] to give now: the first step of the best dose sequence found.
+
+        :param env: the live :class:`~tissue_env.envs.TherapyEnv` (or a Gymnasium wrapper of one), after reset
+            and before its episode's end; it is copied, never stepped.
+        :returns: k doses, one per therapy, as the env's action space can give them.
+        :raises ValueError: ``env`` is not a TherapyEnv or a wrapper of one.
+        :raises RuntimeError: the env cannot step (not reset, ended, or left unusable).
+        """
+        base = _base(env)
+        base.core.check_steppable()
+        codec, k, H, C = base.codec, base.core.k, self.horizon, self.candidates
+        plan_cfg = self._plan_config(base.config)
+        warm = None
+        if self._warm is not None and self._warm[0] is base.core.tissue and self._warm[1] == base.core.t:
+            warm = self._warm[2]
+        rng = self._rng
+        mean = np.full((H, k), 0.5) if warm is None else warm.copy()
+        std = np.full((H, k), _STD0)
+        best, best_score = None, -math.inf
+        for it in range(self.iterations):
+            if self.method == "shooting":
+                seqs = rng.uniform(0.0, 1.0, (C, H, k))
+            else:
+                seqs = np.clip(mean + std * rng.standard_normal((C, H, k)), 0.0, 1.0)
+            if it == 0:   # the warm start and the constant bang-bang plans take the first slots (room allowing)
+                fixed = ([warm] if warm is not None else []) + [np.broadcast_to(c, (H, k)) for c in self._corners(k)]
+                for i, f in enumerate(fixed[: C - 1] if C > 1 else fixed[:1]):
+                    seqs[i] = f
+            seqs = self._grid(codec, seqs)
+            scores = self._rollouts(base, plan_cfg, seqs)
+            i = int(np.argmax(scores))
+            if scores[i] > best_score:
+                best, best_score = seqs[i].copy(), float(scores[i])
+            if self.method == "cem":
+                elite = seqs[np.argsort(-scores, kind="stable")[: self.n_elite]]
+                mean = elite.mean(axis=0)
+                std = np.maximum(elite.std(axis=0), _STD_MIN)
+        t = base.core.t
+        self._warm = (base.core.tissue, t + self.hold, np.concatenate([best[1:], best[-1:]]))
+        self._now = (base.core.tissue, range(t, t + self.hold), best[0].copy())
+        self.last_score = best_score
+        return best[0].copy()
+
+    def act(self, env):
+        """The action to take now (what ``env.step`` takes): :meth:`plan`'s doses, planned afresh every ``hold``
+        control steps of an episode and held in between (a new episode, or another env, plans at once).
+
+        :param env: as for :meth:`plan`.
+        :returns: an action of ``env.action_space``.
+        :raises ValueError: as :meth:`plan`.
+        :raises RuntimeError: as :meth:`plan`.
+        """
+        base = _base(env)
+        now = self._now
+        # within the block of the last plan, in the same episode (its tissue): the doses held
+        if now is not None and now[0] is base.core.tissue and base.core.t in now[1]:
+            base.core.check_steppable()
+            return base.codec.action(now[2])
+        return base.codec.action(self.plan(env))
+
+    def episode(self, env, seed):
+        """One planned episode from ``env.reset(seed=seed)``: the record
+        :func:`tissue_env.evaluation.evaluate` gives per seed (return, outcome, steps, dose, toxicity, ...)
+        plus ``seconds`` (its wall time).
+
+        :param env: a :class:`~tissue_env.envs.TherapyEnv` (or a wrapper); it is reset and stepped.
+        :param seed: the episode's seed (the patient), an integer >= 0.
+        :returns: the episode's record (a dict).
+        :raises ValueError: ``seed`` is not an integer >= 0, or ``env`` is not a TherapyEnv.
+        """
+        from tissue_env.evaluation import _record
+
+        seed = _int("seed", seed, 0)
+        c0 = time.perf_counter()
+        self.reset()
+        env.reset(seed=seed)
+        ret, dose, tox, steps = 0.0, 0.0, 0.0, 0
+        while True:
+            _, r, term, trunc, info = env.step(self.act(env))
+            ret += r
+            steps += 1
+            dose += float(np.sum(info["doses"]))
+            tox = max(tox, float(info.get("toxicity", 0.0)))
+            if term or trunc:
+                break
+        rec = _record(seed, ret, steps, dose, tox, info)
+        rec["seconds"] = time.perf_counter() - c0
+        return rec

@@ -1,0 +1,102 @@
+"""The simulator-based planner: finds the known optimum of a sanity task, never disturbs the live env."""
+import numpy as np
+import pytest
+
+from agents import ConstantDose, Planner
+from tissue_env.envs.therapy_env import make_registered
+from tissue_env.evaluation import constant_grid, run_episode
+
+SEEDS = (0, 1, 2)
+
+
+def _planned(env, planner, seed):
+    """(return, doses per step, actions) of one planned episode."""
+    planner.reset()
+    env.reset(seed=seed)
+    ret, doses, actions = 0.0, [], []
+    while True:
+        a = planner.act(env)
+        _, r, term, trunc, info = env.step(a)
+        ret += r
+        doses.append(info["doses"])
+        actions.append(a)
+        if term or trunc:
+            return ret, np.array(doses), actions
+
+
+def test_planner_finds_the_easy_scenes_optimum():
+    """The easy scene: one therapy helps (raise the mutant's a0), one harms (feeds it); the best constant of a
+    3 x 3 grid on these seeds is full dose of the first and none of the second, and the planner (which knows
+    neither) gives that and scores at least as well on the same patients."""
+    env = make_registered("easy")
+    grid = constant_grid(2, 3)
+    const = {d: np.mean([run_episode(env, ConstantDose(env.config, list(d)), s)["return"] for s in SEEDS])
+             for d in grid}
+    best = max(const, key=const.get)
+    assert best == (1.0, 0.0)
+    planner = Planner(horizon=3, hold=5, candidates=6, futures=2, iterations=1, seed=0)
+    rets, all_doses = [], []
+    for s in SEEDS:
+        ret, doses, _ = _planned(env, planner, s)
+        rets.append(ret)
+        all_doses.append(doses)
+    d = np.concatenate(all_doses)
+    at_best = np.mean((d[:, 0] == 1.0) & (d[:, 1] == 0.0))
+    assert at_best >= 0.85, (at_best, d.mean(axis=0))   # the optimum on most steps (measured: 0.93)
+    assert d[:, 1].max() == 0.0   # never the harmful therapy
+    # the episode's own noise is not the planner's, so a few steps off the optimum move the return by chance
+    # (measured: -2.85 against -2.58; the next-best constant is below -5)
+    assert np.mean(rets) >= const[best] - 0.5, (rets, const[best])
+    assert np.mean(rets) > sorted(const.values())[-2] + 1.0   # clearly above every other constant
+
+
+def test_planning_never_touches_the_live_env():
+    """The live env's episode is the one its actions alone give: planning steps copies, not the env, and never
+    draws from its random streams (the same actions replayed on a fresh env give the same episode)."""
+    env = make_registered("tissue_env/TherapyHidden-v0", horizon=12)   # noise, growth, biopsies
+    planner = Planner(horizon=2, hold=2, candidates=2, futures=1, method="shooting", iterations=1)
+    ret, _, actions = _planned(env, planner, 50_000)
+    assert env.core.t == len(actions)
+    replay = make_registered("tissue_env/TherapyHidden-v0", horizon=12)
+    replay.reset(seed=50_000)
+    ret2 = sum(replay.step(a)[1] for a in actions)
+    assert ret2 == ret
+    np.testing.assert_array_equal(replay.core.tissue.positions, env.core.tissue.positions)
+
+
+def test_hold_and_budget():
+    env = make_registered("easy")
+    env.reset(seed=0)
+    p = Planner(horizon=2, hold=3, candidates=4, futures=2, iterations=2, seed=1)
+    assert p.budget == 2 * 4 * 2 * 2
+    first = p.act(env)
+    for _ in range(2):   # held for hold steps, then planned again
+        env.step(first)
+        np.testing.assert_array_equal(p.act(env), first)
+    assert p._now[1] == range(0, 3)
+    env.step(first)
+    p.act(env)
+    assert p._now[1] == range(3, 6)
+    env.reset(seed=1)   # a new episode (a new tissue) plans at once, though control step 0 was held before
+    p.act(env)
+    assert p._now[0] is env.core.tissue
+
+
+@pytest.mark.parametrize("kw,field", [({"horizon": 0}, "horizon"), ({"hold": 1.5}, "hold"),
+                                      ({"candidates": 1}, "candidates"), ({"futures": True}, "futures"),
+                                      ({"iterations": 0}, "iterations"), ({"method": "ga"}, "method"),
+                                      ({"method": "shooting", "iterations": 2}, "iterations"),
+                                      ({"elite_frac": 0}, "elite_frac"), ({"fidelity": "slow"}, "fidelity"),
+                                      ({"seed": -1}, "seed")])
+def test_bad_parameters_are_refused(kw, field):
+    with pytest.raises(ValueError, match=f"{field} = "):
+        Planner(**kw)
+
+
+def test_planner_refuses_an_env_that_cannot_step():
+    p = Planner(candidates=2, futures=1, iterations=1)
+    with pytest.raises(ValueError, match="env = "):
+        p.act(object())
+    env = make_registered("easy")
+    with pytest.raises(RuntimeError, match="before reset"):
+        p.act(env)
