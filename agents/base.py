@@ -18,10 +18,13 @@ back.  Entry i starts a new episode, its memory forgotten, when
 first: its ``time_fraction`` entry (control step / horizon, the last of the
 vector) is exactly 0, which only ``reset()`` gives (every step after it is
 >= 1 / horizon).  A ``state`` passed in takes precedence over the kept
-memory (SB3's loops pass it back; the result is the same).  Refused: a
-batch of another size than the last one's while some entry still
-remembers an episode that has not restarted (which env is which is then
-unknown): pass ``state``, mark the starts, or call :meth:`Agent.reset`.
+memory (SB3's loops pass it back; the result is the same).  Refused,
+because which env is which is then unknown: a batch of another size than
+the last one's while some entry still remembers an episode that has not
+restarted, and (kept memory only) an observation whose ``time_fraction``
+does not follow the remembered one by exactly one control step, as when
+one agent is called from two envs in turn.  Pass ``state``, mark the
+starts, use one agent per env, or call :meth:`Agent.reset`.
 """
 from __future__ import annotations
 
@@ -58,6 +61,7 @@ class Agent:
         self.codec = ActionCodec(config)
         self._state = None    # the memory of the entry being decided (what doses() reads and writes)
         self._memory = None   # per batch entry, between calls (see the module docstring)
+        self._last_t = None   # each entry's last time_fraction (to tell an interleaved env from the next step)
 
     def doses(self, obs) -> np.ndarray:  # one observation vector -> k doses in [0, 1]
         raise NotImplementedError
@@ -65,6 +69,7 @@ class Agent:
     def reset(self):
         """Forget every batch entry's memory (a new episode starts for each on the next call)."""
         self._memory = None
+        self._last_t = None
 
     def _batch(self, observation):
         """(batch (n, d) float64, was it one observation)."""
@@ -97,6 +102,7 @@ class Agent:
                                  f"predict() returned for a batch of this size")
         elif memory is not None and len(memory) == n:
             state = list(memory)
+            self._check_continues(batch, starts, state)
         else:
             if memory is not None and any(m is not None for m in memory) and not starts.all():
                 raise ValueError(f"predict: a batch of {n} observation(s) after batches of {len(memory)}, without "
@@ -110,7 +116,32 @@ class Agent:
             doses.append(self.doses(o))
             new_state.append(self._state)
         self._memory = list(new_state)
+        self._last_t = batch[:, -1].copy()
         return doses, new_state
+
+    def _check_continues(self, batch, starts, memory):
+        """Raise ValueError unless every remembered entry's observation is the next control step of the
+        episode it remembers (its ``time_fraction`` one ``control_interval / horizon`` later, or the horizon).
+
+        :param batch: the observations (n, d), time_fraction last.
+        :param starts: which entries start an episode (their memory is dropped, nothing to check).
+        :param memory: the kept memory, one entry per observation.
+        :raises ValueError: naming the entry, its time_fraction and the one expected.
+        """
+        last = getattr(self, "_last_t", None)
+        if last is None or len(last) != len(batch):
+            return
+        step = self.config.control_interval / self.config.horizon
+        for i, o in enumerate(batch):
+            if starts[i] or memory[i] is None:
+                continue
+            t, want = float(o[-1]), min(1.0, float(last[i]) + step)
+            if abs(t - want) > 1e-6 and not (t == 1.0 and last[i] + step > 1.0 - 1e-6):
+                raise ValueError(f"predict: observation {i} has time_fraction {t:.6g}, but the episode this agent "
+                                 f"remembers for it was at {float(last[i]):.6g} (next: {want:.6g}): one agent "
+                                 f"called from several envs in turn would mix their memories; allowed: one agent "
+                                 f"per env, the state predict() returned passed back, or episode_start marking a "
+                                 f"new episode")
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         batch, single = self._batch(observation)

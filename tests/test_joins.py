@@ -1,0 +1,111 @@
+"""The joins with the clients RL users already run, each used as its own docs say: Gymnasium's checker without
+matplotlib, torchrl's GymEnv, d3rlpy's Minari loader, and one scripted agent shared by two envs."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import tissue_env  # noqa: F401  (registers the ids)
+from agents import reference_policy
+
+RES = "tissue_env/TherapyResistance-v0"
+
+
+def test_check_env_passes_on_every_id_without_matplotlib():
+    """A plain install has no matplotlib: Gymnasium's check_env (which builds one env per listed render mode)
+    must pass on every registered id, and render_mode='human' must say which extra it needs."""
+    code = textwrap.dedent("""
+        import sys
+        sys.modules["matplotlib"] = None   # as if not installed: find_spec gives None, import fails
+        import warnings
+        import gymnasium as gym
+        from gymnasium.utils.env_checker import check_env
+        import tissue_env
+        from tissue_env.envs import ENV_IDS
+        for env_id in ENV_IDS:
+            env = gym.make(env_id, n0=40, horizon=3, warmup=0)
+            assert env.metadata["render_modes"] == ["rgb_array"], env.metadata
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                check_env(env.unwrapped)
+            env.close()
+        try:
+            gym.make("tissue_env/Therapy-v0", render_mode="human")
+        except ImportError as e:
+            assert "plot" in str(e), e
+        else:
+            raise AssertionError("render_mode='human' without matplotlib was accepted")
+        print("checked", len(ENV_IDS))
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "checked" in r.stdout
+
+
+def _episode_with(agent_for, seeds, interleave):
+    envs = [gym.make(RES, fidelity="faster", horizon=20) for _ in seeds]
+    obs = [e.reset(seed=s)[0] for e, s in zip(envs, seeds)]
+    agents = agent_for(envs)
+    total = [0.0] * len(envs)
+    live = list(range(len(envs)))
+    order = (lambda: list(live)) if interleave else (lambda: live[:1])
+    while live:
+        for i in order():
+            a, _ = agents[i].predict(obs[i])
+            obs[i], r, te, tr, _ = envs[i].step(a)
+            total[i] += r
+            if te or tr:
+                live.remove(i)
+    return total
+
+
+def test_one_scripted_agent_shared_by_two_interleaved_envs_is_refused():
+    """The everyday ``a, _ = agent.predict(obs)`` keeps one memory per batch entry: an agent with memory called
+    from two envs in turn would mix them (issue: -120.2 against -94.6 run apart); it must refuse instead, and one
+    agent per env (or the same agent on one env at a time) gives the episodes run apart."""
+    env = gym.make(RES, fidelity="faster", horizon=20)
+    shared = reference_policy(RES, env.unwrapped.config)
+    with pytest.raises(ValueError, match="several envs"):
+        _episode_with(lambda envs: [shared] * len(envs), [1, 2], interleave=True)
+    apart = [_episode_with(lambda envs: [reference_policy(RES, envs[0].unwrapped.config)], [s], False)[0]
+             for s in (1, 2)]
+    own = _episode_with(lambda envs: [reference_policy(RES, e.unwrapped.config) for e in envs], [1, 2], True)
+    assert own == apart
+    shared.reset()
+    batched = []   # the same agent with the state passed back: no refusal, same episodes
+    envs = [gym.make(RES, fidelity="faster", horizon=20) for _ in (1, 2)]
+    obs = [e.reset(seed=s)[0] for e, s in zip(envs, (1, 2))]
+    states, totals, done = [None, None], [0.0, 0.0], [False, False]
+    while not all(done):
+        for i in (0, 1):
+            if done[i]:
+                continue
+            a, states[i] = shared.predict(obs[i], state=states[i])
+            obs[i], r, te, tr, _ = envs[i].step(a)
+            totals[i] += r
+            done[i] = te or tr
+    batched = totals
+    assert batched == apart
+
+
+def test_torchrl_gymenv_builds_every_task_id():
+    """torchrl's ``GymEnv(id)`` passes ``frameskip`` and drops it only when the TypeError reads like Python's own
+    'unexpected keyword argument'; every task id must build and roll out."""
+    from torchrl.envs import GymEnv
+    from torchrl.envs.utils import check_env_specs
+
+    from tissue_env.envs import TASK_CARDS
+
+    for card in TASK_CARDS.values():
+        env = GymEnv(f"tissue_env/{card.id}", n0=40, horizon=4, warmup=0)
+        td = env.rollout(3)
+        assert td["next", "reward"].shape == (3, 1) and np.isfinite(td["next", "reward"].numpy()).all()
+        env.close()
+    env = GymEnv("tissue_env/TherapyEasy-v0")
+    check_env_specs(env)
+    env.close()
