@@ -2,13 +2,13 @@
 # Written by python -m tissue_env.training.rlzoo from tissue_env/training/zoo.py; do not edit by hand.
 tissue_env/Therapy-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -21,13 +21,13 @@ tissue_env/Therapy-v0:
   policy_kwargs: dict(net_arch=[64, 64])
 tissue_env/TherapyCollateral-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -40,13 +40,13 @@ tissue_env/TherapyCollateral-v0:
   policy_kwargs: dict(net_arch=[64, 64])
 tissue_env/TherapyDiscrete-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -59,13 +59,13 @@ tissue_env/TherapyDiscrete-v0:
   policy_kwargs: dict(net_arch=[64, 64])
 tissue_env/TherapyEasy-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -78,13 +78,13 @@ tissue_env/TherapyEasy-v0:
   policy_kwargs: dict(net_arch=[64, 64])
 tissue_env/TherapyHidden-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -97,13 +97,13 @@ tissue_env/TherapyHidden-v0:
   policy_kwargs: dict(net_arch=[64, 64])
 tissue_env/TherapyImage-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -115,13 +115,13 @@ tissue_env/TherapyImage-v0:
   policy_kwargs: dict(net_arch=[64, 64])
 tissue_env/TherapyLiquid-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -134,13 +134,13 @@ tissue_env/TherapyLiquid-v0:
   policy_kwargs: dict(net_arch=[64, 64])
 tissue_env/TherapyResistance-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -153,13 +153,13 @@ tissue_env/TherapyResistance-v0:
   policy_kwargs: dict(net_arch=[64, 64])
 tissue_env/TherapySymmetric-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -172,13 +172,13 @@ tissue_env/TherapySymmetric-v0:
   policy_kwargs: dict(net_arch=[64, 64])
 tissue_env/TherapyToxicity-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003

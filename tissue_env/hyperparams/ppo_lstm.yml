@@ -2,13 +2,13 @@
 # Written by python -m tissue_env.training.rlzoo from tissue_env/training/zoo.py; do not edit by hand.
 tissue_env/Therapy-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -20,13 +20,13 @@ tissue_env/Therapy-v0:
   policy_kwargs: dict(net_arch=[64, 64], lstm_hidden_size=64)
 tissue_env/TherapyCollateral-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -38,13 +38,13 @@ tissue_env/TherapyCollateral-v0:
   policy_kwargs: dict(net_arch=[64, 64], lstm_hidden_size=64)
 tissue_env/TherapyDiscrete-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -56,13 +56,13 @@ tissue_env/TherapyDiscrete-v0:
   policy_kwargs: dict(net_arch=[64, 64], lstm_hidden_size=64)
 tissue_env/TherapyEasy-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -74,13 +74,13 @@ tissue_env/TherapyEasy-v0:
   policy_kwargs: dict(net_arch=[64, 64], lstm_hidden_size=64)
 tissue_env/TherapyHidden-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -92,13 +92,13 @@ tissue_env/TherapyHidden-v0:
   policy_kwargs: dict(net_arch=[64, 64], lstm_hidden_size=64)
 tissue_env/TherapyImage-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -110,13 +110,13 @@ tissue_env/TherapyImage-v0:
   policy_kwargs: dict(net_arch=[64, 64], lstm_hidden_size=64)
 tissue_env/TherapyLiquid-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -128,13 +128,13 @@ tissue_env/TherapyLiquid-v0:
   policy_kwargs: dict(net_arch=[64, 64], lstm_hidden_size=64)
 tissue_env/TherapyResistance-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -146,13 +146,13 @@ tissue_env/TherapyResistance-v0:
   policy_kwargs: dict(net_arch=[64, 64], lstm_hidden_size=64)
 tissue_env/TherapySymmetric-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003
@@ -164,13 +164,13 @@ tissue_env/TherapySymmetric-v0:
   policy_kwargs: dict(net_arch=[64, 64], lstm_hidden_size=64)
 tissue_env/TherapyToxicity-v0:
   batch_size: 128
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gae_lambda: 0.95
   gamma: 0.99
   learning_rate: 0.0003

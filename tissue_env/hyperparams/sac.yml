@@ -3,13 +3,13 @@
 tissue_env/Therapy-v0:
   batch_size: 128
   buffer_size: 100000
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gamma: 0.99
   gradient_steps: 1
   learning_rate: 0.001
@@ -22,13 +22,13 @@ tissue_env/Therapy-v0:
 tissue_env/TherapyCollateral-v0:
   batch_size: 128
   buffer_size: 100000
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gamma: 0.99
   gradient_steps: 1
   learning_rate: 0.001
@@ -41,13 +41,13 @@ tissue_env/TherapyCollateral-v0:
 tissue_env/TherapyEasy-v0:
   batch_size: 128
   buffer_size: 100000
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gamma: 0.99
   gradient_steps: 1
   learning_rate: 0.001
@@ -60,13 +60,13 @@ tissue_env/TherapyEasy-v0:
 tissue_env/TherapyHidden-v0:
   batch_size: 128
   buffer_size: 100000
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gamma: 0.99
   gradient_steps: 1
   learning_rate: 0.001
@@ -79,13 +79,13 @@ tissue_env/TherapyHidden-v0:
 tissue_env/TherapyImage-v0:
   batch_size: 128
   buffer_size: 100000
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gamma: 0.99
   gradient_steps: 1
   learning_rate: 0.001
@@ -98,13 +98,13 @@ tissue_env/TherapyImage-v0:
 tissue_env/TherapyLiquid-v0:
   batch_size: 128
   buffer_size: 100000
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gamma: 0.99
   gradient_steps: 1
   learning_rate: 0.001
@@ -117,13 +117,13 @@ tissue_env/TherapyLiquid-v0:
 tissue_env/TherapyResistance-v0:
   batch_size: 128
   buffer_size: 100000
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gamma: 0.99
   gradient_steps: 1
   learning_rate: 0.001
@@ -136,13 +136,13 @@ tissue_env/TherapyResistance-v0:
 tissue_env/TherapySymmetric-v0:
   batch_size: 128
   buffer_size: 100000
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gamma: 0.99
   gradient_steps: 1
   learning_rate: 0.001
@@ -155,13 +155,13 @@ tissue_env/TherapySymmetric-v0:
 tissue_env/TherapyToxicity-v0:
   batch_size: 128
   buffer_size: 100000
-  callback: tissue_env.training.TorchThreads
+  callback:
+  - tissue_env.training.TorchThreads
+  - tissue_env.training.ScaleTrainingReward:
+      scale: 0.1
   env_kwargs:
     fidelity: faster
     patients: train
-  env_wrapper:
-  - tissue_env.envs.wrappers.ScaleReward:
-      scale: 0.1
   gamma: 0.99
   gradient_steps: 1
   learning_rate: 0.001

@@ -1,6 +1,19 @@
-"""What every training path shares (needs the ``rl`` extra): the torch
-thread default, the reward scale as a vector-env wrapper, and RL Zoo's
-callback for both.
+"""The training baselines (the ``rl`` extra): what every training path
+shares, and the trainers as modules that run themselves.
+
+- :mod:`tissue_env.training.zoo`: the benchmark's runs, resumable
+  (``python -m tissue_env.training.zoo``); :mod:`~tissue_env.training.tune`:
+  the hyper-parameter search on validation patients;
+  :mod:`~tissue_env.training.rlzoo`: RL Zoo's files of the same settings;
+  :mod:`~tissue_env.training.sb3`: one SB3 run;
+  :mod:`~tissue_env.training.multiagent`: self-play on the PettingZoo env
+  with SuperSuit, and the wrappers that make SuperSuit's vector env safe for
+  SB3; :mod:`~tissue_env.training.rllib`: PPO with RLlib (the ``ray`` extra).
+- Here: :func:`torch_threads` (and :func:`obs_norm`), which need torch
+  only, so that the offline track (the ``offline`` extra, no SB3) shares
+  them; the SB3 callbacks and wrappers (:class:`TorchThreads`,
+  :class:`ScaleTrainingReward`, :class:`VecScaleReward`) live in
+  :mod:`tissue_env.training.callbacks` and are importable from here too.
 
 Torch threads.  SB3's policies here are small MLPs (64 x 64): torch's
 intra-op threads buy them nothing, while each extra thread competes with the
@@ -15,12 +28,9 @@ and writes the count it set into the run's metadata.
 """
 from __future__ import annotations
 
-import math
 import os
 
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecEnvWrapper
 
 DEFAULT_TORCH_THREADS = 1
 THREADS_ENV = "TISSUE_TORCH_THREADS"
@@ -43,47 +53,23 @@ def torch_threads(n=None) -> int:
     return torch.get_num_threads()
 
 
-class TorchThreads(BaseCallback):
-    """Sets :func:`torch_threads` when training starts and logs the count
-    (``train/torch_threads``): RL Zoo's hyper-parameter files name it as a
-    ``callback`` so that ``rl_zoo3.train`` leaves the env its cores too (RL
-    Zoo's own ``--num-threads`` defaults to torch's default)."""
-
-    def __init__(self, n=None, verbose=0):
-        super().__init__(verbose)
-        self.n = n
-        self.threads = None
-
-    def _on_training_start(self):
-        self.threads = torch_threads(self.n)
-        self.logger.record("train/torch_threads", self.threads)
-
-    def _on_step(self):
-        return True
-
-
-class VecScaleReward(VecEnvWrapper):
-    """An SB3 vector env whose rewards are times ``scale`` (the vector twin of
-    :class:`tissue_env.envs.wrappers.ScaleReward`, for vector envs that run
-    their envs elsewhere, like the native one); episode returns logged by an
-    inner ``VecMonitor`` stay unscaled."""
-
-    def __init__(self, venv, scale=0.1):
-        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0):
-            raise ValueError(f"VecScaleReward.scale = {scale!r} is invalid; allowed: a real number in (0, inf)")
-        super().__init__(venv)
-        self.scale = float(scale)
-
-    def reset(self):
-        return self.venv.reset()
-
-    def step_wait(self):
-        obs, rew, done, info = self.venv.step_wait()
-        return obs, (rew * self.scale).astype(np.float32), done, info
-
-
 def obs_norm(vn):
-    """The frozen observation statistics of a ``VecNormalize`` as JSON (``final.json``'s ``obs_norm``:
-    ``agents.NormalizedObservations``' arguments)."""
+    """The frozen observation statistics of a ``VecNormalize`` as JSON.
+
+    :param vn: an SB3 ``VecNormalize`` (anything with ``obs_rms``, ``epsilon`` and ``clip_obs``).
+    :returns: ``{"mean", "var", "epsilon", "clip_obs"}`` as lists and floats (``final.json``'s ``obs_norm``,
+        ``agents.NormalizedObservations``' arguments).
+    """
     return {"mean": vn.obs_rms.mean.tolist(), "var": vn.obs_rms.var.tolist(), "epsilon": float(vn.epsilon),
             "clip_obs": float(vn.clip_obs)}
+
+
+_SB3 = ("TorchThreads", "ScaleTrainingReward", "VecScaleReward")
+
+
+def __getattr__(name):  # the SB3 pieces on first use: importing this package needs torch only
+    if name in _SB3:
+        from . import callbacks
+
+        return getattr(callbacks, name)
+    raise AttributeError(f"module 'tissue_env.training' has no attribute {name!r}")

@@ -5,15 +5,23 @@
 One entry per registered task id, from :mod:`tissue_env.training.zoo`'s
 ``HYPER``, ``BUDGET``, ``N_ENVS``, ``REWARD_SCALE``, ``CLIP_OBS`` and
 ``TRAIN_FIDELITY``: training patients (``env_kwargs: {patients: train}``),
-rewards scaled by ``tissue_env.envs.wrappers.ScaleReward``, torch on one
-thread (``tissue_env.training.TorchThreads``), and in ``ppo.yml`` the
+rewards scaled for training only (the callback
+``tissue_env.training.ScaleTrainingReward``: RL Zoo's ``enjoy`` and its
+evaluation envs see the task's own rewards), torch on one thread
+(``tissue_env.training.TorchThreads``), and in ``ppo.yml`` the
 observation normalisation of the benchmark's PPO-norm (VecNormalize on
 observations, clip 10; RL Zoo saves it as ``vecnormalize.pkl`` and
 ``agents.load_sb3`` applies it).  tests/test_rlzoo.py checks the shipped files
 equal what this module writes, so they cannot drift from the zoo.
 
+The files ship with the package; RL Zoo reads them from any folder through
+its python-package form of ``--conf-file`` (``tissue_env.hyperparams.ppo``
+is a module whose ``hyperparams`` is the file's content):
+
     python -m rl_zoo3.train --algo ppo --env tissue_env/TherapyToxicity-v0 --gym-packages tissue_env \\
-        --conf-file tissue_env/hyperparams/ppo.yml --eval-env-kwargs patients:"'valid'" -f logs
+        --conf-file tissue_env.hyperparams.ppo --eval-env-kwargs patients:"'valid'" -f logs
+    python -m rl_zoo3.enjoy --algo ppo --env tissue_env/TherapyToxicity-v0 --gym-packages tissue_env -f logs \\
+        --no-render -n 2000      # prints the task's (unscaled) episode returns
 """
 from __future__ import annotations
 
@@ -34,7 +42,12 @@ def _policy_kwargs(kw):
 
 
 def entry(family, env_id):
-    """One task id's RL Zoo entry for a zoo family (e.g. ``"PPO-norm"``)."""
+    """One task id's RL Zoo entry for a zoo family.
+
+    :param family: a zoo family, e.g. ``"PPO-norm"``.
+    :param env_id: a registered task id.
+    :returns: the entry as RL Zoo's yml holds it (a dict).
+    """
     import gymnasium as gym
 
     import tissue_env  # noqa: F401  (registers the ids)
@@ -46,8 +59,8 @@ def entry(family, env_id):
     policy = ("MultiInput" if multi else "Mlp") + ("LstmPolicy" if family == "RecurrentPPO" else "Policy")
     out = {"n_envs": zoo.N_ENVS, "n_timesteps": float(zoo.BUDGET[family]), "policy": policy,
            "env_kwargs": {"patients": "train", "fidelity": zoo.TRAIN_FIDELITY},
-           "env_wrapper": [{"tissue_env.envs.wrappers.ScaleReward": {"scale": zoo.REWARD_SCALE}}],
-           "callback": "tissue_env.training.TorchThreads"}
+           "callback": ["tissue_env.training.TorchThreads",
+                        {"tissue_env.training.ScaleTrainingReward": {"scale": zoo.REWARD_SCALE}}]}
     if family.endswith(zoo.NORM) and not multi:
         out["normalize"] = f"{{'norm_obs': True, 'norm_reward': False, 'clip_obs': {zoo.CLIP_OBS}}}"
     policy_kwargs = hyper.pop("policy_kwargs", None)
@@ -58,8 +71,11 @@ def entry(family, env_id):
 
 
 def hyperparams(algo):
-    """The whole file of RL Zoo algorithm ``algo`` ("ppo", "sac", "ppo_lstm"): every registered id (SAC:
-    every id with continuous actions)."""
+    """The whole file of an RL Zoo algorithm: every registered id (SAC: every id with continuous actions).
+
+    :param algo: RL Zoo's name, one of ``"ppo"``, ``"sac"``, ``"ppo_lstm"``.
+    :returns: ``{env_id: entry}``.
+    """
     from tissue_env.envs import ENV_IDS
 
     return {env_id: entry(FILES[algo], env_id) for env_id in ENV_IDS
@@ -67,6 +83,11 @@ def hyperparams(algo):
 
 
 def render(algo):
+    """The yml text of :func:`hyperparams` with its header.
+
+    :param algo: RL Zoo's name, one of ``"ppo"``, ``"sac"``, ``"ppo_lstm"``.
+    :returns: the file's text.
+    """
     import yaml
 
     head = (f"# RL Zoo hyper-parameters: the tissue_env benchmark's {FILES[algo]} settings for every task id.\n"
@@ -80,7 +101,9 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for algo in FILES:
-        (out / f"{algo}.yml").write_text(render(algo))
+        tmp = out / f".{algo}.yml.tmp"
+        tmp.write_text(render(algo))
+        tmp.replace(out / f"{algo}.yml")
         print(f"wrote {out / f'{algo}.yml'}")
 
 
