@@ -8,6 +8,12 @@ the algorithm, the env, the frozen observation statistics of a VecNormalize run 
 malformed JSON, an unknown algorithm, statistics of the wrong shape, negative variance or NaN) raises
 :class:`ModelFileError`, a ValueError naming the file and what is wrong, before torch sees anything; a model
 trained behind VecNormalize never loads without its statistics.
+
+Trust (docs/trust.md): an SB3 model ``.zip`` must be trusted as code: SB3's ``load`` unpickles (cloudpickle)
+parts of it (the policy class, the spaces, the schedules), and a crafted one runs what it holds; the checks
+here find broken files, not hostile ones.  A ``vecnormalize.pkl`` is a pickle too: it is read only with
+``trust_pickles=True``; without it the statistics come from the sidecar's ``obs_norm`` (JSON, checked), and a
+model whose statistics exist only as a pickle is refused with a message saying so.
 """
 from __future__ import annotations
 
@@ -118,12 +124,13 @@ def vecnormalize_candidates(p):
 
 
 def _stats_from_pkl(pkl):
-    """The observation statistics of a pickled VecNormalize (None if it did not normalise observations)."""
+    """The observation statistics of a pickled VecNormalize (None if it did not normalise observations).
+    Unpickling runs whatever the file holds: called only for a file the caller trusts (``trust_pickles``)."""
     from stable_baselines3.common.vec_env import VecNormalize
 
     try:
         with open(pkl, "rb") as fh:
-            vn = pickle.load(fh)   # SB3's own format (as trusted as the model zip beside it)
+            vn = pickle.load(fh)   # SB3's own format; trusted by the caller (load_sb3's trust_pickles)
     except Exception as e:
         raise ModelFileError(f"{pkl}: cannot be read as SB3's VecNormalize: {type(e).__name__}: {e}") from None
     if not isinstance(vn, VecNormalize):
@@ -169,7 +176,11 @@ def check_stats(stats, shape, where):
     return out
 
 
-def load_sb3(path, algo=None, device="cpu", env=None, vecnormalize=None):
+PICKLE_NOTE = ("a pickle: unpickling it runs any code it holds, so load_sb3 reads it only with trust_pickles=True "
+               "(pass that if you trust this file as you trust the model .zip, which SB3 unpickles too)")
+
+
+def load_sb3(path, algo=None, device="cpu", env=None, vecnormalize=None, trust_pickles=False):
     """Load a Stable-Baselines3 model saved by python -m tissue_env.training.sb3,
     python -m tissue_env.training.zoo or RL Zoo.  ``algo`` (e.g. "PPO") is read
     from the sidecar ``<path>.json`` when not given.  With ``env`` (an env,
@@ -185,7 +196,22 @@ def load_sb3(path, algo=None, device="cpu", env=None, vecnormalize=None):
     where RL Zoo and SB3's CheckpointCallback put it,
     :func:`vecnormalize_candidates`).  Both present must agree; a model
     labelled ``-norm`` without either is refused.  Every broken file raises
-    :class:`ModelFileError` naming it.  Needs the ``rl`` extra."""
+    :class:`ModelFileError` naming it.  Needs the ``rl`` extra.
+
+    Trust: the model ``.zip`` must be trusted (SB3 unpickles parts of it: a crafted one runs code).  A
+    ``vecnormalize.pkl`` is unpickled only with ``trust_pickles=True``: without it, statistics in the
+    sidecar's ``obs_norm`` are used and a pickle beside the model is not opened; a model whose statistics
+    are only in a pickle is refused (ModelFileError saying to pass ``trust_pickles=True``).
+
+    :param path: the model ``.zip`` (the name without ``.zip`` too).
+    :param algo: the algorithm's name (default: the sidecar's ``algo``).
+    :param device: torch's device for the policy.
+    :param env: an env or a registered id whose spaces the model must have.
+    :param vecnormalize: the path of the VecNormalize statistics (a pickle; needs ``trust_pickles``).
+    :param trust_pickles: read a ``vecnormalize.pkl`` (runs any code in it); default False.
+    :returns: the model, or a :class:`NormalizedObservations` around it.
+    :raises ModelFileError: a file is missing, broken or inconsistent, or statistics exist only as a pickle
+        and ``trust_pickles`` is False; the message names the file."""
     try:
         import stable_baselines3  # noqa: F401
     except ModuleNotFoundError:
@@ -231,11 +257,16 @@ def load_sb3(path, algo=None, device="cpu", env=None, vecnormalize=None):
         pkls = [Path(vecnormalize)]
         if not pkls[0].is_file():
             raise ModelFileError(f"vecnormalize = {str(vecnormalize)!r}: no such file")
+    elif stats is not None and not trust_pickles:
+        pkls = []   # the sidecar's statistics: a pickle beside the model is not opened
     else:
         pkls = vecnormalize_candidates(p)
     if len(pkls) > 1:
         raise ModelFileError(f"{p}: several VecNormalize statistics beside it ({[str(c) for c in pkls]}); pass "
                              f"vecnormalize= the one it was trained with")
+    if pkls and not trust_pickles:
+        raise ModelFileError(f"{pkls[0]}: the VecNormalize statistics of {p.name} are {PICKLE_NOTE}"
+                             + ("" if stats is not None else f"; or write them as obs_norm in {mp}"))
     if pkls:
         found = _stats_from_pkl(pkls[0])
         if found is not None:

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .loading import ModelFileError
+
 FINAL_KEYS = ("task_id", "learner", "behaviour", "dataset_id", "obs_mean", "obs_std", "obs_dim", "n_actions",
               "k", "grid_levels", "hidden")
 
@@ -29,7 +31,7 @@ class OfflineAgent:
         self.std = np.asarray(meta["obs_std"], np.float32)
         self.grid = DoseGrid(config, meta["grid_levels"])
         if self.grid.n != meta["n_actions"] or self.grid.k != meta["k"]:
-            raise ValueError(f"{meta.get('path', 'the model')}: its grid ({meta['n_actions']} actions, "
+            raise ModelFileError(f"{meta.get('path', 'the model')}/final.json: its grid ({meta['n_actions']} actions, "
                              f"{meta['k']} therapies) is not this env's ({self.grid.n}, {self.grid.k})")
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
@@ -51,48 +53,157 @@ class OfflineAgent:
         return (acts[0] if single else acts), state
 
 
-def load_offline(path, env=None):
-    """The agent saved at ``path`` (a folder with ``final.json`` and ``policy.pt``).  ``env``: an env (or a
-    task id) whose spaces the agent must act on: a model of another task, or another observation or
-    action space, is refused with a ValueError naming both."""
-    import gymnasium as gym
-    import torch
+MAX_HIDDEN = 4096   # hidden units per layer a model file may ask for (the studies train 128)
+MAX_GRID = 101      # dose levels per therapy a model file may ask for (the studies use 6 or 11)
 
-    from tissue_env.offline.learners import build, policy_net
 
-    from .loading import ModelFileError
+def _registered(task_id, where):
+    """``task_id`` when it is an id this package registered (``tissue_env/...`` in Gymnasium's registry), else
+    ModelFileError: ``gym.make("module:Id")`` imports ``module`` (from the working directory too), so an id
+    read from a file is never given to ``gym.make`` unless it is one of ours."""
+    from gymnasium.envs.registration import registry
 
-    path = Path(path)
-    try:
-        meta = json.loads((path / "final.json").read_text())
-    except (OSError, ValueError) as e:
-        raise ModelFileError(f"{path / 'final.json'}: cannot read it ({e}); allowed: a folder written by "
-                             f"-m studies.offline.train") from e
-    missing = [k for k in FINAL_KEYS if k not in meta]
-    if missing:
-        raise ModelFileError(f"{path / 'final.json'}: missing {missing}")
     import tissue_env.envs  # noqa: F401  (registers the ids)
 
+    ours = sorted(k for k in registry if k.startswith("tissue_env/"))
+    if not isinstance(task_id, str) or ":" in task_id or task_id not in ours:
+        raise ModelFileError(f"{where}: task_id = {task_id!r:.100} is invalid; allowed: a registered id of "
+                             f"tissue_env ({', '.join(ours)}); a 'module:Id' would import that module and is "
+                             f"never made")
+    return task_id
+
+
+def _int(meta, key, lo, hi, where):
+    v = meta[key]
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise ModelFileError(f"{where}: {key} = {v!r:.80} is invalid; allowed: an integer in [{lo}, {hi}]")
+    return v
+
+
+def _stats(meta, dim, space, where):
+    """obs_mean and obs_std as float32 arrays of shape (dim,): finite, the mean inside the observation space's
+    bounds, the std > 0 and at most half the bounds' range (the most a variable inside them can spread; 1.0,
+    which the learners write for a constant entry, is always allowed)."""
+    low = np.asarray(getattr(space, "low", np.full(dim, -np.inf)), np.float64).reshape(-1)
+    high = np.asarray(getattr(space, "high", np.full(dim, np.inf)), np.float64).reshape(-1)
+    out = []
+    for key in ("obs_mean", "obs_std"):
+        v = meta[key]
+        ok = isinstance(v, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+        if not ok:
+            raise ModelFileError(f"{where}: {key} = {v!r:.80} is invalid; allowed: a list of {dim} numbers")
+        a = np.asarray(v, np.float64)
+        if a.shape != (dim,):
+            raise ModelFileError(f"{where}: {key} has {a.size} entries; allowed: {dim} (obs_dim, the env's "
+                                 f"observation size)")
+        if key == "obs_mean":
+            bad = ~np.isfinite(a) | (a < low) | (a > high)
+            rule = "a finite number inside the observation space's bounds"
+        else:
+            cap = np.maximum((high - low) / 2.0, 1.0)
+            bad = ~np.isfinite(a) | (a <= 0) | (a > cap)
+            rule = "a finite number > 0, at most half the observation space's range (or 1)"
+        if bad.any():
+            j = int(np.flatnonzero(bad)[0])
+            raise ModelFileError(f"{where}: {key}[{j}] = {a[j]!r} is invalid; allowed: {rule} "
+                                 f"([{low[j]:g}, {high[j]:g}] for entry {j})")
+        out.append(a.astype(np.float32))
+    return out
+
+
+def _weights(net, pt, learner, fj):
+    """Load ``pt`` into ``net``: ``torch.load(weights_only=True)`` (no code runs), then every tensor checked
+    (the names and shapes of the policy, floating point, finite) before it is copied in."""
+    import torch
+
+    try:
+        sd = torch.load(pt, weights_only=True, map_location="cpu")
+    except Exception as e:   # truncated (EOFError, RuntimeError), not torch's (UnpicklingError), code (refused)
+        raise ModelFileError(f"{pt}: cannot be read as the {learner} policy's weights ({type(e).__name__}: "
+                             f"{str(e)[:200]}); allowed: a state dict saved by torch.save") from None
+    want = net.state_dict()
+    if not isinstance(sd, dict) or set(sd) != set(want):
+        got = sorted(sd)[:8] if isinstance(sd, dict) else type(sd).__name__
+        raise ModelFileError(f"{pt}: holds {got}; allowed: the tensors {sorted(want)} of the {learner} policy "
+                             f"that {fj} describes")
+    for k, w in want.items():
+        t = sd[k]
+        if not isinstance(t, torch.Tensor) or not t.is_floating_point() or tuple(t.shape) != tuple(w.shape):
+            what = (f"a {t.dtype} tensor of shape {tuple(t.shape)}" if isinstance(t, torch.Tensor)
+                    else type(t).__name__)
+            raise ModelFileError(f"{pt}: {k} is {what}; allowed: a floating-point tensor of shape "
+                                 f"{tuple(w.shape)} (the {learner} policy that {fj} describes)")
+        if not bool(torch.isfinite(t).all()):
+            raise ModelFileError(f"{pt}: {k} holds NaN or inf; allowed: finite weights")
+    net.load_state_dict(sd)
+
+
+def load_offline(path, env=None):
+    """The agent saved at ``path`` by ``python -m studies.offline.train`` (a folder with ``final.json`` and
+    ``policy.pt``).
+
+    Trust (docs/trust.md): the folder may come from anyone.  ``final.json`` is read as JSON and every field
+    is checked; its ``task_id`` must be an id this package registered (a ``module:Id`` would make Gymnasium
+    import that module, so it is refused, never made); ``policy.pt`` is read with
+    ``torch.load(weights_only=True)``, which runs no code, and every tensor is checked.  Nothing in the folder
+    runs code.
+
+    :param path: the model folder.
+    :param env: an env, or a registered id, whose spaces the agent must act on (default: the model's task,
+        ``gym.make(task_id)``).
+    :returns: an :class:`OfflineAgent` with ``observation_space`` and ``action_space`` set.
+    :raises ModelFileError: (a ValueError) a file is missing, unreadable or malformed, its ``task_id`` is not
+        one of this package's ids, ``obs_mean``/``obs_std`` are not ``obs_dim`` finite numbers inside the
+        observation bounds (std > 0), or the weights are not the policy's finite floating-point tensors; the
+        message names the file, the field and what is allowed.
+    :raises ValueError: the model is of another task, or of other spaces, than ``env``.
+    """
+    import gymnasium as gym
+
+    from tissue_env.offline.learners import LEARNERS, build, policy_net
+
+    path = Path(path)
+    fj = path / "final.json"
+    try:
+        meta = json.loads(fj.read_text())
+    except (OSError, ValueError) as e:
+        raise ModelFileError(f"{fj}: cannot read it ({type(e).__name__}: {str(e)[:200]}); allowed: a folder "
+                             f"written by -m studies.offline.train") from None
+    if not isinstance(meta, dict):
+        raise ModelFileError(f"{fj}: holds a JSON {type(meta).__name__}; allowed: an object with {list(FINAL_KEYS)}")
+    missing = [k for k in FINAL_KEYS if k not in meta]
+    if missing:
+        raise ModelFileError(f"{fj}: missing {missing}")
+    task = _registered(meta["task_id"], fj)
+    if meta["learner"] not in LEARNERS:
+        raise ModelFileError(f"{fj}: learner = {meta['learner']!r:.80} is invalid; allowed: {list(LEARNERS)}")
+    for k in ("behaviour", "dataset_id"):
+        if not isinstance(meta[k], str):
+            raise ModelFileError(f"{fj}: {k} = {meta[k]!r:.80} is invalid; allowed: a string")
+    dim = _int(meta, "obs_dim", 1, 100_000, fj)
+    _int(meta, "hidden", 1, MAX_HIDDEN, fj)
+    _int(meta, "k", 1, 16, fj)
+    _int(meta, "grid_levels", 2, MAX_GRID, fj)
+    _int(meta, "n_actions", 1, MAX_GRID ** 3, fj)
+
     if env is None:
-        env = gym.make(meta["task_id"])
+        env = gym.make(task)
     elif isinstance(env, str):
         env = gym.make(env)
     cfg = env.unwrapped.config
     spec_id = getattr(getattr(env, "spec", None), "id", None) or getattr(getattr(env.unwrapped, "spec", None),
                                                                          "id", None)
-    if spec_id is not None and spec_id != meta["task_id"]:
-        raise ValueError(f"{path}: a model of {meta['task_id']}; the env is {spec_id}")
-    nets = build(meta["learner"], meta["obs_dim"], meta["n_actions"], meta["k"], meta["hidden"])
-    net = policy_net(meta["learner"], nets)
-    try:
-        net.load_state_dict(torch.load(path / "policy.pt", weights_only=True))
-    except (OSError, RuntimeError, ValueError) as e:
-        raise ModelFileError(f"{path / 'policy.pt'}: cannot load it into the {meta['learner']} policy ({e})") from e
+    if spec_id is not None and spec_id != task:
+        raise ValueError(f"{path}: a model of {task}; the env is {spec_id}")
     shape = getattr(env.observation_space, "shape", None)
-    if shape != (meta["obs_dim"],):
-        raise ValueError(f"{path}: the model reads observations of shape ({meta['obs_dim']},); the env gives "
-                         f"{env.observation_space}")
-    meta = dict(meta, path=str(path))
+    if shape != (dim,):
+        raise ModelFileError(f"{fj}: obs_dim = {dim}: the model reads observations of shape ({dim},); the env "
+                             f"gives {env.observation_space}")
+    mean, std = _stats(meta, dim, env.observation_space, fj)
+    nets = build(meta["learner"], dim, meta["n_actions"], meta["k"], meta["hidden"])
+    net = policy_net(meta["learner"], nets)
+    _weights(net, path / "policy.pt", meta["learner"], fj)
+    meta = dict(meta, path=str(path), obs_mean=mean, obs_std=std)
     agent = OfflineAgent(meta, net, cfg)
     agent.observation_space, agent.action_space = env.observation_space, env.action_space
     return agent

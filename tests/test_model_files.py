@@ -174,7 +174,10 @@ def test_rl_zoo_layout_vecnormalize_is_applied(saved, tmp_path):
     raw, _ = model.predict(obs, deterministic=True)
     assert not np.array_equal(theirs, raw)   # the statistics matter for these observations
     for name in ("tissue_env-TherapyEasy-v0.zip", "best_model.zip"):
-        agent = load_sb3(log / name, algo="PPO", env=ENV_ID)
+        with pytest.raises(ModelFileError, match=r"vecnormalize\.pkl: the VecNormalize statistics .* are a pickle: "
+                                                 r"unpickling it runs any code .* only with trust_pickles=True"):
+            load_sb3(log / name, algo="PPO", env=ENV_ID)
+        agent = load_sb3(log / name, algo="PPO", env=ENV_ID, trust_pickles=True)
         assert isinstance(agent, NormalizedObservations)
         np.testing.assert_array_equal(agent.normalize(obs), vn.normalize_obs(obs))
         mine, _ = agent.predict(obs, deterministic=True)
@@ -187,14 +190,15 @@ def test_vecnormalize_beside_a_final_zip_and_checkpoints_is_applied(saved, tmp_p
     p = _copy(saved, tmp_path, {"algo": "PPO-norm", "sb3_algo": "PPO", "label": "PPO-norm", "obs_norm": None})
     vn = _vecnormalize(ENV_ID, seed=1)
     vn.save(str(p.parent / "vecnormalize.pkl"))
-    np.testing.assert_array_equal(load_sb3(p).predict(obs, deterministic=True)[0],
+    np.testing.assert_array_equal(load_sb3(p, trust_pickles=True).predict(obs, deterministic=True)[0],
                                   model.predict(vn.normalize_obs(obs), deterministic=True)[0])
     ck = tmp_path / "ck"   # SB3's CheckpointCallback(save_vecnormalize=True): m_<N>_steps.zip, m_vecnormalize_<N>_...
     ck.mkdir()
     shutil.copy(d / "final.zip", ck / "m_128_steps.zip")
     vn.save(str(ck / "m_vecnormalize_128_steps.pkl"))
     _vecnormalize(ENV_ID, seed=2).save(str(ck / "m_vecnormalize_256_steps.pkl"))   # another checkpoint's
-    np.testing.assert_array_equal(load_sb3(ck / "m_128_steps.zip", algo="PPO").normalize(obs), vn.normalize_obs(obs))
+    np.testing.assert_array_equal(load_sb3(ck / "m_128_steps.zip", algo="PPO", trust_pickles=True).normalize(obs),
+                                  vn.normalize_obs(obs))
 
 
 def test_a_norm_model_without_statistics_is_refused_and_statistics_must_agree(saved, tmp_path):
@@ -207,13 +211,50 @@ def test_a_norm_model_without_statistics_is_refused_and_statistics_must_agree(sa
           "clip_obs": vn.clip_obs}
     p.with_suffix(".json").write_text(json.dumps({"algo": "PPO", "obs_norm": st}))
     vn.save(str(p.parent / "vecnormalize.pkl"))
-    assert isinstance(load_sb3(p), NormalizedObservations)   # the same statistics twice: fine
+    assert isinstance(load_sb3(p, trust_pickles=True), NormalizedObservations)   # the same statistics twice: fine
     st["var"][0] *= 2
     p.with_suffix(".json").write_text(json.dumps({"algo": "PPO", "obs_norm": st}))
     with pytest.raises(ModelFileError, match=r"obs_norm and .*vecnormalize\.pkl hold different statistics"):
-        load_sb3(p)
+        load_sb3(p, trust_pickles=True)
+    assert isinstance(load_sb3(p), NormalizedObservations)   # untrusted: the sidecar's, the pickle not opened
     (p.parent / "vecnormalize.pkl").write_bytes(b"not a pickle")
     with pytest.raises(ModelFileError, match=r"vecnormalize\.pkl: cannot be read as SB3's VecNormalize"):
-        load_sb3(p)
+        load_sb3(p, trust_pickles=True)
     with pytest.raises(ModelFileError, match=r"vecnormalize = '.*nope\.pkl': no such file"):
         load_sb3(p, vecnormalize=tmp_path / "nope.pkl")
+
+
+class _Payload:
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_a_pickle_beside_a_model_is_not_opened_unless_the_caller_trusts_it(saved, tmp_path):
+    """issue 33, point 1: a payload in vecnormalize.pkl runs when unpickled; load_sb3 takes the sidecar's
+    obs_norm without opening it, refuses a model whose statistics are only a pickle, and runs it only with
+    trust_pickles=True (then, not being a VecNormalize, it is refused after the fact)."""
+    import pickle
+
+    import stable_baselines3  # noqa: F401
+
+    marker = tmp_path / "ran"
+    vn = _vecnormalize(ENV_ID)
+    st = {"mean": vn.obs_rms.mean.tolist(), "var": vn.obs_rms.var.tolist(), "epsilon": vn.epsilon,
+          "clip_obs": vn.clip_obs}
+    p = _copy(saved, tmp_path, {"algo": "PPO-norm", "sb3_algo": "PPO", "label": "PPO-norm", "obs_norm": st})
+    (p.parent / "vecnormalize.pkl").write_bytes(pickle.dumps(_Payload(str(marker))))
+    agent = load_sb3(p)
+    assert isinstance(agent, NormalizedObservations) and not marker.exists()
+    p.with_suffix(".json").write_text(json.dumps({"algo": "PPO-norm", "obs_norm": None}))
+    with pytest.raises(ModelFileError, match=r"vecnormalize\.pkl: .* a pickle: unpickling it runs any code.*"
+                                             r"trust_pickles=True.*or write them as obs_norm in .*final\.json"):
+        load_sb3(p)
+    with pytest.raises(ModelFileError, match="trust_pickles"):
+        load_sb3(p, vecnormalize=p.parent / "vecnormalize.pkl")
+    assert not marker.exists()
+    with pytest.raises(ModelFileError, match=r"holds a TextIOWrapper"):
+        load_sb3(p, trust_pickles=True)
+    assert marker.exists()   # what trust_pickles=True means: the caller vouches for the file
