@@ -20,6 +20,11 @@ def _seed_from(rng) -> int:
     return int(rng.integers(0, 2 ** 63 - 1))
 
 
+def _is_seed(seed) -> bool:
+    """An episode seed: an integer >= 0 (Python's or numpy's, not a bool)."""
+    return isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)) and seed >= 0
+
+
 class TherapyEnv(gym.Env):
     """Therapy control of a mechanically advantaged tumour in a Self-Propelled
     Voronoi tissue.
@@ -140,6 +145,10 @@ class TherapyEnv(gym.Env):
 
     # ------------------------------------------------------------ gym API
     def reset(self, *, seed=None, options=None):
+        if seed is not None:
+            if not _is_seed(seed):
+                raise ValueError(f"reset: seed = {seed!r:.80} is invalid; allowed: None or an integer >= 0")
+            seed = int(seed)
         if self._draw is not None:   # a patient of the configured split: the episode is that patient's
             seed = self._draw.next(seed)
         self.patient = seed

@@ -55,7 +55,7 @@ from gymnasium.vector.utils import batch_space
 from . import transport
 from .config import TherapyConfig
 from .lanes import SPIN, STEP_TIMEOUT, Group, ProcessLane, ThreadLane, usable_cpus
-from .therapy_env import TherapyEnv
+from .therapy_env import TherapyEnv, _is_seed
 
 BACKENDS = ("processes", "threads")
 
@@ -230,15 +230,29 @@ class TherapyVectorEnv(VectorEnv):
         self._lanes = []
 
     # ----------------------------------------------------------- gym API
-    def reset(self, *, seed=None, options=None):
+    def _seeds(self, seed, where="seed"):
+        """``reset``'s ``seed`` as one seed (or None) per env, checked before any lane gets work: a bad seed is
+        a ValueError naming it and what is allowed, and the vector env stays usable."""
+        n = self.num_envs
+        allowed = (f"None, an integer >= 0 (env i gets seed + i), or a list of {n} entries, each None or an "
+                   f"integer >= 0 (one per env)")
         if seed is None:
-            seeds = [None] * self.num_envs
-        elif isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + i for i in range(self.num_envs)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed: {len(seeds)} seeds for {self.num_envs} envs; allowed: one per env")
+            return [None] * n
+        if _is_seed(seed):
+            return [int(seed) + i for i in range(n)]
+        if isinstance(seed, (str, bytes, dict)) or not isinstance(seed, (list, tuple, np.ndarray)) or (
+                isinstance(seed, np.ndarray) and seed.ndim != 1):
+            raise ValueError(f"{where} = {seed!r:.80} is invalid; allowed: {allowed}")
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"{where}: {len(seeds)} seeds for {n} envs ({seed!r:.80}); allowed: {allowed}")
+        for i, s in enumerate(seeds):
+            if s is not None and not _is_seed(s):
+                raise ValueError(f"{where}[{i}] = {s!r:.80} is invalid; allowed: {allowed}")
+        return [None if s is None else int(s) for s in seeds]
+
+    def reset(self, *, seed=None, options=None):
+        seeds = self._seeds(seed)
         if options is not None and "reset_mask" in options:
             options = dict(options)
             mask = self._reset_mask(options.pop("reset_mask"))
@@ -337,6 +351,11 @@ class TherapyVectorEnv(VectorEnv):
         use it instead of :meth:`step` / :meth:`reset`, not between them."""
         if len(commands) != self.num_envs:
             raise ValueError(f"commands: {len(commands)} given; allowed: one per env ({self.num_envs})")
+        for i, c in enumerate(commands):
+            if c is not None and c[0] == "reset" and c[1] is not None and not _is_seed(c[1]):
+                raise ValueError(f"commands[{i}]: seed = {c[1]!r:.80} is invalid; allowed: None or an integer >= 0")
+        commands = [("reset", int(c[1])) if c is not None and c[0] == "reset" and c[1] is not None else c
+                    for c in commands]
         return self._run("each", lambda ids: [commands[i] for i in ids])
 
     def step_reset(self, doses):
@@ -347,6 +366,7 @@ class TherapyVectorEnv(VectorEnv):
 
     def reset_each(self, seeds, options=None):
         """Reset env i with ``seeds[i]`` (and ``options[i]``); per env ``(obs, info)``."""
+        seeds = self._seeds(list(seeds) if isinstance(seeds, tuple) else seeds, "seeds")
         options = options or [None] * self.num_envs
         return self._run("reset", lambda ids: [(seeds[i], options[i]) for i in ids])
 

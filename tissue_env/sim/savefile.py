@@ -298,10 +298,14 @@ def from_state(cls, saved):
 
 
 def write(t, path):
-    """Tissue.save."""
+    """Tissue.save: to a temporary name beside ``path``, then renamed over it (``os.replace``): a process
+    killed while it saves leaves the old file (or none), never a part of the new one."""
+    from .._files import atomic_path
+
     meta, arrays = to_state(t)
-    with open(path, "wb") as fh:
-        np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)
 
 
 def read(cls, path, min_cells):

@@ -518,7 +518,11 @@ class Tissue:
         return savefile.from_state(cls, saved)
 
     def save(self, path: str | os.PathLike) -> None:
-        """Write the whole state (positions, angles, triangulation, RNG counter) to ``path`` (.npz)."""
+        """Write the whole state (positions, angles, triangulation, RNG counter) to ``path`` (.npz), atomically:
+        to a temporary name in the same folder, then renamed over ``path``, so a process killed while it saves
+        leaves the previous file whole (or none), never a truncated one.
+
+        :param path: the file to write (the suffix is kept as given)."""
         savefile.write(self, path)
 
     @classmethod

@@ -1,0 +1,285 @@
+"""Issue 33 (hardening, third round): atomic saves, seeds checked before any lane works, model folders that
+cannot run code, broken offline models and datasets refused naming the file, and folders one process at a time."""
+import json
+import threading
+
+import numpy as np
+import pytest
+
+from tissue_env.sim import CellType, Tissue
+
+
+class Killed(BaseException):
+    """A process killed in the middle of a write (raised by a patched writer after part of the bytes)."""
+
+
+# ------------------------------------------------------------------ point 4: Tissue.save is atomic
+def test_a_save_killed_midway_leaves_the_previous_save_whole(tmp_path, monkeypatch):
+    t = Tissue.random(30, types=[CellType()], fractions=[1.0], seed=1)
+    p = tmp_path / "t.npz"
+    t.save(p)
+    before = t.positions.copy()
+    t.step(20)
+    real = np.savez
+
+    def dies(fh, **arrays):   # writes the first bytes of the new file, then the process is gone
+        fh.write(b"PK\x03\x04 partial")
+        raise Killed
+
+    monkeypatch.setattr(np, "savez", dies)
+    with pytest.raises(Killed):
+        t.save(p)
+    monkeypatch.setattr(np, "savez", real)
+    np.testing.assert_array_equal(Tissue.load(p).positions, before)   # the old state, whole
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["t.npz"]   # no temporary left behind
+    t.save(p)
+    assert np.array_equal(Tissue.load(p).positions, t.positions)
+
+
+# ------------------------------------------------------------------ point 5: seeds
+BAD_SEEDS = [-1, np.arange(3), [0, -1], "ab", 2.5, True, [0.5, 1], np.zeros((2, 1), int), {"a": 1}, [None, "x"]]
+
+
+@pytest.fixture(scope="module")
+def venv():
+    from tissue_env.envs.vector_env import TherapyVectorEnv
+
+    v = TherapyVectorEnv(2, preset="tissue_env/TherapyEasy-v0", backend="threads")
+    yield v
+    v.close()
+
+
+@pytest.mark.parametrize("seed", BAD_SEEDS, ids=repr)
+def test_a_bad_seed_is_refused_naming_it_and_the_vector_env_stays_usable(venv, seed):
+    with pytest.raises(ValueError, match=r"(?s)seed.* is invalid|seeds for 2 envs") as e:
+        venv.reset(seed=seed)
+    assert "allowed" in str(e.value)
+    obs, _ = venv.reset(seed=np.arange(2))   # numpy integers are seeds
+    obs2, _ = venv.reset(seed=0)
+    np.testing.assert_array_equal(obs, obs2)
+    venv.step(np.full(venv.action_space.shape, 0.1, np.float32))
+
+
+def test_a_single_env_on_training_patients_refuses_a_negative_seed_in_its_own_words():
+    from tissue_env.envs.therapy_env import make_registered
+
+    env = make_registered("tissue_env/TherapyEasy-v0", patients="train")
+    for bad in (-1, 2.5, "3"):
+        with pytest.raises(ValueError, match=r"reset: seed = .* is invalid; allowed: None or an integer >= 0"):
+            env.reset(seed=bad)
+    a, _ = env.reset(seed=np.int64(4))
+    b, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(a, b)
+
+
+# ------------------------------------------------------------------ the lock (points 2 and 8)
+def test_a_second_holder_of_a_folder_is_refused_naming_the_folder(tmp_path):
+    from tissue_env._files import FolderLockedError, folder_lock
+
+    with folder_lock(tmp_path / "run", "the zoo run"):
+        with pytest.raises(FolderLockedError, match=r"run: the zoo run is in use by process \d+"):
+            with folder_lock(tmp_path / "run", "the zoo run"):
+                pass
+        err = []
+        th = threading.Thread(target=lambda: err.append(_try_lock(tmp_path / "run")))
+        th.start()
+        th.join()
+        assert err == ["refused"]
+    with folder_lock(tmp_path / "run"):   # released with the block
+        pass
+
+
+def _try_lock(folder):
+    from tissue_env._files import FolderLockedError, folder_lock
+
+    try:
+        with folder_lock(folder):
+            return "held"
+    except FolderLockedError:
+        return "refused"
+
+
+# ------------------------------------------------------------------ points 1 and 6: offline model folders
+TASK = "tissue_env/TherapyToxicity-v0"
+
+
+@pytest.fixture(scope="module")
+def offline_model(tmp_path_factory):
+    """A bc model folder as studies.offline.train writes it (weights drawn at random, the statistics of real
+    observations), and the doses it gives on a few observations."""
+    import gymnasium as gym
+    import torch
+
+    import agents
+    from tissue_env.offline.grid import DoseGrid
+    from tissue_env.offline.learners import build, policy_net
+
+    env = gym.make(TASK)
+    obs = np.stack([env.reset(seed=s)[0] for s in range(6)])
+    grid = DoseGrid(env.unwrapped.config)
+    torch.manual_seed(0)
+    net = policy_net("bc", build("bc", obs.shape[1], grid.n, grid.k, 16))
+    d = tmp_path_factory.mktemp("offline") / "bc-random"
+    d.mkdir()
+    torch.save(net.state_dict(), d / "policy.pt")
+    std = obs.std(0)
+    meta = {"schema": "tissue_env.offline_model/1", "task_id": TASK, "learner": "bc", "behaviour": "random",
+            "dataset_id": "tissue_env/toxicity/random-v0", "obs_mean": obs.mean(0).tolist(),
+            "obs_std": np.where(std > 1e-6, std, 1.0).tolist(), "obs_dim": obs.shape[1], "n_actions": grid.n,
+            "k": grid.k, "grid_levels": grid.n_levels, "hidden": 16}
+    (d / "final.json").write_text(json.dumps(meta))
+    doses = agents.load_offline(d).predict(obs)[0]
+    assert len(np.unique(doses)) > 1   # the statistics matter for these observations
+    return d, meta, obs, doses
+
+
+def test_a_model_folder_naming_a_module_runs_no_code(offline_model, tmp_path, monkeypatch):
+    """final.json's task_id 'evil_mod:X-v0' would make gym.make import evil_mod.py from the working directory."""
+    import agents
+
+    d, meta, _, _ = offline_model
+    bad = tmp_path / "model"
+    bad.mkdir()
+    (bad / "policy.pt").write_bytes((d / "policy.pt").read_bytes())
+    marker = tmp_path / "ran"
+    (tmp_path / "evil_mod.py").write_text(f"open({str(marker)!r}, 'w').write('x')\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for tid in ("evil_mod:X-v0", "evil_mod:tissue_env/TherapyToxicity-v0", "CartPole-v1", ["x"]):
+        (bad / "final.json").write_text(json.dumps(dict(meta, task_id=tid)))
+        with pytest.raises(agents.ModelFileError, match=r"final\.json: task_id = .* is invalid; allowed: a "
+                                                        r"registered id of tissue_env"):
+            agents.load_offline(bad)
+        assert not marker.exists()
+
+
+def _broken_models(meta):
+    """(name, final.json object or text, policy.pt bytes transform): the attacks on one model folder."""
+    import torch
+
+    dim = meta["obs_dim"]
+    m, s = meta["obs_mean"], meta["obs_std"]
+
+    def sd_edit(f):
+        def edit(raw):
+            import io
+
+            sd = torch.load(io.BytesIO(raw), weights_only=True)
+            f(sd)
+            buf = io.BytesIO()
+            torch.save(sd, buf)
+            return buf.getvalue()
+        return edit
+
+    first = "0.weight"
+    meta_cases = {
+        "std zero": dict(meta, obs_std=[0.0] + s[1:]), "std negative": dict(meta, obs_std=[-s[0]] + s[1:]),
+        "std huge": dict(meta, obs_std=[1e30] + s[1:]), "std inf": dict(meta, obs_std=[1e400] + s[1:]),
+        "std nan": dict(meta, obs_std=[float("nan")] + s[1:]), "mean nan": dict(meta, obs_mean=[float("nan")] + m[1:]),
+        "mean inf": dict(meta, obs_mean=[-1e400] + m[1:]), "mean huge": dict(meta, obs_mean=[1e30] + m[1:]),
+        "mean one entry": dict(meta, obs_mean=m[:1]), "std one entry": dict(meta, obs_std=s[:1]),
+        "mean short": dict(meta, obs_mean=m[:-1]), "std long": dict(meta, obs_std=s + [1.0]),
+        "mean scalar": dict(meta, obs_mean=1.0), "std string": dict(meta, obs_std="1"),
+        "mean strings": dict(meta, obs_mean=[str(x) for x in m]), "mean bools": dict(meta, obs_mean=[True] * dim),
+        "mean nested": dict(meta, obs_mean=[[x] for x in m]), "std null": dict(meta, obs_std=None),
+        "mean dict": dict(meta, obs_mean={"a": 1}),
+        "task module": dict(meta, task_id="os:X-v0"), "task other": dict(meta, task_id="CartPole-v1"),
+        "task int": dict(meta, task_id=3), "task unknown": dict(meta, task_id="tissue_env/Nope-v0"),
+        "learner unknown": dict(meta, learner="xgb"), "learner list": dict(meta, learner=["bc"]),
+        "hidden zero": dict(meta, hidden=0), "hidden huge": dict(meta, hidden=10 ** 9),
+        "hidden float": dict(meta, hidden=16.5), "hidden string": dict(meta, hidden="16"),
+        "hidden other": dict(meta, hidden=32), "obs_dim other": dict(meta, obs_dim=dim + 1),
+        "obs_dim negative": dict(meta, obs_dim=-1), "obs_dim huge": dict(meta, obs_dim=10 ** 12),
+        "n_actions other": dict(meta, n_actions=meta["n_actions"] + 1), "n_actions zero": dict(meta, n_actions=0),
+        "k zero": dict(meta, k=0), "k two": dict(meta, k=2), "grid one": dict(meta, grid_levels=1),
+        "grid huge": dict(meta, grid_levels=10 ** 6), "grid float": dict(meta, grid_levels=6.0),
+        "grid bool": dict(meta, grid_levels=True), "behaviour int": dict(meta, behaviour=1),
+        "missing key": {k: v for k, v in meta.items() if k != "obs_std"},
+    }
+    cases = [(k, v, None) for k, v in meta_cases.items()]
+    cases += [("json list", [meta], None), ("json text", "not json", None), ("json truncated", json.dumps(meta)[:40],
+              None), ("json empty", "", None), ("json null", "null", None), ("json bytes", b"\xff\xfe\x00", None)]
+
+    def nan_first(sd):
+        sd[first][0, 0] = float("nan")
+
+    def int_weights(sd):
+        sd[first] = sd[first].round().to(torch.int64)
+
+    def drop(sd):
+        del sd[first]
+
+    def extra(sd):
+        sd["x"] = torch.zeros(1)
+
+    def reshape(sd):
+        sd[first] = sd[first][:, :-1]
+
+    def inf_bias(sd):
+        sd["0.bias"][0] = float("inf")
+
+    cases += [("weights nan", meta, sd_edit(nan_first)), ("weights int", meta, sd_edit(int_weights)),
+              ("weights missing", meta, sd_edit(drop)), ("weights extra", meta, sd_edit(extra)),
+              ("weights shape", meta, sd_edit(reshape)), ("bias inf", meta, sd_edit(inf_bias)),
+              ("pt truncated", meta, lambda raw: raw[:len(raw) // 2]), ("pt empty", meta, lambda raw: b""),
+              ("pt garbage", meta, lambda raw: b"\x80\x04garbage"), ("pt tensor", meta, _one_tensor),
+              ("pt pickle code", meta, _pickle_payload), ("pt missing", meta, lambda raw: None)]
+    return cases
+
+
+def _one_tensor(raw):
+    import io
+
+    import torch
+
+    buf = io.BytesIO()
+    torch.save(torch.zeros(3), buf)
+    return buf.getvalue()
+
+
+def _pickle_payload(raw):
+    import pickle
+
+    class P:
+        def __reduce__(self):
+            return (eval, ("open('pt_ran', 'w')",))
+
+    return pickle.dumps(P())
+
+
+def attack_offline_models(d, meta, obs, doses, tmp_path):
+    """Every broken folder of :func:`_broken_models`: ``refused`` (ModelFileError naming the broken file),
+    ``clean`` (loads and gives the intact model's doses) or ``bad`` (anything else)."""
+    import agents
+
+    out = {}
+    for i, (name, m, pt) in enumerate(_broken_models(meta)):
+        f = tmp_path / f"m{i}"
+        f.mkdir()
+        raw = (d / "policy.pt").read_bytes()
+        raw = pt(raw) if pt is not None else raw
+        if raw is not None:
+            (f / "policy.pt").write_bytes(raw)
+        if isinstance(m, bytes):
+            (f / "final.json").write_bytes(m)
+        else:
+            (f / "final.json").write_text(m if isinstance(m, str) else json.dumps(m))
+        broken = str(f / ("policy.pt" if pt is not None else "final.json"))
+        try:
+            got = agents.load_offline(f).predict(obs)[0]
+        except agents.ModelFileError as e:
+            out[name] = "refused" if broken in str(e) else f"bad: names another file: {e}"
+        except Exception as e:   # noqa: BLE001  what the attack looks for
+            out[name] = f"bad: {type(e).__name__}: {e}"
+        else:
+            out[name] = "clean" if np.array_equal(got, doses) else f"bad: doses {got.ravel()} for {doses.ravel()}"
+    return out
+
+
+def test_broken_offline_model_folders_are_refused_naming_the_file(offline_model, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    res = attack_offline_models(*offline_model, tmp_path)
+    bad = {k: v for k, v in res.items() if v not in ("refused", "clean")}
+    assert not bad
+    assert len(res) >= 59 and sum(v == "refused" for v in res.values()) >= 58
+    assert not (tmp_path / "pt_ran").exists()
