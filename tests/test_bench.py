@@ -36,6 +36,22 @@ def test_train_validation_and_test_seeds_are_disjoint_and_large_enough():
     assert SPLITS == {"train": TRAIN_SEEDS, "valid": VALID_SEEDS, "test": TEST_SEEDS}
 
 
+def test_the_second_test_set_is_fresh_frozen_and_no_training_split():
+    """TEST2_SEEDS (drawn 2026-12-24 for reporting a rule changed after the first test set was seen) overlaps no
+    other set, keeps its documented range, and no env can draw training patients from it."""
+    import gymnasium as gym
+
+    from tissue_env.envs.patients import TEST2_SEEDS
+    from tissue_env.evaluation import SPLITS, VALID_SEEDS
+
+    assert TEST2_SEEDS == tuple(range(200_000, 200_200))
+    for other in (TRAIN_SEEDS, VALID_SEEDS, TEST_SEEDS):
+        assert not set(TEST2_SEEDS) & set(other)
+    assert TEST2_SEEDS not in SPLITS.values() and "test2" not in SPLITS
+    with pytest.raises(ValueError, match="patients"):
+        gym.make("tissue_env/TherapyEasy-v0", patients="test2")
+
+
 def test_the_patients_option_draws_every_episode_from_its_split_reproducibly():
     """``patients="train"``: every reset plays a training patient (the same episode as ``reset(seed=patient)``
     of a plain env), ``reset(seed=s)`` restarts the draws; the native vector env's workers draw too."""
@@ -136,8 +152,16 @@ def test_summary_reports_what_the_leaderboard_prints():
     seeds = TEST_SEEDS[:6]
     none = evaluate(lambda c: ConstantDose(c, [0.0]), TOX, seeds)
     ref = evaluate(lambda c: reference_policy(TOX, c), TOX, seeds)
-    s = summary(ref, baseline=none, zero=float(bench.returns(none).mean()), one=float(bench.returns(ref).mean()))
-    assert s["n"] == 6 and s["score"] == pytest.approx(1.0)
+    const = evaluate(lambda c: ConstantDose(c, [0.2]), TOX, seeds)
+    zero, one = float(bench.returns(none).mean()), float(bench.returns(ref).mean())
+    s = summary(ref, baseline=none, zero=zero, one=one)
+    # the score of a third policy on the scale the other two set: the best constant lies between no therapy
+    # and the reference (results/discrimination.md: -133.7, -6.1, -2.7), at its own mean's place
+    c = summary(const, baseline=none, zero=zero, one=one)
+    assert c["score"] == pytest.approx((float(bench.returns(const).mean()) - zero) / (one - zero))
+    assert 0.5 < c["score"] < 1.0
+    assert summary(none, zero=zero, one=one)["score"] == pytest.approx(0.0)
+    assert s["n"] == 6
     assert s["paired"].mean == pytest.approx(float((bench.returns(ref) - bench.returns(none)).mean()))
     assert sum(v for v, _ in s["outcomes"].values()) == 6
     for k, (v, (lo, hi)) in s["outcomes"].items():
@@ -146,8 +170,9 @@ def test_summary_reports_what_the_leaderboard_prints():
 
 
 def test_a_model_refuses_an_env_with_other_spaces(tmp_path):
-    sb3 = pytest.importorskip("stable_baselines3")
     import json
+
+    import stable_baselines3 as sb3
 
     from agents import load_sb3
     from tissue_env.envs.therapy_env import make_registered
@@ -159,3 +184,43 @@ def test_a_model_refuses_an_env_with_other_spaces(tmp_path):
     assert load_sb3(tmp_path / "m.zip", env="tissue_env/TherapyHidden-v0") is not None
     with pytest.raises(ValueError, match="space"):
         load_sb3(tmp_path / "m.zip", env="tissue_env/TherapyToxicity-v0")
+
+
+def test_the_fresh_test_study_plans_the_long_runs_and_baselines_on_test2_only(capsys):
+    """studies.benchmark.fresh_test evaluates the leaderboard's baselines and every long run of a task on
+    TEST2_SEEDS, keyed by the model's fingerprint, and refuses a task or a size it does not have."""
+    from studies.benchmark import fresh_test
+
+    plan = fresh_test.runs(["toxicity"], 3, "results", "models/zoo")
+    agents = [r.config["agent"] for r in plan]
+    assert agents[:3] == ["no_therapy", "best_constant", "reference"]
+    long = [r for r in plan if "model" in r.config]
+    assert long and all(r.config["label"].endswith("-long") and len(r.config["model_sha"]) == 16 for r in long)
+    assert all(r.config["n"] == 3 and "test2" in r.key for r in plan)
+    for bad, what in ((["--tasks", "toxcity"], "--tasks"), (["--n", "0"], "--n"), (["--n", "201"], "--n")):
+        with pytest.raises(SystemExit):
+            fresh_test.parse_args(bad)
+        assert what in capsys.readouterr().err
+    with pytest.raises(ValueError, match="TEST2_SEEDS"):
+        fresh_test.evaluate_one({"task": "toxicity", "agent": "reference", "n": 500, "results": "results"}, 0)
+
+
+def test_the_leaderboard_headline_reports_the_fresh_set_from_its_file(tmp_path):
+    """The headline's fresh-set line comes from results/fresh_test.json (the protocol's agent, mean of its
+    seeds); no file, no line; a file of another shape is refused naming it."""
+    import json
+
+    from studies.benchmark.leaderboard import TEST_NOTE, fresh_note
+
+    assert "two-stage" in TEST_NOTE and "once" not in TEST_NOTE
+    assert fresh_note(tmp_path, ["toxicity"]) == []
+    rows = [{"task": "toxicity", "agent": "PPO-norm-long (mean of 5 seeds)", "paired": "0.9 [-0.3, 2.1]",
+             "minus_reference": "-1.2 [-2.0, -0.4]"},
+            {"task": "toxicity", "agent": "PPO-norm-long_s0", "paired": "9.9 [9.0, 9.9]", "minus_reference": "-"}]
+    (tmp_path / "fresh_test.json").write_text(json.dumps({"n": 100, "rows": rows}))
+    lines = fresh_note(tmp_path, ["toxicity"])
+    assert len(lines) == 2 and "0.9 [-0.3, 2.1] against the best constant" in lines[1]
+    assert "TEST2_SEEDS[:100]" in lines[1]
+    (tmp_path / "fresh_test.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="fresh_test.json"):
+        fresh_note(tmp_path, ["toxicity"])

@@ -138,6 +138,30 @@ def split_note(zoo):
             f"learning curves scored test seeds; docs/benchmark.md): {names}.")
 
 
+TEST_NOTE = ("These test patients were scored before one change of protocol: the long toxicity runs' two-stage "
+             "checkpoint choice was adopted after their first scores here (docs/benchmark.md, protocol changelog); "
+             "the second test set, TEST2_SEEDS, has met no choice (python -m studies.benchmark.fresh_test).")
+
+
+def fresh_note(results, tasks):
+    """The headline's lines on the fresh test set: the protocol's agent per task from results/fresh_test.json
+    (``python -m studies.benchmark.fresh_test``), or nothing where that file is absent."""
+    path = Path(results) / "fresh_test.json"
+    if not path.exists():
+        return []
+    got = json.loads(path.read_text())
+    if not isinstance(got, dict) or not isinstance(got.get("rows"), list):
+        raise ValueError(f"{path}: a fresh_test report ({{'rows': [...]}}) expected")
+    out = []
+    for r in got["rows"]:
+        agent = str(r.get("agent", ""))
+        if r.get("task") in tasks and agent.split(" ")[0].endswith(LONG_SUFFIX) and "(mean of" in agent:
+            out.append(f"- {task_id(r['task'])}, fresh test set (TEST2_SEEDS[:{got.get('n')}]): {agent} "
+                       f"{r.get('paired')} against the best constant, {r.get('minus_reference')} against the "
+                       f"reference (results/fresh_test.md).")
+    return ["", *out] if out else []
+
+
 def evaluate_one(config, seed):
     """One sweep run: an agent on a task's test seeds (``config["split"]``: another split's) -> its records."""
     from tissue_env.evaluation import SPLITS
@@ -542,8 +566,8 @@ def main(argv=None):
     lines += ["", "## Headline", "",
               "The trained row is the protocol's agent: per task the family chosen on validation patients "
               "(results/family_choice.md), trained until its validation curve is flat, its checkpoint chosen on "
-              "validation patients; it meets these test patients once. " + split_note(zoo_models), ""] \
-        + headline(rows, tasks)
+              f"validation patients. {TEST_NOTE} " + split_note(zoo_models), ""] \
+        + headline(rows, tasks) + fresh_note(args.discrimination, tasks)
     aggs = {}
     if set(scores["tasks"]) == set(TASKS):
         aggs = rl_report.aggregates(scores, list(TASKS), plot=out / "performance_profile.png")
