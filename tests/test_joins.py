@@ -109,3 +109,25 @@ def test_torchrl_gymenv_builds_every_task_id():
     env = GymEnv("tissue_env/TherapyEasy-v0")
     check_env_specs(env)
     env.close()
+
+
+def test_d3rlpy_loads_a_dataset_with_get_minari_and_learns_from_it(tmp_path, monkeypatch):
+    """``d3rlpy.datasets.get_minari(<dataset id>)`` as d3rlpy's docs show it: the dataset's env spec records an
+    integer ``max_episode_steps`` (the task's horizon in control steps), and a d3rlpy learner fits on it."""
+    import d3rlpy
+
+    from studies.offline.datasets import clinic
+    from tissue_env.offline import data
+
+    eps = data.generate("toxicity", clinic("toxicity", "reference-low"), episodes=2, workers=1, progress=False)
+    data.write_dataset(eps, "toxicity", "reference-low", tmp_path)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    dataset, env = d3rlpy.datasets.get_minari(data.dataset_id("toxicity", "reference-low"))
+    cfg = env.unwrapped.config
+    assert env.spec.max_episode_steps == data.episode_steps(cfg) == 150
+    assert dataset.transition_count == sum(len(e["rewards"]) for e in eps)
+    bc = d3rlpy.algos.BCConfig(batch_size=16).create(device="cpu:0")
+    bc.fit(dataset, n_steps=20, n_steps_per_epoch=20, show_progress=False, save_interval=10**6,
+           experiment_name="bc", logger_adapter=d3rlpy.logging.NoopAdapterFactory())
+    a = bc.predict(np.asarray(eps[0]["observations"][:1], np.float32))
+    assert a.shape == (1, *env.action_space.shape) and np.isfinite(a).all()

@@ -9,6 +9,7 @@ import pytest
 import agents
 import tissue_env  # noqa: F401
 from agents.behaviour import BEHAVIOURS, behaviour_policy
+from studies.offline.datasets import clinic
 from tissue_env import evaluation as bench
 from tissue_env.envs.presets import preset
 from tissue_env.offline import data, ope
@@ -62,7 +63,7 @@ def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("offline")
     eps = {}
     for b in ("reference-high", "random"):
-        eps[b] = data.generate("toxicity", b, episodes=3, workers=1, progress=False)
+        eps[b] = data.generate("toxicity", clinic("toxicity", b), episodes=3, workers=1, progress=False)
         data.write_dataset(eps[b], "toxicity", b, root / "data")
     return root, eps
 

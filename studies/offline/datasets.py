@@ -11,7 +11,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from agents.behaviour import BEHAVIOURS
+from agents.behaviour import BEHAVIOURS, behaviour_policy
 from tissue_env.cli import parse, parser
 from tissue_env.offline import data
 
@@ -23,6 +23,12 @@ def intact(entry, root) -> bool:
                 hashlib.sha256(p.read_bytes()).hexdigest() != f["sha256"]:
             return False
     return bool(entry.get("files"))
+
+
+def clinic(task, behaviour):
+    """The policy factory of one behaviour on one task, for :func:`tissue_env.offline.data.make`."""
+    tid = data.task_id(task)
+    return lambda cfg: behaviour_policy(tid, behaviour, cfg, seed=0)
 
 
 def parse_args(argv=None):
@@ -50,7 +56,7 @@ def run_study(args):
             if not args.force and did in old and old[did]["episodes"] == args.episodes and intact(old[did], args.root):
                 print(f"{did}: kept ({old[did]['episodes']} episodes, checksums match)")
                 continue
-            e = data.make(task, b, args.root, episodes=args.episodes, workers=args.workers)
+            e = data.make(task, b, clinic(task, b), args.root, episodes=args.episodes, workers=args.workers)
             e["command"] = args.command
             data.write_manifest([e], man_path)
             mb = sum(f["bytes"] for f in e["files"]) / 2 ** 20

@@ -119,28 +119,44 @@ _JOB = None
 
 
 def _work(seeds):
-    task, behaviour, fidelity, policy_seed = _JOB
-    from agents.behaviour import behaviour_policy
-
+    task, make_policy, fidelity = _JOB
     env = make_env(task, fidelity, patients="train")
-    pol = behaviour_policy(task_id(task), behaviour, env.unwrapped.config, seed=policy_seed)
+    pol = make_policy(env.unwrapped.config)
     out = [record_episode(env, pol, s) for s in seeds]
     env.close()
     return out
 
 
-def generate(task: str, behaviour: str, episodes: int = 1000, workers: int = 2, fidelity: str = FIDELITY,
-             policy_seed: int = 0, progress: bool = True, first_seed: int = 0):
-    """Episodes ``first_seed .. first_seed + episodes - 1`` of ``behaviour`` on ``task`` (training patients),
-    over ``workers`` forked processes; returns the list of episode dicts (:func:`record_episode`)."""
+def generate(task: str, make_policy, episodes: int = 1000, workers: int = 2, fidelity: str = FIDELITY,
+             progress: bool = True, first_seed: int = 0):
+    """Log a behaviour policy's episodes on a task's training patients.
+
+    The caller brings the policy (as Minari's ``DataCollector`` does): this package never imports the
+    policies it records (``agents.behaviour_policy`` makes the offline track's clinics).
+
+    :param task: a task name (``"toxicity"``) or its registered id.
+    :param make_policy: ``make_policy(config) -> policy``, called once per worker with the env's
+        ``TherapyConfig``; the policy answers SB3's ``predict`` and, after each call, holds ``last_p`` (the
+        distribution it sampled from), ``last_index`` (the sampled grid index) and ``last_clinician``, as
+        ``agents.Behaviour`` does.
+    :param episodes: how many episodes.
+    :param workers: forked worker processes (1: in this process).
+    :param fidelity: the env's fidelity level.
+    :param progress: show a progress bar.
+    :param first_seed: the first episode's reset seed (episodes use ``first_seed .. first_seed + episodes - 1``).
+    :returns: the episodes, in seed order, as :func:`record_episode` dicts.
+    """
     global _JOB
     from tqdm import tqdm
 
+    if not callable(make_policy):
+        raise ValueError(f"make_policy = {make_policy!r} is invalid; allowed: a callable config -> policy "
+                         f"(e.g. lambda cfg: agents.behaviour_policy(task_id, 'mixture', cfg))")
     seeds = list(range(first_seed, first_seed + episodes))
     chunk = 10
     chunks = [seeds[i:i + chunk] for i in range(0, len(seeds), chunk)]
-    _JOB = (task, behaviour, fidelity, policy_seed)
-    bar = tqdm(total=len(seeds), desc=f"{task_name(task)}/{behaviour}", unit="ep", disable=not progress)
+    _JOB = (task, make_policy, fidelity)
+    bar = tqdm(total=len(seeds), desc=f"{task_name(task)}", unit="ep", disable=not progress)
     out = []
     try:
         if workers <= 1 or "fork" not in mp.get_all_start_methods():
@@ -158,8 +174,19 @@ def generate(task: str, behaviour: str, episodes: int = 1000, workers: int = 2, 
     return out
 
 
+def episode_steps(config) -> int:
+    """The most control steps an episode of ``config`` can take (its horizon over its control interval).
+
+    :param config: a ``TherapyConfig``.
+    :returns: an integer, recorded as the dataset env spec's ``max_episode_steps`` (d3rlpy's ``get_minari``
+        and Gymnasium's ``TimeLimit`` need an integer there; the env truncates at its horizon itself).
+    """
+    return int(math.ceil(config.horizon / config.control_interval - 1e-9))
+
+
 def write_dataset(episodes, task: str, behaviour: str, root, fidelity: str = FIDELITY, description=None):
     """Write the episodes as the Minari dataset :func:`dataset_id` under ``root`` (replacing one there)."""
+    import dataclasses
     import warnings
 
     import minari
@@ -167,6 +194,7 @@ def write_dataset(episodes, task: str, behaviour: str, root, fidelity: str = FID
 
     did = dataset_id(task, behaviour)
     env = make_env(task, fidelity, patients="train")
+    spec = dataclasses.replace(env.spec, max_episode_steps=episode_steps(env.unwrapped.config))
     buffers = [EpisodeBuffer(id=i, seed=e["seed"], observations=e["observations"], actions=e["actions"],
                              rewards=list(e["rewards"]), terminations=list(e["terminations"]),
                              truncations=list(e["truncations"]), infos=e["infos"])
@@ -179,7 +207,7 @@ def write_dataset(episodes, task: str, behaviour: str, root, fidelity: str = FID
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")   # Minari's advice to give an eval_env and a longer description
             ds = minari.create_dataset_from_buffers(
-                dataset_id=did, buffer=buffers, env=env.spec, observation_space=env.observation_space,
+                dataset_id=did, buffer=buffers, env=spec, observation_space=env.observation_space,
                 action_space=env.action_space, algorithm_name=f"behaviour:{behaviour}",
                 author="tissue_env", author_email="tissue_env@users.noreply.github.com",
                 code_permalink="tissue_env/offline/data.py",
@@ -215,10 +243,21 @@ def manifest_entry(task: str, behaviour: str, root, episodes, seconds, workers, 
                        "sha256": hashlib.sha256(p.read_bytes()).hexdigest()} for p in files]}
 
 
-def make(task, behaviour, root, episodes=1000, workers=2, fidelity=FIDELITY, progress=True):
-    """Generate and write one dataset; returns its manifest entry."""
+def make(task, behaviour, make_policy, root, episodes=1000, workers=2, fidelity=FIDELITY, progress=True):
+    """Generate and write one dataset.
+
+    :param task: a task name or id.
+    :param behaviour: the behaviour's label, part of the dataset id (:func:`dataset_id`).
+    :param make_policy: ``config -> policy``, as :func:`generate` takes it.
+    :param root: the Minari datasets folder.
+    :param episodes: how many episodes.
+    :param workers: worker processes.
+    :param fidelity: the env's fidelity level.
+    :param progress: show a progress bar.
+    :returns: the dataset's manifest entry (:func:`manifest_entry`).
+    """
     t = time.perf_counter()
-    eps = generate(task, behaviour, episodes, workers, fidelity, progress=progress)
+    eps = generate(task, make_policy, episodes, workers, fidelity, progress=progress)
     seconds = time.perf_counter() - t
     write_dataset(eps, task, behaviour, root, fidelity)
     return manifest_entry(task, behaviour, root, eps, seconds, workers, fidelity)
