@@ -31,6 +31,87 @@ HYPER = {"hidden": 256, "lr": 3e-4, "batch": 256, "gamma": 0.99, "polyak": 0.005
          "td3_clip": 0.5, "td3_delay": 2}
 
 
+FIELDS = ("obs", "next_obs", "action", "doses", "reward", "done", "episode")   # what :func:`fit` reads
+
+
+def _first_bad(name, x, ok, allowed, where):
+    """ValueError naming ``where``, the field ``name``, the first entry of ``x`` (rows: transitions) where
+    ``ok`` is False, its value and what is ``allowed``; nothing if every entry is ok."""
+    bad = ~np.asarray(ok)
+    if not bad.any():
+        return
+    flat = int(np.flatnonzero(bad.reshape(len(bad), -1).any(1))[0]) if bad.ndim else 0
+    at = f"transition {flat}"
+    v = x[flat]
+    if np.ndim(v):
+        col = int(np.flatnonzero(bad[flat].ravel())[0])
+        at += f", column {col}"
+        v = np.ravel(v)[col]
+    v = v.item() if isinstance(v, np.generic) else v
+    raise ValueError(f"{where}: data[{name!r}] has {int(bad.reshape(len(bad), -1).any(1).sum())} bad "
+                     f"transition(s), the first at {at}: {v!r}; allowed: {allowed}")
+
+
+def check_data(data, n_actions, k, where="fit"):
+    """Refuse transitions a learner cannot train on, before any training (a NaN reward or observation made
+    every weight NaN; empty data failed inside numpy): ``ValueError`` naming the field, the index of the first
+    bad transition (and column), its value and what is allowed.
+
+    :param data: the transitions, as :func:`tissue_env.offline.data.transitions` returns them (a mapping with
+        the arrays ``obs``, ``next_obs``, ``action``, ``doses``, ``reward``, ``done``, ``episode``)
+    :param n_actions: the size of the dose grid (``action`` must index it)
+    :param k: doses per action (``doses`` has ``k`` columns)
+    :param where: the caller's name, for the message
+    :returns: None
+    :raises ValueError: a field missing, empty data, lengths that differ, a non-finite observation, dose or
+        reward, a dose outside [0, 1], an action index outside the grid, or a negative episode index
+    """
+    if not hasattr(data, "keys"):
+        raise ValueError(f"{where}: data = {type(data).__name__} is invalid; allowed: a mapping of arrays "
+                         f"{list(FIELDS)} (tissue_env.offline.data.transitions)")
+    missing = [f for f in FIELDS if f not in data]
+    if missing:
+        raise ValueError(f"{where}: data has no field(s) {missing}; allowed: a mapping with {list(FIELDS)} "
+                         f"(tissue_env.offline.data.transitions)")
+    arr = {}
+    for f in FIELDS:
+        try:
+            arr[f] = np.asarray(data[f])
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{where}: data[{f!r}] is not an array ({e}); allowed: an array with one row per "
+                             f"transition") from None
+        if arr[f].ndim == 0:
+            raise ValueError(f"{where}: data[{f!r}] is a scalar; allowed: an array with one row per transition")
+    n = len(arr["reward"])
+    if n == 0:
+        raise ValueError(f"{where}: data['reward'] is empty (0 transitions); allowed: at least one transition")
+    lens = {f: len(a) for f, a in arr.items()}
+    if len(set(lens.values())) > 1:
+        raise ValueError(f"{where}: the fields have different lengths {lens}; allowed: one row per transition in "
+                         f"every field")
+    for f in ("obs", "next_obs", "doses", "reward"):
+        a = arr[f]
+        if a.dtype.kind not in "biuf":
+            raise ValueError(f"{where}: data[{f!r}] has dtype {a.dtype}; allowed: real numbers")
+    if arr["obs"].ndim != 2 or arr["next_obs"].shape != arr["obs"].shape:
+        raise ValueError(f"{where}: data['obs'] has shape {arr['obs'].shape} and data['next_obs'] "
+                         f"{arr['next_obs'].shape}; allowed: both (transitions, observation size)")
+    for f in ("obs", "next_obs", "reward"):
+        _first_bad(f, arr[f], np.isfinite(arr[f]), "finite numbers", where)
+    d = arr["doses"].reshape(n, -1) if arr["doses"].size == n * k else None
+    if d is None:
+        raise ValueError(f"{where}: data['doses'] has shape {arr['doses'].shape}; allowed: {k} dose(s) per "
+                         f"transition ({n} transitions)")
+    _first_bad("doses", d, np.isfinite(d) & (d >= 0) & (d <= 1), "finite doses in [0, 1]", where)
+    for f, hi in (("action", n_actions), ("episode", None)):
+        a = arr[f]
+        if a.dtype.kind not in "biu" or a.ndim != 1:
+            raise ValueError(f"{where}: data[{f!r}] has dtype {a.dtype} and shape {a.shape}; allowed: one "
+                             f"integer per transition")
+        ok = a >= 0 if hi is None else (a >= 0) & (a < hi)
+        _first_bad(f, a, ok, "integers >= 0" if hi is None else f"grid indices in [0, {hi - 1}]", where)
+
+
 def mlp(n_in, n_out, hidden=256, layers=2):
     dims = [n_in] + [hidden] * layers
     mods = []
@@ -84,12 +165,28 @@ def _copy(net):
 
 
 def fit(learner, data, n_actions, k, steps=20000, seed=0, hyper=None, log_every=1000, threads=None):
-    """Train ``learner`` on ``data``; returns ``(networks: {name: module}, meta)`` where meta has obs_mean,
-    obs_std, reward_scale, the hyper-parameters and the loss log."""
+    """Train ``learner`` on ``data``.
+
+    :param learner: one of :data:`LEARNERS`
+    :param data: logged transitions (:func:`tissue_env.offline.data.transitions`), checked by
+        :func:`check_data` before anything is trained
+    :param n_actions: the size of the dose grid
+    :param k: doses per action
+    :param steps: gradient steps
+    :param seed: torch's seed (weights and batches)
+    :param hyper: overrides of :data:`HYPER`
+    :param log_every: a loss record every this many steps
+    :param threads: torch threads (one by default)
+    :returns: ``(networks: {name: module}, meta)`` where meta has obs_mean, obs_std, reward_scale, the
+        hyper-parameters and the loss log
+    :raises ValueError: an unknown learner, ``steps`` < 1, or data :func:`check_data` refuses (empty, a
+        non-finite reward, observation or dose, ...), naming the field and the first bad transition
+    """
     if learner not in LEARNERS:
         raise ValueError(f"learner = {learner!r} is invalid; allowed: {list(LEARNERS)}")
-    if steps < 1:
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
         raise ValueError(f"steps = {steps!r} is invalid; allowed: an integer >= 1")
+    check_data(data, n_actions, k)
     h = dict(HYPER, **(hyper or {}))
     from ..training import torch_threads
 

@@ -35,9 +35,98 @@ def episodes(dataset):
     return out
 
 
+def check_episodes(eps, where, prob=True):
+    """Refuse logged episodes an estimator cannot use, before any work (empty data failed with "max() arg is
+    an empty sequence", a zero-length episode with "negative dimensions", and a NaN reward or a behaviour
+    probability of 0 gave NaN estimates without a word): ``ValueError`` naming the caller, the episode, the
+    step, the value and what is allowed.
+
+    :param eps: episodes as :func:`episodes` returns them (dicts with obs (T + 1, d), action (T,), reward (T,),
+        prob (T,))
+    :param where: the caller's name, for the message
+    :param prob: whether the behaviour probabilities are checked (the estimators that weight by them)
+    :returns: None
+    :raises ValueError: no episodes, an episode without a field or of zero length, fields whose lengths do not
+        match, a non-finite observation or reward, an action index < 0, or (with ``prob``) a behaviour
+        probability outside (0, 1]
+    """
+    try:
+        n = len(eps)
+    except TypeError:
+        raise ValueError(f"{where}: eps = {type(eps).__name__} is invalid; allowed: a list of logged episodes "
+                         f"(tissue_env.offline.ope.episodes)") from None
+    if n == 0:
+        raise ValueError(f"{where}: no episodes (empty data); allowed: at least one logged episode")
+    need = ("obs", "action", "reward") + (("prob",) if prob else ())
+    for i, e in enumerate(eps):
+        miss = [f for f in need if not hasattr(e, "keys") or f not in e]
+        if miss:
+            raise ValueError(f"{where}: episode {i} has no field(s) {miss}; allowed: dicts with {list(need)}")
+        T = len(e["action"])
+        if T == 0:
+            raise ValueError(f"{where}: episode {i} has zero length (no decision); allowed: episodes of at least "
+                             f"one step")
+        obs = np.asarray(e["obs"])
+        if obs.ndim != 2 or len(obs) != T + 1:
+            raise ValueError(f"{where}: episode {i} has observations of shape {obs.shape} for {T} step(s); "
+                             f"allowed: (T + 1, d) = ({T + 1}, d)")
+        for f in ("reward",) + (("prob",) if prob else ()):
+            if len(e[f]) != T:
+                raise ValueError(f"{where}: episode {i} has {len(e[f])} {f} entries for {T} action(s); allowed: "
+                                 f"one per step")
+        r = np.asarray(e["reward"], np.float64)
+        bad = np.flatnonzero(~np.isfinite(r))
+        if len(bad):
+            raise ValueError(f"{where}: episode {i} has reward {float(r[bad[0]])!r} at step {int(bad[0])}; allowed: "
+                             f"finite rewards")
+        bad = np.flatnonzero(~np.isfinite(obs).all(1))
+        if len(bad):
+            raise ValueError(f"{where}: episode {i} has a non-finite observation at step {int(bad[0])}: "
+                             f"{obs[bad[0]].tolist()}; allowed: finite numbers")
+        a = np.asarray(e["action"])
+        if a.dtype.kind not in "iu" or (a < 0).any():
+            raise ValueError(f"{where}: episode {i} has action indices {a.tolist()[:8]} (dtype {a.dtype}); "
+                             f"allowed: grid indices, integers >= 0")
+        if prob:
+            p = np.asarray(e["prob"], np.float64)
+            bad = np.flatnonzero(~((p > 0) & (p <= 1)))
+            if len(bad):
+                raise ValueError(f"{where}: episode {i} has behaviour probability {float(p[bad[0]])!r} at step "
+                                 f"{int(bad[0])}; allowed: (0, 1] (the logged action's probability under the "
+                                 f"behaviour: 0 would make the importance weight infinite)")
+
+
+def _check_probs(eps, probs, where, n_actions=None):
+    """The candidate's distributions (one (T, A) array per episode) against the episodes."""
+    if len(probs) != len(eps):
+        raise ValueError(f"{where}: {len(probs)} candidate distribution(s) for {len(eps)} episodes; allowed: one "
+                         f"per episode")
+    for i, (e, p) in enumerate(zip(eps, probs)):
+        p = np.asarray(p)
+        T = len(e["action"])
+        if p.ndim != 2 or len(p) != T or (n_actions is not None and p.shape[1] != n_actions):
+            raise ValueError(f"{where}: episode {i}: the candidate's distribution has shape {p.shape}; allowed: "
+                             f"({T}, {n_actions if n_actions is not None else 'grid size'})")
+        if int(np.max(e["action"])) >= p.shape[1]:
+            raise ValueError(f"{where}: episode {i} has action index {int(np.max(e['action']))}; allowed: grid "
+                             f"indices in [0, {p.shape[1] - 1}]")
+        bad = np.flatnonzero(~(np.isfinite(p) & (p >= 0) & (p <= 1)).all(1))
+        if len(bad):
+            raise ValueError(f"{where}: episode {i}: the candidate's probabilities at step {int(bad[0])} are "
+                             f"{p[bad[0]].tolist()}; allowed: numbers in [0, 1]")
+
+
 def replay_probs(policy, eps, grid):
     """Per episode, the candidate's distribution over the grid at each of its T decisions (T, A); all
-    episodes advance together, one batched ``predict`` per time step (the memory of each passed back)."""
+    episodes advance together, one batched ``predict`` per time step (the memory of each passed back).
+
+    :param policy: anything with ``predict`` (the Stable-Baselines3 signature)
+    :param eps: logged episodes (:func:`episodes`), checked by :func:`check_episodes`
+    :param grid: the dose grid
+    :returns: one (T, A) array per episode
+    :raises ValueError: episodes :func:`check_episodes` refuses
+    """
+    check_episodes(eps, "replay_probs", prob=False)
     if hasattr(policy, "reset"):
         policy.reset()
     T = max(len(e["action"]) for e in eps)
@@ -59,7 +148,16 @@ def replay_probs(policy, eps, grid):
 
 
 def importance(eps, probs):
-    """PDIS and WIS estimates (and the effective sample size of the trajectory weights)."""
+    """PDIS and WIS estimates (and the effective sample size of the trajectory weights).
+
+    :param eps: logged episodes (:func:`episodes`)
+    :param probs: the candidate's distribution over the grid, one (T, A) array per episode
+    :returns: {pdis, wis, ess, matched}
+    :raises ValueError: episodes :func:`check_episodes` refuses (empty, zero-length, a non-finite reward, a
+        behaviour probability outside (0, 1]), or distributions that do not match them
+    """
+    check_episodes(eps, "importance")
+    _check_probs(eps, probs, "importance")
     pdis, G, W = [], [], []
     for e, p in zip(eps, probs):
         rho = p[np.arange(len(e["action"])), e["action"]] / e["prob"]
@@ -100,8 +198,22 @@ def fqe(eps, probs_list, n_actions, steps=8000, hidden=128, batch=256, lr=3e-4, 
     ``r + (1 - done) sum_a' pi_c(a'|s') Q_c^target(s', a')`` on the logged transitions, gamma = 1, the target
     clipped to the span of the logged returns (10 % beyond; at most 0 when no logged reward is positive).
     Returns (values (C,): the mean over the logged first observations of ``sum_a pi_c(a|s0) Q_c(s0, a)``,
-    q (C, N, A) on every logged observation, in the episodes' order)."""
+    q (C, N, A) on every logged observation, in the episodes' order).
+
+    :param eps: logged episodes (:func:`episodes`; their behaviour probabilities are not used)
+    :param probs_list: per candidate, its distribution over the grid, one (T, A) array per episode
+    :param n_actions: the size of the grid
+    :returns: (values, q, info)
+    :raises ValueError: episodes :func:`check_episodes` refuses, no candidate, or distributions that do not
+        match the episodes
+    """
     from ..training import torch_threads
+
+    check_episodes(eps, "fqe", prob=False)
+    if len(probs_list) == 0:
+        raise ValueError("fqe: no candidate (probs_list is empty); allowed: at least one candidate's distributions")
+    for c, probs in enumerate(probs_list):
+        _check_probs(eps, probs, f"fqe (candidate {c})", n_actions)
 
     torch_threads(threads)
     torch.manual_seed(seed)
@@ -163,7 +275,22 @@ def fqe(eps, probs_list, n_actions, steps=8000, hidden=128, batch=256, lr=3e-4, 
 
 
 def doubly_robust(eps, probs, Q):
-    """Per-decision DR with Q (N, A) on the logged observations (episodes' order), gamma = 1."""
+    """Per-decision DR with Q (N, A) on the logged observations (episodes' order), gamma = 1.
+
+    :param eps: logged episodes (:func:`episodes`)
+    :param probs: the candidate's distribution over the grid, one (T, A) array per episode
+    :param Q: (N, A) action values on the N logged decisions (FQE's, for this candidate)
+    :returns: the estimate
+    :raises ValueError: episodes :func:`check_episodes` refuses, distributions that do not match them, or a Q
+        of another shape or with a non-finite value
+    """
+    check_episodes(eps, "doubly_robust")
+    _check_probs(eps, probs, "doubly_robust")
+    Q = np.asarray(Q)
+    N = sum(len(e["action"]) for e in eps)
+    if Q.ndim != 2 or len(Q) != N or not np.isfinite(Q).all():
+        raise ValueError(f"doubly_robust: Q has shape {Q.shape}{'' if np.isfinite(Q).all() else ' and a non-finite value'}"
+                         f"; allowed: finite values of shape ({N}, grid size), one row per logged decision")
     out, j = [], 0
     for e, p in zip(eps, probs):
         T = len(e["action"])
@@ -188,7 +315,21 @@ def coverage(probs, behaviour_probs):
 def estimate(eps, candidates, grid, fqe_steps=8000, seed=0, behaviour=None):
     """Every estimator for every candidate ({name: policy}) from the logged episodes:
     {name: {fqe, pdis, wis, dr, ess, matched, coverage}} (coverage: :func:`coverage`, with ``behaviour``,
-    the policy that made the data, replayed; NaN without it)."""
+    the policy that made the data, replayed; NaN without it).
+
+    :param eps: logged episodes (:func:`episodes`), checked by :func:`check_episodes` before any replay
+    :param candidates: {name: policy}
+    :param grid: the dose grid
+    :param fqe_steps: FQE's gradient steps
+    :param seed: FQE's seed
+    :param behaviour: the policy that logged the data (for ``coverage``), or None
+    :returns: ({name: estimates}, FQE's info)
+    :raises ValueError: episodes :func:`check_episodes` refuses (empty data, a zero-length episode, a NaN
+        reward, a behaviour probability outside (0, 1]), or no candidate
+    """
+    check_episodes(eps, "estimate")
+    if not candidates:
+        raise ValueError("estimate: no candidate; allowed: a mapping {name: policy} with at least one entry")
     names = list(candidates)
     probs = [replay_probs(candidates[n], eps, grid) for n in names]
     pb = replay_probs(behaviour, eps, grid) if behaviour is not None else None
