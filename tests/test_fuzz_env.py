@@ -335,3 +335,86 @@ def test_fuzz_evaluation_faults(clean_run, path, n, bad, how, chunk):
     got = [r["seed"] for r in err.records]
     assert set(got).isdisjoint(err.pending) and set(got) | set(err.pending) == set(seeds) and got == sorted(got)
     assert all(r == clean_run[r["seed"]] for r in err.records)   # the very episodes of a clean run
+
+
+# ------------------------------------------------------------ valid configurations run to a task outcome
+# issue 33, point 3: 48 of 500 configurations drawn inside the documented ranges constructed and then raised
+# ValueError at reset (the pressure law's homeostatic pressure was measured with steps that did not split when
+# the guard asked), and others ended "error" after seconds of work (the substep budget refused a tissue that
+# had stiffened).  A configuration the checks accept must reset, and run every episode to an outcome of the
+# task (extinct, fixed, progression, toxicity, collapse, horizon), each control step within its bounded cost
+# (TherapyConfig.max_substeps substeps per mechanics step: docs/numerics.md, "Bounded cost of a control step"),
+# or be refused at construction.  A plain seeded loop (the counts are what the issue reports); TISSUE_FUZZ=1
+# draws TISSUE_FUZZ_EXAMPLES (default 500) configurations from a random seed instead of 12 from seed 0.
+TASK_OUTCOMES = ("extinct", "fixed", "progression", "toxicity", "collapse", "horizon")
+
+
+def valid_config_fields(rng, long=False):
+    """One configuration drawn inside the documented ranges (cell types of the paper's solid-to-liquid range,
+    stiff ones included; both growth laws and samplers; patients' variation up to a spread of 0.35), small
+    enough for CI: n0 <= 120, horizon <= 12 (with ``long``: <= 60)."""
+    def ct(a0=(0.5, 1.5)):
+        return CellType(a0=float(rng.uniform(*a0)), p0=float(rng.uniform(3.0, 4.5)),
+                        K=float(rng.choice([0.5, 1.0, 2.0, 5.0, 10.0])), gamma=float(rng.choice([0.1, 1.0, 3.0, 10.0])),
+                        v0=float(rng.uniform(0.0, 0.5)))
+    from tissue_env.envs import Variation
+
+    dt = float(rng.choice([0.005, 0.01, 0.02]))
+    kw = dict(n0=int(rng.integers(30, 121)), resident=ct(), mutant=ct((0.4, 1.2)), f0=float(rng.uniform(0.05, 0.5)),
+              geometry=str(rng.choice(["droplet", "scattered"])), growth_law=str(rng.choice(["area", "pressure"])),
+              sampler=str(rng.choice(["exact", "bernoulli"])), relax=str(rng.choice(["lloyd", "template"])), dt=dt,
+              control_interval=dt * int(rng.choice([10, 20, 50])), horizon=int(rng.integers(3, 61 if long else 13)),
+              warmup=float(rng.choice([0.0, 0.5, 2.0])))
+    if rng.random() < 0.3:
+        kw["variation"] = Variation(spread=float(rng.uniform(0.0, 0.35)))
+    if rng.random() < 0.2:
+        kw.update(resistant=ct((0.8, 1.1)), f_resistant=0.1, mutation_rate=float(rng.uniform(0, 0.01)))
+    return kw
+
+
+def run_valid_config(kw, seed=0):
+    """("refused", message) at construction, or ("ok", outcome, control steps) after one episode of random
+    doses; raises AssertionError for anything else (a reset that raises, an "error" end, a step past its cost)."""
+    try:
+        cfg = preset(**kw)
+    except ValueError as e:
+        assert "allowed" in str(e), str(e)
+        return ("refused", str(e))
+    env = TherapyEnv(cfg)
+    env.action_space.seed(seed)
+    try:
+        env.reset(seed=seed)
+    except Exception as e:   # noqa: BLE001  any exception is what the test reports
+        raise AssertionError(f"reset raised {type(e).__name__}: {e}") from None
+    bound = cfg.steps_per_control * cfg.max_substeps
+    while True:
+        s0 = env.core.tissue.time_steps
+        _obs, r, term, trunc, info = env.step(env.action_space.sample())
+        assert env.core.tissue.time_steps - s0 <= bound, (env.core.tissue.time_steps - s0, bound)
+        assert math.isfinite(r)
+        if term or trunc:
+            break
+    assert info["reason"] in TASK_OUTCOMES, (info["reason"], info["error"])
+    return ("ok", info["reason"], info["control_step"])
+
+
+def test_valid_configurations_reset_and_run_to_a_task_outcome():
+    n = (LONG_N or 500) if LONG else 12
+    rng = np.random.default_rng(None if LONG else 0)
+    counts = {"refused": 0, "ok": 0}
+    bad = []
+    for i in range(n):
+        kw = valid_config_fields(rng, LONG)
+        try:
+            counts[run_valid_config(kw)[0]] += 1
+        except AssertionError as e:
+            bad.append((i, kw, str(e)))
+    assert not bad, f"{len(bad)} of {n} bad ({counts}): {bad[:3]}"
+    assert counts["ok"] >= n // 2, counts   # most drawn configurations are accepted: the run path is exercised
+
+
+def test_a_stiff_resident_with_the_pressure_law_resets_and_runs():
+    """The issue's example: the homeostatic pressure of a gamma = 10 resident at dt = 0.01 is measured with
+    steps the guard splits (as the episode's are), where it raised ValueError at every reset."""
+    out = run_valid_config(dict(growth_law="pressure", resident=CellType(p0=3.3, gamma=10.0)))
+    assert out[0] == "ok" and out[1] in TASK_OUTCOMES

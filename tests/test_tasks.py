@@ -359,7 +359,7 @@ def test_reference_beats_the_best_constant(name):
     best = max((evaluate(lambda c, d=d: ConstantDose(c, list(d)), env_id, seeds, workers=2)
                 for d in CI_CONSTANTS[name]), key=lambda r: returns(r).mean())
     d = paired(ref, best)
-    assert d.mean > 0, (name, str(d))
+    assert d.lo > 0, (name, str(d))   # beats as the leaderboard says it: the paired 95 % interval lies above 0
 
 
 def test_configs_pickle_with_their_clinic():
@@ -449,7 +449,9 @@ def test_every_fidelity_level_agrees_with_the_reference_on_the_toxicity_task():
         assert [r["variant"] for r in recs[lv]] == [r["variant"] for r in recs["reference"]]  # same patients
 
 
-def test_a_step_the_substep_budget_refuses_truncates_the_episode_with_the_message(monkeypatch):
+def test_a_step_the_substep_budget_refuses_ends_the_episode_as_collapse(monkeypatch):
+    # issue 33, point 3: a tissue stiffened past the substep bound is a collapse of the tissue (a task outcome,
+    # charged as a failure), no longer a truncation as "error" (tests/test_stiffening.py)
     env = TherapyEnv(preset(**QUICK))
     env.reset(seed=0)
 
@@ -459,7 +461,7 @@ def test_a_step_the_substep_budget_refuses_truncates_the_episode_with_the_messag
 
     monkeypatch.setattr(env.core.tissue, "step", refuse)
     obs, r, term, trunc, info = env.step(np.zeros(2, np.float32))
-    assert trunc and not term and info["reason"] == "error" and "max_substeps" in info["error"]
+    assert term and not trunc and info["reason"] == "collapse" and "max_substeps" in env.core.collapse_detail
     assert np.all(np.isfinite(obs))
     assert r <= -env.config.failure_rate * (env.config.horizon - 1) + 1e-9   # charged like a failure
 

@@ -7,7 +7,8 @@ weights and the observation and action modes.  Every field is checked on
 construction, including that every corner of the dose box (each effect 0 or 1,
 every variant and patient factor at its bounds, the tumour's shifts at their
 bounds) gives valid cell types, and that neither a reset nor a control step
-exceeds :data:`WORK_BUDGET`.
+exceeds :data:`WORK_BUDGET` (in a relaxed tissue; a control step whose tissue stiffens takes at most
+:attr:`TherapyConfig.max_substeps` substeps per mechanics step, beyond which the episode ends as "collapse").
 
 The parts (therapies, the clinic, reward weights) are in :mod:`.clinic`, the named presets and fidelity
 levels in :mod:`.presets`.
@@ -50,6 +51,10 @@ MAX_V0_DT = 0.05                  # self-propulsion per mechanics step, in cell 
 # follows moves well below a spacing; v0 * dt = 0.5 stormed with global rebuilds in the warm-up)
 WORK_BUDGET = 2e8                 # cell-steps (cells x mechanics steps, substeps included) per reset or control step
 # (about 30 s on one core at the simulator's ~7 M cell-steps/s): a larger configuration is refused at construction
+MAX_STIFFENING = 64               # a control step splits each mechanics step into at most this many times the
+# substeps the guard asks for in a relaxed tissue of the configuration's stiffest type (TherapyConfig.guard_substeps):
+# a tissue whose geometry stiffens past that (cells nearly coincident; docs/numerics.md, "Bounded cost of a
+# control step") ends the episode as "collapse", charged as a failure, never as an "error" after seconds of work
 
 
 @functools.lru_cache(maxsize=256)
@@ -369,11 +374,20 @@ class TherapyConfig:
             raise ValueError(f"TherapyConfig: dt = {self.dt:g} needs {k} substeps per step under the stability "
                              f"guard (stiffest type of a relaxed tissue); allowed: <= tissue.MAX_SUBSTEPS = "
                              f"{MAX_SUBSTEPS} (lower dt, or soften K/gamma)")
+        if self.growth_law == "pressure":   # P_h: PH_STEPS steps of n0 residents (cached per resident type)
+            from .core import PH_STEPS
+
+            steps["reset (the homeostatic pressure)"] = PH_STEPS
+            cells_of = {"reset (the homeostatic pressure)": self.n0}
+        else:
+            cells_of = {}
+        object.__setattr__(self, "_guard_k", k)
         for what, n in steps.items():
-            work = cells * n * k
+            work = cells_of.get(what, cells) * n * k
             if work > WORK_BUDGET:
                 raise ValueError(
-                    f"TherapyConfig: a {what} would take {work:.3g} cell-steps ({cells:g} cells x {n:g} steps"
+                    f"TherapyConfig: a {what} would take {work:.3g} cell-steps ({cells_of.get(what, cells):g} cells "
+                    f"x {n:g} steps"
                     f"{f' x {k} substeps the stability guard needs at dt = {self.dt:g}' if k > 1 else ''}); "
                     f"allowed: <= WORK_BUDGET = {WORK_BUDGET:.3g} (raise dt, lower n0 or warmup, soften K/gamma, or "
                     f"raise tissue_env.envs.config.WORK_BUDGET)")
@@ -393,6 +407,26 @@ class TherapyConfig:
     @property
     def steps_per_control(self) -> int:
         return int(round(self.control_interval / self.dt))
+
+    @property
+    def guard_substeps(self) -> int:
+        """Substeps per mechanics step the step-size guard asks for in a relaxed tissue of this configuration's
+        stiffest type over the dose box and the patients (an upper bound, computed at construction; 1 for every
+        task at its reference fidelity)."""
+        return self._guard_k
+
+    @property
+    def max_substeps(self) -> int:
+        """The substeps per mechanics step a control step may take: :data:`MAX_STIFFENING` x
+        :attr:`guard_substeps`, at most ``tissue.MAX_SUBSTEPS`` and at most what keeps a control step of
+        ``n_bounds[1] * n0`` cells within :data:`WORK_BUDGET` cell-steps (never below :attr:`guard_substeps`,
+        which the construction checks against both).  A tissue that needs more ends its episode as "collapse"
+        (docs/numerics.md, "Bounded cost of a control step")."""
+        from ..sim.tissue import MAX_SUBSTEPS
+
+        per_step = self.n0 * self.n_bounds[1] * self.steps_per_control
+        cap = min(MAX_STIFFENING * self._guard_k, MAX_SUBSTEPS, int(WORK_BUDGET // per_step))
+        return max(self._guard_k, cap)
 
     @property
     def n_types(self) -> int:

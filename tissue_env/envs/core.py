@@ -70,6 +70,7 @@ class TherapyCore:
         self.t = 0
         self.ended = None
         self.unusable = None         # why the env cannot step until reset() (a step interrupted after it advanced)
+        self.collapse_detail = ""    # why the episode ended "collapse" when the tissue stiffened past the bound
         self._past_tissue = False    # within a step: the tissue has stepped
         self._types_key = None
         self._summary = None
@@ -124,6 +125,7 @@ class TherapyCore:
         self.t = 0
         self.ended = None
         self.unusable = None
+        self.collapse_detail = ""
         summ = self.summary()
         self.n_res0 = max(1.0, float(summ[0, 0]))
         self._pending = []           # biopsies taken, not yet available: (available at, taken at, values)
@@ -240,15 +242,24 @@ class TherapyCore:
         err = None
         reason = "running"
         try:
-            # substep: a step above the stability or rate guard is split, never refused mid-episode
-            self.tissue.step(cfg.steps_per_control, cfg.dt, substep=True)
+            # substep: a step above the stability or rate guard is split, up to cfg.max_substeps substeps per
+            # mechanics step (MAX_STIFFENING x what a relaxed tissue of the stiffest type needs: the bounded cost
+            # of a control step, docs/numerics.md)
+            self.tissue.step(cfg.steps_per_control, cfg.dt, substep=True, max_substeps=cfg.max_substeps)
         except SimulationError as e:
             if e.kind in ("too_many", "too_few"):
                 reason = "collapse"
+            elif e.kind == "budget":   # stiffened within the call past the bound: the tissue is as before it
+                reason = "collapse"
+                self.collapse_detail = f"the tissue stiffened past the substep bound within the step: {e}"
             else:
                 reason, err = "error", str(e)
-        except WorkBudgetError as e:   # the doses are valid: the substep budget refuses the geometry's stiffness
-            reason, err = "error", f"the simulator refused the step: {e}"
+        except WorkBudgetError as e:
+            # the doses are valid; the tissue's geometry has stiffened (cells nearly coincident, e.g. a liquid
+            # tumour of small a0 after divisions) past MAX_STIFFENING x the relaxed tissue's substeps: it has lost
+            # the integrity the model describes, a collapse of the tissue (charged as a failure), not an error
+            reason = "collapse"
+            self.collapse_detail = f"the tissue stiffened past the substep bound: {e}"
         self._past_tissue = True   # from here on an interrupted step leaves the env unusable (see step)
         self.t += 1
         if cfg.toxicity is not None:

@@ -346,15 +346,28 @@ def apply_events(m, state, geom, work, n, Lx, Ly, key, gstep, max_flips, growth)
     return n, OK
 
 
-def homeostatic_pressure(tissue: Tissue, n_steps: int = 2000, dt: float = 0.01, every: int = 20) -> float:
+def homeostatic_pressure(tissue: Tissue, n_steps: int = 2000, dt: float = 0.01, every: int = 20,
+                         substep: bool = True) -> float:
     """P_h for the pressure law: the time-averaged mean pressure of the
     tissue without growth at its current cell number.  Since rb - rd =
     lam (P_h - P) exactly, this P_h makes the mean growth rate vanish at that
-    N, so the steady-state cell number is N0."""
+    N, so the steady-state cell number is N0.
+
+    :param tissue: the tissue (copied; it is not changed)
+    :param n_steps: steps of ``dt`` measured over
+    :param dt: the step
+    :param every: the pressure is sampled every this many steps
+    :param substep: a step above the step-size guard's bound is split into substeps (as the episodes' steps
+        are), within ``tissue.MAX_SUBSTEPS`` per step; False refuses it (ValueError), as before: a stiff
+        resident (gamma = 10 at dt = 0.01) made every reset of a pressure-law env fail.  Where no step needs
+        splitting both give the same trajectory, bit for bit
+    :returns: P_h
+    :raises ValueError: ``dt`` above the guard's bound without ``substep``, or more substeps than the budget
+    """
     t = tissue.copy()
     t.growth = None  # at fixed N
     ps = []
     for _ in range(n_steps // every):
-        t.step(every, dt)
+        t.step(every, dt, substep=substep)
         ps.append(float(np.mean(t.pressures())))
     return float(np.mean(ps))
