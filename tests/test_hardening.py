@@ -77,7 +77,7 @@ def test_a_second_holder_of_a_folder_is_refused_naming_the_folder(tmp_path):
     from tissue_env._files import FolderLockedError, folder_lock
 
     with folder_lock(tmp_path / "run", "the zoo run"):
-        with pytest.raises(FolderLockedError, match=r"run: the zoo run is in use by process \d+"):
+        with pytest.raises(FolderLockedError, match=r"run: the zoo run is in use by another process"):
             with folder_lock(tmp_path / "run", "the zoo run"):
                 pass
         err = []

@@ -95,7 +95,7 @@ def test_a_stopped_run_continues_from_its_last_checkpoint(tmp_path, monkeypatch)
     real = _killed_after_first_point(monkeypatch, cfg)
     d = tmp_path / "toxicity" / "PPO_s0"
     first = json.loads((d / "progress.json").read_text())["curve"]
-    assert [c["steps"] for c in first] == [256] and (d / "checkpoints" / "latest.zip").exists()
+    assert [c["steps"] for c in first] == [256] and (d / "checkpoints" / "m_256.zip").exists()
     assert not (d / "final.json").exists()
 
     calls = []
@@ -123,7 +123,7 @@ def test_a_resumed_off_policy_run_says_whether_its_replay_buffer_came_back(tmp_p
     real = _killed_after_first_point(monkeypatch, cfg, lambda model: saved.append(model.replay_buffer.size()))
     ckpt = tmp_path / "toxicity" / "SAC_s0" / "checkpoints"
     if not buffer_kept:
-        (ckpt / "latest_replay_buffer.pkl").unlink()
+        (ckpt / "replay_buffer_128.pkl").unlink()
     from stable_baselines3 import SAC
 
     loaded, real_load = [], SAC.load_replay_buffer
@@ -407,3 +407,190 @@ def test_a_run_trained_before_the_validation_split_is_trained_again(tmp_path, mo
     assert all(split == "valid" for *_, split in trained)   # every stated-budget run (PPOx4 too) carries the key
     assert res["toxicity-PPO-s0"]["config"]["curve_split"] == "valid"
     assert list(runs.glob("toxicity-PPO-s0.json.bad-*"))
+
+
+# ------------------------------------------------------------------ issue 33, point 2: runs that resume
+def _tinier(monkeypatch):
+    _tiny(monkeypatch)
+    monkeypatch.setattr(zoo, "HYPER", {**zoo.HYPER, "SAC": dict(zoo.HYPER["SAC"], learning_starts=32, batch_size=16,
+                                                                    buffer_size=2000)})
+
+
+class _Killed(BaseException):
+    """The process is gone (raised in the middle of a write, which then never completes nor cleans up)."""
+
+
+def _kill_at_write(monkeypatch, k):
+    """Patch tissue_env._files.atomic_path so that its ``k``-th write stops half-way: the temporary file holds
+    half of what the writer wrote and is never renamed nor removed, as after a SIGKILL.  Returns the count."""
+    import contextlib
+
+    from tissue_env import _files
+
+    count = [0]
+    real = _files.atomic_path
+
+    @contextlib.contextmanager
+    def dying(path):
+        count[0] += 1
+        if count[0] != k:
+            with real(path) as tmp:
+                yield tmp
+            return
+        from pathlib import Path
+
+        tmp = _files._tmp_name(Path(path))
+        yield tmp
+        if tmp.exists():
+            data = tmp.read_bytes()
+            tmp.write_bytes(data[:len(data) // 2])
+        raise _Killed(f"killed writing {path}")
+
+    monkeypatch.setattr(_files, "atomic_path", dying)
+    return count
+
+
+@pytest.mark.parametrize("algo", ["PPO-norm", "SAC"])
+def test_a_run_killed_at_any_write_resumes_and_finishes(tmp_path, monkeypatch, algo):
+    """Every write of a run (checkpoints, statistics, replay buffers, progress.json, last.zip, final.zip,
+    vecnormalize.pkl, final.json), and the removal of the checkpoints at the end, killed half-way; the same
+    call again finishes the run with its whole curve, no temporary file left, and a model that loads."""
+    import shutil as _shutil
+
+    from tissue_env import _files
+
+    _tinier(monkeypatch)
+    cfg = {"task": "toxicity", "algo": algo, "label": algo, "timesteps": 256, "every": 128}
+    real, real_rmtree = _files.atomic_path, _shutil.rmtree   # zoo.shutil is shutil: keep the function itself
+    writes = _kill_at_write(monkeypatch, 0)
+    zoo.train_one(dict(cfg, out=str(tmp_path / "clean")), 0)
+    n = writes[0]
+    assert n == (10 if algo == "PPO-norm" else 9)
+    for k in range(1, n + 2):   # n + 1: killed while the checkpoints are removed, after final.json
+        out = tmp_path / f"k{k}"
+        if k <= n:
+            _kill_at_write(monkeypatch, k)
+            ctx = pytest.raises(_Killed)
+        else:
+            monkeypatch.setattr(_files, "atomic_path", real)
+            monkeypatch.setattr(zoo.shutil, "rmtree", lambda *a, **kw: (_ for _ in ()).throw(_Killed("rmtree")))
+            ctx = pytest.raises(_Killed)
+        with ctx:
+            zoo.train_one(dict(cfg, out=str(out)), 0)
+        monkeypatch.setattr(_files, "atomic_path", real)
+        monkeypatch.setattr(zoo.shutil, "rmtree", real_rmtree)
+        res = zoo.train_one(dict(cfg, out=str(out)), 0)
+        d = out / "toxicity" / f"{algo}_s0"
+        meta = json.loads((d / "final.json").read_text())
+        assert [c["steps"] for c in meta["curve"]] == [128, 256] == [c["steps"] for c in res["curve"]], k
+        assert not (d / "checkpoints").exists() and not (d / "progress.json").exists(), k
+        assert not [p.name for p in d.rglob(".*tmp*")], k
+        load_sb3(d / "final.zip", env=env_id("toxicity"))
+
+
+def _two_points_then_killed(monkeypatch, cfg):
+    real = zoo.ZooRun.point
+    seen = []
+
+    def dies_after_second(self, model):
+        real(self, model)
+        seen.append(model.num_timesteps)
+        if len(seen) == 2:
+            raise RuntimeError("killed")
+
+    monkeypatch.setattr(zoo.ZooRun, "point", dies_after_second)
+    with pytest.raises(RuntimeError, match="killed"):
+        zoo.train_one(cfg, 0)
+    monkeypatch.setattr(zoo.ZooRun, "point", real)
+
+
+def test_a_corrupt_checkpoint_falls_back_to_the_one_before_naming_the_file(tmp_path, monkeypatch):
+    _tinier(monkeypatch)
+    cfg = {"task": "toxicity", "algo": "PPO-norm", "label": "PPO-norm", "timesteps": 384, "every": 128,
+           "out": str(tmp_path)}
+    d = tmp_path / "toxicity" / "PPO-norm_s0"
+    for broken, data in (("m_256.zip", b"PK\x03\x04 truncated"), ("m_256_vecnormalize.pkl", b"\x80\x04")):
+        _two_points_then_killed(monkeypatch, cfg)
+        (d / "checkpoints" / broken).write_bytes(data)
+        with pytest.warns(zoo.ZooRunWarning, match=rf"{broken}: cannot resume from it"):
+            zoo.train_one(cfg, 0)
+        meta = json.loads((d / "final.json").read_text())
+        assert [c["steps"] for c in meta["curve"]] == [128, 256, 384]
+        assert meta["resumes"][-1] == {"steps": 128}
+        (d / "final.json").unlink()
+
+
+@pytest.mark.parametrize("progress", ["{", "[]", '{"curve": [{"steps": "x"}]}', None])
+def test_a_corrupt_or_orphaned_progress_file_restarts_the_run_with_a_warning(tmp_path, monkeypatch, progress):
+    """A progress.json that does not parse, or one whose checkpoints/ is gone, starts the run again (no
+    JSONDecodeError, KeyError or FileNotFoundError on every rerun)."""
+    import shutil
+
+    _tinier(monkeypatch)
+    cfg = {"task": "toxicity", "algo": "PPO", "label": "PPO", "timesteps": 256, "every": 128, "out": str(tmp_path)}
+    _killed_after_first_point(monkeypatch, cfg)
+    monkeypatch.undo()
+    _tinier(monkeypatch)
+    d = tmp_path / "toxicity" / "PPO_s0"
+    if progress is None:
+        shutil.rmtree(d / "checkpoints")
+    else:
+        (d / "progress.json").write_text(progress)
+    with pytest.warns(zoo.ZooRunWarning, match=r"progress\.json .*the run starts again from step 0"):
+        zoo.train_one(cfg, 0)
+    meta = json.loads((d / "final.json").read_text())
+    assert [c["steps"] for c in meta["curve"]] == [128, 256] and meta["resumes"] == []
+
+
+def test_a_finished_run_whose_result_file_broke_is_read_back_not_failed(tmp_path, monkeypatch):
+    """The issue's reproduction: a finished zoo run, its sweep result overwritten with '{', the same command
+    again: the result is set aside and the run's final.json read back (it was a FileNotFoundError)."""
+    from tissue_env.sweep import ResultFileWarning
+
+    _tinier(monkeypatch)
+    args = ["--tasks", "toxicity", "--algos", "SAC", "--seeds", "0", "--scale", "0.01", "--workers", "1", "--out",
+            str(tmp_path)]
+    first = zoo.main(args)
+    key = "toxicity-SACx0.01-s0"
+    assert first[key]["ok"]
+    (tmp_path / "runs" / f"{key}.json").write_text("{")
+    trained = []
+    real = zoo.ZooRun.point
+    monkeypatch.setattr(zoo.ZooRun, "point", lambda self, m: (trained.append(1), real(self, m)))
+    with pytest.warns(ResultFileWarning, match="not valid JSON"):
+        again = zoo.main(args)
+    assert again[key]["ok"] and again[key]["result"]["curve"] == first[key]["result"]["curve"] and not trained
+
+
+def _hold_lock(folder):
+    """A second process holding the folder's lock (until its stdin closes)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from tissue_env._files import folder_lock\n"
+            f"with folder_lock({str(folder)!r}):\n    print('held', flush=True); sys.stdin.read()")
+    p = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "held"
+    return p
+
+
+def test_a_second_process_on_a_run_folder_or_the_zoos_out_is_refused(tmp_path, monkeypatch):
+    from tissue_env._files import FolderLockedError
+
+    _tinier(monkeypatch)
+    cfg = {"task": "toxicity", "algo": "PPO", "label": "PPO", "timesteps": 128, "every": 128, "out": str(tmp_path)}
+    run = tmp_path / "toxicity" / "PPO_s0"
+    p = _hold_lock(run)
+    try:
+        with pytest.raises(FolderLockedError, match=r"PPO_s0: the zoo run is in use by another process"):
+            zoo.train_one(cfg, 0)
+    finally:
+        p.communicate("")
+    p = _hold_lock(tmp_path / "z")
+    try:
+        with pytest.raises(FolderLockedError, match=r"z: the zoo's --out .* is in use by another process"):
+            zoo.main(["--tasks", "toxicity", "--algos", "PPO", "--seeds", "0", "--out", str(tmp_path / "z")])
+        assert not (tmp_path / "z" / "runs").exists()
+    finally:
+        p.communicate("")
+    zoo.train_one(cfg, 0)   # free again

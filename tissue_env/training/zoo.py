@@ -31,8 +31,12 @@ Each run writes ``<out>/<task>/<label>_s<seed>/final.zip`` and ``final.json``
 and validation seeds, budget, hyper-parameters, torch threads, wall time,
 commit, the learning curve, the chosen checkpoint); ``agents.load_sb3``
 reads both and refuses an env whose spaces differ.  While it runs,
-``checkpoints/`` holds the latest checkpoint and ``progress.json`` the curve
-so far: a stopped run continues from there.
+``checkpoints/`` holds a checkpoint per curve point and ``progress.json`` the
+curve so far: a stopped run continues from there (:class:`ZooRun`: every file
+written to a temporary name and renamed, ``progress.json`` last, so a kill at
+any point leaves a run that resumes; a corrupt checkpoint falls back to the one
+before it).  One process per ``--out`` and per run folder: a second one is
+refused (``FolderLockedError``, naming the folder).
 """
 from __future__ import annotations
 
@@ -48,10 +52,11 @@ import numpy as np
 
 from tissue_env import cli
 from tissue_env.envs import env_id as task_id
+from tissue_env.envs.catalog import THERAPY_TASKS
 from tissue_env.evaluation import TRAIN_SEEDS, VALID_SEEDS, evaluate, t_interval
 
 SCRIPT = "-m tissue_env.training.zoo"
-TASKS = ("resistance", "toxicity", "collateral", "hidden")
+TASKS = THERAPY_TASKS
 PLAN = {"resistance": ("PPO", "SAC", "SelfPlayPPO", "PPO-norm"), "toxicity": ("PPO", "SAC", "PPO-norm"),
         "collateral": ("PPO", "SAC", "PPO-norm"), "hidden": ("PPO", "SAC", "RecurrentPPO", "PPO-norm")}
 BUDGET = {"PPO": 60_000, "SAC": 30_000, "RecurrentPPO": 60_000,   # env steps per training run
@@ -136,7 +141,10 @@ def train_self_play(config, seed):
     c0 = time.perf_counter()
     model.learn(total_timesteps=budget, callback=CheckpointCallback(every, str(ckpt), name_prefix="m"))
     wall = time.perf_counter() - c0
-    model.save(out / "final.zip")
+    from tissue_env._files import atomic_path, write_json
+
+    with atomic_path(out / "final.zip") as tmp:
+        model.save(tmp)
     seeds = VALID_SEEDS[:CURVE_SEEDS]
     curve = []
     for p in sorted(ckpt.glob("m_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1])):
@@ -154,7 +162,7 @@ def train_self_play(config, seed):
             "torch_threads": threads,
             "curve_note": "clinician's return on the plain task (a tumour that does not adapt); steps are agent "
                           "steps (two per env step)"}
-    (out / "final.json").write_text(json.dumps(meta, indent=1))
+    write_json(out / "final.json", meta, indent=1)
     return {k: meta[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
 
 
@@ -214,34 +222,162 @@ def _validation_callback(run, every, stop):
     return _Curve()
 
 
+class ZooRunWarning(RuntimeWarning):
+    """A run's saved state (``progress.json``, a checkpoint) was unreadable: the run falls back to an earlier
+    checkpoint or starts again; the message names the file."""
+
+
+def _warn(msg):
+    import warnings
+
+    warnings.warn(msg, ZooRunWarning, stacklevel=3)
+
+
+def _curve_ok(curve):
+    return isinstance(curve, list) and all(
+        isinstance(c, dict) and isinstance(c.get("steps"), int) and not isinstance(c.get("steps"), bool)
+        and all(isinstance(c.get(k), (int, float)) and not isinstance(c.get(k), bool) for k in ("mean", "lo", "hi"))
+        for c in curve) and [c["steps"] for c in curve] == sorted({c["steps"] for c in curve})
+
+
 class ZooRun:
-    """One training run's files: ``checkpoints/latest.zip`` (+ ``latest_vecnormalize.pkl``,
-    ``latest_replay_buffer.pkl``), ``best.zip`` (+ ``best_vecnormalize.pkl``) and ``progress.json``
-    (the curve so far, the wall time spent and every resume), all rewritten atomically at every curve point.
-    A resume is recorded with its step and, for an off-policy run, whether its replay buffer came back
-    (the buffer is not committed with a checkpoint: a run resumed on another machine starts it empty)."""
+    """One training run's files in ``<run>/checkpoints/``: at every curve point of ``N`` env steps the
+    checkpoint ``m_<N>.zip`` (+ ``m_<N>_vecnormalize.pkl`` behind VecNormalize, ``replay_buffer_<N>.pkl``
+    for an off-policy algorithm), each written to a temporary name and renamed, and then ``progress.json``
+    (the curve so far, the wall time spent and every resume), likewise: ``progress.json`` is the commit
+    record, so a run killed at any point resumes from the last point it names (files of a later point that
+    it does not name are written again).  A checkpoint that does not load (corrupt, truncated, missing) is
+    passed over, with a :class:`ZooRunWarning` naming the file, for the point before it (the curve is cut
+    there); an unreadable ``progress.json`` (or none left to resume from) starts the run again, with the
+    same warning.  Runs saved before this layout (``latest.zip``, ``best.zip``) still resume.  A resume is
+    recorded with its step and, for an off-policy run, whether its replay buffer came back (the buffer is
+    not committed with a checkpoint: a run resumed on another machine starts it empty).
+
+    Trust (docs/trust.md): the checkpoints are SB3 zips and pickles (VecNormalize, replay buffer), which
+    run code when loaded: a run folder is this package's own working state and must be trusted."""
 
     def __init__(self, out, Algo, env_id, seeds, norm):
         self.out, self.Algo, self.env_id, self.seeds, self.norm = out, Algo, env_id, seeds, norm
         self.ckpt = out / "checkpoints"
-        self.ckpt.mkdir(parents=True, exist_ok=True)
         self.progress = out / "progress.json"
-        saved = json.loads(self.progress.read_text()) if self.progress.exists() else {}
-        self.curve = saved.get("curve", [])
-        self.wall = float(saved.get("wall_s", 0.0))
-        self.resumes = saved.get("resumes", [])
+        self.curve, self.wall, self.resumes = [], 0.0, []
         self.started = time.perf_counter()
+        saved = self._read_progress()
+        if saved is None:
+            self._clear()
+        else:
+            self.curve, self.wall, self.resumes = saved["curve"], float(saved["wall_s"]), saved["resumes"]
+        self.ckpt.mkdir(parents=True, exist_ok=True)
+        for tmp in self.ckpt.glob(".*.tmp*"):   # a write a kill left unfinished
+            tmp.unlink(missing_ok=True)
+
+    def _read_progress(self):
+        if not self.progress.exists():
+            return None
+        try:
+            saved = json.loads(self.progress.read_text())
+            ok = (isinstance(saved, dict) and _curve_ok(saved.get("curve"))
+                  and isinstance(saved.get("wall_s", 0.0), (int, float)) and isinstance(saved.get("resumes", []), list))
+        except (OSError, ValueError) as e:
+            ok, saved = False, f"{type(e).__name__}: {str(e)[:80]}"
+        if not ok:
+            _warn(f"{self.progress} is unreadable or malformed ({saved!s:.80}): the run starts again from step 0")
+            return None
+        if saved["curve"] and not any(self.ckpt.glob("*.zip")):
+            _warn(f"{self.progress} names {len(saved['curve'])} curve points but {self.ckpt} holds no checkpoint: "
+                  f"the run starts again from step 0")
+            return None
+        return {"curve": saved["curve"], "wall_s": saved.get("wall_s", 0.0), "resumes": saved.get("resumes", [])}
+
+    def _clear(self):
+        self.curve, self.wall, self.resumes = [], 0.0, []
+        if self.ckpt.exists():
+            shutil.rmtree(self.ckpt, ignore_errors=True)
+        self.progress.unlink(missing_ok=True)
 
     def model_steps(self):
         return self.curve[-1]["steps"] if self.curve else 0
 
-    def resumable(self):
-        return bool(self.curve) and (self.ckpt / "latest.zip").exists()
+    def _files(self, stem):
+        """A checkpoint's model and, behind VecNormalize, statistics file."""
+        return self.ckpt / f"{stem}.zip", (self.ckpt / f"{stem}_vecnormalize.pkl" if self.norm else None)
+
+    def _candidates(self):
+        """(curve length, stem) of every checkpoint a resume may start from, newest first (the legacy
+        ``latest.zip`` stands for the newest point when that point has no ``m_<N>.zip``)."""
+        out = []
+        for i in range(len(self.curve) - 1, -1, -1):
+            stem = f"m_{self.curve[i]['steps']}"
+            if i == len(self.curve) - 1 and not self._files(stem)[0].exists() and (self.ckpt / "latest.zip").exists():
+                stem = "latest"
+            out.append((i + 1, stem))
+        return out
+
+    def resume(self, venv):
+        """The model to resume (its VecNormalize around ``venv``, its replay buffer where kept), from the
+        newest checkpoint that loads; None when there is none (the run starts again: ``curve`` emptied).
+        Points after the checkpoint resumed from are cut from the curve, each passed-over file warned of."""
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        from tissue_env._files import check_model_zip as _check_zip
+
+        for n, stem in self._candidates():
+            zp, vp = self._files(stem)
+            where = zp
+            try:
+                if not zp.exists():
+                    raise FileNotFoundError("no such file")
+                _check_zip(zp)
+                v = venv
+                if vp is not None:
+                    where = vp
+                    v = VecNormalize.load(str(vp), venv)   # the run's own file (trusted: docs/trust.md)
+                    where = zp
+                model = self.Algo.load(zp, env=v, device="cpu")
+            except Exception as e:   # noqa: BLE001  any unreadable checkpoint: the one before it
+                _warn(f"{where}: cannot resume from it ({type(e).__name__}: {str(e)[:120]}); falling back to the "
+                      f"checkpoint before it")
+                continue
+            if n < len(self.curve):
+                _warn(f"{self.progress}: resuming from {zp.name} at {self.curve[n - 1]['steps']} env steps; the "
+                      f"{len(self.curve) - n} later curve point(s) are trained again")
+                self.curve = self.curve[:n]
+            resume = {"steps": int(model.num_timesteps)}
+            if hasattr(model, "load_replay_buffer"):
+                buffer = self.ckpt / (f"replay_buffer_{self.curve[-1]['steps']}.pkl" if stem != "latest"
+                                      else "latest_replay_buffer.pkl")
+                resume["replay_buffer"] = False
+                if buffer.exists():
+                    try:
+                        model.load_replay_buffer(buffer)   # the run's own file (trusted: docs/trust.md)
+                        resume["replay_buffer"] = True
+                    except Exception as e:   # noqa: BLE001  a truncated buffer: SAC refills it
+                        _warn(f"{buffer}: cannot be read ({type(e).__name__}: {str(e)[:80]}); the run resumes "
+                              f"with an empty replay buffer")
+            self.resumes.append(resume)
+            return model
+        if self.curve:
+            _warn(f"{self.ckpt}: no checkpoint of the {len(self.curve)} curve point(s) in {self.progress} loads: "
+                  f"the run starts again from step 0")
+        self._clear()
+        self.ckpt.mkdir(parents=True, exist_ok=True)
+        return None
+
+    def best_stem(self):
+        """The stem of the best curve point's checkpoint (ties: the earlier point): ``m_<N>``, or the legacy
+        ``best`` where that point has none."""
+        best = max(self.curve, key=lambda c: c["mean"])
+        stem = f"m_{best['steps']}"
+        return stem if self._files(stem)[0].exists() else "best"
+
+    def last_stem(self):
+        stem = f"m_{self.curve[-1]['steps']}"
+        return stem if self._files(stem)[0].exists() else "latest"
 
     def agent(self, model, venv):
         if not self.norm:
             return model
-        from agents import NormalizedObservations
+        from tissue_env.evaluation import NormalizedObservations
         from tissue_env.training import obs_norm
 
         return NormalizedObservations(model, **obs_norm(venv))
@@ -251,39 +387,53 @@ class ZooRun:
         model = self.Algo.load(self.ckpt / f"{stem}.zip", device="cpu")
         if not self.norm:
             return model
+        from tissue_env.evaluation import NormalizedObservations
+
+        return NormalizedObservations(model, **self.stats(stem))
+
+    def stats(self, stem):
+        """The frozen observation statistics of checkpoint ``stem`` (``obs_norm``'s JSON)."""
         import pickle
 
-        from agents import NormalizedObservations
         from tissue_env.training import obs_norm
 
         with open(self.ckpt / f"{stem}_vecnormalize.pkl", "rb") as fh:
-            return NormalizedObservations(model, **obs_norm(pickle.load(fh)))   # our own file, from _save
+            return obs_norm(pickle.load(fh))   # the run's own file, from _save (trusted: docs/trust.md)
 
     def _save(self, model, stem):
-        tmp = self.ckpt / f".{stem}.tmp.zip"
-        model.save(tmp)
-        os.replace(tmp, self.ckpt / f"{stem}.zip")
-        if self.norm:
-            model.get_vec_normalize_env().save(str(self.ckpt / f"{stem}_vecnormalize.pkl"))
+        from tissue_env._files import atomic_path
+
+        zp, vp = self._files(stem)
+        with atomic_path(zp) as tmp:
+            model.save(tmp)
+        if vp is not None:
+            with atomic_path(vp) as tmp:
+                model.get_vec_normalize_env().save(str(tmp))
 
     def point(self, model):
-        """Checkpoint, score on the validation seeds, record (every point's checkpoint is kept as
-        ``m_<steps>.zip`` until the run ends, for :func:`rescore`)."""
-        self._save(model, "latest")
-        self._save(model, f"m_{int(model.num_timesteps)}")
+        """Checkpoint (``m_<steps>``, kept until the run ends for :func:`rescore` and as a fall-back), score on
+        the validation seeds, then commit the point in ``progress.json`` (see the class docstring for why this
+        order survives a kill anywhere)."""
+        from tissue_env._files import atomic_path, write_json
+
+        steps = int(model.num_timesteps)
+        self._save(model, f"m_{steps}")
+        buffer = None
         if hasattr(model, "save_replay_buffer"):
-            model.save_replay_buffer(self.ckpt / "latest_replay_buffer.pkl")
+            buffer = self.ckpt / f"replay_buffer_{steps}.pkl"
+            with atomic_path(buffer) as tmp:
+                model.save_replay_buffer(tmp)
         iv = t_interval([r["return"] for r in evaluate(self.agent(model, model.get_vec_normalize_env()),
                                                         self.env_id, self.seeds)])
-        if not self.curve or iv.mean > max(c["mean"] for c in self.curve):   # ties: the earlier point stays best
-            self._save(model, "best")
-        self.curve.append({"steps": int(model.num_timesteps), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
+        self.curve.append({"steps": steps, "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
         now = time.perf_counter()
         self.wall += now - self.started
         self.started = now
-        tmp = self.progress.with_name(".progress.json.tmp")
-        tmp.write_text(json.dumps({"curve": self.curve, "wall_s": self.wall, "resumes": self.resumes}))
-        os.replace(tmp, self.progress)
+        write_json(self.progress, {"curve": self.curve, "wall_s": self.wall, "resumes": self.resumes,
+                                   "checkpoint": f"m_{steps}"})
+        for old in self.ckpt.glob("*replay_buffer*.pkl"):   # the committed point's buffer is the one kept
+            if old != buffer:
+                old.unlink(missing_ok=True)
 
 
 def rescore(run, k, seeds):
@@ -301,7 +451,7 @@ def rescore(run, k, seeds):
     for c in sorted(run.curve, key=lambda c: (-c["mean"], c["steps"]))[:k]:
         stem = f"m_{c['steps']}"
         if not (run.ckpt / f"{stem}.zip").exists():
-            if c is not best:
+            if c is not best or not (run.ckpt / "best.zip").exists():
                 continue
             stem = "best"
         recs = evaluate(run.load(stem), run.env_id, seeds)
@@ -312,29 +462,80 @@ def rescore(run, k, seeds):
     return pick["stem"], pick["steps"], [{k: v for k, v in e.items() if k != "stem"} for e in scored]
 
 
+def _finished(out, config, seed, want):
+    """The ``final.json`` of a run that already finished with this config (same algorithm, label, seed,
+    budget, minimum, fidelity, hyper-parameters, protocol), its ``final.zip`` a whole zip; else None."""
+    from tissue_env._files import ModelFileError
+    from tissue_env._files import check_model_zip as _check_zip
+
+    fj = out / "final.json"
+    if not fj.exists():
+        return None
+    try:
+        meta = json.loads(fj.read_text())
+    except (OSError, ValueError) as e:
+        _warn(f"{fj} is unreadable ({type(e).__name__}: {str(e)[:80]}): the run is trained (or resumed) again")
+        return None
+    if not isinstance(meta, dict) or any(meta.get(k) != v for k, v in want.items()):
+        return None
+    if not _curve_ok(meta.get("curve")) or not meta["curve"] or (config.get("rescore") and not (
+            meta.get("selected") or {}).get("rescored")):
+        return None
+    try:
+        _check_zip(out / "final.zip")
+    except ModelFileError as e:
+        _warn(f"{e}: the run is trained (or resumed) again")
+        return None
+    if want["algo"].endswith(NORM) and not isinstance(meta.get("obs_norm"), dict):
+        return None
+    return meta
+
+
 def train_one(config, seed):
     """One training run (a sweep run): train (from the last checkpoint if there is one), score each
-    checkpoint on validation patients, keep the best as ``final.zip``, save its metadata."""
+    checkpoint on validation patients, keep the best as ``final.zip``, save its metadata.  A run whose
+    ``final.json`` already records this config (a finished run whose sweep result was lost or set aside) is
+    not trained again: its result is read back.  One process per run folder: a second one is refused
+    (:class:`tissue_env._files.FolderLockedError`, naming the folder).  Every file is written to a
+    temporary name and renamed; the last steps are ``final.json``, then ``progress.json`` and the
+    checkpoints are removed, so a kill at any point leaves a run that resumes or is finished."""
     if config["algo"] == "SelfPlayPPO":
         return train_self_play(config, seed)
+    from tissue_env._files import folder_lock
+
+    out = Path(config["out"]) / config["task"] / f"{config.get('label', config['algo'])}_s{seed}"
+    with folder_lock(out, "the zoo run"):
+        return _train_one(config, seed, out)
+
+
+def _train_one(config, seed, out):
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
+    from tissue_env._files import copy_file, write_json
     from tissue_env.envs.therapy_env import make_registered
     from tissue_env.envs.wrappers import ScaleReward
-    from tissue_env.training import obs_norm, torch_threads
+    from tissue_env.training import torch_threads
 
-    threads = torch_threads()
     task, algo, budget = config["task"], config["algo"], int(config["timesteps"])
     min_steps = int(config.get("min_steps", budget))
     every = int(config.get("every", max(1, budget // CURVE_POINTS)))
     env_id = task_id(task)
     label = config.get("label", algo)
     fidelity = config.get("fidelity", TRAIN_FIDELITY)
-    out = Path(config["out"]) / task / f"{label}_s{seed}"
     norm = algo.endswith(NORM)
     Algo, policy = algorithm(algo)
     hyper = config.get("hyper") or HYPER[algo.removesuffix(NORM)]   # a tuning trial brings its own
+    want = {"algo": algo, "label": label, "seed": seed, "budget": budget, "min_steps": min_steps,
+            "train_fidelity": fidelity, "curve_split": "valid", "hyper": json.loads(json.dumps(hyper))}
+    for tmp in out.glob(".*.tmp*"):   # a copy a kill left unfinished (tissue_env._files)
+        tmp.unlink(missing_ok=True)
+    done = _finished(out, config, seed, want)
+    if done is not None:   # finished before (its sweep result lost): the leftovers of its last steps go
+        (out / "progress.json").unlink(missing_ok=True)
+        shutil.rmtree(out / "checkpoints", ignore_errors=True)
+        return {k: done[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
+    threads = torch_threads()
     run = ZooRun(out, Algo, env_id, list(VALID_SEEDS[:CURVE_SEEDS]), norm)
 
     def make():   # the monitor logs unscaled returns
@@ -342,17 +543,8 @@ def train_one(config, seed):
                            REWARD_SCALE)
 
     venv = DummyVecEnv([make for _ in range(N_ENVS)])
-    if run.resumable():
-        if norm:
-            venv = VecNormalize.load(str(run.ckpt / "latest_vecnormalize.pkl"), venv)
-        model = Algo.load(run.ckpt / "latest.zip", env=venv, device="cpu")
-        resume = {"steps": int(model.num_timesteps)}
-        if hasattr(model, "load_replay_buffer"):
-            buffer = run.ckpt / "latest_replay_buffer.pkl"
-            resume["replay_buffer"] = buffer.exists()
-            if buffer.exists():
-                model.load_replay_buffer(buffer)
-        run.resumes.append(resume)
+    model = run.resume(venv) if run.curve else None
+    if model is not None:
         venv.seed(seed + 7919 * model.num_timesteps)   # fresh patients after a restart, still reproducible
     else:
         if norm:
@@ -368,7 +560,7 @@ def train_one(config, seed):
     venv.close()
     best = max(run.curve, key=lambda c: c["mean"])
     selected = {"steps": best["steps"], "rule": "best validation mean of the curve's checkpoints"}
-    stem = "best"
+    stem = run.best_stem()
     if config.get("rescore"):
         k = int(config["rescore"])
         seeds = list(VALID_SEEDS[:int(config.get("rescore_seeds", len(VALID_SEEDS)))])
@@ -376,15 +568,12 @@ def train_one(config, seed):
         selected = {"steps": steps, "rule": f"the curve's {k} best points (on {len(run.seeds)} validation "
                     f"seeds) scored again on {len(seeds)} validation seeds; the best mean there",
                     "rescore_seeds": [seeds[0], seeds[-1]], "rescored": scored}
-    shutil.copyfile(run.ckpt / "latest.zip", out / "last.zip")
-    shutil.copyfile(run.ckpt / f"{stem}.zip", out / "final.zip")
+    copy_file(run.ckpt / f"{run.last_stem()}.zip", out / "last.zip")
+    copy_file(run.ckpt / f"{stem}.zip", out / "final.zip")
     stats = None
     if norm:
-        import pickle
-
-        with open(run.ckpt / f"{stem}_vecnormalize.pkl", "rb") as fh:
-            stats = obs_norm(pickle.load(fh))   # our own file, written by this run
-        shutil.copyfile(run.ckpt / f"{stem}_vecnormalize.pkl", out / "vecnormalize.pkl")
+        stats = run.stats(stem)
+        copy_file(run.ckpt / f"{stem}_vecnormalize.pkl", out / "vecnormalize.pkl")
     probe = make_registered(env_id)
     meta = {"algo": algo, "sb3_algo": algo.removesuffix(NORM), "label": label, "env": env_id, "task": task,
             "train_fidelity": fidelity, "patients": "train",
@@ -396,7 +585,8 @@ def train_one(config, seed):
             "commit": commit(), "torch_threads": threads,
             "curve_seeds": [run.seeds[0], run.seeds[-1]], "curve_split": "valid", "curve": run.curve,
             "resumes": run.resumes}
-    (out / "final.json").write_text(json.dumps(meta, indent=1))
+    write_json(out / "final.json", meta, indent=1)   # the run is finished from here on (_finished)
+    run.progress.unlink(missing_ok=True)
     shutil.rmtree(run.ckpt, ignore_errors=True)
     return {k: meta[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
 
@@ -464,8 +654,11 @@ def main(argv=None):
     else:
         todo = plan(tasks, args.algos.split(","), seeds or [0, 1, 2], args.scale, args.out)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    res = run_sweep(todo, train_one, Path(args.out) / "runs", workers=args.workers, desc="training",
-                    match=() if args.long else ("curve_split",), **backend_kwargs(args))
+    from tissue_env._files import folder_lock
+
+    with folder_lock(args.out, f"the zoo's --out ({SCRIPT})"):   # a second zoo on it is refused, not shared
+        res = run_sweep(todo, train_one, Path(args.out) / "runs", workers=args.workers, desc="training",
+                        match=() if args.long else ("curve_split",), **backend_kwargs(args))
     for k, r in sorted(res.items()):
         if "error" in r:
             print(f"{k}: FAILED {r['error'].splitlines()[-1]}")
