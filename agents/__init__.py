@@ -10,7 +10,7 @@ call of the PettingZoo env.  Offline track: :func:`behaviour_policy` (the
 clinicians whose records make the datasets), :func:`load_offline` (agents
 learned from them).
 """
-import numpy as np
+from tissue_env.evaluation import NormalizedObservations
 
 from .base import Agent, ParallelAdapter, action_from_doses
 from .behaviour import BEHAVIOURS, Behaviour, behaviour_policy
@@ -29,39 +29,6 @@ __all__ = ["Agent", "ParallelAdapter", "action_from_doses", "NoTherapy", "Consta
 
 SCRIPTED = {"no_therapy": NoTherapy, "constant": ConstantDose, "threshold": Threshold, "mean_field": MeanField,
             "mixture": MixturePredictor}
-
-
-class NormalizedObservations:
-    """A model trained on normalised observations (SB3's ``VecNormalize``
-    with ``norm_obs=True``), acting on raw ones: each observation is mapped to
-    ``clip((obs - mean) / sqrt(var + epsilon), -clip_obs, clip_obs)`` with
-    the statistics frozen at the end of training (saved in the model's
-    ``final.json`` as ``obs_norm``), then handed to the model.  Spaces and
-    recurrent state pass through."""
-
-    def __init__(self, model, mean, var, epsilon=1e-8, clip_obs=10.0):
-        self.model = model
-        self.mean = np.asarray(mean, np.float64)
-        self.scale = np.sqrt(np.asarray(var, np.float64) + float(epsilon))
-        self.clip_obs = float(clip_obs)
-        if self.mean.shape != model.observation_space.shape or self.scale.shape != self.mean.shape:
-            raise ValueError(f"obs_norm: mean {self.mean.shape} / var {self.scale.shape} do not match the model's "
-                             f"observation space {model.observation_space.shape}")
-        if not (np.all(np.isfinite(self.mean)) and np.all(np.isfinite(self.scale)) and np.all(self.scale > 0)
-                and np.isfinite(self.clip_obs) and self.clip_obs > 0):
-            raise ValueError(f"obs_norm: mean, var (>= 0), epsilon and clip_obs (> 0) must be finite; got mean "
-                             f"{self.mean.tolist()}, sqrt(var + epsilon) {self.scale.tolist()}, clip_obs "
-                             f"{self.clip_obs!r}")
-        self.observation_space = model.observation_space
-        self.action_space = model.action_space
-
-    def normalize(self, obs):
-        o = np.clip((np.asarray(obs, np.float64) - self.mean) / self.scale, -self.clip_obs, self.clip_obs)
-        return o.astype(np.float32)
-
-    def predict(self, obs, state=None, episode_start=None, deterministic=True):
-        return self.model.predict(self.normalize(obs), state=state, episode_start=episode_start,
-                                  deterministic=deterministic)
 
 
 def check_spaces(model, env, trained_on=None):

@@ -9,7 +9,9 @@ knows the probability of what it prescribed, which importance sampling needs:
   dose (sigma 0.1 / 0.25 dose units);
 - ``mixture``: a clinic of four clinicians, one drawn per patient (uniformly):
   the best constant dose of the task's grid (chosen on the validation
-  patients, results/discrimination.json), half of every therapy, the
+  patients: :func:`tissue_env.envs.catalog.best_constant`, package data, so
+  an installed package and a checkout write the same records), half of
+  every therapy, the
   threshold rule (full dose of the first therapy above a 15 % marker, off
   below 5 %), and the reference; each with the low noise (sigma 0.1), so
   every clinician's records have support on every level near its choice;
@@ -26,12 +28,11 @@ prescribed (the mixture's clinician; 0 otherwise).
 """
 from __future__ import annotations
 
-import json
 import zlib
-from pathlib import Path
 
 import numpy as np
 
+from tissue_env.envs.catalog import best_constant
 from tissue_env.envs.config import TherapyConfig
 
 from .base import Agent
@@ -41,23 +42,6 @@ from .scripted import ConstantDose, Threshold
 BEHAVIOURS = ("reference-low", "reference-high", "mixture", "random")
 NOISE = {"low": 0.1, "high": 0.25}
 MIXTURE = ("best-constant", "half-dose", "threshold", "reference")
-
-
-def best_constant(task_id: str, k: int):
-    """The best constant dose of the task's grid, chosen on the validation patients
-    (results/discrimination.json, ``python -m studies.tasks.discrimination``); half of every therapy
-    where that file is absent."""
-    from tissue_env.envs import ENV_IDS
-
-    name = ENV_IDS.get(task_id, task_id)
-    path = Path(__file__).resolve().parents[1] / "results" / "discrimination.json"
-    try:
-        d = json.loads(path.read_text())[name]["row"]["best_constant"]
-        if len(d) == k:
-            return [float(x) for x in d]
-    except (OSError, KeyError, ValueError, TypeError):
-        pass
-    return [0.5] * k
 
 
 class Behaviour(Agent):
@@ -143,6 +127,6 @@ def behaviour_policy(task_id: str, name: str, config: TherapyConfig, seed: int =
                          seed=seed, labels=["reference"])
     if name == "random":
         return Behaviour(config, name, [None], sigma=0.0, seed=seed, labels=["random"])
-    clinicians = [ConstantDose(config, best_constant(task_id, k)), ConstantDose(config, [0.5] * k),
+    clinicians = [ConstantDose(config, best_constant(task_id)), ConstantDose(config, [0.5] * k),
                   Threshold(config), reference_policy(task_id, config)]
     return Behaviour(config, name, clinicians, sigma=NOISE["low"], seed=seed, labels=list(MIXTURE))

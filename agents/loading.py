@@ -21,18 +21,15 @@ import json
 import math
 import pickle
 import re
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from tissue_env._files import ModelFileError
+from tissue_env._files import check_model_zip as _check_zip
+
 NORM = "-norm"   # the zoo's label of an algorithm trained behind VecNormalize (tissue_env.training.zoo.NORM)
 STATS_KEYS = ("mean", "var", "epsilon", "clip_obs")
-
-
-class ModelFileError(ValueError):
-    """A model file, its sidecar JSON or its normalisation statistics cannot be used as they are; the message
-    names the file and what is wrong."""
 
 
 def _model_path(path):
@@ -89,23 +86,6 @@ def algorithm(name, where="algo"):
     if not (isinstance(cls, type) and issubclass(cls, BaseAlgorithm)):
         raise err(f"{where} = {name!r} is invalid (not an algorithm class); allowed: {allowed}")
     return cls
-
-
-def _check_zip(p):
-    """A complete zip with what SB3's save() writes, before SB3 (whose answers are an AssertionError or a
-    torch RuntimeError) reads it."""
-    try:
-        with zipfile.ZipFile(p) as z:
-            names = set(z.namelist())
-            bad = z.testzip()
-    except Exception as e:   # BadZipFile, EOFError, NotImplementedError (a damaged compression field), ...
-        raise ModelFileError(f"{p}: not a readable zip archive ({type(e).__name__}: {e}): truncated, or not a "
-                             f"model saved by SB3") from None
-    if bad is not None:
-        raise ModelFileError(f"{p}: member {bad!r} is damaged (its CRC does not match): truncated or corrupt")
-    missing = sorted({"data", "policy.pth"} - names)
-    if missing:
-        raise ModelFileError(f"{p}: lacks {missing}: truncated, or not a zip written by an SB3 model's save()")
 
 
 def vecnormalize_candidates(p):
@@ -180,10 +160,81 @@ PICKLE_NOTE = ("a pickle: unpickling it runs any code it holds, so load_sb3 read
                "(pass that if you trust this file as you trust the model .zip, which SB3 unpickles too)")
 
 
+# RL Zoo's names of the algorithms (rl_zoo3.utils.ALGOS) -> the SB3 / sb3_contrib class names
+RL_ZOO_ALGOS = {"a2c": "A2C", "ddpg": "DDPG", "dqn": "DQN", "ppo": "PPO", "sac": "SAC", "td3": "TD3", "ars": "ARS",
+                "crossq": "CrossQ", "qrdqn": "QRDQN", "tqc": "TQC", "trpo": "TRPO", "ppo_lstm": "RecurrentPPO"}
+
+
+def _safe_yaml(path):
+    """RL Zoo's ``args.yml`` read without running code: PyYAML's SafeLoader, plus the one Python tag RL Zoo
+    writes (``!!python/object/apply:collections.OrderedDict`` of key-value pairs), read as a plain dict.  Any
+    other Python tag is refused (RL Zoo's own ``enjoy`` reads these files with ``yaml.UnsafeLoader``)."""
+    try:
+        import yaml
+    except ModuleNotFoundError:
+        raise ModelFileError(f"{path}: reading RL Zoo's run files needs PyYAML (pip install 'tissue_env[rl]'); "
+                             f"or pass algo=") from None
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    def ordered(loader, node):
+        pairs = loader.construct_sequence(node, deep=True)
+        if len(pairs) != 1 or not isinstance(pairs[0], list) or not all(
+                isinstance(kv, list) and len(kv) == 2 and isinstance(kv[0], str) for kv in pairs[0]):
+            raise yaml.constructor.ConstructorError(None, None, "an OrderedDict that is not key-value pairs",
+                                                    node.start_mark)
+        return dict(pairs[0])
+
+    Loader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", ordered)
+    try:
+        return yaml.load(path.read_text(), Loader=Loader)   # noqa: S506  SafeLoader subclass: no code runs
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
+        raise ModelFileError(f"{path}: cannot be read as RL Zoo's args.yml ({type(e).__name__}: "
+                             f"{str(e)[:200]}); allowed: the file rl_zoo3.train writes, or pass algo=") from None
+
+
+def rl_zoo_args(p):
+    """The ``args.yml`` RL Zoo wrote for the run of model ``p``, or None where there is none.
+
+    RL Zoo saves ``<log>/<algo>/<env>_<n>/<env>.zip`` (also ``best_model.zip``, ``rl_model_<N>_steps.zip``)
+    beside ``<env>_<n>/<env>/args.yml`` and ``config.yml``.
+
+    :param p: the model's path.
+    :returns: ``(path of args.yml, its content as a dict)`` or None.
+    :raises ModelFileError: the file is unreadable, holds code tags, or is not a mapping.
+    """
+    d = p.parent
+    found = [d / p.stem / "args.yml"] if (d / p.stem / "args.yml").is_file() else sorted(
+        c for c in d.glob("*/args.yml") if c.is_file())
+    if not found:
+        return None
+    if len(found) > 1:
+        raise ModelFileError(f"{p}: several RL Zoo args.yml beside it ({[str(c) for c in found]}); pass algo=")
+    args = _safe_yaml(found[0])
+    if not isinstance(args, dict):
+        raise ModelFileError(f"{found[0]}: holds a YAML {type(args).__name__}; allowed: RL Zoo's mapping of the "
+                             f"train command's arguments")
+    return found[0], args
+
+
+def _rl_zoo_algorithm(p):
+    """The algorithm class named by RL Zoo's ``args.yml`` for model ``p`` (None: no RL Zoo run files)."""
+    got = rl_zoo_args(p)
+    if got is None:
+        return None
+    where, args = got
+    name = args.get("algo")
+    if name not in RL_ZOO_ALGOS:
+        raise ModelFileError(f"{where}: algo = {name!r} is invalid; allowed: one of RL Zoo's {sorted(RL_ZOO_ALGOS)}")
+    return algorithm(RL_ZOO_ALGOS[name], f"{where}: algo")
+
+
 def load_sb3(path, algo=None, device="cpu", env=None, vecnormalize=None, trust_pickles=False):
     """Load a Stable-Baselines3 model saved by python -m tissue_env.training.sb3,
     python -m tissue_env.training.zoo or RL Zoo.  ``algo`` (e.g. "PPO") is read
-    from the sidecar ``<path>.json`` when not given.  With ``env`` (an env,
+    from the sidecar ``<path>.json`` when not given, or from RL Zoo's own
+    ``args.yml`` (:func:`rl_zoo_args`, read without running code).  With ``env`` (an env,
     or a registered id), the model's observation and action spaces must
     equal the env's: a model trained on ``TherapySymmetric-v0`` (actions in
     [-1, 1]) would otherwise act on ``Therapy-v0`` with its actions taken as
@@ -204,7 +255,7 @@ def load_sb3(path, algo=None, device="cpu", env=None, vecnormalize=None, trust_p
     are only in a pickle is refused (ModelFileError saying to pass ``trust_pickles=True``).
 
     :param path: the model ``.zip`` (the name without ``.zip`` too).
-    :param algo: the algorithm's name (default: the sidecar's ``algo``).
+    :param algo: the algorithm's name (default: the sidecar's ``algo``, else RL Zoo's ``args.yml``).
     :param device: torch's device for the policy.
     :param env: an env or a registered id whose spaces the model must have.
     :param vecnormalize: the path of the VecNormalize statistics (a pickle; needs ``trust_pickles``).
@@ -225,10 +276,13 @@ def load_sb3(path, algo=None, device="cpu", env=None, vecnormalize=None, trust_p
     if meta is not None:
         labelled = next((f"{k} = {meta[k]!r}" for k in ("algo", "label", "sb3_algo")
                          if isinstance(meta.get(k), str) and meta[k].endswith(NORM)), None)
-    if algo is None:
+    zoo_cls = _rl_zoo_algorithm(p) if algo is None and meta is None else None
+    if zoo_cls is not None:
+        cls = zoo_cls
+    elif algo is None:
         if meta is None:
-            raise ModelFileError(f"{p}: the algorithm is unknown: its sidecar {mp} is missing; pass algo='PPO' "
-                                 f"(or the algorithm used)")
+            raise ModelFileError(f"{p}: the algorithm is unknown: no sidecar {mp} and no RL Zoo args.yml beside it; "
+                                 f"pass algo='PPO' (or the algorithm used)")
         key = "sb3_algo" if "sb3_algo" in meta else "algo"
         if key not in meta:
             raise ModelFileError(f"{mp}: no 'algo' key (keys {sorted(meta)}); allowed: 'algo' naming the "

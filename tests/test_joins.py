@@ -96,14 +96,17 @@ def test_one_scripted_agent_shared_by_two_interleaved_envs_is_refused():
 def test_torchrl_gymenv_builds_every_task_id():
     """torchrl's ``GymEnv(id)`` passes ``frameskip`` and drops it only when the TypeError reads like Python's own
     'unexpected keyword argument'; every task id must build and roll out."""
+    import torch
     from torchrl.envs import GymEnv
     from torchrl.envs.utils import check_env_specs
 
     from tissue_env.envs import TASK_CARDS
 
+    torch.manual_seed(0)   # torchrl's random actions
     for card in TASK_CARDS.values():
         env = GymEnv(f"tissue_env/{card.id}", n0=40, horizon=4, warmup=0)
-        td = env.rollout(3)
+        env.set_seed(0)
+        td = env.rollout(3, break_when_any_done=False)   # a random dose may end an episode early: it resets
         assert td["next", "reward"].shape == (3, 1) and np.isfinite(td["next", "reward"].numpy()).all()
         env.close()
     env = GymEnv("tissue_env/TherapyEasy-v0")

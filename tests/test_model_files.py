@@ -132,7 +132,8 @@ def test_missing_and_misplaced_paths_say_what_they_are(saved, tmp_path):
         load_sb3(p)
     (tmp_path / "x").mkdir()
     q = _copy(saved, tmp_path / "x")   # a zip without final.json
-    with pytest.raises(ModelFileError, match=rf"^{q}: the algorithm is unknown: its sidecar .*final\.json is missing"):
+    unknown = rf"^{q}: the algorithm is unknown: no sidecar .*final\.json and no RL Zoo args\.yml"
+    with pytest.raises(ModelFileError, match=unknown):
         load_sb3(q)
     with pytest.raises(ValueError, match=r"^algo = 'Nope' is invalid"):   # the argument, not the file
         load_sb3(q, algo="Nope")
@@ -258,3 +259,37 @@ def test_a_pickle_beside_a_model_is_not_opened_unless_the_caller_trusts_it(saved
     with pytest.raises(ModelFileError, match=r"holds a TextIOWrapper"):
         load_sb3(p, trust_pickles=True)
     assert marker.exists()   # what trust_pickles=True means: the caller vouches for the file
+
+
+def _rl_zoo_run(saved, tmp_path, args_text):
+    """A folder laid out as rl_zoo3.train leaves it: <run>/<env>.zip and <run>/<env>/args.yml, no sidecar."""
+    d, _, _ = saved
+    run = tmp_path / "ppo" / "tissue_env-TherapyEasy-v0_1"
+    (run / "tissue_env-TherapyEasy-v0").mkdir(parents=True)
+    shutil.copyfile(d / "final.zip", run / "tissue_env-TherapyEasy-v0.zip")
+    (run / "tissue_env-TherapyEasy-v0" / "args.yml").write_text(args_text)
+    return run / "tissue_env-TherapyEasy-v0.zip"
+
+
+def test_an_rl_zoo_run_loads_without_algo(saved, tmp_path):
+    """RL Zoo writes the algorithm into args.yml (a YAML OrderedDict): load_sb3 reads it there."""
+    from collections import OrderedDict
+
+    import yaml
+
+    p = _rl_zoo_run(saved, tmp_path, yaml.dump(OrderedDict([("algo", "ppo"), ("env", ENV_ID), ("seed", 0)])))
+    m = load_sb3(p, env=ENV_ID)
+    assert type(m).__name__ == "PPO"
+    (p.parent / p.stem / "args.yml").write_text(yaml.dump(OrderedDict([("algo", "dqnx"), ("env", ENV_ID)])))
+    with pytest.raises(ModelFileError, match="args.yml: algo = 'dqnx' is invalid"):
+        load_sb3(p)
+
+
+def test_an_rl_zoo_args_file_cannot_run_code(saved, tmp_path):
+    """RL Zoo's enjoy reads args.yml with yaml.UnsafeLoader; load_sb3 reads it with SafeLoader plus the one
+    OrderedDict tag RL Zoo writes, so a crafted file is refused and its payload never runs."""
+    marker = tmp_path / "ran"
+    p = _rl_zoo_run(saved, tmp_path, f"!!python/object/apply:os.system [\"touch {marker}\"]\n")
+    with pytest.raises(ModelFileError, match="args.yml: cannot be read"):
+        load_sb3(p)
+    assert not marker.exists()

@@ -156,5 +156,5 @@ def test_rl_zoo_trains_and_replays_a_task_id_with_the_shipped_file(tmp_path):
     # the package's own loader finds RL Zoo's statistics and its algorithm (args.yml) and applies them
     from agents import NormalizedObservations, load_sb3
 
-    agent = load_sb3(run / "tissue_env-TherapyToxicity-v0.zip", env=TOX)
+    agent = load_sb3(run / "tissue_env-TherapyToxicity-v0.zip", env=TOX, trust_pickles=True)   # our own run
     assert isinstance(agent, NormalizedObservations)

@@ -32,6 +32,51 @@ def _make_env(task, overrides):
     return TherapyEnv(task, **(overrides or {}))
 
 
+class NormalizedObservations:
+    """A model trained on normalised observations (SB3's ``VecNormalize``
+    with ``norm_obs=True``), acting on raw ones: each observation is mapped to
+    ``clip((obs - mean) / sqrt(var + epsilon), -clip_obs, clip_obs)`` with
+    the statistics frozen at the end of training (saved in the model's
+    ``final.json`` as ``obs_norm``), then handed to the model.  Spaces and
+    recurrent state pass through.
+
+    It lives with the evaluation (not in ``agents``, which re-exports it) so
+    that the training library can wrap its checkpoints without importing
+    the controllers above it.
+
+    :param model: anything with SB3's ``predict`` and an ``observation_space``.
+    :param mean: the observations' mean, of the model's observation shape.
+    :param var: their variance (>= 0), same shape.
+    :param epsilon: added to the variance before the square root (> 0).
+    :param clip_obs: the bound of the normalised observation (> 0).
+    :raises ValueError: for statistics of another shape, or not finite.
+    """
+
+    def __init__(self, model, mean, var, epsilon=1e-8, clip_obs=10.0):
+        self.model = model
+        self.mean = np.asarray(mean, np.float64)
+        self.scale = np.sqrt(np.asarray(var, np.float64) + float(epsilon))
+        self.clip_obs = float(clip_obs)
+        if self.mean.shape != model.observation_space.shape or self.scale.shape != self.mean.shape:
+            raise ValueError(f"obs_norm: mean {self.mean.shape} / var {self.scale.shape} do not match the model's "
+                             f"observation space {model.observation_space.shape}")
+        if not (np.all(np.isfinite(self.mean)) and np.all(np.isfinite(self.scale)) and np.all(self.scale > 0)
+                and np.isfinite(self.clip_obs) and self.clip_obs > 0):
+            raise ValueError(f"obs_norm: mean, var (>= 0), epsilon and clip_obs (> 0) must be finite; got mean "
+                             f"{self.mean.tolist()}, sqrt(var + epsilon) {self.scale.tolist()}, clip_obs "
+                             f"{self.clip_obs!r}")
+        self.observation_space = model.observation_space
+        self.action_space = model.action_space
+
+    def normalize(self, obs):
+        o = np.clip((np.asarray(obs, np.float64) - self.mean) / self.scale, -self.clip_obs, self.clip_obs)
+        return o.astype(np.float32)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.model.predict(self.normalize(obs), state=state, episode_start=episode_start,
+                                  deterministic=deterministic)
+
+
 OUTCOMES = ("extinct", "fixed", "progression", "toxicity", "collapse", "horizon", "error")
 
 

@@ -44,33 +44,16 @@ import numpy as np
 from studies import report
 from studies.benchmark import rl_report
 from tissue_env import cli
-from tissue_env.envs import env_id as task_id
+from tissue_env.envs.catalog import THERAPY_TASKS, best_constant, task_id
 from tissue_env.evaluation import Interval, evaluate, outcomes, paired, summary, wilson
 from tissue_env.training.zoo import LONG_SUFFIX
 
 SCRIPT = "-m studies.benchmark.leaderboard"
-TASKS = ("resistance", "toxicity", "collateral", "hidden")
+TASKS = THERAPY_TASKS
 SCRIPTED = ("no_therapy", "full_dose", "best_constant", "threshold", "mean_field", "mixture", "reference", "oracle")
 
 
 FAILED = ("fixed", "progression", "toxicity", "collapse", "error")   # the outcomes the "failed" columns count
-
-
-def best_constant(task, results="results"):
-    """The task's best constant dose on TRAIN_SEEDS (results/discrimination.json, else found again)."""
-    store = Path(results) / "discrimination.json"
-    if store.exists():
-        saved = json.loads(store.read_text())
-        if task in saved:
-            return [float(x) for x in saved[task]["row"]["best_constant"]]
-    from agents import ConstantDose
-    from studies.tasks.discrimination import levels_for
-    from tissue_env.envs.therapy_env import make_registered
-    from tissue_env.evaluation import TRAIN_SEEDS, best_constants, constant_grid
-
-    k = len(make_registered(task_id(task)).config.therapies)
-    (d, _), = best_constants(ConstantDose, task_id(task), constant_grid(k, levels_for(k)), TRAIN_SEEDS[:24])
-    return list(d)
 
 
 def scripted_agent(task, name, results="results"):
@@ -87,7 +70,7 @@ def scripted_agent(task, name, results="results"):
     if name == "full_dose":
         return lambda c: ConstantDose(c, [1.0] * k), None
     if name == "best_constant":
-        d = best_constant(task, results)
+        d = best_constant(task)
         return lambda c: ConstantDose(c, d), None
     if name == "threshold":
         f0 = cfg.f0 + getattr(cfg, "f_resistant", 0.0)

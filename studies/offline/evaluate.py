@@ -40,19 +40,19 @@ def _set_threads():
 def factories(task, models):
     """{candidate name: (factory(config) -> agent, cache key)} of one task."""
     import agents
-    from agents.behaviour import behaviour_policy, best_constant
-    from tissue_env.envs.presets import preset
+    from agents.behaviour import behaviour_policy
+    from tissue_env.envs.catalog import best_constant
     from tissue_env.offline.grid import OnGrid
 
     tid = data.task_id(task)
-    best = best_constant(tid, len(preset(data.task_name(task)).therapies))
+    best = best_constant(tid)
     out = {
         "no-therapy": (lambda cfg: agents.NoTherapy(cfg), "no-therapy"),
-        "best-constant": (lambda cfg: agents.ConstantDose(cfg, best_constant(tid, len(cfg.therapies))),
+        "best-constant": (lambda cfg: agents.ConstantDose(cfg, best_constant(tid)),
                           f"best-constant:{best}"),
         "threshold": (lambda cfg: agents.Threshold(cfg), "threshold"),
         "reference": (lambda cfg: agents.reference_policy(tid, cfg), "reference"),
-        "best-constant@grid": (lambda cfg: OnGrid(agents.ConstantDose(cfg, best_constant(tid, len(cfg.therapies))),
+        "best-constant@grid": (lambda cfg: OnGrid(agents.ConstantDose(cfg, best_constant(tid)),
                                                   cfg), f"best-constant@grid:{best}"),
         "reference@grid": (lambda cfg: OnGrid(agents.reference_policy(tid, cfg), cfg), "reference@grid"),
     }

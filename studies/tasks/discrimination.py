@@ -27,6 +27,7 @@ from agents import ConstantDose, PhenotypeInference, ToxicityAware, reference_po
 from studies import report
 from tissue_env import cli
 from tissue_env.envs import env_id
+from tissue_env.envs.catalog import THERAPY_TASKS, write_best_constants
 from tissue_env.envs.tasks import TASK_CARDS
 from tissue_env.envs.therapy_env import make_registered
 from tissue_env.evaluation import (
@@ -42,7 +43,7 @@ from tissue_env.evaluation import (
     t_interval,
 )
 
-TASKS = ("resistance", "toxicity", "collateral", "hidden")
+TASKS = THERAPY_TASKS
 
 
 class _ToxOracle(ToxicityAware):
@@ -129,6 +130,18 @@ def parse_args(argv=None):
     return cli.parse(ap, "-m studies.tasks.discrimination", argv)
 
 
+def package_constants(saved):
+    """The package data of :func:`tissue_env.envs.catalog.best_constant` from this study's rows.
+
+    :param saved: results/discrimination.json's content (task -> {"row": ...}).
+    :returns: ``{task: {"best_constant", "chosen_on", "command"}}``.
+    """
+    return {name: {"best_constant": [float(x) for x in e["row"]["best_constant"]],
+                   "chosen_on": f"the grid on the first {e['row']['n_select']} TRAIN_SEEDS, its best 5 on the first "
+                                f"{e['row']['n_valid']} VALID_SEEDS",
+                   "command": e["row"]["command"]} for name, e in saved.items()}
+
+
 def run_study(args):
     test = list(TEST_SEEDS[: args.test])
     sel = list(TRAIN_SEEDS[: args.select])
@@ -142,6 +155,7 @@ def run_study(args):
         report.say(json.dumps(row))
         store.parent.mkdir(parents=True, exist_ok=True)
         store.write_text(json.dumps(saved, default=lambda o: o.item() if isinstance(o, np.generic) else o))
+        write_best_constants(package_constants(saved))
     lines = report.header(
         "Do the therapy tasks discriminate?", args.command,
         "Per task: the constant grid (11 levels for one therapy, 6 per therapy otherwise) scored on the first "

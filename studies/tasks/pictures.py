@@ -27,10 +27,11 @@ import numpy as np
 
 from studies import report
 from tissue_env import cli
+from tissue_env.envs.catalog import THERAPY_TASKS
 
 SCRIPT = "-m studies.tasks.pictures"
 DEFAULT_TASK = "tissue_env/Therapy-v0"
-TASKS = ("resistance", "toxicity", "collateral", "hidden")
+TASKS = THERAPY_TASKS
 TYPE_NAMES = ("resident", "mutant", "resistant mutant")
 ENDINGS = {"fixed": "the mutant took over", "extinct": "the mutant is gone"}   # the env's end reasons, in words
 

@@ -30,26 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..envs.catalog import THERAPY_TASKS as TASKS  # noqa: F401  (the one task list)
+from ..envs.catalog import task_id, task_name  # noqa: F401
+
 FIDELITY = "faster"
-TASKS = ("resistance", "toxicity", "collateral", "hidden")
 EXTRA_INFO = ("behaviour_prob", "action_index", "clinician", "patient")
-
-
-def task_id(task: str) -> str:
-    from ..envs import ENV_IDS
-
-    if task in ENV_IDS:
-        return task
-    for k, v in ENV_IDS.items():
-        if v == task:
-            return k
-    raise ValueError(f"task = {task!r} is invalid; allowed: {list(TASKS)} or their ids")
-
-
-def task_name(task: str) -> str:
-    from ..envs import ENV_IDS
-
-    return ENV_IDS.get(task, task)
 
 
 def dataset_id(task: str, behaviour: str) -> str:

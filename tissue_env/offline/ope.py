@@ -289,7 +289,8 @@ def doubly_robust(eps, probs, Q):
     Q = np.asarray(Q)
     N = sum(len(e["action"]) for e in eps)
     if Q.ndim != 2 or len(Q) != N or not np.isfinite(Q).all():
-        raise ValueError(f"doubly_robust: Q has shape {Q.shape}{'' if np.isfinite(Q).all() else ' and a non-finite value'}"
+        nonfinite = "" if np.isfinite(Q).all() else " and a non-finite value"
+        raise ValueError(f"doubly_robust: Q has shape {Q.shape}{nonfinite}"
                          f"; allowed: finite values of shape ({N}, grid size), one row per logged decision")
     out, j = [], 0
     for e, p in zip(eps, probs):
