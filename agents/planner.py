@@ -38,6 +38,7 @@ returns the record ``evaluate`` gives per seed.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import time
@@ -83,13 +84,23 @@ class Planner:
     :param fidelity: the level (:data:`~tissue_env.envs.config.FIDELITY`) the copies step at, applied to the
         live env's configuration ("reference": the env's own; "fast": twice its dt).
     :param seed: the planner's own randomness (candidate draws and the futures' seeds), an integer >= 0.
+    :param tail: control steps every rollout goes on after its plan (>= 0; default 0), so that a plan is scored by
+        where it leaves the patient too: with ``tail_policy`` None, the plan's last dose held; else that policy's.
+    :param tail_policy: None, or a scripted agent (``predict``, e.g. ``agents.reference_policy(task, config)``)
+        that doses the tail: a rollout planner on that base policy, which improves on it when the futures are
+        enough.  Its memory follows the live episode (it sees every observation of it and of each rollout) and
+        is copied into each rollout.
     :raises ValueError: any parameter outside what is allowed (named, with its value), before anything is set.
     """
 
     def __init__(self, horizon=4, hold=5, candidates=16, futures=2, iterations=2, method="cem", elite_frac=0.25,
-                 fidelity="fast", seed=0):
+                 fidelity="fast", seed=0, tail=0, tail_policy=None):
         horizon = _int("horizon", horizon, 1)
         hold = _int("hold", hold, 1)
+        tail = _int("tail", tail, 0)
+        if tail_policy is not None and not callable(getattr(tail_policy, "predict", None)):
+            raise ValueError(f"tail_policy = {tail_policy!r} is invalid; allowed: None or an agent with SB3's "
+                             f"predict(obs, state, episode_start, deterministic) built for the env's config")
         candidates = _int("candidates", candidates, 1)
         futures = _int("futures", futures, 1)
         iterations = _int("iterations", iterations, 1)
@@ -108,7 +119,7 @@ class Planner:
         if fidelity not in FIDELITY:
             raise ValueError(f"fidelity = {fidelity!r} is invalid; allowed: {list(FIDELITY)}")
         self.horizon, self.hold, self.candidates, self.futures = horizon, hold, candidates, futures
-        self.iterations = iterations
+        self.iterations, self.tail, self.tail_policy = iterations, tail, tail_policy
         self.method, self.elite_frac, self.fidelity, self.seed = method, float(elite_frac), fidelity, seed
         self.n_elite = max(1, int(math.ceil(self.elite_frac * candidates)))
         self._future_seeds = [int(np.random.SeedSequence([seed, 1, j]).generate_state(1)[0]) for j in
@@ -118,8 +129,9 @@ class Planner:
 
     @property
     def budget(self) -> int:
-        """Simulated control steps per control step of the episode: horizon x candidates x futures x iterations
-        (a decision, every ``hold`` steps, simulates ``hold`` times as many)."""
+        """The planning budget, horizon x candidates x futures x iterations: without a tail, the simulated control
+        steps per control step of the episode (a decision, every ``hold`` steps, simulates ``hold`` times as many;
+        a tail adds ``tail x candidates x futures x iterations`` per decision)."""
         return self.horizon * self.candidates * self.futures * self.iterations
 
     def reset(self):
@@ -128,6 +140,8 @@ class Planner:
         # an episode is known by its tissue (reset builds a new one; a step never replaces it)
         self._warm = None      # (tissue, control step it is for, the previous plan shifted by one block)
         self._now = None       # (tissue, the control steps it is for, the doses being held)
+        self._tail_seen = None  # (tissue, control step) the tail policy's memory was last brought to
+        self._tail_state = None
         self.last_score = None  # the mean return over its futures of the last plan chosen
 
     # ------------------------------------------------------------ planning
@@ -148,8 +162,14 @@ class Planner:
                 if plan_cfg is not base.config:
                     e.config = e.core.cfg = plan_cfg
                 core, ret, end = e.core, 0.0, False
+                # the tail policy reads each observation once, when it would act on it: the live one now (its
+                # memory, copied), then every one of the rollout's
+                pol, st, first = self.tail_policy, copy.deepcopy(self._tail_state), True
                 for d in seq:
                     for _ in range(self.hold):
+                        if pol is not None and not first:
+                            st = self._follow(pol, e.observation(), st, False)[1]
+                        first = False
                         r, term, trunc, _, _ = core.step(d)
                         ret += r
                         if term or trunc:
@@ -157,8 +177,39 @@ class Planner:
                             break
                     if end:
                         break
+                for _ in range(0 if end else self.tail):
+                    if pol is None:
+                        dose = seq[-1]
+                    else:
+                        a, st = self._follow(pol, e.observation(), st, False)
+                        dose = base.codec.doses(a)
+                    r, term, trunc, _, _ = core.step(dose)
+                    ret += r
+                    if term or trunc:
+                        break
                 scores[c] += ret
         return scores / len(self._future_seeds)
+
+    @staticmethod
+    def _follow(pol, obs, state, start):
+        """The tail policy's (action, memory) after one observation, its memory passed in explicitly."""
+        a, new = pol.predict(obs, [state], np.array([start]), deterministic=True)
+        return a, (new[0] if new is not None else None)
+
+    def _track(self, base):
+        """Bring the tail policy's memory to the live env's current observation (once per control step)."""
+        core = base.core
+        at = (core.tissue, core.t)
+        if self.tail_policy is None or self._tail_seen == at:
+            return
+        prev = self._tail_seen
+        start = prev is None or prev[0] is not core.tissue or prev[1] != core.t - 1
+        if start and core.t != 0:
+            raise RuntimeError(f"the planner's tail policy has not seen this episode's control steps before "
+                               f"{core.t}: call act() from the episode's first step on (reset() starts one)")
+        self._tail_state = self._follow(self.tail_policy, base.observation(), None if start else self._tail_state,
+                                        start)[1]
+        self._tail_seen = at
 
     @staticmethod
     def _corners(k):
@@ -183,6 +234,7 @@ class Planner:
         """
         base = _base(env)
         base.core.check_steppable()
+        self._track(base)
         codec, k, H, C = base.codec, base.core.k, self.horizon, self.candidates
         plan_cfg = self._plan_config(base.config)
         warm = None
@@ -230,6 +282,7 @@ class Planner:
         # within the block of the last plan, in the same episode (its tissue): the doses held
         if now is not None and now[0] is base.core.tissue and base.core.t in now[1]:
             base.core.check_steppable()
+            self._track(base)
             return base.codec.action(now[2])
         return base.codec.action(self.plan(env))
 

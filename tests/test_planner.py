@@ -100,3 +100,35 @@ def test_planner_refuses_an_env_that_cannot_step():
     env = make_registered("easy")
     with pytest.raises(RuntimeError, match="before reset"):
         p.act(env)
+
+
+class _Recorder:
+    """A scripted tail policy that doses (1, 0) and records how many observations it was shown and whether each
+    began an episode (its memory is the count since the episode's start)."""
+
+    def __init__(self):
+        self.starts = []
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        self.starts.append(bool(episode_start[0]))
+        seen = 1 if episode_start[0] or state[0] is None else state[0] + 1
+        return np.array([1.0, 0.0], np.float32), [seen]   # one observation in, one action out (SB3)
+
+
+def test_a_tail_policy_scores_plans_by_where_they_leave_the_patient():
+    """With a tail, every rollout goes on under the tail policy after its plan; the policy's memory follows the
+    live episode from its first step (an act() joining mid-episode is refused), and the live env is untouched."""
+    env = make_registered("easy")
+    rec = _Recorder()
+    planner = Planner(horizon=1, hold=5, candidates=2, futures=1, iterations=1, seed=0, tail=3, tail_policy=rec)
+    ret, doses, _ = _planned(env, planner, 0)
+    assert np.isfinite(ret) and len(doses) == env.config.horizon
+    assert rec.starts.count(True) == 1   # the live episode's first observation, once
+    assert len(rec.starts) > env.config.horizon   # the rollouts' tails asked it too
+    planner.reset()
+    env.reset(seed=1)
+    env.step(env.action_space.sample())
+    with pytest.raises(RuntimeError, match="tail policy has not seen"):
+        planner.act(env)
+    with pytest.raises(ValueError, match="tail_policy"):
+        Planner(tail=1, tail_policy=object())
