@@ -283,3 +283,218 @@ def test_broken_offline_model_folders_are_refused_naming_the_file(offline_model,
     assert not bad
     assert len(res) >= 59 and sum(v == "refused" for v in res.values()) >= 58
     assert not (tmp_path / "pt_ran").exists()
+
+
+# ------------------------------------------------------------------ point 6: Minari datasets checked on load
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """A two-episode toxicity dataset as tissue_env.offline.data writes it, and its transitions."""
+    pytest.importorskip("minari")
+    pytest.importorskip("h5py")
+    from studies.offline.datasets import clinic
+    from tissue_env.offline import data
+
+    root = tmp_path_factory.mktemp("datasets") / "intact"
+    eps = data.generate("toxicity", clinic("toxicity", "random"), episodes=2, workers=1, progress=False)
+    data.write_dataset(eps, "toxicity", "random", root)
+    return root, _transitions(data.load("toxicity", "random", root))
+
+
+def _transitions(ds):
+    import gymnasium as gym
+
+    from tissue_env.offline import data
+    from tissue_env.offline.grid import DoseGrid
+
+    env = gym.make(TASK, fidelity=data.FIDELITY)
+    tr = data.transitions(ds, DoseGrid(env.unwrapped.config))
+    env.close()
+    return tr
+
+
+def _broken_datasets(root, flips=25, seed=0):
+    """(name, edit of a copied dataset folder -> the path the refusal must name): the attacks on a dataset."""
+    from tissue_env.offline import data
+
+    base = "tissue_env/toxicity/random-v0"
+    h5, md, ck = f"{base}/data/main_data.hdf5", f"{base}/data/metadata.json", f"{base}/{data.CHECKSUMS}"
+    size = (root / h5).stat().st_size
+    rng = np.random.default_rng(seed)
+
+    def raw(rel, f):
+        def edit(d):
+            p = d / rel
+            b = p.read_bytes()
+            p.write_bytes(f(b))
+            return p
+        return edit
+
+    def flip(at, bit):
+        return raw(h5, lambda b: b[:at] + bytes([b[at] ^ (1 << bit)]) + b[at + 1:])
+
+    def meta(f):
+        def edit(d):
+            p = d / md
+            m = json.loads(p.read_text())
+            f(m)
+            p.write_text(json.dumps(m))
+            return p
+        return edit
+
+    def remove(rel, named=None):
+        def edit(d):
+            (d / rel).unlink()
+            return d / (named or rel)
+        return edit
+
+    def add(d):
+        (d / base / "data" / "extra.bin").write_bytes(b"x")
+        return d / base / "data" / "extra.bin"
+
+    cases = [("hdf5 half", raw(h5, lambda b: b[:len(b) // 2])), ("hdf5 one byte short", raw(h5, lambda b: b[:-1])),
+             ("hdf5 empty", raw(h5, lambda b: b"")), ("hdf5 one byte more", raw(h5, lambda b: b + b"\0")),
+             ("hdf5 zeroed block", raw(h5, lambda b: b[:size // 2] + bytes(4096) + b[size // 2 + 4096:])),
+             ("hdf5 garbage", raw(h5, lambda b: b"\x89HDF\r\n\x1a\n" + bytes(range(256)) * 4)),
+             ("hdf5 missing", remove(h5)), ("metadata missing", remove(md)),
+             ("metadata truncated", raw(md, lambda b: b[: len(b) // 2])), ("metadata empty", raw(md, lambda b: b"")),
+             ("metadata not utf-8", raw(md, lambda b: b"\xff\xfe" + b)),
+             ("metadata list", raw(md, lambda b: b"[" + b + b"]")),
+             ("metadata episodes", meta(lambda m: m.update(total_episodes=5))),
+             ("metadata steps", meta(lambda m: m.update(total_steps=-1))),
+             ("metadata no obs space", meta(lambda m: m.pop("observation_space"))),
+             ("metadata obs space", meta(lambda m: m.update(observation_space='{"type": "Box", "dtype": "float32", '
+                                                                                  '"shape": [3], "low": [0, 0, 0], '
+                                                                                  '"high": [1, 1, 1]}'))),
+             ("metadata format", meta(lambda m: m.update(data_format="arrow"))),
+             ("metadata no format", meta(lambda m: m.pop("data_format"))),
+             ("metadata env spec module", meta(lambda m: m.update(env_spec=m["env_spec"].replace(
+                 "tissue_env.envs.therapy_env:make_registered", "evil_mod:make")))),
+             ("metadata version", meta(lambda m: m.update(minari_version="99"))),
+             ("extra file", add),
+             ("checksums missing", remove(ck, named=base)), ("checksums corrupt", raw(ck, lambda b: b[:10])),
+             ("checksums list", raw(ck, lambda b: b"[]")),
+             ("checksums wrong", raw(ck, lambda b: b.replace(b'"sha256": "', b'"sha256": "0', 1)))]
+    for i in range(flips):
+        at, bit = int(rng.integers(size)), int(rng.integers(8))
+        cases.append((f"hdf5 bit flip {i} (byte {at}, bit {bit})", flip(at, bit)))
+    return cases
+
+
+def attack_datasets(root, intact, tmp_path, flips=25, seed=0, manifest=False):
+    """Every broken dataset of :func:`_broken_datasets`, each in a copy of ``root``: ``refused``
+    (DatasetFileError naming the broken file), ``clean`` (loads with the intact transitions) or ``bad``.
+    With ``manifest``, the dataset's checksums.json is removed and the checksums come from a manifest entry."""
+    import shutil
+
+    from tissue_env.offline import data
+
+    out = {}
+    entry = {"files": data._file_records("toxicity", "random", root)}
+    for i, (name, edit) in enumerate(_broken_datasets(root, flips, seed)):
+        if manifest and name.startswith("checksums"):
+            continue
+        d = tmp_path / f"d{i}"
+        shutil.copytree(root, d)
+        if manifest:
+            (d / "tissue_env/toxicity/random-v0" / data.CHECKSUMS).unlink()
+        named = str(edit(d))
+        try:
+            got = _transitions(data.load("toxicity", "random", d, manifest=entry if manifest else None))
+        except data.DatasetFileError as e:
+            out[name] = "refused" if named in str(e) else f"bad: names another file: {e}"
+        except Exception as e:   # noqa: BLE001  what the attack looks for
+            out[name] = f"bad: {type(e).__name__}: {str(e)[:200]}"
+        else:
+            same = all(np.array_equal(got[k], intact[k], equal_nan=True) for k in intact)
+            out[name] = "clean" if same else "bad: loaded with other transitions"
+        shutil.rmtree(d)
+    return out
+
+
+def test_an_intact_dataset_loads_against_its_checksums_or_the_manifest(dataset, tmp_path):
+    import shutil
+
+    from tissue_env.offline import data
+
+    root, intact = dataset
+    assert [p.name for p in data.verify("toxicity", "random", root)] == ["main_data.hdf5", "metadata.json"]
+    d = tmp_path / "copy"
+    shutil.copytree(root, d)
+    (d / "tissue_env/toxicity/random-v0" / data.CHECKSUMS).unlink()
+    with pytest.raises(data.DatasetFileError, match="no checksums to check it against"):
+        data.load("toxicity", "random", d)
+    man = tmp_path / "manifest.json"
+    data.write_manifest([{"dataset_id": data.dataset_id("toxicity", "random"),
+                          "files": data._file_records("toxicity", "random", d)}], man)
+    got = _transitions(data.load("toxicity", "random", d, manifest=man))
+    assert all(np.array_equal(got[k], intact[k], equal_nan=True) for k in intact)
+    assert data.load("toxicity", "random", d, verify_files=False).total_episodes == 2
+
+
+def test_broken_datasets_are_refused_naming_the_file(dataset, tmp_path):
+    """Before: 14 of 42 broken datasets gave raw h5py / json / KeyError / AssertionError naming no file, and
+    1 of 25 bit flips changed observations silently (the checksums were written, never read)."""
+    root, intact = dataset
+    res = attack_datasets(root, intact, tmp_path)
+    bad = {k: v for k, v in res.items() if v != "refused"}
+    assert not bad, bad
+    assert len(res) == 50
+    res = attack_datasets(root, intact, tmp_path / "m", flips=5, manifest=True)
+    bad = {k: v for k, v in res.items() if v != "refused"}
+    assert not bad, bad
+
+
+# ------------------------------------------------------------------ point 7: train_offline reruns
+def _train_offline(root, models, capsys, *more):
+    from studies.offline import train as offline_train
+
+    offline_train.main(["--root", str(root), "--models", str(models), "--manifest", str(models / "none.json"),
+                        "--tasks", "toxicity", "--behaviours", "random", "--learners", "bc", "--steps", "5",
+                        "--hidden", "16", "--workers", "1", *more])
+    return capsys.readouterr().out
+
+
+def test_train_offline_reruns_after_a_truncated_final_json_or_policy(dataset, tmp_path, capsys, monkeypatch):
+    """Before: a truncated final.json crashed every rerun (JSONDecodeError), and a truncated policy.pt beside an
+    intact final.json was reported "kept" (load_offline then refused it)."""
+    import agents
+
+    root, _ = dataset
+    models = tmp_path / "m"
+    d = models / "toxicity" / "bc-random"
+    assert "1 trained" in _train_offline(root, models, capsys)
+    assert f"{d}: kept" in _train_offline(root, models, capsys)
+    fj, pt = d / "final.json", d / "policy.pt"
+    fj.write_text(fj.read_text()[:30])
+    out = _train_offline(root, models, capsys)
+    assert f"{fj} is unreadable (JSONDecodeError): trained again" in out and "1 trained" in out
+    agents.load_offline(d)
+    pt.write_bytes(pt.read_bytes()[:100])
+    out = _train_offline(root, models, capsys)
+    assert "is not the one" in out and "1 trained" in out and "kept" not in out
+    agents.load_offline(d)
+    meta = json.loads(fj.read_text())   # a final.json of before policy_sha256: the folder is loaded to judge
+    meta.pop("policy_sha256")
+    fj.write_text(json.dumps(meta))
+    pt.write_bytes(pt.read_bytes()[:100])
+    out = _train_offline(root, models, capsys)
+    assert "policy.pt: cannot be read" in out and "1 trained" in out
+    agents.load_offline(d)
+
+    # a kill in the middle of writing policy.pt leaves the model there before it whole
+    import torch
+
+    good = pt.read_bytes()
+    real = torch.save
+
+    def killed(obj, f, *a, **k):
+        real(obj, f, *a, **k)
+        with open(f, "r+b") as fh:
+            fh.truncate(50)
+        raise Killed
+
+    monkeypatch.setattr(torch, "save", killed)
+    with pytest.raises(Killed):
+        _train_offline(root, models, capsys, "--force")
+    monkeypatch.setattr(torch, "save", real)
+    assert pt.read_bytes() == good and f"{d}: kept" in _train_offline(root, models, capsys)

@@ -125,13 +125,13 @@ def run_ope(job):
     from tissue_env.offline import ope
     from tissue_env.offline.grid import DoseGrid
 
-    task, b, root, models, fqe_steps = job
+    task, b, root, models, fqe_steps, manifest = job
     facs = factories(task, models)
     _set_threads()
     env = gym.make(data.task_id(task), fidelity=data.FIDELITY)
     cfg = env.unwrapped.config
     grid = DoseGrid(cfg)
-    eps = ope.episodes(data.load(task, b, root))
+    eps = ope.episodes(data.load(task, b, root, manifest=manifest))
     names = [n for n in ope_candidates(b) if n in facs]
     cands = {n: facs[n][0](cfg) for n in names}
     t = time.perf_counter()
@@ -152,6 +152,8 @@ def parse_args(argv=None):
     ap = parser(__doc__, workers=True)
     ap.add_argument("--root", default="data/offline")
     ap.add_argument("--models", default="models/offline")
+    ap.add_argument("--manifest", default="results/offline_manifest.json",
+                    help="the datasets' checksums (default: results/offline_manifest.json)")
     ap.add_argument("--tasks", nargs="+", default=list(data.TASKS), choices=list(data.TASKS))
     ap.add_argument("--n-test", type=int, default=N_TEST)
     ap.add_argument("--fqe-steps", type=int, default=8000)
@@ -207,7 +209,7 @@ def run_study(args):
                         o["info"].get("keys", keys) == keys:
                     kept.append((b, o["estimates"], dict(o["info"], keys=keys)))   # the same candidates: kept
                 else:
-                    jobs.append((task, b, args.root, args.models, args.fqe_steps))
+                    jobs.append((task, b, args.root, args.models, args.fqe_steps, args.manifest))
             if args.workers <= 1:
                 done = map(run_ope, jobs)
             else:

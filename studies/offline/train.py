@@ -5,9 +5,16 @@ model goes to models/offline/<task>/<learner>-<behaviour>/ (policy.pt and
 final.json: the task id, the behaviour that made the data, the dataset id,
 the observation statistics, the grid, the hyper-parameters, the loss log,
 the seconds and the commit).  A model whose final.json already records the
-same dataset checksum and steps is kept (``--force`` trains it again)."""
+same dataset checksum and steps, and whose folder loads (``agents.load_offline``:
+every field and tensor checked) with the policy.pt it records (SHA-256), is
+kept (``--force`` trains it again); an unreadable final.json or a policy.pt
+that is not the one it records is trained again, with a line saying why.
+Both files are written atomically, policy.pt first: a kill leaves the old
+model or a new policy.pt that its final.json does not record.  Every dataset
+is checked against the manifest's checksums (or its own) before it is read."""
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing as mp
 import subprocess
@@ -35,6 +42,45 @@ def checksum(task, behaviour, manifest):
     return ",".join(f["sha256"][:16] for f in e.get("files", []) if f["path"].endswith(".hdf5"))
 
 
+def sha256(p) -> str:
+    return hashlib.sha256(Path(p).read_bytes()).hexdigest()
+
+
+def kept(folder, task, sha, steps, hidden):
+    """Why the model in ``folder`` must be trained (again), or None when it is kept: its final.json is read and
+    matches (dataset checksum, steps, hidden units), and the folder loads (``agents.load_offline``) with the
+    policy.pt its final.json records.
+
+    :param folder: the model folder.
+    :param task: the task name.
+    :param sha: the dataset's checksum as :func:`checksum` gives it.
+    :param steps: the gradient steps asked for.
+    :param hidden: the hidden units asked for.
+    :returns: None, or a reason (a string).
+    """
+    import agents
+
+    f = Path(folder) / "final.json"
+    if not f.exists():
+        return "new"
+    try:
+        old = json.loads(f.read_text())
+    except (OSError, ValueError) as e:
+        return f"{f} is unreadable ({type(e).__name__}): trained again"
+    if not isinstance(old, dict):
+        return f"{f} holds a JSON {type(old).__name__}: trained again"
+    if old.get("dataset_sha256") != sha or old.get("steps") != steps or old.get("hidden") != hidden:
+        return "another dataset, steps or hidden units"
+    pt = Path(folder) / "policy.pt"
+    if "policy_sha256" in old and (not pt.is_file() or sha256(pt) != old["policy_sha256"]):
+        return f"{pt} is not the one {f} records (truncated, or a kill between the two writes): trained again"
+    try:
+        agents.load_offline(folder, env=data.make_env(task))
+    except agents.ModelFileError as e:
+        return f"{str(e)[:300]}: trained again"
+    return None
+
+
 def model_dir(models, task, learner, behaviour):
     return Path(models) / data.task_name(task) / f"{learner}-{behaviour}"
 
@@ -42,22 +88,25 @@ def model_dir(models, task, learner, behaviour):
 def train_one(job):
     import torch
 
+    from tissue_env._files import atomic_path, write_text
     from tissue_env.offline.grid import DoseGrid
 
-    task, behaviour, learner, root, models, steps, seed, sha, hidden = job
-    ds = data.load(task, behaviour, root)
+    task, behaviour, learner, root, models, steps, seed, sha, hidden, manifest = job
+    ds = data.load(task, behaviour, root, manifest=manifest)
     env = data.make_env(task)
     grid = DoseGrid(env.unwrapped.config)
     tr = data.transitions(ds, grid)
     nets, meta = fit(learner, tr, grid.n, grid.k, steps=steps, seed=seed, hyper={"hidden": hidden})
     out = model_dir(models, task, learner, behaviour)
     out.mkdir(parents=True, exist_ok=True)
-    torch.save(policy_net(learner, nets).state_dict(), out / "policy.pt")
+    with atomic_path(out / "policy.pt") as tmp:
+        torch.save(policy_net(learner, nets).state_dict(), tmp)
     final = {"schema": "tissue_env.offline_model/1", "task_id": data.task_id(task), "learner": learner,
              "behaviour": behaviour, "dataset_id": data.dataset_id(task, behaviour), "dataset_sha256": sha,
              "dataset_episodes": int(ds.total_episodes), "fidelity": data.FIDELITY,
-             "grid_levels": grid.n_levels, "hidden": hidden, "commit": commit(), **meta}
-    (out / "final.json").write_text(json.dumps(final, indent=1) + "\n")
+             "grid_levels": grid.n_levels, "hidden": hidden, "commit": commit(),
+             "policy_sha256": sha256(out / "policy.pt"), **meta}
+    write_text(out / "final.json", json.dumps(final, indent=1) + "\n")
     env.close()
     return f"{out}: {meta['seconds']:.0f} s, {meta['n_transitions']} transitions"
 
@@ -88,14 +137,16 @@ def run_study(args):
         for b in args.behaviours:
             sha = checksum(task, b, man)
             for lr in args.learners:
-                f = model_dir(args.models, task, lr, b) / "final.json"
-                if f.exists() and not args.force:
-                    old = json.loads(f.read_text())
-                    if old.get("dataset_sha256") == sha and old.get("steps") == args.steps and \
-                            old.get("hidden") == args.hidden:
-                        print(f"{f.parent}: kept")
+                folder = model_dir(args.models, task, lr, b)
+                if not args.force:
+                    why = kept(folder, task, sha, args.steps, args.hidden)
+                    if why is None:
+                        print(f"{folder}: kept")
                         continue
-                jobs.append((task, b, lr, args.root, args.models, args.steps, args.seed, sha, args.hidden))
+                    if why.endswith("trained again"):
+                        print(f"{folder}: {why}")
+                jobs.append((task, b, lr, args.root, args.models, args.steps, args.seed, sha, args.hidden,
+                             args.manifest))
     jobs.sort(key=lambda j: j[2] not in ("iql", "td3bc"))   # the slow learners first: the pool ends together
     if args.workers <= 1:
         for j in jobs:

@@ -200,32 +200,170 @@ def write_dataset(episodes, task: str, behaviour: str, root, fidelity: str = FID
                                              f"TRAIN_SEEDS at fidelity {fidelity!r}; infos carry behaviour_prob, "
                                              f"action_index, clinician and patient"),
                 requirements=["tissue_env"])
+        write_checksums(task, behaviour, root)
     env.close()
     return ds
 
 
-def load(task: str, behaviour: str, root):
+class DatasetFileError(ValueError):
+    """A dataset file is missing, damaged (its size or SHA-256 is not the one recorded when it was written) or
+    cannot be read as a Minari dataset; the message names the file and what is wrong."""
+
+
+CHECKSUMS = "checksums.json"   # beside the dataset's data/ folder: what write_dataset wrote, file by file
+
+
+def _sha256(p) -> str:
+    h = hashlib.sha256()
+    with open(p, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _file_records(task: str, behaviour: str, root) -> list:
+    return [{"path": str(p.relative_to(root)), "bytes": p.stat().st_size, "sha256": _sha256(p)}
+            for p in dataset_files(task, behaviour, root)]
+
+
+def write_checksums(task: str, behaviour: str, root):
+    """Record the size and SHA-256 of every file of the dataset in ``<root>/<dataset id>/checksums.json``
+    (atomically), which :func:`load` checks.
+
+    :param task: a task name or id.
+    :param behaviour: the behaviour's label.
+    :param root: the Minari datasets folder.
+    :returns: the records written (a list of ``{"path", "bytes", "sha256"}``, paths relative to ``root``).
+    """
+    from .._files import write_json
+
+    recs = _file_records(task, behaviour, root)
+    write_json(Path(root) / dataset_id(task, behaviour) / CHECKSUMS,
+               {"schema": "tissue_env.offline_checksums/1", "dataset_id": dataset_id(task, behaviour),
+                "files": recs}, indent=1)
+    return recs
+
+
+def _recorded(task: str, behaviour: str, root, manifest):
+    """(where the checksums come from, their file records): the manifest's entry of the dataset when
+    ``manifest`` (a path, the manifest's object or one entry) lists it, else the dataset's checksums.json."""
+    did = dataset_id(task, behaviour)
+    if manifest is not None:
+        where = manifest if isinstance(manifest, (str, os.PathLike)) else "the manifest given"
+        if isinstance(manifest, (str, os.PathLike)):
+            if Path(manifest).exists():
+                try:
+                    manifest = json.loads(Path(manifest).read_text())
+                except (OSError, ValueError) as e:
+                    raise DatasetFileError(f"{where}: cannot be read as the datasets' manifest "
+                                           f"({type(e).__name__}: {str(e)[:200]})") from None
+            else:
+                manifest = {}
+        entry = manifest.get("datasets", {}).get(did) if isinstance(manifest, dict) and "datasets" in manifest \
+            else manifest
+        if isinstance(entry, dict) and "files" in entry:
+            return f"{where} (entry {did})", entry["files"]
+    side = Path(root) / did / CHECKSUMS
+    if not side.exists():
+        raise DatasetFileError(f"{Path(root) / did}: no checksums to check it against (no {CHECKSUMS}, and no "
+                               f"manifest entry given); allowed: a dataset written by tissue_env.offline.data "
+                               f"(which records them), manifest= the manifest listing it, or verify=False for "
+                               f"a dataset you trust as it is (docs/trust.md)")
+    try:
+        rec = json.loads(side.read_text())
+        files = rec["files"]
+        if not isinstance(files, list):
+            raise TypeError(f"files is a {type(files).__name__}")
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise DatasetFileError(f"{side}: cannot be read as the dataset's checksums ({type(e).__name__}: "
+                               f"{str(e)[:200]}); make the dataset again") from None
+    return str(side), files
+
+
+def verify(task: str, behaviour: str, root, manifest=None) -> list:
+    """Check every file of a dataset against the size and SHA-256 recorded when it was written.
+
+    :param task: a task name or id.
+    :param behaviour: the behaviour's label.
+    :param root: the Minari datasets folder.
+    :param manifest: the manifest listing the dataset (``results/offline_manifest.json``: a path, its object
+        or the dataset's entry); where it does not list the dataset, the dataset's own ``checksums.json``.
+    :returns: the paths checked.
+    :raises DatasetFileError: a recorded file is missing or differs, a file is not recorded, or there are no
+        checksums; the message names the file.
+    """
+    root = Path(root)
+    where, files = _recorded(task, behaviour, root, manifest)
+    listed = set()
+    for f in files:
+        try:
+            p, size, sha = root / f["path"], int(f["bytes"]), str(f["sha256"])
+        except (KeyError, TypeError, ValueError):
+            raise DatasetFileError(f"{where}: a record {f!r:.120} is invalid; allowed: "
+                                   f"{{'path', 'bytes', 'sha256'}}") from None
+        listed.add(p)
+        if not p.is_file():
+            raise DatasetFileError(f"{p}: missing (recorded in {where})")
+        if p.stat().st_size != size:
+            raise DatasetFileError(f"{p}: {p.stat().st_size} bytes where {where} records {size}: truncated or "
+                                   f"changed since it was written; make the dataset again")
+        if _sha256(p) != sha:
+            raise DatasetFileError(f"{p}: its SHA-256 is not the one {where} records: corrupt or changed since "
+                                   f"it was written; make the dataset again")
+    extra = [p for p in dataset_files(task, behaviour, root) if p not in listed]
+    if extra or not listed:
+        raise DatasetFileError(f"{extra[0] if extra else root / dataset_id(task, behaviour)}: "
+                               f"{'not recorded in ' + where if extra else 'no files recorded in ' + where}; "
+                               f"allowed: the files written with the dataset")
+    return sorted(listed)
+
+
+def load(task: str, behaviour: str, root, manifest=None, verify_files: bool = True):
+    """The Minari dataset of ``task`` and ``behaviour`` under ``root``, its files checked first.
+
+    Trust (docs/trust.md): Minari reads JSON (metadata, spaces, the env spec, which is not made) and HDF5
+    arrays (h5py): nothing in a dataset runs code.  The checksums find damaged files (a truncated or
+    bit-flipped HDF5 file, edited metadata), which Minari would read as wrong numbers or fail on without
+    naming the file; they prove where a dataset came from only when ``manifest`` is a manifest you trust.
+
+    :param task: a task name or id.
+    :param behaviour: the behaviour's label.
+    :param root: the Minari datasets folder.
+    :param manifest: see :func:`verify`.
+    :param verify_files: check the files (:func:`verify`) before Minari reads them.
+    :returns: a ``minari.MinariDataset``.
+    :raises DatasetFileError: a file fails :func:`verify`, or Minari cannot read the dataset; the message
+        names the file.
+    """
     import minari
 
+    if verify_files:
+        verify(task, behaviour, root, manifest)
+    folder = Path(root) / dataset_id(task, behaviour) / "data"
     with minari_root(root):
-        return minari.load_dataset(dataset_id(task, behaviour))
+        try:
+            ds = minari.load_dataset(dataset_id(task, behaviour))
+            ds.total_episodes   # noqa: B018  (reads the HDF5 file's header)
+        except Exception as e:   # noqa: BLE001  h5py's OSError, json's, KeyError, AssertionError, ...
+            raise DatasetFileError(f"{folder}: cannot be read as a Minari dataset ({type(e).__name__}: "
+                                   f"{str(e)[:200]})") from None
+    return ds
 
 
 def dataset_files(task: str, behaviour: str, root):
+    """The dataset's files under ``root`` (what Minari wrote; not :data:`CHECKSUMS`)."""
     base = Path(root) / dataset_id(task, behaviour)
-    return sorted(p for p in base.rglob("*") if p.is_file())
+    return sorted(p for p in base.rglob("*") if p.is_file() and p != base / CHECKSUMS)
 
 
 def manifest_entry(task: str, behaviour: str, root, episodes, seconds, workers, fidelity=FIDELITY):
-    files = dataset_files(task, behaviour, root)
     steps = int(sum(len(e["rewards"]) for e in episodes))
     rets = np.array([e["rewards"].sum() for e in episodes])
     return {"dataset_id": dataset_id(task, behaviour), "task_id": task_id(task), "behaviour": behaviour,
             "fidelity": fidelity, "patients": "train", "episodes": len(episodes), "steps": steps,
             "return_mean": float(rets.mean()), "return_std": float(rets.std()),
             "seconds": round(float(seconds), 1), "workers": workers,
-            "files": [{"path": str(p.relative_to(root)), "bytes": p.stat().st_size,
-                       "sha256": hashlib.sha256(p.read_bytes()).hexdigest()} for p in files]}
+            "files": _file_records(task, behaviour, root)}
 
 
 def make(task, behaviour, make_policy, root, episodes=1000, workers=2, fidelity=FIDELITY, progress=True):
@@ -275,10 +413,17 @@ def transitions(dataset, grid):
 
 
 def write_manifest(entries, path):
+    """Add ``entries`` to the manifest at ``path`` (written atomically: a kill leaves the old one or the new).
+
+    :param entries: manifest entries (:func:`manifest_entry`).
+    :param path: the manifest's path.
+    """
+    from .._files import write_text
+
     path = Path(path)
     old = json.loads(path.read_text()) if path.exists() else {}
     old.setdefault("schema", "tissue_env.offline_manifest/1")
     ds = old.setdefault("datasets", {})
     for e in entries:
         ds[e["dataset_id"]] = e
-    path.write_text(json.dumps(old, indent=1, sort_keys=True) + "\n")
+    write_text(path, json.dumps(old, indent=1, sort_keys=True) + "\n")
