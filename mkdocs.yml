@@ -57,6 +57,7 @@ nav:
   - Environments: envs.md
   - Therapy tasks: tasks.md
   - Benchmark: benchmark.md
+  - Where things stand: results.md
   - Offline RL: offline.md
   - Simulator: simulator.md
   - Numerics: numerics.md

@@ -134,3 +134,28 @@ def test_d3rlpy_loads_a_dataset_with_get_minari_and_learns_from_it(tmp_path, mon
            experiment_name="bc", logger_adapter=d3rlpy.logging.NoopAdapterFactory())
     a = bc.predict(np.asarray(eps[0]["observations"][:1], np.float32))
     assert a.shape == (1, *env.action_space.shape) and np.isfinite(a).all()
+
+
+def test_supersuit_to_sb3_with_the_public_workarounds():
+    """SuperSuit's pipeline into SB3 as docs/envs.md shows it: ``PPO(..., seed=0)`` learns (SuperSuit alone raises
+    in ``seed()``), and a horizon end reaches SB3 marked as a truncation (SuperSuit alone folds it into done)."""
+    import supersuit as ss
+    from stable_baselines3 import PPO
+
+    from tissue_env.envs import preset
+    from tissue_env.training.multiagent import IndicatedParallelEnv, sb3_vec_env
+
+    cfg = preset(action="symmetric", n0=40, horizon=3, warmup=0)
+    bare = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(IndicatedParallelEnv(cfg)), 1, num_cpus=0,
+                                 base_class="stable_baselines3")
+    with pytest.raises(AttributeError):   # SuperSuit's bug, which the wrapper works around
+        PPO("MlpPolicy", bare, seed=0, n_steps=8, batch_size=8, device="cpu")
+    venv = sb3_vec_env(IndicatedParallelEnv(cfg), n_envs=2)
+    model = PPO("MlpPolicy", venv, seed=0, n_steps=8, batch_size=8, n_epochs=1, device="cpu")
+    model.learn(16)
+    venv.reset()
+    for _ in range(3):
+        *_, dones, infos = venv.step(np.zeros((venv.num_envs, 1), np.float32))
+    assert dones.all() and all(i["TimeLimit.truncated"] for i in infos)   # the horizon: truncated, bootstrapped
+    with pytest.raises(ValueError, match="n_envs = 0 is invalid"):
+        sb3_vec_env(IndicatedParallelEnv(cfg), n_envs=0)

@@ -37,7 +37,12 @@ SCRIPT = "-m tissue_env.training.multiagent"
 
 
 class RestoreTruncation(VecEnvWrapper):
-    """Mark folded truncations for SB3 (see the module note)."""
+    """Mark the truncations SuperSuit's SB3 wrapper folds into ``done`` (see the module note), and take
+    SB3's ``seed()`` that SuperSuit's ``ConcatVecEnv`` lacks (SuperSuit's bug: ``PPO(..., seed=0)`` on
+    ``concat_vec_envs_v1`` raised ``AttributeError``): the seed goes to the next reset.
+
+    :param venv: the vector env ``supersuit.concat_vec_envs_v1(..., base_class="stable_baselines3")`` gives.
+    """
 
     TRUNCATED = ("horizon", "error")
 
@@ -70,8 +75,14 @@ class IndicatedParallelEnv(TherapyParallelEnv):
     one-hot agent indicator (0 / 1) appended to every agent's observation.
     SuperSuit's ``agent_indicator_v0`` scales its indicator to the space's
     largest bound (1e6 for these observations), which swamps an unnormalised
-    network's input.  ``seeds``: every episode's patient drawn from them (a
-    generator seeded by the first ``reset(seed=...)``), e.g. TRAIN_SEEDS."""
+    network's input.
+
+    :param config: the env's ``TherapyConfig`` (``action="symmetric"`` where the tumour plays: SuperSuit pads
+        every agent's box to [-1, 1]).
+    :param tumour: whether the adaptive tumour is an agent.
+    :param seeds: None, or the patients every episode's is drawn from (a generator seeded by the first
+        ``reset(seed=...)``), e.g. ``TRAIN_SEEDS``.
+    """
 
     def __init__(self, config, tumour=False, seeds=None):
         super().__init__(config, tumour=tumour)
@@ -93,6 +104,27 @@ class IndicatedParallelEnv(TherapyParallelEnv):
         if seed is not None:
             self._seed_rng = np.random.default_rng(seed)
         return super().reset(seed=int(self._seed_rng.choice(self._seeds)), options=options)
+
+
+def sb3_vec_env(parallel_env, n_envs=1):
+    """A PettingZoo parallel env as an SB3 vector env through SuperSuit, with the package's workarounds:
+    ``pettingzoo_env_to_vec_env_v1`` (one vector entry per agent), ``concat_vec_envs_v1(n_envs,
+    base_class="stable_baselines3")`` in this process, then :class:`RestoreTruncation` (truncations marked for
+    SB3's bootstrap; ``seed()`` that SuperSuit's vector env lacks).  Needs the ``rl`` extra (SuperSuit).
+
+    :param parallel_env: a :class:`~tissue_env.envs.TherapyParallelEnv` (e.g. :class:`IndicatedParallelEnv` for
+        one shared policy).
+    :param n_envs: copies of the env side by side (an integer >= 1).
+    :returns: the SB3 ``VecEnv`` (``n_envs`` x agents entries).
+    :raises ValueError: ``n_envs`` below 1.
+    """
+    import supersuit as ss
+
+    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+        raise ValueError(f"n_envs = {n_envs!r} is invalid; allowed: an integer >= 1")
+    venv = ss.pettingzoo_env_to_vec_env_v1(parallel_env)
+    venv = ss.concat_vec_envs_v1(venv, n_envs, num_cpus=0, base_class="stable_baselines3")
+    return RestoreTruncation(venv)
 
 
 def make_env(args, seed=None):
@@ -133,16 +165,13 @@ def main(argv=None):
     ap.add_argument("--torch-threads", type=int, default=None,
                     help="torch intra-op threads (default: $TISSUE_TORCH_THREADS or 1: the envs keep the cores)")
     args = cli.parse(ap, SCRIPT, argv)
-    import supersuit as ss
     from stable_baselines3 import PPO
 
     from tissue_env.training import torch_threads
 
     threads = torch_threads(args.torch_threads)
 
-    venv = ss.pettingzoo_env_to_vec_env_v1(make_env(args))
-    venv = ss.concat_vec_envs_v1(venv, args.n_envs, num_cpus=0, base_class="stable_baselines3")
-    venv = RestoreTruncation(venv)
+    venv = sb3_vec_env(make_env(args), args.n_envs)
     model = PPO("MlpPolicy", venv, seed=args.seed, device="cpu", verbose=0, n_steps=256, batch_size=256)
     c0 = time.perf_counter()
     model.learn(total_timesteps=args.timesteps, progress_bar=not args.no_progress)
