@@ -498,3 +498,91 @@ def test_train_offline_reruns_after_a_truncated_final_json_or_policy(dataset, tm
         _train_offline(root, models, capsys, "--force")
     monkeypatch.setattr(torch, "save", real)
     assert pt.read_bytes() == good and f"{d}: kept" in _train_offline(root, models, capsys)
+
+
+# ------------------------------------------------------------------ point 8: the search, once per folder
+@pytest.fixture
+def fake_search(monkeypatch):
+    """tune with its zoo runs replaced by a stand-in (value = 1 + learning_rate; the baseline 0.5) that
+    records its calls; ``kill_at`` (a list of trial numbers) makes those runs die like a killed process."""
+    pytest.importorskip("optuna")
+    from tissue_env.training import tune
+
+    calls = {"trials": [], "baseline": 0, "kill_at": []}
+
+    def train(task, family, budget, folder, hyper, seed):
+        folder.mkdir(parents=True, exist_ok=True)   # as the zoo run does
+        if hyper is None:
+            calls["baseline"] += 1
+            return 0.5, {"curve": [{"mean": 0.5}], "wall_s": 0.0}
+        calls["trials"].append(seed)
+        if seed in calls["kill_at"]:
+            raise Killed
+        v = 1.0 + hyper["learning_rate"]
+        return v, {"curve": [{"mean": v}], "wall_s": 0.0}
+
+    monkeypatch.setattr(tune, "_train", train)
+    return tune, calls
+
+
+def _tune_args(tmp_path, trials):
+    return ["--task", "toxicity", "--family", "PPO", "--budget", "128", "--valid", "2", "--out", str(tmp_path),
+            "--trials", str(trials)]
+
+
+def test_a_second_search_on_the_same_folder_is_refused(fake_search, tmp_path):
+    """Before: two tune processes on one --out each ran --trials trials and both trained the baseline."""
+    from tissue_env._files import FolderLockedError, folder_lock
+
+    tune, calls = fake_search
+    with folder_lock(tmp_path / "toxicity-PPO.lock", "a search"):   # the first process, mid-search
+        with pytest.raises(FolderLockedError, match=r"toxicity-PPO\.lock: the search toxicity-PPO .* is in use "
+                                                    r"by another process"):
+            tune.main(_tune_args(tmp_path, 2))
+    assert calls == {"trials": [], "baseline": 0, "kill_at": []}
+    tune.main(_tune_args(tmp_path, 1))
+    tune.main(_tune_args(tmp_path / "other", 1))   # another folder is another search
+    assert calls["trials"] == [0, 0] and calls["baseline"] == 2
+
+
+def test_the_baseline_is_trained_once_and_a_truncated_one_again_with_a_warning(fake_search, tmp_path):
+    """Before: a truncated baseline.json crashed every rerun (JSONDecodeError)."""
+    tune, calls = fake_search
+    first = tune.main(_tune_args(tmp_path, 1))
+    tune.main(_tune_args(tmp_path, 2))
+    assert calls["baseline"] == 1 and calls["trials"] == [0, 1]
+    done = tmp_path / "trials" / "toxicity-PPO-baseline" / "baseline.json"
+    for broken in (done.read_text()[:20], "[]", json.dumps({"value": float("nan"), "hyper": {}, "curve": [],
+                                                             "wall_s": 0})):
+        done.write_text(broken)
+        with pytest.warns(tune.BaselineWarning, match=rf"{done}: is|{done} is .*: the baseline is trained again"):
+            again = tune.main(_tune_args(tmp_path, 2))
+        assert again["baseline"] == first["baseline"] and json.loads(done.read_text())["value"] == 0.5
+    assert calls["baseline"] == 4 and calls["trials"] == [0, 1]
+
+
+def test_a_killed_trial_is_trained_again_once_even_when_resumed_at_once(fake_search, tmp_path):
+    """Before: a trial killed and resumed within the heartbeat's grace (180 s) stayed RUNNING and was never
+    retried: the resumed search drew new parameters instead."""
+    import optuna
+
+    tune, calls = fake_search
+    calls["kill_at"] = [1]
+    with pytest.raises(Killed):
+        tune.main(_tune_args(tmp_path, 3))
+    study = optuna.load_study(study_name="toxicity-PPO", storage=tune.storage(tmp_path / "toxicity-PPO.db"))
+    killed = study.trials[1]
+    assert killed.state == optuna.trial.TrialState.RUNNING   # as a killed process leaves it
+    calls["kill_at"] = [2]   # the retry (trial 2) is killed too: it is not retried a second time
+    with pytest.raises(Killed):
+        tune.main(_tune_args(tmp_path, 3))
+    study = optuna.load_study(study_name="toxicity-PPO", storage=tune.storage(tmp_path / "toxicity-PPO.db"))
+    assert study.trials[1].state == optuna.trial.TrialState.FAIL and study.trials[2].params == killed.params
+    calls["kill_at"] = []
+    out = tune.main(_tune_args(tmp_path, 3))
+    study = optuna.load_study(study_name="toxicity-PPO", storage=tune.storage(tmp_path / "toxicity-PPO.db"))
+    states = [t.state.name for t in study.trials]
+    assert states == ["COMPLETE", "FAIL", "FAIL", "COMPLETE", "COMPLETE"], states
+    assert [t["number"] for t in out["trials"]] == [0, 3, 4]
+    assert study.trials[3].params != killed.params   # restarted once: trial 3 is a new draw
+    assert calls["trials"] == [0, 1, 2, 3, 4] and calls["baseline"] == 1

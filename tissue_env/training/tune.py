@@ -12,7 +12,11 @@ validation mean (the same rule that picks a run's ``final.zip``).  The study
 lives in ``<out>/<task>-<family>.db`` (SQLite): a stopped search resumes
 where it was (its sampler seeded by the trials it holds, so the new trials
 are new draws), a finished trial is never trained again, and the interrupted
-one restarts once (:func:`storage`).  Writes
+one restarts once (:func:`retry_interrupted`, and Optuna's heartbeat,
+:func:`storage`).  One process per search: a second one on the same
+``--out``, task and family is refused with a message naming the folder
+(:func:`tissue_env._files.folder_lock` on ``<out>/<task>-<family>.lock/``),
+so the trials are not run twice and the baseline is trained once.  Writes
 ``<out>/<task>-<family>.json`` (every trial, the best parameters as SB3
 keyword arguments, the budget spent, and the baseline: the zoo's own
 ``HYPER`` trained and scored the same way, which a search result must beat
@@ -23,10 +27,13 @@ use :data:`zoo.HYPER`.  No test patient is used.
 from __future__ import annotations
 
 import json
+import math
 import shutil
+import warnings
 from pathlib import Path
 
 from tissue_env import cli
+from tissue_env._files import folder_lock, write_json
 
 SCRIPT = "-m tissue_env.training.tune"
 HEARTBEAT_S, GRACE_S = 60, 180   # a trial beats every minute; three missed beats mean its process is gone
@@ -78,29 +85,90 @@ def objective(task, family, budget, out):
     return run
 
 
+BASELINE_KEYS = ("value", "hyper", "curve", "wall_s")
+
+
+class BaselineWarning(UserWarning):
+    """A cached baseline.json could not be used and the baseline is trained again (the message says why)."""
+
+
+def _read_baseline(done):
+    """The cached baseline in ``done``, or None (with a :class:`BaselineWarning` naming the file) when it is
+    unreadable or malformed: a kill while it was written (before it was written atomically), or an edit."""
+    try:
+        got = json.loads(done.read_text())
+    except (OSError, ValueError) as e:
+        why = f"unreadable ({type(e).__name__}: {str(e)[:100]})"
+    else:
+        if not isinstance(got, dict) or any(k not in got for k in BASELINE_KEYS):
+            why = f"not a baseline (allowed: a JSON object with {list(BASELINE_KEYS)})"
+        elif isinstance(got["value"], bool) or not isinstance(got["value"], (int, float)) or \
+                not math.isfinite(got["value"]):
+            why = f"value = {got['value']!r:.40} is invalid (allowed: a finite number)"
+        else:
+            return got
+    warnings.warn(f"{done} is {why}: the baseline is trained again", BaselineWarning, stacklevel=3)
+    return None
+
+
 def baseline(task, family, budget, out):
     """The zoo's own :data:`zoo.HYPER` trained and scored exactly as a trial (same budget, checkpoints and
     validation seeds): what a search result must beat to be worth adopting.  Cached in
-    ``<out>/trials/<task>-<family>-baseline/baseline.json``; a stopped one starts again."""
+    ``<out>/trials/<task>-<family>-baseline/baseline.json`` (written atomically); a stopped one starts again,
+    and so does one whose baseline.json cannot be used (a :class:`BaselineWarning` names the file and why).
+
+    :param task: the zoo task.
+    :param family: the zoo family.
+    :param budget: env steps.
+    :param out: the search's folder (a :class:`~pathlib.Path`).
+    :returns: ``{"value", "hyper", "curve", "wall_s"}``.
+    """
     from tissue_env.training import zoo
 
     folder = out / "trials" / f"{task}-{family}-baseline"
     done = folder / "baseline.json"
     if done.exists():
-        return json.loads(done.read_text())
+        got = _read_baseline(done)
+        if got is not None:
+            return got
     value, res = _train(task, family, budget, folder, None, 0)   # seed 0, as trial 0
     got = {"value": value, "hyper": zoo.HYPER[family.removesuffix(zoo.NORM)], "curve": res["curve"],
            "wall_s": res["wall_s"]}
-    done.write_text(json.dumps(got, indent=1))
+    done.parent.mkdir(parents=True, exist_ok=True)
+    write_json(done, got, indent=1)
     return got
+
+
+def retry_interrupted(study):
+    """Fail every trial the study holds as RUNNING and queue its parameters once more (Optuna's
+    ``RetryHeartbeatStaleTrialCallback``, which counts the retries: a trial restarts once).  Called with the
+    search's lock held, so that a RUNNING trial is one whose process is gone, however recently it beat (the
+    heartbeat alone waits :data:`GRACE_S`, and a search resumed sooner left the trial RUNNING for good).
+
+    :param study: the Optuna study.
+    :returns: the numbers of the trials failed.
+    """
+    import optuna
+
+    storage = study._storage
+    retry = storage.get_heartbeat_stale_trial_callback() if hasattr(storage, "get_heartbeat_stale_trial_callback") \
+        else None
+    failed = []
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        try:
+            storage.set_trial_state_values(t._trial_id, state=optuna.trial.TrialState.FAIL)
+        except optuna.exceptions.UpdateFinishedTrialError:
+            continue
+        failed.append(t.number)
+        if retry is not None:
+            retry(study, storage.get_trial(t._trial_id))
+    return failed
 
 
 def storage(path):
     """The study's SQLite storage with Optuna's trial heartbeat: a trial whose process died (killed, machine
     restarted) stops beating, the next trial start marks it failed after :data:`GRACE_S` and queues its
     parameters once more (``RetryHeartbeatStaleTrialCallback``), so an interrupted trial restarts once."""
-    import warnings
-
     import optuna
 
     with warnings.catch_warnings():   # Optuna marks the heartbeat experimental (since 2.9)
@@ -111,8 +179,12 @@ def storage(path):
 
 
 def main(argv=None):
-    import optuna
+    """The search's command line (the module docstring).
 
+    :param argv: the arguments (default: the process's).
+    :returns: the summary written to ``<out>/<task>-<family>.json``.
+    :raises FolderLockedError: another process runs the same search on this ``--out``.
+    """
     from tissue_env.training import zoo
 
     ap = cli.parser(__doc__, out="models/tune")
@@ -124,10 +196,23 @@ def main(argv=None):
     args = cli.parse(ap, SCRIPT, argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    zoo.CURVE_SEEDS = args.valid
     name = f"{args.task}-{args.family}"
+    with folder_lock(out / f"{name}.lock", f"the search {name} (its study, trials and baseline in {out})"):
+        return _search(args, out, name)
+
+
+def _search(args, out, name):
+    import optuna
+
+    from tissue_env.training import zoo
+
+    zoo.CURVE_SEEDS = args.valid
     study = optuna.create_study(study_name=name, storage=storage(out / (name + ".db")), direction="maximize",
                                 load_if_exists=True)
+    again = retry_interrupted(study)
+    if again:
+        cli.say(f"{name}: trial(s) {again} were left running by a process that is gone: each is trained again "
+                f"once")
     # seeded by the trials already in the study: a resumed search with the first call's seed would draw the
     # first call's parameters again (TPE's start-up trials are random draws from the seeded generator)
     study.sampler = optuna.samplers.TPESampler(seed=len(study.trials))
@@ -144,7 +229,7 @@ def main(argv=None):
                "baseline": {k: base[k] for k in ("value", "hyper", "wall_s")},
                "best_minus_baseline": best.value - base["value"],
                "env_steps_spent": args.budget * (len(trials) + 1), "valid_seeds": args.valid}
-    (out / f"{name}.json").write_text(json.dumps(summary, indent=1))
+    write_json(out / f"{name}.json", summary, indent=1)
     print(json.dumps(summary["best"], indent=1))
     return summary
 
