@@ -272,27 +272,7 @@ def load_sb3(path, algo=None, device="cpu", env=None, vecnormalize=None, trust_p
 
     p = _model_path(path)
     mp, meta = _read_meta(p)
-    labelled = None   # the '-norm' label that says the model was trained behind VecNormalize
-    if meta is not None:
-        labelled = next((f"{k} = {meta[k]!r}" for k in ("algo", "label", "sb3_algo")
-                         if isinstance(meta.get(k), str) and meta[k].endswith(NORM)), None)
-    zoo_cls = _rl_zoo_algorithm(p) if algo is None and meta is None else None
-    if zoo_cls is not None:
-        cls = zoo_cls
-    elif algo is None:
-        if meta is None:
-            raise ModelFileError(f"{p}: the algorithm is unknown: no sidecar {mp} and no RL Zoo args.yml beside it; "
-                                 f"pass algo='PPO' (or the algorithm used)")
-        key = "sb3_algo" if "sb3_algo" in meta else "algo"
-        if key not in meta:
-            raise ModelFileError(f"{mp}: no 'algo' key (keys {sorted(meta)}); allowed: 'algo' naming the "
-                                 f"algorithm, or pass algo='PPO' (or the algorithm used)")
-        name = meta[key]
-        if key == "algo" and isinstance(name, str) and name.endswith(NORM):   # the zoo's "PPO-norm": SB3's PPO
-            name = name[: -len(NORM)]
-        cls = algorithm(name, f"{mp}: {key}")
-    else:
-        cls = algorithm(algo)
+    cls = _algorithm_of(p, mp, meta, algo)
     _check_zip(p)
     try:
         model = cls.load(p, device=device)
@@ -303,7 +283,57 @@ def load_sb3(path, algo=None, device="cpu", env=None, vecnormalize=None, trust_p
     if env is not None:
         trained_on = meta.get("env") if meta is not None and isinstance(meta.get("env"), str) else None
         check_spaces(model, env, trained_on=trained_on)
-    shape = model.observation_space.shape
+    stats = _statistics(p, mp, meta, model.observation_space.shape, vecnormalize, trust_pickles)
+    return NormalizedObservations(model, **stats) if stats is not None else model
+
+
+def _algorithm_of(p, mp, meta, algo):
+    """The algorithm class of model ``p``: ``algo`` where given, else RL Zoo's ``args.yml`` where there is no
+    sidecar, else the sidecar's ``sb3_algo`` / ``algo`` (the zoo's "PPO-norm" is SB3's PPO).
+
+    :param p: the model's path.
+    :param mp: the sidecar's path.
+    :param meta: the sidecar's content, or None.
+    :param algo: the caller's algorithm name, or None.
+    :returns: the SB3 (or sb3_contrib) class.
+    :raises ModelFileError: nothing names the algorithm, or what names it is invalid (naming the file).
+    """
+    if algo is not None:
+        return algorithm(algo)
+    if meta is None:
+        zoo_cls = _rl_zoo_algorithm(p)
+        if zoo_cls is not None:
+            return zoo_cls
+        raise ModelFileError(f"{p}: the algorithm is unknown: no sidecar {mp} and no RL Zoo args.yml beside it; "
+                             f"pass algo='PPO' (or the algorithm used)")
+    key = "sb3_algo" if "sb3_algo" in meta else "algo"
+    if key not in meta:
+        raise ModelFileError(f"{mp}: no 'algo' key (keys {sorted(meta)}); allowed: 'algo' naming the "
+                             f"algorithm, or pass algo='PPO' (or the algorithm used)")
+    name = meta[key]
+    if key == "algo" and isinstance(name, str) and name.endswith(NORM):   # the zoo's "PPO-norm": SB3's PPO
+        name = name[: -len(NORM)]
+    return algorithm(name, f"{mp}: {key}")
+
+
+def _statistics(p, mp, meta, shape, vecnormalize, trust_pickles):
+    """The observation statistics model ``p`` acts through (None: raw observations), from the sidecar's
+    ``obs_norm`` and / or a ``vecnormalize.pkl`` (read only when trusted); both present must agree.
+
+    :param p: the model's path.
+    :param mp: the sidecar's path.
+    :param meta: the sidecar's content, or None.
+    :param shape: the model's observation shape.
+    :param vecnormalize: the caller's path of the statistics pickle, or None (looked for).
+    :param trust_pickles: whether a pickle may be opened.
+    :returns: the statistics as :class:`NormalizedObservations` takes them, or None.
+    :raises ModelFileError: statistics broken, inconsistent, only in a pickle without ``trust_pickles``, or
+        missing for a model labelled ``-norm``.
+    """
+    labelled = None   # the '-norm' label that says the model was trained behind VecNormalize
+    if meta is not None:
+        labelled = next((f"{k} = {meta[k]!r}" for k in ("algo", "label", "sb3_algo")
+                         if isinstance(meta.get(k), str) and meta[k].endswith(NORM)), None)
     stats, source = None, None
     if meta is not None and meta.get("obs_norm") is not None:
         stats, source = check_stats(meta["obs_norm"], shape, f"{mp}: obs_norm"), mp
@@ -335,6 +365,4 @@ def load_sb3(path, algo=None, device="cpu", env=None, vecnormalize=None, trust_p
         raise ModelFileError(f"{mp}: {labelled} says the model was trained behind VecNormalize, but no statistics "
                              f"are there: no obs_norm in it and no vecnormalize.pkl beside {p.name}; refusing to "
                              f"act on raw observations")
-    if stats is not None:
-        model = NormalizedObservations(model, **stats)
-    return model
+    return stats
