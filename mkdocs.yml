@@ -65,6 +65,7 @@ nav:
   - Studies: studies.md
   - The paper, reproduced: report.md
   - Ray: ray.md
+  - Trust: trust.md
   - API reference:
       - tissue_env.sim: api/sim.md
       - tissue_env.envs: api/envs.md

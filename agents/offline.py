@@ -69,7 +69,7 @@ def _registered(task_id, where):
     if not isinstance(task_id, str) or ":" in task_id or task_id not in ours:
         raise ModelFileError(f"{where}: task_id = {task_id!r:.100} is invalid; allowed: a registered id of "
                              f"tissue_env ({', '.join(ours)}); a 'module:Id' would import that module and is "
-                             f"never made")
+                             f"never made (docs/trust.md)")
     return task_id
 
 
