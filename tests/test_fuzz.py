@@ -367,3 +367,178 @@ def test_fuzz_model_files(case, algo):
         obs = np.zeros(m.observation_space.shape, np.float32)
         a, _ = m.predict(obs)
         assert np.all(np.isfinite(a))
+
+
+# ------------------------------------------------ offline models, datasets and resume files (issue 33)
+_OFFLINE_TASK = "tissue_env/TherapyToxicity-v0"
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-10 ** 20, 10 ** 20) | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=20),
+    lambda inner: st.lists(inner, max_size=16) | st.dictionaries(st.text(max_size=8), inner, max_size=6),
+    max_leaves=30)
+
+
+@lru_cache(maxsize=1)
+def _offline_model():
+    """A bc model folder as studies.offline.train writes it (random weights, real observation statistics),
+    and some observations."""
+    import gymnasium as gym
+    import torch
+
+    from tissue_env.offline.grid import DoseGrid
+    from tissue_env.offline.learners import build, policy_net
+
+    env = gym.make(_OFFLINE_TASK)
+    obs = np.stack([env.reset(seed=s)[0] for s in range(4)])
+    grid = DoseGrid(env.unwrapped.config)
+    torch.manual_seed(0)
+    net = policy_net("bc", build("bc", obs.shape[1], grid.n, grid.k, 16))
+    d = _DIR / "offline_model"
+    d.mkdir(exist_ok=True)
+    torch.save(net.state_dict(), d / "policy.pt")
+    std = obs.std(0)
+    meta = {"task_id": _OFFLINE_TASK, "learner": "bc", "behaviour": "random", "dataset_id": "x",
+            "obs_mean": obs.mean(0).tolist(), "obs_std": np.where(std > 1e-6, std, 1.0).tolist(),
+            "obs_dim": obs.shape[1], "n_actions": grid.n, "k": grid.k, "grid_levels": grid.n_levels, "hidden": 16}
+    return d, meta, obs, env.action_space
+
+
+def _offline_outcome(folder, broken):
+    """Load the folder: ModelFileError naming ``broken``, or an agent whose actions are in the action space."""
+    import agents
+
+    _, _, obs, space = _offline_model()
+    try:
+        with budget():
+            agent = agents.load_offline(folder)
+    except agents.ModelFileError as e:
+        assert str(broken) in str(e), str(e)
+        event("offline model: refused naming the file")
+        return
+    acts, _ = agent.predict(obs)
+    assert all(space.contains(a) for a in acts)
+    event("offline model: loaded, actions in the space")
+
+
+@examples(60)
+@given(key=st.sampled_from(["task_id", "learner", "behaviour", "dataset_id", "obs_mean", "obs_std", "obs_dim",
+                            "n_actions", "k", "grid_levels", "hidden"]),
+       value=json_values | st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=13, max_size=15))
+def test_fuzz_offline_final_json(key, value):
+    import shutil
+
+    d, meta, _, _ = _offline_model()
+    f = _DIR / "offline_fuzz_meta"
+    shutil.rmtree(f, ignore_errors=True)
+    shutil.copytree(d, f)
+    (f / "final.json").write_text(json.dumps(dict(meta, **{key: value})))
+    _offline_outcome(f, f / "final.json")
+
+
+@examples(60)
+@given(at=st.floats(0, 1), length=st.integers(0, 64), byte=st.integers(0, 255), cut=st.booleans())
+def test_fuzz_offline_policy_bytes(at, length, byte, cut):
+    import shutil
+
+    d, meta, _, _ = _offline_model()
+    f = _DIR / "offline_fuzz_pt"
+    shutil.rmtree(f, ignore_errors=True)
+    shutil.copytree(d, f)
+    (f / "final.json").write_text(json.dumps(meta))
+    raw = (d / "policy.pt").read_bytes()
+    i = int(at * (len(raw) - 1))
+    raw = raw[:i] if cut else raw[:i] + bytes([byte]) * length + raw[i + length:]
+    (f / "policy.pt").write_bytes(raw)
+    _offline_outcome(f, f / "policy.pt")
+
+
+@lru_cache(maxsize=1)
+def _dataset():
+    from studies.offline.datasets import clinic
+    from tissue_env.offline import data
+
+    root = _DIR / "dataset"
+    eps = data.generate("toxicity", clinic("toxicity", "random"), episodes=2, workers=1, progress=False)
+    data.write_dataset(eps, "toxicity", "random", root)
+    return root
+
+
+@examples(40)
+@given(which=st.sampled_from(["data/main_data.hdf5", "data/metadata.json", "checksums.json"]), at=st.floats(0, 1),
+       length=st.integers(0, 32), byte=st.integers(0, 255), cut=st.booleans())
+def test_fuzz_datasets(which, at, length, byte, cut):
+    """A dataset with a byte range overwritten or cut is refused naming the file, or is byte-identical."""
+    pytest.importorskip("minari")
+    import shutil
+
+    from tissue_env.offline import data
+
+    root = _dataset()
+    d = _DIR / "dataset_fuzz"
+    shutil.rmtree(d, ignore_errors=True)
+    shutil.copytree(root, d)
+    p = d / "tissue_env/toxicity/random-v0" / which
+    raw = p.read_bytes()
+    i = int(at * (len(raw) - 1))
+    new = raw[:i] if cut else raw[:i] + bytes([byte]) * length + raw[i + length:]
+    p.write_bytes(new)
+    try:
+        with budget():
+            data.load("toxicity", "random", d).total_episodes   # noqa: B018
+    except data.DatasetFileError as e:
+        named = p if which != "checksums.json" else p.parent
+        assert str(named) in str(e) or (which == "checksums.json" and "checksums.json" in str(e)), str(e)
+        event("dataset: refused naming the file")
+        return
+    assert new == raw or which == "checksums.json" and json.loads(new) == json.loads(raw)
+    event("dataset: unchanged, loaded")
+
+
+@examples(60)
+@given(value=json_values, cut=st.integers(0, 200))
+def test_fuzz_zoo_progress(value, cut):
+    """A zoo run's progress.json, random or a valid one cut short: the run resumes from a valid curve or
+    starts again (a warning), never an exception."""
+    import shutil
+    import warnings
+
+    from tissue_env.training.zoo_run import ZooRun, _curve_ok
+
+    out = _DIR / "zoo_fuzz"
+    shutil.rmtree(out, ignore_errors=True)
+    (out / "checkpoints").mkdir(parents=True)
+    (out / "checkpoints" / "m_100.zip").write_bytes(b"x")
+    good = json.dumps({"curve": [{"steps": 100, "mean": -1.0, "lo": -2.0, "hi": 0.0}], "wall_s": 3.0,
+                       "resumes": []})
+    (out / "progress.json").write_text(json.dumps(value) if cut > 100 else good[:cut])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        run = ZooRun(out, None, _OFFLINE_TASK, [0], False)
+    assert _curve_ok(run.curve) and math.isfinite(run.wall) or run.curve == []
+    event("zoo progress: resumed" if run.curve else "zoo progress: starts again")
+
+
+@examples(60)
+@given(value=json_values | st.fixed_dictionaries({"value": json_values, "hyper": json_values,
+                                                  "curve": json_values, "wall_s": json_values}),
+       cut=st.integers(0, 200))
+def test_fuzz_tune_baseline(value, cut):
+    """A tune baseline.json, random or a valid one cut short: used when it is a baseline, else trained again
+    with a BaselineWarning naming the file."""
+    import warnings
+
+    pytest.importorskip("optuna")
+    from tissue_env.training import tune
+
+    p = _DIR / "baseline.json"
+    good = json.dumps({"value": -1.5, "hyper": {}, "curve": [], "wall_s": 1.0})
+    p.write_text(json.dumps(value) if cut > 100 else good[:cut])
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        got = tune._read_baseline(p)
+    if got is None:
+        assert any(issubclass(x.category, tune.BaselineWarning) and str(p) in str(x.message) for x in w)
+        event("tune baseline: trained again")
+    else:
+        assert math.isfinite(got["value"])
+        event("tune baseline: used")
