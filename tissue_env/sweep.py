@@ -46,6 +46,14 @@ _KEY = re.compile(r"^[A-Za-z0-9_.=+-]+$")
 
 @dataclass(frozen=True)
 class Run:
+    """One point of a study.
+
+    :param key: its unique name, the result file's stem (letters, digits and ``_ . = + -``).
+    :param config: what ``fn`` gets as its config (JSON-able).
+    :param seed: what ``fn`` gets as its seed.
+    :raises ValueError: for a key with other characters.
+    """
+
     key: str
     config: dict = field(default_factory=dict)
     seed: int = 0
@@ -153,7 +161,11 @@ def _read_result(path: Path, set_aside=True):
 
 def load_results(out_dir) -> dict:
     """All finished results in ``out_dir`` by key; a file that is not one (corrupt, or a stray .json) is
-    skipped with a :class:`ResultFileWarning`."""
+    skipped with a :class:`ResultFileWarning`.
+
+    :param out_dir: the sweep's folder.
+    :returns: ``{key: result object}``.
+    """
     out = {}
     for p in sorted(Path(out_dir).glob("*.json")):
         r = _read_result(p, set_aside=False)
@@ -195,17 +207,26 @@ BACKENDS = ("local", "ray")
 
 def run_sweep(runs, fn, out_dir, backend="local", workers=None, progress=True, desc="runs",
               retry_failed=True, address=None, cpus_per_run=1, match=()) -> dict:
-    """Run what is not yet done (and, with ``retry_failed``, what failed
-    before); return every result (old and new) by key.
+    """Run what is not yet done (and, with ``retry_failed``, what failed before); return every result (old and
+    new) by key.
 
-    ``match``: config keys whose stored value must equal the run's for a
-    finished result to count (e.g. a fingerprint of the model it evaluated);
-    a result computed for another value is set aside as ``<key>.json.bad-<n>``
-    with a :class:`ResultFileWarning` and computed again.
-
-    ``backend="ray"``: each run is a Ray task with ``cpus_per_run`` CPUs, on
-    the cluster at ``address`` (``ray.init(address=...)``; None starts a local
-    Ray with ``workers`` CPUs, or joins the one already initialised).
+    :param runs: the study's :class:`Run` s (unique keys).
+    :param fn: a top-level function ``fn(config, seed) -> dict`` (JSON-able), importable by the workers.
+    :param out_dir: the folder of the result files ``<key>.json`` (made if absent).
+    :param backend: ``"local"`` (a process pool here) or ``"ray"`` (Ray tasks; the ``ray`` extra).
+    :param workers: the local pool's processes, or a local Ray's CPUs (None: the CPU count).
+    :param progress: show a progress bar (tqdm) while runs are left.
+    :param desc: the progress bar's label.
+    :param retry_failed: run again the runs whose stored result is a failure.
+    :param address: the Ray cluster (``ray.init(address=...)``); None starts a local Ray with ``workers`` CPUs,
+        or joins the one already initialised.
+    :param cpus_per_run: the CPUs each Ray task reserves.
+    :param match: config keys whose stored value must equal the run's for a finished result to count (e.g. a
+        fingerprint of the model it evaluated); a result computed for another value is set aside as
+        ``<key>.json.bad-<n>`` with a :class:`ResultFileWarning` and computed again.
+    :returns: ``{key: result object}`` for every run of ``runs`` that has a result file.
+    :raises ValueError: for duplicate keys, an unknown backend or a bad ``workers``.
+    :raises ImportError: for ``backend="ray"`` without Ray.
     """
     runs = list(runs)
     keys = [r.key for r in runs]
@@ -226,6 +247,7 @@ def run_sweep(runs, fn, out_dir, backend="local", workers=None, progress=True, d
         from tqdm import tqdm
 
         bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc=desc, unit="run")
+
     def finished(key, result):
         _write_atomic(out / f"{key}.json", result)
         if bar:
@@ -238,34 +260,45 @@ def run_sweep(runs, fn, out_dir, backend="local", workers=None, progress=True, d
             for r in todo:
                 finished(*_call(fn, r))
         else:
-            # spawn: workers import the package fresh (numba's threads are not fork-safe)
-            ex = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn"),
-                                     initializer=_watch_parent, initargs=(os.getpid(),))
-            futs = []
-            written = set()
-            try:
-                futs = [ex.submit(_call, fn, r) for r in todo]
-                for f in as_completed(futs):
-                    finished(*f.result())
-                    written.add(f)
-            except BaseException:  # Ctrl-C (or a broken pool): keep every run that has finished, stop the rest
-                for f in futs:
-                    if f not in written and f.done() and not f.cancelled() and f.exception() is None:
-                        finished(*f.result())
-                procs = list((getattr(ex, "_processes", None) or {}).values())
-                ex.shutdown(wait=False, cancel_futures=True)
-                for p in procs:
-                    if p.is_alive():
-                        p.kill()
-                for p in procs:
-                    p.join(5)
-                raise
-            ex.shutdown(wait=True)
+            _pool_map(fn, todo, finished, workers)
     finally:
         if bar:
             bar.close()
+    return _collect(out, keys)
+
+
+def _pool_map(fn, todo, finished, workers):
+    """Run ``todo`` on a local process pool, handing each result to ``finished`` as it comes; on Ctrl-C (or a
+    broken pool) every run that has finished is handed on before the pool is stopped and the error re-raised."""
+    # spawn: workers import the package fresh (numba's threads are not fork-safe)
+    ex = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn"),
+                             initializer=_watch_parent, initargs=(os.getpid(),))
+    futs = []
+    written = set()
+    try:
+        futs = [ex.submit(_call, fn, r) for r in todo]
+        for f in as_completed(futs):
+            finished(*f.result())
+            written.add(f)
+    except BaseException:  # Ctrl-C (or a broken pool): keep every run that has finished, stop the rest
+        for f in futs:
+            if f not in written and f.done() and not f.cancelled() and f.exception() is None:
+                finished(*f.result())
+        procs = list((getattr(ex, "_processes", None) or {}).values())
+        ex.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            if p.is_alive():
+                p.kill()
+        for p in procs:
+            p.join(5)
+        raise
+    ex.shutdown(wait=True)
+
+
+def _collect(out, keys):
+    """The results of this sweep's own runs in ``out`` by key (a stray .json in out_dir is not its business)."""
     done = {}
-    for k in keys:  # only this sweep's own files: a stray .json in out_dir is not its business
+    for k in keys:
         p = out / f"{k}.json"
         r = _read_result(p) if p.exists() else None
         if r is not None:
@@ -274,7 +307,11 @@ def run_sweep(runs, fn, out_dir, backend="local", workers=None, progress=True, d
 
 
 def add_arguments(ap):
-    """--backend / --address / --cpus-per-run for a study script's argparse parser."""
+    """--backend / --address / --cpus-per-run for a study script's argparse parser.
+
+    :param ap: the ``argparse.ArgumentParser``.
+    :returns: the same parser.
+    """
     ap.add_argument("--backend", choices=BACKENDS, default="local",
                     help="local: a process pool here; ray: Ray tasks (pip install 'tissue_env[ray]')")
     ap.add_argument("--address", default=None, help="Ray cluster address (ray backend; default: a local Ray)")
@@ -283,11 +320,21 @@ def add_arguments(ap):
 
 
 def backend_kwargs(args) -> dict:
+    """The sweep options of parsed arguments (:func:`add_arguments`), as :func:`run_sweep` takes them.
+
+    :param args: the parsed arguments.
+    :returns: ``{"backend", "address", "cpus_per_run"}``.
+    """
     return {"backend": args.backend, "address": args.address, "cpus_per_run": args.cpus_per_run}
 
 
 def write_csv(rows, path, columns=None):
-    """A study's table: one line per dict in ``rows`` (floats to 5 significant digits)."""
+    """A study's table: one line per dict in ``rows`` (floats to 5 significant digits).
+
+    :param rows: dicts, one per line.
+    :param path: the CSV file to write.
+    :param columns: the columns, in order (None: the first row's keys).
+    """
     rows = list(rows)
     cols = list(columns or (rows[0] if rows else []))
     with open(path, "w") as fh:

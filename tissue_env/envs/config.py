@@ -18,10 +18,9 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
-from types import MappingProxyType
 
 from ..sim.params import CellType
-from ..sim.scenes import CONVENTIONS, resident
+from ..sim.scenes import resident
 from .clinic import (  # noqa: F401  the parts, importable from here as before
     PK,
     THERAPY_PARAMS,
@@ -39,16 +38,19 @@ from .clinic import (  # noqa: F401  the parts, importable from here as before
     _range_pair,
     default_therapies,
 )
-from .patients import SPLITS
+from .config_checks import (  # noqa: F401  the limits the checks apply, importable from here as before
+    ACTION_MODES,
+    MAX_HORIZON,
+    MAX_N0,
+    MAX_TYPES,
+    MAX_V0_DT,
+    OBS_MODES,
+    TYPE_NAMES,
+    check_corners,
+    extreme_corners,
+    validate_fields,
+)
 
-OBS_MODES = ("vector", "image", "dict", "biopsy")
-ACTION_MODES = ("box", "symmetric", "discrete")
-TYPE_NAMES = ("r", "m", "x")      # resident, (drug-sensitive) mutant, resistant mutant: suffixes in observation names
-MAX_TYPES = len(TYPE_NAMES)
-MAX_N0 = 20_000                   # cells at the start of an episode
-MAX_HORIZON = 1_000_000           # control steps of an episode (with clinic.MAX_WEIGHT: every return finite)
-MAX_V0_DT = 0.05                  # self-propulsion per mechanics step, in cell spacings (the kept triangulation
-# follows moves well below a spacing; v0 * dt = 0.5 stormed with global rebuilds in the warm-up)
 WORK_BUDGET = 2e8                 # cell-steps (cells x mechanics steps, substeps included) per reset or control step
 # (about 30 s on one core at the simulator's ~7 M cell-steps/s): a larger configuration is refused at construction
 MAX_STIFFENING = 64               # a control step splits each mechanics step into at most this many times the
@@ -98,6 +100,45 @@ class TherapyConfig:
     :mod:`.patients` ("train", "valid", "test") from which every episode's
     patient is drawn (``reset(seed=s)`` restarts the draws, ``reset()`` takes
     the next one): training on ``patients="train"`` never meets a test patient.
+
+    :param n0: cells at the start of an episode (at most :data:`MAX_N0`).
+    :param resident: the resident :class:`~tissue_env.sim.CellType`.
+    :param mutant: the (drug-sensitive) mutant's cell type.
+    :param f0: the tumour's initial fraction, in (0, 1) (below ``f_max`` and ``progression``).
+    :param geometry: ``"droplet"`` (a central droplet) or ``"scattered"`` tumour cells.
+    :param growth_law: ``"area"`` or ``"pressure"``-coupled growth.
+    :param sampler: the birth/death sampler: ``"exact"`` or ``"bernoulli"``.
+    :param convention: ``"paper"`` or ``"cellgpu"`` (cellGPU's K and gamma are twice this project's).
+    :param therapies: a tuple of at most 8 :class:`~tissue_env.envs.Therapy` with unique names.
+    :param control_interval: time units between dose decisions (a whole number of ``dt``).
+    :param dt: the mechanics step, in (0, 0.1].
+    :param horizon: control steps of an episode, at most :data:`MAX_HORIZON`.
+    :param warmup: time units of relaxation without growth before the first control step.
+    :param warmup_dt_factor: the warm-up's step, in multiples of ``dt``, in (0, 4].
+    :param f_max: the tumour fraction that ends the episode as "fixed".
+    :param n_bounds: ``(low, high)`` of N / n0 outside which the episode ends as "collapse".
+    :param reward: the :class:`~tissue_env.envs.RewardWeights`.
+    :param observation: one of :data:`OBS_MODES`: ``"vector"``, ``"image"``, ``"dict"`` or ``"biopsy"``.
+    :param image_size: the image observation's side, in pixels (8 to 256).
+    :param channels_first: the image's shape (1, S, S) (True) or (S, S, 1).
+    :param action: one of :data:`ACTION_MODES`: ``"box"``, ``"symmetric"`` or ``"discrete"``.
+    :param dose_levels: dose levels per therapy of the discrete action (2 to 11).
+    :param tumour_shifts: ``{param: bound}``, what the adaptive tumour agent may offset (TherapyParallelEnv).
+    :param resistant: None, or the resistant clone's cell type.
+    :param f_resistant: the resistant fraction of the initial tumour, in [0, 1).
+    :param mutation_rate: the probability that a dividing mutant gives a resistant daughter.
+    :param pk: None, or the :class:`~tissue_env.envs.PK` of the therapies.
+    :param toxicity: None, or the :class:`~tissue_env.envs.Toxicity` (needed by a therapy with toxicity > 0).
+    :param biopsy: None, or the :class:`~tissue_env.envs.Biopsy` (with ``observation="biopsy"`` only).
+    :param variation: None, or the :class:`~tissue_env.envs.Variation` between patients.
+    :param progression: None, or the tumour fraction that ends the episode as "progression".
+    :param solidity_q: the residents' shape index above which they count as fluid (3 to 6).
+    :param privileged: append the hidden patient draws to the vector observation (oracle policies).
+    :param relax: how reset builds the relaxed tissue: ``"lloyd"`` or ``"template"``.
+    :param patients: None, or a split of :mod:`tissue_env.envs.patients` the patients are drawn from.
+    :raises ValueError: naming the first invalid field (or pair of fields), its value and what is allowed, or a
+        corner of the dose box that gives an invalid cell type, or a reset or control step over
+        :data:`WORK_BUDGET`.
     """
 
     n0: int = 100
@@ -137,218 +178,25 @@ class TherapyConfig:
     patients: str | None = None
 
     def __post_init__(self):
-        from ..sim.tissue import MIN_CELLS
-
         _plain_fields(self)   # numpy scalars (np.int64 horizon, np.float32 f0) as the Python numbers they hold
-        _int("TherapyConfig.n0", self.n0, 2 * MIN_CELLS, MAX_N0)
-        for k in ("resident", "mutant"):
-            if not isinstance(getattr(self, k), CellType):
-                raise ValueError(f"TherapyConfig.{k} = {getattr(self, k)!r} is invalid; allowed: a CellType")
-        if self.resistant is not None and not isinstance(self.resistant, CellType):
-            raise ValueError(f"TherapyConfig.resistant = {self.resistant!r} is invalid; allowed: None or a CellType")
-        _finite("TherapyConfig.f0", self.f0, 0.0, 1.0, lo_open=True, hi_open=True)
-        if round(self.f0 * self.n0) < 1:
-            raise ValueError(f"TherapyConfig.f0 * n0 = {self.f0 * self.n0:g} gives no mutant; allowed: >= 0.5")
-        if round(self.f0 * self.n0) > self.n0 - 1:
-            raise ValueError(f"TherapyConfig.f0 = {self.f0!r} with n0 = {self.n0}: f0 * n0 = {self.f0 * self.n0:g} "
-                             f"makes every cell a mutant, no resident; allowed: round(f0 * n0) <= n0 - 1 (f0 < "
-                             f"{(self.n0 - 0.5) / self.n0:.6g} at this n0)")
-        _finite("TherapyConfig.f_resistant", self.f_resistant, 0.0, 1.0, hi_open=True)
-        _finite("TherapyConfig.mutation_rate", self.mutation_rate, 0.0, 1.0)
-        if self.resistant is None and (self.f_resistant > 0 or self.mutation_rate > 0):
-            raise ValueError(f"TherapyConfig.f_resistant = {self.f_resistant!r}, mutation_rate = "
-                             f"{self.mutation_rate!r} need a resistant cell type; allowed: 0 without "
-                             f"TherapyConfig.resistant")
-        if self.geometry not in ("droplet", "scattered"):
-            raise ValueError(f"TherapyConfig.geometry = {self.geometry!r} is invalid; allowed: "
-                             f"['droplet', 'scattered']")
-        if self.growth_law not in ("area", "pressure"):
-            raise ValueError(f"TherapyConfig.growth_law = {self.growth_law!r} is invalid; allowed: "
-                             f"['area', 'pressure']")
-        if self.sampler not in ("exact", "bernoulli"):
-            raise ValueError(f"TherapyConfig.sampler = {self.sampler!r} is invalid; allowed: ['exact', 'bernoulli']")
-        if self.convention not in CONVENTIONS:
-            raise ValueError(f"TherapyConfig.convention = {self.convention!r} is invalid; allowed: {list(CONVENTIONS)}")
-        try:
-            th = tuple(self.therapies)
-        except TypeError:
-            th = ()
-        if not th or not all(isinstance(t, Therapy) for t in th):
-            raise ValueError(f"TherapyConfig.therapies = {self.therapies!r} is invalid; allowed: a non-empty "
-                             f"tuple of Therapy")
-        if len({t.name for t in th}) != len(th):
-            raise ValueError(f"TherapyConfig.therapies: names {[t.name for t in th]} repeat; allowed: unique names")
-        if len(th) > 8:
-            raise ValueError(f"TherapyConfig.therapies: {len(th)} given; allowed: at most 8")
-        object.__setattr__(self, "therapies", th)
-        _finite("TherapyConfig.dt", self.dt, 0.0, 0.1, lo_open=True)
-        _finite("TherapyConfig.control_interval", self.control_interval, self.dt, 100.0)
-        k = self.control_interval / self.dt
-        if abs(k - round(k)) > 1e-9 * k:
-            raise ValueError(f"TherapyConfig.control_interval = {self.control_interval!r} is invalid; allowed: a "
-                             f"whole number of steps dt = {self.dt:g}")
-        _int("TherapyConfig.horizon", self.horizon, 1, MAX_HORIZON)
-        _finite("TherapyConfig.warmup", self.warmup, 0.0, 1000.0)
-        _finite("TherapyConfig.warmup_dt_factor", self.warmup_dt_factor, 0.0, 4.0, lo_open=True)
-        n_warm = self.warmup / self.dt_warmup
-        if self.warmup_dt_factor != 1.0 and self.warmup > 0 and abs(n_warm - round(n_warm)) > 1e-6:
-            raise ValueError(f"TherapyConfig.warmup = {self.warmup!r} is invalid with warmup_dt_factor = "
-                             f"{self.warmup_dt_factor!r}; allowed: a whole number of warm-up steps of "
-                             f"{self.dt_warmup:g}")
-        _finite("TherapyConfig.f_max", self.f_max, 0.0, 1.0, lo_open=True)
-        if self.f_max <= self.f0:   # the pair is wrong: name both (f0 = 0.99 alone is out of range at f_max 0.95)
-            raise ValueError(f"TherapyConfig.f0 = {self.f0!r} with f_max = {self.f_max!r} is invalid: the episode "
-                             f"would start fixed; allowed: f0 < f_max")
-        if self.progression is not None:
-            _finite("TherapyConfig.progression", self.progression, 0.0, 1.0, lo_open=True)
-            if self.progression <= self.f0:
-                raise ValueError(f"TherapyConfig.f0 = {self.f0!r} with progression = {self.progression!r} is "
-                                 f"invalid: the episode would start progressed; allowed: f0 < progression")
-        try:
-            nb = tuple(self.n_bounds)
-        except TypeError:
-            nb = ()
-        if len(nb) != 2:
-            raise ValueError(f"TherapyConfig.n_bounds = {self.n_bounds!r} is invalid; allowed: (low, high)")
-        nb = tuple(_plain(x) for x in nb)
-        _finite("TherapyConfig.n_bounds[0]", nb[0], 0.0, 1.0, lo_open=True, hi_open=True)
-        _finite("TherapyConfig.n_bounds[1]", nb[1], 1.0, 100.0, lo_open=True)
-        if nb[0] * self.n0 < MIN_CELLS:
-            need = math.ceil(MIN_CELLS / nb[0] - 1e-9)
-            raise ValueError(f"TherapyConfig.n0 = {self.n0} with n_bounds[0] = {nb[0]:g} lets the tissue shrink to "
-                             f"{nb[0] * self.n0:g} cells, below the triangulation's minimum {MIN_CELLS}; allowed: "
-                             f"n0 >= {need} at this n_bounds[0], or n_bounds[0] >= {MIN_CELLS / self.n0:.3g} at "
-                             f"this n0")
-        object.__setattr__(self, "n_bounds", nb)
-        if not isinstance(self.reward, RewardWeights):
-            raise ValueError(f"TherapyConfig.reward = {self.reward!r} is invalid; allowed: a RewardWeights")
-        if self.observation not in OBS_MODES:
-            raise ValueError(f"TherapyConfig.observation = {self.observation!r} is invalid; allowed: {list(OBS_MODES)}")
-        for nm, cls in (("pk", PK), ("toxicity", Toxicity), ("biopsy", Biopsy), ("variation", Variation)):
-            v = getattr(self, nm)
-            if v is not None and not isinstance(v, cls):
-                raise ValueError(f"TherapyConfig.{nm} = {v!r} is invalid; allowed: None or a {cls.__name__}")
-        if (self.observation == "biopsy") != (self.biopsy is not None):
-            raise ValueError(f"TherapyConfig.observation = {self.observation!r} with biopsy = {self.biopsy!r}; "
-                             f"allowed: observation 'biopsy' together with a Biopsy, and no Biopsy otherwise")
-        if self.biopsy is not None and self.biopsy.cells > self.n0:
-            raise ValueError(f"Biopsy.cells = {self.biopsy.cells} is invalid; allowed: 1..n0 = {self.n0}")
-        if any(t.toxicity > 0 for t in th) and self.toxicity is None:
-            raise ValueError("TherapyConfig: a therapy has toxicity > 0 but TherapyConfig.toxicity is None; allowed: "
-                             "a Toxicity (its limit and recovery) or therapies without toxicity")
-        names = {v.name for v in self.variation.variants} if self.variation is not None else set()
-        for t in th:
-            if t.target is not None and t.target not in names:
-                raise ValueError(f"Therapy({t.name}).target = {t.target!r} is invalid; allowed: one of the "
-                                 f"variants {sorted(names)}")
-        _finite("TherapyConfig.solidity_q", self.solidity_q, 3.0, 6.0)
-        if self.relax not in ("lloyd", "template"):
-            raise ValueError(f"TherapyConfig.relax = {self.relax!r} is invalid; allowed: ['lloyd', 'template']")
-        if self.patients is not None and self.patients not in SPLITS:
-            raise ValueError(f"TherapyConfig.patients = {self.patients!r} is invalid; allowed: None (the seed given "
-                             f"to reset is the patient) or a split of tissue_env.envs.patients: {sorted(SPLITS)}")
-        if not isinstance(self.privileged, bool):
-            raise ValueError(f"TherapyConfig.privileged = {self.privileged!r} is invalid; allowed: True/False")
-        if self.privileged and self.observation not in ("vector", "dict"):
-            raise ValueError(f"TherapyConfig.privileged = True with observation = {self.observation!r}; allowed: "
-                             f"'vector' or 'dict'")
-        _int("TherapyConfig.image_size", self.image_size, 8, 256)
-        if not isinstance(self.channels_first, bool):
-            raise ValueError(f"TherapyConfig.channels_first = {self.channels_first!r} is invalid; allowed: True/False")
-        if self.action not in ACTION_MODES:
-            raise ValueError(f"TherapyConfig.action = {self.action!r} is invalid; allowed: {list(ACTION_MODES)}")
-        _int("TherapyConfig.dose_levels", self.dose_levels, 2, 11)
-        if self.action == "discrete" and self.dose_levels ** len(th) > 4096:
-            raise ValueError(f"TherapyConfig: dose_levels ** therapies = {self.dose_levels ** len(th)} discrete "
-                             f"actions; allowed: <= 4096")
-        ts = self.tumour_shifts
-        if not hasattr(ts, "items"):
-            raise ValueError(f"TherapyConfig.tumour_shifts = {ts!r} is invalid; allowed: a mapping {{param: bound}}")
-        for p, b in ts.items():
-            if p not in THERAPY_PARAMS:
-                raise ValueError(f"TherapyConfig.tumour_shifts: parameter {p!r} is invalid; allowed: "
-                                 f"{list(THERAPY_PARAMS)}")
-            _finite(f"TherapyConfig.tumour_shifts[{p!r}]", b, 0.0)
-        object.__setattr__(self, "tumour_shifts", MappingProxyType({p: _plain(b) for p, b in ts.items()}))
+        validate_fields(self)   # group by group (config_checks.FIELD_GROUPS): the first invalid one raises
         self._check_corners()
         self._check_work()
 
     # ----------------------------------------------------------- validation
     def _extreme_corners(self, tumour=False):
-        """Corners of the box (each therapy effect 0 or 1, a variant with each of its shifts at an end, each
-        patient factor at 1 -+ spread, and with ``tumour`` each of the tumour agent's offsets at -+ its bound)
-        that hold, for every cell type and parameter, that parameter's smallest and its largest value over the
-        whole box: [(variant name, {param: shift}, {param: factor}, effects, {param: offset})].
-
-        A parameter of one type depends on its own factor, shift and offset only, as ``x (1 + S(e)) + A(e)`` with
-        ``x = base * factor + shift`` and S, A linear in the effects ``e`` (the therapies' "scale" and "add"
-        shifts): for a fixed x its extremes over the effects take each effect at 1 exactly when that therapy's
-        coefficient ``x * scale + add`` has the sign sought, and x's extremes are at the ends of the factor and
-        the shift.  So at most 2 x 4 corners per (variant, type, parameter) hold every extreme, instead of the
-        2^(therapies + factors + shifts + offsets) corners of the box (17.8 s at 4 therapies and 4 factors).
-        Every cell type's check is a range per field, so these corners pass exactly when every corner does."""
-        var = self.variation
-        th = self.therapies
-        spread = var.spread if var is not None else 0.0
-        fparams = tuple(var.params) if var is not None and spread else ()
-        variants = list(var.variants) if var is not None and var.variants else [None]
-        ts = self.tumour_shifts
-        tum = tuple(ts) if tumour else ()
-        base = [self.resident, self.mutant] + ([self.resistant] if self.resistant is not None else [])
-        out = {}
-        for v in variants:
-            vname = v.name if v is not None else None
-            vsh = dict(v.shifts) if v is not None else {}
-            wts = [t.weights(vname) for t in th]
-            for j, c in enumerate(base):
-                for p in THERAPY_PARAMS:
-                    ca, cs = [0.0] * len(th), [0.0] * len(th)   # per therapy: this parameter's add and scale
-                    for i, t in enumerate(th):
-                        if wts[i][j] != 0.0:
-                            for sh in t.shifts:
-                                if sh.param == p:
-                                    if sh.mode == "add":
-                                        ca[i] += wts[i][j] * sh.max_shift
-                                    else:
-                                        cs[i] += wts[i][j] * sh.max_shift
-                    facs = (1.0 - spread, 1.0 + spread) if p in fparams else (1.0,)
-                    ends = vsh[p] if (j == 1 and p in vsh) else (0.0,)
-                    for f in facs:
-                        for e in ends:
-                            x = getattr(c, p) * f + e
-                            for sign in (-1.0, 1.0):
-                                eff = tuple(1.0 if sign * (x * cs[i] + ca[i]) > 0 else 0.0 for i in range(len(th)))
-                                shifts = {q: (e if (q == p and j == 1) else lo) for q, (lo, _) in vsh.items()}
-                                fac = {q: (f if q == p else 1.0 - spread) for q in fparams}
-                                off = {q: (sign if (q == p and j == 1) else 1.0) * ts[q] for q in tum}
-                                key = (vname, tuple(shifts.items()), tuple(fac.items()), eff, tuple(off.items()))
-                                out.setdefault(key, (vname, shifts, fac, eff, off))
-        return list(out.values())
+        """The corners of the dose box that hold every parameter's extremes (:func:`.config_checks.extreme_corners`)."""
+        return extreme_corners(self, tumour)
 
     def _check_corners(self, tumour=False):
-        """Every corner of the effect box (and with ``tumour``, of the tumour
-        agent's shifts) for every extreme patient gives valid cell types whose
-        motility stays within MAX_V0_DT of a cell spacing per step (checked at the corners that hold every
-        parameter's extremes: :meth:`_extreme_corners`)."""
-        names = [t.name for t in self.therapies]
-        for variant, shifts, fac, eff, off in self._extreme_corners(tumour):
-            where = (f"{'TherapyConfig.tumour_shifts ' + str(off) + ' with ' if tumour else 'TherapyConfig: '}"
-                     f"therapy effects {dict(zip(names, eff))}"
-                     + (f" for patient (variant {variant!r}, shifts {shifts}, factors {fac})"
-                        if variant or fac else ""))
-            try:
-                types = self.cell_types(eff, off, variant=variant, variant_shifts=shifts, factors=fac)
-            except ValueError as e:
-                raise ValueError(f"{where} give an invalid cell type: {e}") from None
-            dtm = max(self.dt, self.dt_warmup)
-            for name, ct in zip(TYPE_NAMES, types):
-                if ct.v0 * dtm > MAX_V0_DT:
-                    raise ValueError(f"{where}: type {name!r} moves v0 * dt = {ct.v0:g} * {dtm:g} = "
-                                     f"{ct.v0 * dtm:.3g} cell spacings per step by itself; allowed: <= "
-                                     f"{MAX_V0_DT:g} (lower v0, dt or warmup_dt_factor)")
+        """Every extreme corner gives valid cell types (:func:`.config_checks.check_corners`)."""
+        check_corners(self, tumour)
 
     def check_tumour_shifts(self):
-        """Validate the tumour agent's shift bounds (TherapyParallelEnv(tumour=True) calls this)."""
+        """Validate the tumour agent's shift bounds (TherapyParallelEnv(tumour=True) calls this).
+
+        :raises ValueError: naming a corner of the tumour's shifts that gives an invalid cell type.
+        """
         self._check_corners(tumour=True)
 
     def _check_work(self):
@@ -375,7 +223,7 @@ class TherapyConfig:
                              f"guard (stiffest type of a relaxed tissue); allowed: <= tissue.MAX_SUBSTEPS = "
                              f"{MAX_SUBSTEPS} (lower dt, or soften K/gamma)")
         if self.growth_law == "pressure":   # P_h: PH_STEPS steps of n0 residents (cached per resident type)
-            from .core import PH_STEPS
+            from .start import PH_STEPS
 
             steps["reset (the homeostatic pressure)"] = PH_STEPS
             cells_of = {"reset (the homeostatic pressure)": self.n0}
@@ -453,7 +301,17 @@ class TherapyConfig:
         its drawn ``variant_shifts`` of the mutant, patient ``factors`` per
         parameter on every type).  ``kernel=True`` applies the convention
         (cellGPU's K and gamma are twice this project's), as the simulator
-        gets them: the one place the convention is applied."""
+        gets them: the one place the convention is applied.
+
+        :param effects: one effect per therapy, in [0, 1].
+        :param tumour: the tumour agent's offsets ``{param: shift}`` of the mutant, or None.
+        :param variant: the patient's variant name, or None.
+        :param variant_shifts: the variant's drawn shifts of the mutant ``{param: shift}``, or None.
+        :param factors: the patient factors ``{param: factor}`` of every type, or None.
+        :param kernel: apply the convention, as the simulator gets the types.
+        :returns: the tuple of :class:`~tissue_env.sim.CellType`.
+        :raises ValueError: when a shifted parameter leaves its allowed range.
+        """
         base = [self.resident, self.mutant] + ([self.resistant] if self.resistant is not None else [])
         vals = [{p: getattr(c, p) for p in THERAPY_PARAMS} for c in base]
         for d in vals:
@@ -500,6 +358,11 @@ class UnknownFieldError(ValueError, TypeError):
 
 
 def check_fields(overrides):
+    """Refuse overrides that name no TherapyConfig field.
+
+    :param overrides: the keyword arguments meant for TherapyConfig.
+    :raises UnknownFieldError: naming the unknown fields, worded as Python's own TypeError.
+    """
     unknown = sorted(set(overrides) - set(TherapyConfig.__dataclass_fields__))
     if unknown:
         # worded as Python's own TypeError ("got an unexpected keyword argument 'x'"): clients that retry

@@ -22,37 +22,21 @@ from scipy.spatial import cKDTree
 from ..sim.errors import SimulationError
 from ..sim.growth import Growth
 from ..sim.guard import WorkBudgetError
-from ..sim.scenes import HomogeneousGrowth, central_droplet
-from ..sim.tissue import Tissue
 from .config import TherapyConfig
 from .layout import obs_layout
+from .patients import Patient
+from .start import (  # noqa: F401  (importable from here as before)
+    PH_SEED,
+    PH_STEPS,
+    TEMPLATE_RELAX,
+    TEMPLATES,
+    build_tissue,
+    homeostatic_pressure_of,
+)
 
 COLOURS = np.array([[140, 190, 240], [235, 110, 85], [150, 80, 170]], dtype=np.uint8)
 IMAGE_LEVELS = np.array([0, 255, 128], dtype=np.uint8)
 FAILURES = ("fixed", "progression", "toxicity", "collapse")
-
-
-class Patient:
-    """One episode's draws (see :class:`~tissue_env.envs.config.Variation`)."""
-
-    def __init__(self, cfg: TherapyConfig, rng):
-        var = cfg.variation
-        self.variant, self.shifts, self.factors, self.tox_gain = None, {}, {}, 1.0
-        if var is None:
-            return
-        if var.variants:
-            w = np.array([v.weight for v in var.variants])
-            v = var.variants[int(rng.choice(len(w), p=w / w.sum()))]
-            self.variant = v.name
-            self.shifts = {p: float(rng.uniform(lo, hi)) for p, (lo, hi) in v.shifts.items()}
-        if var.spread:
-            self.factors = {p: 1.0 + float(rng.uniform(-var.spread, var.spread)) for p in var.params}
-        lo, hi = var.toxicity_gain
-        self.tox_gain = float(rng.uniform(lo, hi)) if hi > lo else lo
-
-    def as_dict(self):
-        return {"variant": self.variant, "shifts": dict(self.shifts), "factors": dict(self.factors),
-                "tox_gain": self.tox_gain}
 
 
 class TherapyCore:
@@ -102,9 +86,9 @@ class TherapyCore:
         self.tox = 0.0
         self.tumour = {p: 0.0 for p in cfg.tumour_shifts}
         types = self._cell_types()
-        t = self._build(types, seed, prng)
+        t = build_tissue(cfg, types, seed, prng, self._resident0)
         if cfg.growth_law == "pressure":
-            growth = Growth(law="pressure", P_h=self._homeostatic_pressure(types[0]), sampler=cfg.sampler,
+            growth = Growth(law="pressure", P_h=homeostatic_pressure_of(cfg, types[0]), sampler=cfg.sampler,
                             max_cells=growth.max_cells, mutation=mutation)
         t.growth = growth
         if cfg.warmup > 0:
@@ -135,45 +119,6 @@ class TherapyCore:
         if cfg.biopsy is not None:
             self._observe_clinic()
         return self.info(reason="running")
-
-    def _build(self, types, seed, prng):
-        cfg = self.cfg
-        if cfg.relax == "template":
-            tis, center = _template_tissue(cfg.n0, types, prng, self._resident0)
-            tis.reseed(seed, angles=prng.uniform(0, 2 * math.pi, cfg.n0))
-            ct = np.zeros(cfg.n0, dtype=np.int64)
-            if cfg.geometry == "scattered":
-                tum = prng.choice(cfg.n0, size=int(round(cfg.f0 * cfg.n0)), replace=False)
-            else:
-                tum = central_droplet(tis, int(round(cfg.f0 * cfg.n0)), center=center)
-            ct[tum] = 1
-        elif cfg.geometry == "scattered":
-            tis = Tissue.random(cfg.n0, types=types, fractions=[1 - cfg.f0, cfg.f0] + [0.0] * (len(types) - 2),
-                                seed=seed)
-            tum = np.flatnonzero(tis.cell_types == 1)
-            ct = tis.cell_types.copy()
-        else:
-            tis = Tissue.random(cfg.n0, types=types, seed=seed)
-            ct = np.zeros(cfg.n0, dtype=np.int64)
-            tum = central_droplet(tis, int(round(cfg.f0 * cfg.n0)))
-            ct[tum] = 1
-        if cfg.resistant is not None and cfg.f_resistant > 0:
-            nres = max(1, int(round(cfg.f_resistant * len(tum))))
-            ct[prng.choice(tum, size=min(nres, len(tum)), replace=False)] = 2
-        tis.cell_types = ct
-        return tis
-
-    def _homeostatic_pressure(self, res_type):
-        from ..sim.growth import homeostatic_pressure
-
-        cfg = self.cfg
-        key = (cfg.n0, res_type, cfg.dt)     # P_h of the resident at n0: a property of the scene, cached
-        ph = _PH_CACHE.get(key)
-        if ph is None:
-            hom = HomogeneousGrowth(n0=cfg.n0, cell=res_type)
-            ph = homeostatic_pressure(hom.build(seed=PH_SEED), n_steps=PH_STEPS, dt=cfg.dt)
-            _PH_CACHE[key] = ph
-        return ph
 
     def _cell_types(self):
         p = self.patient
@@ -227,8 +172,32 @@ class TherapyCore:
             raise
 
     def _advance(self, doses, tumour=None):
+        """The control step, in its named parts (:meth:`step` restores what they change if interrupted)."""
         cfg = self.cfg
         self._summary = None
+        self._dose(doses, tumour)
+        self._apply_types()
+        reason, err = self._step_tissue()
+        self._past_tissue = True   # from here on an interrupted step leaves the env unusable (see step)
+        self.t += 1
+        if cfg.toxicity is not None:
+            self.tox = self.tox * self._tox_decay + self.patient.tox_gain * float(
+                self._tox_rate @ self.conc) * cfg.control_interval
+        summ = self.summary()
+        n = self.tissue.n
+        tum = float(summ[1:, 0].sum())
+        f = tum / n
+        pay = self._payment(summ, f)
+        if reason == "running":
+            reason = self._end_reason(tum, f, n)
+        reward, terminated, truncated = self._settle(reason, pay)
+        if cfg.biopsy is not None:
+            self._observe_clinic()
+        return float(reward), terminated, truncated, reason, err
+
+    def _dose(self, doses, tumour):
+        """The step's doses, the tumour's offsets, and the effects the doses give (through the PK, if any)."""
+        cfg = self.cfg
         self.doses = np.array(doses, dtype=np.float64)
         if tumour is not None:
             self.tumour = dict(tumour)
@@ -238,7 +207,11 @@ class TherapyCore:
         else:
             self.conc = self.doses
             self.effects = self.doses
-        self._apply_types()
+
+    def _step_tissue(self):
+        """Step the tissue one control interval: ``(reason, error)``, reason "running" unless the tissue
+        collapsed (too many or too few cells, or stiffened past the substep bound) or the simulator failed."""
+        cfg = self.cfg
         err = None
         reason = "running"
         try:
@@ -260,48 +233,54 @@ class TherapyCore:
             # the integrity the model describes, a collapse of the tissue (charged as a failure), not an error
             reason = "collapse"
             self.collapse_detail = f"the tissue stiffened past the substep bound: {e}"
-        self._past_tissue = True   # from here on an interrupted step leaves the env unusable (see step)
-        self.t += 1
-        if cfg.toxicity is not None:
-            self.tox = self.tox * self._tox_decay + self.patient.tox_gain * float(
-                self._tox_rate @ self.conc) * cfg.control_interval
-        summ = self.summary()
-        n = self.tissue.n
-        tum = float(summ[1:, 0].sum())
-        f = tum / n
+        return reason, err
+
+    def _payment(self, summ, f):
+        """What the step costs: the tumour fraction ``f``, the doses, and where charged the resident loss and
+        the fluidity (:class:`~tissue_env.envs.config.RewardWeights`)."""
+        cfg = self.cfg
         w = cfg.reward
         pay = w.fraction * f + w.dose * float(sum(th.cost * d for th, d in zip(cfg.therapies, self.doses)))
         if w.resident_loss:
             pay += w.resident_loss * self.resident_loss(summ)
         if w.solidity:
             pay += w.solidity * self.fluidity(summ)
-        if reason == "running":
-            if cfg.toxicity is not None and self.tox > cfg.toxicity.limit:
-                reason = "toxicity"
-            elif tum == 0:
-                reason = "extinct"
-            elif f >= cfg.f_max:
-                reason = "fixed"
-            elif cfg.progression is not None and f >= cfg.progression:
-                reason = "progression"
-            elif not (cfg.n_bounds[0] * cfg.n0 <= n <= cfg.n_bounds[1] * cfg.n0):
-                reason = "collapse"
-            elif self.t >= cfg.horizon:
-                reason = "horizon"
+        return pay
+
+    def _end_reason(self, tum, f, n):
+        """Why the episode ends after a step the tissue took whole (``tum`` tumour cells, fraction ``f``, ``n``
+        cells), or "running"."""
+        cfg = self.cfg
+        if cfg.toxicity is not None and self.tox > cfg.toxicity.limit:
+            return "toxicity"
+        if tum == 0:
+            return "extinct"
+        if f >= cfg.f_max:
+            return "fixed"
+        if cfg.progression is not None and f >= cfg.progression:
+            return "progression"
+        if not (cfg.n_bounds[0] * cfg.n0 <= n <= cfg.n_bounds[1] * cfg.n0):
+            return "collapse"
+        if self.t >= cfg.horizon:
+            return "horizon"
+        return "running"
+
+    def _settle(self, reason, pay):
+        """``(reward, terminated, truncated)`` of a step that paid ``pay`` and ends for ``reason``: a failure
+        is charged to the horizon, an extinction gets its bonus; an ended episode is marked so."""
+        cfg = self.cfg
         reward = -pay
         if reason in FAILURES or reason == "error":
             # the failure persists to the horizon; so does a numerical one (truncated: the state left what the
             # integrator can follow), so that no policy gains by driving the tissue into it
             reward -= cfg.failure_rate * max(0, cfg.horizon - self.t)
         elif reason == "extinct":
-            reward += w.extinction
+            reward += cfg.reward.extinction
         terminated = reason in FAILURES or reason == "extinct"
         truncated = reason in ("horizon", "error")
         if terminated or truncated:
             self.ended = reason
-        if cfg.biopsy is not None:
-            self._observe_clinic()
-        return float(reward), terminated, truncated, reason, err
+        return reward, terminated, truncated
 
     # ------------------------------------------------------------ quantities
     def summary(self):
@@ -458,55 +437,3 @@ class TherapyCore:
         if self.use_tumour:
             out["tumour"] = dict(self.tumour)
         return out
-
-
-# P_h of the pressure law, per (n0, resident type, dt): the time-averaged pressure of a homogeneous tissue of
-# n0 residents (PH_STEPS steps from the build of seed PH_SEED); in memory, per process (so never older than
-# the code that computed it)
-PH_SEED, PH_STEPS = 0, 1000
-_PH_CACHE: dict = {}
-TEMPLATES = 16          # relaxed tissues kept per (n0, resident) for relax="template"
-TEMPLATE_RELAX = (100, 0.02)   # steps and dt of a template's mechanical relaxation (2 time units, no motility)
-_TEMPLATES: dict = {}
-
-
-def _template_tissue(n0, types, rng, resident):
-    """(tissue, droplet centre): a copy of one of TEMPLATES relaxed tissues per (n0, ``resident``) (each built on
-    first use: a random tissue after three Lloyd steps, as relax="lloyd" builds, under one of the square's 8
-    symmetries, relaxed mechanically as a tissue of the config's ``resident`` without motility for
-    TEMPLATE_RELAX, then kept with its triangulation, so a reset builds none), with ``types``, and the centre of
-    the droplet: a random point, which stands for a random periodic translation of the tissue (the droplet
-    placed at the centre of the translated tissue is the same set of cells).  So the seed picks among 16 x 8 x
-    a continuum of starts.  The relaxation lets the episode's warm-up take its steps whole (an unrelaxed
-    Lloyd start is stiffer than the warm-up's dt allows: the guard split it in two for most seeds)."""
-    key = (n0, len(types), resident)
-    pool = _TEMPLATES.get(key)
-    if pool is None:
-        pool = _TEMPLATES[key] = [None] * (TEMPLATES * 8)
-    i, sym = int(rng.integers(TEMPLATES)), int(rng.integers(8))
-    L = math.sqrt(n0)
-    shift = rng.uniform(0, L, 2)
-    j = 8 * i + sym
-    if pool[j] is None:
-        base = _TEMPLATE_POSITIONS.get(n0)
-        if base is None:
-            base = _TEMPLATE_POSITIONS[n0] = [Tissue.random(n0, seed=987_654 + k).positions
-                                              for k in range(TEMPLATES)]
-        xy = base[i].copy()
-        if sym & 1:
-            xy[:, 0] = L - xy[:, 0]
-        if sym & 2:
-            xy[:, 1] = L - xy[:, 1]
-        if sym & 4:
-            xy = xy[:, ::-1].copy()
-        xy %= L
-        xy[xy >= L] = 0.0
-        rel = Tissue.from_positions(xy, L, types=[resident.replace(v0=0.0)])
-        rel.step(TEMPLATE_RELAX[0], TEMPLATE_RELAX[1], substep=True)
-        pool[j] = Tissue.from_positions(rel.positions, L, types=types)
-    t = pool[j].copy()
-    t.types = types
-    return t, (L / 2 - shift) % L
-
-
-_TEMPLATE_POSITIONS: dict = {}

@@ -22,7 +22,12 @@ a draw from one split.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:
+    from .config import TherapyConfig
 
 TRAIN_SEEDS = tuple(range(1000, 1200))      # for training, and for scoring a grid of constant doses
 VALID_SEEDS = tuple(range(50_000, 50_100))   # for choosing: curves, checkpoints, stopping, hyper-parameters
@@ -47,3 +52,26 @@ class PatientDraw:
         if seed is not None or self.rng is None:
             self.rng = np.random.default_rng(None if seed is None else [int(seed), 7])
         return int(self.rng.choice(self.seeds))
+
+
+class Patient:
+    """One episode's draws (see :class:`~tissue_env.envs.config.Variation`)."""
+
+    def __init__(self, cfg: TherapyConfig, rng):
+        var = cfg.variation
+        self.variant, self.shifts, self.factors, self.tox_gain = None, {}, {}, 1.0
+        if var is None:
+            return
+        if var.variants:
+            w = np.array([v.weight for v in var.variants])
+            v = var.variants[int(rng.choice(len(w), p=w / w.sum()))]
+            self.variant = v.name
+            self.shifts = {p: float(rng.uniform(lo, hi)) for p, (lo, hi) in v.shifts.items()}
+        if var.spread:
+            self.factors = {p: 1.0 + float(rng.uniform(-var.spread, var.spread)) for p in var.params}
+        lo, hi = var.toxicity_gain
+        self.tox_gain = float(rng.uniform(lo, hi)) if hi > lo else lo
+
+    def as_dict(self):
+        return {"variant": self.variant, "shifts": dict(self.shifts), "factors": dict(self.factors),
+                "tox_gain": self.tox_gain}

@@ -46,18 +46,21 @@ the workers of vector envs never closed are ended the same way.
 from __future__ import annotations
 
 import multiprocessing as mp
-import platform
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from . import transport
 from .config import TherapyConfig
-from .lanes import SPIN, STEP_TIMEOUT, Group, ProcessLane, ThreadLane, usable_cpus
+from .lanes import SPIN, STEP_TIMEOUT, Group, ProcessLane, ThreadLane
 from .therapy_env import TherapyEnv, _is_seed
-
-BACKENDS = ("processes", "threads")
+from .vector_options import (  # noqa: F401  (BACKENDS, VECTOR_OPTIONS: importable from here as before)
+    BACKENDS,
+    VECTOR_OPTIONS,
+    check_options,
+    check_reset_mask,
+    check_seeds,
+)
 
 
 def _stack(arrays):
@@ -111,6 +114,22 @@ class TherapyVectorEnv(VectorEnv):
 
     ## Version History
     - v0: processes with a shared-memory channel, threads backend, the lane pool.
+
+    :param num_envs: the number of envs (an integer >= 1).
+    :param config: a :class:`~tissue_env.envs.TherapyConfig`, or None (``preset`` decides).
+    :param preset: a registered id or preset name (without ``config``).
+    :param render_mode: None or ``"rgb_array"`` (:meth:`render` returns one frame per env).
+    :param max_episode_steps: None, or the steps after which an episode is truncated.
+    :param workers: the lanes (None: one per usable CPU, at most ``num_envs``).
+    :param backend: ``"processes"`` or ``"threads"``.
+    :param spin: seconds a waiting side polls before it sleeps, in [0, 1].
+    :param context: the multiprocessing start method of the workers (None: the default).
+    :param timeout: None, or the seconds a worker may take to answer before the vector env gives up on it.
+    :param channel: None (shared memory on x86, else a pipe), ``"shm"`` or ``"pipe"``.
+    :param autoreset_mode: an ``AutoresetMode`` or its value.
+    :param overrides: TherapyConfig fields (and ``fidelity`` with a preset).
+    :raises ValueError: naming the first invalid option or field, before any worker starts.
+    :raises RuntimeError: when a worker fails to start.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10, "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -122,49 +141,14 @@ class TherapyVectorEnv(VectorEnv):
         from .therapy_env import make_registered
 
         self._lanes = []
-        # a preset also takes its fidelity level (presets.preset); a given config already has one
-        known = set(TherapyConfig.__dataclass_fields__) | ({"fidelity"} if config is None else set())
-        unknown = sorted(set(overrides) - known)
-        if unknown:
-            raise ValueError(f"TherapyVectorEnv: unknown option(s) {unknown}; allowed: the vector env's own "
-                             f"{list(VECTOR_OPTIONS)}, 'fidelity' with a preset, or TherapyConfig fields "
-                             f"{sorted(TherapyConfig.__dataclass_fields__)}")
-        try:
-            autoreset_mode = AutoresetMode(autoreset_mode)
-        except ValueError:
-            raise ValueError(f"autoreset_mode = {autoreset_mode!r} is invalid; allowed: an AutoresetMode or its value "
-                             f"{[m.value for m in AutoresetMode]}") from None
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs = {num_envs!r} is invalid; allowed: an integer >= 1")
-        if workers is None:
-            workers = min(num_envs, usable_cpus())
-        if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= num_envs:
-            raise ValueError(f"workers = {workers!r} is invalid; allowed: an integer in 1..num_envs = {num_envs}")
-        if backend not in BACKENDS:
-            raise ValueError(f"backend = {backend!r} is invalid; allowed: {BACKENDS}")
-        if channel not in (None, "shm", "pipe"):
-            raise ValueError(f"channel = {channel!r} is invalid; allowed: None (shared memory on x86, else a pipe), "
-                             f"'shm' or 'pipe'")
-        if channel == "shm" and not transport.SHARED_MEMORY:
-            raise ValueError(f"channel = 'shm' needs x86 (its stores stay in order); this machine is "
-                             f"{platform.machine()}: allowed: None or 'pipe'")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode = {render_mode!r} is invalid for a vector env; allowed: None or "
-                             f"'rgb_array' (render() returns one frame per env)")
-        spin = float(spin)
-        if not (np.isfinite(spin) and 0 <= spin <= 1):
-            raise ValueError(f"spin = {spin!r} is invalid; allowed: [0, 1] seconds")
-        if timeout is not None:
-            if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not (
-                    np.isfinite(timeout) and timeout > 0):
-                raise ValueError(f"timeout = {timeout!r} is invalid; allowed: None (no limit) or seconds in (0, inf)")
-            timeout = float(timeout)
+        autoreset_mode, workers, spin, timeout = check_options(
+            num_envs, config, overrides, autoreset_mode, workers, backend, channel, render_mode, spin, timeout)
         # the first env validates the configuration here, before any worker starts
         first = (TherapyEnv(config, render_mode=render_mode, **overrides) if config is not None
                  else make_registered(preset, render_mode=render_mode, **overrides))
         if backend == "processes" and mp.current_process().daemon:
             backend = "threads"  # a daemonic process (e.g. a multiprocessing pool's) may not start children
-        self.config = cfg = first.config
+        self.config = first.config
         self.num_envs = num_envs
         self.workers = workers
         self.backend = backend
@@ -176,30 +160,36 @@ class TherapyVectorEnv(VectorEnv):
         self.single_action_space = first.action_space
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
-        self._lane_envs = [list(range(j, num_envs, workers)) for j in range(workers)]
-        self.worker_pids = []
-        try:
-            if backend == "processes":
-                ctx = mp.get_context(context)
-                for j in range(1, workers):  # start the workers first: they build their envs meanwhile
-                    self._lanes.append(ProcessLane(ctx, j, self._lane_envs[j], cfg, render_mode, spin, timeout,
-                                                    shm=None if channel is None else channel == "shm"))
-            else:
-                for j in range(1, workers):
-                    self._lanes.append(ThreadLane(j, self._lane_envs[j], cfg, render_mode))
-            self._local = Group([first] + [TherapyEnv(cfg, render_mode=render_mode)
-                                            for _ in self._lane_envs[0][1:]])
-            if backend == "processes":
-                self.worker_pids = [lane.result() for lane in self._lanes]
-        except BaseException:
-            self._stop_lanes()
-            raise
+        self._start_lanes(first, context, channel, spin, timeout)
         self._autoreset = [False] * num_envs  # env i's episode ended on the last step: reset it on the next
         self._elapsed = [0] * num_envs         # steps in env i's current episode
         self._obs = [None] * num_envs          # env i's latest observation (what a masked reset leaves alone)
         self._broken = None
 
     # ------------------------------------------------------------- lanes
+    def _start_lanes(self, first, context, channel, spin, timeout):
+        """Start lanes 1, 2, ... (worker processes or threads) and build lane 0's envs here, ``first`` among them;
+        a failure stops every lane already started."""
+        cfg, render_mode = self.config, self.render_mode
+        self._lane_envs = [list(range(j, self.num_envs, self.workers)) for j in range(self.workers)]
+        self.worker_pids = []
+        try:
+            if self.backend == "processes":
+                ctx = mp.get_context(context)
+                for j in range(1, self.workers):  # start the workers first: they build their envs meanwhile
+                    self._lanes.append(ProcessLane(ctx, j, self._lane_envs[j], cfg, render_mode, spin, timeout,
+                                                    shm=None if channel is None else channel == "shm"))
+            else:
+                for j in range(1, self.workers):
+                    self._lanes.append(ThreadLane(j, self._lane_envs[j], cfg, render_mode))
+            self._local = Group([first] + [TherapyEnv(cfg, render_mode=render_mode)
+                                            for _ in self._lane_envs[0][1:]])
+            if self.backend == "processes":
+                self.worker_pids = [lane.result() for lane in self._lanes]
+        except BaseException:
+            self._stop_lanes()
+            raise
+
     def _run(self, cmd, lane_arg):
         """Run ``cmd`` on every lane, the calling process taking lane 0;
         ``lane_arg(env_ids)`` makes a lane's argument.  Results in env order."""
@@ -231,27 +221,20 @@ class TherapyVectorEnv(VectorEnv):
 
     # ----------------------------------------------------------- gym API
     def _seeds(self, seed, where="seed"):
-        """``reset``'s ``seed`` as one seed (or None) per env, checked before any lane gets work: a bad seed is
-        a ValueError naming it and what is allowed, and the vector env stays usable."""
-        n = self.num_envs
-        allowed = (f"None, an integer >= 0 (env i gets seed + i), or a list of {n} entries, each None or an "
-                   f"integer >= 0 (one per env)")
-        if seed is None:
-            return [None] * n
-        if _is_seed(seed):
-            return [int(seed) + i for i in range(n)]
-        if isinstance(seed, (str, bytes, dict)) or not isinstance(seed, (list, tuple, np.ndarray)) or (
-                isinstance(seed, np.ndarray) and seed.ndim != 1):
-            raise ValueError(f"{where} = {seed!r:.80} is invalid; allowed: {allowed}")
-        seeds = list(seed)
-        if len(seeds) != n:
-            raise ValueError(f"{where}: {len(seeds)} seeds for {n} envs ({seed!r:.80}); allowed: {allowed}")
-        for i, s in enumerate(seeds):
-            if s is not None and not _is_seed(s):
-                raise ValueError(f"{where}[{i}] = {s!r:.80} is invalid; allowed: {allowed}")
-        return [None if s is None else int(s) for s in seeds]
+        """``reset``'s ``seed`` as one seed (or None) per env (:func:`.vector_options.check_seeds`)."""
+        return check_seeds(seed, self.num_envs, where)
 
     def reset(self, *, seed=None, options=None):
+        """Reset every env, or with ``options["reset_mask"]`` the envs it marks.
+
+        :param seed: None, an integer >= 0 (env i gets ``seed + i``), or one entry (None or an integer >= 0)
+            per env.
+        :param options: None, or ``{"reset_mask": mask}`` (a numpy bool array, one entry per env), the rest
+            handed to each env's reset.
+        :returns: ``(observations, infos)``, batched.
+        :raises ValueError: for an invalid seed or mask (the vector env stays usable).
+        :raises RuntimeError: when a worker fails (the vector env is then unusable).
+        """
         seeds = self._seeds(seed)
         if options is not None and "reset_mask" in options:
             options = dict(options)
@@ -273,15 +256,17 @@ class TherapyVectorEnv(VectorEnv):
         return self.batch_obs(self._obs), infos
 
     def _reset_mask(self, mask):
-        """``options["reset_mask"]`` checked as Gymnasium's vector envs check it."""
-        if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
-            raise ValueError(f"options['reset_mask'] = {mask!r} is invalid; allowed: a numpy bool array of shape "
-                             f"({self.num_envs},)")
-        if not mask.any():
-            raise ValueError("options['reset_mask'] has no True entry; allowed: at least one env to reset")
-        return mask.tolist()
+        """``options["reset_mask"]`` as a list (:func:`.vector_options.check_reset_mask`)."""
+        return check_reset_mask(mask, self.num_envs)
 
     def step(self, actions):
+        """Step every env with its action (autoreset as ``autoreset_mode`` says).
+
+        :param actions: a batch with one action per env.
+        :returns: ``(observations, rewards, terminations, truncations, infos)``, batched.
+        :raises ValueError: for an invalid action (no env moves), or an env that must be reset first (DISABLED).
+        :raises RuntimeError: when a worker fails (the vector env is then unusable).
+        """
         doses = self.doses(actions)  # every action validated before any env moves
         if self.autoreset_mode is not AutoresetMode.NEXT_STEP:
             return self._step_same_or_disabled(doses)
@@ -337,6 +322,10 @@ class TherapyVectorEnv(VectorEnv):
                 np.array(truncs, dtype=bool), out)
 
     def render(self):
+        """Every env's frame.
+
+        :returns: a tuple of RGB arrays, one per env, or None without ``render_mode="rgb_array"``.
+        """
         if self.render_mode != "rgb_array":
             return None
         return tuple(self._run("render", lambda ids: None))
@@ -348,7 +337,12 @@ class TherapyVectorEnv(VectorEnv):
         ``("reset", seed)`` or None (env i idles).  Returns per env ``(obs,
         reward, terminated, truncated, info)``, ``(obs, info)`` or None.  The
         vector env's own step counters and autoreset flags are not touched:
-        use it instead of :meth:`step` / :meth:`reset`, not between them."""
+        use it instead of :meth:`step` / :meth:`reset`, not between them.
+
+        :param commands: one command (or None) per env.
+        :returns: one result (or None) per env.
+        :raises ValueError: for a list of another length or a bad seed.
+        """
         if len(commands) != self.num_envs:
             raise ValueError(f"commands: {len(commands)} given; allowed: one per env ({self.num_envs})")
         for i, c in enumerate(commands):
@@ -361,11 +355,21 @@ class TherapyVectorEnv(VectorEnv):
     def step_reset(self, doses):
         """Step every env with its doses; an env whose episode ends is reset
         at once (SB3's convention).  Per env ``(obs, reward, terminated,
-        truncated, info, after)``, ``after`` = the reset's ``(obs, info)`` or None."""
+        truncated, info, after)``, ``after`` = the reset's ``(obs, info)`` or None.
+
+        :param doses: one list of doses per env (:meth:`doses`).
+        :returns: one result per env.
+        """
         return self._run("step_reset", lambda ids: [doses[i] for i in ids])
 
     def reset_each(self, seeds, options=None):
-        """Reset env i with ``seeds[i]`` (and ``options[i]``); per env ``(obs, info)``."""
+        """Reset env i with ``seeds[i]`` (and ``options[i]``).
+
+        :param seeds: as :meth:`reset`'s ``seed``.
+        :param options: None, or one options dict (or None) per env.
+        :returns: per env ``(obs, info)``.
+        :raises ValueError: for invalid seeds.
+        """
         seeds = self._seeds(list(seeds) if isinstance(seeds, tuple) else seeds, "seeds")
         options = options or [None] * self.num_envs
         return self._run("reset", lambda ids: [(seeds[i], options[i]) for i in ids])
@@ -384,6 +388,10 @@ class TherapyVectorEnv(VectorEnv):
         return self._local.envs[0]
 
     def close_extras(self, **kwargs):
+        """Stop the worker lanes and close the envs of this process (``close()`` calls it).
+
+        :param kwargs: unused (Gymnasium's signature).
+        """
         self._stop_lanes()
         for env in getattr(self, "_local", Group([])).envs:
             env.close()
@@ -399,7 +407,12 @@ class TherapyVectorEnv(VectorEnv):
     def doses(self, actions):
         """The doses of every env as lists (they pickle ~5x faster than arrays),
         the batch checked at once by the env's codec (the same values, bit for
-        bit, and the same message prefixed by the env, as a single env)."""
+        bit, and the same message prefixed by the env, as a single env).
+
+        :param actions: a batch with one action per env.
+        :returns: one list of doses per env.
+        :raises ValueError: for a dict, a batch of another length, or an invalid action.
+        """
         if isinstance(actions, dict):
             raise ValueError("actions: a dict is invalid; allowed: a batch with one action per env")
         codec = self._local.envs[0].codec
@@ -445,16 +458,22 @@ class TherapyVectorEnv(VectorEnv):
 
     @staticmethod
     def batch_obs(obs):
-        """A fresh batch (every call: Gymnasium's checker asks for that)."""
+        """A fresh batch (every call: Gymnasium's checker asks for that).
+
+        :param obs: one observation per env (arrays, or dicts of arrays).
+        :returns: the stacked array (or dict of arrays).
+        """
         if isinstance(obs[0], dict):
             return {k: _stack([o[k] for o in obs]) for k in obs[0]}
         return _stack(obs)
 
 
-VECTOR_OPTIONS = ("num_envs", "config", "preset", "render_mode", "max_episode_steps", "workers", "backend", "spin",
-                  "context", "timeout", "channel", "autoreset_mode")
-
-
 def make_vector(num_envs=2, preset="tissue_env/Therapy-v0", **kwargs):
-    """The registered ids' vector entry point."""
+    """The registered ids' vector entry point.
+
+    :param num_envs: the number of envs.
+    :param preset: the registered id or preset name.
+    :param kwargs: :class:`TherapyVectorEnv`'s other options and TherapyConfig fields.
+    :returns: the :class:`TherapyVectorEnv`.
+    """
     return TherapyVectorEnv(num_envs=num_envs, preset=preset, **kwargs)
