@@ -32,7 +32,13 @@ SCRIPTED = {"no_therapy": NoTherapy, "constant": ConstantDose, "threshold": Thre
 
 
 def check_spaces(model, env, trained_on=None):
-    """Raise ValueError unless ``model``'s observation and action spaces equal ``env``'s."""
+    """Raise ValueError unless ``model``'s observation and action spaces equal ``env``'s.
+
+    :param model: anything with ``observation_space`` and ``action_space``.
+    :param env: an env, or a registered id.
+    :param trained_on: what the model was trained on, for the message.
+    :raises ValueError: naming the space that differs.
+    """
     if isinstance(env, str):
         import gymnasium as gym
 

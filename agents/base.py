@@ -36,13 +36,22 @@ from tissue_env.envs.layout import obs_layout
 
 
 def action_from_doses(cfg: TherapyConfig, doses):
-    """Doses in [0, 1] (k,) -> an action of the env's action space (the env's own codec)."""
+    """Doses in [0, 1] (k,) -> an action of the env's action space (the env's own codec).
+
+    :param cfg: the env's TherapyConfig.
+    :param doses: one dose per therapy, in [0, 1].
+    :returns: the action (box, symmetric or discrete, as ``cfg.action`` says).
+    """
     return ActionCodec(cfg).action(doses)
 
 
 class Agent:
     """Base of the scripted agents: validates the observation, calls
-    :meth:`doses` once per observation, converts to actions."""
+    :meth:`doses` once per observation, converts to actions.
+
+    :param config: the env's TherapyConfig (``env.unwrapped.config``), without an image-only observation.
+    :raises ValueError: for another config, or ``observation="image"``.
+    """
 
     name = "agent"
 
@@ -63,7 +72,12 @@ class Agent:
         self._memory = None   # per batch entry, between calls (see the module docstring)
         self._last_t = None   # each entry's last time_fraction (to tell an interleaved env from the next step)
 
-    def doses(self, obs) -> np.ndarray:  # one observation vector -> k doses in [0, 1]
+    def doses(self, obs) -> np.ndarray:
+        """The doses for one observation (what a subclass decides; its memory in ``self._state``).
+
+        :param obs: one observation vector.
+        :returns: one dose per therapy, in [0, 1].
+        """
         raise NotImplementedError
 
     def reset(self):
@@ -86,8 +100,15 @@ class Agent:
         return obs.reshape(-1, self.obs_dim), obs.ndim == 1
 
     def decide(self, batch, state=None, episode_start=None):
-        """Doses for a batch of observation vectors (n, d): (list of n dose vectors, the new states); the memory
-        rules of the module docstring."""
+        """Doses for a batch of observation vectors, under the memory rules of the module docstring.
+
+        :param batch: the observations, (n, d) float64.
+        :param state: None (the kept memory), or the states :meth:`predict` returned, one per observation.
+        :param episode_start: None, or one flag per observation: a new episode starts there.
+        :returns: ``(list of n dose vectors, the new states)``.
+        :raises ValueError: for states or flags of another length, or a batch whose envs are not the
+            remembered ones (another size, or an interleaved env).
+        """
         n = len(batch)
         starts = np.zeros(n, bool) if episode_start is None else np.asarray(episode_start, bool).reshape(-1)
         if len(starts) != n:
@@ -144,6 +165,15 @@ class Agent:
                                  f"new episode")
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """SB3's call: the actions for one observation or a batch.
+
+        :param observation: one observation (vector, or a dict with ``"vector"``) or a batch of them.
+        :param state: None, or the state a previous call returned (one entry per observation).
+        :param episode_start: None, or one flag per observation marking a new episode.
+        :param deterministic: unused (scripted agents are deterministic).
+        :returns: ``(action or batch of actions, state)``; the state is None for an agent without memory.
+        :raises ValueError: for an observation of another shape or not finite, or the cases of :meth:`decide`.
+        """
         batch, single = self._batch(observation)
         doses, new_state = self.decide(batch, state, episode_start)
         acts = [self.codec.action(d) for d in doses]
@@ -155,7 +185,11 @@ class ParallelAdapter:
     """Dict-in/dict-out for :class:`~tissue_env.envs.TherapyParallelEnv`:
     ``predict({agent: obs}) -> ({agent: action}, state)``; each clinician gets
     its own therapy's dose from the wrapped single-env agent (the tumour, if
-    present, is left to another policy: pass ``tumour`` to act for it)."""
+    present, is left to another policy: pass ``tumour`` to act for it).
+
+    :param agent: the single-env :class:`Agent` whose doses the clinicians give.
+    :param tumour: None, or a policy with ``predict`` for the ``tumour`` agent.
+    """
 
     def __init__(self, agent: Agent, tumour=None):
         self.agent = agent
@@ -163,6 +197,15 @@ class ParallelAdapter:
         self.clinicians = [f"clinician_{t.name}" for t in agent.config.therapies]
 
     def predict(self, observations, state=None, episode_start=None, deterministic=True):
+        """The actions of the live agents.
+
+        :param observations: ``{agent: observation}`` of the parallel env.
+        :param state: passed back as it is.
+        :param episode_start: None, or a flag marking a new episode.
+        :param deterministic: handed to the tumour's policy.
+        :returns: ``({agent: action}, state)``.
+        :raises ValueError: for observations that are not a dict.
+        """
         if not isinstance(observations, dict):
             raise ValueError(f"observations: {type(observations).__name__}; allowed: a dict agent -> observation")
         live = [a for a in self.clinicians if a in observations]

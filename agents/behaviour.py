@@ -47,7 +47,18 @@ MIXTURE = ("best-constant", "half-dose", "threshold", "reference")
 class Behaviour(Agent):
     """A stochastic clinic on the dose grid: per patient one of ``clinicians``
     (agents, or None for uniform random) drawn with ``weights``; each step the
-    chosen clinician's doses, each therapy's level drawn with noise ``sigma``."""
+    chosen clinician's doses, each therapy's level drawn with noise ``sigma``.
+
+    :param config: the env's TherapyConfig.
+    :param name: the behaviour's name (it names the datasets).
+    :param clinicians: agents (or None for uniform random), at least one.
+    :param weights: their probabilities per patient (None: equal).
+    :param sigma: the noise of each therapy's level on the grid (>= 0).
+    :param seed: the seed of the draws (with the patient's first observation).
+    :param labels: the clinicians' names (None: their ``name``, or "random").
+    :param grid: the :class:`~tissue_env.offline.DoseGrid` (None: the config's default).
+    :raises ValueError: for no clinicians, bad weights or sigma.
+    """
 
     def __init__(self, config: TherapyConfig, name: str, clinicians, weights=None, sigma=0.1, seed=0,
                  labels=None, grid=None):
@@ -80,7 +91,11 @@ class Behaviour(Agent):
         return {"rng": rng, "c": c, "inner": None}
 
     def distribution(self, obs):
-        """This step's probabilities over the grid (advancing the clinician's memory; no sample drawn)."""
+        """This step's probabilities over the grid (advancing the clinician's memory; no sample drawn).
+
+        :param obs: one observation vector.
+        :returns: one probability per grid action.
+        """
         st = self._state if self._state is not None else self._start(obs)
         inner = self.clinicians[st["c"]]
         if inner is None:
@@ -94,6 +109,11 @@ class Behaviour(Agent):
         return p
 
     def doses(self, obs):
+        """A grid action drawn from :meth:`distribution`, as doses.
+
+        :param obs: one observation vector.
+        :returns: one dose per therapy, in [0, 1].
+        """
         p = self.distribution(obs)
         st = self._state
         i = int(st["rng"].choice(self.grid.n, p=p))
@@ -101,6 +121,15 @@ class Behaviour(Agent):
         return self.grid.doses[i].copy()
 
     def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        """``Agent.predict``, keeping each entry's probabilities, grid index and
+        clinician (``last_p``, ``last_index``, ``last_clinician``).
+
+        :param observation: one observation or a batch.
+        :param state: None, or the state a previous call returned.
+        :param episode_start: None, or one flag per observation marking a new episode.
+        :param deterministic: unused (the draws are the behaviour; :meth:`mode` is its noiseless choice).
+        :returns: ``(action or batch of actions, state)``.
+        """
         self._log = []
         out = super().predict(observation, state, episode_start, deterministic)
         self.last_p = np.array([p for p, _, _ in self._log])
@@ -109,7 +138,13 @@ class Behaviour(Agent):
         return out
 
     def mode(self, observation, state=None, episode_start=None):
-        """The most probable grid action (the behaviour without its noise, rounded to the grid)."""
+        """The most probable grid action (the behaviour without its noise, rounded to the grid).
+
+        :param observation: one observation or a batch.
+        :param state: None, or the state a previous call returned.
+        :param episode_start: None, or one flag per observation marking a new episode.
+        :returns: the action, or a batch of them.
+        """
         self.predict(observation, state, episode_start)
         acts = [self.grid.action(int(np.argmax(p))) for p in self.last_p]
         single = np.ndim(observation if not isinstance(observation, dict) else observation["vector"]) == 1
@@ -118,7 +153,15 @@ class Behaviour(Agent):
 
 def behaviour_policy(task_id: str, name: str, config: TherapyConfig, seed: int = 0) -> Behaviour:
     """The behaviour policy ``name`` (one of :data:`BEHAVIOURS`) of a task (an id of ``tissue_env.envs.ENV_IDS``
-    with a reference policy) on the env's ``config``."""
+    with a reference policy) on the env's ``config``.
+
+    :param task_id: the task's registered id.
+    :param name: one of :data:`BEHAVIOURS`.
+    :param config: the env's TherapyConfig.
+    :param seed: the seed of the behaviour's draws.
+    :returns: the :class:`Behaviour`.
+    :raises ValueError: for an unknown behaviour, or a task without a reference policy.
+    """
     if name not in BEHAVIOURS:
         raise ValueError(f"behaviour = {name!r} is invalid; allowed: {list(BEHAVIOURS)}")
     k = len(config.therapies)

@@ -99,7 +99,20 @@ def predicted_s(pairs, dt=0.01, n=100, equil=10.0, samples=20, reps=2, cache_dir
 class MixturePredictor(Agent):
     """See the module note.  ``levels`` candidate doses per therapy; each
     candidate: ``reps`` tissues of ``n`` cells, ``equil`` time units of
-    relaxation, ``samples`` one time unit apart."""
+    relaxation, ``samples`` one time unit apart.
+
+    :param config: the env's TherapyConfig.
+    :param margin: the s the chosen doses must reach below 0 (>= 0).
+    :param levels: candidate doses per therapy (>= 2).
+    :param n: cells of each candidate's mixture (>= 16).
+    :param equil: time units of relaxation before the samples.
+    :param samples: samples of the mean areas, one time unit apart (>= 1).
+    :param reps: tissues per candidate (>= 1).
+    :param cache_dir: where the predictions are cached (None: :func:`default_cache_dir`).
+    :param workers: processes that simulate the candidates not cached.
+    :param progress: show a progress bar while simulating.
+    :raises ValueError: for an integer option out of range or a bad margin.
+    """
 
     name = "mixture"
 
@@ -127,4 +140,9 @@ class MixturePredictor(Agent):
         return [(tuple(d.tolist()), float(s), float(e)) for d, s, e in zip(self.grid, self.s_pred, self.s_se)]
 
     def doses(self, obs):
+        """The chosen candidate (the same every step).
+
+        :param obs: one observation vector.
+        :returns: one dose per therapy, in [0, 1].
+        """
         return self._choice.copy()

@@ -30,7 +30,18 @@ class AdaptiveTherapy(Agent):
     proportional-integral rule, ``dose = clip(d0 + kp e + ki sum e)``,
     ``e = (f - f_start) / f_start``, so the sensitive population stays large
     enough to hold a resistant clone back while its growth is cancelled;
-    the integral finds the patient's own neutral dose, which no constant can."""
+    the integral finds the patient's own neutral dose, which no constant can.
+
+    :param config: the env's TherapyConfig.
+    :param mode: ``"zhang"`` (on/off) or ``"hold"`` (proportional-integral).
+    :param stop_at: "zhang": stop dosing once b has fallen to this multiple of b0.
+    :param restart_at: "zhang": dose again once b is back to this multiple (``0 <= stop_at <= restart_at``).
+    :param therapies: the indices of the therapies it gives (None: all).
+    :param d0: "hold": the dose at zero error.
+    :param kp: "hold": the proportional gain.
+    :param ki: "hold": the integral gain.
+    :raises ValueError: for an unknown mode or thresholds out of order.
+    """
 
     name = "adaptive"
 
@@ -50,6 +61,11 @@ class AdaptiveTherapy(Agent):
         self._bm = self.ix.get("f_m", self._b)   # with a resistant type observed, hold the sensitive one
 
     def doses(self, obs):
+        """The doses of the on/off or the proportional-integral rule.
+
+        :param obs: one observation vector.
+        :returns: one dose per therapy, in [0, 1].
+        """
         b = float(obs[self._b])
         d = np.zeros(self.k)
         if self.mode == "hold":
@@ -79,7 +95,14 @@ class ToxicityAware(Agent):
     sensitivity is estimated from the observed toxicity increments (the
     most sensitive patient of the variation until the first increment, or
     the true one if ``known_gain`` is given: the oracle).  The first steps
-    thus load, the later ones maintain what the recovery removes."""
+    thus load, the later ones maintain what the recovery removes.
+
+    :param config: the env's TherapyConfig, with ``pk`` and ``toxicity``.
+    :param margin: the fraction of the toxicity limit the prediction must stay under.
+    :param lookahead: the control steps the prediction looks ahead.
+    :param known_gain: None (estimate the patient's sensitivity), or the true one (the oracle).
+    :raises ValueError: for a config without pk or toxicity.
+    """
 
     name = "toxicity_aware"
 
@@ -97,6 +120,11 @@ class ToxicityAware(Agent):
         self.levels = np.linspace(0.0, 1.0, 21)
 
     def doses(self, obs):
+        """The largest dose the predicted toxicity allows.
+
+        :param obs: one observation vector.
+        :returns: one dose per therapy, in [0, 1].
+        """
         cfg = self.config
         ix = self.ix
         lim = cfg.toxicity.limit
@@ -149,7 +177,16 @@ class ResidentLossFeedback(Agent):
     get ``other``, resident-only ones ``protect``.  ``known_a0=True`` reads
     the residents' a0 factor from a privileged observation instead (measured:
     no better than the estimate, which is within ~0.01 from the first step).
-    Assumes additive shifts and the "paper" convention (K, Gamma as written)."""
+    Assumes additive shifts and the "paper" convention (K, Gamma as written).
+
+    :param config: the env's TherapyConfig.
+    :param margin: how far above the collapse bound the predicted ``N_ss / n0`` must stay.
+    :param guard: the distance to the bound of the observed ``N / n0`` below which the dose is scaled down.
+    :param other: the dose of the other mutant-directed therapies.
+    :param protect: the dose of the resident-only therapies.
+    :param known_a0: read the residents' a0 factor from a privileged observation (the oracle).
+    :raises ValueError: for ``known_a0`` without a privileged observation.
+    """
 
     name = "resident_loss_feedback"
 
@@ -182,6 +219,11 @@ class ResidentLossFeedback(Agent):
         return a0_now - float(self.da0 @ last)
 
     def doses(self, obs):
+        """The a0-raising dose this patient's tissue can take.
+
+        :param obs: one observation vector.
+        :returns: one dose per therapy, in [0, 1].
+        """
         st = self._state or {"last": np.zeros(self.k), "est": []}
         st["est"].append(self._resident_a0(obs, st["last"]))
         a0r = float(np.mean(st["est"]))
@@ -211,7 +253,18 @@ class PhenotypeInference(Agent):
     agent averages the mutant-minus-resident area gap of the biopsies taken
     before it first doses and calls the phenotype "a0" below ``cut``;
     before the first biopsy with mutant cells it doses nothing.
-    ``oracle=True`` reads the phenotype from a privileged observation instead."""
+    ``oracle=True`` reads the phenotype from a privileged observation instead.
+
+    :param config: the env's TherapyConfig, with variants "a0" and "p0" and a therapy targeting each.
+    :param cut: the mean area gap (mutant minus resident) below which the phenotype is called "a0".
+    :param predictor: ``"mixture"`` (the no-growth-mixture's dose) or ``"full"`` (full dose).
+    :param margin: the s the mixture's dose must reach below 0.
+    :param oracle: read the phenotype from a privileged observation.
+    :param cache_dir: the mixture predictor's cache (None: its default).
+    :param mixture_kwargs: further options of :func:`~agents.mixture.predicted_s`, or None.
+    :raises ValueError: for a config without those variants and therapies, ``oracle`` without a privileged
+        observation, or an unknown predictor.
+    """
 
     name = "phenotype_inference"
 
@@ -256,6 +309,11 @@ class PhenotypeInference(Agent):
         return out
 
     def phenotype(self, obs):
+        """The phenotype called so far (kept once dosing starts).
+
+        :param obs: one observation vector.
+        :returns: ``"a0"``, ``"p0"``, or None before the first biopsy with mutant cells.
+        """
         ix = self.ix
         if self.oracle:
             return "a0" if obs[ix["variant_a0"]] > 0.5 else "p0"
@@ -270,6 +328,11 @@ class PhenotypeInference(Agent):
         return st["call"]
 
     def doses(self, obs):
+        """The dose of the therapy that targets the phenotype called.
+
+        :param obs: one observation vector.
+        :returns: one dose per therapy, in [0, 1].
+        """
         ph = self.phenotype(obs)
         d = np.zeros(self.k)
         if ph is not None:
@@ -280,7 +343,14 @@ class PhenotypeInference(Agent):
 
 
 def reference_policy(task_id: str, config: TherapyConfig, **kwargs) -> Agent:
-    """The reference agent of a task (``tissue_env.envs.TASKS``); ``kwargs`` go to its constructor."""
+    """The reference agent of a task (``tissue_env.envs.TASKS``).
+
+    :param task_id: a registered id or preset name of a task with a reference policy.
+    :param config: the env's TherapyConfig.
+    :param kwargs: options of the agent's constructor.
+    :returns: the agent.
+    :raises ValueError: for a task without a reference policy.
+    """
     from tissue_env.envs import ENV_IDS
 
     name = ENV_IDS.get(task_id, task_id)

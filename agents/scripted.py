@@ -14,14 +14,29 @@ from .base import Agent
 
 
 class NoTherapy(Agent):
+    """No dose, ever (the benchmark's zero).
+
+    :param config: the env's TherapyConfig.
+    """
+
     name = "no_therapy"
 
     def doses(self, obs):
+        """Zero for every therapy.
+
+        :param obs: one observation vector.
+        :returns: one dose per therapy, in [0, 1].
+        """
         return np.zeros(self.k)
 
 
 class ConstantDose(Agent):
-    """The same doses every step (default: full dose of every therapy)."""
+    """The same doses every step (default: full dose of every therapy).
+
+    :param config: the env's TherapyConfig.
+    :param doses: one dose per therapy in [0, 1], or None (1 for each).
+    :raises ValueError: for doses of another length or out of [0, 1].
+    """
 
     name = "constant"
 
@@ -33,12 +48,24 @@ class ConstantDose(Agent):
         self._d = d
 
     def doses(self, obs):
+        """The constant doses.
+
+        :param obs: one observation vector.
+        :returns: one dose per therapy, in [0, 1].
+        """
         return self._d.copy()
 
 
 class Threshold(Agent):
     """Bang-bang on the mutant fraction with hysteresis: full dose of the
-    chosen therapies once f > f_on, off again once f < f_off."""
+    chosen therapies once f > f_on, off again once f < f_off.
+
+    :param config: the env's TherapyConfig.
+    :param f_on: the tumour fraction (or, with biopsies, the marker) above which it doses.
+    :param f_off: the one below which it stops (``0 <= f_off <= f_on <= 1``).
+    :param therapies: the indices of the therapies it gives.
+    :raises ValueError: for thresholds out of order or unknown therapies.
+    """
 
     name = "threshold"
 
@@ -52,6 +79,11 @@ class Threshold(Agent):
         self.f_on, self.f_off, self.which = f_on, f_off, list(therapies)
 
     def doses(self, obs):
+        """Full dose of the chosen therapies while on (with hysteresis).
+
+        :param obs: one observation vector.
+        :returns: one dose per therapy, in [0, 1].
+        """
         on = bool(self._state) if self._state is not None else False
         f = obs[self.ix["f"]] if "f" in self.ix else obs[self.ix["marker"]]
         on = f > self.f_on or (on and f >= self.f_off)
@@ -63,7 +95,12 @@ class Threshold(Agent):
 
 
 def dose_grid(k, levels=None):
-    """Candidate dose vectors: levels per therapy (default 11 for k <= 2, 5 for k <= 4, else 3)."""
+    """Candidate dose vectors: levels per therapy (default 11 for k <= 2, 5 for k <= 4, else 3).
+
+    :param k: the number of therapies.
+    :param levels: dose levels per therapy, or None.
+    :returns: an array (levels ** k, k).
+    """
     if levels is None:
         levels = 11 if k <= 2 else (5 if k <= 4 else 3)
     g = np.linspace(0.0, 1.0, levels)
@@ -72,7 +109,14 @@ def dose_grid(k, levels=None):
 
 def cheapest_below(cfg, grid, s_pred, margin):
     """The dose vector of least cost whose predicted s <= -margin; if none,
-    the one of least s (ties: least cost)."""
+    the one of least s (ties: least cost).
+
+    :param cfg: the TherapyConfig (the therapies' costs).
+    :param grid: the candidate dose vectors.
+    :param s_pred: the predicted s of each.
+    :param margin: how far below 0 s must be.
+    :returns: ``(doses, index in grid)``.
+    """
     cost = grid @ np.array([t.cost for t in cfg.therapies])
     ok = s_pred <= -margin
     if ok.any():
@@ -92,7 +136,14 @@ class MeanField(Agent):
     what the agent observes: at a fixed shape ``p = q sqrt(a)``, so
     ``c = q / (2 sqrt(a))`` from the observed mean shape index and area,
     averaged over the two types (the hexagon value, 1.861, if a type is
-    absent).  ``c="hexagon"`` fixes it to the hexagon value."""
+    absent).  ``c="hexagon"`` fixes it to the hexagon value.
+
+    :param config: the env's TherapyConfig (an exact observation, not ``"biopsy"``).
+    :param margin: the s the doses must reach below 0 (>= 0).
+    :param c: ``"observed"`` or ``"hexagon"``.
+    :param levels: dose levels per therapy of the candidates (None: :func:`dose_grid`'s default).
+    :raises ValueError: for an unknown ``c``, a bad margin, or a biopsy observation.
+    """
 
     name = "mean_field"
 
@@ -119,6 +170,11 @@ class MeanField(Agent):
         self.last_c = obs_mod.hexagon_c()
 
     def c_from(self, obs):
+        """``c = dp/da`` from an observation (the hexagon value where a type is absent or ``c="hexagon"``).
+
+        :param obs: one observation vector.
+        :returns: c.
+        """
         ix = self.ix
         if self.c_mode == "hexagon" or obs[ix["f"]] <= 0 or obs[ix["f"]] >= 1:
             return obs_mod.hexagon_c()
@@ -127,10 +183,19 @@ class MeanField(Agent):
         return float(np.mean(cs)) if cs else obs_mod.hexagon_c()
 
     def s_table(self, c):
-        """Predicted s for every candidate dose vector in ``self.grid``."""
+        """Predicted s for every candidate dose vector in ``self.grid``.
+
+        :param c: ``dp/da`` of the tissue.
+        :returns: one s per candidate.
+        """
         return obs_mod.mean_field_s(self._lam, self._gamma, c, self._d_a0, self._d_p0, K=self._K)
 
     def doses(self, obs):
+        """The cheapest candidate whose predicted s is below ``-margin``.
+
+        :param obs: one observation vector.
+        :returns: one dose per therapy, in [0, 1].
+        """
         self.last_c = self.c_from(obs)
         d, _ = cheapest_below(self.config, self.grid, self.s_table(self.last_c), self.margin)
         return d

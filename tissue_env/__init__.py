@@ -17,7 +17,16 @@ def make_parallel(task_id="tissue_env/Therapy-v0", tumour=False, render_mode=Non
     The ids with a discrete action or an image observation are refused (the
     clinicians dose through boxes and read the vector): pass ``action="box"``
     or ``observation="vector"`` to use their configuration.  AEC:
-    ``pettingzoo.utils.conversions.parallel_to_aec(make_parallel(...))``."""
+    ``pettingzoo.utils.conversions.parallel_to_aec(make_parallel(...))``.
+
+    :param task_id: a registered id or preset name.
+    :param tumour: add the adaptive ``tumour`` agent.
+    :param render_mode: None, ``"rgb_array"`` or ``"human"``.
+    :param fidelity: a level of :data:`tissue_env.envs.config.FIDELITY`.
+    :param overrides: TherapyConfig fields.
+    :returns: the :class:`~tissue_env.envs.TherapyParallelEnv`.
+    :raises ValueError: for an unknown id or level, an invalid field, or a discrete action or image observation.
+    """
     from .envs.parallel_env import TherapyParallelEnv
     from .envs.presets import preset
 
@@ -37,7 +46,17 @@ def make_vec(id, num_envs=1, vectorization_mode=None, vector_kwargs=None, wrappe
     env steps :class:`TherapyEnv` itself in its lanes, so no per-env wrapper
     can sit between them): ``vectorization_mode="sync"`` or ``"async"``, for
     which every argument goes to ``gymnasium.make_vec`` unchanged, as it does
-    for an id without a vector entry point."""
+    for an id without a vector entry point.
+
+    :param id: a registered id (or its ``EnvSpec``).
+    :param num_envs: the number of envs.
+    :param vectorization_mode: None or ``"vector_entry_point"`` (the native env), ``"sync"`` or ``"async"``.
+    :param vector_kwargs: the vector env's own options.
+    :param wrappers: per-env wrappers (refused for the native env).
+    :param kwargs: TherapyConfig fields (and, for the native env, its options).
+    :returns: the vector env.
+    :raises ValueError: for wrappers on the native env, or an option given twice.
+    """
     import gymnasium as gym
     from gymnasium.envs.registration import VectorizeMode
 

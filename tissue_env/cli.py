@@ -21,6 +21,14 @@ T = TypeVar("T")
 
 def parser(doc: str | None, *, workers: bool = False, sweep: bool = False,
            out: str | None = "results") -> argparse.ArgumentParser:
+    """A study's argument parser.
+
+    :param doc: the study's description (its module docstring).
+    :param workers: add ``--workers`` (default 2).
+    :param sweep: add the sweep backend options (``--backend``, ``--address``, ``--cpus-per-run``).
+    :param out: the default of ``--out`` (None: no ``--out``).
+    :returns: the parser.
+    """
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     if out is not None:
         ap.add_argument("--out", default=out, help=f"folder for the results (default: {out})")
@@ -33,7 +41,13 @@ def parser(doc: str | None, *, workers: bool = False, sweep: bool = False,
 
 def parse(ap: argparse.ArgumentParser, script: str, argv: Sequence[str] | None = None) -> argparse.Namespace:
     """Parse ``argv`` (default: the process's arguments) and record
-    ``args.command``: ``python <script> <arguments>``."""
+    ``args.command``: ``python <script> <arguments>``.
+
+    :param ap: the parser (:func:`parser`).
+    :param script: the script's path as a user types it.
+    :param argv: the arguments (None: the process's).
+    :returns: the parsed arguments, with ``command``.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     args = ap.parse_args(argv)
     args.command = " ".join(["python", script, *argv])
@@ -42,14 +56,24 @@ def parse(ap: argparse.ArgumentParser, script: str, argv: Sequence[str] | None =
 
 def progress(items: Iterable[T], desc: str, total: int | None = None, unit: str = "run") -> Iterator[T]:
     """A progress bar over ``items`` (tqdm, on stderr; output lines go through
-    :func:`say` so that they do not break the bar)."""
+    :func:`say` so that they do not break the bar).
+
+    :param items: what to iterate over.
+    :param desc: the bar's label.
+    :param total: the number of items (None: ``len(items)`` where it has one).
+    :param unit: the unit the bar counts.
+    :returns: an iterator over ``items``.
+    """
     from tqdm import tqdm
 
     yield from tqdm(items, desc=desc, total=total, unit=unit, dynamic_ncols=True)
 
 
 def say(text: str) -> None:
-    """Print a line above any progress bar."""
+    """Print a line above any progress bar.
+
+    :param text: the line.
+    """
     from tqdm import tqdm
 
     tqdm.write(text)

@@ -49,7 +49,12 @@ _SANITY = {
 }
 
 def env_id(preset_name: str) -> str:
-    """The registered id of a preset (``env_id("toxicity") == "tissue_env/TherapyToxicity-v0"``)."""
+    """The registered id of a preset (``env_id("toxicity") == "tissue_env/TherapyToxicity-v0"``).
+
+    :param preset_name: the preset's name.
+    :returns: its registered id.
+    :raises ValueError: for a preset without one.
+    """
     for k, v in ENV_IDS.items():
         if v == preset_name:
             return k

@@ -120,7 +120,13 @@ def _range_pair(name, v, lo=-math.inf, hi=math.inf):
 
 @dataclass(frozen=True)
 class Shift:
-    """One parameter change of a therapy at full effect."""
+    """One parameter change of a therapy at full effect.
+
+    :param param: the cell-type parameter it changes (one of :data:`THERAPY_PARAMS`).
+    :param max_shift: the change at effect 1 (finite).
+    :param mode: ``"add"`` (``value + effect * max_shift``) or ``"scale"`` (``value * (1 + effect * max_shift)``).
+    :raises ValueError: for an unknown parameter or mode, or a shift that is not finite.
+    """
 
     param: str
     max_shift: float
@@ -135,6 +141,12 @@ class Shift:
             raise ValueError(f"Shift({self.param}).mode = {self.mode!r} is invalid; allowed: ['add', 'scale']")
 
     def apply(self, value, effect):
+        """The parameter's value under the shift.
+
+        :param value: the parameter's value without therapy.
+        :param effect: the therapy's effect, in [0, 1] (times the type's weight).
+        :returns: the shifted value.
+        """
         return value + effect * self.max_shift if self.mode == "add" else value * (1.0 + effect * self.max_shift)
 
 
@@ -147,7 +159,19 @@ class Therapy:
     ``off_target_selectivity``).  ``cost``: reward cost per unit dose per
     control step (times ``RewardWeights.dose``).  ``toxicity``: toxicity
     added per unit concentration (or dose, without PK) per time unit (times
-    the patient's sensitivity; see :class:`Toxicity`)."""
+    the patient's sensitivity; see :class:`Toxicity`).
+
+    :param name: the therapy's name (a Python identifier: it names the observation's and the agents' entries).
+    :param shifts: its parameter changes at full effect: a tuple of :class:`Shift` or ``{param: max_shift}``.
+    :param selectivity: in [0, 1]; 1 leaves the other population untouched, 0 shifts it as much.
+    :param cost: reward cost per unit dose per control step (times ``RewardWeights.dose``).
+    :param acts_on: the population it targets: ``"mutant"`` or ``"resident"``.
+    :param resistant_response: in [0, 1], how much of the effect the resistant clone feels.
+    :param target: None, or the name of the :class:`Variant` it acts on (other variants feel ``off_target``).
+    :param off_target: in [0, 1], the effect on the residents when the patient's variant is not the target.
+    :param toxicity: toxicity added per unit concentration (or dose) per time unit (>= 0).
+    :raises ValueError: naming the field, its value and what is allowed.
+    """
 
     name: str
     shifts: tuple = ()
@@ -187,7 +211,11 @@ class Therapy:
         _finite(f"Therapy({self.name}).toxicity", self.toxicity, 0.0)
 
     def weights(self, variant=None):
-        """How much of the effect each type feels: (resident, mutant, resistant)."""
+        """How much of the effect each type feels.
+
+        :param variant: the patient's variant name, or None.
+        :returns: ``(resident, mutant, resistant)`` weights in [0, 1].
+        """
         sel = self.selectivity
         if self.target is not None and variant != self.target:
             return (self.off_target, 0.0, 0.0)
@@ -203,7 +231,12 @@ class PK:
     step is ``C / (C + ec50)`` (after the step's dose), so a dose acts
     partly at once, builds up over about ``tau`` and lingers after the
     last dose.  At a constant dose d the concentration tends to
-    ``d / (1 - exp(-control_interval / tau))``."""
+    ``d / (1 - exp(-control_interval / tau))``.
+
+    :param tau: the concentration's decay time, in (0, 1e4].
+    :param ec50: the concentration of half the effect, in (0, 1e4].
+    :raises ValueError: for a value out of range.
+    """
 
     tau: float = 5.0
     ec50: float = 1.0
@@ -220,7 +253,12 @@ class Toxicity:
     each control step ``T <- T * exp(-control_interval / tau) + gain *
     sum_i toxicity_i C_i * control_interval`` (``gain``: the patient's
     sensitivity, 1 unless :class:`Variation` draws it).  ``T > limit`` ends
-    the episode: dose-limiting toxicity, a failure."""
+    the episode: dose-limiting toxicity, a failure.
+
+    :param limit: the toxicity that ends the episode, in (0, 1e6].
+    :param tau: its recovery time, in (0, 1e4].
+    :raises ValueError: for a value out of range.
+    """
 
     limit: float = 1.0
     tau: float = 10.0
@@ -242,7 +280,15 @@ class Biopsy:
     agent also sees a total-burden marker, ``(tumour cells / n0) *
     exp(marker_noise * N(0, 1))`` (PSA-like), its own doses, the
     concentrations and the toxicity.  The sampling draws from its own
-    generator, so it never changes the tissue's trajectory."""
+    generator, so it never changes the tissue's trajectory.
+
+    :param every: control steps between biopsies (>= 1).
+    :param cells: cells sampled per biopsy (>= 1, at most ``n0``).
+    :param delay: control steps until a result is available (>= 0).
+    :param morphology_noise: the relative noise of each sampled cell's area and perimeter, in [0, 1].
+    :param marker_noise: the log-normal noise of the burden marker, in [0, 2].
+    :raises ValueError: for a value out of range.
+    """
 
     every: int = 5
     cells: int = 30
@@ -262,7 +308,13 @@ class Biopsy:
 @dataclass(frozen=True)
 class Variant:
     """A mutant phenotype: additive shifts of the mutant's parameters, each
-    drawn uniformly from ``{param: (low, high)}`` per patient."""
+    drawn uniformly from ``{param: (low, high)}`` per patient.
+
+    :param name: the variant's name (a Python identifier).
+    :param shifts: ``{param: (low, high)}``, the ranges of the mutant's parameter shifts.
+    :param weight: its relative frequency among the variants (> 0).
+    :raises ValueError: naming the field, its value and what is allowed.
+    """
 
     name: str
     shifts: object = field(default_factory=dict)
@@ -294,7 +346,14 @@ class Variation:
     ``variants`` (by weight) with its shift sizes; a patient factor
     ``1 + U(-spread, spread)`` per parameter in ``params`` that multiplies
     it in every cell type (the patient's tissue); and a toxicity
-    sensitivity ``gain`` drawn uniformly from ``toxicity_gain``."""
+    sensitivity ``gain`` drawn uniformly from ``toxicity_gain``.
+
+    :param variants: a tuple of :class:`Variant` with unique names (empty: one phenotype).
+    :param spread: the half-width of the patient factors, in [0, 0.5].
+    :param params: the parameters the patient factors multiply.
+    :param toxicity_gain: ``(low, high)`` of the patient's toxicity sensitivity (>= 0).
+    :raises ValueError: naming the field, its value and what is allowed.
+    """
 
     variants: tuple = ()
     spread: float = 0.0
@@ -333,7 +392,16 @@ class RewardWeights:
     ``extinction`` bonus (the remaining steps cost nothing).  Every weight
     (and ``Therapy.cost``) is at most :data:`MAX_WEIGHT` = 1e6, and the horizon
     at most ``config.MAX_HORIZON``: so every reward, and every return, of an
-    accepted configuration is finite (``failure=1e308`` paid -inf)."""
+    accepted configuration is finite (``failure=1e308`` paid -inf).
+
+    :param fraction: the weight of the tumour burden.
+    :param dose: the weight of the therapies' costs.
+    :param resident_loss: the weight of the residents lost.
+    :param solidity: the weight of the residents' fluidity.
+    :param extinction: the one-off bonus of an extinction.
+    :param failure: the charge per remaining step of a failure (None: the largest per-step payment).
+    :raises ValueError: for a weight out of [0, :data:`MAX_WEIGHT`].
+    """
 
     fraction: float = 1.0
     dose: float = 1.0
@@ -351,5 +419,9 @@ class RewardWeights:
 
 
 def default_therapies():
+    """The default presets' two therapies: one raises the mutant's a0, one lowers its p0 (selectivity 0.9).
+
+    :returns: a tuple of :class:`Therapy`.
+    """
     return (Therapy("raise_a0", {"a0": 0.4}, selectivity=0.9, cost=0.05),
             Therapy("lower_p0", {"p0": -0.4}, selectivity=0.9, cost=0.05))

@@ -75,6 +75,13 @@ class TherapyParallelEnv(ParallelEnv):
 
     ## Version History
     - v0: clinicians per therapy, the adaptive tumour, the tasks' configurations.
+
+    :param config: a :class:`~tissue_env.envs.TherapyConfig` (None: the default one), with a ``"vector"`` or
+        ``"biopsy"`` observation and a ``"box"`` or ``"symmetric"`` action.
+    :param tumour: add the adaptive ``tumour`` agent (needs ``config.tumour_shifts``).
+    :param render_mode: None, ``"rgb_array"`` or ``"human"`` (needs matplotlib).
+    :raises ValueError: for another config, observation or action mode, a tumour without shifts (or whose
+        shifts give invalid cell types), or an invalid render mode.
     """
 
     metadata = {"render_modes": render_modes(), "render_fps": 10, "name": "tissue_env_therapy_v0",
@@ -122,10 +129,22 @@ class TherapyParallelEnv(ParallelEnv):
         self._renderer = FrameRenderer(self.metadata["render_fps"])
 
     def observation_space(self, agent):  # the same object every call (PettingZoo's test checks identity)
+        """An agent's observation space (every agent's is the same).
+
+        :param agent: one of ``possible_agents``.
+        :returns: the ``Box``.
+        :raises ValueError: for an unknown agent.
+        """
         self._check_agent(agent)
         return self._obs_space
 
     def action_space(self, agent):
+        """An agent's action space.
+
+        :param agent: one of ``possible_agents``.
+        :returns: the ``Box`` (a clinician's: one dose; the tumour's: one offset per shifted parameter).
+        :raises ValueError: for an unknown agent.
+        """
         self._check_agent(agent)
         return self._act[agent]
 
@@ -140,6 +159,12 @@ class TherapyParallelEnv(ParallelEnv):
         return {a: v.copy() for a in self.agents}
 
     def reset(self, seed=None, options=None):
+        """Start an episode (every agent joins).
+
+        :param seed: None (the env's generator goes on), or the seed that fixes the episodes from here.
+        :param options: ignored (PettingZoo's signature).
+        :returns: ``(observations, infos)``, dicts by agent.
+        """
         if seed is not None or self._env_rng is None:
             self._env_rng = np.random.default_rng(seed)
         info = self.core.reset(_seed_from(self._env_rng))
@@ -181,6 +206,14 @@ class TherapyParallelEnv(ParallelEnv):
         return np.clip(a, sp.low, sp.high)
 
     def step(self, actions):
+        """One control step for every agent at once.
+
+        :param actions: ``{agent: action}``; an agent left out keeps its previous action.
+        :returns: ``(observations, rewards, terminations, truncations, infos)``, dicts by agent (emptied agent
+            list at the end).
+        :raises ValueError: for an agent that is not live, or an invalid action (before anything moves).
+        :raises RuntimeError: after the episode's end.
+        """
         if not self.agents:
             raise RuntimeError("step() after the episode ended; call reset()")
         unknown = set(actions) - set(self.agents)
@@ -207,9 +240,14 @@ class TherapyParallelEnv(ParallelEnv):
         return obs, rewards, terms, truncs, infos
 
     def render(self):
+        """A frame of the tissue, as ``TherapyEnv.render``.
+
+        :returns: an RGB array for ``"rgb_array"``, else None.
+        """
         if self.render_mode is None:
             return None
         return self._renderer.render(self.core, self.render_mode)
 
     def close(self):
+        """Close the render window, if any."""
         self._renderer.close()

@@ -29,12 +29,24 @@ def _all_presets():
 
 
 def preset_names():
+    """Every preset's name (the sanity presets, then the tasks').
+
+    :returns: a tuple of names.
+    """
     return tuple(_all_presets())
 
 
 def preset(name="default", fidelity="reference", **overrides) -> TherapyConfig:
     """The named preset (see ``PRESETS``; a registered id such as ``"tissue_env/TherapyCollateral-v0"``
-    names its preset) at a fidelity level (:data:`FIDELITY`) with ``overrides`` applied (after the level's)."""
+    names its preset) at a fidelity level (:data:`FIDELITY`) with ``overrides`` applied (after the level's).
+
+    :param name: a preset name (``PRESETS``) or a registered id.
+    :param fidelity: a level of :data:`FIDELITY`: ``"reference"``, ``"fast"`` or ``"faster"``.
+    :param overrides: TherapyConfig fields.
+    :returns: the validated :class:`~tissue_env.envs.TherapyConfig`.
+    :raises ValueError: for an unknown preset or level, or an invalid field.
+    :raises UnknownFieldError: for an override that names no TherapyConfig field.
+    """
     from . import ENV_IDS
 
     p = _all_presets()

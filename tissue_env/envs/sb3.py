@@ -56,6 +56,15 @@ class NativeVecEnv(VecEnv):
 
     ## Version History
     - v0: SB3's VecEnv on the native lanes.
+
+    :param env_id: a registered id or preset name (without ``config``).
+    :param n_envs: the number of envs.
+    :param config: a :class:`~tissue_env.envs.TherapyConfig`, or None (``env_id`` decides).
+    :param workers: the lanes (None: one per usable CPU, at most ``n_envs``).
+    :param backend: ``"processes"`` or ``"threads"``.
+    :param render_mode: None or ``"rgb_array"``.
+    :param overrides: TherapyConfig fields and the vector env's other options.
+    :raises ValueError: for an invalid option or field (:class:`~tissue_env.envs.vector_env.TherapyVectorEnv`).
     """
 
     def __init__(self, env_id="tissue_env/Therapy-v0", n_envs=2, config=None, workers=None, backend="processes",
@@ -67,6 +76,10 @@ class NativeVecEnv(VecEnv):
 
     # ----------------------------------------------------------- VecEnv API
     def reset(self):
+        """Reset every env (with the seeds and options set since the last reset).
+
+        :returns: the batched observations.
+        """
         res = self.venv.reset_each(self._seeds, [o or None for o in self._options])
         self.reset_infos = [info for _, info in res]
         self._reset_seeds()
@@ -74,9 +87,19 @@ class NativeVecEnv(VecEnv):
         return self.venv.batch_obs([o for o, _ in res])
 
     def step_async(self, actions):
+        """Keep the actions for :meth:`step_wait`.
+
+        :param actions: a batch with one action per env.
+        """
         self._actions = actions
 
     def step_wait(self):
+        """Step every env with the kept actions; an env whose episode ends is reset at once.
+
+        :returns: ``(observations, rewards, dones, infos)`` as SB3 expects them.
+        :raises RuntimeError: without a :meth:`step_async` before it.
+        :raises ValueError: for an invalid action (no env moves).
+        """
         if self._actions is None:
             raise RuntimeError("step_wait() without step_async()")
         doses = self.venv.doses(self._actions)  # every action checked before any env moves
@@ -96,34 +119,77 @@ class NativeVecEnv(VecEnv):
         return self.venv.batch_obs(obs), rewards, dones, infos
 
     def close(self):
+        """Close the vector env and its workers."""
         self.venv.close()
 
     def get_images(self):
+        """Every env's frame.
+
+        :returns: one RGB array per env (None each without ``render_mode="rgb_array"``).
+        """
         if self.render_mode != "rgb_array":
             return [None] * self.num_envs
         return list(self.venv.render())
 
     def get_attr(self, attr_name, indices=None):
+        """An attribute every env shares (read from the env in this process).
+
+        :param attr_name: the attribute.
+        :param indices: the envs (None: all).
+        :returns: its value once per env asked for.
+        :raises AttributeError: for an attribute the env does not have.
+        """
         value = getattr(self.venv.local_env, attr_name)  # AttributeError as SB3 expects for a missing one
         return [value for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name, value, indices=None):
+        """Refused: the envs live in worker processes and their config is frozen.
+
+        :param attr_name: the attribute.
+        :param value: its value.
+        :param indices: the envs.
+        :raises NotImplementedError: always.
+        """
         raise NotImplementedError(f"set_attr({attr_name!r}): the envs of a NativeVecEnv live in worker processes "
                                   f"and their config is frozen; build a new NativeVecEnv with the change")
 
     def env_method(self, method_name, *method_args, indices=None, **method_kwargs):
+        """Run ``render`` on the envs (the only method a NativeVecEnv runs on them).
+
+        :param method_name: ``"render"``.
+        :param method_args: unused.
+        :param indices: the envs (None: all).
+        :param method_kwargs: unused.
+        :returns: one frame per env asked for.
+        :raises NotImplementedError: for another method.
+        """
         if method_name != "render":
             raise NotImplementedError(f"env_method({method_name!r}): a NativeVecEnv runs only 'render' on its envs")
         frames = self.get_images()
         return [frames[i] for i in self._get_indices(indices)]
 
     def env_is_wrapped(self, wrapper_class, indices=None):
+        """No env is wrapped (they step on the native lanes).
+
+        :param wrapper_class: the wrapper asked about.
+        :param indices: the envs (None: all).
+        :returns: False once per env asked for.
+        """
         return [False for _ in self._get_indices(indices)]
 
 
 def make_sb3_vec_env(env_id="tissue_env/Therapy-v0", n_envs=2, seed=None, env_kwargs=None, monitor=True, **kw):
     """A :class:`NativeVecEnv` (seeded like SB3's ``make_vec_env``: env i with
-    ``seed + i``), wrapped in ``VecMonitor`` unless ``monitor=False``."""
+    ``seed + i``), wrapped in ``VecMonitor`` unless ``monitor=False``.
+
+    :param env_id: a registered id or preset name.
+    :param n_envs: the number of envs.
+    :param seed: None, or the seed of env 0 (env i gets ``seed + i``) at the first reset.
+    :param env_kwargs: TherapyConfig fields, as SB3's ``make_vec_env`` takes them.
+    :param monitor: wrap it in ``VecMonitor`` (the episode returns and lengths SB3 logs).
+    :param kw: :class:`NativeVecEnv`'s other options.
+    :returns: the vec env.
+    """
     venv = NativeVecEnv(env_id, n_envs, **dict(env_kwargs or {}), **kw)
     if seed is not None:
         venv.seed(seed)

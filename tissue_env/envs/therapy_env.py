@@ -98,6 +98,12 @@ class TherapyEnv(gym.Env):
     ## Version History
     - v0: the therapy tasks (resistance, toxicity, collateral, hidden
       phenotype) and the sanity presets; failures charged to the horizon.
+
+    :param config: a :class:`~tissue_env.envs.TherapyConfig` (None: the "default" preset).
+    :param render_mode: None, ``"rgb_array"`` or ``"human"`` (needs matplotlib).
+    :param overrides: TherapyConfig fields to replace in ``config`` (or in the default preset).
+    :raises ValueError: for a config that is not a TherapyConfig, an invalid field or render mode.
+    :raises UnknownFieldError: for an override that names no TherapyConfig field.
     """
 
     metadata = {"render_modes": render_modes(), "render_fps": 10}   # "human" where matplotlib is
@@ -132,6 +138,12 @@ class TherapyEnv(gym.Env):
 
     # ------------------------------------------------------------- spaces
     def doses_from_action(self, action):
+        """The doses an action gives (validated as :meth:`step` validates it).
+
+        :param action: an action of the env's action space.
+        :returns: the doses, one per therapy in [0, 1].
+        :raises ValueError: for an invalid action, naming the element, the value and the range.
+        """
         return self.codec.doses(action)
 
     def observation(self):
@@ -145,6 +157,14 @@ class TherapyEnv(gym.Env):
 
     # ------------------------------------------------------------ gym API
     def reset(self, *, seed=None, options=None):
+        """Start an episode: draw the patient and build and relax the tissue.
+
+        :param seed: None, or an integer >= 0 that fixes the episode (with ``config.patients``: restarts the
+            patient draws).
+        :param options: ignored (Gymnasium's signature).
+        :returns: ``(observation, info)``.
+        :raises ValueError: for a seed that is not None or an integer >= 0.
+        """
         if seed is not None:
             if not _is_seed(seed):
                 raise ValueError(f"reset: seed = {seed!r:.80} is invalid; allowed: None or an integer >= 0")
@@ -159,6 +179,13 @@ class TherapyEnv(gym.Env):
         return self.observation(), info
 
     def step(self, action):
+        """One control step: the action's doses for ``control_interval`` time units.
+
+        :param action: an action of the env's action space.
+        :returns: ``(observation, reward, terminated, truncated, info)``.
+        :raises ValueError: for an invalid action (nothing has changed).
+        :raises RuntimeError: before ``reset()``, after the episode's end, or after an interrupted step.
+        """
         self.core.check_steppable()   # after reset, before the end, not left unusable by an interrupted step
         return self.step_doses(self.codec.doses(action))  # validated before anything changes
 
@@ -166,7 +193,11 @@ class TherapyEnv(gym.Env):
         """One control step with doses already validated by ``codec.doses`` (what :meth:`step` does after
         its checks): the vector env's lanes call it with the rows of a batch validated as a whole.
         Interrupted (Ctrl-C) within the tissue's step: the env is as before the call (``TherapyCore.step``);
-        later, once the step has advanced: unusable until reset() (every step raises RuntimeError saying so)."""
+        later, once the step has advanced: unusable until reset() (every step raises RuntimeError saying so).
+
+        :param doses: one dose per therapy in [0, 1], as ``codec.doses`` returns them.
+        :returns: ``(observation, reward, terminated, truncated, info)``.
+        """
         t0 = self.core.t
         try:
             reward, terminated, truncated, reason, err = self.core.step(doses)
@@ -182,18 +213,29 @@ class TherapyEnv(gym.Env):
         return obs, reward, terminated, truncated, info
 
     def render(self):
+        """A frame of the tissue coloured by type, with a dose bar per therapy.
+
+        :returns: an RGB array (H, W, 3) for ``"rgb_array"``; None for ``"human"`` (drawn) or no render mode.
+        :raises RuntimeError: before ``reset()``.
+        """
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
         return self._renderer.render(self.core, self.render_mode)
 
     def close(self):
+        """Close the render window, if any."""
         self._renderer.close()
 
 
 def make_registered(preset="tissue_env/Therapy-v0", render_mode=None, **overrides):
-    """Entry point of the registered ids: the id's preset with ``overrides``
-    (any TherapyConfig field) applied."""
+    """Entry point of the registered ids: the id's preset with ``overrides`` applied.
+
+    :param preset: a registered id or a preset name.
+    :param render_mode: None, ``"rgb_array"`` or ``"human"``.
+    :param overrides: TherapyConfig fields, or ``fidelity`` (a level of :data:`~tissue_env.envs.config.FIDELITY`).
+    :returns: the :class:`TherapyEnv`.
+    """
     from . import ENV_IDS
     from .presets import preset as make_preset
 
@@ -202,10 +244,20 @@ def make_registered(preset="tissue_env/Therapy-v0", render_mode=None, **override
 
 
 def action_space(cfg: TherapyConfig):
+    """The action space of a configuration.
+
+    :param cfg: the TherapyConfig.
+    :returns: a Gymnasium space.
+    """
     return ActionCodec(cfg).space
 
 
 def observation_space(cfg: TherapyConfig):
+    """The observation space of a configuration.
+
+    :param cfg: the TherapyConfig.
+    :returns: a Gymnasium space (a ``Box``, or a ``Dict`` for ``observation="dict"``).
+    """
     lay = obs_layout(cfg)
     vec = spaces.Box(lay.low, lay.high, (len(lay),), np.float32)
     s = cfg.image_size
@@ -215,5 +267,12 @@ def observation_space(cfg: TherapyConfig):
 
 
 def doses_from_action(cfg, space, action):
-    """Validate an action and turn it into doses in [0, 1] (see :mod:`tissue_env.envs.codec`)."""
+    """Validate an action and turn it into doses in [0, 1] (see :mod:`tissue_env.envs.codec`).
+
+    :param cfg: the TherapyConfig.
+    :param space: unused (the configuration's own action space decides).
+    :param action: the action.
+    :returns: the doses, one per therapy.
+    :raises ValueError: for an invalid action.
+    """
     return ActionCodec(cfg).doses(action)
