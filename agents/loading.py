@@ -157,7 +157,7 @@ def check_stats(stats, shape, where):
 
 
 PICKLE_NOTE = ("a pickle: unpickling it runs any code it holds, so load_sb3 reads it only with trust_pickles=True "
-               "(pass that if you trust this file as you trust the model .zip, which SB3 unpickles too)")
+               "(pass that if you trust this file as you trust the model .zip, which SB3 unpickles too; docs/trust.md)")
 
 
 # RL Zoo's names of the algorithms (rl_zoo3.utils.ALGOS) -> the SB3 / sb3_contrib class names
@@ -191,7 +191,8 @@ def _safe_yaml(path):
         return yaml.load(path.read_text(), Loader=Loader)   # noqa: S506  SafeLoader subclass: no code runs
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:
         raise ModelFileError(f"{path}: cannot be read as RL Zoo's args.yml ({type(e).__name__}: "
-                             f"{str(e)[:200]}); allowed: the file rl_zoo3.train writes, or pass algo=") from None
+                             f"{str(e)[:200]}); allowed: the file rl_zoo3.train writes, read without running "
+                             f"code (docs/trust.md), or pass algo=") from None
 
 
 def rl_zoo_args(p):

@@ -3,13 +3,12 @@ import json
 
 import numpy as np
 import pytest
+import stable_baselines3  # noqa: F401  ([test] installs it: a broken install fails here, not skips)
 
-pytest.importorskip("stable_baselines3")
-
-from agents import NormalizedObservations, load_sb3  # noqa: E402
-from tissue_env import evaluation as bench  # noqa: E402
-from tissue_env.envs import env_id  # noqa: E402
-from tissue_env.training import zoo  # noqa: E402
+from agents import NormalizedObservations, load_sb3
+from tissue_env import evaluation as bench
+from tissue_env.envs import env_id
+from tissue_env.training import zoo
 
 
 def test_a_normalized_run_saves_its_statistics_and_the_loaded_agent_applies_them(tmp_path, monkeypatch):
@@ -168,7 +167,8 @@ def test_the_search_scores_trials_on_validation_and_resumes(tmp_path, monkeypatc
     """tune_zoo: each trial is a zoo run whose objective is its best validation point; a second call with more
     trials trains only the new ones (the SQLite study persists), retries a trial a stopped search left running
     once, and draws new parameters rather than the first call's again."""
-    pytest.importorskip("optuna")
+    import optuna  # [test] installs it: a broken install fails here, not skips
+
     from tissue_env.training import tune
 
     _tiny(monkeypatch)
@@ -184,7 +184,6 @@ def test_the_search_scores_trials_on_validation_and_resumes(tmp_path, monkeypatc
     # a trial left running by a stopped search (a killed process: its heartbeat stops) is trained again, once
     import time
 
-    import optuna
     monkeypatch.setattr(tune, "HEARTBEAT_S", 1)
     monkeypatch.setattr(tune, "GRACE_S", 1)
     storage = tune.storage(tmp_path / "toxicity-PPO.db")
@@ -594,3 +593,16 @@ def test_a_second_process_on_a_run_folder_or_the_zoos_out_is_refused(tmp_path, m
     finally:
         p.communicate("")
     zoo.train_one(cfg, 0)   # free again
+
+
+def test_a_progress_file_with_a_huge_wall_time_restarts_the_run(tmp_path):
+    """A JSON integer too large for a float (wall_s of 400 digits) is a malformed progress.json: the run warns
+    naming the file and starts again, instead of raising OverflowError."""
+    out = tmp_path / "run"
+    (out / "checkpoints").mkdir(parents=True)
+    (out / "checkpoints" / "m_100.zip").write_bytes(b"x")
+    (out / "progress.json").write_text('{"curve": [{"steps": 100, "mean": 1.0, "lo": 0.0, "hi": 2.0}], '
+                                      '"wall_s": ' + "9" * 400 + ', "resumes": []}')
+    with pytest.warns(zoo.ZooRunWarning, match="progress.json is unreadable or malformed"):
+        run = zoo.ZooRun(out, None, "x", [0], False)
+    assert run.curve == [] and run.wall == 0.0

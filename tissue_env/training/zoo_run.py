@@ -5,6 +5,7 @@ temporary name and renamed (:mod:`tissue_env._files`)."""
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import time
 
@@ -22,10 +23,20 @@ def _warn(msg):
     warnings.warn(msg, ZooRunWarning, stacklevel=3)
 
 
+def _finite_number(x):
+    """A JSON number that is a finite float (a 400-digit integer overflows ``float``: not one)."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(x))
+    except OverflowError:
+        return False
+
+
 def _curve_ok(curve):
     return isinstance(curve, list) and all(
         isinstance(c, dict) and isinstance(c.get("steps"), int) and not isinstance(c.get("steps"), bool)
-        and all(isinstance(c.get(k), (int, float)) and not isinstance(c.get(k), bool) for k in ("mean", "lo", "hi"))
+        and all(_finite_number(c.get(k)) for k in ("mean", "lo", "hi"))
         for c in curve) and [c["steps"] for c in curve] == sorted({c["steps"] for c in curve})
 
 
@@ -66,7 +77,7 @@ class ZooRun:
         try:
             saved = json.loads(self.progress.read_text())
             ok = (isinstance(saved, dict) and _curve_ok(saved.get("curve"))
-                  and isinstance(saved.get("wall_s", 0.0), (int, float)) and isinstance(saved.get("resumes", []), list))
+                  and _finite_number(saved.get("wall_s", 0.0)) and isinstance(saved.get("resumes", []), list))
         except (OSError, ValueError) as e:
             ok, saved = False, f"{type(e).__name__}: {str(e)[:80]}"
         if not ok:
