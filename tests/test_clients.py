@@ -197,9 +197,9 @@ def test_vector_and_parallel_infos_keep_their_keys():
 
 
 def test_minari_records_infos_and_reloads(tmp_path, monkeypatch):
-    minari = pytest.importorskip("minari")
-    pytest.importorskip("h5py")
-    pytest.importorskip("jax")
+    import h5py  # noqa: F401  ([test] installs minari[create,hdf5]: h5py and jax with it; a broken install fails)
+    import jax  # noqa: F401
+    import minari
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     from minari import DataCollector
 
@@ -382,7 +382,8 @@ def test_preset_takes_registered_ids_and_all_agents_end_together():
 def test_the_vector_envs_work_on_the_gymnasium_floor(tmp_path):
     """pyproject's floor (``gymnasium>=X``) installed (``pip install --target``, no dependencies: the rest of
     this environment is reused) and put first on the path of a subprocess that runs tests/_gymnasium_floor.py.
-    Skipped when pip cannot fetch it (offline)."""
+    Under CI (``CI`` set, as .ci/run is run) a failed fetch fails the test: CI reaches the package index, so a
+    skip there would pass without the floor ever being checked; elsewhere (a machine offline) it skips."""
     import os
     import re
     import subprocess
@@ -396,11 +397,28 @@ def test_the_vector_envs_work_on_the_gymnasium_floor(tmp_path):
     pip = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(target),
                           f"gymnasium=={version}"], capture_output=True, text=True, timeout=300)
     if pip.returncode != 0:
-        pytest.skip(f"pip could not install gymnasium=={version}: {pip.stderr.strip()[-300:]}")
+        why = f"pip could not install gymnasium=={version}: {pip.stderr.strip()[-300:]}"
+        if os.environ.get("CI", "").lower() not in ("", "0", "false", "no"):
+            pytest.fail(f"{why} (CI is set: the floor must be checked, not skipped)")
+        pytest.skip(why)
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(target), str(root)])}
     run = subprocess.run([sys.executable, str(root / "tests" / "_gymnasium_floor.py"), version], env=env,
                          capture_output=True, text=True, timeout=600)
     assert run.returncode == 0 and f"floor ok {version}" in run.stdout, run.stdout[-2000:] + run.stderr[-4000:]
+
+
+def test_the_installed_gymnasium_lies_in_the_declared_range():
+    """Offline, every run: the Gymnasium this suite runs on satisfies pyproject's requirement (the floor test
+    above checks the floor itself)."""
+    import re
+    from importlib.metadata import version
+    from pathlib import Path
+
+    from packaging.specifiers import SpecifierSet
+
+    text = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
+    spec = SpecifierSet(re.search(r'"gymnasium(>=[^"]+)"', text).group(1))
+    assert version("gymnasium") in spec, (version("gymnasium"), str(spec))
 
 
 def test_vector_envs_take_the_fidelity_level_of_a_preset():

@@ -59,7 +59,7 @@ def test_sphinx_roles_become_code():
 
 def test_pictures_study_draws_a_task_card(tmp_path):
     """The script behind the pictures runs (one task card's picture, no GIF: a few seconds)."""
-    pytest.importorskip("matplotlib")
+    import matplotlib  # noqa: F401  ([test] installs it)
     from PIL import Image
 
     from studies.tasks import pictures

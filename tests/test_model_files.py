@@ -8,11 +8,10 @@ import zipfile
 
 import numpy as np
 import pytest
+import stable_baselines3  # noqa: F401  ([test] installs it: a broken install fails here, not skips)
 
-pytest.importorskip("stable_baselines3")
-
-from agents import ModelFileError, NormalizedObservations, load_sb3  # noqa: E402
-from tissue_env.envs.therapy_env import make_registered  # noqa: E402
+from agents import ModelFileError, NormalizedObservations, load_sb3
+from tissue_env.envs.therapy_env import make_registered
 
 ENV_ID = "tissue_env/TherapyEasy-v0"
 
@@ -238,8 +237,6 @@ def test_a_pickle_beside_a_model_is_not_opened_unless_the_caller_trusts_it(saved
     obs_norm without opening it, refuses a model whose statistics are only a pickle, and runs it only with
     trust_pickles=True (then, not being a VecNormalize, it is refused after the fact)."""
     import pickle
-
-    import stable_baselines3  # noqa: F401
 
     marker = tmp_path / "ran"
     vn = _vecnormalize(ENV_ID)

@@ -45,10 +45,14 @@ def reference_rows():
 @pytest.mark.slow
 @pytest.mark.parametrize("K", [1.0, 2.0])
 def test_matches_cellgpu_reference_in_fluid(K):
-    """cellGPU, N = 1024, p0 = 3.9: independent starts agree to ~1e-4 in q."""
+    """cellGPU, N = 1024, p0 = 3.9: independent starts agree to ~1e-4 in q.  Energy per cell: the 0.5 % of
+    docs/simulator.md is python -m studies.paper.compare_cellgpu's average over 3e5 steps (results/
+    cellgpu_comparison.md: 0.0 % at p0 = 3.9); this test averages 2e4 steps after 2e4, over which 8 starts
+    (seeds 0-3, K = 1 and 2) scattered from -1.0 % to +2.4 % around the reference (seed 0: +0.5 %, +1.5 %),
+    hence 3 %."""
     row = next(r for r in reference_rows() if r["K"] == K and r["p0"] == 3.9)
     t = Tissue.random(1024, types=[CellType(K=K, gamma=row["gamma"], p0=3.9, v0=0.05, Dr=1.0)], seed=0)
     t.step(20_000, 0.01)
     q, e = mean_q_e(t, 20_000)
     assert abs(q - row["q"]) < 1.5e-3
-    assert e == pytest.approx(row["E_per_cell"], rel=0.1)
+    assert e == pytest.approx(row["E_per_cell"], rel=0.03)

@@ -5,10 +5,9 @@ import json
 
 import numpy as np
 import pytest
+import rliable  # noqa: F401  ([test] installs it: a broken install fails here, not skips)
 
-pytest.importorskip("rliable")
-
-from studies.benchmark import rl_report  # noqa: E402
+from studies.benchmark import rl_report
 
 TASKS = ["a", "b", "c", "d"]
 

@@ -8,15 +8,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+import rl_zoo3  # noqa: F401  ([test] installs it and stable_baselines3: a broken install fails, not skips)
+import stable_baselines3  # noqa: F401
+import torch
 
-pytest.importorskip("stable_baselines3")
-pytest.importorskip("rl_zoo3")
-
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-
-from tissue_env.training import rlzoo  # noqa: E402
+from tissue_env.training import rlzoo
 
 ROOT = Path(__file__).resolve().parents[1]
 TOX = "tissue_env/TherapyToxicity-v0"
