@@ -21,15 +21,16 @@
    Fig. 3 runs).
 5. Tissue size: q (p0 = 3.8, no growth) and s (as in 4) for N = 64 ... 4096.
 Wall times exclude loading the compiled kernels (each worker warms up first);
-they are single-process medians (parts 1-2) or sums over runs (3-5);
-2-core AMD EPYC VM, nothing else running.  Writes results/work_precision.md,
-.csv and .png.
+they are single-process medians (parts 1-2) or sums over runs (3-5); the
+load of each part is measured, not assumed (the 1-minute load average before
+and after it).  Writes results/work_precision.md, .csv and .png.
 """
 from __future__ import annotations
 
 import functools
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -412,6 +413,19 @@ def table(rows, part, cols):
     return out + [""]
 
 
+def load_text(meta):
+    """The measured load of each part, in words.
+
+    :param meta: results/work_precision.json's ``meta`` (``<part>_load``: [before, after])
+    :returns: e.g. ``"dt 0.41-0.52, size not recorded"``
+    """
+    out = []
+    for p in ("dt", "active", "sampler", "predictors", "size"):
+        got = meta.get(f"{p}_load")
+        out.append(f"{p} {got[0]:.2f}-{got[1]:.2f}" if got else f"{p} not recorded (run before loads were kept)")
+    return ", ".join(out)
+
+
 def parse_args(argv=None):
     ap = cli.parser(__doc__, workers=True, sweep=True)
     ap.add_argument("--part", choices=["dt", "active", "sampler", "predictors", "size", "all"], default="all")
@@ -431,17 +445,18 @@ def run_study(args):
            "predictors": lambda: part_predictors(args.quick, sweep),
            "size": lambda: part_size(args.quick, sweep)}
     for p in parts:
-        c0 = time.perf_counter()
+        c0, load0 = time.perf_counter(), os.getloadavg()[0]
         rows, meta = fns[p]()
         saved["rows"] = [r for r in saved["rows"] if r["part"] != p] + rows
         saved["meta"].update(meta)
         saved["meta"][f"{p}_seconds"] = time.perf_counter() - c0
+        saved["meta"][f"{p}_load"] = [load0, os.getloadavg()[0]]
     path.write_text(json.dumps(saved, indent=1, default=float))
     rows, meta = saved["rows"], saved["meta"]
     lines = report.header("Work-precision: error against run time", args.command,
-                          "Parts are kept in results/work_precision.json, runs in results/wp_runs/; nothing else "
-                          "running. Setups, references and sampling errors: the module's docstring "
-                          "(studies/numerics/work_precision.py).")
+                          "Parts are kept in results/work_precision.json, runs in results/wp_runs/.  Load average "
+                          "(1 min) before and after each part: " + load_text(meta) + ".  Setups, references and "
+                          "sampling errors: the module's docstring (studies/numerics/work_precision.py).")
     lines += [f"## 1. dt, deterministic (v0 = 0, 100 cells, 2 time units; reference dt = 1e-5; guard's dt "
               f"{meta.get('guard_dt', float('nan')):.3g})", ""]
     lines += table(rows, "dt", ["knob", "err_pos", "err_energy", "wall_s", "note"])

@@ -11,8 +11,9 @@ backend, and native with 4 and 8 envs on 2 workers (vector steps x envs =
 env steps), interleaved round by round; the same with random actions,
 episode ends and resets included; `reset()` time; and where the 2-env
 vector env loses against 2x (GIL share, free-running ceilings, barrier).  Nothing else should
-run on the machine meanwhile; the output says
-what ran and the load average before it started.  Writes results/bench_env.md.
+run on the machine meanwhile; the script cannot know whether anything did, so the output gives what was
+measured of the load: the 1-minute load average before the start and at the end, and the share of the
+cores busy over the run (studies.speed.throughput.load_note).  Writes results/bench_env.md.
 """
 import os
 import time
@@ -22,6 +23,7 @@ import numpy as np
 
 import tissue_env  # noqa: F401
 from studies import report
+from studies.speed.throughput import cpu_ticks, load_note
 from tissue_env import cli
 
 SCRIPT = "-m studies.speed.bench_env"
@@ -234,7 +236,7 @@ def main(argv=None):
     ap.add_argument("--ids", nargs="*", default=["tissue_env/Therapy-v0", "tissue_env/TherapyLiquid-v0",
                                                 "tissue_env/TherapyImage-v0"])
     args = cli.parse(ap, SCRIPT, argv)
-    load = os.getloadavg()
+    load, ticks = os.getloadavg(), cpu_ticks()
     rows = []
     for env_id in args.ids:
         blocks = {name: Block(env_id, mode, n, **NEUTRAL) for name, mode, n, _ in MODES}
@@ -256,7 +258,7 @@ def main(argv=None):
               rnd_rates, f"reset {rt * 1e3:.1f} ms", flush=True)
     lines = report.header(
         "Therapy environment speed", args.command,
-        f"Load average before start {load[0]:.2f}; nothing else ran. One env step = 1 time unit = 100 mechanics "
+        f"{load_note(load[0], os.getloadavg()[0], ticks, cpu_ticks())} One env step = 1 time unit = 100 mechanics "
         f"steps with growth. Throughput: constant neutral dose (no episode ends), {args.steps} env steps per block, "
         f"all modes interleaved round by round (order reversed every other round), median (min-max) of "
         f"{args.repeats} blocks; speed-up = median (min-max) of the per-round ratios to the single env. A vector "

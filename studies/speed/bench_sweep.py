@@ -18,6 +18,7 @@ from pathlib import Path
 
 from studies import report
 from studies.paper.fig3_invasion import one_run
+from studies.speed.throughput import cpu_ticks, load_note
 from tissue_env import cli
 from tissue_env.sweep import Run, run_sweep
 
@@ -35,7 +36,7 @@ def run_study(args):
     runs = [Run(f"{m.replace(' ', '_')}_r{r}",
                 dict(convention="paper", phase="solid", mutant=m, n0=1024, time=args.time), seed=r)
             for m in ("a0 x0.9", "neutral") for r in range(args.runs // 2)]
-    load = os.getloadavg()[0]
+    load, ticks = os.getloadavg()[0], cpu_ticks()
     rows, tables = [], []
     for backend, workers in report.progress((("local", 1), ("local", 2), ("ray", 1), ("ray", 2)), "backends",
                                             unit="backend"):
@@ -58,7 +59,7 @@ def run_study(args):
     base = {b: w for b, n, w in rows if n == 1}
     lines = report.header(
         "Sweep runner: 1 and 2 workers, local and Ray", args.command,
-        f"Load average before start {load:.2f}; nothing else ran. {len(runs)} Fig. 3 invasions (N0 = 1024, "
+        f"{load_note(load, os.getloadavg()[0], ticks, cpu_ticks())} {len(runs)} Fig. 3 invasions (N0 = 1024, "
         f"t = {args.time:g}), each run once per backend into a fresh folder; wall time includes starting workers "
         f"(and Ray). Identical results on all four: {same}.")
     lines += ["| backend | workers | wall time | speed-up over 1 worker |", "|---|---|---|---|"]
