@@ -74,15 +74,104 @@ def locate(pos, tri, off, adj, t, qx, qy, Lx, Ly, max_walk):
     return -1, qx, qy
 
 
+@njit(inline="always", error_model="numpy")
+def _write_fan(tri, off, t, t1, t2, p):
+    """Split triangle ``t`` = (a, b, c) in three around cell ``p``: corners and image offsets of (a, b, p) in
+    slot ``t``, (b, c, p) in ``t1`` and (c, a, p) in ``t2`` (``p`` in the frame of ``t``).
+
+    :param tri: the triangles' corner cells.
+    :param off: the corners' image offsets.
+    :param t: the triangle split.
+    :param t1: the first new slot.
+    :param t2: the second.
+    :param p: the new cell.
+    :returns: ``(a, b, c)``, the corners of the triangle split."""
+    a = tri[t, 0]
+    b = tri[t, 1]
+    c = tri[t, 2]
+    oax = off[t, 0, 0]
+    oay = off[t, 0, 1]
+    obx = off[t, 1, 0]
+    oby = off[t, 1, 1]
+    ocx = off[t, 2, 0]
+    ocy = off[t, 2, 1]
+    tri[t, 2] = p
+    off[t, 2, 0] = 0
+    off[t, 2, 1] = 0
+    tri[t1, 0] = b
+    tri[t1, 1] = c
+    tri[t1, 2] = p
+    off[t1, 0, 0] = obx
+    off[t1, 0, 1] = oby
+    off[t1, 1, 0] = ocx
+    off[t1, 1, 1] = ocy
+    off[t1, 2, 0] = 0
+    off[t1, 2, 1] = 0
+    tri[t2, 0] = c
+    tri[t2, 1] = a
+    tri[t2, 2] = p
+    off[t2, 0, 0] = ocx
+    off[t2, 0, 1] = ocy
+    off[t2, 1, 0] = oax
+    off[t2, 1, 1] = oay
+    off[t2, 2, 0] = 0
+    off[t2, 2, 1] = 0
+    return a, b, c
+
+
+@njit(inline="always", error_model="numpy")
+def _link_fan(adj, cc, t, t1, t2, p, a, b, c):
+    """The adjacency of the three triangles :func:`_write_fan` made (with each other and with the split
+    triangle's old neighbours), and a corner of each cell involved.
+
+    :param adj: the triangles' neighbour corners.
+    :param cc: a corner of every cell.
+    :param t: the split triangle's slot.
+    :param t1: the first new slot.
+    :param t2: the second.
+    :param p: the new cell.
+    :param a: the split triangle's first corner.
+    :param b: its second.
+    :param c: its third."""
+    na = adj[t, 0]
+    nb = adj[t, 1]
+    nc = adj[t, 2]
+    adj[t, 0] = 3 * t1 + 1
+    adj[t, 1] = 3 * t2 + 0
+    adj[t, 2] = nc
+    adj[t1, 0] = 3 * t2 + 1
+    adj[t1, 1] = 3 * t + 0
+    adj[t1, 2] = na
+    adj[t2, 0] = 3 * t + 1
+    adj[t2, 1] = 3 * t1 + 0
+    adj[t2, 2] = nb
+    adj[nc // 3, nc % 3] = 3 * t + 2
+    adj[na // 3, na % 3] = 3 * t1 + 2
+    adj[nb // 3, nb % 3] = 3 * t2 + 2
+    cc[p] = 3 * t + 2
+    cc[a] = 3 * t
+    cc[b] = 3 * t1
+    cc[c] = 3 * t2
+
+
 @njit(error_model="numpy", nogil=True)
 def insert(state, work, n, Lx, Ly, v_near, qx, qy, max_flips):
     """Insert a new cell with index ``n`` at ``pos[v_near] + (qx, qy)``.
 
-    The caller has room for index ``n`` and triangles ``2n, 2n+1``.  The point
-    is located by a walk from cell ``v_near``, its triangle split in three, and
-    Delaunay restored by Lawson flips.  Returns OK or NEED_REBUILD.  ``state``, ``work``: the
-    StateRecord and ScratchRecord of state.py.
-    """
+    The caller has room for index ``n`` and triangles ``2n, 2n+1``.  The point is located by a walk from cell
+    ``v_near`` (:func:`locate`), its triangle split in three (:func:`_write_fan`, :func:`_link_fan`), and
+    Delaunay restored by Lawson flips on the split triangle's three old edges.
+
+    :param state: the StateRecord of state.py.
+    :param work: the ScratchRecord.
+    :param n: the cells in use (the new cell's index).
+    :param Lx: the box's width.
+    :param Ly: its height.
+    :param v_near: the cell the offset is from.
+    :param qx: the offset's x.
+    :param qy: its y.
+    :param max_flips: the flip budget.
+    :returns: OK or NEED_REBUILD."""
     pos, tri, off, adj, cc = state.pos, state.tri, state.off, state.adj, state.cc
     stack, touched, counts = work.stack, work.touched, work.counts
     c0 = cc[v_near]
@@ -96,71 +185,26 @@ def insert(state, work, n, Lx, Ly, v_near, qx, qy, max_flips):
     p = n
     pos[p, 0] = x
     pos[p, 1] = y
-    ntri = 2 * n
-    T1 = ntri
-    T2 = ntri + 1
-    a = tri[t, 0]
-    b = tri[t, 1]
-    c = tri[t, 2]
-    oax = off[t, 0, 0]
-    oay = off[t, 0, 1]
-    obx = off[t, 1, 0]
-    oby = off[t, 1, 1]
-    ocx = off[t, 2, 0]
-    ocy = off[t, 2, 1]
-    Na = adj[t, 0]
-    Nb = adj[t, 1]
-    Nc = adj[t, 2]
-    # T0 = (a, b, p) in slot t
-    tri[t, 0] = a
-    tri[t, 1] = b
-    tri[t, 2] = p
-    off[t, 2, 0] = 0
-    off[t, 2, 1] = 0
-    # T1 = (b, c, p)
-    tri[T1, 0] = b
-    tri[T1, 1] = c
-    tri[T1, 2] = p
-    off[T1, 0, 0] = obx
-    off[T1, 0, 1] = oby
-    off[T1, 1, 0] = ocx
-    off[T1, 1, 1] = ocy
-    off[T1, 2, 0] = 0
-    off[T1, 2, 1] = 0
-    # T2 = (c, a, p)
-    tri[T2, 0] = c
-    tri[T2, 1] = a
-    tri[T2, 2] = p
-    off[T2, 0, 0] = ocx
-    off[T2, 0, 1] = ocy
-    off[T2, 1, 0] = oax
-    off[T2, 1, 1] = oay
-    off[T2, 2, 0] = 0
-    off[T2, 2, 1] = 0
-    adj[t, 0] = 3 * T1 + 1
-    adj[t, 1] = 3 * T2 + 0
-    adj[t, 2] = Nc
-    adj[T1, 0] = 3 * T2 + 1
-    adj[T1, 1] = 3 * t + 0
-    adj[T1, 2] = Na
-    adj[T2, 0] = 3 * t + 1
-    adj[T2, 1] = 3 * T1 + 0
-    adj[T2, 2] = Nb
-    adj[Nc // 3, Nc % 3] = 3 * t + 2
-    adj[Na // 3, Na % 3] = 3 * T1 + 2
-    adj[Nb // 3, Nb % 3] = 3 * T2 + 2
-    cc[p] = 3 * t + 2
-    cc[a] = 3 * t
-    cc[b] = 3 * T1
-    cc[c] = 3 * T2
+    t1 = 2 * n
+    t2 = t1 + 1
+    a, b, c = _write_fan(tri, off, t, t1, t2, p)
+    _link_fan(adj, cc, t, t1, t2, p, a, b, c)
     stack[0] = 3 * t + 2
-    stack[1] = 3 * T1 + 2
-    stack[2] = 3 * T2 + 2
+    stack[1] = 3 * t1 + 2
+    stack[2] = 3 * t2 + 2
     return lawson(pos, tri, off, adj, cc, Lx, Ly, stack, 3, touched, counts, max_flips)
 
 
 @njit(error_model="numpy", nogil=True)
 def _move_triangle(tri, off, adj, cc, src, dst):
+    """Move triangle ``src`` into slot ``dst``, and point its neighbours and corners' cells at the new slot.
+
+    :param tri: the triangles' corner cells.
+    :param off: the corners' image offsets.
+    :param adj: the neighbour corners.
+    :param cc: a corner of every cell.
+    :param src: the slot moved from.
+    :param dst: the slot moved to."""
     for k in range(3):
         tri[dst, k] = tri[src, k]
         off[dst, k, 0] = off[src, k, 0]
@@ -173,15 +217,22 @@ def _move_triangle(tri, off, adj, cc, src, dst):
         cc[tri[dst, k]] = 3 * dst + k
 
 
-@njit(error_model="numpy", nogil=True)
-def remove(state, work, n, Lx, Ly, v, max_flips):
-    """Remove cell ``v``: flip its degree down to 3, merge its three triangles,
-    restore Delaunay locally, then move cell ``n - 1`` into index ``v`` and the
-    last two triangles into the freed slots.  Returns OK or NEED_REBUILD.  ``state``, ``work``: the
-    StateRecord and ScratchRecord of state.py."""
-    pos, tri, off, adj, cc = state.pos, state.tri, state.off, state.adj, state.cc
-    stack, touched, counts, ring_buf = work.stack, work.touched, work.counts, work.ringbuf
-    # 1. degree reduction
+@njit(inline="always", error_model="numpy")
+def _reduce_degree(pos, tri, off, adj, cc, v, Lx, Ly, ring_buf, counts):
+    """Flip edges at cell ``v`` (the first flippable one of its ring each time, at most 64) until it has three
+    neighbours; its ring of corners is then in ``ring_buf[:3]``.
+
+    :param pos: the cells' positions.
+    :param tri: the triangles' corner cells.
+    :param off: the corners' image offsets.
+    :param adj: the neighbour corners.
+    :param cc: a corner of every cell.
+    :param v: the cell.
+    :param Lx: the box's width.
+    :param Ly: its height.
+    :param ring_buf: the ring buffer.
+    :param counts: the counters (flips counted).
+    :returns: OK, or NEED_REBUILD (a broken ring, no flippable edge, or still above degree 3)."""
     for _ in range(64):
         deg = ring(v, cc, adj, tri, ring_buf)
         if deg < 0:
@@ -201,18 +252,25 @@ def remove(state, work, n, Lx, Ly, v, max_flips):
                 break
         if not done:
             return NEED_REBUILD
-    deg = ring(v, cc, adj, tri, ring_buf)
-    if deg != 3:
+    if ring(v, cc, adj, tri, ring_buf) != 3:
         return NEED_REBUILD
-    c0 = ring_buf[0]
-    c1 = ring_buf[1]
-    c2 = ring_buf[2]
-    t0 = c0 // 3
-    k0 = c0 % 3
-    t1 = c1 // 3
-    k1 = c1 % 3
-    t2 = c2 // 3
-    k2 = c2 % 3
+    return OK
+
+
+@njit(inline="always", error_model="numpy")
+def _merge_three(tri, off, adj, cc, ring_buf):
+    """Merge the three triangles around a cell of degree 3 (its ring in ``ring_buf[:3]``) into the first
+    one's slot, (w1, w2, w3) in the frame of the first; the other two slots are marked dead (corner -1).
+
+    :param tri: the triangles' corner cells.
+    :param off: the corners' image offsets.
+    :param adj: the neighbour corners.
+    :param cc: a corner of every cell.
+    :param ring_buf: the ring of the cell removed.
+    :returns: ``(t0, t1, t2)``: the merged slot and the two freed ones; ``t0 = -1`` (nothing changed) when two
+        of the three share an outer neighbour."""
+    c0, c1, c2 = ring_buf[0], ring_buf[1], ring_buf[2]
+    t0, k0, t1, k1, t2, k2 = c0 // 3, c0 % 3, c1 // 3, c1 % 3, c2 // 3, c2 % 3
     w1 = tri[t0, (k0 + 1) % 3]
     w2 = tri[t0, (k0 + 2) % 3]
     w3 = tri[t1, (k1 + 2) % 3]
@@ -222,11 +280,9 @@ def remove(state, work, n, Lx, Ly, v, max_flips):
     o2y = off[t0, (k0 + 2) % 3, 1]
     o3x = off[t1, (k1 + 2) % 3, 0] + off[t0, k0, 0] - off[t1, k1, 0]
     o3y = off[t1, (k1 + 2) % 3, 1] + off[t0, k0, 1] - off[t1, k1, 1]
-    N0 = adj[t0, k0]
-    N1 = adj[t1, k1]
-    N2 = adj[t2, k2]
-    if N0 // 3 == t1 or N0 // 3 == t2 or N1 // 3 == t0 or N1 // 3 == t2 or N2 // 3 == t0 or N2 // 3 == t1:
-        return NEED_REBUILD
+    n0, n1, n2 = adj[t0, k0], adj[t1, k1], adj[t2, k2]
+    if n0 // 3 == t1 or n0 // 3 == t2 or n1 // 3 == t0 or n1 // 3 == t2 or n2 // 3 == t0 or n2 // 3 == t1:
+        return -1, t1, t2
     tri[t0, 0] = w1
     tri[t0, 1] = w2
     tri[t0, 2] = w3
@@ -236,34 +292,64 @@ def remove(state, work, n, Lx, Ly, v, max_flips):
     off[t0, 1, 1] = o2y
     off[t0, 2, 0] = o3x
     off[t0, 2, 1] = o3y
-    adj[t0, 0] = N1
-    adj[t0, 1] = N2
-    adj[t0, 2] = N0
-    adj[N0 // 3, N0 % 3] = 3 * t0 + 2
-    adj[N1 // 3, N1 % 3] = 3 * t0 + 0
-    adj[N2 // 3, N2 % 3] = 3 * t0 + 1
+    adj[t0, 0] = n1
+    adj[t0, 1] = n2
+    adj[t0, 2] = n0
+    adj[n0 // 3, n0 % 3] = 3 * t0 + 2
+    adj[n1 // 3, n1 % 3] = 3 * t0 + 0
+    adj[n2 // 3, n2 % 3] = 3 * t0 + 1
     cc[w1] = 3 * t0
     cc[w2] = 3 * t0 + 1
     cc[w3] = 3 * t0 + 2
     # mark dead slots so later moves keep them out of the way
     tri[t1, 0] = -1
     tri[t2, 0] = -1
-    # 2. Delaunay repair around the hole
+    return t0, t1, t2
+
+
+@njit(inline="always", error_model="numpy")
+def _repair_hole(pos, tri, off, adj, cc, Lx, Ly, work, t0, max_flips):
+    """Delaunay repair around the merged triangle: Lawson flips from its edges and those of its three
+    neighbours (made by the reduction flips).
+
+    :param pos: the cells' positions.
+    :param tri: the triangles' corner cells.
+    :param off: the corners' image offsets.
+    :param adj: the neighbour corners.
+    :param cc: a corner of every cell.
+    :param Lx: the box's width.
+    :param Ly: its height.
+    :param work: the ScratchRecord (stack, touched list, counters).
+    :param t0: the merged triangle.
+    :param max_flips: the flip budget.
+    :returns: the Lawson pass's status."""
+    stack = work.stack
     stack[0] = 3 * t0
     stack[1] = 3 * t0 + 1
     stack[2] = 3 * t0 + 2
     sp = 3
-    # edges of the triangles around the merged one (made by the reduction flips)
     for kk in range(3):
         a = adj[t0, kk]
         tn = a // 3
         for jj in range(3):
             stack[sp] = 3 * tn + jj
             sp += 1
-    st = lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, touched, counts, max_flips)
-    if st != OK:
-        return st
-    # 3. compact triangles: free t1, t2
+    return lawson(pos, tri, off, adj, cc, Lx, Ly, stack, sp, work.touched, work.counts, max_flips)
+
+
+@njit(inline="always", error_model="numpy")
+def _compact(state, ring_buf, n, v, t1, t2):
+    """Keep the layout packed after a removal: the last two triangles move into the freed slots ``t1``,
+    ``t2``, and cell ``n - 1`` into index ``v``.
+
+    :param state: the StateRecord.
+    :param ring_buf: the ring buffer.
+    :param n: the cells in use before the removal.
+    :param v: the removed cell's index.
+    :param t1: a freed triangle slot.
+    :param t2: the other.
+    :returns: OK, or NEED_REBUILD (the last cell's ring is broken)."""
+    pos, tri, off, adj, cc = state.pos, state.tri, state.off, state.adj, state.cc
     ntri = 2 * n
     hi = max(t1, t2)
     lo = min(t1, t2)
@@ -273,7 +359,6 @@ def remove(state, work, n, Lx, Ly, v, max_flips):
     last = ntri - 2
     if lo != last:
         _move_triangle(tri, off, adj, cc, last, lo)
-    # 4. compact cells: move n - 1 into v
     u = n - 1
     if u != v:
         deg = ring(u, cc, adj, tri, ring_buf)
@@ -286,6 +371,34 @@ def remove(state, work, n, Lx, Ly, v, max_flips):
         pos[v, 1] = pos[u, 1]
         cc[v] = cc[u]
     return OK
+
+
+@njit(error_model="numpy", nogil=True)
+def remove(state, work, n, Lx, Ly, v, max_flips):
+    """Remove cell ``v``: flip its degree down to 3 (:func:`_reduce_degree`), merge its three triangles
+    (:func:`_merge_three`), restore Delaunay locally (:func:`_repair_hole`), then move cell ``n - 1`` into
+    index ``v`` and the last two triangles into the freed slots (:func:`_compact`).
+
+    :param state: the StateRecord of state.py.
+    :param work: the ScratchRecord.
+    :param n: the cells in use.
+    :param Lx: the box's width.
+    :param Ly: its height.
+    :param v: the cell removed.
+    :param max_flips: the flip budget.
+    :returns: OK or NEED_REBUILD."""
+    pos, tri, off, adj, cc = state.pos, state.tri, state.off, state.adj, state.cc
+    ring_buf = work.ringbuf
+    st = _reduce_degree(pos, tri, off, adj, cc, v, Lx, Ly, ring_buf, work.counts)
+    if st != OK:
+        return st
+    t0, t1, t2 = _merge_three(tri, off, adj, cc, ring_buf)
+    if t0 < 0:
+        return NEED_REBUILD
+    st = _repair_hole(pos, tri, off, adj, cc, Lx, Ly, work, t0, max_flips)
+    if st != OK:
+        return st
+    return _compact(state, ring_buf, n, v, t1, t2)
 
 
 def add_cell(t, near, offset, cell_type, angle):
@@ -312,8 +425,7 @@ def add_cell(t, near, offset, cell_type, angle):
         t._alloc(max(t._n + 1, int(t._cap * 1.5) + 8))
     n = t._n
     t._counts[:] = 0
-    st = insert(t._records[0], t._records[2], n, t._Lx, t._Ly, near, off[0], off[1],
-                      10 * n + 1000)
+    st = insert(t._records[0], t._records[2], n, t._Lx, t._Ly, near, off[0], off[1], 10 * n + 1000)
     t._stats["flips"] += int(t._counts[C_FLIPS])
     t._pol[n] = (math.cos(float(angle)), math.sin(float(angle)))
     t._ctype[n] = ct
