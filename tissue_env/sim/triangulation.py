@@ -25,7 +25,6 @@ removals are local (:mod:`.edits`).
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import Delaunay
 
 from ._jit import njit
 from .codes import (  # noqa: F401
@@ -42,164 +41,15 @@ from .codes import (  # noqa: F401
     R_NONCONVEX,
     REASONS,
 )
+from .global_build import TriangulationError, _adjacency, _circumcircles, _fold, build  # noqa: F401
 from .predicates import incircle, orient
 
 # status codes, counter slots and rebuild reasons: codes.py
 
 
-class TriangulationError(ValueError):
-    """The points admit no valid periodic triangulation of this kind."""
-
-
 # ---------------------------------------------------------------------------
-# global build (Python + scipy)
+# global build (Python + scipy: global_build.py)
 # ---------------------------------------------------------------------------
-
-def _circumcircles(p0, p1, p2):
-    b = p1 - p0
-    c = p2 - p0
-    d = 2.0 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])
-    b2 = (b * b).sum(1)
-    c2 = (c * c).sum(1)
-    hx = (c[:, 1] * b2 - b[:, 1] * c2) / d
-    hy = (b[:, 0] * c2 - c[:, 0] * b2) / d
-    return p0 + np.stack([hx, hy], 1), np.hypot(hx, hy), d
-
-
-def _fold(ext, orig, img, simp, n):
-    o = orig[simp]
-    kmin = np.argmin(o, axis=1)
-    rows = np.arange(len(simp))
-    omin = o[rows, kmin]
-    unique_min = (o == omin[:, None]).sum(1) == 1
-    central = (img[simp[rows, kmin]] == 0).all(1)
-    keep = unique_min & central
-    s = simp[keep]
-    k0 = kmin[keep]
-    order = (k0[:, None] + np.arange(3)[None, :]) % 3
-    s = np.take_along_axis(s, order, axis=1)
-    p = ext[s]
-    cr = (p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1]) - (p[:, 1, 1] - p[:, 0, 1]) * (p[:, 2, 0] - p[:, 0, 0])
-    neg = cr < 0
-    s[neg] = s[neg][:, [0, 2, 1]]
-    return s
-
-
-def _adjacency(tri, off, n):
-    """adj[t, j] as corner ids; None if some edge has no unique twin."""
-    m = len(tri)
-    j = np.arange(3)
-    a = tri[:, (j + 1) % 3]
-    b = tri[:, (j + 2) % 3]
-    rel = off[:, (j + 2) % 3] - off[:, (j + 1) % 3]
-    if np.abs(rel).max() > 3:
-        return None
-    base = np.int64(7)
-
-    def key(u, v, r):
-        return ((u.astype(np.int64) * n + v) * base + (r[..., 0] + 3)) * base + (r[..., 1] + 3)
-
-    k = key(a, b, rel).ravel()
-    tw = key(b, a, -rel).ravel()
-    order = np.argsort(k, kind="stable")
-    ks = k[order]
-    if np.any(ks[1:] == ks[:-1]):
-        return None
-    pos = np.searchsorted(ks, tw)
-    if np.any(pos >= len(ks)):
-        return None
-    if np.any(ks[pos] != tw):
-        return None
-    corner = order[pos]  # flat index 3*t' + j' of the twin directed edge
-    return corner.reshape(m, 3).astype(np.int32)
-
-
-def build(pos, Lx, Ly, jitter_seed=0):
-    """Periodic Delaunay triangulation of wrapped points ``pos`` (n, 2).
-
-    Returns ``(tri, off, adj, cc, info)``.  Raises TriangulationError when no
-    valid periodic triangulation is found (too few or collinear points).
-    """
-    pos = np.asarray(pos, dtype=np.float64)
-    n = len(pos)
-    spacing = np.sqrt(Lx * Ly / n)
-    w = min(3.0 * spacing, min(Lx, Ly))
-    jitter = 0.0
-    rng = np.random.default_rng(jitter_seed)
-    attempts = 0
-    while True:
-        attempts += 1
-        q = pos if jitter == 0.0 else pos + rng.uniform(-jitter, jitter, pos.shape)
-        pts, orig, img = [], [], []
-        for ix in (-1, 0, 1):
-            for iy in (-1, 0, 1):
-                x = q[:, 0] + ix * Lx
-                y = q[:, 1] + iy * Ly
-                sel = (x >= -w) & (x <= Lx + w) & (y >= -w) & (y <= Ly + w)
-                idx = np.nonzero(sel)[0]
-                pts.append(np.stack([x[idx], y[idx]], 1))
-                orig.append(idx)
-                img.append(np.tile([ix, iy], (len(idx), 1)))
-        ext = np.concatenate(pts)
-        orig = np.concatenate(orig)
-        img = np.concatenate(img).astype(np.int32)
-        problem = None
-        try:
-            d = Delaunay(ext)
-        except Exception as exc:  # Qhull refuses collinear/degenerate input
-            problem = f"Qhull failed: {exc.__class__.__name__}"
-        if problem is None:
-            s = _fold(ext, orig, img, d.simplices.astype(np.int64), n)
-            if len(s) != 2 * n:
-                problem = f"{len(s)} triangles, expected {2 * n}"
-            else:
-                P = ext[s]
-                cen, rad, _ = _circumcircles(P[:, 0], P[:, 1], P[:, 2])
-                inside = ((cen[:, 0] - rad >= -w) & (cen[:, 0] + rad <= Lx + w)
-                          & (cen[:, 1] - rad >= -w) & (cen[:, 1] + rad <= Ly + w))
-                if not inside.all():
-                    problem = "circumcircle leaves the image margin"
-                else:
-                    tri = orig[s].astype(np.int32)
-                    off = img[s].astype(np.int32)
-                    if np.any(tri[:, 0] == tri[:, 1]) or np.any(tri[:, 1] == tri[:, 2]) or np.any(tri[:, 0] == tri[:, 2]):
-                        problem = "a triangle touches one cell twice (too few cells for the box)"
-                    else:
-                        adj = _adjacency(tri, off, n)
-                        if adj is None:
-                            problem = "edges do not pair up (cocircular ties broken inconsistently)"
-        if problem is None:
-            break
-        can_widen = w < min(Lx, Ly)
-        cocircular = "pair up" in problem or "Qhull" in problem
-        if can_widen and not (cocircular and jitter == 0.0):
-            # a large empty region (or long edge) reaches past the image margin
-            w = min(2 * w, min(Lx, Ly))
-        elif jitter == 0.0:
-            # exactly cocircular ties broken inconsistently between images:
-            # triangulate slightly jittered copies (the true points are kept;
-            # the first in-circle check flips whatever the jitter decided wrongly)
-            jitter = 1e-9 * spacing
-        elif jitter < 1e-6 * spacing:
-            jitter *= 10.0
-        else:
-            raise TriangulationError(
-                f"no valid periodic Delaunay triangulation for n={n} cells in box {Lx:g} x {Ly:g}: {problem}")
-        if attempts > 16:
-            raise TriangulationError(f"periodic triangulation failed after {attempts} attempts: {problem}")
-    # triangles sorted by their first (lowest-index) corner for locality
-    order = np.lexsort((tri[:, 1], tri[:, 0]))
-    inv = np.empty_like(order)
-    inv[order] = np.arange(len(order))
-    tri = np.ascontiguousarray(tri[order])
-    off = np.ascontiguousarray(off[order])
-    adj = adj[order]
-    adj = (inv[adj // 3] * 3 + adj % 3).astype(np.int32)
-    cc = np.empty(n, dtype=np.int32)
-    flat = np.arange(3 * len(tri), dtype=np.int32)
-    cc[tri.ravel()[::-1]] = flat[::-1]
-    return tri, off, np.ascontiguousarray(adj), cc, {"margin": w, "jitter": jitter, "attempts": attempts}
-
 
 def rebuild(t, reason):
     """A global rebuild of tissue ``t``'s triangulation (wrap the positions into the box, :func:`build`),
@@ -267,52 +117,95 @@ def edge_incircle(pos, tri, off, adj, t, j, Lx, Ly):
     return incircle(px, py, qx, qy, rx, ry, sx, sy)
 
 
-@njit(error_model="numpy", nogil=True)
-def flip(pos, tri, off, adj, cc, t, j, Lx, Ly):
-    """Flip the edge opposite corner j of triangle t.  Returns False (and
-    changes nothing) when the quad is not strictly convex or the two triangles
-    are tangled with each other (tiny periodic boxes)."""
-    a_tn = adj[t, j]
-    n = a_tn // 3
-    m = a_tn % 3
-    if n == t:
-        return False
+@njit(inline="always", error_model="numpy")
+def _tangled(adj, t, j, n, m):
+    """Whether the two triangles of a flip are tangled with each other (tiny periodic boxes): an outer edge
+    of the quad leads back into one of them.
+
+    :param adj: the neighbour corners.
+    :param t: the first triangle.
+    :param j: the corner of ``t`` opposite the edge.
+    :param n: the second triangle.
+    :param m: the corner of ``n`` opposite the edge."""
+    At = adj[t, (j + 1) % 3] // 3
+    Bt = adj[t, (j + 2) % 3] // 3
+    Ct = adj[n, (m + 1) % 3] // 3
+    Dt = adj[n, (m + 2) % 3] // 3
+    return At == t or At == n or Bt == t or Bt == n or Ct == t or Ct == n or Dt == t or Dt == n
+
+
+@njit(inline="always", error_model="numpy")
+def _far_offset(off, t, j, n, m):
+    """The image offset of the far corner ``s`` of triangle ``n`` in the frame of triangle ``t``.
+
+    :param off: the corners' image offsets.
+    :param t: the first triangle.
+    :param j: the corner of ``t`` opposite the edge.
+    :param n: the second triangle.
+    :param m: the corner of ``n`` opposite the edge (``s``).
+    :returns: ``(osx, osy)``."""
+    j1 = (j + 1) % 3
+    m2 = (m + 2) % 3  # tri[n, m2] == tri[t, j1]
+    return off[n, m, 0] + off[t, j1, 0] - off[n, m2, 0], off[n, m, 1] + off[t, j1, 1] - off[n, m2, 1]
+
+
+@njit(inline="always", error_model="numpy")
+def _strictly_convex(pos, tri, off, t, j, n, m, Lx, Ly):
+    """Whether the quad (p, q, s, r) of the edge q-r between triangles ``t`` = (p, q, r) and ``n`` (far
+    corner ``s``) is strictly convex at the new edge's ends, so that the flip to p-s is valid.
+
+    :param pos: the cells' positions.
+    :param tri: the triangles' corner cells.
+    :param off: the corners' image offsets.
+    :param t: the first triangle.
+    :param j: the corner of ``t`` opposite the edge (``p``).
+    :param n: the second triangle.
+    :param m: the corner of ``n`` opposite the edge (``s``).
+    :param Lx: the box's width.
+    :param Ly: its height."""
     j1 = (j + 1) % 3
     j2 = (j + 2) % 3
-    m1 = (m + 1) % 3
-    m2 = (m + 2) % 3
     p = tri[t, j]
     q = tri[t, j1]
     r = tri[t, j2]
     s = tri[n, m]
-    A = adj[t, j1]
-    B = adj[t, j2]
-    C = adj[n, m1]
-    D = adj[n, m2]
-    At = A // 3
-    Bt = B // 3
-    Ct = C // 3
-    Dt = D // 3
-    if At == t or At == n or Bt == t or Bt == n or Ct == t or Ct == n or Dt == t or Dt == n:
-        return False
+    osx, osy = _far_offset(off, t, j, n, m)
+    px = pos[p, 0] + off[t, j, 0] * Lx
+    py = pos[p, 1] + off[t, j, 1] * Ly
+    qx = pos[q, 0] + off[t, j1, 0] * Lx
+    qy = pos[q, 1] + off[t, j1, 1] * Ly
+    rx = pos[r, 0] + off[t, j2, 0] * Lx
+    ry = pos[r, 1] + off[t, j2, 1] * Ly
+    sx = pos[s, 0] + osx * Lx
+    sy = pos[s, 1] + osy * Ly
+    return not (orient(px, py, qx, qy, sx, sy) <= 0.0 or orient(sx, sy, rx, ry, px, py) <= 0.0)
+
+
+@njit(inline="always", error_model="numpy")
+def _flip_corners(tri, off, t, j, n, m):
+    """Write the flipped triangles' corners: (p, q, s) in slot ``t`` and (s, r, p) in slot ``n``, with their
+    image offsets in ``t``'s frame.
+
+    :param tri: the triangles' corner cells.
+    :param off: the corners' image offsets.
+    :param t: the first triangle, (p, q, r).
+    :param j: the corner of ``t`` opposite the edge (``p``).
+    :param n: the second triangle.
+    :param m: the corner of ``n`` opposite the edge (``s``).
+    :returns: ``(p, q, r, s)``."""
+    j1 = (j + 1) % 3
+    j2 = (j + 2) % 3
+    p = tri[t, j]
+    q = tri[t, j1]
+    r = tri[t, j2]
+    s = tri[n, m]
     opx = off[t, j, 0]
     opy = off[t, j, 1]
     oqx = off[t, j1, 0]
     oqy = off[t, j1, 1]
     orx = off[t, j2, 0]
     ory = off[t, j2, 1]
-    osx = off[n, m, 0] + oqx - off[n, m2, 0]
-    osy = off[n, m, 1] + oqy - off[n, m2, 1]
-    px = pos[p, 0] + opx * Lx
-    py = pos[p, 1] + opy * Ly
-    qx = pos[q, 0] + oqx * Lx
-    qy = pos[q, 1] + oqy * Ly
-    rx = pos[r, 0] + orx * Lx
-    ry = pos[r, 1] + ory * Ly
-    sx = pos[s, 0] + osx * Lx
-    sy = pos[s, 1] + osy * Ly
-    if orient(px, py, qx, qy, sx, sy) <= 0.0 or orient(sx, sy, rx, ry, px, py) <= 0.0:
-        return False
+    osx, osy = _far_offset(off, t, j, n, m)
     tri[t, 0] = p
     tri[t, 1] = q
     tri[t, 2] = s
@@ -331,20 +224,70 @@ def flip(pos, tri, off, adj, cc, t, j, Lx, Ly):
     off[n, 1, 1] = ory
     off[n, 2, 0] = opx
     off[n, 2, 1] = opy
+    return p, q, r, s
+
+
+@njit(inline="always", error_model="numpy")
+def _flip_links(adj, cc, t, j, n, m, p, q, r, s):
+    """Write the flipped triangles' adjacency (with each other and with the quad's four outer neighbours)
+    and a corner of each of the quad's cells.
+
+    :param adj: the neighbour corners.
+    :param cc: a corner of every cell.
+    :param t: the first triangle.
+    :param j: its corner opposite the old edge.
+    :param n: the second triangle.
+    :param m: its corner opposite the old edge.
+    :param p: the first triangle's corner ``j``.
+    :param q: its next corner.
+    :param r: the one after.
+    :param s: the second triangle's corner ``m``."""
+    A = adj[t, (j + 1) % 3]
+    B = adj[t, (j + 2) % 3]
+    C = adj[n, (m + 1) % 3]
+    D = adj[n, (m + 2) % 3]
     adj[t, 0] = C
     adj[t, 1] = 3 * n + 1
     adj[t, 2] = B
     adj[n, 0] = A
     adj[n, 1] = 3 * t + 1
     adj[n, 2] = D
-    adj[At, A % 3] = 3 * n
-    adj[Bt, B % 3] = 3 * t + 2
-    adj[Ct, C % 3] = 3 * t
-    adj[Dt, D % 3] = 3 * n + 2
+    adj[A // 3, A % 3] = 3 * n
+    adj[B // 3, B % 3] = 3 * t + 2
+    adj[C // 3, C % 3] = 3 * t
+    adj[D // 3, D % 3] = 3 * n + 2
     cc[p] = 3 * t
     cc[q] = 3 * t + 1
     cc[s] = 3 * t + 2
     cc[r] = 3 * n + 1
+
+
+@njit(error_model="numpy", nogil=True)
+def flip(pos, tri, off, adj, cc, t, j, Lx, Ly):
+    """Flip the edge opposite corner ``j`` of triangle ``t`` (:func:`_flip_corners`, :func:`_flip_links`).
+
+    :param pos: the cells' positions.
+    :param tri: the triangles' corner cells.
+    :param off: the corners' image offsets.
+    :param adj: the neighbour corners.
+    :param cc: a corner of every cell.
+    :param t: the triangle.
+    :param j: its corner opposite the edge.
+    :param Lx: the box's width.
+    :param Ly: its height.
+    :returns: True, or False (and nothing changed) when the quad is not strictly convex or the two triangles
+        are tangled with each other (tiny periodic boxes)."""
+    a_tn = adj[t, j]
+    n = a_tn // 3
+    m = a_tn % 3
+    if n == t:
+        return False
+    if _tangled(adj, t, j, n, m):
+        return False
+    if not _strictly_convex(pos, tri, off, t, j, n, m, Lx, Ly):
+        return False
+    p, q, r, s = _flip_corners(tri, off, t, j, n, m)
+    _flip_links(adj, cc, t, j, n, m, p, q, r, s)
     return True
 
 
