@@ -268,59 +268,104 @@ def _nearest(i, pos, tri, off, adj, cc, Lx, Ly):
     return best
 
 
-@njit(error_model="numpy", nogil=True)
-def apply_events(m, state, geom, work, n, Lx, Ly, key, gstep, max_flips, growth):
-    """The ``m`` events of step ``gstep`` in ``growth``'s ``ev_kind``/``ev_cell``: divisions first (the new
-    daughter takes index n, the other daughter keeps the mother's index; the new one changes type to
-    ``mut[type, 0]`` with probability ``mut[type, 1]``, see :class:`Growth`), then deaths in decreasing index
-    order (swap-with-last keeps the others).  Returns (new n, status); a death
-    that would leave fewer than ``min_cells`` is not applied (status
-    TOO_FEW), so the triangulation stays valid.  ``state``, ``geom``, ``work``: the records of state.py;
-    ``growth``: the step loop's growth tuple (dynamics.GROWTH_FIELDS)."""
-    (_law, _P_h, _sampler, div_dist, min_cells, _max_cells, _rb, _rd, _vrb, _vrd, ev_kind, ev_cell, dead,
-     mut) = growth
-    pos, pol, ctype, tri, off, adj, cc = state.pos, state.pol, state.ctype, state.tri, state.off, state.adj, state.cc
-    area, counts = geom.area, work.counts
-    n0 = n
+@njit(inline="always", error_model="numpy")
+def _division_offset(i, n0, u1, geom, state, Lx, Ly, div_dist):
+    """The half-offset between the two daughters of cell ``i``: at angle ``2 pi u1``, of length
+    ``div_dist / 2`` times the square root of the mother's area, at most 0.45 of her nearest neighbour's
+    distance.
+
+    :param i: the mother.
+    :param n0: the cells at the step's start (a higher index: a daughter born earlier in this step, which has
+        about half its mother's area).
+    :param u1: the event's first uniform number.
+    :param geom: the GeometryRecord (areas at the step's start).
+    :param state: the StateRecord.
+    :param Lx: the box's width.
+    :param Ly: its height.
+    :param div_dist: the division distance.
+    :returns: ``(nx, ny)``."""
+    phi = 2.0 * math.pi * u1
+    half = 0.5 * div_dist * math.sqrt(geom.area[i] if i < n0 else 0.5)
+    half = min(half, 0.45 * _nearest(i, state.pos, state.tri, state.off, state.adj, state.cc, Lx, Ly))
+    return math.cos(phi) * half, math.sin(phi) * half
+
+
+@njit(inline="always", error_model="numpy")
+def _place_daughters(state, work, n, Lx, Ly, i, nx, ny, max_flips):
+    """Daughter 1 is inserted at ``+(nx, ny)``, the mother removed (daughter 1 takes her index), daughter 2
+    inserted at ``-(nx, ny)`` (index ``n``): all local, and never three collinear centres (mother between
+    her daughters) in one triangulation.
+
+    :param state: the StateRecord.
+    :param work: the ScratchRecord.
+    :param n: the cells in use.
+    :param Lx: the box's width.
+    :param Ly: its height.
+    :param i: the mother.
+    :param nx: the half-offset's x.
+    :param ny: its y.
+    :param max_flips: the flip budget.
+    :returns: OK, or the status of the local update that failed."""
+    st = insert(state, work, n, Lx, Ly, i, nx, ny, max_flips)
+    if st != OK:
+        return st
+    st = remove(state, work, n + 1, Lx, Ly, i, max_flips)
+    if st != OK:
+        return st
+    return insert(state, work, n, Lx, Ly, i, -2.0 * nx, -2.0 * ny, max_flips)
+
+
+@njit(inline="always", error_model="numpy")
+def _daughter_states(e, i, n, u1, u2, state, counts, key, gstep, mut):
+    """The daughters' types and polarities: the new one (index ``n``) takes the mother's type, or changes to
+    ``mut[type, 0]`` with probability ``mut[type, 1]``; both get fresh polarity angles from ``u1``, ``u2``.
+
+    :param e: the event's index.
+    :param i: the mother's index (the first daughter's).
+    :param n: the new daughter's.
+    :param u1: the event's first uniform number.
+    :param u2: its second.
+    :param state: the StateRecord.
+    :param counts: the counters (mutations counted).
+    :param key: the noise stream's key.
+    :param gstep: the step's counter.
+    :param mut: the mutation table."""
+    ctype, pol = state.ctype, state.pol
     two_pi = 2.0 * math.pi
+    ty = ctype[i]
+    ctype[n] = ty
+    if mut[ty, 1] > 0.0:
+        um, _ = _u2(key ^ _MUTATION_STREAM, gstep, e)
+        if um < mut[ty, 1]:
+            ctype[n] = int(mut[ty, 0])
+            counts[C_MUTATIONS] += 1
+    th = two_pi * u2
+    pol[n, 0] = math.cos(th)
+    pol[n, 1] = math.sin(th)
+    th = two_pi * (u1 + u2 - math.floor(u1 + u2))
+    pol[i, 0] = math.cos(th)
+    pol[i, 1] = math.sin(th)
+
+
+@njit(inline="always", error_model="numpy")
+def _deaths(m, state, work, n, Lx, Ly, max_flips, ev_kind, ev_cell, dead, min_cells):
+    """The deaths among the ``m`` events, in decreasing index order (swap-with-last keeps the others; a cell
+    listed twice dies once).
+
+    :param m: the events.
+    :param state: the StateRecord.
+    :param work: the ScratchRecord.
+    :param n: the cells in use.
+    :param Lx: the box's width.
+    :param Ly: its height.
+    :param max_flips: the flip budget.
+    :param ev_kind: the events' kinds (-1: death).
+    :param ev_cell: their cells.
+    :param dead: a buffer for the dying cells.
+    :param min_cells: the fewest cells allowed.
+    :returns: ``(n, status)``: TOO_FEW (that death not applied) when one would leave fewer than ``min_cells``."""
+    ctype, pol, counts = state.ctype, state.pol, work.counts
     nd = 0
-    for e in range(m):
-        if ev_kind[e] == 1:
-            i = ev_cell[e]
-            u1, u2 = _u2(key, gstep, 1 << 40 | e)
-            phi = two_pi * u1
-            # a daughter born earlier in this step has about half its mother's area
-            half = 0.5 * div_dist * math.sqrt(area[i] if i < n0 else 0.5)
-            half = min(half, 0.45 * _nearest(i, pos, tri, off, adj, cc, Lx, Ly))
-            nx = math.cos(phi) * half
-            ny = math.sin(phi) * half
-            # daughter 1 is inserted at +h, the mother removed (daughter 1 takes
-            # her index), daughter 2 inserted at -h: all local, and never three
-            # collinear centres (mother between her daughters) in one triangulation
-            st = insert(state, work, n, Lx, Ly, i, nx, ny, max_flips)
-            if st != OK:
-                return n, st
-            st = remove(state, work, n + 1, Lx, Ly, i, max_flips)
-            if st != OK:
-                return n, st
-            st = insert(state, work, n, Lx, Ly, i, -2.0 * nx, -2.0 * ny, max_flips)
-            if st != OK:
-                return n, st
-            ty = ctype[i]
-            ctype[n] = ty
-            if mut[ty, 1] > 0.0:
-                um, _ = _u2(key ^ _MUTATION_STREAM, gstep, e)
-                if um < mut[ty, 1]:
-                    ctype[n] = int(mut[ty, 0])
-                    counts[C_MUTATIONS] += 1
-            th = two_pi * u2
-            pol[n, 0] = math.cos(th)
-            pol[n, 1] = math.sin(th)
-            th = two_pi * (u1 + u2 - math.floor(u1 + u2))
-            pol[i, 0] = math.cos(th)
-            pol[i, 1] = math.sin(th)
-            n += 1
-            counts[C_BIRTHS] += 1
     for e in range(m):
         if ev_kind[e] == -1:
             dead[nd] = ev_cell[e]
@@ -344,6 +389,43 @@ def apply_events(m, state, geom, work, n, Lx, Ly, key, gstep, max_flips, growth)
             n -= 1
             counts[C_DEATHS] += 1
     return n, OK
+
+
+@njit(error_model="numpy", nogil=True)
+def apply_events(m, state, geom, work, n, Lx, Ly, key, gstep, max_flips, growth):
+    """The ``m`` events of step ``gstep`` in ``growth``'s ``ev_kind``/``ev_cell``: divisions first (the new
+    daughter takes index n, the other daughter keeps the mother's index; the new one changes type to
+    ``mut[type, 0]`` with probability ``mut[type, 1]``, see :class:`Growth`), then deaths in decreasing index
+    order (:func:`_deaths`).  A death that would leave fewer than ``min_cells`` is not applied (status
+    TOO_FEW), so the triangulation stays valid.
+
+    :param m: the events.
+    :param state: the StateRecord of state.py.
+    :param geom: the GeometryRecord.
+    :param work: the ScratchRecord.
+    :param n: the cells in use.
+    :param Lx: the box's width.
+    :param Ly: its height.
+    :param key: the noise stream's key.
+    :param gstep: the step's counter.
+    :param max_flips: the flip budget.
+    :param growth: the step loop's growth tuple (dynamics.GROWTH_FIELDS).
+    :returns: ``(new n, status)``."""
+    (_law, _P_h, _sampler, div_dist, min_cells, _max_cells, _rb, _rd, _vrb, _vrd, ev_kind, ev_cell, dead,
+     mut) = growth
+    n0 = n
+    for e in range(m):
+        if ev_kind[e] == 1:
+            i = ev_cell[e]
+            u1, u2 = _u2(key, gstep, 1 << 40 | e)
+            nx, ny = _division_offset(i, n0, u1, geom, state, Lx, Ly, div_dist)
+            st = _place_daughters(state, work, n, Lx, Ly, i, nx, ny, max_flips)
+            if st != OK:
+                return n, st
+            _daughter_states(e, i, n, u1, u2, state, work.counts, key, gstep, mut)
+            n += 1
+            work.counts[C_BIRTHS] += 1
+    return _deaths(m, state, work, n, Lx, Ly, max_flips, ev_kind, ev_cell, dead, min_cells)
 
 
 def homeostatic_pressure(tissue: Tissue, n_steps: int = 2000, dt: float = 0.01, every: int = 20,
