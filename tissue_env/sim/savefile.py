@@ -182,13 +182,40 @@ def check_state(meta, arrays, min_cells):
 
 
 def _check_triangulation(pos, tri, off, adj, cc, n, Lx, Ly):
-    m = 2 * n
-    t = np.arange(m)[:, None]
+    """The triangulation is a valid periodic Delaunay triangulation of the torus (module docstring), checked
+    in order: :func:`_check_adjacency`, :func:`_check_rings`, :func:`_check_tiling`, :func:`_check_delaunay`.
+
+    :param pos: the positions, (n, 2).
+    :param tri: the triangles' corner cells, (2 n, 3), in range.
+    :param off: the corners' image offsets, (2 n, 3, 2).
+    :param adj: the neighbour corners, (2 n, 3), in range.
+    :param cc: a corner of every cell, (n,), in range.
+    :param n: the cells.
+    :param Lx: the box's width.
+    :param Ly: its height.
+    :raises ValueError: naming the first bad field."""
+    t = np.arange(2 * n)[:, None]
     j = np.arange(3)[None, :]
+    at, am = _check_adjacency(tri, off, adj, t, j)
+    _check_rings(tri, adj, cc, n)
+    P, box = _check_tiling(pos, tri, off, n, Lx, Ly)
+    _check_delaunay(pos, tri, off, at, am, t, j, P, box)
+
+
+def _check_adjacency(tri, off, adj, t, j):
+    """Three distinct cells per triangle; the adjacency an involution with no fixed triangle; twin edges join
+    the same two cells (reversed) with the same image vector.
+
+    :param tri: the triangles' corner cells.
+    :param off: the corners' image offsets.
+    :param adj: the neighbour corners.
+    :param t: the triangle indices, a column.
+    :param j: the corner indices, a row.
+    :returns: ``(at, am)``: the neighbour triangle and its corner, for each corner.
+    :raises ValueError: naming the first bad entry."""
     if np.any(tri == np.roll(tri, 1, axis=1)):
         r = int(np.nonzero((tri == np.roll(tri, 1, axis=1)).any(1))[0][0])
         _fail(f"tri[{r}]", tri[r].tolist(), "three distinct cells")
-    # adjacency: an involution with no fixed triangle
     at, am = adj // 3, adj % 3
     back = adj[at, am]
     bad = (back != 3 * t + j) | (at == t)
@@ -196,7 +223,6 @@ def _check_triangulation(pos, tri, off, adj, cc, n, Lx, Ly):
         r, k = (int(x[0]) for x in np.nonzero(bad))
         _fail(f"adj[{r}, {k}]", int(adj[r, k]), "a corner id of another triangle whose adj entry points back "
               "(a symmetric adjacency)")
-    # twin edges join the same two cells (reversed) with the same image vector
     j1, j2 = (j + 1) % 3, (j + 2) % 3
     m1, m2 = (am + 1) % 3, (am + 2) % 3
     same = (tri[at, m1] == tri[t, j2]) & (tri[at, m2] == tri[t, j1])
@@ -206,14 +232,24 @@ def _check_triangulation(pos, tri, off, adj, cc, n, Lx, Ly):
     if not same.all():
         r, k = (int(x[0]) for x in np.nonzero(~same))
         _fail(f"adj[{r}, {k}] / off", int(adj[r, k]), "twin edges with the same two cells and image vector")
-    # cc[v] is a corner of v
+    return at, am
+
+
+def _check_rings(tri, adj, cc, n):
+    """``cc[v]`` is a corner of ``v``, and every cell's corners form one closed ring (the walk
+    next = adj[t, k+1] -> corner (m'+1) of t'): a closed, orientable surface.
+
+    :param tri: the triangles' corner cells.
+    :param adj: the neighbour corners.
+    :param cc: a corner of every cell.
+    :param n: the cells.
+    :raises ValueError: naming the first bad cell."""
     flat = tri.ravel()
     if np.any(flat[cc] != np.arange(n)):
         v = int(np.nonzero(flat[cc] != np.arange(n))[0][0])
         _fail(f"cc[{v}]", int(cc[v]), f"a corner id 3 t + k with tri[t, k] == {v}")
-    # every cell's corners form one closed ring (walk next = adj[t, k+1] -> corner (m'+1) of t')
     deg = np.bincount(flat, minlength=n)
-    c = np.arange(3 * m)
+    c = np.arange(6 * n)
     ct, ck = c // 3, c % 3
     a = adj[ct, (ck + 1) % 3]
     nxt = 3 * (a // 3) + (a % 3 + 1) % 3
@@ -231,7 +267,19 @@ def _check_triangulation(pos, tri, off, adj, cc, n, Lx, Ly):
         v = int(np.nonzero(ring_len != deg)[0][0])
         _fail(f"ring of cell {v}", f"{ring_len[v]} of its {deg[v]} corners",
               "one closed ring through all corners of the cell (a torus triangulation)")
-    # geometry: positively oriented triangles tiling the box exactly once
+
+
+def _check_tiling(pos, tri, off, n, Lx, Ly):
+    """Positively oriented triangles tiling the box exactly once (their areas summing to the box's).
+
+    :param pos: the positions.
+    :param tri: the triangles' corner cells.
+    :param off: the corners' image offsets.
+    :param n: the cells.
+    :param Lx: the box's width.
+    :param Ly: its height.
+    :returns: ``(P, box)``: the triangles' corner points, (2 n, 3, 2), and the box sides.
+    :raises ValueError: naming the first bad triangle, or the total area."""
     box = np.array([Lx, Ly])
     P = pos[tri] + off * box
     cr = ((P[:, 1, 0] - P[:, 0, 0]) * (P[:, 2, 1] - P[:, 0, 1])
@@ -244,7 +292,24 @@ def _check_triangulation(pos, tri, off, adj, cc, n, Lx, Ly):
     if abs(total - Lx * Ly) > AREA_RTOL * Lx * Ly * max(1.0, math.sqrt(n)):
         _fail("triangulation", f"triangles of total area {total:.12g}",
               f"total area = box area {Lx * Ly:.12g} (the triangles tile the box once)")
-    # Delaunay: the far vertex of every edge's twin lies outside the circumcircle (in this triangle's frame)
+    return P, box
+
+
+def _check_delaunay(pos, tri, off, at, am, t, j, P, box):
+    """Delaunay: the far vertex of every edge's twin lies outside the circumcircle (in this triangle's
+    frame), within ``DELAUNAY_RTOL`` r^2.
+
+    :param pos: the positions.
+    :param tri: the triangles' corner cells.
+    :param off: the corners' image offsets.
+    :param at: each corner's neighbour triangle.
+    :param am: its corner there.
+    :param t: the triangle indices, a column.
+    :param j: the corner indices, a row.
+    :param P: the triangles' corner points.
+    :param box: the box sides.
+    :raises ValueError: naming the first triangle with a cell inside its circumcircle."""
+    j1, m2 = (j + 1) % 3, (am + 2) % 3
     b = P[:, 1] - P[:, 0]
     c2 = P[:, 2] - P[:, 0]
     d = 2.0 * (b[:, 0] * c2[:, 1] - b[:, 1] * c2[:, 0])
