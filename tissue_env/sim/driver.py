@@ -114,8 +114,150 @@ def flip_budget(t, n):
     return t._flip_budget if t._flip_budget is not None else FLIP_BUDGET_PER_CELL * n + FLIP_BUDGET_BASE
 
 
+def _run_chunk(t, total, done, dt, bufs, ev):
+    """One compiled call of the step loop, and its bookkeeping (cell number, counters, step counter, the cost
+    per step).  It returns to Python often (Ctrl-C): at most CHUNK_CELL_STEPS cell-steps, or CHUNK_SECONDS at
+    the step cost last measured (rescued steps cost up to ~20,000 substeps each); any split is bitwise
+    neutral.
+
+    :param t: the tissue.
+    :param total: the steps of this call.
+    :param done: the steps done so far.
+    :param dt: the step.
+    :param bufs: run_steps' ``par`` (:func:`parallel_args`).
+    :param ev: run_steps' ``growth`` (:func:`growth_args`).
+    :returns: ``(s, st, cell, n)``: the steps done, the status, its cell, and the cell number the chunk
+        started at."""
+    n = t._n
+    cfg = step_settings(t, dt)
+    t._counts[:] = 0
+    est = t._sec_per_step
+    cap = FIRST_CHUNK if est is None else max(1, int(CHUNK_SECONDS / max(est, 1e-9)))
+    chunk = min(total - done, max(1, CHUNK_CELL_STEPS // n), cap)
+    t_chunk = time.perf_counter()
+    rec, geo, work = t._records
+    s, st, cell, n_new = run_steps(chunk, np.uint64(t._key), t._step, n, t._table, cfg, rec, geo, work, bufs, ev)
+    t_chunk = time.perf_counter() - t_chunk
+    t._kernel_s += t_chunk
+    if s > 0:
+        t._sec_per_step = t_chunk / s
+    t._n = n_new
+    _count(t)
+    t._step += s
+    t._stats["steps"] += s
+    return s, st, cell, n
+
+
+def _raise_limit(t, st, cell, done, g, min_cells):
+    """A growth limit (an ON_STATUS "keep" status): the tissue is kept as it is after the last completed step.
+
+    :param t: the tissue.
+    :param st: the status.
+    :param cell: its cell (the event count for TOO_MANY_EVENTS).
+    :param done: the steps done in this call.
+    :param g: the tissue's Growth.
+    :param min_cells: the fewest cells allowed.
+    :raises SimulationError: always."""
+    t._moved()
+    what = _limit(st, t, cell, g, min_cells)
+    raise SimulationError(f"step {done} of this call: {what}; the tissue is kept as it is after that "
+                          f"step (save it with .save())", step=done, bound=what, kind=KIND[st])
+
+
+def _raise_flip_budget(t, snap, done, n):
+    """A step's repair passed the flip budget: the call is undone.
+
+    :param t: the tissue.
+    :param snap: its snapshot from before the call.
+    :param done: the steps done in this call.
+    :param n: the cell number the chunk started at (the budget's).
+    :raises SimulationError: always (kind "flips")."""
+    c = t._counts
+    count, a, b = int(c[codes.C_STEP_FLIPS]), int(c[codes.C_FLIP_CELL]), int(c[codes.C_FLIP_CELL2])
+    bound = flip_budget(t, n)
+    at = t._step - 1
+    t._restore(snap)
+    raise SimulationError(
+        f"step {done} of this call (tissue step {at}): the Delaunay repair flipped more than {bound:,} "
+        f"edges in one step (flip budget; stopped at {count:,}, last flip: the edge between cells "
+        f"{a} and {b}): the repair is cycling or the geometry is degenerate; the tissue is as it was "
+        f"before this call (Tissue.flip_budget sets the bound)", step=done, cell=a,
+        bound=f"<= {bound} flips per step", kind="flips")
+
+
+def _raise_blowup(t, snap, done, cell):
+    """A cell moved past the displacement bound: the call is undone.
+
+    :param t: the tissue.
+    :param snap: its snapshot from before the call.
+    :param done: the steps done in this call.
+    :param cell: the cell.
+    :raises SimulationError: always (kind "blowup")."""
+    pos = t._pos[cell].copy()
+    t._restore(snap)
+    raise SimulationError(
+        f"step {done} of this call: cell {cell} at {pos.tolist()} moved more than "
+        f"{MAX_DISP:g} mean spacings in one step (or to a non-finite position); "
+        f"lower dt (stability bound {t.max_stable_dt():.4g}) or the activity v0",
+        step=done, cell=int(cell), bound=f"|dr| <= {MAX_DISP:g} * spacing per step", kind="blowup")
+
+
+class _Rebuilds:
+    """The global rebuilds of one call, and the checks that stop it: a rebuild right after another with no
+    step between, or a storm (more than REBUILD_STORM mechanical rebuilds, and more than 1 per 2 steps)."""
+
+    def __init__(self):
+        """No rebuild yet."""
+        self.count = 0
+        self.mech = 0          # those not caused by a division or death's local update
+        self.last = -1         # the call's step count at the last one
+
+    def rebuild(self, t, snap, s, done):
+        """Rebuild ``t``'s triangulation globally, or undo the call and raise.
+
+        :param t: the tissue.
+        :param snap: its snapshot from before the call.
+        :param s: the steps the last chunk did.
+        :param done: the steps done in this call.
+        :raises SimulationError: kind "rebuild" (the call undone)."""
+        if s == 0 and self.count and self.last == done:
+            t._restore(snap)
+            raise SimulationError(f"step {done} of this call: the triangulation is invalid right after a "
+                                  f"global rebuild", step=done, bound="valid Delaunay after rebuild",
+                                  kind="rebuild")
+        self.count += 1
+        self.last = done
+        code = int(t._counts[codes.C_REASON])
+        reason = codes.reason_text(code)
+        if not codes.is_event_reason(code):  # a division/death's local update is not the geometry's fault
+            self.mech += 1
+        if self.mech > REBUILD_STORM and self.mech * 2 > done:
+            t._restore(snap)
+            raise SimulationError(
+                f"step {done} of this call: rebuild storm, {self.mech} global rebuilds in {done} steps "
+                f"(last: '{reason}'): the geometry is degenerate (cells near slivers or near-coincident: "
+                f"e.g. p0 >= 5, or births and deaths far faster than mechanical relaxation), so local "
+                f"updates cannot keep up; the tissue is as it was before this call", step=done,
+                bound=f"<= {REBUILD_STORM} rebuilds, or 1 per 2 steps", kind="rebuild")
+        try:
+            t._rebuild(reason)
+        except (ValueError, SimulationError) as exc:
+            t._restore(snap)
+            raise SimulationError(f"step {done} of this call: global rebuild after '{reason}' failed: {exc}",
+                                  step=done, bound="valid periodic triangulation", kind="rebuild") from None
+
+
 def advance(t, total, dt, min_cells):
-    """Run ``total`` steps of ``dt`` on tissue ``t`` (see the module docstring)."""
+    """Run ``total`` steps of ``dt`` on tissue ``t`` (see the module docstring): compiled chunks
+    (:func:`_run_chunk`), each status handled through :data:`ON_STATUS`.
+
+    :param t: the tissue.
+    :param total: the steps.
+    :param dt: the step.
+    :param min_cells: the fewest cells a death may leave.
+    :raises SimulationError: a growth limit (the tissue kept after the last step), or a blow-up, a passed
+        flip budget or a failed rebuild (the call undone).
+    :raises KeyboardInterrupt: Ctrl-C between two chunks (the call undone)."""
     nth = t._thread_count()
     par = nth > 1
     bufs = parallel_args(t, par)
@@ -123,9 +265,7 @@ def advance(t, total, dt, min_cells):
         numba.set_num_threads(nth)
     snap = t._snapshot()
     done = 0
-    rebuilds = 0
-    mech_rebuilds = 0
-    last_rebuild = -1
+    rebuilds = _Rebuilds()
     t._moved()
     g = t.growth
     ev = growth_args(t, g, min_cells)
@@ -136,83 +276,21 @@ def advance(t, total, dt, min_cells):
                 state.alloc(t, int(t._cap * 1.5) + 64)
                 bufs = parallel_args(t, par)
                 ev = growth_args(t, g, min_cells)
-            n = t._n
-            cfg = step_settings(t, dt)
-            t._counts[:] = 0
-            # return to Python often (Ctrl-C): CHUNK_CELL_STEPS cell-steps, or CHUNK_SECONDS at the step cost
-            # last measured (rescued steps cost up to ~20,000 substeps each); any split is bitwise neutral
-            est = t._sec_per_step
-            cap = FIRST_CHUNK if est is None else max(1, int(CHUNK_SECONDS / max(est, 1e-9)))
-            chunk = min(total - done, max(1, CHUNK_CELL_STEPS // n), cap)
-            t_chunk = time.perf_counter()
-            rec, geo, work = t._records
-            s, st, cell, n_new = run_steps(chunk, np.uint64(t._key), t._step, n, t._table, cfg, rec, geo, work, bufs,
-                                           ev)
-            t_chunk = time.perf_counter() - t_chunk
-            t._kernel_s += t_chunk
-            if s > 0:
-                t._sec_per_step = t_chunk / s
-            t._n = n_new
-            _count(t)
+            s, st, cell, n = _run_chunk(t, total, done, dt, bufs, ev)
             done += s
-            t._step += s
-            t._stats["steps"] += s
             action = ON_STATUS.get(st)
             fresh = st == OK   # the whole chunk ran, and run_steps left the geometry current (its docstring)
             if action == "go":
                 continue
             if action == "keep":
-                t._moved()
-                what = _limit(st, t, cell, g, min_cells)
-                raise SimulationError(f"step {done} of this call: {what}; the tissue is kept as it is after that "
-                                      f"step (save it with .save())", step=done, bound=what, kind=KIND[st])
+                _raise_limit(t, st, cell, done, g, min_cells)
             if action == "rebuild" and codes.is_flip_budget(int(t._counts[codes.C_REASON])):
-                c = t._counts
-                count, a, b = int(c[codes.C_STEP_FLIPS]), int(c[codes.C_FLIP_CELL]), int(c[codes.C_FLIP_CELL2])
-                bound = flip_budget(t, n)
-                at = t._step - 1
-                t._restore(snap)
-                raise SimulationError(
-                    f"step {done} of this call (tissue step {at}): the Delaunay repair flipped more than {bound:,} "
-                    f"edges in one step (flip budget; stopped at {count:,}, last flip: the edge between cells "
-                    f"{a} and {b}): the repair is cycling or the geometry is degenerate; the tissue is as it was "
-                    f"before this call (Tissue.flip_budget sets the bound)", step=done, cell=a,
-                    bound=f"<= {bound} flips per step", kind="flips")
+                _raise_flip_budget(t, snap, done, n)
             if action == "rebuild":
-                if s == 0 and rebuilds and last_rebuild == done:
-                    t._restore(snap)
-                    raise SimulationError(f"step {done} of this call: the triangulation is invalid right after a "
-                                          f"global rebuild", step=done, bound="valid Delaunay after rebuild",
-                                          kind="rebuild")
-                rebuilds += 1
-                last_rebuild = done
-                code = int(t._counts[codes.C_REASON])
-                reason = codes.reason_text(code)
-                if not codes.is_event_reason(code):  # a division/death's local update is not the geometry's fault
-                    mech_rebuilds += 1
-                if mech_rebuilds > REBUILD_STORM and mech_rebuilds * 2 > done:
-                    t._restore(snap)
-                    raise SimulationError(
-                        f"step {done} of this call: rebuild storm, {mech_rebuilds} global rebuilds in {done} steps "
-                        f"(last: '{reason}'): the geometry is degenerate (cells near slivers or near-coincident: "
-                        f"e.g. p0 >= 5, or births and deaths far faster than mechanical relaxation), so local "
-                        f"updates cannot keep up; the tissue is as it was before this call", step=done,
-                        bound=f"<= {REBUILD_STORM} rebuilds, or 1 per 2 steps", kind="rebuild")
-                try:
-                    t._rebuild(reason)
-                except (ValueError, SimulationError) as exc:
-                    t._restore(snap)
-                    raise SimulationError(f"step {done} of this call: global rebuild after '{reason}' failed: {exc}",
-                                          step=done, bound="valid periodic triangulation", kind="rebuild") from None
+                rebuilds.rebuild(t, snap, s, done)
                 continue
             if action == "undo":
-                pos = t._pos[cell].copy()
-                t._restore(snap)
-                raise SimulationError(
-                    f"step {done} of this call: cell {cell} at {pos.tolist()} moved more than "
-                    f"{MAX_DISP:g} mean spacings in one step (or to a non-finite position); "
-                    f"lower dt (stability bound {t.max_stable_dt():.4g}) or the activity v0",
-                    step=done, cell=int(cell), bound=f"|dr| <= {MAX_DISP:g} * spacing per step", kind="blowup")
+                _raise_blowup(t, snap, done, cell)
             t._restore(snap)
             raise RuntimeError(f"run_steps returned status {st} ({codes.STATUS.get(st, 'unknown')}), which "
                                f"driver.ON_STATUS does not handle")
