@@ -51,3 +51,17 @@ def test_a_tiny_study_runs_and_resumes(tmp_path):
     stamp = {f.name: f.stat().st_mtime_ns for f in files}
     ceiling.main(argv)
     assert {f.name: f.stat().st_mtime_ns for f in sorted((tmp_path / "ceiling_runs").glob("*.json"))} == stamp
+
+
+def test_a_tail_names_its_runs_and_plays_the_reference(tmp_path):
+    """--tail T --tail-policy reference: new run keys (the runs without a tail keep theirs), and a run's planner
+    doses its rollouts' tails with the task's reference policy."""
+    base = ["--tasks", "toxicity", "--n", "1", "--scales", "1", "--horizon", "1", "--hold", "150",
+            "--candidates", "2", "--futures", "1", "--out", str(tmp_path)]
+    plain = {r.key for r in ceiling.runs(ceiling.parse_args(base), [50_000])}
+    tailed = ceiling.runs(ceiling.parse_args(base + ["--tail", "2", "--tail-policy", "reference"]), [50_000])
+    planner = [r for r in tailed if r.config["agent"] == "planner"]
+    assert [r.key.endswith("-t2reference-s50000") for r in planner] == [True]
+    assert {r.key for r in tailed if r.config["agent"] != "planner"} <= plain and planner[0].key not in plain
+    rec = ceiling.episode(planner[0].config, 50_000)
+    assert rec["seconds"] > 0 and rec["outcome"] in ("extinct", "fixed", "progression", "toxicity", "horizon")

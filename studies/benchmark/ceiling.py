@@ -7,7 +7,7 @@ the same patients.
 
     python -m studies.benchmark.ceiling [--tasks resistance,toxicity,collateral,hidden] [--split valid]
         [--n 20] [--scales 1,2,4] [--horizon 3] [--hold 5] [--candidates 8] [--futures 2] [--iterations 1]
-        [--method cem] [--fidelity fast] [--workers 1]
+        [--method cem] [--fidelity fast] [--tail 0] [--tail-policy hold|reference] [--workers 1]
 
 Patients: the first ``--n`` of the split's seeds (``valid`` while choosing the
 budget and the planner's settings; ``test`` once, for the final figure).
@@ -51,13 +51,14 @@ def planner_settings(args, scale):
     """The planner's keyword arguments at budget ``scale`` (``scale x --candidates`` candidates)."""
     return {"horizon": args.horizon, "hold": args.hold, "candidates": args.candidates * scale,
             "futures": args.futures, "iterations": args.iterations, "method": args.method,
-            "fidelity": args.fidelity, "seed": args.planner_seed}
+            "fidelity": args.fidelity, "seed": args.planner_seed, "tail": args.tail, "tail_policy": args.tail_policy}
 
 
 def label(kw):
     """A planner setting as a run-key fragment (every setting named)."""
+    tail = f"-t{kw['tail']}{kw['tail_policy']}" if kw.get("tail") else ""   # no tail: the keys of before
     return (f"h{kw['horizon']}x{kw['hold']}-c{kw['candidates']}-f{kw['futures']}-i{kw['iterations']}-{kw['method']}-"
-            f"{kw['fidelity']}-p{kw['seed']}")
+            f"{kw['fidelity']}-p{kw['seed']}{tail}")
 
 
 def episode(config, seed):
@@ -66,10 +67,13 @@ def episode(config, seed):
     tid = env_id(task)
     c0 = time.perf_counter()
     if config["agent"] == "planner":
-        from agents import Planner
+        from agents import Planner, reference_policy
         from tissue_env.envs.therapy_env import make_registered
 
-        rec = Planner(**config["planner"]).episode(make_registered(tid), seed)
+        kw = dict(config["planner"])
+        env = make_registered(tid)
+        kw["tail_policy"] = reference_policy(tid, env.config) if kw.get("tail_policy") == "reference" else None
+        rec = Planner(**kw).episode(env, seed)
     else:
         from agents import ConstantDose, reference_policy
         from tissue_env.evaluation import evaluate
@@ -166,6 +170,11 @@ def parse_args(argv=None):
     ap.add_argument("--method", choices=("cem", "shooting"), default="cem")
     ap.add_argument("--fidelity", choices=tuple(FIDELITY), default="fast", help="the planner's copies' fidelity")
     ap.add_argument("--planner-seed", type=int, default=0, help="the planner's own random stream")
+    ap.add_argument("--tail", type=int, default=0,
+                    help="control steps each rollout goes on after its plan (0: none), dosed by --tail-policy")
+    ap.add_argument("--tail-policy", choices=("hold", "reference"), default="hold",
+                    help="who doses the tail: the plan's last dose held, or the task's reference policy (a "
+                         "rollout planner on the reference)")
     args = cli.parse(ap, SCRIPT, argv)
     # the sweep's backend options (local by default: one process per --workers)
     args.backend, args.address, args.cpus_per_run = "local", None, 1
@@ -189,7 +198,7 @@ def parse_args(argv=None):
 
     for sc in scales:   # every planner setting checked before any run starts
         try:
-            Planner(**planner_settings(args, sc))
+            Planner(**{**planner_settings(args, sc), "tail_policy": None})   # the policy is built per env
         except ValueError as e:
             ap.error(str(e))
     return args
@@ -209,7 +218,8 @@ def run_study(args):
         f"reference fidelity. Planner: agents.Planner (CEM or random shooting on copies of the live env, which it "
         f"sees whole; its copies at fidelity {args.fidelity!r}, reseeded: it knows the dynamics, not the future's "
         f"noise). Budget = simulated control steps per episode step (horizon x candidates x futures x "
-        f"iterations); a label h<horizon>x<hold>-c<candidates>-f<futures>-i<iterations>. Returns: mean [95 % t "
+        f"iterations; a tail of T steps adds T x candidates x futures x iterations per decision); a label "
+        f"h<horizon>x<hold>-c<candidates>-f<futures>-i<iterations>[-t<tail><tail policy>]. Returns: mean [95 % t "
         f"interval]; paired differences seed by seed; 'change' = this budget - the previous one (paired), "
         f"converged when smaller than the half-width of this row's interval. Wall time: seconds per episode, "
         f"one core, shared machine.")

@@ -482,9 +482,8 @@ def plot_board(rows, path):
     return path
 
 
-def main(argv=None):
-    from tissue_env.sweep import backend_kwargs, run_sweep
-
+def parse_args(argv=None):
+    """The leaderboard's command line (``--help``); unknown tasks refused."""
     ap = cli.parser(__doc__, workers=True, sweep=True)
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--test", type=int, default=100, help="test seeds (the first N of TEST_SEEDS)")
@@ -493,27 +492,22 @@ def main(argv=None):
     ap.add_argument("--scripted-only", action="store_true", help="baselines only, no trained agents")
     ap.add_argument("--discrimination", default="results", help="folder of discrimination.json (the best constants)")
     args = cli.parse(ap, SCRIPT, argv)
-    tasks = [t for t in args.tasks.split(",") if t]
-    bad = [t for t in tasks if t not in TASKS]
+    args.tasks = [t for t in args.tasks.split(",") if t]
+    bad = [t for t in args.tasks if t not in TASKS]
     if bad:
         raise SystemExit(f"--tasks: {bad} unknown; allowed: {list(TASKS)}")
-    if args.train:
-        from tissue_env.training import zoo
+    return args
 
-        zoo.main(["--tasks", ",".join(tasks), "--workers", str(args.workers), "--out", args.models])
-    out = Path(args.out)
-    todo = runs(tasks, args.test, args.discrimination, args.models, args.scripted_only)
-    c0 = time.time()
-    res = run_sweep(todo, evaluate_one, out / "leaderboard_runs", workers=args.workers, desc="leaderboard",
-                    match=("model_sha",), **backend_kwargs(args))
-    wall = time.time() - c0
-    zoo_models = {} if args.scripted_only else models(args.models)
-    rows, failed = [], []
-    scores = {"schema": rl_report.SCHEMA, "command": args.command, "tasks": {}, "runs": []}
-    raw = {}
+
+def collect(tasks, todo, res, scores):
+    """The leaderboard's rows from the sweep's results: per task every agent's records, each algorithm's
+    training seeds pooled and averaged seed by seed, the rliable scores added to ``scores``.
+
+    :returns: ``(rows, raw, failed)``: the table rows, the records per task and agent, the failed runs.
+    """
+    rows, failed, raw = [], [], {}
     for t in tasks:
-        per = {}
-        by_algo = {}
+        per, by_algo = {}, {}
         for r in todo:
             if r.config["task"] != t:
                 continue
@@ -534,6 +528,11 @@ def main(argv=None):
         raw[t] = {a: pooled.get(a, rec) for a, rec in per.items()}
         if "no_therapy" in per and "reference" in per:
             add_scores(scores, t, todo, res, per)
+    return rows, raw, failed
+
+
+def report_head(args, tasks, rows, wall, zoo_models):
+    """The report's header, the headline and the fresh-test note."""
     lines = report.header(
         "Therapy benchmark: leaderboard", args.command,
         f"{args.test} test seeds per task (`tissue_env.evaluation.TEST_SEEDS[:{args.test}]`), reference fidelity, "
@@ -546,46 +545,76 @@ def main(argv=None):
         f"Evaluation wall time of the runs done in this call: {wall / 60:.1f} min; each run's own in "
         "results/leaderboard_runs/. Training wall times come from the training runs (models/zoo/*/*/final.json), "
         "which shared the 2 cores with other runs: they state the budget, they are not benchmarks.")
-    lines += ["", "## Headline", "",
-              "The trained row is the protocol's agent: per task the family chosen on validation patients "
-              "(results/family_choice.md), trained until its validation curve is flat, its checkpoint chosen on "
-              f"validation patients. {TEST_NOTE} " + split_note(zoo_models), ""] \
+    return lines + ["", "## Headline", "",
+                    "The trained row is the protocol's agent: per task the family chosen on validation patients "
+                    "(results/family_choice.md), trained until its validation curve is flat, its checkpoint chosen "
+                    f"on validation patients. {TEST_NOTE} " + split_note(zoo_models), ""] \
         + headline(rows, tasks) + fresh_note(args.discrimination, tasks)
+
+
+def report_aggregates(scores, out):
+    """The rliable section (every task scored): IQM, optimality gap, probabilities of improvement."""
     aggs = {}
     if set(scores["tasks"]) == set(TASKS):
         aggs = rl_report.aggregates(scores, list(TASKS), plot=out / "performance_profile.png")
         scores["aggregates"] = aggs
-    if aggs:
-        lines += ["", "## Across the four tasks (rliable)", "",
-                  "Normalised score per run and task: (mean return - no therapy) / (reference - no therapy) over "
-                  "the test seeds (0 = no therapy, 1 = the reference policy). For every algorithm with runs on all "
-                  "four tasks: interquartile mean and optimality gap of the runs x tasks scores with 95 % stratified "
-                  "bootstrap intervals over training seeds, and the probability of improvement over the reference "
-                  "and over the best constant (Agarwal et al. 2021, `rliable`; deterministic policies count as one "
-                  "run). Performance profiles: results/performance_profile.png; every run's episodes: "
-                  "results/scores.json (schema in studies/benchmark/rl_report.py).", ""]
-        lines += rl_report.table(aggs)
+    if not aggs:
+        return []
+    return ["", "## Across the four tasks (rliable)", "",
+            "Normalised score per run and task: (mean return - no therapy) / (reference - no therapy) over "
+            "the test seeds (0 = no therapy, 1 = the reference policy). For every algorithm with runs on all "
+            "four tasks: interquartile mean and optimality gap of the runs x tasks scores with 95 % stratified "
+            "bootstrap intervals over training seeds, and the probability of improvement over the reference "
+            "and over the best constant (Agarwal et al. 2021, `rliable`; deterministic policies count as one "
+            "run). Performance profiles: results/performance_profile.png; every run's episodes: "
+            "results/scores.json (schema in studies/benchmark/rl_report.py).", ""] + rl_report.table(aggs)
+
+
+def report_task(t, rows, raw, zoo_models):
+    """One task's section: budgets, the table of agents, by variant, toxicity and the checkpoint choice."""
+    rs = [r for r in rows if r["task"] == t]
+    if not rs:
+        return []
+    lines = ["", f"## {task_id(t)}", ""]
+    if t in zoo_models:
+        lines += ["Training budgets: " + "; ".join(f"{a}: {budget_of(d)}" for a, d in
+                                                   sorted(zoo_models[t].items())), ""]
+    lines += report.table(
+        ["agent", "return", "score", "minus best constant (paired)", "minus reference (paired)", "extinct",
+         "failed", "steps", "dose"],
+        [[r["agent"], r["return"], f"{r['score']:.2f}",
+          r["paired"] + (" **beats**" if r["paired_lo"] > 0 else ""),
+          r["minus_reference"] + (" **beats**" if r["ref_lo"] > 0 else ""),
+          f"{r['extinct'][0]} [{100 * r['extinct'][1][0]:.0f}-{100 * r['extinct'][1][1]:.0f} %]",
+          f"{r['failure'][0]} [{100 * r['failure'][1][0]:.0f}-{100 * r['failure'][1][1]:.0f} %]",
+          f"{r['steps']:.0f}", f"{r['dose']:.1f}"] for r in sorted(rs, key=lambda r: -r["mean"])])
+    order = [r["agent"] for r in sorted(rs, key=lambda r: -r["mean"])]
+    lines += by_variant(raw.get(t, {}), order) + toxicity_table(raw.get(t, {}), order)
+    return lines + checkpoint_choice([d for a, ds in sorted(zoo_models.get(t, {}).items())
+                                      if a.endswith(LONG_SUFFIX) for d in ds])
+
+
+def main(argv=None):
+    from tissue_env.sweep import backend_kwargs, run_sweep
+
+    args = parse_args(argv)
+    tasks = args.tasks
+    if args.train:
+        from tissue_env.training import zoo
+
+        zoo.main(["--tasks", ",".join(tasks), "--workers", str(args.workers), "--out", args.models])
+    out = Path(args.out)
+    todo = runs(tasks, args.test, args.discrimination, args.models, args.scripted_only)
+    c0 = time.time()
+    res = run_sweep(todo, evaluate_one, out / "leaderboard_runs", workers=args.workers, desc="leaderboard",
+                    match=("model_sha",), **backend_kwargs(args))
+    wall = time.time() - c0
+    zoo_models = {} if args.scripted_only else models(args.models)
+    scores = {"schema": rl_report.SCHEMA, "command": args.command, "tasks": {}, "runs": []}
+    rows, raw, failed = collect(tasks, todo, res, scores)
+    lines = report_head(args, tasks, rows, wall, zoo_models) + report_aggregates(scores, out)
     for t in tasks:
-        rs = [r for r in rows if r["task"] == t]
-        if not rs:
-            continue
-        lines += ["", f"## {task_id(t)}", ""]
-        if t in zoo_models:
-            lines += ["Training budgets: " + "; ".join(f"{a}: {budget_of(d)}" for a, d in
-                                                       sorted(zoo_models[t].items())), ""]
-        lines += report.table(
-            ["agent", "return", "score", "minus best constant (paired)", "minus reference (paired)", "extinct",
-             "failed", "steps", "dose"],
-            [[r["agent"], r["return"], f"{r['score']:.2f}",
-              r["paired"] + (" **beats**" if r["paired_lo"] > 0 else ""),
-              r["minus_reference"] + (" **beats**" if r["ref_lo"] > 0 else ""),
-              f"{r['extinct'][0]} [{100 * r['extinct'][1][0]:.0f}-{100 * r['extinct'][1][1]:.0f} %]",
-              f"{r['failure'][0]} [{100 * r['failure'][1][0]:.0f}-{100 * r['failure'][1][1]:.0f} %]",
-              f"{r['steps']:.0f}", f"{r['dose']:.1f}"] for r in sorted(rs, key=lambda r: -r["mean"])])
-        order = [r["agent"] for r in sorted(rs, key=lambda r: -r["mean"])]
-        lines += by_variant(raw.get(t, {}), order) + toxicity_table(raw.get(t, {}), order)
-        lines += checkpoint_choice([d for a, ds in sorted(zoo_models.get(t, {}).items()) if a.endswith(LONG_SUFFIX)
-                                    for d in ds])
+        lines += report_task(t, rows, raw, zoo_models)
     lines += ["", "## Reading (generated from the rows above)", ""] + reading(rows, tasks)
     if failed:
         lines += ["", "Runs that failed: " + "; ".join(f"{k}: {e.splitlines()[-1]}" for k, e in failed)]
