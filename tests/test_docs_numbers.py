@@ -2,7 +2,9 @@
 file's: a checked list of (task, agent, phrase); each phrase is rendered from
 the leaderboard's row and must appear in the page as written (whitespace and
 line breaks aside).  A rerun of the leaderboard that moves a figure, or a
-page edited by hand, fails here with the phrase the file gives now.
+page edited by hand, fails here with the phrase the file gives now.  The
+fresh test set's figures are checked the same way against
+results/fresh_test.json (FRESH_CLAIMS).
 
 Placeholders of a phrase, from the row of (task, agent):
 ``{paired}`` / ``{ref}`` / ``{ret}``: the paired difference against the best
@@ -126,6 +128,24 @@ def _rows():
     return json.loads(LEADERBOARD.read_text())
 
 
+FRESH = ROOT / "results" / "fresh_test.json"
+# the same phrases, from the fresh test set's rows (results/fresh_test.json, python -m studies.benchmark.fresh_test)
+FRESH_CLAIMS = [
+    (BENCH, "toxicity", f"PPO-norm-long {MEAN5}", "the five seeds beat the best constant by {paired} and stay below "
+     "the reference by {ref}, {n_toxicity} of {episodes} episodes ending on the toxicity limit."),
+    (BENCH, "toxicity", f"PPO-norm-long {MEAN5}", "beats the best constant by {paired} and stays below the "
+     "reference by {ref}, {n_toxicity} of {episodes} episodes ending on the toxicity limit"),
+]
+
+
+def test_benchmark_page_quotes_the_fresh_test_set():
+    """The fresh-set figures (the protocol's changelog, the toxicity paragraph) are results/fresh_test.json's."""
+    got = json.loads(FRESH.read_text())
+    assert got["seeds"] == "TEST2_SEEDS" and got["n"] == 100, (got["seeds"], got["n"])
+    bad = stale(FRESH_CLAIMS, got["rows"], lambda p: (ROOT / p).read_text())
+    assert not bad, "\n".join(bad)
+
+
 def test_benchmark_page_quotes_the_leaderboard():
     bad = stale(CLAIMS, _rows(), lambda p: (ROOT / p).read_text())
     assert not bad, "\n".join(bad)
@@ -133,11 +153,13 @@ def test_benchmark_page_quotes_the_leaderboard():
 
 @pytest.mark.parametrize("old,new", [("+2.4 [1.7, 3.2]", "+2.5 [1.7, 3.2]"),   # a moved mean
                                      ("dosed 150.2", "dosed 89.1"),            # the figure this test found stale
-                                     ("in 289 of 500", "in 288 of 500")])      # a count
+                                     ("in 289 of 500", "in 288 of 500"),       # a count
+                                     ("+2.8 [2.5, 3.2]", "+2.9 [2.5, 3.2]")])  # the fresh set's
 def test_a_planted_stale_number_fails(old, new):
     text = _flat((ROOT / "docs/benchmark.md").read_text())
     assert old in text, f"the planted case {old!r} is no longer on the page: pick another"
     bad = stale(CLAIMS, _rows(), lambda p: text.replace(old, new))
+    bad += stale(FRESH_CLAIMS, json.loads(FRESH.read_text())["rows"], lambda p: text.replace(old, new))
     assert len(bad) >= 1 and all("should say" in b for b in bad)
 
 
@@ -148,3 +170,75 @@ def test_a_moved_leaderboard_figure_fails():
             r["paired"] = "44.5 [10.5, 78.4]"
     bad = stale(CLAIMS, rows, lambda p: (ROOT / p).read_text())
     assert any("+44.5 [10.5, 78.4]" in b for b in bad)
+
+
+FIDELITY = ROOT / "results" / "fidelity.json"
+TASKS_PAGE = "docs/tasks.md"
+# docs/tasks.md's fidelity figures from results/fidelity.json (python -m studies.tasks.fidelity), recomputed:
+# (task, what, level, decimals, phrase); what: a policy ("reference", "constant": its level - reference fidelity,
+# paired), "advantage" (reference policy - constant at the level, paired) or "change" (that advantage at the
+# level - at the reference fidelity)
+FIDELITY_CLAIMS = [
+    ("resistance", "advantage", "reference", 1, "on resistance {v}, toxicity"),
+    ("toxicity", "advantage", "reference", 2, "toxicity {v}, collateral"),
+    ("collateral", "advantage", "reference", 1, "collateral {v}, hidden"),
+    ("hidden", "advantage", "reference", 1, "hidden {v}: every task"),
+    ("collateral", "change", "fast", 1, "({v} at `fast`,"),
+    ("collateral", "change", "faster", 1, ", {v} at `faster`: the"),
+    ("hidden", "change", "fast", 1, "hidden's ({v}"),
+    ("hidden", "change", "faster", 1, "and {v})."),
+    ("toxicity", "reference", "faster", 2, "at `faster`, {v} (better"),
+    ("collateral", "constant", "fast", 1, "collateral constant at `fast` ({v})"),
+    ("hidden", "reference", "fast", 1, "reference policy ({v} at `fast`,"),
+    ("hidden", "reference", "faster", 1, ", {v} at `faster`: 3 fixations"),
+]
+
+
+def _interval_text(iv, decimals):
+    return f"{iv.mean:+.{decimals}f} [{iv.lo:.{decimals}f}, {iv.hi:.{decimals}f}]"
+
+
+def fidelity_stale(saved, text):
+    """The FIDELITY_CLAIMS whose phrase, recomputed from ``saved`` (results/fidelity.json), is not in ``text``.
+
+    :param saved: the content of results/fidelity.json (``records``: {"<task>/<policy>": {level: records}})
+    :param text: docs/tasks.md's text
+    :returns: one message per claim that does not hold
+    """
+    from studies.tasks.fidelity import change_of_advantage
+    from tissue_env.evaluation import paired
+
+    recs = saved["records"]
+
+    def policy(task, kind):
+        return next(v for k, v in recs.items() if k.startswith(f"{task}/{kind}"))
+
+    bad = []
+    for task, what, level, decimals, phrase in FIDELITY_CLAIMS:
+        ref, const = policy(task, "reference"), policy(task, "constant")
+        if what == "change":
+            iv = change_of_advantage(ref[level], const[level], ref["reference"], const["reference"])
+        elif what == "advantage":
+            iv = paired(ref[level], const[level])
+        else:
+            got = ref if what == "reference" else const
+            iv = paired(got[level], got["reference"])
+        want = phrase.format(v=_interval_text(iv, decimals))
+        if want not in _flat(text):
+            bad.append(f"{TASKS_PAGE}: should say {want!r} (results/fidelity.json, {task} / {what} / {level})")
+    return bad
+
+
+def test_tasks_page_quotes_the_fidelity_study():
+    saved = json.loads(FIDELITY.read_text())
+    assert saved["split"] == "valid", "docs/tasks.md quotes the validation-patient comparison"
+    bad = fidelity_stale(saved, (ROOT / TASKS_PAGE).read_text())
+    assert not bad, "\n".join(bad)
+
+
+def test_a_planted_stale_fidelity_number_fails():
+    text = _flat((ROOT / TASKS_PAGE).read_text())
+    old = "+0.18 [0.02, 0.35]"
+    assert old in text, f"the planted case {old!r} is no longer on the page: pick another"
+    bad = fidelity_stale(json.loads(FIDELITY.read_text()), text.replace(old, "+0.18 [0.02, 0.36]"))
+    assert len(bad) == 1 and "should say" in bad[0]

@@ -436,16 +436,18 @@ def test_fidelity_levels_set_dt_and_resets_and_stay_reproducible():
 
 @pytest.mark.slow
 def test_every_fidelity_level_agrees_with_the_reference_on_the_toxicity_task():
-    from studies.tasks.fidelity import welch
+    """As python -m studies.tasks.fidelity compares them: on validation patients (a fidelity level is a choice),
+    each level against the reference fidelity paired seed by seed (the same patients), 99 % t interval."""
     from tissue_env.envs.config import FIDELITY
+    from tissue_env.evaluation import VALID_SEEDS
 
-    seeds = list(TEST_SEEDS[:24])
+    seeds = list(VALID_SEEDS[:24])
     pol = lambda c: reference_policy("tissue_env/TherapyToxicity-v0", c)  # noqa: E731
     recs = {lv: evaluate(pol, "tissue_env/TherapyToxicity-v0", seeds, overrides={"fidelity": lv}, workers=2)
             for lv in FIDELITY}
     for lv in FIDELITY:
-        m, lo, hi = welch(returns(recs[lv]), returns(recs["reference"]), level=0.99)
-        assert lo <= 0 <= hi, (lv, m, lo, hi)
+        d = paired(recs[lv], recs["reference"], level=0.99)
+        assert d.lo <= 0 <= d.hi, (lv, str(d))
         assert [r["variant"] for r in recs[lv]] == [r["variant"] for r in recs["reference"]]  # same patients
 
 

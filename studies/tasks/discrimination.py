@@ -14,6 +14,11 @@ reference - best constant, seed by seed, with its 95 % t interval.
 
     python -m studies.tasks.discrimination       # every task, 100 test seeds (about 15 min on 2 cores)
     python -m studies.tasks.discrimination --tasks toxicity --test 24 --select 8   # quick
+    python -m studies.tasks.discrimination --render   # the .md again from the .json, no episode run
+
+``--render`` is for a change of what the report prints beside the measurements (the task cards' text,
+``TASK_CARDS``): the table comes from results/discrimination.json as measured, the Command line is the
+one the rows were measured with, and a line says when and how the file was rendered.
 """
 from __future__ import annotations
 
@@ -127,7 +132,20 @@ def parse_args(argv=None):
     ap.add_argument("--select", type=int, default=24, help="train seeds to score the constant grid on")
     ap.add_argument("--top", type=int, default=5, help="best constants re-run on the validation seeds")
     ap.add_argument("--valid", type=int, default=100, help="validation seeds (the first N of VALID_SEEDS)")
+    ap.add_argument("--render", action="store_true",
+                    help="write discrimination.md again from discrimination.json (no episode run)")
     return cli.parse(ap, "-m studies.tasks.discrimination", argv)
+
+
+def measured_command(saved, fallback):
+    """The command the saved rows were measured with (one for all), else ``fallback``.
+
+    :param saved: results/discrimination.json's content ({task: {"row": {..., "command": ...}, ...}})
+    :param fallback: the command to name when the rows' commands differ or are missing
+    :returns: the command line
+    """
+    got = {v["row"].get("command") for v in saved.values()}
+    return got.pop() if len(got) == 1 and None not in got else fallback
 
 
 def package_constants(saved):
@@ -148,7 +166,14 @@ def run_study(args):
     out = Path(args.out)
     store = out / "discrimination.json"
     saved = json.loads(store.read_text()) if store.exists() else {}   # rows of tasks not re-run this time stay
-    for name in report.progress(args.tasks.split(","), "tasks", unit="task"):
+    if args.render and not saved:
+        raise SystemExit(f"--render: no {store} to render")
+    command, rendered = args.command, []
+    if args.render:
+        command = measured_command(saved, args.command)
+        rendered = [f"Rendered again from results/discrimination.json by `{args.command}` on {report.today()} "
+                    "(the measurements are the rows' own; only the text beside them is today's)."]
+    for name in report.progress([] if args.render else args.tasks.split(","), "tasks", unit="task"):
         row, rec = measure(name, test, sel, args.top, args.workers, list(VALID_SEEDS[: args.valid]))
         row["command"] = args.command
         saved[name] = {"row": row, **rec}
@@ -157,7 +182,7 @@ def run_study(args):
         store.write_text(json.dumps(saved, default=lambda o: o.item() if isinstance(o, np.generic) else o))
         write_best_constants(package_constants(saved))
     lines = report.header(
-        "Do the therapy tasks discriminate?", args.command,
+        "Do the therapy tasks discriminate?", command, *rendered,
         "Per task: the constant grid (11 levels for one therapy, 6 per therapy otherwise) scored on the first "
         "`n_select` of `tissue_env.evaluation.TRAIN_SEEDS`; its 5 best re-run on the first `n_valid` of "
         "`VALID_SEEDS` and "

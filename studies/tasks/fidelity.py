@@ -1,21 +1,28 @@
 """Is a fidelity level good enough to train on?  For every task, the
 reference policy and the best constant dose (from results/discrimination.json)
 at the reference fidelity and at each cheaper level (``FIDELITY`` in
-tissue_env/envs/config.py), on the same test seeds (the same patients):
-mean return, outcome frequencies and time to outcome, and the difference of
-each level's mean return from the reference's with its 95 % interval
-(Welch: the trajectories differ, so the seeds pair only the patients).
-A level agrees when every difference interval includes 0.  Also the cost:
-env steps per second and reset time of each level (single env, this
-machine; the benchmark proper is python -m studies.speed.bench_env).  Writes
-results/fidelity.md and results/fidelity.json.
+tissue_env/envs/config.py), on the same patients (validation seeds by
+default: a fidelity level is a choice, and choices are made on validation
+patients).  Per policy and level: mean return, outcome frequencies, time to
+outcome, and the level's difference from the reference fidelity, **paired**
+seed by seed (the same patient at both levels; 95 % t interval).  Per task
+and level, the question a user who trains at a cheap level asks: is the
+ranking of the two policies the same?  The reference policy's advantage
+over the constant at this level (paired, 95 % t), and the change of that
+advantage from the reference fidelity (a difference of paired differences,
+seed by seed, 95 % t).  A level agrees when every interval of a difference
+from the reference fidelity includes 0 and the ranking (better, worse, or
+not told apart) is the same.  Also the cost: env steps per second and reset
+time of each level (single env, this machine; the benchmark proper is
+python -m studies.speed.bench_env).  Writes results/fidelity.md and
+results/fidelity.json.
 
-    python -m studies.tasks.fidelity [--test 100] [--tasks resistance,toxicity,hidden]
+    python -m studies.tasks.fidelity [--split valid] [--n 100] [--tasks resistance,toxicity,collateral,hidden]
 """
 from __future__ import annotations
 
 import json
-import math
+import os
 import time
 from pathlib import Path
 
@@ -27,22 +34,43 @@ from tissue_env import cli
 from tissue_env.envs import env_id
 from tissue_env.envs.config import FIDELITY
 from tissue_env.envs.therapy_env import make_registered
-from tissue_env.evaluation import TEST_SEEDS, evaluate, outcomes, returns, t_interval
+from tissue_env.evaluation import TEST_SEEDS, VALID_SEEDS, evaluate, outcomes, paired, returns, t_interval
+
+SPLITS = {"valid": VALID_SEEDS, "test": TEST_SEEDS}
 
 
-def welch(a, b, level=0.95):
-    """Mean of a - b and its interval (independent samples)."""
-    from scipy import stats
+def by_seed(records):
+    """{seed: return} of a list of episode records."""
+    return {r["seed"]: r["return"] for r in records}
 
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
-    se = math.sqrt(va + vb)
-    if se == 0:
-        return float(a.mean() - b.mean()), float(a.mean() - b.mean()), float(a.mean() - b.mean())
-    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
-    h = float(stats.t.ppf(0.5 + level / 2, df) * se)
-    m = float(a.mean() - b.mean())
-    return m, m - h, m + h
+
+def change_of_advantage(a_level, b_level, a_ref, b_ref, level=0.95):
+    """How much policy a's advantage over policy b changes from the reference
+    fidelity to a cheaper level, seed by seed.
+
+    :param a_level: records of policy a at the cheaper level
+    :param b_level: records of policy b at the cheaper level
+    :param a_ref: records of policy a at the reference fidelity
+    :param b_ref: records of policy b at the reference fidelity
+    :param level: the interval's confidence level
+    :returns: the :class:`~tissue_env.evaluation.Interval` of
+        ``(a_level - b_level) - (a_ref - b_ref)`` over the seeds all four share
+    """
+    maps = [by_seed(x) for x in (a_level, b_level, a_ref, b_ref)]
+    common = sorted(set.intersection(*(set(m) for m in maps)))
+    if not common:
+        raise ValueError("change_of_advantage: the four sets of records share no seed")
+    al, bl, ar, br = maps
+    return t_interval([(al[s] - bl[s]) - (ar[s] - br[s]) for s in common], level)
+
+
+def ranking(interval):
+    """'better', 'worse' or 'not told apart': where a paired interval lies against 0."""
+    if interval.lo > 0:
+        return "better"
+    if interval.hi < 0:
+        return "worse"
+    return "not told apart"
 
 
 def cost(task, level, steps=100):
@@ -69,22 +97,35 @@ def cost(task, level, steps=100):
 
 def parse_args(argv=None):
     ap = cli.parser(__doc__, workers=True)
-    ap.add_argument("--tasks", default="resistance,toxicity,hidden")
-    ap.add_argument("--test", type=int, default=100)
-    return cli.parse(ap, "-m studies.tasks.fidelity", argv)
+    ap.add_argument("--tasks", default="resistance,toxicity,collateral,hidden")
+    ap.add_argument("--split", default="valid", choices=sorted(SPLITS),
+                    help="patients: validation seeds (default; where choices are made) or test seeds")
+    ap.add_argument("--n", type=int, default=100, help="patients: the first N of the split")
+    args = cli.parse(ap, "-m studies.tasks.fidelity", argv)
+    if not 2 <= args.n <= len(SPLITS[args.split]):
+        ap.error(f"--n: {args.n}; allowed 2..{len(SPLITS[args.split])} (the size of the split)")
+    return args
+
+
+def fmt(iv, flag=True):
+    """An interval as 'mean [lo, hi]', with ' **differs**' when it excludes 0 (``flag``)."""
+    return f"{iv.mean:+.2f} [{iv.lo:+.2f}, {iv.hi:+.2f}]" + (" **differs**" if flag and not iv.lo <= 0 <= iv.hi
+                                                             else "")
 
 
 def run_study(args):
     out = Path(args.out)
+    load0, c0 = os.getloadavg()[0], time.time()
     disc = json.loads((out / "discrimination.json").read_text())
-    seeds = list(TEST_SEEDS[: args.test])
-    rows, dump, costs = [], {}, {}
+    seeds = list(SPLITS[args.split][: args.n])
+    rows, ranks, dump, costs = [], [], {}, {}
     for name in report.progress(args.tasks.split(","), "tasks", unit="task"):
         task = env_id(name)
         best = disc[name]["row"]["best_constant"]
         pols = {"reference": (lambda cfg, task=task: reference_policy(task, cfg), "reference"),
                 f"constant {tuple(round(x, 2) for x in best)}": (lambda cfg, d=best: ConstantDose(cfg, list(d)),
                                                                  "constant")}
+        got = {}
         for pname, (fac, key) in pols.items():
             recs = {}
             for lv in FIDELITY:
@@ -93,27 +134,47 @@ def run_study(args):
                     recs[lv] = known      # the discrimination study ran exactly these episodes already
                 else:
                     recs[lv] = evaluate(fac, task, seeds, overrides={"fidelity": lv}, workers=args.workers)
+            got[pname] = recs
             dump[f"{name}/{pname}"] = recs
             ref = recs["reference"]
             for lv, rec in recs.items():
                 if (task, lv) not in costs:      # one speed measurement per task and level, not per policy
                     costs[task, lv] = cost(task, lv)
                 rate, reset = costs[task, lv]
-                m, lo, hi = welch(returns(rec), returns(ref))
                 t_end = np.mean([r["steps"] for r in rec])
                 rows.append([task, pname, lv, str(t_interval(returns(rec))), outcomes(rec), f"{t_end:.1f}",
-                             "-" if lv == "reference" else f"{m:.2f} [{lo:.2f}, {hi:.2f}]"
-                             + ("" if lo <= 0 <= hi else " **differs**"), f"{rate:.0f}", f"{1e3 * reset:.1f}"])
+                             "-" if lv == "reference" else fmt(paired(rec, ref)), f"{rate:.0f}",
+                             f"{1e3 * reset:.1f}"])
                 report.say(" | ".join(str(x) for x in rows[-1]))
+        (ra, a), (rb, b) = got.items()
+        base = paired(a["reference"], b["reference"])
+        for lv in FIDELITY:
+            adv = paired(a[lv], b[lv])
+            same = ranking(adv) == ranking(base)
+            ranks.append([task, lv, fmt(adv, flag=False), ranking(adv),
+                          "-" if lv == "reference" else fmt(change_of_advantage(a[lv], b[lv], a["reference"],
+                                                                                b["reference"])),
+                          "-" if lv == "reference" else ("yes" if same else "**no**")])
+            report.say(" | ".join(str(x) for x in ranks[-1]))
+    split = {"valid": "VALID_SEEDS (validation patients)", "test": "TEST_SEEDS (test patients)"}[args.split]
     lines = report.header("Fidelity levels against the reference, per task", args.command,
-                          f"Test seeds: the first {args.test} of TEST_SEEDS (the same patients at every level). "
-                          f"Levels: {json.dumps(FIDELITY)}.  Difference = level - reference mean return (Welch "
-                          f"95 % interval).  Speed: one env, this machine, raise doses at 0.5, 100 steps after 5; "
-                          f"reset: mean of 20.")
+                          f"Patients: the first {args.n} of {split}, the same patients at every level. "
+                          f"Levels: {json.dumps(FIDELITY)}.  Difference from reference = the level's return - "
+                          "the reference fidelity's, paired seed by seed (95 % t interval).  Speed: one env, this "
+                          "machine, raise doses at 0.5, 100 steps after 5; reset: mean of 20; measured beside "
+                          f"whatever else ran: load average (1 min) {load0:.2f} at the start, "
+                          f"{os.getloadavg()[0]:.2f} at the end, {(time.time() - c0) / 60:.1f} min.")
     lines += report.table(["task", "policy", "fidelity", "return", "outcomes", "mean steps",
-                           "difference from reference", "env steps/s", "reset ms"], rows)
+                           "difference from reference (paired)", "env steps/s", "reset ms"], rows)
+    lines += ["", "Does a cheaper level rank the two policies as the reference fidelity does?  Advantage = the "
+              "reference policy's return - the best constant's at that level, paired seed by seed (95 % t); "
+              "ranking: the reference policy is better, worse or not told apart (the interval against 0); "
+              "change = the advantage at the level - at the reference fidelity, seed by seed (95 % t).", ""]
+    lines += report.table(["task", "fidelity", "advantage (reference policy - constant)", "ranking",
+                           "change from reference fidelity", "same ranking"], ranks)
     report.write(out / "fidelity.md", lines, echo=True)
-    (out / "fidelity.json").write_text(json.dumps(dump))
+    (out / "fidelity.json").write_text(json.dumps({"split": args.split, "n": args.n, "seeds": seeds,
+                                                   "records": dump}))
 
 
 def main(argv=None):

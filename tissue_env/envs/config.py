@@ -344,10 +344,11 @@ class TherapyConfig:
 # It keeps the 2 time units of warm-up: with 0.5 the first biopsy of the hidden-phenotype task came before
 # the mutants' areas had settled, and its reference policy failed 25 % of patients instead of 2 %
 # (results/fidelity.md's history in docs/tasks.md).  "faster" takes dt x 2.5 (0.025, 40 steps per control
-# interval) with the same warm-up (1.6 x 0.025 = 0.04).  Both agree with the reference on all four tasks,
-# both policies, since the templates are relaxed mechanically once.  Each level is validated on every
-# task's own outcomes: python -m studies.tasks.fidelity, results/fidelity.md.  Evaluate at "reference" and say
-# so when reporting another level.
+# interval) with the same warm-up (1.6 x 0.025 = 0.04).  On 100 validation patients, paired (2026-12-24),
+# both keep the reference level's ranking of the reference policy and the best constant on all four tasks;
+# one return differs (toxicity's reference policy at "faster", +0.18 of -2.74).  Each level is checked on
+# every task's own outcomes: python -m studies.tasks.fidelity, results/fidelity.md.  Evaluate at "reference"
+# and say so when reporting another level.
 FIDELITY = {"reference": {}, "fast": {"dt_factor": 2.0, "relax": "template", "warmup_dt_factor": 2.0},
             "faster": {"dt_factor": 2.5, "relax": "template", "warmup_dt_factor": 1.6}}
 
