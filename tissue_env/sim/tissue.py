@@ -10,22 +10,17 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import construct, driver, edits, guard, observe, savefile, state
+from . import construct, edits, guard, observe, savefile
 from . import mechanics as mech
-from . import triangulation as tg
-from .codes import C_FLIPS, C_REASON, OK, reason_text
 from .construct import MIN_CELLS
-from .repair import ensure_delaunay, refresh_geometry
-from .errors import SimulationError
 from .growth import Growth
 from .guard import GUARD_EVERY, MAX_SUBSTEPS, RATE_DT_MAX, GuardWarning, RateWarning, WorkBudgetError  # noqa: F401
-from .params import COL, CellType, pack_types
+from .params import CellType, pack_types
 from .rng import key_from_seed
+from .upkeep import TissueUpkeep
 
-_SWITCH_COLS = [COL["gamma"], COL["v0"], COL["Dr"]]   # the terms _set_table switches on
 
-
-class Tissue:
+class Tissue(TissueUpkeep):
     """A confluent tissue of Voronoi cells in a periodic rectangular box.
 
     Construct with :meth:`random`, :meth:`from_positions` or
@@ -60,50 +55,6 @@ class Tissue:
         self._rebuild("initial")
         self._stats["rebuilds"] = 0
         self._stats["rebuild_reasons"] = []
-
-    def _runtime(self):
-        """What a tissue holds besides its state (settings, caches, timers): set once, by __init__ and by
-        _from_state (the one path that skips __init__)."""
-        self._geom_ok = False        # the geometry arrays (state.GEOMETRY) match the positions; see _moved
-        self._coef_only = False      # ... but for the coefficients and forces, after a new table (_retabled)
-        self._kernel_s = 0.0
-        self._sec_per_step = None    # cost of a step on this tissue, measured on its last compiled chunk
-        self._lazy_caps = {}         # state.LAZY group -> the capacity its arrays were made for
-        self._growth = None
-        self._threads = 1
-        self._adaptive = True
-        self._flip_budget = None     # flips per step allowed (None: dynamics.FLIP_BUDGET_PER_CELL n + ..._BASE)
-        self._step_key = self._step_cfg = None   # driver.step_settings' cache
-
-    def _set_table(self, table):
-        """The parameter table, and what the step loop switches on from it (computed once per change):
-        ``_uses`` = (perimeter term, motility, polarity noise), ``_v0max`` for the displacement guard."""
-        self._table = table
-        on = (table[:, _SWITCH_COLS] != 0).any(axis=0)
-        use_perim, use_motility = bool(on[0]), bool(on[1])
-        use_noise = use_motility and bool(on[2])
-        self._uses = (use_perim, use_motility, use_noise)
-        self._v0max = float(table[:, COL["v0"]].max())
-
-    def _moved(self):
-        """The one way to say the state changed: the geometry (areas, forces, ...) is recomputed before the
-        next observable or step (:meth:`_geometry`)."""
-        self._geom_ok = False
-        self._coef_only = False
-
-    def _retabled(self):
-        """The parameter table changed and the positions did not: of a current geometry only the coefficients
-        and forces are recomputed (:func:`~.mechanics.retable`; the same values as a full recomputation)."""
-        if self._geom_ok:
-            self._geom_ok = False
-            self._coef_only = True
-
-    def _current(self):
-        """The step loop left the geometry arrays current at the positions it ended at (driver.advance)."""
-        self._geom_ok = True
-
-    def _alloc(self, cap):
-        state.alloc(self, cap)
 
     @classmethod
     def random(cls, n: int, types: Sequence[CellType] | None = None, fractions: Sequence[float] | None = None,
@@ -151,38 +102,6 @@ class Tissue:
         (``ny`` even) in a rectangular box ``nx d x ny d sqrt(3)/2``."""
         xy, box = construct.hexagonal_start(nx, ny, area)
         return cls.from_positions(xy, box, cell_types, types, seed=seed, mu=mu)
-
-    # ------------------------------------------------------------- topology
-    def _rebuild(self, reason):
-        tg.rebuild(self, reason)
-
-    def _check_topology(self):
-        """After a global rebuild: the few flips a jittered build may leave for the true points, else an error."""
-        n = self._n
-        self._counts[:] = 0
-        st = ensure_delaunay(*self._records, n, self._Lx, self._Ly, 10 * n + 1000, None)
-        self._stats["flips"] += int(self._counts[C_FLIPS])
-        if st != OK:
-            raise SimulationError("triangulation could not be repaired after a rebuild", bound="Delaunay",
-                                  kind="rebuild")
-
-    def _geometry(self):
-        """Bring the geometry arrays up to date with the positions (one compiled call; a global rebuild when
-        the triangulation cannot be repaired or a triangle is inverted)."""
-        if not self._geom_ok and self._coef_only:
-            mech.retable(*self._records[:2], self._n, self._table, self._uses[0])
-            self._coef_only = False
-            self._geom_ok = True
-        if not self._geom_ok:
-            n = self._n
-            self._counts[:] = 0
-            st, bad = refresh_geometry(*self._records, n, self._table, self._Lx, self._Ly, self._uses[0],
-                                       10 * n + 1000)
-            self._stats["flips"] += int(self._counts[C_FLIPS])
-            if st != OK or bad >= 0:
-                self._rebuild(reason_text(self._counts[C_REASON]) if st != OK else "orientation")
-                return self._geometry()
-            self._geom_ok = True
 
     # ------------------------------------------------------------ properties
     @property
@@ -396,16 +315,6 @@ class Tissue:
         """
         return guard.step(self, n_steps, dt, substep, max_substeps)
 
-    def _snapshot(self):
-        """What undoing a step call restores: the state's rows in use, the step counter and the stats."""
-        return (self._n, state.arrays(self, self._n), self._step,
-                dict(self._stats, rebuild_reasons=list(self._stats["rebuild_reasons"])))
-
-    def _restore(self, snap):
-        self._n, arrays, self._step, self._stats = snap
-        state.put(self, arrays)
-        self._moved()
-
     @property
     def adaptive(self):
         """Adaptive step control (default True): a step whose move still inverts a triangle of the kept
@@ -476,13 +385,6 @@ class Tissue:
             raise ValueError(f"threads = {k!r} is invalid; allowed: an integer in 1..{mx} or 'auto'")
         self._threads = int(k)
 
-    def _thread_count(self):
-        return driver.thread_count(self)
-
-    def _advance(self, total, dt):
-        """``total`` steps of ``dt`` with no guard (step() checks first; calibrations and tests bypass it)."""
-        driver.advance(self, total, dt, MIN_CELLS)
-
     # ---------------------------------------------------- local insert/remove
     def add_cell(self, near: int, offset: ArrayLike, cell_type: int | None = None, angle: float = 0.0) -> int:
         """Insert a cell at ``positions[near] + offset`` (local update of the
@@ -509,13 +411,6 @@ class Tissue:
         triangulation."""
         construct.reseed(self, seed, angles)
         return self
-
-    def _state(self):
-        return savefile.to_state(self)
-
-    @classmethod
-    def _from_state(cls, saved):
-        return savefile.from_state(cls, saved)
 
     def save(self, path: str | os.PathLike) -> None:
         """Write the whole state (positions, angles, triangulation, RNG counter) to ``path`` (.npz), atomically:
