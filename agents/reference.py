@@ -351,9 +351,9 @@ def reference_policy(task_id: str, config: TherapyConfig, **kwargs) -> Agent:
     :returns: the agent.
     :raises ValueError: for a task without a reference policy.
     """
-    from tissue_env.envs import ENV_IDS
+    from tissue_env.envs import ENV_IDS, preset_name
 
-    name = ENV_IDS.get(task_id, task_id)
+    name = preset_name(task_id)
     table = {"resistance": AdaptiveTherapy, "toxicity": ToxicityAware, "collateral": ResidentLossFeedback,
              "hidden": PhenotypeInference}
     if name not in table:

@@ -82,12 +82,12 @@ def _register():
         import gymnasium
     except ImportError:  # the simulator alone does not need Gymnasium
         return
-    from .envs import ENV_IDS
+    from .envs import ENV_IDS, SIZE_IDS
 
     # no max_episode_steps (TimeLimit): every env ends its own episodes at its configured horizon (truncated,
     # reason "horizon"), so gymnasium.make(id, horizon=250) runs 250 steps; a registered limit (the preset's
     # horizon) truncated such an episode at 200 with reason "running", and make_vec's vector env likewise
-    for env_id in ENV_IDS:
+    for env_id in (*ENV_IDS, *SIZE_IDS):
         if env_id in gymnasium.registry:
             continue
         gymnasium.register(id=env_id, entry_point="tissue_env.envs.therapy_env:make_registered",

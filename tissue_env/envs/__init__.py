@@ -24,7 +24,7 @@ from .tasks import TASK_CARDS
 
 __all__ = ["TherapyEnv", "TherapyParallelEnv", "TherapyConfig", "Therapy", "Shift", "RewardWeights", "PK",
            "Toxicity", "Biopsy", "Variant", "Variation", "default_therapies", "ENV_IDS", "env_id", "PRESETS", "TASKS",
-           "preset", "copy_env"]
+           "preset", "copy_env", "TASK_SIZES", "SIZE_IDS", "size_id", "preset_name"]
 
 PRESETS = preset_names()
 
@@ -47,6 +47,44 @@ _SANITY = {
     "liquid": "sanity: the default task in a liquid-like resident tissue (p0 = 4.0)",
     "easy": "sanity: 40 cells, one helpful and one harmful therapy (smoke tests, tutorials)",
 }
+
+# The therapy tasks at other lesion sizes (issue 34): each task's id at n0 = 100 cells, and a registered id per
+# larger size, e.g. "tissue_env/TherapyToxicity-n400-v0" = the toxicity task with n0 = 400.  Every observation,
+# reward and end rule of the tasks is per cell fraction (n / n0, f, the resident loss, the marker per n0), so a
+# policy acts at any size; a size id is its task with only n0 changed (gym.make(id, n0=...) gives any other).
+TASK_SIZES = (100, 400, 1600)
+SIZE_IDS = {f"tissue_env/{card.id.removesuffix('-v0')}-n{n}-v0": (name, n)
+            for name, card in TASK_CARDS.items() for n in TASK_SIZES[1:]}
+
+
+def size_id(task: str, n0: int) -> str:
+    """The registered id of a therapy task at a lesion size.
+
+    :param task: a therapy task's name (``"toxicity"``) or its id.
+    :param n0: the size, one of :data:`TASK_SIZES`.
+    :returns: the id (at 100 cells, the task's own id).
+    :raises ValueError: an unknown task or size.
+    """
+    name = ENV_IDS.get(task, task)
+    if name not in TASK_CARDS:
+        raise ValueError(f"task = {task!r} is invalid; allowed: {list(TASK_CARDS)} or their ids")
+    if n0 not in TASK_SIZES:
+        raise ValueError(f"n0 = {n0!r} is invalid; allowed: {list(TASK_SIZES)} (other sizes: gym.make(id, n0=...))")
+    if n0 == TASK_SIZES[0]:
+        return f"tissue_env/{TASK_CARDS[name].id}"
+    return next(i for i, (nm, n) in SIZE_IDS.items() if nm == name and n == n0)
+
+
+def preset_name(task: str) -> str:
+    """The preset name of a registered id, a size id or a preset name (returned as is).
+
+    :param task: an id or a name.
+    :returns: the preset name (a size id's task, e.g. ``"toxicity"``).
+    """
+    if task in SIZE_IDS:
+        return SIZE_IDS[task][0]
+    return ENV_IDS.get(task, task)
+
 
 def env_id(preset_name: str) -> str:
     """The registered id of a preset (``env_id("toxicity") == "tissue_env/TherapyToxicity-v0"``).

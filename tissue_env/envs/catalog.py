@@ -27,13 +27,13 @@ def task_id(task: str) -> str:
     """The registered id of a task.
 
     :param task: a name of :data:`THERAPY_TASKS` (``"toxicity"``) or of another registered preset
-        (``"default"``), or a registered id (returned as is).
+        (``"default"``), or a registered id, a size id included (returned as is).
     :returns: the id, e.g. ``"tissue_env/TherapyToxicity-v0"``.
     :raises ValueError: for anything else, naming what is allowed.
     """
-    from . import ENV_IDS, env_id
+    from . import ENV_IDS, SIZE_IDS, env_id
 
-    if task in ENV_IDS:
+    if task in ENV_IDS or task in SIZE_IDS:
         return task
     try:
         return env_id(task)
@@ -49,9 +49,9 @@ def task_name(task: str) -> str:
     :returns: the name.
     :raises ValueError: for anything else.
     """
-    from . import ENV_IDS
+    from . import SIZE_IDS, preset_name
 
-    return ENV_IDS[task_id(task)]
+    return preset_name(task) if task in SIZE_IDS else preset_name(task_id(task))
 
 
 def _read(source) -> dict:

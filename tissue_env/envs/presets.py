@@ -40,16 +40,19 @@ def preset(name="default", fidelity="reference", **overrides) -> TherapyConfig:
     """The named preset (see ``PRESETS``; a registered id such as ``"tissue_env/TherapyCollateral-v0"``
     names its preset) at a fidelity level (:data:`FIDELITY`) with ``overrides`` applied (after the level's).
 
-    :param name: a preset name (``PRESETS``) or a registered id.
+    :param name: a preset name (``PRESETS``), a registered id, or a size id (``SIZE_IDS``: the task at n0 cells).
     :param fidelity: a level of :data:`FIDELITY`: ``"reference"``, ``"fast"`` or ``"faster"``.
     :param overrides: TherapyConfig fields.
     :returns: the validated :class:`~tissue_env.envs.TherapyConfig`.
     :raises ValueError: for an unknown preset or level, or an invalid field.
     :raises UnknownFieldError: for an override that names no TherapyConfig field.
     """
-    from . import ENV_IDS
+    from . import ENV_IDS, SIZE_IDS
 
     p = _all_presets()
+    if isinstance(name, str) and name in SIZE_IDS:   # a task at another size: n0 set before the overrides
+        name, n0 = SIZE_IDS[name]
+        overrides = {"n0": n0, **overrides}
     name = ENV_IDS.get(name, name) if isinstance(name, str) else name
     if name not in p:
         raise ValueError(f"preset = {name!r} is invalid; allowed: a preset name {list(p)} or a registered id "

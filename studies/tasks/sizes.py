@@ -1,0 +1,145 @@
+"""Lesion size: every therapy task at n0 = 100, 400 and 1,600 cells (the size ids,
+``tissue_env.envs.size_id``), scored by the policies that were set at 100 cells and
+transferred as they are: no therapy, the task's best constant dose (chosen at 100 cells on
+validation patients, ``tissue_env.envs.catalog.best_constant``) and the reference policy
+(``agents.reference_policy``, built for each size's configuration).
+
+    python -m studies.tasks.sizes [--tasks resistance,toxicity,collateral,hidden] [--sizes 100,400,1600]
+        [--split valid] [--n 20] [--workers 1]
+
+Patients: the first ``--n`` of the split's seeds, the same patient seeds at every size
+(``valid`` while the tasks' sizes are examined; ``test`` once, for the task cards).  One sweep
+run per (task, size, policy) in ``<out>/sizes_runs/`` (resumable).  Writes
+``<out>/sizes.md`` (split ``test``) or ``<out>/sizes_valid.md`` and the records beside it:
+per task and size the mean return [95 % t interval] of each policy, reference - best constant
+(paired, seed by seed: does the task still discriminate at that size with the transferred
+policies?), the outcomes, and the wall time per episode (one core, as measured; not a benchmark).
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from studies import report
+from tissue_env import cli
+from tissue_env.envs import TASK_SIZES, size_id
+from tissue_env.envs.catalog import THERAPY_TASKS, best_constant
+from tissue_env.evaluation import SPLITS, outcomes, paired, returns, t_interval
+from tissue_env.sweep import Run, backend_kwargs, run_sweep
+
+SCRIPT = "-m studies.tasks.sizes"
+POLICIES = ("no_therapy", "best_constant", "reference")
+
+
+def episodes(config, seed):
+    """One sweep run: a policy on one task at one size, every patient -> ``{"records", "seconds"}``.
+
+    :param config: ``{"task", "n0", "policy", "seeds"}``.
+    :param seed: unused (the patients are ``config["seeds"]``).
+    :returns: the records (``tissue_env.evaluation.run_episode``) and the wall time per episode.
+    """
+    from agents import ConstantDose, reference_policy
+    from tissue_env.evaluation import evaluate
+
+    task, sid = config["task"], size_id(config["task"], config["n0"])
+    if config["policy"] == "reference":
+        fac = lambda cfg: reference_policy(sid, cfg)   # noqa: E731
+    else:
+        dose = best_constant(task) if config["policy"] == "best_constant" else [0.0] * len(best_constant(task))
+        fac = lambda cfg: ConstantDose(cfg, dose)   # noqa: E731
+    c0 = time.perf_counter()
+    recs = evaluate(fac, sid, config["seeds"])
+    return {"records": recs, "seconds": (time.perf_counter() - c0) / len(recs)}
+
+
+def runs(args):
+    """The sweep's runs: one per (task, size, policy), every setting in its key.
+
+    :param args: the parsed command line.
+    :returns: the list of :class:`tissue_env.sweep.Run`.
+    """
+    seeds = list(SPLITS[args.split][: args.n])
+    return [Run(f"{task}-n{n}-{pol}-{args.split}{args.n}", {"task": task, "n0": n, "policy": pol, "seeds": seeds})
+            for task in args.tasks for n in args.sizes for pol in POLICIES]
+
+
+def table_rows(args, res, todo):
+    """The report's rows and the records per task and size.
+
+    :returns: ``(rows, dump)``.
+    :raises RuntimeError: a run failed (named, with where its file is).
+    """
+    got = {}
+    for r in todo:
+        out = res.get(r.key)
+        if out is None or not out["ok"]:
+            raise RuntimeError(f"run {r.key} failed: {None if out is None else out.get('error')}; see its file in "
+                               f"sizes_runs/ (rerun the study to retry it)")
+        got[(r.config["task"], r.config["n0"], r.config["policy"])] = out["result"]
+    rows, dump = [], {}
+    for task in args.tasks:
+        for n in args.sizes:
+            recs = {p: got[(task, n, p)]["records"] for p in POLICIES}
+            dump[f"{task}-n{n}"] = recs
+            d = paired(recs["reference"], recs["best_constant"])
+            rows.append([task, n] + [str(t_interval(returns(recs[p]))) for p in POLICIES]
+                        + [str(d) + (" **discriminates**" if d.lo > 0 else ""),
+                           outcomes(recs["reference"]), outcomes(recs["best_constant"]),
+                           " / ".join(f"{got[(task, n, p)]['seconds']:.2f}" for p in POLICIES)])
+    return rows, dump
+
+
+def parse_args(argv=None):
+    ap = cli.parser(__doc__, workers=True)
+    ap.set_defaults(workers=1)
+    ap.add_argument("--tasks", default=",".join(THERAPY_TASKS), help="comma-separated task names")
+    ap.add_argument("--sizes", default=",".join(str(n) for n in TASK_SIZES), help="comma-separated n0")
+    ap.add_argument("--split", choices=("valid", "test"), default="valid")
+    ap.add_argument("--n", type=int, default=20, help="patients: the first N of the split's seeds")
+    args = cli.parse(ap, SCRIPT, argv)
+    args.backend, args.address, args.cpus_per_run = "local", None, 1
+    args.tasks = args.tasks.split(",")
+    bad = [t for t in args.tasks if t not in THERAPY_TASKS]
+    if bad:
+        ap.error(f"--tasks: {bad} unknown; allowed: {list(THERAPY_TASKS)}")
+    try:
+        args.sizes = [int(x) for x in args.sizes.split(",")]
+    except ValueError:
+        ap.error(f"--sizes = {args.sizes!r} is invalid; allowed: comma-separated sizes of {list(TASK_SIZES)}")
+    if not args.sizes or any(n not in TASK_SIZES for n in args.sizes):
+        ap.error(f"--sizes = {args.sizes} is invalid; allowed: sizes of {list(TASK_SIZES)}")
+    if not 1 <= args.n <= len(SPLITS[args.split]):
+        ap.error(f"--n = {args.n} is invalid; allowed: 1..{len(SPLITS[args.split])} ({args.split} patients)")
+    if args.workers < 1:
+        ap.error(f"--workers = {args.workers} is invalid; allowed: an integer >= 1")
+    return args
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    out = Path(args.out)
+    todo = runs(args)
+    res = run_sweep(todo, episodes, out / "sizes_runs", workers=args.workers, desc="size runs",
+                    **backend_kwargs(args))
+    rows, dump = table_rows(args, res, todo)
+    name = "sizes" if args.split == "test" else "sizes_valid"
+    lines = report.header(
+        "The therapy tasks at 100, 400 and 1,600 cells, with the policies set at 100", args.command,
+        f"Patients: the first {args.n} of the {args.split} seeds, the same seeds at every size; episodes at the "
+        f"reference fidelity. Policies transferred from 100 cells unchanged: the best constant dose chosen at 100 "
+        f"cells on validation patients, and the reference policy built for each size's configuration. Returns: "
+        f"mean [95 % t interval]; reference - best constant paired seed by seed ('discriminates' where its "
+        f"interval lies above 0). Seconds per episode: no therapy / best constant / reference, one process, on a "
+        f"machine shared with other work (not a benchmark).")
+    lines += report.table(["task", "n0", "no therapy", "best constant", "reference", "reference - best constant",
+                           "outcomes (reference)", "outcomes (best constant)", "s / episode"], rows)
+    report.write(out / f"{name}.md", lines, echo=True)
+    from tissue_env._files import write_json
+
+    write_json(out / f"{name}.json", {"command": args.command, "seeds": list(SPLITS[args.split][: args.n]),
+                                      "records": dump})
+    return rows
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,80 @@
+"""The therapy tasks at other lesion sizes (issue 34): a registered id per task and size, the task with only
+n0 changed, its spaces those of the 100-cell task (every observation is per cell fraction), so one policy acts
+at every size."""
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import tissue_env  # noqa: F401
+from agents import reference_policy
+from tissue_env.envs import SIZE_IDS, TASK_CARDS, TASK_SIZES, preset, preset_name, size_id
+from tissue_env.envs.catalog import best_constant, task_name
+from tissue_env.envs.therapy_env import make_registered
+
+
+def test_every_task_has_a_registered_id_per_size():
+    assert TASK_SIZES == (100, 400, 1600)
+    for name, card in TASK_CARDS.items():
+        assert size_id(name, 100) == f"tissue_env/{card.id}"
+        for n in TASK_SIZES[1:]:
+            sid = size_id(name, n)
+            assert sid in gym.registry and SIZE_IDS[sid] == (name, n) and preset_name(sid) == name
+            assert task_name(sid) == name and best_constant(sid) == best_constant(name)   # the transferred dose
+            cfg = preset(sid)
+            base = preset(name)
+            assert cfg.n0 == n and cfg == preset(name, n0=n)   # only n0 differs
+            assert cfg.horizon == base.horizon and cfg.therapies == base.therapies
+    with pytest.raises(ValueError, match="n0 = 300 is invalid; allowed: \\[100, 400, 1600\\]"):
+        size_id("toxicity", 300)
+    with pytest.raises(ValueError, match="task = 'nope' is invalid"):
+        size_id("nope", 400)
+
+
+@pytest.mark.parametrize("task", list(TASK_CARDS))
+def test_a_policy_for_100_cells_acts_at_400(task):
+    small = make_registered(size_id(task, 100))
+    big = gym.make(size_id(task, 400), horizon=3)
+    assert big.observation_space == small.observation_space and big.action_space == small.action_space
+    agent = reference_policy(size_id(task, 400), big.unwrapped.config)
+    obs, _ = big.reset(seed=0)
+    assert big.unwrapped.core.tissue.n >= 0.9 * 400
+    while True:
+        a, _ = agent.predict(obs, deterministic=True)
+        obs, r, term, trunc, info = big.step(a)
+        assert big.observation_space.contains(obs) and np.isfinite(r)
+        if term or trunc:
+            break
+    assert info["reason"] in ("extinct", "fixed", "progression", "toxicity", "collapse", "horizon")
+
+
+def test_a_size_id_passes_gymnasiums_checker_and_vectorises():
+    from gymnasium.utils.env_checker import check_env
+
+    sid = size_id("toxicity", 400)
+    check_env(gym.make(sid, horizon=4).unwrapped)
+    venv = gym.make_vec(sid, 2, horizon=2)
+    obs, _ = venv.reset(seed=0)
+    assert obs.shape == (2, *venv.single_observation_space.shape)
+    venv.close()
+
+
+def test_the_size_study_runs_resumes_and_refuses_bad_arguments(tmp_path, capsys):
+    """studies.tasks.sizes on one task, two sizes and one patient: the report and its records are written;
+    run again, nothing is recomputed (every run is read back); bad arguments are refused by name."""
+    import json
+
+    from studies.tasks import sizes
+
+    argv = ["--tasks", "toxicity", "--sizes", "100,400", "--n", "1", "--out", str(tmp_path)]
+    rows = sizes.main(argv)
+    assert [r[:2] for r in rows] == [["toxicity", 100], ["toxicity", 400]]
+    saved = json.loads((tmp_path / "sizes_valid.json").read_text())
+    assert set(saved["records"]) == {"toxicity-n100", "toxicity-n400"}
+    files = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "sizes_runs").glob("*.json")}
+    assert len(files) == 2 * len(sizes.POLICIES)
+    assert sizes.main(argv) == rows
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "sizes_runs").glob("*.json")} == files
+    for bad, what in ((["--sizes", "300"], "--sizes"), (["--tasks", "easy"], "--tasks"), (["--n", "0"], "--n")):
+        with pytest.raises(SystemExit):
+            sizes.parse_args(bad)
+        assert what in capsys.readouterr().err
