@@ -50,12 +50,20 @@ def test_oracle_needs_the_privileged_factor():
 
 
 @pytest.mark.slow
-def test_reference_beats_the_best_constant_on_a_few_dozen_seeds():
-    seeds = TRAIN_SEEDS[100:132]
+@pytest.mark.parametrize("constant", ["chosen", (0.4, 1.0, 0.8)])
+def test_reference_beats_the_best_constant_on_a_hundred_training_seeds(constant):
+    """Beats as the benchmark says it: the paired 95 % interval (reference - constant, seed by seed) lies above
+    0.  The constants: the discrimination study's choice (catalog.best_constant: the grid on training
+    seeds, its top 5 on validation seeds) and (0.4, 1.0, 0.8), the choice the same study made among the top 5 on
+    the test seeds before the validation split (it scores better than the validation choice there)."""
+    from tissue_env.envs.catalog import best_constant
+
+    if constant == "chosen":
+        constant = tuple(best_constant(TASK))
+    # 100 patients: collateral's returns are heavy-tailed (a collapse costs ~-150), and on 32 the chosen constant
+    # was not told apart (+23.1 [-19.1, 65.2]); the benchmark's claim is on 100 patients too
+    seeds = TRAIN_SEEDS[100:200]
     ref = evaluate(lambda cfg: reference_policy(TASK, cfg), TASK, seeds, workers=2)
-    best = evaluate(lambda cfg: ConstantDose(cfg, BEST_CONSTANT), TASK, seeds, workers=2)
-    assert paired(ref, best).mean > 0
-
-
-BEST_CONSTANT = [0.4, 1.0, 0.8]   # the top-5 constant best on the test seeds (discrimination before the validation
-# split chose it there); on test seeds it beats the validation choice (0.4, 1.0, 0.6): the harder comparison
+    best = evaluate(lambda cfg: ConstantDose(cfg, list(constant)), TASK, seeds, workers=2)
+    d = paired(ref, best)
+    assert d.lo > 0, (constant, str(d))
