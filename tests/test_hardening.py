@@ -586,3 +586,59 @@ def test_a_killed_trial_is_trained_again_once_even_when_resumed_at_once(fake_sea
     assert [t["number"] for t in out["trials"]] == [0, 3, 4]
     assert study.trials[3].params != killed.params   # restarted once: trial 3 is a new draw
     assert calls["trials"] == [0, 1, 2, 3, 4] and calls["baseline"] == 1
+
+
+def test_a_fork_pools_workers_end_with_their_parent(tmp_path):
+    """tissue_env._workers.fork_pool, the pool of the offline datasets and studies: a parent killed by SIGKILL
+    leaves no worker behind (each has the kernel's parent-death signal and a watchdog)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pids = tmp_path / "pids"
+    code = (
+        "import os, time\n"
+        "from tissue_env._workers import fork_pool\n"
+        "def work(_):\n"
+        "    time.sleep(60)\n"
+        "with fork_pool(2) as pool:\n"
+        "    r = pool.map_async(work, range(2))\n"
+        f"    time.sleep(1.0)\n"
+        f"    open({str(pids)!r}, 'w').write(' '.join(str(p.pid) for p in pool._pool))\n"
+        "    r.get()\n")
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    for _ in range(200):
+        if pids.exists() and pids.read_text():
+            break
+        time.sleep(0.1)
+    workers = [int(p) for p in pids.read_text().split()]
+    assert len(workers) == 2
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    deadline = time.time() + 10
+    alive = workers
+    while alive and time.time() < deadline:
+        alive = [p for p in alive if _alive(p)]
+        time.sleep(0.1)
+    assert not alive, f"workers {alive} outlived their parent"
+    with pytest.raises(ValueError, match="workers = 0 is invalid"):
+        from tissue_env._workers import fork_pool
+
+        fork_pool(0)
+
+
+def _alive(pid):
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:   # a zombie (exited, not yet reaped by init) counts as gone
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+    return True

@@ -31,10 +31,7 @@ import math
 import multiprocessing as mp
 import os
 import re
-import signal
 import sys
-import threading
-import time
 import traceback
 import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -190,16 +187,11 @@ def _done(path: Path, retry_failed: bool, run=None, match=()) -> bool:
 
 
 def _watch_parent(parent_pid):
-    """Pool worker initializer: ignore Ctrl-C (the driver handles it) and exit when the driver is gone."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    """Pool worker initializer (:func:`tissue_env._workers.die_with_parent`): ignore Ctrl-C (the driver
+    handles it) and exit when the driver is gone."""
+    from ._workers import die_with_parent
 
-    def watch():
-        while True:
-            if os.getppid() != parent_pid:
-                os._exit(1)  # the driver died (e.g. SIGKILL): its results would be thrown away
-            time.sleep(0.25)
-
-    threading.Thread(target=watch, name="tissue_env-sweep-watchdog", daemon=True).start()
+    die_with_parent(parent_pid)
 
 
 BACKENDS = ("local", "ray")

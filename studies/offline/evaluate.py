@@ -196,7 +196,6 @@ def run_study(args):
                                      "minus_reference": vr.__dict__, "beats_behaviour": vb.lo > 0,
                                      "beats_constant": vc.lo > 0}
         if not args.skip_ope:
-            import multiprocessing as mp
 
             prev = report["tasks"].get(data.task_name(task), {}).get("ope", {})
             jobs, kept = [], []
@@ -213,7 +212,9 @@ def run_study(args):
             if args.workers <= 1:
                 done = map(run_ope, jobs)
             else:
-                pool = mp.get_context("fork").Pool(args.workers)
+                from tissue_env._workers import fork_pool
+
+                pool = fork_pool(args.workers)
                 done = pool.imap(run_ope, jobs)
             for b, est, info in itertools.chain(kept, done):
                 names = list(est)

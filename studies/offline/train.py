@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing as mp
 import subprocess
 from pathlib import Path
 
@@ -152,7 +151,9 @@ def run_study(args):
         for j in jobs:
             print(train_one(j), flush=True)
     else:
-        with mp.get_context("fork").Pool(args.workers, maxtasksperchild=4) as pool:
+        from tissue_env._workers import fork_pool
+
+        with fork_pool(args.workers, maxtasksperchild=4) as pool:
             for line in pool.imap_unordered(train_one, jobs):
                 print(line, flush=True)
     print(f"{len(jobs)} trained; hyper-parameters {dict(HYPER, hidden=args.hidden)}; {args.steps} steps")

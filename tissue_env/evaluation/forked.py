@@ -14,22 +14,11 @@ STOP_GRACE = 2.0   # seconds a stopped worker gets to exit after SIGTERM before 
 
 
 def _die_with_parent(parent_pid):
-    """In a forked worker: exit when the evaluating process is gone (Linux: the kernel's parent-death signal,
-    at once; elsewhere a watchdog thread, within ~0.25 s), and leave Ctrl-C to the parent."""
-    import signal
+    """In a forked worker: exit when the evaluating process is gone, leave Ctrl-C to the parent
+    (:func:`tissue_env._workers.die_with_parent`)."""
+    from .._workers import die_with_parent
 
-    from ..sweep import _watch_parent
-
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGKILL, 0, 0, 0)   # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
-    _watch_parent(parent_pid)   # also covers a parent that died before the prctl above
-    if os.getppid() != parent_pid:
-        os._exit(1)
+    die_with_parent(parent_pid)
 
 
 def _child(conn, parent_pid):

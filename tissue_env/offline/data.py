@@ -149,7 +149,9 @@ def generate(task: str, make_policy, episodes: int = 1000, workers: int = 2, fid
                 out.extend(_work(c))
                 bar.update(len(c))
         else:
-            with mp.get_context("fork").Pool(workers) as pool:
+            from .._workers import fork_pool
+
+            with fork_pool(workers) as pool:
                 for eps in pool.imap(_work, chunks):
                     out.extend(eps)
                     bar.update(len(eps))
