@@ -43,15 +43,6 @@ ALLOWED = {
     "tissue_env.offline.learners.build", "tissue_env.offline.learners.mlp", "tissue_env.offline.learners.obs_stats",
     "tissue_env.offline.learners.policy_net", "tissue_env.offline.learners.reward_scale",
     "tissue_env.offline.ope.coverage", "tissue_env.offline.ope.episodes", "tissue_env.offline.ope.fqe",
-    # tissue_env.training
-    "tissue_env.training.multiagent.IndicatedParallelEnv.reset",
-    "tissue_env.training.multiagent.RestoreTruncation.seed", "tissue_env.training.multiagent.evaluate",
-    "tissue_env.training.multiagent.main", "tissue_env.training.multiagent.make_env",
-    "tissue_env.training.rlzoo.main", "tissue_env.training.torch_threads",
-    "tissue_env.training.zoo.SelfPlayClinician", "tissue_env.training.zoo.SelfPlayClinician.predict",
-    "tissue_env.training.zoo.algorithm", "tissue_env.training.zoo.flat", "tissue_env.training.zoo.long_runs",
-    "tissue_env.training.zoo.main", "tissue_env.training.zoo.plan", "tissue_env.training.zoo.runs",
-    "tissue_env.training.zoo.train_one", "tissue_env.training.zoo.train_self_play",
     # agents.offline
     "agents.OfflineAgent", "agents.OfflineAgent.predict",
 }

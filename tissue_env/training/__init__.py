@@ -38,7 +38,12 @@ THREADS_ENV = "TISSUE_TORCH_THREADS"
 
 def torch_threads(n=None) -> int:
     """Set torch's intra-op thread count: ``n``, else ``$TISSUE_TORCH_THREADS``,
-    else :data:`DEFAULT_TORCH_THREADS`; returns the count torch now uses."""
+    else :data:`DEFAULT_TORCH_THREADS`.
+
+    :param n: the count (an integer >= 1), or None.
+    :returns: the count torch now uses.
+    :raises ValueError: ``n`` or the environment variable is not an integer >= 1.
+    """
     import torch
 
     if n is None:

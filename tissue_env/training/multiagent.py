@@ -51,6 +51,11 @@ class RestoreTruncation(VecEnvWrapper):
         self._seed = None
 
     def seed(self, seed=None):
+        """Keep ``seed`` for the next reset.
+
+        :param seed: the seed SB3 passes (or None).
+        :returns: ``[seed]``.
+        """
         # SuperSuit's SB3 wrapper forwards seed() to a ConcatVecEnv that has none (SB3 >= 2.x calls it):
         # keep the seed and pass it to the next reset, which ConcatVecEnv does take
         self._seed = seed
@@ -99,6 +104,12 @@ class IndicatedParallelEnv(TherapyParallelEnv):
         return {a: np.concatenate([v, eye[self.possible_agents.index(a)]]) for a, v in out.items()}
 
     def reset(self, seed=None, options=None):
+        """PettingZoo's reset; with ``seeds``, the patient is drawn from them.
+
+        :param seed: None, or the seed of the patient draw (without ``seeds``: the patient's own seed).
+        :param options: passed on.
+        :returns: ``(observations, infos)``, per agent.
+        """
         if self._seeds is None:
             return super().reset(seed=seed, options=options)
         if seed is not None:
@@ -128,6 +139,12 @@ def sb3_vec_env(parallel_env, n_envs=1):
 
 
 def make_env(args, seed=None):
+    """The script's env: the default task with symmetric actions, one shared policy's indicator.
+
+    :param args: the parsed command line (``horizon``, ``tumour``).
+    :param seed: unused (kept for callers that pass one).
+    :returns: an :class:`IndicatedParallelEnv`.
+    """
     from tissue_env.envs import preset
 
     cfg = preset("default", action="symmetric", horizon=args.horizon)
@@ -135,6 +152,14 @@ def make_env(args, seed=None):
 
 
 def evaluate(model, args, episodes, zero_clinicians=False):
+    """The clinicians' mean return of ``model`` playing every agent.
+
+    :param model: the trained shared policy (SB3's ``predict``).
+    :param args: the parsed command line (as :func:`make_env`).
+    :param episodes: episodes, seeds 9000, 9001, ...
+    :param zero_clinicians: the clinicians dose 0 (the tumour still plays ``model``).
+    :returns: ``(mean, std)`` of the clinicians' returns.
+    """
     env = make_env(args)
     rets = []
     for ep in range(episodes):
@@ -154,6 +179,11 @@ def evaluate(model, args, episodes, zero_clinicians=False):
 
 
 def main(argv=None):
+    """Train the shared policy (``--help``) and write ``final.zip`` and ``final.json``.
+
+    :param argv: the command line (default: ``sys.argv[1:]``).
+    :returns: the metadata written to ``final.json``.
+    """
     ap = cli.parser(__doc__, out="models/multiagent")
     ap.add_argument("--timesteps", type=int, default=50_000)
     ap.add_argument("--tumour", action="store_true")

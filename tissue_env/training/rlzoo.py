@@ -96,6 +96,10 @@ def render(algo):
 
 
 def main(argv=None):
+    """Write the RL Zoo hyper-parameter files (``--help``).
+
+    :param argv: the command line (default: ``sys.argv[1:]``).
+    """
     ap = cli.parser(__doc__, out=str(FOLDER))
     args = cli.parse(ap, SCRIPT, argv)
     out = Path(args.out)

@@ -104,13 +104,26 @@ class SelfPlayClinician:
     """The self-play policy as a single-agent controller for the plain task
     (``TherapyResistance-v0``, Box(0, 1) doses): its observation extended by
     the tumour's offset (0: a tumour that does not adapt) and the clinician's
-    indicator, its symmetric action turned into a dose."""
+    indicator, its symmetric action turned into a dose.
+
+    :param model: the self-play PPO model.
+    :param n_shifts: the tumour's offsets in the observation (zeros here).
+    :param n_agents: the agents of the game (the clinician's one-hot indicator).
+    """
 
     def __init__(self, model, n_shifts=1, n_agents=2):
         self.model = model
         self.tail = np.concatenate([np.zeros(n_shifts), np.eye(n_agents)[0]]).astype(np.float32)
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        """SB3's predict on the plain task's observation.
+
+        :param obs: one observation or a batch.
+        :param state: unused (no memory).
+        :param episode_start: unused.
+        :param deterministic: the model's deterministic action.
+        :returns: ``(doses in [0, 1], None)``.
+        """
         obs = np.asarray(obs, np.float32)
         ext = np.concatenate([obs, np.broadcast_to(self.tail, obs.shape[:-1] + self.tail.shape)], axis=-1)
         a, _ = self.model.predict(ext, deterministic=deterministic)
@@ -118,7 +131,12 @@ class SelfPlayClinician:
 
 
 def train_self_play(config, seed):
-    """SelfPlayPPO: the resistance task's clinician against an adaptive tumour."""
+    """SelfPlayPPO: the resistance task's clinician against an adaptive tumour.
+
+    :param config: the sweep run's config (``timesteps``, ``out``, ``task``).
+    :param seed: the training seed.
+    :returns: the sweep result (algorithm, task, seed, env steps, wall time, curve, the model's folder).
+    """
     import supersuit as ss
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CheckpointCallback
@@ -169,6 +187,11 @@ def train_self_play(config, seed):
 
 
 def algorithm(name):
+    """The SB3 class and policy of a zoo algorithm name (``"PPO-norm"`` is SB3's PPO).
+
+    :param name: e.g. ``"PPO"``, ``"SAC"``, ``"RecurrentPPO"``, ``"PPO-norm"``.
+    :returns: ``(class, policy name)``.
+    """
     name = name.removesuffix(NORM)
     if name == "RecurrentPPO":
         import sb3_contrib
@@ -191,7 +214,12 @@ def flat(curve, min_steps):
     """The stopping rule of a long run: at least ``min_steps`` env steps, and
     the best validation mean of the last third of the run (points after 2/3
     of the steps so far) no higher than the best before it plus that best
-    point's 95 % half-width (the validation noise of one point)."""
+    point's 95 % half-width (the validation noise of one point).
+
+    :param curve: the validation curve (``steps``, ``mean``, ``lo``, ``hi`` per point).
+    :param min_steps: the least env steps.
+    :returns: whether the run stops.
+    """
     if not curve or curve[-1]["steps"] < min_steps:
         return False
     cut = 2.0 * curve[-1]["steps"] / 3.0
@@ -231,7 +259,13 @@ def train_one(config, seed):
     not trained again: its result is read back.  One process per run folder: a second one is refused
     (:class:`tissue_env._files.FolderLockedError`, naming the folder).  Every file is written to a
     temporary name and renamed; the last steps are ``final.json``, then ``progress.json`` and the
-    checkpoints are removed, so a kill at any point leaves a run that resumes or is finished."""
+    checkpoints are removed, so a kill at any point leaves a run that resumes or is finished.
+
+    :param config: the sweep run's config (task, algo, timesteps, out; label, hyper, min_steps, every,
+        rescore, fidelity optional).
+    :param seed: the training seed.
+    :returns: the sweep result (algorithm, task, seed, env steps, wall time, curve, the model's folder).
+    """
     if config["algo"] == "SelfPlayPPO":
         return train_self_play(config, seed)
     from tissue_env._files import folder_lock
@@ -380,7 +414,15 @@ def runs(tasks, algos, seeds, scale, out):
     labelled e.g. ``PPOx4`` (its own models and results, next to the 1x ones).  Each config says
     ``curve_split: "valid"`` and :func:`main` matches on it: a stored result of a run trained before the
     validation split (curves and checkpoint scored on test seeds, no such key) is not this run's result,
-    and the run is trained again."""
+    and the run is trained again.
+
+    :param tasks: task names.
+    :param algos: algorithm names (those of :data:`PLAN` for a task are run).
+    :param seeds: training seeds.
+    :param scale: the budget's multiple of :data:`BUDGET`.
+    :param out: the models' folder.
+    :returns: the sweep's runs.
+    """
     from tissue_env.sweep import Run
 
     tag = "" if scale == 1 else f"x{scale:g}"
@@ -391,7 +433,15 @@ def runs(tasks, algos, seeds, scale, out):
 
 
 def plan(tasks, algos, seeds, scale, out):
-    """The runs of one call: :func:`runs` at ``scale``, and at scale 1 also the :data:`SCALED` agents."""
+    """The runs of one call: :func:`runs` at ``scale``, and at scale 1 also the :data:`SCALED` agents.
+
+    :param tasks: task names.
+    :param algos: algorithm names.
+    :param seeds: training seeds.
+    :param scale: the budget's multiple.
+    :param out: the models' folder.
+    :returns: the sweep's runs.
+    """
     todo = runs(tasks, algos, seeds, scale, out)
     if scale == 1:
         todo += [r for t, a, k in SCALED if t in tasks and a in algos for r in runs([t], [a], seeds, k, out)]
@@ -403,7 +453,14 @@ DEFAULT_ALGOS = "PPO,SAC,RecurrentPPO,SelfPlayPPO,PPO-norm"
 
 def long_runs(tasks, seeds, out, choice=FAMILY_CHOICE):
     """The long runs: per task the family of ``choice`` (results/family_choice.json), labelled
-    ``<algo>-long``, trained until :func:`flat` between ``LONG["min_steps"]`` and ``LONG["max_steps"]``."""
+    ``<algo>-long``, trained until :func:`flat` between ``LONG["min_steps"]`` and ``LONG["max_steps"]``.
+
+    :param tasks: task names.
+    :param seeds: training seeds.
+    :param out: the models' folder.
+    :param choice: the family choice's JSON.
+    :returns: the sweep's runs, seed-major.
+    """
     from tissue_env.sweep import Run
 
     chosen = json.loads(Path(choice).read_text())["chosen"]
@@ -418,6 +475,11 @@ def long_runs(tasks, seeds, out, choice=FAMILY_CHOICE):
 
 
 def main(argv=None):
+    """Train the zoo (``--help``): every run of the plan, resumable, one process per ``--out``.
+
+    :param argv: the command line (default: ``sys.argv[1:]``).
+    :returns: the sweep's results per run key.
+    """
     from tissue_env.sweep import backend_kwargs, run_sweep
 
     ap = cli.parser(__doc__, out="models/zoo", workers=True, sweep=True)
