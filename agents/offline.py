@@ -18,7 +18,13 @@ class OfflineAgent:
     """A greedy policy of an offline learner: the argmax over the dose grid of
     the policy's logits (bc, iql) or Q-values (cql), or the actor's doses
     (td3bc), on standardised observations; batched like SB3's ``predict``.
-    Memoryless (``state`` passes through)."""
+    Memoryless (``state`` passes through).
+
+    :param meta: the model's ``final.json`` (learner, behaviour, ``obs_mean``, ``obs_std``, grid levels).
+    :param net: the torch network (:func:`tissue_env.offline.learners.policy_net`).
+    :param config: the env's TherapyConfig (its dose grid must be the model's).
+    :raises ModelFileError: the model's grid is not this env's.
+    """
 
     def __init__(self, meta, net, config):
         from tissue_env.offline.grid import DoseGrid
@@ -35,6 +41,15 @@ class OfflineAgent:
                              f"{meta['k']} therapies) is not this env's ({self.grid.n}, {self.grid.k})")
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """SB3's predict: the greedy dose of the grid (or the actor's) for one observation or a batch.
+
+        :param observation: one observation, a batch, or a dict with ``"vector"``.
+        :param state: passed through (no memory).
+        :param episode_start: unused.
+        :param deterministic: unused (the policy is greedy).
+        :returns: ``(action, state)``.
+        :raises ValueError: an observation with NaN or inf.
+        """
         import torch
 
         if isinstance(observation, dict):

@@ -43,8 +43,6 @@ ALLOWED = {
     "tissue_env.offline.learners.build", "tissue_env.offline.learners.mlp", "tissue_env.offline.learners.obs_stats",
     "tissue_env.offline.learners.policy_net", "tissue_env.offline.learners.reward_scale",
     "tissue_env.offline.ope.coverage", "tissue_env.offline.ope.episodes", "tissue_env.offline.ope.fqe",
-    # agents.offline
-    "agents.OfflineAgent", "agents.OfflineAgent.predict",
 }
 
 
