@@ -36,13 +36,13 @@ C_REASON = 2             # the rebuild reason (below) when the status is NEED_RE
 C_REFINED = 3            # steps redone as 2, 4, ... substeps: a move past the displacement bound, or untrackable
 C_BIRTHS = 4
 C_DEATHS = 5
-C_ADAPTIVE_STEPS = 6     # steps rescued by adaptive substeps (dynamics.adaptive_step)
+C_ADAPTIVE_STEPS = 6     # steps rescued by adaptive substeps (rescue.adaptive_step)
 C_ADAPTIVE_SUBSTEPS = 7  # ... and the substeps they took
 C_MUTATIONS = 8          # daughters whose type changed at division
 C_STEP_FLIPS = 9         # flips of the current step (all its repairs), against the flip budget
 C_FLIP_CELL = 10         # the two cells of the last edge flipped (the flip budget's error names them)
 C_FLIP_CELL2 = 11
-C_TRACKED = 12           # steps whose move inverted a triangle, repaired along the move (dynamics.tracked_repair)
+C_TRACKED = 12           # steps whose move inverted a triangle, repaired along the move (tracking.tracked_repair)
 N_COUNTS = 13
 
 # the stats entries the driver adds the counters to (Tissue.stats), slot -> key

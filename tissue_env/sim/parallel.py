@@ -7,7 +7,7 @@ number of threads (it differs from the serial kernels only in the order of
 floating-point sums, i.e. at round-off).  Each kernel here is compiled only
 with ``parallel=True`` (a function cached in both flavours can load the
 wrong machine code); ``displacement`` is the exception, a serial helper
-inlined into ``move_par`` and into the serial ``dynamics._move``.
+inlined into ``move_par`` and into the serial ``euler._move``.
 """
 
 import numba as nb

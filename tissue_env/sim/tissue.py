@@ -319,7 +319,7 @@ class Tissue(TissueUpkeep):
     def adaptive(self):
         """Adaptive step control (default True): a step whose move still inverts a triangle of the kept
         triangulation after 1024 uniform substeps is redone with substeps sized to what the triangulation can
-        follow (each goes half way to the first inversion, :func:`dynamics.adaptive_step`) instead of ending
+        follow (each goes half way to the first inversion, :func:`.rescue.adaptive_step`) instead of ending
         early with a global rebuild; a "rebuild storm" error remains the last resort.  A no-op on every step
         that needs no rescue, so trajectories at normal settings are bitwise the same either way.  Counted in
         ``stats["adaptive_steps"]`` / ``["adaptive_substeps"]``."""
