@@ -32,17 +32,6 @@ ALLOWED = {
     "tissue_env.sim.Tissue.hessian_lambda_max", "tissue_env.sim.Tissue.hexagonal", "tissue_env.sim.Tissue.load",
     "tissue_env.sim.Tissue.random", "tissue_env.sim.Tissue.rates", "tissue_env.sim.Tissue.remove_cell",
     "tissue_env.sim.Tissue.reseed", "tissue_env.sim.Tissue.step",
-    # tissue_env.offline
-    "tissue_env.offline.DoseGrid", "tissue_env.offline.DoseGrid.action", "tissue_env.offline.DoseGrid.index",
-    "tissue_env.offline.DoseGrid.indices", "tissue_env.offline.DoseGrid.noisy", "tissue_env.offline.OnGrid",
-    "tissue_env.offline.OnGrid.predict", "tissue_env.offline.data.dataset_files",
-    "tissue_env.offline.data.dataset_id", "tissue_env.offline.data.make_env",
-    "tissue_env.offline.data.manifest_entry", "tissue_env.offline.data.minari_root",
-    "tissue_env.offline.data.record_episode", "tissue_env.offline.data.transitions",
-    "tissue_env.offline.data.write_dataset", "tissue_env.offline.grid.default_levels",
-    "tissue_env.offline.learners.build", "tissue_env.offline.learners.mlp", "tissue_env.offline.learners.obs_stats",
-    "tissue_env.offline.learners.policy_net", "tissue_env.offline.learners.reward_scale",
-    "tissue_env.offline.ope.coverage", "tissue_env.offline.ope.episodes", "tissue_env.offline.ope.fqe",
 }
 
 

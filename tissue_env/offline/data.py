@@ -38,11 +38,23 @@ EXTRA_INFO = ("behaviour_prob", "action_index", "clinician", "patient")
 
 
 def dataset_id(task: str, behaviour: str) -> str:
+    """The Minari id of a task's dataset of one behaviour, e.g. ``tissue_env/toxicity/mixture-v0``.
+
+    :param task: a task name or id.
+    :param behaviour: the behaviour's name.
+    :returns: the id.
+    """
     return f"tissue_env/{task_name(task)}/{behaviour}-v0"
 
 
 def make_env(task: str, fidelity: str = FIDELITY, **overrides):
-    """``gym.make`` of the task's id (its spec names the id and the overrides, which Minari records)."""
+    """``gym.make`` of the task's id (its spec names the id and the overrides, which Minari records).
+
+    :param task: a task name or id.
+    :param fidelity: the fidelity level.
+    :param overrides: TherapyConfig fields.
+    :returns: the env.
+    """
     import gymnasium as gym
 
     from .. import envs  # noqa: F401  (registers the ids)
@@ -52,7 +64,10 @@ def make_env(task: str, fidelity: str = FIDELITY, **overrides):
 
 @contextmanager
 def minari_root(root):
-    """Minari reads its datasets' folder from ``MINARI_DATASETS_PATH``: set it to ``root`` for the block."""
+    """Minari reads its datasets' folder from ``MINARI_DATASETS_PATH``: set it to ``root`` for the block.
+
+    :param root: the datasets' folder.
+    """
     old = os.environ.get("MINARI_DATASETS_PATH")
     os.environ["MINARI_DATASETS_PATH"] = str(Path(root).resolve())
     try:
@@ -66,7 +81,14 @@ def minari_root(root):
 
 def record_episode(env, policy, seed: int) -> dict:
     """One logged episode of ``policy`` (a :class:`agents.behaviour.Behaviour`) from ``env.reset(seed=seed)``:
-    arrays of observations (T + 1), actions (T), rewards, terminations, truncations, and infos (T + 1 per key)."""
+    arrays of observations (T + 1), actions (T), rewards, terminations, truncations, and infos (T + 1 per key).
+
+    :param env: the env (its patients drawn by ``seed``).
+    :param policy: the behaviour, with ``last_p``, ``last_index`` and ``last_clinician`` after each ``predict``.
+    :param seed: the reset seed.
+    :returns: the episode: observations, actions, rewards, terminations, truncations and infos (behaviour
+        probability and grid index per step).
+    """
     obs, info = env.reset(seed=int(seed))
     patient = int(env.unwrapped.patient)
     observations, actions, rewards, terms, truncs = [obs], [], [], [], []
@@ -172,7 +194,16 @@ def episode_steps(config) -> int:
 
 
 def write_dataset(episodes, task: str, behaviour: str, root, fidelity: str = FIDELITY, description=None):
-    """Write the episodes as the Minari dataset :func:`dataset_id` under ``root`` (replacing one there)."""
+    """Write the episodes as the Minari dataset :func:`dataset_id` under ``root`` (replacing one there).
+
+    :param episodes: the episodes (:func:`record_episode` dicts).
+    :param task: a task name or id.
+    :param behaviour: the behaviour's name.
+    :param root: the datasets' folder.
+    :param fidelity: the fidelity the episodes were logged at.
+    :param description: the dataset's description (default: one naming the task, behaviour and patients).
+    :returns: the Minari dataset.
+    """
     import dataclasses
     import warnings
 
@@ -353,12 +384,30 @@ def load(task: str, behaviour: str, root, manifest=None, verify_files: bool = Tr
 
 
 def dataset_files(task: str, behaviour: str, root):
-    """The dataset's files under ``root`` (what Minari wrote; not :data:`CHECKSUMS`)."""
+    """The dataset's files under ``root`` (what Minari wrote; not :data:`CHECKSUMS`).
+
+    :param task: a task name or id.
+    :param behaviour: the behaviour's name.
+    :param root: the datasets' folder.
+    :returns: the files, sorted.
+    """
     base = Path(root) / dataset_id(task, behaviour)
     return sorted(p for p in base.rglob("*") if p.is_file() and p != base / CHECKSUMS)
 
 
 def manifest_entry(task: str, behaviour: str, root, episodes, seconds, workers, fidelity=FIDELITY):
+    """The manifest's record of one dataset: its id, task, behaviour, fidelity, size, returns, how it was made
+    and each file's size and SHA-256.
+
+    :param task: a task name or id.
+    :param behaviour: the behaviour's name.
+    :param root: the datasets' folder.
+    :param episodes: the episodes written.
+    :param seconds: the wall time of their generation.
+    :param workers: the worker processes used.
+    :param fidelity: the fidelity level.
+    :returns: the entry (a JSON-able dict).
+    """
     steps = int(sum(len(e["rewards"]) for e in episodes))
     rets = np.array([e["rewards"].sum() for e in episodes])
     return {"dataset_id": dataset_id(task, behaviour), "task_id": task_id(task), "behaviour": behaviour,
@@ -391,7 +440,12 @@ def make(task, behaviour, make_policy, root, episodes=1000, workers=2, fidelity=
 def transitions(dataset, grid):
     """A dataset as flat arrays of transitions: obs, action index (the grid's), doses, reward, next_obs,
     done (termination or truncation: the tasks' horizon is part of the task, and ``time_fraction`` is
-    observed), behaviour_prob; and per-transition ``episode`` and ``t``."""
+    observed), behaviour_prob; and per-transition ``episode`` and ``t``.
+
+    :param dataset: a Minari dataset of this package.
+    :param grid: the :class:`~tissue_env.offline.DoseGrid` of its task.
+    :returns: the dict of arrays.
+    """
     obs, nobs, idx, dose, rew, done, prob, ep, tt = [], [], [], [], [], [], [], [], []
     for j, e in enumerate(dataset.iterate_episodes()):
         o = np.asarray(e.observations, np.float32)

@@ -10,14 +10,23 @@ from ..envs.codec import ActionCodec
 
 def default_levels(k: int) -> int:
     """Levels per therapy: 11 for one therapy (steps of 0.1), 6 for two or three (steps of 0.2: 36 and 216
-    dose vectors)."""
+    dose vectors).
+
+    :param k: the number of therapies.
+    :returns: the levels per therapy.
+    """
     return 11 if k == 1 else 6
 
 
 class DoseGrid:
     """Every dose vector with ``levels`` levels per therapy in [0, 1], in
     ``itertools.product`` order (the first therapy varies slowest): index
-    ``i`` is the dose vector ``doses[i]`` and the env action ``action(i)``."""
+    ``i`` is the dose vector ``doses[i]`` and the env action ``action(i)``.
+
+    :param config: the env's TherapyConfig (its therapies and action codec).
+    :param levels: levels per therapy (>= 2; default :func:`default_levels`).
+    :raises ValueError: ``levels`` below 2.
+    """
 
     def __init__(self, config, levels: int | None = None):
         self.k = len(config.therapies)
@@ -31,24 +40,44 @@ class DoseGrid:
         self.codec = ActionCodec(config)
 
     def index(self, doses) -> int:
-        """The grid index nearest to a dose vector (per therapy, the nearest level)."""
+        """The grid index nearest to a dose vector (per therapy, the nearest level).
+
+        :param doses: one dose per therapy (clipped to [0, 1]).
+        :returns: the grid index.
+        """
         d = np.clip(np.asarray(doses, np.float64).reshape(self.k), 0.0, 1.0)
         li = np.rint(d * (self.n_levels - 1)).astype(int)
         return int(np.ravel_multi_index(tuple(li), (self.n_levels,) * self.k))
 
     def indices(self, doses) -> np.ndarray:
+        """The grid indices nearest to a batch of dose vectors (per therapy, the nearest level).
+
+        :param doses: an (n, k) array (or anything reshaped to it), clipped to [0, 1].
+        :returns: the (n,) int64 indices.
+        """
         d = np.clip(np.asarray(doses, np.float64).reshape(-1, self.k), 0.0, 1.0)
         li = np.rint(d * (self.n_levels - 1)).astype(int)
         return np.ravel_multi_index(tuple(li.T), (self.n_levels,) * self.k).astype(np.int64)
 
     def action(self, i):
+        """The env action of grid entry ``i``.
+
+        :param i: a grid index.
+        :returns: the action (the env's action codec of ``doses[i]``).
+        """
         return self.codec.action(self.doses[int(i)])
 
     def noisy(self, doses, sigma: float) -> np.ndarray:
         """Probabilities over the grid of a clinician who means ``doses`` and
         prescribes each therapy's level with a discretised Gaussian error of
         standard deviation ``sigma`` (dose units), independently per therapy;
-        ``sigma = 0``: the nearest level with probability 1."""
+        ``sigma = 0``: the nearest level with probability 1.
+
+        :param doses: the intended dose per therapy.
+        :param sigma: the error's standard deviation (>= 0, finite).
+        :returns: the (n,) probabilities over the grid.
+        :raises ValueError: ``sigma`` negative or not finite.
+        """
         d = np.clip(np.asarray(doses, np.float64).reshape(self.k), 0.0, 1.0)
         if sigma < 0 or not np.isfinite(sigma):
             raise ValueError(f"sigma = {sigma!r} is invalid; allowed: a finite number >= 0")
@@ -68,7 +97,12 @@ class DoseGrid:
 class OnGrid:
     """Any agent with ``predict`` whose doses are rounded to the nearest grid
     level: the policy that importance sampling and FQE can score on data
-    logged on the grid (``last_p``: the one-hot distribution of each batch entry)."""
+    logged on the grid (``last_p``: the one-hot distribution of each batch entry).
+
+    :param agent: any agent with SB3's ``predict``.
+    :param config: the env's TherapyConfig.
+    :param grid: the dose grid (default: :class:`DoseGrid` of ``config``).
+    """
 
     def __init__(self, agent, config, grid: DoseGrid | None = None):
         self.agent = agent
@@ -83,6 +117,14 @@ class OnGrid:
             self.agent.reset()
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """SB3's predict: the agent's action rounded to the nearest grid entry (``last_p``: its one-hot).
+
+        :param observation: one observation or a batch.
+        :param state: the agent's memory, passed to it.
+        :param episode_start: passed to the agent.
+        :param deterministic: passed to the agent.
+        :returns: ``(action, state)``: the grid entry's env action(s) and the agent's memory.
+        """
         a, state = self.agent.predict(observation, state, episode_start, deterministic)
         single = np.ndim(a) <= 1 and np.ndim(observation if not isinstance(observation, dict)
                                              else observation["vector"]) == 1

@@ -113,6 +113,14 @@ def check_data(data, n_actions, k, where="fit"):
 
 
 def mlp(n_in, n_out, hidden=256, layers=2):
+    """A ReLU multilayer perceptron.
+
+    :param n_in: inputs.
+    :param n_out: outputs.
+    :param hidden: units per hidden layer.
+    :param layers: hidden layers.
+    :returns: the ``nn.Sequential``.
+    """
     dims = [n_in] + [hidden] * layers
     mods = []
     for a, b in zip(dims[:-1], dims[1:]):
@@ -122,6 +130,12 @@ def mlp(n_in, n_out, hidden=256, layers=2):
 
 
 def obs_stats(obs):
+    """Per-feature mean and standard deviation of the observations (a constant feature's std is 1, so that
+    it passes unchanged).
+
+    :param obs: an (n, d) array.
+    :returns: ``(mean, std)``, float32 arrays of d.
+    """
     mean = obs.mean(0)
     std = obs.std(0)
     std = np.where(std > 1e-6, std, 1.0)
@@ -129,6 +143,11 @@ def obs_stats(obs):
 
 
 def reward_scale(data):
+    """The factor rewards are divided by: a tenth of the span of the logged episode returns, at least 1.
+
+    :param data: transitions with ``episode`` and ``reward``.
+    :returns: the scale.
+    """
     rets = np.bincount(data["episode"], weights=data["reward"])
     return float(max(1.0, (rets.max() - rets.min()) / 10.0))
 
@@ -197,117 +216,150 @@ def fit(learner, data, n_actions, k, steps=20000, seed=0, hyper=None, log_every=
     scale = reward_scale(data)
     T = _Tensors(data, mean, std, scale, k)
     d = T.obs.shape[1]
-    H, g, B = h["hidden"], h["gamma"], h["batch"]
-    log = []
     t0 = time.perf_counter()
-    if learner == "bc":
-        pi = mlp(d, n_actions, H)
-        opt = torch.optim.Adam(pi.parameters(), lr=h["lr"])
-        for it in range(steps):
-            o, a, *_ = T.sample(gen, B)
-            loss = F.cross_entropy(pi(o), a)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            if (it + 1) % log_every == 0:
-                log.append({"step": it + 1, "loss": float(loss.detach())})
-        nets = {"policy": pi}
-    elif learner == "cql":
-        q = mlp(d, n_actions, H)
-        qt = _copy(q)
-        opt = torch.optim.Adam(q.parameters(), lr=h["lr"])
-        for it in range(steps):
-            o, a, _, r, o2, dn = T.sample(gen, B)
-            with torch.no_grad():
-                a2 = q(o2).argmax(1, keepdim=True)
-                y = r + g * (1 - dn) * qt(o2).gather(1, a2).squeeze(1)
-            qs = q(o)
-            qa = qs.gather(1, a[:, None]).squeeze(1)
-            td = F.smooth_l1_loss(qa, y)
-            cons = (torch.logsumexp(qs, 1) - qa).mean()
-            loss = td + h["cql_alpha"] * cons
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            _polyak(qt, q, h["polyak"])
-            if (it + 1) % log_every == 0:
-                log.append({"step": it + 1, "td": float(td.detach()), "conservative": float(cons.detach())})
-        nets = {"q": q}
-    elif learner == "iql":
-        q1, q2, v, pi = mlp(d, n_actions, H), mlp(d, n_actions, H), mlp(d, 1, H), mlp(d, n_actions, H)
-        q1t, q2t = _copy(q1), _copy(q2)
-        oq = torch.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=h["lr"])
-        ov = torch.optim.Adam(v.parameters(), lr=h["lr"])
-        op = torch.optim.Adam(pi.parameters(), lr=h["lr"])
-        tau = h["iql_tau"]
-        for it in range(steps):
-            o, a, _, r, o2, dn = T.sample(gen, B)
-            with torch.no_grad():
-                qmin = torch.min(q1t(o), q2t(o)).gather(1, a[:, None]).squeeze(1)
-            u = qmin - v(o).squeeze(1)
-            lv = (torch.abs(tau - (u < 0).float()) * u ** 2).mean()
-            ov.zero_grad()
-            lv.backward()
-            ov.step()
-            with torch.no_grad():
-                y = r + g * (1 - dn) * v(o2).squeeze(1)
-                adv = qmin - v(o).squeeze(1)
-                w = torch.clamp(torch.exp(h["iql_beta"] * adv), max=h["iql_clip"])
-            lq = F.mse_loss(q1(o).gather(1, a[:, None]).squeeze(1), y) + \
-                F.mse_loss(q2(o).gather(1, a[:, None]).squeeze(1), y)
-            oq.zero_grad()
-            lq.backward()
-            oq.step()
-            lp = -(w * F.log_softmax(pi(o), 1).gather(1, a[:, None]).squeeze(1)).mean()
-            op.zero_grad()
-            lp.backward()
-            op.step()
-            _polyak(q1t, q1, h["polyak"])
-            _polyak(q2t, q2, h["polyak"])
-            if (it + 1) % log_every == 0:
-                log.append({"step": it + 1, "v": float(lv.detach()), "q": float(lq.detach()),
-                            "policy": float(lp.detach())})
-        nets = {"policy": pi, "q1": q1, "v": v}
-    else:   # td3bc
-        actor = nn.Sequential(mlp(d, k, H), nn.Sigmoid())
-        c1, c2 = mlp(d + k, 1, H), mlp(d + k, 1, H)
-        at, c1t, c2t = _copy(actor), _copy(c1), _copy(c2)
-        oa = torch.optim.Adam(actor.parameters(), lr=h["lr"])
-        oc = torch.optim.Adam(list(c1.parameters()) + list(c2.parameters()), lr=h["lr"])
-        for it in range(steps):
-            o, _, x, r, o2, dn = T.sample(gen, B)
-            with torch.no_grad():
-                noise = (torch.randn(x.shape, generator=gen) * h["td3_noise"]).clamp(-h["td3_clip"], h["td3_clip"])
-                x2 = (at(o2) + noise).clamp(0.0, 1.0)
-                s2 = torch.cat([o2, x2], 1)
-                y = r + g * (1 - dn) * torch.min(c1t(s2), c2t(s2)).squeeze(1)
-            s = torch.cat([o, x], 1)
-            lc = F.mse_loss(c1(s).squeeze(1), y) + F.mse_loss(c2(s).squeeze(1), y)
-            oc.zero_grad()
-            lc.backward()
-            oc.step()
-            if it % h["td3_delay"] == 0:
-                pa = actor(o)
-                qv = c1(torch.cat([o, pa], 1))
-                lam = h["td3_alpha"] / qv.abs().mean().detach().clamp(min=1e-6)
-                la = -lam * qv.mean() + F.mse_loss(pa, x)
-                oa.zero_grad()
-                la.backward()
-                oa.step()
-                _polyak(at, actor, h["polyak"])
-                _polyak(c1t, c1, h["polyak"])
-                _polyak(c2t, c2, h["polyak"])
-            if (it + 1) % log_every == 0:
-                log.append({"step": it + 1, "critic": float(lc.detach()), "actor": float(la.detach())})
-        nets = {"actor": actor, "q1": c1}
+    nets, log = _FIT[learner](T, gen, d, n_actions, k, h, steps, log_every)
     meta = {"obs_mean": mean.tolist(), "obs_std": std.tolist(), "reward_scale": scale, "hyper": h,
             "steps": steps, "seed": seed, "log": log, "seconds": round(time.perf_counter() - t0, 1),
             "n_transitions": T.n, "n_actions": n_actions, "k": k, "obs_dim": d, "torch_threads": n_threads}
     return nets, meta
 
 
+def _fit_bc(T, gen, d, n_actions, k, h, steps, log_every):
+    """Behaviour cloning: cross-entropy of a policy over the dose grid on the logged grid actions.
+
+    :returns: ``({"policy": net}, loss log)`` (the other learners' helpers take and return the same).
+    """
+    pi = mlp(d, n_actions, h["hidden"])
+    opt = torch.optim.Adam(pi.parameters(), lr=h["lr"])
+    log = []
+    for it in range(steps):
+        o, a, *_ = T.sample(gen, h["batch"])
+        loss = F.cross_entropy(pi(o), a)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if (it + 1) % log_every == 0:
+            log.append({"step": it + 1, "loss": float(loss.detach())})
+    return {"policy": pi}, log
+
+
+def _fit_cql(T, gen, d, n_actions, k, h, steps, log_every):
+    """Conservative Q-learning on the grid: double-DQN targets (Huber) plus ``cql_alpha`` x the gap between
+    the logsumexp of the Q-values and the logged action's, a Polyak-averaged target network."""
+    q = mlp(d, n_actions, h["hidden"])
+    qt = _copy(q)
+    opt = torch.optim.Adam(q.parameters(), lr=h["lr"])
+    g, log = h["gamma"], []
+    for it in range(steps):
+        o, a, _, r, o2, dn = T.sample(gen, h["batch"])
+        with torch.no_grad():
+            a2 = q(o2).argmax(1, keepdim=True)
+            y = r + g * (1 - dn) * qt(o2).gather(1, a2).squeeze(1)
+        qs = q(o)
+        qa = qs.gather(1, a[:, None]).squeeze(1)
+        td = F.smooth_l1_loss(qa, y)
+        cons = (torch.logsumexp(qs, 1) - qa).mean()
+        loss = td + h["cql_alpha"] * cons
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        _polyak(qt, q, h["polyak"])
+        if (it + 1) % log_every == 0:
+            log.append({"step": it + 1, "td": float(td.detach()), "conservative": float(cons.detach())})
+    return {"q": q}, log
+
+
+def _fit_iql(T, gen, d, n_actions, k, h, steps, log_every):
+    """Implicit Q-learning: expectile regression of V on the twin target Qs (``iql_tau``), Q on r + gamma V,
+    and advantage-weighted regression of the grid policy (``iql_beta``, weights clipped at ``iql_clip``)."""
+    H = h["hidden"]
+    q1, q2, v, pi = mlp(d, n_actions, H), mlp(d, n_actions, H), mlp(d, 1, H), mlp(d, n_actions, H)
+    q1t, q2t = _copy(q1), _copy(q2)
+    oq = torch.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=h["lr"])
+    ov = torch.optim.Adam(v.parameters(), lr=h["lr"])
+    op = torch.optim.Adam(pi.parameters(), lr=h["lr"])
+    tau, g, log = h["iql_tau"], h["gamma"], []
+    for it in range(steps):
+        o, a, _, r, o2, dn = T.sample(gen, h["batch"])
+        with torch.no_grad():
+            qmin = torch.min(q1t(o), q2t(o)).gather(1, a[:, None]).squeeze(1)
+        u = qmin - v(o).squeeze(1)
+        lv = (torch.abs(tau - (u < 0).float()) * u ** 2).mean()
+        ov.zero_grad()
+        lv.backward()
+        ov.step()
+        with torch.no_grad():
+            y = r + g * (1 - dn) * v(o2).squeeze(1)
+            adv = qmin - v(o).squeeze(1)
+            w = torch.clamp(torch.exp(h["iql_beta"] * adv), max=h["iql_clip"])
+        lq = F.mse_loss(q1(o).gather(1, a[:, None]).squeeze(1), y) + \
+            F.mse_loss(q2(o).gather(1, a[:, None]).squeeze(1), y)
+        oq.zero_grad()
+        lq.backward()
+        oq.step()
+        lp = -(w * F.log_softmax(pi(o), 1).gather(1, a[:, None]).squeeze(1)).mean()
+        op.zero_grad()
+        lp.backward()
+        op.step()
+        _polyak(q1t, q1, h["polyak"])
+        _polyak(q2t, q2, h["polyak"])
+        if (it + 1) % log_every == 0:
+            log.append({"step": it + 1, "v": float(lv.detach()), "q": float(lq.detach()),
+                        "policy": float(lp.detach())})
+    return {"policy": pi, "q1": q1, "v": v}, log
+
+
+def _fit_td3bc(T, gen, d, n_actions, k, h, steps, log_every):
+    """TD3+BC on the continuous doses: twin critics with clipped target noise, a delayed actor maximising
+    lambda Q minus the squared distance to the logged doses (lambda = ``td3_alpha`` / mean |Q|)."""
+    H, g, log = h["hidden"], h["gamma"], []
+    actor = nn.Sequential(mlp(d, k, H), nn.Sigmoid())
+    c1, c2 = mlp(d + k, 1, H), mlp(d + k, 1, H)
+    at, c1t, c2t = _copy(actor), _copy(c1), _copy(c2)
+    oa = torch.optim.Adam(actor.parameters(), lr=h["lr"])
+    oc = torch.optim.Adam(list(c1.parameters()) + list(c2.parameters()), lr=h["lr"])
+    for it in range(steps):
+        o, _, x, r, o2, dn = T.sample(gen, h["batch"])
+        with torch.no_grad():
+            noise = (torch.randn(x.shape, generator=gen) * h["td3_noise"]).clamp(-h["td3_clip"], h["td3_clip"])
+            x2 = (at(o2) + noise).clamp(0.0, 1.0)
+            s2 = torch.cat([o2, x2], 1)
+            y = r + g * (1 - dn) * torch.min(c1t(s2), c2t(s2)).squeeze(1)
+        s = torch.cat([o, x], 1)
+        lc = F.mse_loss(c1(s).squeeze(1), y) + F.mse_loss(c2(s).squeeze(1), y)
+        oc.zero_grad()
+        lc.backward()
+        oc.step()
+        if it % h["td3_delay"] == 0:
+            pa = actor(o)
+            qv = c1(torch.cat([o, pa], 1))
+            lam = h["td3_alpha"] / qv.abs().mean().detach().clamp(min=1e-6)
+            la = -lam * qv.mean() + F.mse_loss(pa, x)
+            oa.zero_grad()
+            la.backward()
+            oa.step()
+            _polyak(at, actor, h["polyak"])
+            _polyak(c1t, c1, h["polyak"])
+            _polyak(c2t, c2, h["polyak"])
+        if (it + 1) % log_every == 0:
+            log.append({"step": it + 1, "critic": float(lc.detach()), "actor": float(la.detach())})
+    return {"actor": actor, "q1": c1}, log
+
+
+_FIT = {"bc": _fit_bc, "cql": _fit_cql, "iql": _fit_iql, "td3bc": _fit_td3bc}
+
+
 def build(learner, obs_dim, n_actions, k, hidden=256):
-    """Empty networks of a learner's policy (what :func:`policy_net` reads), for loading saved weights."""
+    """Empty networks of a learner's policy (what :func:`policy_net` reads), for loading saved weights.
+
+    :param learner: one of :data:`LEARNERS`.
+    :param obs_dim: the observation's size.
+    :param n_actions: the size of the dose grid.
+    :param k: doses per action.
+    :param hidden: units per hidden layer.
+    :returns: ``{name: module}``.
+    :raises ValueError: an unknown learner.
+    """
     if learner in ("bc", "iql"):
         return {"policy": mlp(obs_dim, n_actions, hidden)}
     if learner == "cql":
@@ -318,5 +370,11 @@ def build(learner, obs_dim, n_actions, k, hidden=256):
 
 
 def policy_net(learner, nets):
+    """The network a learner acts with: its Q-network (cql), actor (td3bc) or policy (bc, iql).
+
+    :param learner: one of :data:`LEARNERS`.
+    :param nets: the learner's networks (:func:`fit` or :func:`build`).
+    :returns: the module.
+    """
     return nets["q"] if learner == "cql" else nets["actor"] if learner == "td3bc" else nets["policy"]
 

@@ -25,7 +25,11 @@ from .learners import obs_stats, reward_scale
 
 
 def episodes(dataset):
-    """Logged episodes as dicts: obs (T + 1, d), action (T,) grid indices, reward (T,), prob (T,)."""
+    """Logged episodes as dicts: obs (T + 1, d), action (T,) grid indices, reward (T,), prob (T,).
+
+    :param dataset: a Minari dataset of this package.
+    :returns: the list of episode dicts.
+    """
     out = []
     for e in dataset.iterate_episodes():
         out.append({"obs": np.asarray(e.observations, np.float64),
@@ -206,6 +210,14 @@ def fqe(eps, probs_list, n_actions, steps=8000, hidden=128, batch=256, lr=3e-4, 
     :returns: (values, q, info)
     :raises ValueError: episodes :func:`check_episodes` refuses, no candidate, or distributions that do not
         match the episodes
+
+    :param steps: gradient steps.
+    :param hidden: units per hidden layer.
+    :param batch: transitions per step.
+    :param lr: Adam's learning rate.
+    :param polyak: the target networks' averaging rate.
+    :param seed: torch's seed.
+    :param threads: torch threads (one by default).
     """
     from ..training import torch_threads
 
@@ -308,7 +320,12 @@ def doubly_robust(eps, probs, Q):
 
 def coverage(probs, behaviour_probs):
     """How well the data covers a candidate: the mean over the logged decisions of the behaviour's
-    probability of what the candidate would do there (1: the behaviour always did it; 1 / A: random)."""
+    probability of what the candidate would do there (1: the behaviour always did it; 1 / A: random).
+
+    :param probs: the candidate's distributions, one (T, A) array per episode.
+    :param behaviour_probs: the behaviour's, likewise.
+    :returns: the coverage.
+    """
     num = sum(float((p * b).sum()) for p, b in zip(probs, behaviour_probs))
     return num / sum(len(p) for p in probs)
 
