@@ -21,7 +21,11 @@ smoke="$work/install_smoke.py"
 cp "$repo/scripts/install_smoke.py" "$smoke"   # run from outside the checkout: only the wheel can be imported
 
 echo "== building the wheel"
-"$repo/.venv/bin/python" -m pip wheel -q --no-deps -w "$work/wheel" "$repo"
+# from a copy of the tracked and untracked-but-not-ignored files: a stale build/ of the checkout (setuptools
+# reuses build/lib) could put files in the wheel that the checkout no longer has
+mkdir -p "$work/src"
+(cd "$repo" && git ls-files -co --exclude-standard -z | xargs -0 cp --parents -t "$work/src")
+"$repo/.venv/bin/python" -m pip wheel -q --no-deps -w "$work/wheel" "$work/src"
 wheel="$(ls "$work"/wheel/tissue_env-*.whl)"
 echo "   $(basename "$wheel")"
 

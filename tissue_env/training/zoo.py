@@ -45,16 +45,14 @@ import math
 import os
 import shutil
 import subprocess
-import time
 from pathlib import Path
-
-import numpy as np
 
 from tissue_env import cli
 from tissue_env.envs import env_id as task_id
 from tissue_env.envs.catalog import THERAPY_TASKS
-from tissue_env.evaluation import TRAIN_SEEDS, VALID_SEEDS, evaluate, t_interval
+from tissue_env.evaluation import TRAIN_SEEDS, VALID_SEEDS
 
+from .selfplay import SelfPlayClinician  # noqa: F401  (re-exported: the leaderboard scores it)
 from .zoo_run import ZooRun, ZooRunWarning, _curve_ok, _finished, _warn, rescore  # noqa: F401  (re-exported)
 
 SCRIPT = "-m tissue_env.training.zoo"
@@ -98,92 +96,6 @@ HYPER = {
     "RecurrentPPO": dict(n_steps=256, batch_size=128, n_epochs=10, learning_rate=3e-4, gamma=0.99,
                          gae_lambda=0.95, policy_kwargs={"net_arch": [64, 64], "lstm_hidden_size": 64}),
 }
-
-
-class SelfPlayClinician:
-    """The self-play policy as a single-agent controller for the plain task
-    (``TherapyResistance-v0``, Box(0, 1) doses): its observation extended by
-    the tumour's offset (0: a tumour that does not adapt) and the clinician's
-    indicator, its symmetric action turned into a dose.
-
-    :param model: the self-play PPO model.
-    :param n_shifts: the tumour's offsets in the observation (zeros here).
-    :param n_agents: the agents of the game (the clinician's one-hot indicator).
-    """
-
-    def __init__(self, model, n_shifts=1, n_agents=2):
-        self.model = model
-        self.tail = np.concatenate([np.zeros(n_shifts), np.eye(n_agents)[0]]).astype(np.float32)
-
-    def predict(self, obs, state=None, episode_start=None, deterministic=True):
-        """SB3's predict on the plain task's observation.
-
-        :param obs: one observation or a batch.
-        :param state: unused (no memory).
-        :param episode_start: unused.
-        :param deterministic: the model's deterministic action.
-        :returns: ``(doses in [0, 1], None)``.
-        """
-        obs = np.asarray(obs, np.float32)
-        ext = np.concatenate([obs, np.broadcast_to(self.tail, obs.shape[:-1] + self.tail.shape)], axis=-1)
-        a, _ = self.model.predict(ext, deterministic=deterministic)
-        return (np.asarray(a, np.float32) + 1.0) / 2.0, None
-
-
-def train_self_play(config, seed):
-    """SelfPlayPPO: the resistance task's clinician against an adaptive tumour.
-
-    :param config: the sweep run's config (``timesteps``, ``out``, ``task``).
-    :param seed: the training seed.
-    :returns: the sweep result (algorithm, task, seed, env steps, wall time, curve, the model's folder).
-    """
-    import supersuit as ss
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CheckpointCallback
-
-    from tissue_env.envs import preset
-    from tissue_env.training import torch_threads
-    from tissue_env.training.multiagent import IndicatedParallelEnv, RestoreTruncation
-
-    threads = torch_threads()
-    task, budget = config["task"], int(config["timesteps"])
-    env_id = task_id(task)
-    out = Path(config["out"]) / task / f"SelfPlayPPO_s{seed}"
-    ckpt = out / "checkpoints"
-    shutil.rmtree(ckpt, ignore_errors=True)
-    ckpt.mkdir(parents=True, exist_ok=True)
-    cfg = preset(task, fidelity=TRAIN_FIDELITY, action="symmetric")
-    venv = ss.pettingzoo_env_to_vec_env_v1(IndicatedParallelEnv(cfg, tumour=True, seeds=TRAIN_SEEDS))
-    venv = RestoreTruncation(ss.concat_vec_envs_v1(venv, N_ENVS // 2, num_cpus=0, base_class="stable_baselines3"))
-    venv.seed(seed)
-    model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **HYPER["SelfPlayPPO"])
-    every = max(1, budget // CURVE_POINTS // N_ENVS)
-    c0 = time.perf_counter()
-    model.learn(total_timesteps=budget, callback=CheckpointCallback(every, str(ckpt), name_prefix="m"))
-    wall = time.perf_counter() - c0
-    from tissue_env._files import atomic_path, write_json
-
-    with atomic_path(out / "final.zip") as tmp:
-        model.save(tmp)
-    seeds = VALID_SEEDS[:CURVE_SEEDS]
-    curve = []
-    for p in sorted(ckpt.glob("m_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1])):
-        agent = SelfPlayClinician(PPO.load(p, device="cpu"), len(cfg.tumour_shifts))
-        iv = t_interval([r["return"] for r in evaluate(agent, env_id, seeds)])
-        curve.append({"steps": int(p.stem.split("_")[1]), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
-    shutil.rmtree(ckpt, ignore_errors=True)
-    meta = {"algo": "SelfPlayPPO", "sb3_algo": "PPO", "env": env_id, "task": task, "train_fidelity": TRAIN_FIDELITY,
-            "multiagent": "TherapyParallelEnv(tumour=True), shared PPO policy, one-hot agent indicator, "
-                          "action='symmetric'", "tumour_shifts": dict(cfg.tumour_shifts),
-            "observation_space": "the task's + tumour offsets + 2 indicators", "action_space": "Box(-1, 1, (1,))",
-            "seed": seed, "train_seeds": [TRAIN_SEEDS[0], TRAIN_SEEDS[-1]], "timesteps": int(model.num_timesteps),
-            "n_envs": N_ENVS // 2, "hyper": HYPER["SelfPlayPPO"], "wall_s": wall, "commit": commit(),
-            "curve_seeds": [seeds[0], seeds[-1]], "curve_split": "valid", "curve": curve,
-            "torch_threads": threads,
-            "curve_note": "clinician's return on the plain task (a tumour that does not adapt); steps are agent "
-                          "steps (two per env step)"}
-    write_json(out / "final.json", meta, indent=1)
-    return {k: meta[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
 
 
 def algorithm(name):
@@ -267,6 +179,8 @@ def train_one(config, seed):
     :returns: the sweep result (algorithm, task, seed, env steps, wall time, curve, the model's folder).
     """
     if config["algo"] == "SelfPlayPPO":
+        from .selfplay import train_self_play
+
         return train_self_play(config, seed)
     from tissue_env._files import folder_lock
 
