@@ -606,3 +606,18 @@ def test_a_progress_file_with_a_huge_wall_time_restarts_the_run(tmp_path):
     with pytest.warns(zoo.ZooRunWarning, match="progress.json is unreadable or malformed"):
         run = zoo.ZooRun(out, None, "x", [0], False)
     assert run.curve == [] and run.wall == 0.0
+
+
+def test_the_self_play_run_trains_and_scores_its_clinician(tmp_path, monkeypatch):
+    """SelfPlayPPO (tissue_env.training.selfplay): a tiny run writes final.zip and final.json with a curve of
+    its clinician on the plain resistance task, on validation patients."""
+    monkeypatch.setattr(zoo, "CURVE_SEEDS", 1)
+    monkeypatch.setattr(zoo, "CURVE_POINTS", 1)
+    monkeypatch.setattr(zoo, "HYPER", {**zoo.HYPER, "SelfPlayPPO": dict(zoo.HYPER["SelfPlayPPO"], n_steps=32,
+                                                                          batch_size=32, n_epochs=1)})
+    res = zoo.train_one({"task": "resistance", "algo": "SelfPlayPPO", "timesteps": 128, "out": str(tmp_path)}, 0)
+    d = tmp_path / "resistance" / "SelfPlayPPO_s0"
+    meta = json.loads((d / "final.json").read_text())
+    assert (d / "final.zip").is_file() and not (d / "checkpoints").exists()
+    assert res["timesteps"] == meta["timesteps"] == 128 and [c["steps"] for c in meta["curve"]] == [128]
+    assert meta["curve_split"] == "valid" and meta["curve_seeds"] == [zoo.VALID_SEEDS[0]] * 2

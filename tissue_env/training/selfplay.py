@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tissue_env.evaluation import evaluate, t_interval
+
 
 class SelfPlayClinician:
     """The self-play policy as a single-agent controller for the plain task
@@ -82,7 +84,7 @@ def train_self_play(config, seed):
     curve = []
     for p in sorted(ckpt.glob("m_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1])):
         agent = SelfPlayClinician(PPO.load(p, device="cpu"), len(cfg.tumour_shifts))
-        iv = zoo.t_interval([r["return"] for r in zoo.evaluate(agent, env_id, seeds)])
+        iv = t_interval([r["return"] for r in evaluate(agent, env_id, seeds)])
         curve.append({"steps": int(p.stem.split("_")[1]), "mean": iv.mean, "lo": iv.lo, "hi": iv.hi})
     shutil.rmtree(ckpt, ignore_errors=True)
     meta = {"algo": "SelfPlayPPO", "sb3_algo": "PPO", "env": env_id, "task": task,
