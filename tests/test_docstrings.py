@@ -25,13 +25,6 @@ PARAM = re.compile(r":param\s+(?:[^:\n]*\s)?\\?\*{0,2}(\w+)\s*:")
 # entry when its docstring gains the missing ``:param`` lines; add none: new public API documents its
 # parameters.
 ALLOWED = {
-    # tissue_env.sim
-    "tissue_env.sim.CellType", "tissue_env.sim.CellType.replace", "tissue_env.sim.Growth",
-    "tissue_env.sim.Growth.mutation_table", "tissue_env.sim.SimulationError", "tissue_env.sim.Tissue",
-    "tissue_env.sim.Tissue.add_cell", "tissue_env.sim.Tissue.from_positions",
-    "tissue_env.sim.Tissue.hessian_lambda_max", "tissue_env.sim.Tissue.hexagonal", "tissue_env.sim.Tissue.load",
-    "tissue_env.sim.Tissue.random", "tissue_env.sim.Tissue.rates", "tissue_env.sim.Tissue.remove_cell",
-    "tissue_env.sim.Tissue.reseed", "tissue_env.sim.Tissue.step",
 }
 
 

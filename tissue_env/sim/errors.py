@@ -14,6 +14,12 @@ class SimulationError(RuntimeError):
     the flip budget, ``Tissue.flip_budget``).
     The tissue is left as it was before the failing ``step`` call (for
     "too_many" / "too_few" / "events": as it was after the last good step).
+
+    :param message: what failed.
+    :param step: the step index within the call (-1: unknown).
+    :param cell: the cell index (-1: none).
+    :param bound: the text of the bound that failed.
+    :param kind: the failure's kind (see above).
     """
 
     def __init__(self, message, step=-1, cell=-1, bound="", kind="other"):

@@ -85,6 +85,14 @@ class Growth:
         reproducible with the seed; e.g. drug resistance arising at
         division).  Empty (the default) costs nothing.  Type indices are
         checked against the tissue's types when the growth is set.
+
+    :param law: "area" or "pressure".
+    :param P_h: the pressure law's homeostatic pressure.
+    :param sampler: "exact" or "bernoulli".
+    :param division_distance: daughters' separation, in mean cell spacings.
+    :param max_cells: the most cells the tissue may hold.
+    :param mutation: ``(from type, to type, probability)`` triples for daughters.
+    :raises ValueError: a field outside its range, naming it.
     """
 
     law: str = "area"
@@ -128,7 +136,11 @@ class Growth:
         object.__setattr__(self, "mutation", tuple((int(a), int(b), float(p)) for a, b, p in rules))
 
     def mutation_table(self, n_types: int) -> np.ndarray:
-        """The kernels' form of :attr:`mutation`: one row per type, (target type or -1, probability)."""
+        """The kernels' form of :attr:`mutation`: one row per type, (target type or -1, probability).
+
+        :param n_types: the tissue's number of cell types.
+        :returns: an (n_types, 2) float array.
+        """
         tab = np.zeros((n_types, 2))
         tab[:, 0] = -1.0
         for a, b, p in self.mutation:

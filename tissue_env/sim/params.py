@@ -76,6 +76,17 @@ class CellType:
     Defaults are the paper's resident: ``a0 = 1, K = 1, gamma = 1, v0 = 0.05,
     Dr = 1, lam = 1, r0 = 0, beta = 0``; ``p0 = 3.8`` sits at the rigidity
     transition (paper presets: solid-like 3.3, liquid-like 4.0).
+
+    :param a0: preferred area (> 0).
+    :param p0: preferred perimeter, i.e. the target shape index (> 0).
+    :param K: area stiffness (>= 0).
+    :param gamma: perimeter stiffness (>= 0).
+    :param v0: self-propulsion speed (>= 0).
+    :param Dr: rotational diffusion of the polarity (>= 0).
+    :param lam: growth-rate coupling (>= 0).
+    :param r0: basal birth and death rate (>= 0).
+    :param beta: weight of the perimeter term in the area law's x (any finite number).
+    :raises ValueError: a parameter outside its range (every magnitude at most ``MAX_MAGNITUDE``), naming it.
     """
 
     a0: float = 1.0
@@ -93,6 +104,12 @@ class CellType:
             object.__setattr__(self, name, check_field("CellType", name, getattr(self, name)))
 
     def replace(self, **changes: float) -> CellType:
+        """A copy with some parameters changed (checked as at construction).
+
+        :param changes: parameter names and their new values.
+        :returns: the new CellType.
+        :raises ValueError: an unknown name or a value outside its range.
+        """
         unknown = set(changes) - set(FIELDS)
         if unknown:
             raise ValueError(f"CellType has no parameter(s) {sorted(unknown)}; known: {list(FIELDS)}")

@@ -30,6 +30,14 @@ class Tissue(TissueUpkeep):
 
     Units: lengths in units of the initial mean cell spacing (so a box of side
     ``sqrt(n)`` has mean cell area 1), time in units of ``1 / (mu K_r)``.
+
+    :param positions: (n, 2) cell positions (wrapped into the box).
+    :param box: the box's side, or (Lx, Ly).
+    :param cell_types: (n,) type index per cell.
+    :param types: the CellType of each index.
+    :param seed: the noise stream's seed.
+    :param angles: (n,) polarity angles (default: drawn from ``seed``).
+    :param mu: mobility.
     """
 
     # ------------------------------------------------------------------ build
@@ -71,6 +79,16 @@ class Tissue(TissueUpkeep):
         hard-core random start is ~50 K + ~500 gamma, so a plain uniform start
         (``min_separation=0, lloyd=0``) fails the step-size guard at
         dt = 0.01 until relaxed; three Lloyd steps bring it to ~10 K + ~40 gamma.
+
+        :param n: the number of cells.
+        :param types: the CellTypes (default: one resident).
+        :param fractions: each type's share (default: equal).
+        :param seed: the positions' and the noise stream's seed.
+        :param box: the box's side, or (Lx, Ly) (default: ``sqrt(n)``).
+        :param mu: mobility.
+        :param min_separation: the least distance between two cells, in mean spacings.
+        :param lloyd: Lloyd relaxation sweeps.
+        :returns: the tissue.
         """
         xy, box, ct, types = construct.random_start(n, types, fractions, seed, box, min_separation, lloyd)
         t = cls(xy, box, ct, types, seed=seed, mu=mu)
@@ -84,7 +102,17 @@ class Tissue(TissueUpkeep):
     def from_positions(cls, xy: ArrayLike, box: float | ArrayLike, cell_types: ArrayLike | None = None,
                        types: Sequence[CellType] | None = None, seed: int = 0, angles: ArrayLike | None = None,
                        mu: float = 1.0) -> Tissue:
-        """Cells at given positions (wrapped into the box)."""
+        """Cells at given positions (wrapped into the box).
+
+        :param xy: (n, 2) positions.
+        :param box: the box's side, or (Lx, Ly).
+        :param cell_types: (n,) type indices (default: all 0).
+        :param types: the CellTypes (default: one resident).
+        :param seed: the noise stream's seed.
+        :param angles: polarity angles (default: drawn).
+        :param mu: mobility.
+        :returns: the tissue.
+        """
         types = [CellType()] if types is None else list(types)
         try:
             arr = np.asarray(xy)
@@ -99,7 +127,17 @@ class Tissue(TissueUpkeep):
     def hexagonal(cls, nx: int, ny: int, types: Sequence[CellType] | None = None, cell_types: ArrayLike | None = None,
                   seed: int = 0, area: float = 1.0, mu: float = 1.0) -> Tissue:
         """A perfect hexagonal lattice of ``nx * ny`` cells of area ``area``
-        (``ny`` even) in a rectangular box ``nx d x ny d sqrt(3)/2``."""
+        (``ny`` even) in a rectangular box ``nx d x ny d sqrt(3)/2``.
+
+        :param nx: cells per row.
+        :param ny: rows (even).
+        :param types: the CellTypes (default: one resident).
+        :param cell_types: type indices (default: all 0).
+        :param seed: the noise stream's seed.
+        :param area: each cell's area.
+        :param mu: mobility.
+        :returns: the tissue.
+        """
         xy, box = construct.hexagonal_start(nx, ny, area)
         return cls.from_positions(xy, box, cell_types, types, seed=seed, mu=mu)
 
@@ -230,7 +268,11 @@ class Tissue(TissueUpkeep):
 
     def rates(self, growth: Growth | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Birth and death rates ``(rb, rd)`` per cell under ``growth`` (default:
-        the tissue's own), from the current geometry."""
+        the tissue's own), from the current geometry.
+
+        :param growth: the growth rules (default: the tissue's own).
+        :returns: ``(rb, rd)``, one rate per cell.
+        """
         return observe.rates(self, self.growth if growth is None else growth)
 
     def type_summary(self) -> np.ndarray:
@@ -281,7 +323,13 @@ class Tissue(TissueUpkeep):
         """Largest eigenvalue of the energy Hessian at the current positions,
         by power iteration on Hessian-vector products (central differences
         of the analytic force, topology held fixed).  For checking the
-        step-size guard; costs ``2 * iters`` force evaluations."""
+        step-size guard; costs ``2 * iters`` force evaluations.
+
+        :param iters: power iterations.
+        :param eps: the finite-difference step.
+        :param seed: the start vector's seed.
+        :returns: the estimate of the largest eigenvalue.
+        """
         return guard.hessian_lambda_max(self, iters, eps, seed)
 
     def step(self, n_steps: int = 1, dt: float = 0.01, substep: bool = False,
@@ -312,6 +360,14 @@ class Tissue(TissueUpkeep):
         Ctrl-C: the compiled loop returns to Python every ``CHUNK_CELL_STEPS``
         cell-steps (bitwise neutral), so ``KeyboardInterrupt`` arrives within
         about a second; the tissue is then as it was before this call.
+
+        :param n_steps: steps.
+        :param dt: the step length.
+        :param substep: split a step above the guard's bound into substeps instead of refusing it.
+        :param max_substeps: the most substeps per step (default ``MAX_SUBSTEPS``).
+        :returns: the tissue itself.
+        :raises ValueError: ``dt`` above the bound without ``substep``.
+        :raises SimulationError: the step blew up or broke a bound (naming the step, the cell and the bound).
         """
         return guard.step(self, n_steps, dt, substep, max_substeps)
 
@@ -388,11 +444,21 @@ class Tissue(TissueUpkeep):
     # ---------------------------------------------------- local insert/remove
     def add_cell(self, near: int, offset: ArrayLike, cell_type: int | None = None, angle: float = 0.0) -> int:
         """Insert a cell at ``positions[near] + offset`` (local update of the
-        triangulation).  Returns the new cell's index (``n - 1`` after)."""
+        triangulation).  Returns the new cell's index (``n - 1`` after).
+
+        :param near: the index of the cell the new one is placed beside.
+        :param offset: the new cell's displacement from it.
+        :param cell_type: its type (default: that of ``near``).
+        :param angle: its polarity angle.
+        :returns: the new cell's index.
+        """
         return edits.add_cell(self, near, offset, cell_type, angle)
 
     def remove_cell(self, i: int) -> None:
-        """Remove cell ``i``; the last cell takes index ``i``.  Local update."""
+        """Remove cell ``i``; the last cell takes index ``i``.  Local update.
+
+        :param i: the cell's index.
+        """
         edits.remove_cell(self, i)
 
     # -------------------------------------------------------------- save/load
@@ -408,7 +474,12 @@ class Tissue(TissueUpkeep):
         with that seed gets) and, if given, new polarity angles (n finite
         numbers); the step counter restarts at 0.  With :meth:`copy`, a way to
         start many episodes from one relaxed tissue without rebuilding its
-        triangulation."""
+        triangulation.
+
+        :param seed: the new noise stream's seed.
+        :param angles: None, or n finite polarity angles.
+        :returns: the tissue itself.
+        """
         construct.reseed(self, seed, angles)
         return self
 
@@ -424,7 +495,12 @@ class Tissue(TissueUpkeep):
     def load(cls, path: str | os.PathLike) -> Tissue:
         """A tissue saved by :meth:`save`.  Every field is validated first (:mod:`.savefile`: shapes, dtypes,
         index ranges, a consistent torus triangulation, parameters, version); a bad or foreign file raises
-        ``ValueError`` naming the field, and no kernel ever sees its arrays."""
+        ``ValueError`` naming the field, and no kernel ever sees its arrays.
+
+        :param path: the save file.
+        :returns: the tissue.
+        :raises ValueError: a bad or foreign file, naming the field.
+        """
         return savefile.read(cls, path, MIN_CELLS)
 
     def __repr__(self):
