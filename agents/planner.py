@@ -56,9 +56,10 @@ _STD_MIN = 0.05   # CEM: the spread never shrinks below this (keeps exploring wi
 
 
 def _int(name, v, lo):
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < lo:
-        raise ValueError(f"{name} = {v!r} is invalid; allowed: an integer >= {lo}")
-    return int(v)
+    """An integer >= ``lo`` (:func:`tissue_env._checks.integer`)."""
+    from tissue_env._checks import integer
+
+    return integer(name, v, lo)
 
 
 def _base(env):

@@ -49,8 +49,9 @@ def fork_pool(workers: int, maxtasksperchild: int | None = None):
     :returns: the pool (use it as a context manager).
     :raises ValueError: ``workers`` below 1, or no ``fork`` start method on this platform.
     """
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers = {workers!r} is invalid; allowed: an integer >= 1")
+    from ._checks import integer
+
+    workers = integer("workers", workers, 1)
     if "fork" not in mp.get_all_start_methods():
         raise ValueError("workers > 1 needs the 'fork' start method, which this platform lacks; allowed: workers=1")
     return mp.get_context("fork").Pool(workers, initializer=die_with_parent, initargs=(os.getpid(),),

@@ -25,11 +25,15 @@ residents against the mutant.  Several therapies acting on one parameter add up.
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass, field
 from types import MappingProxyType
 
 import numpy as np
+
+from .._checks import finite as _finite  # noqa: F401  (the one field check: tissue_env._checks)
+from .._checks import integer as _int  # noqa: F401
+from .._checks import real as _real  # noqa: F401
+from .._checks import show as _show  # noqa: F401
 
 THERAPY_PARAMS = ("a0", "p0", "gamma", "K", "lam", "r0", "v0", "Dr")
 
@@ -58,52 +62,6 @@ def _plain_fields(obj):
         v = getattr(obj, f)
         if isinstance(v, np.generic):
             object.__setattr__(obj, f, _plain(v))
-
-
-def _show(v):
-    """``repr(v)``, except for an integer too long to print usefully (or at all: Python refuses str() of ints
-    over 4300 digits)."""
-    if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 100:
-        digits = int(v.bit_length() * math.log10(2)) + 1
-        return f"{'-' if v < 0 else ''}<an integer of about {digits} digits>"
-    return repr(v)
-
-
-def _real(v):
-    """``v`` as a Python int or float if it is a real number (numpy scalars included, bools excluded), else None."""
-    if isinstance(v, (bool, np.bool_)):
-        return None
-    if isinstance(v, numbers.Integral):
-        return int(v)
-    if isinstance(v, numbers.Real):
-        return float(v)
-    return None
-
-
-def _finite(name, v, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False):
-    """Check a real number (int, float or numpy scalar) in the range; returns it as a Python int or float."""
-    x = _real(v)
-    try:
-        fin = x is not None and math.isfinite(x)
-    except OverflowError:   # an int beyond float range
-        fin = False
-    ok = fin and (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi)
-    if not ok:
-        lb = "(" if lo_open else "["
-        rb = ")" if hi_open else "]"
-        what = "a real number" if x is None else "a finite number"
-        where = "" if (lo == -math.inf and hi == math.inf) else f" in {lb}{lo:g}, {hi:g}{rb}"
-        raise ValueError(f"{name} = {_show(v)} is invalid; allowed: {what}{where}")
-    return x
-
-
-def _int(name, v, lo, hi=None):
-    """Check an integer (int or numpy integer) in [lo, hi]; returns it as a Python int."""
-    x = int(v) if isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_)) else None
-    if x is None or x < lo or (hi is not None and x > hi):
-        rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-        raise ValueError(f"{name} = {_show(v)} is invalid; allowed: an integer {rng}")
-    return x
 
 
 def _range_pair(name, v, lo=-math.inf, hi=math.inf):

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from types import MappingProxyType
 
+from .._checks import choice, flag
 from ..sim.params import CellType
 from ..sim.scenes import CONVENTIONS
 from .clinic import PK, THERAPY_PARAMS, Biopsy, RewardWeights, Therapy, Toxicity, Variation, _finite, _int, _plain
@@ -68,10 +69,8 @@ def _scene(cfg):
     if cfg.growth_law not in ("area", "pressure"):
         raise ValueError(f"TherapyConfig.growth_law = {cfg.growth_law!r} is invalid; allowed: "
                          f"['area', 'pressure']")
-    if cfg.sampler not in ("exact", "bernoulli"):
-        raise ValueError(f"TherapyConfig.sampler = {cfg.sampler!r} is invalid; allowed: ['exact', 'bernoulli']")
-    if cfg.convention not in CONVENTIONS:
-        raise ValueError(f"TherapyConfig.convention = {cfg.convention!r} is invalid; allowed: {list(CONVENTIONS)}")
+    choice("TherapyConfig.sampler", cfg.sampler, ("exact", "bernoulli"))
+    choice("TherapyConfig.convention", cfg.convention, CONVENTIONS)
 
 
 def _therapies(cfg):
@@ -145,8 +144,7 @@ def _clinic(cfg):
     th = cfg.therapies
     if not isinstance(cfg.reward, RewardWeights):
         raise ValueError(f"TherapyConfig.reward = {cfg.reward!r} is invalid; allowed: a RewardWeights")
-    if cfg.observation not in OBS_MODES:
-        raise ValueError(f"TherapyConfig.observation = {cfg.observation!r} is invalid; allowed: {list(OBS_MODES)}")
+    choice("TherapyConfig.observation", cfg.observation, OBS_MODES)
     for nm, cls in (("pk", PK), ("toxicity", Toxicity), ("biopsy", Biopsy), ("variation", Variation)):
         v = getattr(cfg, nm)
         if v is not None and not isinstance(v, cls):
@@ -170,21 +168,17 @@ def _modes(cfg):
     """``solidity_q``, ``relax``, ``patients``, ``privileged``, the image and the action modes."""
     th = cfg.therapies
     _finite("TherapyConfig.solidity_q", cfg.solidity_q, 3.0, 6.0)
-    if cfg.relax not in ("lloyd", "template"):
-        raise ValueError(f"TherapyConfig.relax = {cfg.relax!r} is invalid; allowed: ['lloyd', 'template']")
+    choice("TherapyConfig.relax", cfg.relax, ("lloyd", "template"))
     if cfg.patients is not None and cfg.patients not in SPLITS:
         raise ValueError(f"TherapyConfig.patients = {cfg.patients!r} is invalid; allowed: None (the seed given "
                          f"to reset is the patient) or a split of tissue_env.envs.patients: {sorted(SPLITS)}")
-    if not isinstance(cfg.privileged, bool):
-        raise ValueError(f"TherapyConfig.privileged = {cfg.privileged!r} is invalid; allowed: True/False")
+    flag("TherapyConfig.privileged", cfg.privileged)
     if cfg.privileged and cfg.observation not in ("vector", "dict"):
         raise ValueError(f"TherapyConfig.privileged = True with observation = {cfg.observation!r}; allowed: "
                          f"'vector' or 'dict'")
     _int("TherapyConfig.image_size", cfg.image_size, 8, 256)
-    if not isinstance(cfg.channels_first, bool):
-        raise ValueError(f"TherapyConfig.channels_first = {cfg.channels_first!r} is invalid; allowed: True/False")
-    if cfg.action not in ACTION_MODES:
-        raise ValueError(f"TherapyConfig.action = {cfg.action!r} is invalid; allowed: {list(ACTION_MODES)}")
+    flag("TherapyConfig.channels_first", cfg.channels_first)
+    choice("TherapyConfig.action", cfg.action, ACTION_MODES)
     _int("TherapyConfig.dose_levels", cfg.dose_levels, 2, 11)
     if cfg.action == "discrete" and cfg.dose_levels ** len(th) > 4096:
         raise ValueError(f"TherapyConfig: dose_levels ** therapies = {cfg.dose_levels ** len(th)} discrete "

@@ -8,6 +8,7 @@ import platform
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
+from .._checks import integer
 from . import transport
 from .config import TherapyConfig
 from .lanes import usable_cpus
@@ -47,8 +48,7 @@ def check_options(num_envs, config, overrides, autoreset_mode, workers, backend,
     except ValueError:
         raise ValueError(f"autoreset_mode = {autoreset_mode!r} is invalid; allowed: an AutoresetMode or its value "
                          f"{[m.value for m in AutoresetMode]}") from None
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-        raise ValueError(f"num_envs = {num_envs!r} is invalid; allowed: an integer >= 1")
+    num_envs = integer("num_envs", num_envs, 1)
     if workers is None:
         workers = min(num_envs, usable_cpus())
     if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= num_envs:

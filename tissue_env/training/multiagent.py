@@ -131,8 +131,9 @@ def sb3_vec_env(parallel_env, n_envs=1):
     """
     import supersuit as ss
 
-    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
-        raise ValueError(f"n_envs = {n_envs!r} is invalid; allowed: an integer >= 1")
+    from tissue_env._checks import integer
+
+    n_envs = integer("n_envs", n_envs, 1)
     venv = ss.pettingzoo_env_to_vec_env_v1(parallel_env)
     venv = ss.concat_vec_envs_v1(venv, n_envs, num_cpus=0, base_class="stable_baselines3")
     return RestoreTruncation(venv)
