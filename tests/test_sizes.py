@@ -78,3 +78,26 @@ def test_the_size_study_runs_resumes_and_refuses_bad_arguments(tmp_path, capsys)
         with pytest.raises(SystemExit):
             sizes.parse_args(bad)
         assert what in capsys.readouterr().err
+
+
+def test_the_size_study_scores_trained_agents_at_every_size(tmp_path):
+    """--trained: the long runs of --models (here a tiny PPO saved as one) act at 100 and 400 cells; the row
+    carries their seed-mean return and its paired differences from the best constant and the reference."""
+    import json
+
+    import stable_baselines3 as sb3
+
+    from studies.tasks import sizes
+
+    d = tmp_path / "zoo" / "toxicity" / "PPO-long_s0"
+    d.mkdir(parents=True)
+    env = make_registered(size_id("toxicity", 100))
+    sb3.PPO("MlpPolicy", env, n_steps=16, batch_size=16, device="cpu", seed=0,
+            policy_kwargs={"net_arch": [8]}).save(d / "final.zip")
+    (d / "final.json").write_text(json.dumps({"algo": "PPO", "label": "PPO-long", "task": "toxicity",
+                                              "env": size_id("toxicity", 100)}))
+    rows = sizes.main(["--tasks", "toxicity", "--sizes", "100,400", "--n", "1", "--trained", "--models",
+                       str(tmp_path / "zoo"), "--out", str(tmp_path / "r")])
+    assert [len(r) for r in rows] == [12, 12] and all("(1 seeds)" in r[9] for r in rows)
+    saved = json.loads((tmp_path / "r" / "sizes_valid.json").read_text())
+    assert len(saved["records"]["toxicity-n400"]["trained"]) == 1

@@ -1,11 +1,13 @@
 """Lesion size: every therapy task at n0 = 100, 400 and 1,600 cells (the size ids,
 ``tissue_env.envs.size_id``), scored by the policies that were set at 100 cells and
 transferred as they are: no therapy, the task's best constant dose (chosen at 100 cells on
-validation patients, ``tissue_env.envs.catalog.best_constant``) and the reference policy
-(``agents.reference_policy``, built for each size's configuration).
+validation patients, ``tissue_env.envs.catalog.best_constant``), the reference policy
+(``agents.reference_policy``, built for each size's configuration) and, with ``--trained``, the
+protocol's trained agents (the long runs of ``--models``, trained at 100 cells; the row is the
+mean over their training seeds, seed by seed).
 
     python -m studies.tasks.sizes [--tasks resistance,toxicity,collateral,hidden] [--sizes 100,400,1600]
-        [--split valid] [--n 20] [--workers 1]
+        [--split valid] [--n 20] [--trained] [--models models/zoo] [--workers 1]
 
 Patients: the first ``--n`` of the split's seeds, the same patient seeds at every size
 (``valid`` while the tasks' sizes are examined; ``test`` once, for the task cards).  One sweep
@@ -17,6 +19,7 @@ policies?), the outcomes, and the wall time per episode (one core, as measured; 
 """
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -42,6 +45,13 @@ def episodes(config, seed):
     from tissue_env.evaluation import evaluate
 
     task, sid = config["task"], size_id(config["task"], config["n0"])
+    if config["policy"] == "trained":
+        from agents import load_sb3
+
+        model = load_sb3(Path(config["model"]) / "final.zip", env=sid)   # the spaces of every size are one
+        c0 = time.perf_counter()
+        recs = evaluate(model, sid, config["seeds"])
+        return {"records": recs, "seconds": (time.perf_counter() - c0) / len(recs)}
     if config["policy"] == "reference":
         fac = lambda cfg: reference_policy(sid, cfg)   # noqa: E731
     else:
@@ -59,8 +69,46 @@ def runs(args):
     :returns: the list of :class:`tissue_env.sweep.Run`.
     """
     seeds = list(SPLITS[args.split][: args.n])
-    return [Run(f"{task}-n{n}-{pol}-{args.split}{args.n}", {"task": task, "n0": n, "policy": pol, "seeds": seeds})
-            for task in args.tasks for n in args.sizes for pol in POLICIES]
+    out = [Run(f"{task}-n{n}-{pol}-{args.split}{args.n}", {"task": task, "n0": n, "policy": pol, "seeds": seeds})
+           for task in args.tasks for n in args.sizes for pol in POLICIES]
+    if args.trained:
+        for task, dirs in trained_models(args.models, args.tasks).items():
+            out += [Run(f"{task}-n{n}-{Path(d).name}-{args.split}{args.n}",
+                        {"task": task, "n0": n, "policy": "trained", "model": d, "seeds": seeds})
+                    for n in args.sizes for d in dirs]
+    return out
+
+
+def trained_models(root, tasks):
+    """The protocol's agents per task: the long runs (label ``<family>-long``) under ``root``.
+
+    :param root: the zoo's models folder.
+    :param tasks: task names.
+    :returns: ``{task: [model folders]}`` (tasks without long runs left out).
+    """
+    from tissue_env.training.zoo import LONG_SUFFIX
+
+    out = {}
+    for meta in sorted(Path(root).glob("*/*/final.json")):
+        m = json.loads(meta.read_text())
+        if m.get("task") in tasks and str(m.get("label", "")).endswith(LONG_SUFFIX) and \
+                (meta.parent / "final.zip").exists():
+            out.setdefault(m["task"], []).append(str(meta.parent))
+    return out
+
+
+def _seed_mean(recs_per_model):
+    """Per patient, the mean return over the models (the leaderboard's row of an algorithm)."""
+    by = {}
+    for recs in recs_per_model:
+        for r in recs:
+            by.setdefault(r["seed"], []).append(r)
+    out = []
+    for _, rs in sorted(by.items()):
+        r = dict(rs[0])
+        r["return"] = float(sum(x["return"] for x in rs) / len(rs))
+        out.append(r)
+    return out
 
 
 def table_rows(args, res, todo):
@@ -69,23 +117,35 @@ def table_rows(args, res, todo):
     :returns: ``(rows, dump)``.
     :raises RuntimeError: a run failed (named, with where its file is).
     """
-    got = {}
+    got, trained = {}, {}
     for r in todo:
         out = res.get(r.key)
         if out is None or not out["ok"]:
             raise RuntimeError(f"run {r.key} failed: {None if out is None else out.get('error')}; see its file in "
                                f"sizes_runs/ (rerun the study to retry it)")
-        got[(r.config["task"], r.config["n0"], r.config["policy"])] = out["result"]
+        if r.config["policy"] == "trained":
+            trained.setdefault((r.config["task"], r.config["n0"]), []).append(out["result"]["records"])
+        else:
+            got[(r.config["task"], r.config["n0"], r.config["policy"])] = out["result"]
     rows, dump = [], {}
     for task in args.tasks:
         for n in args.sizes:
             recs = {p: got[(task, n, p)]["records"] for p in POLICIES}
             dump[f"{task}-n{n}"] = recs
             d = paired(recs["reference"], recs["best_constant"])
-            rows.append([task, n] + [str(t_interval(returns(recs[p]))) for p in POLICIES]
-                        + [str(d) + (" **discriminates**" if d.lo > 0 else ""),
-                           outcomes(recs["reference"]), outcomes(recs["best_constant"]),
-                           " / ".join(f"{got[(task, n, p)]['seconds']:.2f}" for p in POLICIES)])
+            row = [task, n] + [str(t_interval(returns(recs[p]))) for p in POLICIES] + [
+                str(d) + (" **discriminates**" if d.lo > 0 else ""), outcomes(recs["reference"]),
+                outcomes(recs["best_constant"]), " / ".join(f"{got[(task, n, p)]['seconds']:.2f}" for p in POLICIES)]
+            if args.trained:
+                per = trained.get((task, n))
+                if per:
+                    mean = _seed_mean(per)
+                    dump[f"{task}-n{n}"]["trained"] = per
+                    row += [f"{t_interval(returns(mean))} ({len(per)} seeds)", str(paired(mean, recs["best_constant"])),
+                            str(paired(mean, recs["reference"]))]
+                else:
+                    row += ["-", "-", "-"]
+            rows.append(row)
     return rows, dump
 
 
@@ -96,6 +156,8 @@ def parse_args(argv=None):
     ap.add_argument("--sizes", default=",".join(str(n) for n in TASK_SIZES), help="comma-separated n0")
     ap.add_argument("--split", choices=("valid", "test"), default="valid")
     ap.add_argument("--n", type=int, default=20, help="patients: the first N of the split's seeds")
+    ap.add_argument("--trained", action="store_true", help="also the protocol's trained agents (the long runs)")
+    ap.add_argument("--models", default="models/zoo", help="the trained models (python -m tissue_env.training.zoo)")
     args = cli.parse(ap, SCRIPT, argv)
     args.backend, args.address, args.cpus_per_run = "local", None, 1
     args.tasks = args.tasks.split(",")
@@ -131,8 +193,11 @@ def main(argv=None):
         f"mean [95 % t interval]; reference - best constant paired seed by seed ('discriminates' where its "
         f"interval lies above 0). Seconds per episode: no therapy / best constant / reference, one process, on a "
         f"machine shared with other work (not a benchmark).")
-    lines += report.table(["task", "n0", "no therapy", "best constant", "reference", "reference - best constant",
-                           "outcomes (reference)", "outcomes (best constant)", "s / episode"], rows)
+    head = ["task", "n0", "no therapy", "best constant", "reference", "reference - best constant",
+            "outcomes (reference)", "outcomes (best constant)", "s / episode"]
+    if args.trained:
+        head += ["trained (mean over seeds)", "trained - best constant", "trained - reference"]
+    lines += report.table(head, rows)
     report.write(out / f"{name}.md", lines, echo=True)
     from tissue_env._files import write_json
 
