@@ -153,6 +153,39 @@ def _weights(net, pt, learner, fj):
     net.load_state_dict(sd)
 
 
+def _read_final(fj):
+    """A model folder's ``final.json``, every field checked (see :func:`load_offline`).
+
+    :param fj: the path of ``final.json``.
+    :returns: ``(meta, task id, obs_dim)``.
+    :raises ModelFileError: naming the file, the field and what is allowed.
+    """
+    from tissue_env.offline.learners import LEARNERS
+
+    try:
+        meta = json.loads(fj.read_text())
+    except (OSError, ValueError) as e:
+        raise ModelFileError(f"{fj}: cannot read it ({type(e).__name__}: {str(e)[:200]}); allowed: a folder "
+                             f"written by -m studies.offline.train") from None
+    if not isinstance(meta, dict):
+        raise ModelFileError(f"{fj}: holds a JSON {type(meta).__name__}; allowed: an object with {list(FINAL_KEYS)}")
+    missing = [k for k in FINAL_KEYS if k not in meta]
+    if missing:
+        raise ModelFileError(f"{fj}: missing {missing}")
+    task = _registered(meta["task_id"], fj)
+    if meta["learner"] not in LEARNERS:
+        raise ModelFileError(f"{fj}: learner = {meta['learner']!r:.80} is invalid; allowed: {list(LEARNERS)}")
+    for k in ("behaviour", "dataset_id"):
+        if not isinstance(meta[k], str):
+            raise ModelFileError(f"{fj}: {k} = {meta[k]!r:.80} is invalid; allowed: a string")
+    dim = _int(meta, "obs_dim", 1, 100_000, fj)
+    _int(meta, "hidden", 1, MAX_HIDDEN, fj)
+    _int(meta, "k", 1, 16, fj)
+    _int(meta, "grid_levels", 2, MAX_GRID, fj)
+    _int(meta, "n_actions", 1, MAX_GRID ** 3, fj)
+    return meta, task, dim
+
+
 def load_offline(path, env=None):
     """The agent saved at ``path`` by ``python -m studies.offline.train`` (a folder with ``final.json`` and
     ``policy.pt``).
@@ -175,32 +208,11 @@ def load_offline(path, env=None):
     """
     import gymnasium as gym
 
-    from tissue_env.offline.learners import LEARNERS, build, policy_net
+    from tissue_env.offline.learners import build, policy_net
 
     path = Path(path)
     fj = path / "final.json"
-    try:
-        meta = json.loads(fj.read_text())
-    except (OSError, ValueError) as e:
-        raise ModelFileError(f"{fj}: cannot read it ({type(e).__name__}: {str(e)[:200]}); allowed: a folder "
-                             f"written by -m studies.offline.train") from None
-    if not isinstance(meta, dict):
-        raise ModelFileError(f"{fj}: holds a JSON {type(meta).__name__}; allowed: an object with {list(FINAL_KEYS)}")
-    missing = [k for k in FINAL_KEYS if k not in meta]
-    if missing:
-        raise ModelFileError(f"{fj}: missing {missing}")
-    task = _registered(meta["task_id"], fj)
-    if meta["learner"] not in LEARNERS:
-        raise ModelFileError(f"{fj}: learner = {meta['learner']!r:.80} is invalid; allowed: {list(LEARNERS)}")
-    for k in ("behaviour", "dataset_id"):
-        if not isinstance(meta[k], str):
-            raise ModelFileError(f"{fj}: {k} = {meta[k]!r:.80} is invalid; allowed: a string")
-    dim = _int(meta, "obs_dim", 1, 100_000, fj)
-    _int(meta, "hidden", 1, MAX_HIDDEN, fj)
-    _int(meta, "k", 1, 16, fj)
-    _int(meta, "grid_levels", 2, MAX_GRID, fj)
-    _int(meta, "n_actions", 1, MAX_GRID ** 3, fj)
-
+    meta, task, dim = _read_final(fj)
     if env is None:
         env = gym.make(task)
     elif isinstance(env, str):

@@ -196,6 +196,44 @@ class _Ensemble(torch.nn.Module):
         return torch.baddbmm(self.b3, x, self.w3)
 
 
+def _fqe_arrays(eps, probs_list, n_actions):
+    """FQE's flat arrays: observations, next observations, actions, rewards, done flags, each episode's first
+    index, the reward scale, every candidate's distribution at the next observation (``P``, zero after the last
+    step) and at each episode's start (``P0``), and the targets' clip range ``(lo, hi)``.
+
+    :param eps: the logged episodes.
+    :param probs_list: per candidate, its (T, A) distributions per episode.
+    :param n_actions: the size of the grid.
+    :returns: ``(obs, nobs, act, rew, done, first, scale, P, P0, lo, hi)``.
+    """
+    C = len(probs_list)
+    obs = np.concatenate([e["obs"][:-1] for e in eps])
+    nobs = np.concatenate([e["obs"][1:] for e in eps])
+    act = np.concatenate([e["action"] for e in eps])
+    rew = np.concatenate([e["reward"] for e in eps])
+    done = np.concatenate([np.r_[np.zeros(len(e["action"]) - 1), 1.0] for e in eps])
+    first = np.cumsum([0] + [len(e["action"]) for e in eps])[:-1]
+    scale = reward_scale({"episode": np.concatenate([np.full(len(e["action"]), i) for i, e in enumerate(eps)]),
+                          "reward": rew})
+    # pi_c at the next observation (zero after the last step: done)
+    P = np.zeros((C, len(obs), n_actions), np.float32)
+    for c, probs in enumerate(probs_list):
+        cat = np.concatenate(probs)
+        P[c, :-1] = cat[1:]
+    P[:, done.astype(bool)] = 0.0
+    P0 = np.stack([np.concatenate(probs)[first] for probs in probs_list]).astype(np.float32)
+    # the targets are clipped to the span of the logged returns (10 % beyond either end; at most 0 when no
+    # reward is positive, as in every task): with gamma = 1 the extrapolated Q of actions the data never took
+    # otherwise feeds on itself and diverges (the deadly triad); no policy's remaining return leaves that span
+    # far, since the data include failures charged to the horizon
+    rets = np.array([e["reward"].sum() for e in eps])
+    spread = max(float(np.ptp(rets)), 1.0)
+    lo, hi = float(rets.min()) - 0.1 * spread, float(rets.max()) + 0.1 * spread
+    if rew.max() <= 0:
+        hi = min(hi, 0.0)
+    return obs, nobs, act, rew, done, first, scale, P, P0, lo, hi
+
+
 def fqe(eps, probs_list, n_actions, steps=8000, hidden=128, batch=256, lr=3e-4, polyak=0.02, seed=0,
         threads=None):
     """FQE of C candidates at once (C independent networks): Q_c(s, a) fitted (Huber loss) to
@@ -231,30 +269,7 @@ def fqe(eps, probs_list, n_actions, steps=8000, hidden=128, batch=256, lr=3e-4, 
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     C = len(probs_list)
-    obs = np.concatenate([e["obs"][:-1] for e in eps])
-    nobs = np.concatenate([e["obs"][1:] for e in eps])
-    act = np.concatenate([e["action"] for e in eps])
-    rew = np.concatenate([e["reward"] for e in eps])
-    done = np.concatenate([np.r_[np.zeros(len(e["action"]) - 1), 1.0] for e in eps])
-    first = np.cumsum([0] + [len(e["action"]) for e in eps])[:-1]
-    scale = reward_scale({"episode": np.concatenate([np.full(len(e["action"]), i) for i, e in enumerate(eps)]),
-                          "reward": rew})
-    # pi_c at the next observation (zero after the last step: done)
-    P = np.zeros((C, len(obs), n_actions), np.float32)
-    for c, probs in enumerate(probs_list):
-        cat = np.concatenate(probs)
-        P[c, :-1] = cat[1:]
-    P[:, done.astype(bool)] = 0.0
-    P0 = np.stack([np.concatenate(probs)[first] for probs in probs_list]).astype(np.float32)
-    # the targets are clipped to the span of the logged returns (10 % beyond either end; at most 0 when no
-    # reward is positive, as in every task): with gamma = 1 the extrapolated Q of actions the data never took
-    # otherwise feeds on itself and diverges (the deadly triad); no policy's remaining return leaves that span
-    # far, since the data include failures charged to the horizon
-    rets = np.array([e["reward"].sum() for e in eps])
-    spread = max(float(np.ptp(rets)), 1.0)
-    lo, hi = float(rets.min()) - 0.1 * spread, float(rets.max()) + 0.1 * spread
-    if rew.max() <= 0:
-        hi = min(hi, 0.0)
+    obs, nobs, act, rew, done, first, scale, P, P0, lo, hi = _fqe_arrays(eps, probs_list, n_actions)
     mean, std = obs_stats(obs)
     f = lambda x: torch.as_tensor(x, dtype=torch.float32)  # noqa: E731
     X, X2, Rw, D = f((obs - mean) / std), f((nobs - mean) / std), f(rew / scale), f(done)

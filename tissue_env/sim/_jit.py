@@ -47,7 +47,8 @@ import numba as nb
 _HERE = Path(__file__).resolve().parent
 # pure-Python modules: they hold no kernel and no kernel imports them
 _PURE = frozenset({"__init__.py", "tissue.py", "scenes.py", "observables.py", "errors.py",
-                   "savefile.py", "construct.py", "driver.py", "guard.py", "state.py", "upkeep.py"})
+                   "savefile.py", "construct.py", "driver.py", "guard.py", "state.py", "upkeep.py",
+                   "starts.py"})
 
 
 class NumbaCacheWarning(RuntimeWarning):
