@@ -88,9 +88,10 @@ class Planner:
     :param tail: control steps every rollout goes on after its plan (>= 0; default 0), so that a plan is scored by
         where it leaves the patient too: with ``tail_policy`` None, the plan's last dose held; else that policy's.
     :param tail_policy: None, or a scripted agent (``predict``, e.g. ``agents.reference_policy(task, config)``)
-        that doses the tail: a rollout planner on that base policy, which improves on it when the futures are
-        enough.  Its memory follows the live episode (it sees every observation of it and of each rollout) and
-        is copied into each rollout.
+        that doses the tail: a rollout planner on that base policy.  The policy itself, run from now, is one
+        more candidate at every decision (followed for the block when it scores best), so the planner improves on
+        it when the futures are enough.  Its memory follows the live episode (it sees every observation of it
+        and of each rollout) and is copied into each rollout.
     :raises ValueError: any parameter outside what is allowed (named, with its value), before anything is set.
     """
 
@@ -143,6 +144,8 @@ class Planner:
         self._now = None       # (tissue, the control steps it is for, the doses being held)
         self._tail_seen = None  # (tissue, control step) the tail policy's memory was last brought to
         self._tail_state = None
+        self._tail_before = None  # its memory before the current step's observation
+        self._tail_action = None  # its action on the current step's observation
         self.last_score = None  # the mean return over its futures of the last plan chosen
 
     # ------------------------------------------------------------ planning
@@ -155,7 +158,8 @@ class Planner:
         return pc[1]
 
     def _rollouts(self, base, plan_cfg, seqs):
-        """Mean return over the futures of each dose sequence (C, H, k), on common random numbers."""
+        """Mean return over the futures of each dose sequence (C, H, k), on common random numbers; an entry
+        None is the tail policy itself from now on (for ``horizon x hold + tail`` steps)."""
         scores = np.zeros(len(seqs))
         for s in self._future_seeds:
             for c, seq in enumerate(seqs):
@@ -166,6 +170,10 @@ class Planner:
                 # the tail policy reads each observation once, when it would act on it: the live one now (its
                 # memory, copied), then every one of the rollout's
                 pol, st, first = self.tail_policy, copy.deepcopy(self._tail_state), True
+                tail = self.tail
+                if seq is None:   # the base policy as a candidate: it acts on the live observation too
+                    seq, tail, first = (), self.horizon * self.hold + self.tail, False
+                    st = self._tail_before
                 for d in seq:
                     for _ in range(self.hold):
                         if pol is not None and not first:
@@ -178,7 +186,7 @@ class Planner:
                             break
                     if end:
                         break
-                for _ in range(0 if end else self.tail):
+                for _ in range(0 if end else tail):
                     if pol is None:
                         dose = seq[-1]
                     else:
@@ -208,8 +216,9 @@ class Planner:
         if start and core.t != 0:
             raise RuntimeError(f"the planner's tail policy has not seen this episode's control steps before "
                                f"{core.t}: call act() from the episode's first step on (reset() starts one)")
-        self._tail_state = self._follow(self.tail_policy, base.observation(), None if start else self._tail_state,
-                                        start)[1]
+        self._tail_before = None if start else copy.deepcopy(self._tail_state)   # its memory before this step
+        self._tail_action, self._tail_state = self._follow(self.tail_policy, base.observation(),
+                                                           None if start else self._tail_state, start)
         self._tail_seen = at
 
     @staticmethod
@@ -264,6 +273,13 @@ class Planner:
                 mean = elite.mean(axis=0)
                 std = np.maximum(elite.std(axis=0), _STD_MIN)
         t = base.core.t
+        if self.tail_policy is not None:   # the base policy itself is a candidate: a rollout planner improves on it
+            own = float(self._rollouts(base, plan_cfg, [None])[0])
+            if own >= best_score:
+                self._warm = (base.core.tissue, t + self.hold, best)
+                self._now = (base.core.tissue, range(t, t + self.hold), None)   # follow the policy for the block
+                self.last_score = own
+                return base.codec.doses(self._tail_action)
         self._warm = (base.core.tissue, t + self.hold, np.concatenate([best[1:], best[-1:]]))
         self._now = (base.core.tissue, range(t, t + self.hold), best[0].copy())
         self.last_score = best_score
@@ -284,7 +300,7 @@ class Planner:
         if now is not None and now[0] is base.core.tissue and base.core.t in now[1]:
             base.core.check_steppable()
             self._track(base)
-            return base.codec.action(now[2])
+            return self._tail_action if now[2] is None else base.codec.action(now[2])
         return base.codec.action(self.plan(env))
 
     def episode(self, env, seed):

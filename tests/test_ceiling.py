@@ -61,7 +61,7 @@ def test_a_tail_names_its_runs_and_plays_the_reference(tmp_path):
     plain = {r.key for r in ceiling.runs(ceiling.parse_args(base), [50_000])}
     tailed = ceiling.runs(ceiling.parse_args(base + ["--tail", "2", "--tail-policy", "reference"]), [50_000])
     planner = [r for r in tailed if r.config["agent"] == "planner"]
-    assert [r.key.endswith("-t2reference-s50000") for r in planner] == [True]
+    assert [r.key.endswith("-t2reference+base-s50000") for r in planner] == [True]
     assert {r.key for r in tailed if r.config["agent"] != "planner"} <= plain and planner[0].key not in plain
     rec = ceiling.episode(planner[0].config, 50_000)
     assert rec["seconds"] > 0 and rec["outcome"] in ("extinct", "fixed", "progression", "toxicity", "horizon")

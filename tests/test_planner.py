@@ -132,3 +132,24 @@ def test_a_tail_policy_scores_plans_by_where_they_leave_the_patient():
         planner.act(env)
     with pytest.raises(ValueError, match="tail_policy"):
         Planner(tail=1, tail_policy=object())
+
+
+def test_the_tail_policy_itself_is_a_candidate():
+    """With a tail policy, the policy run from now is weighed beside the dose sequences; where it wins, the
+    planner follows it for the block (its very actions), so a rollout planner can only add to the policy."""
+    env = make_registered("easy")
+    best = ConstantDose(env.config, [1.0, 0.0])   # the easy scene's optimum
+    planner = Planner(horizon=1, hold=5, candidates=2, futures=1, iterations=1, method="shooting", seed=3, tail=5,
+                      tail_policy=best)
+    planner.reset()
+    env.reset(seed=0)
+    followed = 0
+    while True:
+        a = planner.act(env)
+        if planner._now[2] is None:   # the policy's block: its action, unchanged
+            followed += 1
+            assert np.array_equal(a, best.predict(env.unwrapped.observation())[0])
+        *_, term, trunc, _ = env.step(a)
+        if term or trunc:
+            break
+    assert followed > 0

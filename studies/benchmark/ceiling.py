@@ -56,7 +56,11 @@ def planner_settings(args, scale):
 
 def label(kw):
     """A planner setting as a run-key fragment (every setting named)."""
-    tail = f"-t{kw['tail']}{kw['tail_policy']}" if kw.get("tail") else ""   # no tail: the keys of before
+    # no tail: the keys of before; "+base": agents.Planner weighs the tail policy itself as a candidate (the
+    # runs with a tail but without "+base" in results/ceiling_runs/ are of the planner before it did)
+    tail = f"-t{kw['tail']}{kw['tail_policy']}" if kw.get("tail") else ""
+    if kw.get("tail") and kw.get("tail_policy") == "reference":
+        tail += "+base"
     return (f"h{kw['horizon']}x{kw['hold']}-c{kw['candidates']}-f{kw['futures']}-i{kw['iterations']}-{kw['method']}-"
             f"{kw['fidelity']}-p{kw['seed']}{tail}")
 
