@@ -32,6 +32,7 @@ import zlib
 
 import numpy as np
 
+from tissue_env._checks import invalid
 from tissue_env.envs.catalog import best_constant
 from tissue_env.envs.config import TherapyConfig
 
@@ -76,7 +77,7 @@ class Behaviour(Agent):
                              f"not all 0")
         self.weights = w / w.sum()
         if not (np.isfinite(sigma) and sigma >= 0):
-            raise ValueError(f"sigma = {sigma!r} is invalid; allowed: a finite number >= 0")
+            raise invalid("sigma", sigma, "a finite number >= 0")
         self.sigma = float(sigma)
         self.seed = int(seed)
         self.labels = list(labels) if labels is not None else [getattr(c, "name", "random") if c is not None
@@ -163,7 +164,7 @@ def behaviour_policy(task_id: str, name: str, config: TherapyConfig, seed: int =
     :raises ValueError: for an unknown behaviour, or a task without a reference policy.
     """
     if name not in BEHAVIOURS:
-        raise ValueError(f"behaviour = {name!r} is invalid; allowed: {list(BEHAVIOURS)}")
+        raise invalid("behaviour", name, f"{list(BEHAVIOURS)}")
     k = len(config.therapies)
     if name.startswith("reference-"):
         return Behaviour(config, name, [reference_policy(task_id, config)], sigma=NOISE[name.split("-")[1]],

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tissue_env._checks import invalid
 from tissue_env.envs.config import TherapyConfig
 from tissue_env.sim import Tissue
 from tissue_env.sweep import Run, run_sweep
@@ -121,9 +122,9 @@ class MixturePredictor(Agent):
         super().__init__(config)
         for nm, v, lo in (("n", n, 16), ("samples", samples, 1), ("reps", reps, 1), ("levels", levels, 2)):
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ValueError(f"{nm} = {v!r} is invalid; allowed: an integer >= {lo}")
+                raise invalid(f"{nm}", v, f"an integer >= {lo}")
         if not (isinstance(margin, (int, float)) and math.isfinite(margin) and margin >= 0):
-            raise ValueError(f"margin = {margin!r} is invalid; allowed: a finite number >= 0")
+            raise invalid("margin", margin, "a finite number >= 0")
         self.margin = float(margin)
         self.grid = dose_grid(self.k, levels)
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()

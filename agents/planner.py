@@ -45,6 +45,7 @@ import time
 
 import numpy as np
 
+from tissue_env._checks import invalid
 from tissue_env.envs.config import FIDELITY
 from tissue_env.envs.snapshot import copy_env
 
@@ -67,7 +68,7 @@ def _base(env):
 
     base = getattr(env, "unwrapped", env)
     if not isinstance(base, TherapyEnv):
-        raise ValueError(f"env = {env!r} is invalid; allowed: a TherapyEnv or a Gymnasium wrapper of one")
+        raise invalid("env", env, "a TherapyEnv or a Gymnasium wrapper of one")
     return base
 
 
@@ -108,7 +109,7 @@ class Planner:
         iterations = _int("iterations", iterations, 1)
         seed = _int("seed", seed, 0)
         if method not in METHODS:
-            raise ValueError(f"method = {method!r} is invalid; allowed: {list(METHODS)}")
+            raise invalid("method", method, f"{list(METHODS)}")
         if method == "cem" and candidates < 2:
             raise ValueError(f"candidates = {candidates!r} is invalid for method 'cem'; allowed: an integer >= 2 "
                              f"(its elites are refitted)")
@@ -117,9 +118,9 @@ class Planner:
                              f"candidates instead)")
         if isinstance(elite_frac, (bool, np.bool_)) or not isinstance(elite_frac, (int, float, np.floating)) or \
                 not (0 < elite_frac <= 1):
-            raise ValueError(f"elite_frac = {elite_frac!r} is invalid; allowed: a number in (0, 1]")
+            raise invalid("elite_frac", elite_frac, "a number in (0, 1]")
         if fidelity not in FIDELITY:
-            raise ValueError(f"fidelity = {fidelity!r} is invalid; allowed: {list(FIDELITY)}")
+            raise invalid("fidelity", fidelity, f"{list(FIDELITY)}")
         self.horizon, self.hold, self.candidates, self.futures = horizon, hold, candidates, futures
         self.iterations, self.tail, self.tail_policy = iterations, tail, tail_policy
         self.method, self.elite_frac, self.fidelity, self.seed = method, float(elite_frac), fidelity, seed

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from tissue_env._checks import invalid
 from tissue_env.envs.config import TherapyConfig
 
 from .base import Agent
@@ -49,7 +50,7 @@ class AdaptiveTherapy(Agent):
                  kp=4.0, ki=0.2):
         super().__init__(config)
         if mode not in ("zhang", "hold"):
-            raise ValueError(f"mode = {mode!r} is invalid; allowed: 'zhang', 'hold'")
+            raise invalid("mode", mode, "'zhang', 'hold'")
         if not (0 <= stop_at <= restart_at):
             raise ValueError(f"stop_at = {stop_at!r}, restart_at = {restart_at!r} are invalid; allowed: "
                              f"0 <= stop_at <= restart_at")
@@ -281,7 +282,7 @@ class PhenotypeInference(Agent):
         if oracle and "variant_a0" not in self.ix:
             raise ValueError("oracle=True needs a privileged observation (TherapyConfig.privileged=True)")
         if predictor not in ("mixture", "full"):
-            raise ValueError(f"predictor = {predictor!r} is invalid; allowed: 'mixture', 'full'")
+            raise invalid("predictor", predictor, "'mixture', 'full'")
         self.cut, self.oracle = float(cut), bool(oracle)
         self.level = {"a0": 1.0, "p0": 1.0}
         if predictor == "mixture":

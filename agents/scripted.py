@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from tissue_env._checks import invalid
 from tissue_env.envs.config import TherapyConfig
 from tissue_env.sim import observables as obs_mod
 
@@ -44,7 +45,7 @@ class ConstantDose(Agent):
         super().__init__(config)
         d = np.ones(self.k) if doses is None else np.asarray(doses, dtype=np.float64)
         if d.shape != (self.k,) or not np.all(np.isfinite(d)) or d.min() < 0 or d.max() > 1:
-            raise ValueError(f"doses = {doses!r} is invalid; allowed: {self.k} numbers in [0, 1]")
+            raise invalid("doses", doses, f"{self.k} numbers in [0, 1]")
         self._d = d
 
     def doses(self, obs):
@@ -75,7 +76,7 @@ class Threshold(Agent):
             raise ValueError(f"f_on = {f_on!r}, f_off = {f_off!r} are invalid; allowed: 0 <= f_off <= f_on <= 1")
         bad = [j for j in therapies if not (isinstance(j, int) and 0 <= j < self.k)]
         if bad or not therapies:
-            raise ValueError(f"therapies = {therapies!r} is invalid; allowed: indices in 0..{self.k - 1}")
+            raise invalid("therapies", therapies, f"indices in 0..{self.k - 1}")
         self.f_on, self.f_off, self.which = f_on, f_off, list(therapies)
 
     def doses(self, obs):
@@ -150,9 +151,9 @@ class MeanField(Agent):
     def __init__(self, config: TherapyConfig, margin=0.1, c="observed", levels=None):
         super().__init__(config)
         if c not in ("observed", "hexagon"):
-            raise ValueError(f"c = {c!r} is invalid; allowed: 'observed', 'hexagon'")
+            raise invalid("c", c, "'observed', 'hexagon'")
         if not (isinstance(margin, (int, float)) and math.isfinite(margin) and margin >= 0):
-            raise ValueError(f"margin = {margin!r} is invalid; allowed: a finite number >= 0")
+            raise invalid("margin", margin, "a finite number >= 0")
         self.margin, self.c_mode = float(margin), c
         self.grid = dose_grid(self.k, levels)
         if config.observation == "biopsy":

@@ -16,7 +16,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = [
-    ("tissue_env.sim", "tissue_env._files"),
+    ("tissue_env.sim", "tissue_env._files", "tissue_env._checks", "tissue_env._workers"),
     ("tissue_env.envs", "tissue_env"),
     ("tissue_env.evaluation", "tissue_env.sweep", "tissue_env.cli", "tissue_env.offline", "tissue_env.training",
      "tissue_env.hyperparams"),

@@ -38,6 +38,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tissue_env._checks import invalid
+
 _KEY = re.compile(r"^[A-Za-z0-9_.=+-]+$")
 
 
@@ -57,7 +59,7 @@ class Run:
 
     def __post_init__(self):
         if not _KEY.match(self.key):
-            raise ValueError(f"key = {self.key!r} is invalid; allowed: letters, digits and _ . = + -")
+            raise invalid("key", self.key, "letters, digits and _ . = + -")
 
 
 def _jsonable(x):
@@ -226,14 +228,14 @@ def run_sweep(runs, fn, out_dir, backend="local", workers=None, progress=True, d
         dup = sorted({k for k in keys if keys.count(k) > 1})
         raise ValueError(f"runs: duplicate keys {dup[:5]}; allowed: unique keys")
     if backend not in BACKENDS:
-        raise ValueError(f"backend = {backend!r} is invalid; allowed: {list(BACKENDS)}")
+        raise invalid("backend", backend, f"{list(BACKENDS)}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     todo = [r for r in runs if not _done(out / f"{r.key}.json", retry_failed, r, match)]
     if workers is None:
         workers = os.cpu_count() or 1
     if not (isinstance(workers, int) and workers >= 1):
-        raise ValueError(f"workers = {workers!r} is invalid; allowed: an integer >= 1")
+        raise invalid("workers", workers, "an integer >= 1")
     bar = None
     if progress and todo:
         from tqdm import tqdm

@@ -6,6 +6,8 @@ agent; the ids marked "sanity" are tasks where a constant dose is optimal
 (for smoke tests and debugging), the others are built so that timing,
 selection or inference decide (their cards: :mod:`tissue_env.envs.tasks`).
 """
+from tissue_env._checks import invalid
+
 from .config import (
     PK,
     Biopsy,
@@ -67,9 +69,9 @@ def size_id(task: str, n0: int) -> str:
     """
     name = ENV_IDS.get(task, task)
     if name not in TASK_CARDS:
-        raise ValueError(f"task = {task!r} is invalid; allowed: {list(TASK_CARDS)} or their ids")
+        raise invalid("task", task, f"{list(TASK_CARDS)} or their ids")
     if n0 not in TASK_SIZES:
-        raise ValueError(f"n0 = {n0!r} is invalid; allowed: {list(TASK_SIZES)} (other sizes: gym.make(id, n0=...))")
+        raise invalid("n0", n0, f"{list(TASK_SIZES)} (other sizes: gym.make(id, n0=...))")
     if n0 == TASK_SIZES[0]:
         return f"tissue_env/{TASK_CARDS[name].id}"
     return next(i for i, (nm, n) in SIZE_IDS.items() if nm == name and n == n0)

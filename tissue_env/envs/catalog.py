@@ -17,6 +17,8 @@ import os
 from importlib import resources
 from pathlib import Path
 
+from tissue_env._checks import invalid
+
 from .tasks import TASK_CARDS
 
 THERAPY_TASKS = tuple(TASK_CARDS)
@@ -82,7 +84,7 @@ def best_constant(task: str) -> list[float]:
     k = len(preset(name).therapies)
     if not (isinstance(dose, list) and len(dose) == k and all(isinstance(d, (int, float)) and 0 <= d <= 1
                                                               for d in dose)):
-        raise ValueError(f"{source}: {name}.best_constant = {dose!r} is invalid; allowed: {k} doses in [0, 1]")
+        raise invalid(f"{source}: {name}.best_constant", dose, f"{k} doses in [0, 1]")
     return [float(d) for d in dose]
 
 

@@ -30,6 +30,8 @@ from types import MappingProxyType
 
 import numpy as np
 
+from tissue_env._checks import invalid
+
 from .._checks import finite as _finite  # noqa: F401  (the one field check: tissue_env._checks)
 from .._checks import integer as _int  # noqa: F401
 from .._checks import real as _real  # noqa: F401
@@ -68,11 +70,11 @@ def _range_pair(name, v, lo=-math.inf, hi=math.inf):
     try:
         a, b = v
     except (TypeError, ValueError):
-        raise ValueError(f"{name} = {v!r} is invalid; allowed: a pair (low, high)") from None
+        raise invalid(f"{name}", v, "a pair (low, high)") from None
     a = _finite(f"{name}[0]", a, lo, hi)
     b = _finite(f"{name}[1]", b, lo, hi)
     if a > b:
-        raise ValueError(f"{name} = {v!r} is invalid; allowed: low <= high")
+        raise invalid(f"{name}", v, "low <= high")
     return (float(a), float(b))
 
 
@@ -93,10 +95,10 @@ class Shift:
     def __post_init__(self):
         _plain_fields(self)
         if self.param not in THERAPY_PARAMS:
-            raise ValueError(f"Shift.param = {self.param!r} is invalid; allowed: {list(THERAPY_PARAMS)}")
+            raise invalid("Shift.param", self.param, f"{list(THERAPY_PARAMS)}")
         _finite(f"Shift({self.param}).max_shift", self.max_shift)
         if self.mode not in ("add", "scale"):
-            raise ValueError(f"Shift({self.param}).mode = {self.mode!r} is invalid; allowed: ['add', 'scale']")
+            raise invalid(f"Shift({self.param}).mode", self.mode, "['add', 'scale']")
 
     def apply(self, value, effect):
         """The parameter's value under the shift.
@@ -144,7 +146,7 @@ class Therapy:
     def __post_init__(self):
         _plain_fields(self)
         if not (isinstance(self.name, str) and self.name.isidentifier()):
-            raise ValueError(f"Therapy.name = {self.name!r} is invalid; allowed: a Python identifier")
+            raise invalid("Therapy.name", self.name, "a Python identifier")
         sh = self.shifts
         if hasattr(sh, "items"):
             sh = tuple(Shift(k, v) for k, v in sh.items())
@@ -281,7 +283,7 @@ class Variant:
     def __post_init__(self):
         _plain_fields(self)
         if not (isinstance(self.name, str) and self.name.isidentifier()):
-            raise ValueError(f"Variant.name = {self.name!r} is invalid; allowed: a Python identifier")
+            raise invalid("Variant.name", self.name, "a Python identifier")
         if not hasattr(self.shifts, "items"):
             raise ValueError(f"Variant({self.name}).shifts = {self.shifts!r} is invalid; allowed: a mapping "
                              f"{{param: (low, high)}}")
@@ -322,7 +324,7 @@ class Variation:
         _plain_fields(self)
         v = tuple(self.variants)
         if not all(isinstance(x, Variant) for x in v):
-            raise ValueError(f"Variation.variants = {self.variants!r} is invalid; allowed: a tuple of Variant")
+            raise invalid("Variation.variants", self.variants, "a tuple of Variant")
         if len({x.name for x in v}) != len(v):
             raise ValueError(f"Variation.variants: names {[x.name for x in v]} repeat; allowed: unique names")
         object.__setattr__(self, "variants", v)

@@ -38,6 +38,8 @@ import numbers
 import numpy as np
 from gymnasium import spaces
 
+from tissue_env._checks import invalid
+
 ACTION_TOL = 0.01  # of the box's width: how far an action may overshoot its box and still be clipped into it
 
 
@@ -105,7 +107,7 @@ class ActionCodec:
     # ------------------------------------------------------------ decoding
     def _array(self, action, where):
         if isinstance(action, (dict, str, bytes)) or action is None:
-            raise ValueError(f"{where}action = {action!r} is invalid; allowed: {self.allowed()}")
+            raise invalid(f"{where}action", action, f"{self.allowed()}")
         action = _unmask(action, where)
         try:
             a = np.asarray(action)
@@ -144,7 +146,7 @@ class ActionCodec:
         """A batch (n, k) -> doses (n, k), checked at once; a bad row raises
         the single-action message prefixed by ``actions[i] (env i): ``."""
         if isinstance(actions, (dict, str, bytes)) or actions is None:
-            raise ValueError(f"actions = {actions!r} is invalid; allowed: a batch with one action per env")
+            raise invalid("actions", actions, "a batch with one action per env")
         actions = _unmask(actions, "", "actions")
         if self.mode == "discrete":
             if _scalar(actions):  # iterating a number: "'int' object is not iterable"

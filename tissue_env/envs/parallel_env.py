@@ -20,6 +20,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from tissue_env._checks import invalid
+
 from .codec import ActionCodec, _real, _unmask, tolerance
 from .config import TherapyConfig
 from .core import TherapyCore
@@ -91,7 +93,7 @@ class TherapyParallelEnv(ParallelEnv):
         if config is None:
             config = TherapyConfig()
         if not isinstance(config, TherapyConfig):
-            raise ValueError(f"config = {config!r} is invalid; allowed: a TherapyConfig")
+            raise invalid("config", config, "a TherapyConfig")
         if config.observation not in ("vector", "biopsy"):
             raise ValueError(f"config.observation = {config.observation!r} is invalid for TherapyParallelEnv; "
                              f"allowed: 'vector', 'biopsy'")
@@ -99,7 +101,7 @@ class TherapyParallelEnv(ParallelEnv):
             raise ValueError(f"config.action = {config.action!r} is invalid for TherapyParallelEnv; "
                              f"allowed: 'box', 'symmetric'")
         if not isinstance(tumour, bool):
-            raise ValueError(f"tumour = {tumour!r} is invalid; allowed: True or False")
+            raise invalid("tumour", tumour, "True or False")
         if tumour and not config.tumour_shifts:
             raise ValueError("tumour = True needs config.tumour_shifts (a mapping {param: bound}); it is empty")
         if tumour:
@@ -150,7 +152,7 @@ class TherapyParallelEnv(ParallelEnv):
 
     def _check_agent(self, agent):
         if agent not in self.possible_agents:
-            raise ValueError(f"agent = {agent!r} is invalid; allowed: {self.possible_agents}")
+            raise invalid("agent", agent, f"{self.possible_agents}")
 
     def _observe(self):
         v = self.core.vector()
@@ -182,7 +184,7 @@ class TherapyParallelEnv(ParallelEnv):
     def _validated(self, agent, action):
         sp = self._act[agent]
         if isinstance(action, (dict, str, bytes)) or action is None:
-            raise ValueError(f"action of {agent!r} = {action!r} is invalid; allowed: {sp.shape[0]} real number(s)")
+            raise invalid(f"action of {agent!r}", action, f"{sp.shape[0]} real number(s)")
         action = _unmask(action, "", f"action of {agent!r}")
         try:
             a = np.asarray(action)

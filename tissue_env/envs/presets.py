@@ -2,6 +2,8 @@
 and :func:`preset`, which applies a fidelity level (:data:`~.config.FIDELITY`) and overrides."""
 from __future__ import annotations
 
+from tissue_env._checks import invalid
+
 from ..sim.scenes import resident
 from .clinic import Therapy
 from .config import FIDELITY, TherapyConfig, check_fields
@@ -58,7 +60,7 @@ def preset(name="default", fidelity="reference", **overrides) -> TherapyConfig:
         raise ValueError(f"preset = {name!r} is invalid; allowed: a preset name {list(p)} or a registered id "
                          f"{list(ENV_IDS)}")
     if fidelity not in FIDELITY:
-        raise ValueError(f"fidelity = {fidelity!r} is invalid; allowed: {list(FIDELITY)}")
+        raise invalid("fidelity", fidelity, f"{list(FIDELITY)}")
     check_fields(overrides)
     kw = dict(p[name])
     lv = dict(FIDELITY[fidelity])

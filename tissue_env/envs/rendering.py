@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import importlib.util
 
+from tissue_env._checks import invalid
+
 _NON_INTERACTIVE = ("agg", "pdf", "ps", "svg", "cairo", "template", "pgf")
 
 
@@ -41,7 +43,7 @@ def check_render_mode(render_mode, modes):
     if render_mode == "human":
         require_matplotlib("render_mode='human'")
     if render_mode not in (None, *modes):
-        raise ValueError(f"render_mode = {render_mode!r} is invalid; allowed: {list(modes)} or None")
+        raise invalid("render_mode", render_mode, f"{list(modes)} or None")
 
 
 class FrameRenderer:

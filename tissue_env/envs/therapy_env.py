@@ -6,6 +6,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from tissue_env._checks import invalid
+
 from .codec import ACTION_TOL, ActionCodec
 from .config import TherapyConfig
 from .core import TherapyCore
@@ -117,13 +119,13 @@ class TherapyEnv(gym.Env):
             import dataclasses
 
             if not isinstance(config, TherapyConfig):
-                raise ValueError(f"config = {config!r} is invalid; allowed: a TherapyConfig")
+                raise invalid("config", config, "a TherapyConfig")
             from .config import check_fields
 
             check_fields(overrides)
             config = dataclasses.replace(config, **overrides)
         if not isinstance(config, TherapyConfig):
-            raise ValueError(f"config = {config!r} is invalid; allowed: a TherapyConfig")
+            raise invalid("config", config, "a TherapyConfig")
         check_render_mode(render_mode, self.metadata["render_modes"])
         self.config = config
         self.render_mode = render_mode

@@ -8,6 +8,8 @@ import platform
 import numpy as np
 from gymnasium.vector import AutoresetMode
 
+from tissue_env._checks import invalid
+
 from .._checks import integer
 from . import transport
 from .config import TherapyConfig
@@ -52,9 +54,9 @@ def check_options(num_envs, config, overrides, autoreset_mode, workers, backend,
     if workers is None:
         workers = min(num_envs, usable_cpus())
     if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= num_envs:
-        raise ValueError(f"workers = {workers!r} is invalid; allowed: an integer in 1..num_envs = {num_envs}")
+        raise invalid("workers", workers, f"an integer in 1..num_envs = {num_envs}")
     if backend not in BACKENDS:
-        raise ValueError(f"backend = {backend!r} is invalid; allowed: {BACKENDS}")
+        raise invalid("backend", backend, f"{BACKENDS}")
     if channel not in (None, "shm", "pipe"):
         raise ValueError(f"channel = {channel!r} is invalid; allowed: None (shared memory on x86, else a pipe), "
                          f"'shm' or 'pipe'")
@@ -66,11 +68,11 @@ def check_options(num_envs, config, overrides, autoreset_mode, workers, backend,
                          f"'rgb_array' (render() returns one frame per env)")
     spin = float(spin)
     if not (np.isfinite(spin) and 0 <= spin <= 1):
-        raise ValueError(f"spin = {spin!r} is invalid; allowed: [0, 1] seconds")
+        raise invalid("spin", spin, "[0, 1] seconds")
     if timeout is not None:
         if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not (
                 np.isfinite(timeout) and timeout > 0):
-            raise ValueError(f"timeout = {timeout!r} is invalid; allowed: None (no limit) or seconds in (0, inf)")
+            raise invalid("timeout", timeout, "None (no limit) or seconds in (0, inf)")
         timeout = float(timeout)
     return autoreset_mode, workers, spin, timeout
 

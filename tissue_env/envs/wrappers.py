@@ -16,6 +16,8 @@ import math
 
 import gymnasium as gym
 
+from tissue_env._checks import invalid
+
 
 class ScaleReward(gym.RewardWrapper):
     """Rewards times ``scale`` (a finite number > 0)."""
@@ -23,7 +25,7 @@ class ScaleReward(gym.RewardWrapper):
     def __init__(self, env, scale=0.1):
         super().__init__(env)
         if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0):
-            raise ValueError(f"ScaleReward.scale = {scale!r} is invalid; allowed: a real number in (0, inf)")
+            raise invalid("ScaleReward.scale", scale, "a real number in (0, inf)")
         self.scale = float(scale)
 
     def reward(self, reward):

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from importlib import resources
 
+from tissue_env._checks import invalid
+
 ALGOS = ("ppo", "sac", "ppo_lstm")
 
 
@@ -22,7 +24,7 @@ def path(algo: str):
     :raises ValueError: for another name.
     """
     if algo not in ALGOS:
-        raise ValueError(f"algo = {algo!r} is invalid; allowed: {list(ALGOS)}")
+        raise invalid("algo", algo, f"{list(ALGOS)}")
     return resources.files(__name__) / f"{algo}.yml"
 
 

@@ -5,6 +5,8 @@ import itertools
 
 import numpy as np
 
+from tissue_env._checks import invalid
+
 from ..envs.codec import ActionCodec
 
 
@@ -32,7 +34,7 @@ class DoseGrid:
         self.k = len(config.therapies)
         n = default_levels(self.k) if levels is None else int(levels)
         if n < 2:
-            raise ValueError(f"levels = {levels!r} is invalid; allowed: an integer >= 2")
+            raise invalid("levels", levels, "an integer >= 2")
         self.n_levels = n
         self.levels = np.linspace(0.0, 1.0, n)
         self.doses = np.array(list(itertools.product(self.levels, repeat=self.k)), dtype=np.float64)
@@ -80,7 +82,7 @@ class DoseGrid:
         """
         d = np.clip(np.asarray(doses, np.float64).reshape(self.k), 0.0, 1.0)
         if sigma < 0 or not np.isfinite(sigma):
-            raise ValueError(f"sigma = {sigma!r} is invalid; allowed: a finite number >= 0")
+            raise invalid("sigma", sigma, "a finite number >= 0")
         p = np.ones(1)
         for j in range(self.k):
             if sigma == 0:

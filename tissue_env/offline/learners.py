@@ -25,6 +25,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from tissue_env._checks import invalid
+
 LEARNERS = ("bc", "cql", "iql", "td3bc")
 HYPER = {"hidden": 256, "lr": 3e-4, "batch": 256, "gamma": 0.99, "polyak": 0.005, "cql_alpha": 1.0,
          "iql_tau": 0.7, "iql_beta": 3.0, "iql_clip": 100.0, "td3_alpha": 2.5, "td3_noise": 0.2,
@@ -202,9 +204,9 @@ def fit(learner, data, n_actions, k, steps=20000, seed=0, hyper=None, log_every=
         non-finite reward, observation or dose, ...), naming the field and the first bad transition
     """
     if learner not in LEARNERS:
-        raise ValueError(f"learner = {learner!r} is invalid; allowed: {list(LEARNERS)}")
+        raise invalid("learner", learner, f"{list(LEARNERS)}")
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
-        raise ValueError(f"steps = {steps!r} is invalid; allowed: an integer >= 1")
+        raise invalid("steps", steps, "an integer >= 1")
     check_data(data, n_actions, k)
     h = dict(HYPER, **(hyper or {}))
     from ..training import torch_threads
@@ -366,7 +368,7 @@ def build(learner, obs_dim, n_actions, k, hidden=256):
         return {"q": mlp(obs_dim, n_actions, hidden)}
     if learner == "td3bc":
         return {"actor": nn.Sequential(mlp(obs_dim, k, hidden), nn.Sigmoid())}
-    raise ValueError(f"learner = {learner!r} is invalid; allowed: {list(LEARNERS)}")
+    raise invalid("learner", learner, f"{list(LEARNERS)}")
 
 
 def policy_net(learner, nets):

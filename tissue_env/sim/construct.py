@@ -12,6 +12,8 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from tissue_env._checks import invalid
+
 from . import mechanics as mech
 from .params import CellType, pack_types
 from .rng import key_from_seed
@@ -37,7 +39,7 @@ def box_pair(box):
     if b.shape == (1,):
         b = np.array([b[0], b[0]])
     if b.shape != (2,) or not np.all(np.isfinite(b)) or np.any(b <= 0):
-        raise ValueError(f"box = {box!r} is invalid; allowed: a positive finite side L or a pair (Lx, Ly)")
+        raise invalid("box", box, "a positive finite side L or a pair (Lx, Ly)")
     return float(b[0]), float(b[1])
 
 
@@ -89,7 +91,7 @@ def checked_start(positions, box, cell_types, types, seed, angles, mu):
             raise ValueError(f"angles must be {n} finite numbers")
     mu = float(mu)
     if not (math.isfinite(mu) and mu > 0):
-        raise ValueError(f"mu = {mu!r} is invalid; allowed: (0, inf), finite")
+        raise invalid("mu", mu, "(0, inf), finite")
     xy = xy.copy()
     xy[:, 0] = np.mod(xy[:, 0], Lx)
     xy[:, 1] = np.mod(xy[:, 1], Ly)
@@ -125,7 +127,7 @@ def random_start(n, types, fractions, seed, box, min_separation, lloyd):
     Lx, Ly = box_pair(math.sqrt(n) if box is None else box)
     ms = float(min_separation)
     if not (math.isfinite(ms) and 0 <= ms <= 0.6):
-        raise ValueError(f"min_separation = {min_separation!r} is invalid; allowed: [0, 0.6] mean spacings")
+        raise invalid("min_separation", min_separation, "[0, 0.6] mean spacings")
     rng = np.random.default_rng(seed)
     xy = rng.uniform(0, 1, (n, 2)) * [Lx, Ly]
     r = ms * math.sqrt(Lx * Ly / n)
@@ -146,7 +148,7 @@ def random_start(n, types, fractions, seed, box, min_separation, lloyd):
     counts[order[:rest]] += 1
     ct = rng.permutation(np.repeat(np.arange(len(types)), counts))
     if isinstance(lloyd, bool) or not isinstance(lloyd, (int, np.integer)) or lloyd < 0:
-        raise ValueError(f"lloyd = {lloyd!r} is invalid; allowed: an integer >= 0")
+        raise invalid("lloyd", lloyd, "an integer >= 0")
     return xy, (Lx, Ly), ct, types
 
 
@@ -154,12 +156,12 @@ def hexagonal_start(nx, ny, area):
     """Positions and box of a hexagonal lattice of ``nx * ny`` cells of area ``area`` (``ny`` even)."""
     for name, v in (("nx", nx), ("ny", ny)):
         if not isinstance(v, (int, np.integer)) or v < 3:
-            raise ValueError(f"{name} = {v!r} is invalid; allowed: an integer >= 3")
+            raise invalid(f"{name}", v, "an integer >= 3")
     if ny % 2:
         raise ValueError(f"ny = {ny} is invalid; allowed: an even integer (rows alternate)")
     area = float(area)
     if not (math.isfinite(area) and area > 0):
-        raise ValueError(f"area = {area!r} is invalid; allowed: (0, inf)")
+        raise invalid("area", area, "(0, inf)")
     d = math.sqrt(2.0 * area / math.sqrt(3.0))
     h = d * math.sqrt(3.0) / 2.0
     ii, jj = np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy")

@@ -52,6 +52,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from tissue_env._checks import invalid
+
 from ._jit import njit
 from .codes import C_BIRTHS, C_DEATHS, C_MUTATIONS, NEED_GROW, OK, TOO_FEW  # noqa: F401
 from .edits import insert, remove
@@ -104,16 +106,16 @@ class Growth:
 
     def __post_init__(self) -> None:
         if self.law not in LAWS:
-            raise ValueError(f"Growth.law = {self.law!r} is invalid; allowed: {sorted(LAWS)}")
+            raise invalid("Growth.law", self.law, f"{sorted(LAWS)}")
         if self.sampler not in SAMPLERS:
-            raise ValueError(f"Growth.sampler = {self.sampler!r} is invalid; allowed: {sorted(SAMPLERS)}")
+            raise invalid("Growth.sampler", self.sampler, f"{sorted(SAMPLERS)}")
         if not (isinstance(self.P_h, (int, float)) and math.isfinite(self.P_h)):
-            raise ValueError(f"Growth.P_h = {self.P_h!r} is invalid; allowed: a finite number")
+            raise invalid("Growth.P_h", self.P_h, "a finite number")
         d = self.division_distance
         if not (isinstance(d, (int, float)) and 0.0 < d <= 0.8):
-            raise ValueError(f"Growth.division_distance = {d!r} is invalid; allowed: (0, 0.8]")
+            raise invalid("Growth.division_distance", d, "(0, 0.8]")
         if isinstance(self.max_cells, bool) or not isinstance(self.max_cells, int) or self.max_cells < 16:
-            raise ValueError(f"Growth.max_cells = {self.max_cells!r} is invalid; allowed: an integer >= 16")
+            raise invalid("Growth.max_cells", self.max_cells, "an integer >= 16")
         try:
             rules = tuple(tuple(r) for r in self.mutation)
         except TypeError:
@@ -125,14 +127,14 @@ class Growth:
         for i, (a, b, p) in enumerate(rules):
             for nm, v in (("from_type", a), ("to_type", b)):
                 if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
-                    raise ValueError(f"Growth.mutation[{i}].{nm} = {v!r} is invalid; allowed: a type index >= 0")
+                    raise invalid(f"Growth.mutation[{i}].{nm}", v, "a type index >= 0")
             if a == b:
                 raise ValueError(f"Growth.mutation[{i}]: from_type = to_type = {a}; allowed: two different types")
             if a in seen:
                 raise ValueError(f"Growth.mutation[{i}]: from_type {a} has a rule already; allowed: one per type")
             seen.add(a)
             if isinstance(p, bool) or not isinstance(p, (int, float)) or not (0.0 <= p <= 1.0):
-                raise ValueError(f"Growth.mutation[{i}].probability = {p!r} is invalid; allowed: a number in [0, 1]")
+                raise invalid(f"Growth.mutation[{i}].probability", p, "a number in [0, 1]")
         object.__setattr__(self, "mutation", tuple((int(a), int(b), float(p)) for a, b, p in rules))
 
     def mutation_table(self, n_types: int) -> np.ndarray:

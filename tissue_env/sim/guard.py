@@ -21,6 +21,8 @@ import warnings
 
 import numpy as np
 
+from tissue_env._checks import invalid
+
 from . import mechanics as mech
 from .driver import MAX_DISP
 from .dynamics import GUARD_SCALE
@@ -142,14 +144,14 @@ def step(t, n_steps, dt, substep, max_substeps):
     """Tissue.step (its docstring): check the arguments, refuse a dt the guard does not allow, advance; with
     ``substep`` over many steps re-check the guard every GUARD_EVERY steps and undo the whole call on a blow-up."""
     if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
-        raise ValueError(f"n_steps = {n_steps!r} is invalid; allowed: an integer >= 0")
+        raise invalid("n_steps", n_steps, "an integer >= 0")
     dt = float(dt)
     if not (math.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt = {dt!r} is invalid; allowed: (0, inf), finite")
+        raise invalid("dt", dt, "(0, inf), finite")
     if max_substeps is None:
         max_substeps = MAX_SUBSTEPS
     if isinstance(max_substeps, bool) or not isinstance(max_substeps, (int, np.integer)) or max_substeps < 1:
-        raise ValueError(f"max_substeps = {max_substeps!r} is invalid; allowed: an integer >= 1")
+        raise invalid("max_substeps", max_substeps, "an integer >= 1")
     if n_steps == 0:
         return t
     k = substeps(t, dt, substep, int(max_substeps), int(n_steps), 0)  # refuses first

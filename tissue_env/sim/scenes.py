@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
+from tissue_env._checks import invalid
+
 from .errors import SimulationError
 from .growth import Growth
 from .params import CellType
@@ -35,25 +37,25 @@ DT = 0.01
 def resident(phase: str = "solid", **changes: float) -> CellType:
     """The paper's resident cell type for a phase ("solid", "fig5", "liquid")."""
     if phase not in PHASES:
-        raise ValueError(f"phase = {phase!r} is invalid; allowed: {sorted(PHASES)}")
+        raise invalid("phase", phase, f"{sorted(PHASES)}")
     base = CellType(a0=1.0, p0=PHASES[phase], K=1.0, gamma=1.0, v0=0.05, Dr=1.0, lam=1.0, r0=0.0, beta=0.0)
     return base.replace(**changes) if changes else base
 
 
 def _convert(ct: CellType, convention: str) -> CellType:
     if convention not in CONVENTIONS:
-        raise ValueError(f"convention = {convention!r} is invalid; allowed: {list(CONVENTIONS)}")
+        raise invalid("convention", convention, f"{list(CONVENTIONS)}")
     return ct if convention == "paper" else ct.replace(K=2 * ct.K, gamma=2 * ct.gamma)
 
 
 def _check_n0(n0):
     if isinstance(n0, bool) or not isinstance(n0, (int, np.integer)) or n0 < MIN_CELLS:
-        raise ValueError(f"n0 = {n0!r} is invalid; allowed: an integer >= {MIN_CELLS}")
+        raise invalid("n0", n0, f"an integer >= {MIN_CELLS}")
 
 
 def _check_fraction(name, f):
     if not (isinstance(f, (int, float)) and 0.0 < f < 1.0):
-        raise ValueError(f"{name} = {f!r} is invalid; allowed: (0, 1)")
+        raise invalid(f"{name}", f, "(0, 1)")
 
 
 @dataclass(frozen=True)
@@ -105,7 +107,7 @@ class Invasion:
         _check_n0(self.n0)
         _check_fraction("f0", self.f0)
         if self.geometry not in ("droplet", "scattered"):
-            raise ValueError(f"geometry = {self.geometry!r} is invalid; allowed: ['droplet', 'scattered']")
+            raise invalid("geometry", self.geometry, "['droplet', 'scattered']")
         if round(self.f0 * self.n0) < 1:
             raise ValueError(f"f0 * n0 = {self.f0 * self.n0:g} gives no mutant cell; allowed: f0 * n0 >= 0.5")
         _convert(self.resident, self.convention)

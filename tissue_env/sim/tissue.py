@@ -10,6 +10,8 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
+from tissue_env._checks import invalid
+
 from . import construct, edits, guard, observe, savefile
 from . import mechanics as mech
 from .construct import MIN_CELLS
@@ -308,7 +310,7 @@ class Tissue(TissueStarts, TissueUpkeep):
     @adaptive.setter
     def adaptive(self, on):
         if not isinstance(on, (bool, np.bool_)):
-            raise ValueError(f"adaptive = {on!r} is invalid; allowed: True or False")
+            raise invalid("adaptive", on, "True or False")
         self._adaptive = bool(on)
 
     @property
@@ -323,7 +325,7 @@ class Tissue(TissueStarts, TissueUpkeep):
     @flip_budget.setter
     def flip_budget(self, k):
         if k is not None and (isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)) or k < 1):
-            raise ValueError(f"flip_budget = {k!r} is invalid; allowed: None or an integer >= 1")
+            raise invalid("flip_budget", k, "None or an integer >= 1")
         self._flip_budget = None if k is None else int(k)
 
     @property
@@ -362,7 +364,7 @@ class Tissue(TissueStarts, TissueUpkeep):
             self._threads = "auto"
             return
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= mx:
-            raise ValueError(f"threads = {k!r} is invalid; allowed: an integer in 1..{mx} or 'auto'")
+            raise invalid("threads", k, f"an integer in 1..{mx} or 'auto'")
         self._threads = int(k)
 
     # ---------------------------------------------------- local insert/remove

@@ -32,6 +32,8 @@ import os
 
 import numpy as np
 
+from tissue_env._checks import invalid
+
 DEFAULT_TORCH_THREADS = 1
 THREADS_ENV = "TISSUE_TORCH_THREADS"
 
@@ -51,9 +53,9 @@ def torch_threads(n=None) -> int:
         try:
             n = int(raw) if raw.strip() else DEFAULT_TORCH_THREADS
         except ValueError:
-            raise ValueError(f"{THREADS_ENV} = {raw!r} is invalid; allowed: an integer >= 1") from None
+            raise invalid(f"{THREADS_ENV}", raw, "an integer >= 1") from None
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"torch threads = {n!r} is invalid; allowed: an integer >= 1")
+        raise invalid("torch threads", n, "an integer >= 1")
     torch.set_num_threads(int(n))
     return torch.get_num_threads()
 

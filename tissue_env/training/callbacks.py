@@ -9,6 +9,8 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
+from tissue_env._checks import invalid
+
 from . import torch_threads
 
 
@@ -82,4 +84,4 @@ class ScaleTrainingReward(BaseCallback):
 
 def _check_scale(field, scale):
     if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and scale > 0):
-        raise ValueError(f"{field} = {scale!r} is invalid; allowed: a real number in (0, inf)")
+        raise invalid(f"{field}", scale, "a real number in (0, inf)")
