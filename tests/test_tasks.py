@@ -354,7 +354,9 @@ CI_CONSTANTS = {
 @pytest.mark.parametrize("name", list(CI_CONSTANTS))
 def test_reference_beats_the_best_constant(name):
     env_id = envs_env_id(name)
-    seeds = list(TEST_SEEDS[:24])
+    # resistance's returns spread widely (progression is charged to the horizon): on 24 patients its paired
+    # interval reached below 0 (+19.4 [-7.3, 46.1]); on 100, as the leaderboard's claim, it does not
+    seeds = list(TEST_SEEDS[:100 if name == "resistance" else 24])
     ref = evaluate(lambda c: reference_policy(env_id, c), env_id, seeds, workers=2)
     best = max((evaluate(lambda c, d=d: ConstantDose(c, list(d)), env_id, seeds, workers=2)
                 for d in CI_CONSTANTS[name]), key=lambda r: returns(r).mean())
