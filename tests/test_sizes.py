@@ -101,3 +101,15 @@ def test_the_size_study_scores_trained_agents_at_every_size(tmp_path):
     assert [len(r) for r in rows] == [12, 12] and all("(1 seeds)" in r[9] for r in rows)
     saved = json.loads((tmp_path / "r" / "sizes_valid.json").read_text())
     assert len(saved["records"]["toxicity-n400"]["trained"]) == 1
+
+
+def test_the_speed_at_size_study_runs(tmp_path):
+    """studies.speed.size_speed on two small sizes, one level, one round: its table is written, env and bare
+    simulator rates are positive (the timings themselves are the study's, not this test's)."""
+    from studies.speed import size_speed
+
+    res = size_speed.main(["--sizes", "100,400", "--fidelities", "faster", "--rounds", "1", "--steps", "2",
+                           "--out", str(tmp_path)])
+    assert set(res) == {(100, "faster"), (400, "faster")}
+    assert all(r["env"][0] > 0 and r["bare"][0] > 0 for r in res.values())
+    assert "env / bare" in (tmp_path / "size_speed.md").read_text()
