@@ -145,3 +145,13 @@ def test_the_best_constants_shipped_are_the_discrimination_study_s():
         assert best_constant(name) == [float(x) for x in saved[name]["row"]["best_constant"]], name
     with pytest.raises(ValueError, match="allowed"):
         best_constant("no-such-task")
+
+
+def test_best_constants_are_written_whole_where_the_study_says(tmp_path):
+    """catalog.write_best_constants writes the file it is given (the package never writes into itself), whole,
+    and what it writes reads back as JSON."""
+    from tissue_env.envs.catalog import write_best_constants
+
+    rows = {"toxicity": {"best_constant": [0.2], "chosen_on": "x", "command": "y"}}
+    p = write_best_constants(rows, tmp_path / "best_constants.json")
+    assert json.loads(p.read_text()) == rows and [q.name for q in tmp_path.iterdir()] == ["best_constants.json"]

@@ -27,7 +27,6 @@ asks), outcomes and the wall time per planned episode.
 """
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -230,9 +229,9 @@ def run_study(args):
     lines += report.table(["task", "policy", "budget", "n", "return", "- reference", "- best constant",
                            "change from previous budget", "outcomes", "s / episode"], rows)
     report.write(out / f"{name}.md", lines, echo=True)
-    tmp = out / f".{name}.json.tmp"
-    tmp.write_text(json.dumps({"command": args.command, "seeds": seeds, "tasks": dump}))
-    tmp.replace(out / f"{name}.json")
+    from tissue_env._files import write_json
+
+    write_json(out / f"{name}.json", {"command": args.command, "seeds": seeds, "tasks": dump})
 
 
 def main(argv=None):

@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 from studies import report
-from studies.benchmark.leaderboard import TASKS, algo_mean, model_sha, models, rows_for, scripted_agent
+from studies.benchmark.leaderboard import TASKS, model_sha, models, rows_for, scripted_agent, task_records
 from tissue_env import cli
 from tissue_env.envs import env_id as task_id
 from tissue_env.envs.patients import TEST2_SEEDS
@@ -121,22 +121,7 @@ def main(argv=None):
     wall = time.time() - c0
     rows, failed = [], []
     for t in args.tasks:
-        per, by_label = {}, {}
-        for r in todo:
-            if r.config["task"] != t:
-                continue
-            got = res.get(r.key, {})
-            if not got.get("ok"):
-                failed.append((r.key, got.get("error", "missing")))
-                continue
-            per[r.config["agent"]] = got["result"]["records"]
-            if "label" in r.config:
-                by_label.setdefault(r.config["label"], []).append(got["result"]["records"])
-        pooled = {}
-        for label, recs in sorted(by_label.items()):
-            name = f"{label} (mean of {len(recs)} seeds)"
-            per[name] = algo_mean(recs)
-            pooled[name] = [x for rec in recs for x in rec]
+        per, pooled = task_records(t, todo, res, failed)
         if all(b in per for b in BASELINES):
             rows += rows_for(t, per, pooled)
     table = []

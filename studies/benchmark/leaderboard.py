@@ -499,6 +499,37 @@ def parse_args(argv=None):
     return args
 
 
+def task_records(task, todo, res, failed):
+    """One task's records from a sweep of agents: per agent (scripted, or one training seed) its records, and
+    per trained label its training seeds averaged seed by seed (:func:`algo_mean`) as
+    ``"<label> (mean of N seeds)"``.
+
+    :param task: the task's name.
+    :param todo: the sweep's runs (config ``task``, ``agent``, optionally ``label``).
+    :param res: the sweep's results per run key.
+    :param failed: a list the failed or missing runs are appended to, ``(key, error)``.
+    :returns: ``(per, pooled)``: records per agent (the means included), and per mean row every seed's
+        episodes pooled.
+    """
+    per, by_label = {}, {}
+    for r in todo:
+        if r.config["task"] != task:
+            continue
+        got = res.get(r.key, {})
+        if not got.get("ok"):
+            failed.append((r.key, got.get("error", "missing")))
+            continue
+        per[r.config["agent"]] = got["result"]["records"]
+        if "label" in r.config:
+            by_label.setdefault(r.config["label"], []).append(got["result"]["records"])
+    pooled = {}
+    for label, recs in sorted(by_label.items()):
+        name = f"{label} (mean of {len(recs)} seeds)"
+        per[name] = algo_mean(recs)
+        pooled[name] = [x for rec in recs for x in rec]
+    return per, pooled
+
+
 def collect(tasks, todo, res, scores):
     """The leaderboard's rows from the sweep's results: per task every agent's records, each algorithm's
     training seeds pooled and averaged seed by seed, the rliable scores added to ``scores``.
@@ -507,22 +538,7 @@ def collect(tasks, todo, res, scores):
     """
     rows, failed, raw = [], [], {}
     for t in tasks:
-        per, by_algo = {}, {}
-        for r in todo:
-            if r.config["task"] != t:
-                continue
-            got = res.get(r.key, {})
-            if not got.get("ok"):
-                failed.append((r.key, got.get("error", "missing")))
-                continue
-            per[r.config["agent"]] = got["result"]["records"]
-            if "label" in r.config:
-                by_algo.setdefault(r.config["label"], []).append(got["result"]["records"])
-        pooled = {}
-        for algo, recs in sorted(by_algo.items()):
-            name = f"{algo} (mean of {len(recs)} seeds)"
-            per[name] = algo_mean(recs)
-            pooled[name] = [r for rec in recs for r in rec]
+        per, pooled = task_records(t, todo, res, failed)
         if "no_therapy" in per and "best_constant" in per:
             rows += rows_for(t, per, pooled)
         raw[t] = {a: pooled.get(a, rec) for a, rec in per.items()}

@@ -32,7 +32,7 @@ from agents import ConstantDose, PhenotypeInference, ToxicityAware, reference_po
 from studies import report
 from tissue_env import cli
 from tissue_env.envs import env_id
-from tissue_env.envs.catalog import THERAPY_TASKS, write_best_constants
+from tissue_env.envs.catalog import BEST_CONSTANTS, THERAPY_TASKS, write_best_constants
 from tissue_env.envs.tasks import TASK_CARDS
 from tissue_env.envs.therapy_env import make_registered
 from tissue_env.evaluation import (
@@ -148,6 +148,10 @@ def measured_command(saved, fallback):
     return got.pop() if len(got) == 1 and None not in got else fallback
 
 
+# the package data the catalog reads, in this checkout
+PACKAGE_CONSTANTS = Path(__file__).resolve().parents[2] / "tissue_env" / "envs" / BEST_CONSTANTS
+
+
 def package_constants(saved):
     """The package data of :func:`tissue_env.envs.catalog.best_constant` from this study's rows.
 
@@ -180,7 +184,7 @@ def run_study(args):
         report.say(json.dumps(row))
         store.parent.mkdir(parents=True, exist_ok=True)
         store.write_text(json.dumps(saved, default=lambda o: o.item() if isinstance(o, np.generic) else o))
-        write_best_constants(package_constants(saved))
+        write_best_constants(package_constants(saved), PACKAGE_CONSTANTS)
     lines = report.header(
         "Do the therapy tasks discriminate?", command, *rendered,
         "Per task: the constant grid (11 levels for one therapy, 6 per therapy otherwise) scored on the first "

@@ -19,11 +19,11 @@ policies?), the outcomes, and the wall time per episode (one core, as measured; 
 """
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
 from studies import report
+from studies.benchmark.leaderboard import algo_mean
 from tissue_env import cli
 from tissue_env.envs import TASK_SIZES, size_id
 from tissue_env.envs.catalog import THERAPY_TASKS, best_constant
@@ -86,28 +86,14 @@ def trained_models(root, tasks):
     :param tasks: task names.
     :returns: ``{task: [model folders]}`` (tasks without long runs left out).
     """
+    from studies.benchmark.leaderboard import models
     from tissue_env.training.zoo import LONG_SUFFIX
 
     out = {}
-    for meta in sorted(Path(root).glob("*/*/final.json")):
-        m = json.loads(meta.read_text())
-        if m.get("task") in tasks and str(m.get("label", "")).endswith(LONG_SUFFIX) and \
-                (meta.parent / "final.zip").exists():
-            out.setdefault(m["task"], []).append(str(meta.parent))
-    return out
-
-
-def _seed_mean(recs_per_model):
-    """Per patient, the mean return over the models (the leaderboard's row of an algorithm)."""
-    by = {}
-    for recs in recs_per_model:
-        for r in recs:
-            by.setdefault(r["seed"], []).append(r)
-    out = []
-    for _, rs in sorted(by.items()):
-        r = dict(rs[0])
-        r["return"] = float(sum(x["return"] for x in rs) / len(rs))
-        out.append(r)
+    for task, labels in models(root).items():
+        dirs = [d for label, ds in sorted(labels.items()) if label.endswith(LONG_SUFFIX) for d in ds]
+        if task in tasks and dirs:
+            out[task] = dirs
     return out
 
 
@@ -139,7 +125,7 @@ def table_rows(args, res, todo):
             if args.trained:
                 per = trained.get((task, n))
                 if per:
-                    mean = _seed_mean(per)
+                    mean = algo_mean(per)
                     dump[f"{task}-n{n}"]["trained"] = per
                     row += [f"{t_interval(returns(mean))} ({len(per)} seeds)", str(paired(mean, recs["best_constant"])),
                             str(paired(mean, recs["reference"]))]

@@ -13,7 +13,6 @@ checkout give the same dose.
 from __future__ import annotations
 
 import json
-import os
 from importlib import resources
 from pathlib import Path
 
@@ -88,16 +87,17 @@ def best_constant(task: str) -> list[float]:
     return [float(d) for d in dose]
 
 
-def write_best_constants(rows: dict, path=None) -> Path:
-    """Write the best constants (the discrimination study's choice) as package data, whole (temporary file,
-    then rename).
+def write_best_constants(rows: dict, path) -> Path:
+    """Write the best constants (the discrimination study's choice) for :func:`best_constant`, whole
+    (:func:`tissue_env._files.write_text`: a temporary name, then a rename).
 
     :param rows: ``{name: {"best_constant": [...], "chosen_on": str, "command": str}}``.
-    :param path: where; default the package's own ``best_constants.json`` (in a checkout: the source tree).
+    :param path: where: the checkout's ``tissue_env/envs/best_constants.json`` (the study passes it; the
+        package never writes into itself).
     :returns: the path written.
     """
-    path = Path(path) if path is not None else Path(__file__).with_name(BEST_CONSTANTS)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(rows, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    from .._files import write_text
+
+    path = Path(path)
+    write_text(path, json.dumps(rows, indent=1, sort_keys=True) + "\n")
     return path
