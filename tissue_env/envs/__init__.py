@@ -54,6 +54,9 @@ _SANITY = {
 # larger size, e.g. "tissue_env/TherapyToxicity-n400-v0" = the toxicity task with n0 = 400.  Every observation,
 # reward and end rule of the tasks is per cell fraction (n / n0, f, the resident loss, the marker per n0), so a
 # policy acts at any size; a size id is its task with only n0 changed (gym.make(id, n0=...) gives any other).
+# Not yet shown to discriminate: TherapyHidden-n1600-v0, where the reference set at 100 cells is not told apart
+# from the best constant (+39.9 [-21.6, 101.4] on 20 validation patients, results/sizes_valid.md); every other
+# size id's reference beats its best constant there (paired).  No size id has its own task card yet.
 TASK_SIZES = (100, 400, 1600)
 SIZE_IDS = {f"tissue_env/{card.id.removesuffix('-v0')}-n{n}-v0": (name, n)
             for name, card in TASK_CARDS.items() for n in TASK_SIZES[1:]}
