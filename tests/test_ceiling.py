@@ -7,7 +7,8 @@ from studies.benchmark import ceiling
 
 
 def test_runs_name_every_setting_and_pair_the_patients(tmp_path):
-    args = ceiling.parse_args(["--tasks", "toxicity,hidden", "--n", "3", "--scales", "1,2", "--out", str(tmp_path)])
+    args = ceiling.parse_args(["--tasks", "toxicity,hidden", "--n", "3", "--scales", "1,2", "--out", str(tmp_path),
+                               "--runs", str(tmp_path / "ceiling_runs")])
     rs = ceiling.runs(args, [50_000, 50_001, 50_002])
     keys = [r.key for r in rs]
     assert len(set(keys)) == len(keys) == 2 * 4 * 3   # reference, constant, two budgets; three patients each
@@ -36,7 +37,7 @@ def test_a_tiny_study_runs_and_resumes(tmp_path):
     """One patient, a one-decision planner (hold = the whole horizon): the report and its records are written;
     run again, nothing is recomputed."""
     argv = ["--tasks", "toxicity", "--n", "1", "--scales", "1", "--horizon", "1", "--hold", "150",
-            "--candidates", "2", "--futures", "1", "--out", str(tmp_path)]
+            "--candidates", "2", "--futures", "1", "--out", str(tmp_path), "--runs", str(tmp_path / "ceiling_runs")]
     ceiling.main(argv)
     md = (tmp_path / "ceiling_valid.md").read_text()
     assert "| toxicity | planner h1x150-c2-f1-i1-cem-fast-p0 | 2 | 1 |" in md
@@ -57,7 +58,7 @@ def test_a_tail_names_its_runs_and_plays_the_reference(tmp_path):
     """--tail T --tail-policy reference: new run keys (the runs without a tail keep theirs), and a run's planner
     doses its rollouts' tails with the task's reference policy."""
     base = ["--tasks", "toxicity", "--n", "1", "--scales", "1", "--horizon", "1", "--hold", "150",
-            "--candidates", "2", "--futures", "1", "--out", str(tmp_path)]
+            "--candidates", "2", "--futures", "1", "--out", str(tmp_path), "--runs", str(tmp_path / "ceiling_runs")]
     plain = {r.key for r in ceiling.runs(ceiling.parse_args(base), [50_000])}
     tailed = ceiling.runs(ceiling.parse_args(base + ["--tail", "2", "--tail-policy", "reference"]), [50_000])
     planner = [r for r in tailed if r.config["agent"] == "planner"]

@@ -33,7 +33,8 @@ def test_the_choice_is_among_stated_budget_families_and_a_retrained_model_is_sco
         return {"records": [{"return": value[config["label"]]}] * int(config["test"]), "seconds": 0.0}
 
     monkeypatch.setattr(choose_family, "evaluate_one", fake)
-    argv = ["--models", str(root), "--out", str(tmp_path / "out"), "--workers", "1", "--tasks", "toxicity",
+    argv = ["--models", str(root), "--out", str(tmp_path / "out"),
+            "--runs", str(tmp_path / "out" / "family_choice_runs"), "--workers", "1", "--tasks", "toxicity",
             "--valid", "3"]
     js = choose_family.main(argv)
     assert sorted(calls) == ["PPO-norm", "PPOx4", "SelfPlayPPO"]

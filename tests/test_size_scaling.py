@@ -12,7 +12,7 @@ TINY = ["--sizes", "32,48,64", "--fractions", "0.1,0.25", "--f-n0", "48", "--rep
 
 
 def test_runs_writes_and_resumes(tmp_path):
-    ss.main(TINY + ["--out", str(tmp_path)])
+    ss.main(TINY + ["--out", str(tmp_path), "--runs", str(tmp_path / "size_scaling_runs")])
     md = (tmp_path / "size_scaling.md").read_text()
     assert md.startswith("# ") and "Command: `python -m studies.paper.size_scaling --sizes 32,48,64" in md
     assert (tmp_path / "size_scaling.png").stat().st_size > 0
@@ -23,7 +23,7 @@ def test_runs_writes_and_resumes(tmp_path):
     before = {p.name: p.stat().st_mtime_ns for p in runs}
     gone = runs[0]
     gone.unlink()
-    ss.main(TINY + ["--out", str(tmp_path)])
+    ss.main(TINY + ["--out", str(tmp_path), "--runs", str(tmp_path / "size_scaling_runs")])
     after = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "size_scaling_runs").glob("*.json")}
     assert set(after) == set(before)
     changed = [k for k in after if after[k] != before[k]]

@@ -65,7 +65,8 @@ def test_the_size_study_runs_resumes_and_refuses_bad_arguments(tmp_path, capsys)
 
     from studies.tasks import sizes
 
-    argv = ["--tasks", "toxicity", "--sizes", "100,400", "--n", "1", "--out", str(tmp_path)]
+    argv = ["--tasks", "toxicity", "--sizes", "100,400", "--n", "1", "--out", str(tmp_path),
+            "--runs", str(tmp_path / "sizes_runs")]
     rows = sizes.main(argv)
     assert [r[:2] for r in rows] == [["toxicity", 100], ["toxicity", 400]]
     saved = json.loads((tmp_path / "sizes_valid.json").read_text())
@@ -97,7 +98,8 @@ def test_the_size_study_scores_trained_agents_at_every_size(tmp_path):
     (d / "final.json").write_text(json.dumps({"algo": "PPO", "label": "PPO-long", "task": "toxicity",
                                               "env": size_id("toxicity", 100)}))
     rows = sizes.main(["--tasks", "toxicity", "--sizes", "100,400", "--n", "1", "--trained", "--models",
-                       str(tmp_path / "zoo"), "--out", str(tmp_path / "r")])
+                       str(tmp_path / "zoo"), "--out", str(tmp_path / "r"),
+                       "--runs", str(tmp_path / "r" / "sizes_runs")])
     assert [len(r) for r in rows] == [12, 12] and all("(1 seeds)" in r[9] for r in rows)
     saved = json.loads((tmp_path / "r" / "sizes_valid.json").read_text())
     assert len(saved["records"]["toxicity-n400"]["trained"]) == 1

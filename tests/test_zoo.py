@@ -384,8 +384,8 @@ def test_a_run_trained_before_the_validation_split_is_trained_again(tmp_path, mo
     on test seeds) is set aside and the run trained again; a result of the validation protocol is kept."""
     from tissue_env.sweep import ResultFileWarning
 
-    runs = tmp_path / "runs"
-    runs.mkdir()
+    runs = tmp_path / "state" / "records"
+    runs.mkdir(parents=True)
     old = {"task": "toxicity", "algo": "PPO", "timesteps": 60000, "out": str(tmp_path)}   # a pre-split config
     kept = {"algo": "PPO", "task": "toxicity", "timesteps": 1, "wall_s": 0.0,
             "curve": [{"steps": 1, "mean": 0.0, "lo": 0.0, "hi": 0.0}]}
@@ -401,7 +401,7 @@ def test_a_run_trained_before_the_validation_split_is_trained_again(tmp_path, mo
     monkeypatch.setattr(zoo, "train_one", fake)
     with pytest.warns(ResultFileWarning, match="curve_split"):
         res = zoo.main(["--tasks", "toxicity", "--algos", "PPO", "--seeds", "0,1", "--out", str(tmp_path),
-                        "--workers", "1"])
+                        "--state", str(tmp_path / "state"), "--workers", "1"])
     assert ("PPO", 0, "valid") in trained and ("PPO", 1, "valid") not in trained   # the kept one is not retrained
     assert all(split == "valid" for *_, split in trained)   # every stated-budget run (PPOx4 too) carries the key
     assert res["toxicity-PPO-s0"]["config"]["curve_split"] == "valid"
@@ -460,9 +460,14 @@ def test_a_run_killed_at_any_write_resumes_and_finishes(tmp_path, monkeypatch, a
 
     _tinier(monkeypatch)
     cfg = {"task": "toxicity", "algo": algo, "label": algo, "timesteps": 256, "every": 128}
+    apart = algo == "SAC"   # SAC's unfinished state in a folder of its own (the zoo's --state), PPO-norm's in out
+
+    def where(name):
+        return {"out": str(tmp_path / name)} | ({"state": str(tmp_path / f"{name}-state")} if apart else {})
+
     real, real_rmtree = _files.atomic_path, _shutil.rmtree   # zoo.shutil is shutil: keep the function itself
     writes = _kill_at_write(monkeypatch, 0)
-    zoo.train_one(dict(cfg, out=str(tmp_path / "clean")), 0)
+    zoo.train_one(dict(cfg, **where("clean")), 0)
     n = writes[0]
     assert n == (10 if algo == "PPO-norm" else 9)
     for k in range(1, n + 2):   # n + 1: killed while the checkpoints are removed, after final.json
@@ -475,15 +480,16 @@ def test_a_run_killed_at_any_write_resumes_and_finishes(tmp_path, monkeypatch, a
             monkeypatch.setattr(zoo.shutil, "rmtree", lambda *a, **kw: (_ for _ in ()).throw(_Killed("rmtree")))
             ctx = pytest.raises(_Killed)
         with ctx:
-            zoo.train_one(dict(cfg, out=str(out)), 0)
+            zoo.train_one(dict(cfg, **where(out.name)), 0)
         monkeypatch.setattr(_files, "atomic_path", real)
         monkeypatch.setattr(zoo.shutil, "rmtree", real_rmtree)
-        res = zoo.train_one(dict(cfg, out=str(out)), 0)
+        res = zoo.train_one(dict(cfg, **where(out.name)), 0)
         d = out / "toxicity" / f"{algo}_s0"
         meta = json.loads((d / "final.json").read_text())
         assert [c["steps"] for c in meta["curve"]] == [128, 256] == [c["steps"] for c in res["curve"]], k
         assert not (d / "checkpoints").exists() and not (d / "progress.json").exists(), k
         assert not [p.name for p in d.rglob(".*tmp*")], k
+        assert not apart or list((tmp_path / f"{out.name}-state").iterdir()) == [], k   # no state left
         load_sb3(d / "final.zip", env=env_id("toxicity"))
 
 
@@ -548,11 +554,15 @@ def test_a_finished_run_whose_result_file_broke_is_read_back_not_failed(tmp_path
 
     _tinier(monkeypatch)
     args = ["--tasks", "toxicity", "--algos", "SAC", "--seeds", "0", "--scale", "0.01", "--workers", "1", "--out",
-            str(tmp_path)]
+            str(tmp_path / "m"), "--state", str(tmp_path / "state")]
     first = zoo.main(args)
     key = "toxicity-SACx0.01-s0"
     assert first[key]["ok"]
-    (tmp_path / "runs" / f"{key}.json").write_text("{")
+    # the model is in --out; its checkpoints lived in --state, and a finished run leaves no state behind
+    assert {p.name for p in (tmp_path / "m" / "toxicity" / "SACx0.01_s0").iterdir()} >= {"final.zip", "final.json"}
+    assert not (tmp_path / "m" / "toxicity" / "SACx0.01_s0" / "checkpoints").exists()
+    assert [p.name for p in (tmp_path / "state").iterdir()] == ["records"]
+    (tmp_path / "state" / "records" / f"{key}.json").write_text("{")
     trained = []
     real = zoo.ZooRun.point
     monkeypatch.setattr(zoo.ZooRun, "point", lambda self, m: (trained.append(1), real(self, m)))
@@ -588,8 +598,9 @@ def test_a_second_process_on_a_run_folder_or_the_zoos_out_is_refused(tmp_path, m
     p = _hold_lock(tmp_path / "z")
     try:
         with pytest.raises(FolderLockedError, match=r"z: the zoo's --out .* is in use by another process"):
-            zoo.main(["--tasks", "toxicity", "--algos", "PPO", "--seeds", "0", "--out", str(tmp_path / "z")])
-        assert not (tmp_path / "z" / "runs").exists()
+            zoo.main(["--tasks", "toxicity", "--algos", "PPO", "--seeds", "0", "--out", str(tmp_path / "z"),
+                      "--state", str(tmp_path / "zs")])
+        assert not (tmp_path / "zs" / "records").exists()
     finally:
         p.communicate("")
     zoo.train_one(cfg, 0)   # free again

@@ -2,8 +2,9 @@
 
 Every study's parser comes from :func:`parser`: the module's docstring as its
 help, ``--out`` (the folder for results, default ``results``), and on request
-``--workers`` and the sweep backend options (``--backend``, ``--address``,
-``--cpus-per-run``).  :func:`parse` keeps the command as it was typed
+``--workers``, the sweep backend options (``--backend``, ``--address``,
+``--cpus-per-run``) and ``--runs`` (the folder of a resumable study's
+finished runs, under ``runs/`` in the repository: docs/studies.md).  :func:`parse` keeps the command as it was typed
 (``args.command``, written at the top of the report) so that every report
 says how to make it again.
 """
@@ -20,18 +21,23 @@ T = TypeVar("T")
 
 
 def parser(doc: str | None, *, workers: bool = False, sweep: bool = False,
-           out: str | None = "results") -> argparse.ArgumentParser:
+           out: str | None = "results", runs: str | None = None) -> argparse.ArgumentParser:
     """A study's argument parser.
 
     :param doc: the study's description (its module docstring).
     :param workers: add ``--workers`` (default 2).
     :param sweep: add the sweep backend options (``--backend``, ``--address``, ``--cpus-per-run``).
     :param out: the default of ``--out`` (None: no ``--out``).
+    :param runs: the default of ``--runs``, the folder where the study's runs are kept as they finish, so
+        that a stopped study resumes (None: no ``--runs``).
     :returns: the parser.
     """
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     if out is not None:
         ap.add_argument("--out", default=out, help=f"folder for the results (default: {out})")
+    if runs is not None:
+        ap.add_argument("--runs", default=runs,
+                        help=f"folder of the finished runs, reused when the study runs again (default: {runs})")
     if workers:
         ap.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
     if sweep:

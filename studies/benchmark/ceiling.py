@@ -16,7 +16,7 @@ Budget: scale ``s`` runs the planner with ``s x --candidates`` candidates
 horizon x candidates x futures x iterations).  The episodes run at the
 reference fidelity, the planner's copies at ``--fidelity``.  Each (task,
 policy or budget, seed) is one run of ``tissue_env.sweep`` (one file in
-``<out>/ceiling_runs/``, its key naming every planner setting): an
+``runs/ceiling/`` (``--runs``), its key naming every planner setting): an
 interrupted study resumes, and a changed setting is a new run.  Writes
 ``<out>/ceiling.md`` (split ``test``) or ``<out>/ceiling_valid.md``, and the
 records beside it (``.json``): per task and budget the planner's mean return
@@ -56,7 +56,7 @@ def planner_settings(args, scale):
 def label(kw):
     """A planner setting as a run-key fragment (every setting named)."""
     # no tail: the keys of before; "+base": agents.Planner weighs the tail policy itself as a candidate (the
-    # runs with a tail but without "+base" in results/ceiling_runs/ are of the planner before it did)
+    # runs with a tail but without "+base" in runs/ceiling/ are of the planner before it did)
     tail = f"-t{kw['tail']}{kw['tail_policy']}" if kw.get("tail") else ""
     if kw.get("tail") and kw.get("tail_policy") == "reference":
         tail += "+base"
@@ -117,7 +117,7 @@ def _records(res, runs_, task, pick):
             got = res.get(r.key)
             if got is None or not got["ok"]:
                 raise RuntimeError(f"run {r.key} failed: {None if got is None else got.get('error')}; see "
-                                   f"its file in ceiling_runs/ (rerun the study to retry it)")
+                                   f"its file in runs/ceiling/ (rerun the study to retry it)")
             recs.append(got["result"])
     return recs
 
@@ -158,7 +158,7 @@ def table_rows(args, res, runs_):
 
 
 def parse_args(argv=None):
-    ap = cli.parser(__doc__, workers=True)
+    ap = cli.parser(__doc__, workers=True, runs="runs/ceiling")
     ap.set_defaults(workers=1)
     ap.add_argument("--tasks", default=",".join(TASKS), help="comma-separated task names")
     ap.add_argument("--split", choices=("valid", "test"), default="valid",
@@ -211,7 +211,7 @@ def run_study(args):
     out = Path(args.out)
     seeds = list(SPLITS[args.split][: args.n])
     todo = runs(args, seeds)
-    res = run_sweep(todo, episode, out / "ceiling_runs", workers=args.workers, desc="ceiling episodes",
+    res = run_sweep(todo, episode, Path(args.runs), workers=args.workers, desc="ceiling episodes",
                     **backend_kwargs(args))
     rows, dump = table_rows(args, res, todo)
     name = "ceiling" if args.split == "test" else "ceiling_valid"

@@ -41,7 +41,7 @@ def main(argv=None):
     from tissue_env.evaluation import VALID_SEEDS, t_interval
     from tissue_env.sweep import Run, backend_kwargs, run_sweep
 
-    ap = cli.parser(__doc__, workers=True, sweep=True)
+    ap = cli.parser(__doc__, workers=True, sweep=True, runs="runs/family_choice")
     ap.add_argument("--models", default="models/zoo")
     ap.add_argument("--valid", type=int, default=30, help="validation seeds (the first N of VALID_SEEDS)")
     ap.add_argument("--tasks", default=",".join(TASKS))
@@ -53,7 +53,7 @@ def main(argv=None):
                 {"task": t, "agent": lab, "label": lab, "model": d, "model_sha": model_sha(d), "test": args.valid,
                  "split": "valid"})
             for t in tasks for lab, dirs in sorted(found.get(t, {}).items()) for d in dirs]
-    res = run_sweep(todo, evaluate_one, Path(args.out) / "family_choice_runs", workers=args.workers,
+    res = run_sweep(todo, evaluate_one, Path(args.runs), workers=args.workers,
                     desc="validation", match=("model_sha",), **backend_kwargs(args))
     rows, chosen, js = [], {}, {"command": args.command, "valid_seeds": [VALID_SEEDS[0], VALID_SEEDS[args.valid - 1]],
                                 "scores": {}}

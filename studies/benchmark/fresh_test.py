@@ -17,7 +17,7 @@ and reference baselines, each run once on the first ``--n`` of
 ``TEST2_SEEDS`` at the reference fidelity.  Paired differences against the
 best constant and the reference are seed by seed (95 % t intervals), as the
 leaderboard's; score 0 = no therapy, 1 = the reference.  Each (task, agent)
-is a run of ``tissue_env.sweep`` (results/fresh_test_runs/, keyed by the
+is a run of ``tissue_env.sweep`` (runs/fresh_test/, keyed by the
 model's fingerprint), so the study resumes.  Writes
 results/fresh_test.{md,json}.
 """
@@ -93,7 +93,7 @@ def first_set(results, task, agents):
 
 
 def parse_args(argv=None):
-    ap = cli.parser(__doc__, workers=True, sweep=True)
+    ap = cli.parser(__doc__, workers=True, sweep=True, runs="runs/fresh_test")
     ap.add_argument("--tasks", default="toxicity", help=f"comma-separated, of {','.join(TASKS)} (default: toxicity)")
     ap.add_argument("--n", type=int, default=100, help=f"patients: the first N of TEST2_SEEDS (1..{len(TEST2_SEEDS)})")
     ap.add_argument("--models", default="models/zoo", help="trained models (python -m tissue_env.training.zoo)")
@@ -116,7 +116,7 @@ def main(argv=None):
     out = Path(args.out)
     todo = runs(args.tasks, args.n, args.discrimination, args.models)
     c0 = time.time()
-    res = run_sweep(todo, evaluate_one, out / "fresh_test_runs", workers=args.workers, desc="fresh test",
+    res = run_sweep(todo, evaluate_one, Path(args.runs), workers=args.workers, desc="fresh test",
                     match=("model_sha",), **backend_kwargs(args))
     wall = time.time() - c0
     rows, failed = [], []

@@ -21,7 +21,7 @@ policy and the oracle.  Trained agents: every model under ``--models``
 row per algorithm (the mean over its training seeds, episode by episode, so
 that the paired difference is that of the algorithm) and one per training
 seed.  Each (task, agent) is a run of ``tissue_env.sweep``
-(results/leaderboard_runs/): an interrupted leaderboard resumes, and a
+(runs/leaderboard/): an interrupted leaderboard resumes, and a
 retrained model (another final.zip: its fingerprint is in the run's config,
 :func:`model_sha`) is evaluated again instead of reusing the old result.  Writes
 results/leaderboard.{md,json,png} and results/learning_curves.png.
@@ -484,7 +484,7 @@ def plot_board(rows, path):
 
 def parse_args(argv=None):
     """The leaderboard's command line (``--help``); unknown tasks refused."""
-    ap = cli.parser(__doc__, workers=True, sweep=True)
+    ap = cli.parser(__doc__, workers=True, sweep=True, runs="runs/leaderboard")
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--test", type=int, default=100, help="test seeds (the first N of TEST_SEEDS)")
     ap.add_argument("--models", default="models/zoo", help="trained models (python -m tissue_env.training.zoo)")
@@ -559,7 +559,7 @@ def report_head(args, tasks, rows, wall, zoo_models):
         "training seeds' returns seed by seed (its extinct / failed counts are over all its seeds' episodes); "
         "`*_sN` rows are the single training seeds. "
         f"Evaluation wall time of the runs done in this call: {wall / 60:.1f} min; each run's own in "
-        "results/leaderboard_runs/. Training wall times come from the training runs (models/zoo/*/*/final.json), "
+        "runs/leaderboard/. Training wall times come from the training runs (models/zoo/*/*/final.json), "
         "which shared the 2 cores with other runs: they state the budget, they are not benchmarks.")
     return lines + ["", "## Headline", "",
                     "The trained row is the protocol's agent: per task the family chosen on validation patients "
@@ -622,7 +622,7 @@ def main(argv=None):
     out = Path(args.out)
     todo = runs(tasks, args.test, args.discrimination, args.models, args.scripted_only)
     c0 = time.time()
-    res = run_sweep(todo, evaluate_one, out / "leaderboard_runs", workers=args.workers, desc="leaderboard",
+    res = run_sweep(todo, evaluate_one, Path(args.runs), workers=args.workers, desc="leaderboard",
                     match=("model_sha",), **backend_kwargs(args))
     wall = time.time() - c0
     zoo_models = {} if args.scripted_only else models(args.models)

@@ -53,10 +53,10 @@ CT = CellType(a0=1.0, p0=3.8, K=1.0, gamma=1.0, v0=0.05, Dr=1.0)
 class Sweeps:
     """Where and how the parts run their sweeps (from the command line)."""
 
-    runs: Path = ROOT / "results" / "wp_runs"
+    runs: Path = ROOT / "runs" / "work_precision"
     workers: int = 2
     backend: dict = field(default_factory=dict)
-    fig3_runs: Path = ROOT / "results" / "fig3_runs"
+    fig3_runs: Path = ROOT / "runs" / "fig3"
 
     def __call__(self, runs, fn, desc):
         return run_sweep(runs, fn, self.runs, workers=self.workers, desc=desc, **self.backend)
@@ -427,7 +427,7 @@ def load_text(meta):
 
 
 def parse_args(argv=None):
-    ap = cli.parser(__doc__, workers=True, sweep=True)
+    ap = cli.parser(__doc__, workers=True, sweep=True, runs="runs/work_precision")
     ap.add_argument("--part", choices=["dt", "active", "sampler", "predictors", "size", "all"], default="all")
     ap.add_argument("--quick", action="store_true")
     return cli.parse(ap, SCRIPT, argv)
@@ -436,7 +436,7 @@ def parse_args(argv=None):
 def run_study(args):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    sweep = Sweeps(runs=out / "wp_runs", workers=args.workers, backend=backend_kwargs(args))
+    sweep = Sweeps(runs=Path(args.runs), workers=args.workers, backend=backend_kwargs(args))
     path = out / "work_precision.json"
     saved = json.loads(path.read_text()) if path.exists() else {"rows": [], "meta": {}}
     parts = ["dt", "active", "sampler", "predictors", "size"] if args.part == "all" else [args.part]
@@ -454,7 +454,7 @@ def run_study(args):
     path.write_text(json.dumps(saved, indent=1, default=float))
     rows, meta = saved["rows"], saved["meta"]
     lines = report.header("Work-precision: error against run time", args.command,
-                          "Parts are kept in results/work_precision.json, runs in results/wp_runs/.  Load average "
+                          f"Parts are kept in results/work_precision.json, runs in {args.runs}/.  Load average "
                           "(1 min) before and after each part: " + load_text(meta) + ".  Setups, references and "
                           "sampling errors: the module's docstring (studies/numerics/work_precision.py).")
     lines += [f"## 1. dt, deterministic (v0 = 0, 100 cells, 2 time units; reference dt = 1e-5; guard's dt "

@@ -2,7 +2,7 @@
 candidate policy (the scripted ones, the behaviour policies, and each
 offline learner) is run on the test patients (the first ``--n-test`` of
 ``TEST_SEEDS``, at the datasets' ``faster`` fidelity; episodes cached in
-results/offline_runs/), and each dataset's off-policy estimates (FQE,
+runs/offline/), and each dataset's off-policy estimates (FQE,
 PDIS, WIS, DR) of the candidates' values are compared with those true
 values: error, RMSE, and the rank correlation across candidates.  Writes
 results/offline.json and results/offline.md.  Nothing here chooses
@@ -149,7 +149,7 @@ def fmt(iv):
 
 
 def parse_args(argv=None):
-    ap = parser(__doc__, workers=True)
+    ap = parser(__doc__, workers=True, runs="runs/offline")
     ap.add_argument("--root", default="data/offline")
     ap.add_argument("--models", default="models/offline")
     ap.add_argument("--manifest", default="results/offline_manifest.json",
@@ -167,7 +167,7 @@ def main(argv=None):
 
 def run_study(args):
     out = Path(args.out)
-    runs = out / "offline_runs"
+    runs = Path(args.runs)
     seeds = list(bench.TEST_SEEDS[: args.n_test])
     old = json.loads((out / "offline.json").read_text()) if (out / "offline.json").exists() else {}
     report = {"schema": "tissue_env.offline_report/1", "command": args.command, "n_test": len(seeds),

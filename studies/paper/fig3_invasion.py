@@ -13,7 +13,7 @@ table gives the mean and 95 % t-interval over replicates, "significant" when
 the interval excludes 0.  The a0, p0 and neutral mutants are also run in the
 cellGPU convention (K and gamma doubled) to show whether the figure changes.
 
-Each replicate is one run of the sweep runner: results/fig3_runs/<key>.json
+Each replicate is one run of the sweep runner: runs/fig3/<key>.json
 is written as it finishes, so an interrupted study resumes where it stopped.
 Writes results/fig3_invasion.{md,csv,png}.
 """
@@ -78,7 +78,7 @@ def key(cfg, rep):
 
 
 def parse_args(argv=None):
-    ap = cli.parser(__doc__, workers=True, sweep=True)
+    ap = cli.parser(__doc__, workers=True, sweep=True, runs="runs/fig3")
     ap.add_argument("--n0", type=int, default=1024)
     ap.add_argument("--reps", type=int, default=10)
     ap.add_argument("--time", type=float, default=100.0)
@@ -96,7 +96,7 @@ def run_study(args):
                 groups.append(dict(convention=conv, phase=phase, mutant=m, n0=args.n0, time=args.time))
     runs = [Run(key(g, r), g, seed=r) for g in groups for r in range(args.reps)]
     c0 = time.perf_counter()
-    res = run_sweep(runs, one_run, out / "fig3_runs", workers=args.workers, desc="fig3 invasions",
+    res = run_sweep(runs, one_run, Path(args.runs), workers=args.workers, desc="fig3 invasions",
                     **backend_kwargs(args))
     el = time.perf_counter() - c0
     rows, curves, failed = [], {}, []
@@ -142,7 +142,7 @@ def run_study(args):
         f"area coupling (lam = 1, r0 = 0 for residents), exact sampler, dt = 0.01, {args.reps} replicates "
         f"to t = {args.time:g}; s = slope of ln(f/(1-f)) over 0.02 < f < 0.98 per replicate, mean +- 95 % "
         f"t-interval. Median wall time per run {med_wall:.1f} s (1 process per core, 2 cores); this call "
-        f"{el:.0f} s (finished runs are reused from results/fig3_runs/).")
+        f"{el:.0f} s (finished runs are reused from {args.runs}/).")
     if failed:
         lines += [f"Failed runs ({len(failed)}): " + "; ".join(f"{k}: {e}" for k, e in failed[:5]), ""]
     for conv in ("paper", "cellgpu"):

@@ -2,7 +2,7 @@
 
     python -m studies.paper.mixture_vs_invasion [--n0 1024] [--reps 4]
 
-Run after python -m studies.paper.fig3_invasion (it reads results/fig3_runs/).  Mutant
+Run after python -m studies.paper.fig3_invasion (it reads runs/fig3/).  Mutant
 a0_m = 0.9 in the solid (p0 = 3.3) and liquid (4.0) residents.  The estimate
 s_gap = lam (<a_m - a0_m> - <a_r - a0_r>) is computed in five settings that
 change one thing at a time:
@@ -74,6 +74,7 @@ def invasion_gap(run_dir, phase, n0, lam, a0_m, a0_r):
 
 def parse_args(argv=None):
     ap = cli.parser(__doc__)
+    ap.add_argument("--fig3-runs", default="runs/fig3", help="the Fig. 3 study's runs (default: runs/fig3)")
     ap.add_argument("--n0", type=int, default=1024)
     ap.add_argument("--reps", type=int, default=4)
     return cli.parse(ap, SCRIPT, argv)
@@ -83,7 +84,7 @@ def run_study(args):
     c0 = time.perf_counter()
     lines = report.header("Mixture against invasion: where the no-growth prediction goes wrong", args.command,
                           f"N0 = {args.n0}, mutant a0_m = 0.9, paper convention; static settings: {args.reps} "
-                          f"tissues x 30 samples; invasions: the Fig. 3 runs (results/fig3_runs).  Entries: "
+                          f"tissues x 30 samples; invasions: the Fig. 3 runs ({args.fig3_runs}).  Entries: "
                           f"lam (<a_m - a0_m> - <a_r - a0_r>) +- s.e.")
     lines += ["| resident | 1. mixture 50-50 | 2. mixture f = 0.1 | 3. static droplet f = 0.1 | "
               "4. inside the growing invasion | 5. invasion s |", "|---|---|---|---|---|---|"]
@@ -97,7 +98,7 @@ def run_study(args):
                          .build(seed=200 + r), *args_g)
         d10 = static_gap(lambda r, res=res, mut=mut: Invasion(n0=args.n0, resident=res, mutant=mut, f0=0.1)
                          .build(seed=300 + r), *args_g)
-        g, gse, s, sse = invasion_gap(Path(args.out) / "fig3_runs", phase, args.n0, res.lam, mut.a0, res.a0)
+        g, gse, s, sse = invasion_gap(Path(args.fig3_runs), phase, args.n0, res.lam, mut.a0, res.a0)
         lines.append(f"| {phase} (p0 = {res.p0:g}) | {m50[0]:+.4f} +- {m50[1]:.4f} | {m10[0]:+.4f} +- {m10[1]:.4f} | "
                      f"{d10[0]:+.4f} +- {d10[1]:.4f} | {g:+.4f} +- {gse:.4f} | {s:+.4f} +- {sse:.4f} |")
         report.say(lines[-1])

@@ -25,7 +25,7 @@ every run to t = ``--time`` (or until the mutant is extinct or fixed).  Three ex
 
 s per run: least-squares slope of ln(f/(1-f)) over records with 0.02 < f < 0.98 (as Fig. 3).  s(N) of each
 start geometry is fitted as s = A N^alpha (scipy curve_fit on the replicates, weighted by each size's spread;
-95 % t-interval of alpha).  Each run is one run of the sweep runner (results/size_scaling_runs/<key>.json, every
+95 % t-interval of alpha).  Each run is one run of the sweep runner (runs/size_scaling/<key>.json, every
 setting in the key), so an interrupted study resumes.  Writes results/size_scaling.{md,csv,png}.
 """
 from __future__ import annotations
@@ -283,7 +283,7 @@ def parse_args(argv=None):
     :param argv: the arguments (None: the process's).
     :returns: the parsed arguments (``sizes`` and ``fractions`` as lists).
     """
-    ap = cli.parser(__doc__, workers=True, sweep=True)
+    ap = cli.parser(__doc__, workers=True, sweep=True, runs="runs/size_scaling")
     ap.add_argument("--sizes", default="64,128,256,512,1024,2048,4096", help="tissue sizes N0 (comma-separated)")
     ap.add_argument("--fractions", default="0.025,0.05,0.1,0.2,0.4", help="droplet f0 at --f-n0 (comma-separated)")
     ap.add_argument("--f-n0", type=int, default=1024, help="N0 of the f0 series (default 1024)")
@@ -320,7 +320,7 @@ def run_study(args):
     groups = design(args)
     runs = [Run(key(g, r), g, seed=r) for g in groups for r in range(reps_for(args, g["n0"]))]
     c0 = time.perf_counter()
-    res = run_sweep(runs, one_run, out / "size_scaling_runs", workers=args.workers, desc="size scaling",
+    res = run_sweep(runs, one_run, Path(args.runs), workers=args.workers, desc="size scaling",
                     **backend_kwargs(args))
     el = time.perf_counter() - c0
     rows, per_run, failed, walls = [], {}, [], []
@@ -387,7 +387,7 @@ def run_study(args):
         f"({sum(w for _, w in walls) / 60:.0f} min of run time in all), one process "
         f"(--workers {args.workers}) on a machine shared with another long study; median wall time per run "
         + ", ".join(f"{w:.1f} s at {n}" for n, w in wall_by_n.items())
-        + f"; this call {el:.0f} s (finished runs are reused from {out.name}/size_scaling_runs/).")
+        + f"; this call {el:.0f} s (finished runs are reused from {args.runs}/).")
     if failed:
         lines += [f"Failed runs ({len(failed)}): " + "; ".join(f"{k}: {e}" for k, e in failed[:5]), ""]
 

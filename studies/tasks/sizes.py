@@ -11,7 +11,7 @@ mean over their training seeds, seed by seed).
 
 Patients: the first ``--n`` of the split's seeds, the same patient seeds at every size
 (``valid`` while the tasks' sizes are examined; ``test`` once, for the task cards).  One sweep
-run per (task, size, policy) in ``<out>/sizes_runs/`` (resumable).  Writes
+run per (task, size, policy) in ``runs/sizes/`` (``--runs``) (resumable).  Writes
 ``<out>/sizes.md`` (split ``test``) or ``<out>/sizes_valid.md`` and the records beside it:
 per task and size the mean return [95 % t interval] of each policy, reference - best constant
 (paired, seed by seed: does the task still discriminate at that size with the transferred
@@ -108,7 +108,7 @@ def table_rows(args, res, todo):
         out = res.get(r.key)
         if out is None or not out["ok"]:
             raise RuntimeError(f"run {r.key} failed: {None if out is None else out.get('error')}; see its file in "
-                               f"sizes_runs/ (rerun the study to retry it)")
+                               f"runs/sizes/ (rerun the study to retry it)")
         if r.config["policy"] == "trained":
             trained.setdefault((r.config["task"], r.config["n0"]), []).append(out["result"]["records"])
         else:
@@ -136,7 +136,7 @@ def table_rows(args, res, todo):
 
 
 def parse_args(argv=None):
-    ap = cli.parser(__doc__, workers=True)
+    ap = cli.parser(__doc__, workers=True, runs="runs/sizes")
     ap.set_defaults(workers=1)
     ap.add_argument("--tasks", default=",".join(THERAPY_TASKS), help="comma-separated task names")
     ap.add_argument("--sizes", default=",".join(str(n) for n in TASK_SIZES), help="comma-separated n0")
@@ -167,7 +167,7 @@ def main(argv=None):
     args = parse_args(argv)
     out = Path(args.out)
     todo = runs(args)
-    res = run_sweep(todo, episodes, out / "sizes_runs", workers=args.workers, desc="size runs",
+    res = run_sweep(todo, episodes, Path(args.runs), workers=args.workers, desc="size runs",
                     **backend_kwargs(args))
     rows, dump = table_rows(args, res, todo)
     name = "sizes" if args.split == "test" else "sizes_valid"

@@ -10,7 +10,7 @@ and run time.  Writes results/therapy_screen.{md,png}.
 Scene: n0 = 100, solid resident, a0 = 0.8 mutant, droplet f0 = 0.2, area
 coupling; therapies raise_a0 (a0 + 0.4 dose) and lower_p0 (p0 - 0.4 dose),
 selectivity 0.9.  Each invasion is a run of ``tissue_env.sweep``
-(results/screen_runs/), so the screen resumes.
+(runs/screen/), so the screen resumes.
 """
 from __future__ import annotations
 
@@ -64,7 +64,7 @@ def part_screen(args, out):
     runs = [Run(f"screen_{'_'.join(f'{x:g}' for x in d)}_r{r}", {"doses": list(d), "t_end": 100.0}, seed=500 + r)
             for _, _, d in points for r in range(args.screen_reps)]
     c0 = time.perf_counter()
-    res = run_sweep(runs, screen_invasion, out / "screen_runs", workers=args.workers, desc="screen invasions",
+    res = run_sweep(runs, screen_invasion, Path(args.runs), workers=args.workers, desc="screen invasions",
                     **backend_kwargs(args))
     # predictors
     mf = agents.MeanField(cfg, levels=5)
@@ -142,7 +142,7 @@ def part_screen(args, out):
 
 
 def main(argv=None):
-    ap = cli.parser(__doc__, workers=True, sweep=True)
+    ap = cli.parser(__doc__, workers=True, sweep=True, runs="runs/screen")
     ap.add_argument("--screen-reps", type=int, default=10)
     args = cli.parse(ap, SCRIPT, argv)
     out = Path(args.out)

@@ -2,7 +2,7 @@
 only (Optuna, TPE sampler, resumable).
 
     python -m tissue_env.training.tune --task hidden --family PPO-norm [--trials 20] [--budget 100000]
-        [--valid 30] [--out models/tune]
+        [--valid 30] [--out runs/tune]
 
 A trial samples hyper-parameters (:func:`space`), trains one zoo run
 (tissue_env.training.zoo.train_one: training patients, the training
@@ -187,7 +187,7 @@ def main(argv=None):
     """
     from tissue_env.training import zoo
 
-    ap = cli.parser(__doc__, out="models/tune")
+    ap = cli.parser(__doc__, out="runs/tune")
     ap.add_argument("--task", required=True, choices=list(zoo.TASKS))
     ap.add_argument("--family", required=True, choices=["PPO", "PPO-norm", "SAC", "RecurrentPPO"])
     ap.add_argument("--trials", type=int, default=20)

@@ -3,7 +3,7 @@ therapy task, several training seeds each, resumably (one sweep run per
 (task, algorithm, seed), and inside a run from its last checkpoint).
 
     python -m tissue_env.training.zoo [--tasks resistance,hidden] [--algos PPO,SAC] [--seeds 0,1,2]
-        [--scale 1.0] [--long] [--workers 2] [--out models/zoo]
+        [--scale 1.0] [--long] [--workers 2] [--out models/zoo] [--state runs/zoo]
 
 Protocol (the leaderboard's, tissue_env.evaluation): training episodes draw their
 patients from the training split only (the env option ``patients="train"``),
@@ -30,9 +30,13 @@ Each run writes ``<out>/<task>/<label>_s<seed>/final.zip`` and ``final.json``
 (algorithm, env id, its fidelity, observation and action spaces, training
 and validation seeds, budget, hyper-parameters, torch threads, wall time,
 commit, the learning curve, the chosen checkpoint); ``agents.load_sb3``
-reads both and refuses an env whose spaces differ.  While it runs,
+reads both and refuses an env whose spaces differ.  While it runs, its
+resumable state lives apart from the models, in
+``<state>/<task>/<label>_s<seed>/`` (``--state``, default ``runs/zoo``, the
+repository's folder of unfinished work: docs/studies.md):
 ``checkpoints/`` holds a checkpoint per curve point and ``progress.json`` the
-curve so far: a stopped run continues from there (:class:`ZooRun`: every file
+curve so far, and the sweep's records of finished runs are in
+``<state>/records/``; a stopped run continues from there (:class:`ZooRun`: every file
 written to a temporary name and renamed, ``progress.json`` last, so a kill at
 any point leaves a run that resumes; a corrupt checkpoint falls back to the one
 before it).  One process per ``--out`` and per run folder: a second one is
@@ -184,13 +188,15 @@ def train_one(config, seed):
         return train_self_play(config, seed)
     from tissue_env._files import folder_lock
 
-    out = Path(config["out"]) / config["task"] / f"{config.get('label', config['algo'])}_s{seed}"
+    name = Path(config["task"]) / f"{config.get('label', config['algo'])}_s{seed}"
+    out = Path(config["out"]) / name
     with folder_lock(out, "the zoo run"):
-        return _train_one(config, seed, out)
+        return _train_one(config, seed, out, Path(config.get("state") or config["out"]) / name)
 
 
-def _train_one(config, seed, out):
-    """A zoo run in its locked folder: read back if finished, else train (resuming) and write its files."""
+def _train_one(config, seed, out, state):
+    """A zoo run in its locked folder ``out``, its unfinished files in ``state`` (``out`` itself when the
+    config names no ``state``): read back if finished, else train (resuming) and write its files."""
     from tissue_env.training import torch_threads
 
     spec = _run_spec(config, seed)
@@ -198,11 +204,12 @@ def _train_one(config, seed, out):
         tmp.unlink(missing_ok=True)
     done = _finished(out, config, seed, spec["want"], spec["norm"])
     if done is not None:   # finished before (its sweep result lost): the leftovers of its last steps go
-        (out / "progress.json").unlink(missing_ok=True)
-        shutil.rmtree(out / "checkpoints", ignore_errors=True)
+        (state / "progress.json").unlink(missing_ok=True)
+        shutil.rmtree(state / "checkpoints", ignore_errors=True)
+        _drop_empty(state, out)
         return {k: done[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
     threads = torch_threads()
-    run = ZooRun(out, spec["Algo"], spec["env_id"], list(VALID_SEEDS[:CURVE_SEEDS]), spec["norm"])
+    run = ZooRun(out, spec["Algo"], spec["env_id"], list(VALID_SEEDS[:CURVE_SEEDS]), spec["norm"], state)
     model, stop = _learn(run, spec, seed)
     selected, stem = _select(run, config)
     return _finish(run, out, spec, seed, model, stop, selected, stem, threads)
@@ -320,10 +327,22 @@ def _finish(run, out, spec, seed, model, stop, selected, stem, threads):
     write_json(out / "final.json", meta, indent=1)   # the run is finished from here on (_finished)
     run.progress.unlink(missing_ok=True)
     shutil.rmtree(run.ckpt, ignore_errors=True)
+    _drop_empty(run.state, out)
     return {k: meta[k] for k in ("algo", "task", "seed", "timesteps", "wall_s", "curve")} | {"model": str(out)}
 
 
-def runs(tasks, algos, seeds, scale, out):
+def _drop_empty(state, out):
+    """Remove a finished run's state folder (and its task folder) once empty, unless it is the model's."""
+    for folder in (state, state.parent):
+        if folder.resolve() in (out.resolve(), out.parent.resolve()):
+            return
+        try:
+            folder.rmdir()
+        except OSError:   # not empty (another run's state, a leftover): kept
+            return
+
+
+def runs(tasks, algos, seeds, scale, out, state=None):
     """One run per (task, algorithm, seed); a budget other than BUDGET (``scale`` != 1) is its own agent,
     labelled e.g. ``PPOx4`` (its own models and results, next to the 1x ones).  Each config says
     ``curve_split: "valid"`` and :func:`main` matches on it: a stored result of a run trained before the
@@ -335,18 +354,20 @@ def runs(tasks, algos, seeds, scale, out):
     :param seeds: training seeds.
     :param scale: the budget's multiple of :data:`BUDGET`.
     :param out: the models' folder.
+    :param state: the folder of the runs' unfinished state (None: inside each run's model folder).
     :returns: the sweep's runs.
     """
     from tissue_env.sweep import Run
 
+    where = {"out": str(out)} | ({} if state is None else {"state": str(state)})
     tag = "" if scale == 1 else f"x{scale:g}"
     return [Run(f"{t}-{a}{tag}-s{s}", {"task": t, "algo": a, "label": f"{a}{tag}",
                                          "timesteps": int(BUDGET[a] * scale), "curve_split": "valid",
-                                         "out": str(out)}, s)
+                                         **where}, s)
             for t in tasks for a in PLAN[t] if a in algos for s in seeds]
 
 
-def plan(tasks, algos, seeds, scale, out):
+def plan(tasks, algos, seeds, scale, out, state=None):
     """The runs of one call: :func:`runs` at ``scale``, and at scale 1 also the :data:`SCALED` agents.
 
     :param tasks: task names.
@@ -354,18 +375,19 @@ def plan(tasks, algos, seeds, scale, out):
     :param seeds: training seeds.
     :param scale: the budget's multiple.
     :param out: the models' folder.
+    :param state: the folder of the runs' unfinished state (None: inside each run's model folder).
     :returns: the sweep's runs.
     """
-    todo = runs(tasks, algos, seeds, scale, out)
+    todo = runs(tasks, algos, seeds, scale, out, state)
     if scale == 1:
-        todo += [r for t, a, k in SCALED if t in tasks and a in algos for r in runs([t], [a], seeds, k, out)]
+        todo += [r for t, a, k in SCALED if t in tasks and a in algos for r in runs([t], [a], seeds, k, out, state)]
     return todo
 
 
 DEFAULT_ALGOS = "PPO,SAC,RecurrentPPO,SelfPlayPPO,PPO-norm"
 
 
-def long_runs(tasks, seeds, out, choice=FAMILY_CHOICE):
+def long_runs(tasks, seeds, out, choice=FAMILY_CHOICE, state=None):
     """The long runs: per task the family of ``choice`` (results/family_choice.json), labelled
     ``<algo>-long``, trained until :func:`flat` between ``LONG["min_steps"]`` and ``LONG["max_steps"]``.
 
@@ -373,10 +395,12 @@ def long_runs(tasks, seeds, out, choice=FAMILY_CHOICE):
     :param seeds: training seeds.
     :param out: the models' folder.
     :param choice: the family choice's JSON.
+    :param state: the folder of the runs' unfinished state (None: inside each run's model folder).
     :returns: the sweep's runs, seed-major.
     """
     from tissue_env.sweep import Run
 
+    where = {"out": str(out)} | ({} if state is None else {"state": str(state)})
     chosen = json.loads(Path(choice).read_text())["chosen"]
     missing = [t for t in tasks if t not in chosen]
     if missing:
@@ -384,7 +408,7 @@ def long_runs(tasks, seeds, out, choice=FAMILY_CHOICE):
     return [Run(f"{t}-{chosen[t]}{LONG_SUFFIX}-s{s}", {"task": t, "algo": chosen[t], "label": chosen[t] + LONG_SUFFIX,
                                                 "timesteps": LONG["max_steps"], "min_steps": LONG["min_steps"],
                                                 "every": LONG["every"], "rescore": LONG["rescore"],
-                                                "out": str(out)}, s)
+                                                **where}, s)
             for s in seeds for t in tasks]   # seed-major: every task gets its first seeds early
 
 
@@ -397,6 +421,8 @@ def main(argv=None):
     from tissue_env.sweep import backend_kwargs, run_sweep
 
     ap = cli.parser(__doc__, out="models/zoo", workers=True, sweep=True)
+    ap.add_argument("--state", default="runs/zoo",
+                    help="folder of the unfinished runs' checkpoints and the sweep's records (default: runs/zoo)")
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--algos", default=DEFAULT_ALGOS)
     ap.add_argument("--seeds", default=None, help="training seeds (default 0,1,2; with --long LONG_SEEDS)")
@@ -410,14 +436,15 @@ def main(argv=None):
         raise SystemExit(f"--tasks: {bad} unknown; allowed: {list(PLAN)}")
     seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else None
     if args.long:
-        todo = long_runs(tasks, seeds or LONG_SEEDS, args.out)
+        todo = long_runs(tasks, seeds or LONG_SEEDS, args.out, state=args.state)
     else:
-        todo = plan(tasks, args.algos.split(","), seeds or [0, 1, 2], args.scale, args.out)
+        todo = plan(tasks, args.algos.split(","), seeds or [0, 1, 2], args.scale, args.out, args.state)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from tissue_env._files import folder_lock
 
-    with folder_lock(args.out, f"the zoo's --out ({SCRIPT})"):   # a second zoo on it is refused, not shared
-        res = run_sweep(todo, train_one, Path(args.out) / "runs", workers=args.workers, desc="training",
+    # a second zoo on either folder is refused, not shared
+    with folder_lock(args.out, f"the zoo's --out ({SCRIPT})"), folder_lock(args.state, f"the zoo's --state ({SCRIPT})"):
+        res = run_sweep(todo, train_one, Path(args.state) / "records", workers=args.workers, desc="training",
                         match=() if args.long else ("curve_split",), **backend_kwargs(args))
     for k, r in sorted(res.items()):
         if "error" in r:

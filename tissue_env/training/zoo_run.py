@@ -56,10 +56,11 @@ class ZooRun:
     Trust (docs/trust.md): the checkpoints are SB3 zips and pickles (VecNormalize, replay buffer), which
     run code when loaded: a run folder is this package's own working state and must be trusted."""
 
-    def __init__(self, out, Algo, env_id, seeds, norm):
+    def __init__(self, out, Algo, env_id, seeds, norm, state=None):
         self.out, self.Algo, self.env_id, self.seeds, self.norm = out, Algo, env_id, seeds, norm
-        self.ckpt = out / "checkpoints"
-        self.progress = out / "progress.json"
+        self.state = out if state is None else state   # where the unfinished run's files live
+        self.ckpt = self.state / "checkpoints"
+        self.progress = self.state / "progress.json"
         self.curve, self.wall, self.resumes = [], 0.0, []
         self.started = time.perf_counter()
         saved = self._read_progress()
