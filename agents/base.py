@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from tissue_env._checks import invalid
 from tissue_env.envs.codec import ActionCodec
 from tissue_env.envs.config import TherapyConfig
 from tissue_env.envs.layout import obs_layout
@@ -57,8 +58,7 @@ class Agent:
 
     def __init__(self, config: TherapyConfig):
         if not isinstance(config, TherapyConfig):
-            raise ValueError(f"config = {config!r} is invalid; allowed: the env's TherapyConfig "
-                             f"(env.unwrapped.config)")
+            raise invalid('config', config, "the env's TherapyConfig (env.unwrapped.config)")
         if config.observation == "image":
             raise ValueError("config.observation = 'image': scripted agents read the summary vector; "
                              "allowed: 'vector' or 'dict' (they use obs['vector'])")

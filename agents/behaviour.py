@@ -73,8 +73,7 @@ class Behaviour(Agent):
         w = np.full(len(self.clinicians), 1.0 / len(self.clinicians)) if weights is None else \
             np.asarray(weights, np.float64)
         if w.shape != (len(self.clinicians),) or not np.all(np.isfinite(w)) or w.min() < 0 or w.sum() <= 0:
-            raise ValueError(f"weights = {weights!r} is invalid; allowed: {len(self.clinicians)} numbers >= 0, "
-                             f"not all 0")
+            raise invalid('weights', weights, f'{len(self.clinicians)} numbers >= 0, not all 0')
         self.weights = w / w.sum()
         if not (np.isfinite(sigma) and sigma >= 0):
             raise invalid("sigma", sigma, "a finite number >= 0")

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tissue_env._checks import invalid
 from tissue_env._files import ModelFileError
 from tissue_env._files import check_model_zip as _check_zip
 
@@ -70,7 +71,7 @@ def algorithm(name, where="algo"):
     err = ModelFileError if where != "algo" else ValueError
     allowed = "an algorithm of stable_baselines3 (PPO, SAC, ...) or of sb3_contrib (RecurrentPPO, ...)"
     if not isinstance(name, str) or not name.isidentifier() or name.startswith("_"):
-        raise err(f"{where} = {name!r} is invalid; allowed: {allowed}")
+        raise invalid(where, name, allowed, error=err)
     import stable_baselines3 as sb3
 
     cls = getattr(sb3, name, None)
@@ -127,7 +128,7 @@ def check_stats(stats, shape, where):
     """The statistics as NormalizedObservations takes them (float64 arrays of ``shape``, finite, var >= 0,
     epsilon and clip_obs finite and > 0), or ModelFileError naming ``where`` they came from."""
     if not isinstance(stats, dict):
-        raise ModelFileError(f"{where} = {stats!r:.80} is invalid; allowed: an object with {list(STATS_KEYS)}")
+        raise invalid(where, stats, f'an object with {list(STATS_KEYS)}', width=80, error=ModelFileError)
     unknown = sorted(set(stats) - set(STATS_KEYS))
     if unknown or "mean" not in stats or "var" not in stats:
         raise ModelFileError(f"{where}: keys {sorted(stats)} are invalid; allowed: 'mean' and 'var', optionally "
@@ -151,7 +152,7 @@ def check_stats(stats, shape, where):
         v = stats.get(k, default)
         ok = isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool)
         if not (ok and math.isfinite(v) and v > 0):
-            raise ModelFileError(f"{where}.{k} = {v!r} is invalid; allowed: a finite number > 0")
+            raise invalid(f'{where}.{k}', v, 'a finite number > 0', error=ModelFileError)
         out[k] = float(v)
     return out
 
@@ -227,7 +228,7 @@ def _rl_zoo_algorithm(p):
     where, args = got
     name = args.get("algo")
     if name not in RL_ZOO_ALGOS:
-        raise ModelFileError(f"{where}: algo = {name!r} is invalid; allowed: one of RL Zoo's {sorted(RL_ZOO_ALGOS)}")
+        raise invalid(f'{where}: algo', name, f"one of RL Zoo's {sorted(RL_ZOO_ALGOS)}", error=ModelFileError)
     return algorithm(RL_ZOO_ALGOS[name], f"{where}: algo")
 
 

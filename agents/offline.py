@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tissue_env._checks import invalid
+
 from .loading import ModelFileError
 
 FINAL_KEYS = ("task_id", "learner", "behaviour", "dataset_id", "obs_mean", "obs_std", "obs_dim", "n_actions",
@@ -82,16 +84,16 @@ def _registered(task_id, where):
 
     ours = sorted(k for k in registry if k.startswith("tissue_env/"))
     if not isinstance(task_id, str) or ":" in task_id or task_id not in ours:
-        raise ModelFileError(f"{where}: task_id = {task_id!r:.100} is invalid; allowed: a registered id of "
-                             f"tissue_env ({', '.join(ours)}); a 'module:Id' would import that module and is "
-                             f"never made (docs/trust.md)")
+        raise invalid(f'{where}: task_id', task_id,
+                      f"a registered id of tissue_env ({', '.join(ours)}); a 'module:Id' would import that module "
+                      "and is never made (docs/trust.md)", width=100, error=ModelFileError)
     return task_id
 
 
 def _int(meta, key, lo, hi, where):
     v = meta[key]
     if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-        raise ModelFileError(f"{where}: {key} = {v!r:.80} is invalid; allowed: an integer in [{lo}, {hi}]")
+        raise invalid(f'{where}: {key}', v, f'an integer in [{lo}, {hi}]', width=80, error=ModelFileError)
     return v
 
 
@@ -106,7 +108,7 @@ def _stats(meta, dim, space, where):
         v = meta[key]
         ok = isinstance(v, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
         if not ok:
-            raise ModelFileError(f"{where}: {key} = {v!r:.80} is invalid; allowed: a list of {dim} numbers")
+            raise invalid(f'{where}: {key}', v, f'a list of {dim} numbers', width=80, error=ModelFileError)
         a = np.asarray(v, np.float64)
         if a.shape != (dim,):
             raise ModelFileError(f"{where}: {key} has {a.size} entries; allowed: {dim} (obs_dim, the env's "
@@ -120,8 +122,8 @@ def _stats(meta, dim, space, where):
             rule = "a finite number > 0, at most half the observation space's range (or 1)"
         if bad.any():
             j = int(np.flatnonzero(bad)[0])
-            raise ModelFileError(f"{where}: {key}[{j}] = {a[j]!r} is invalid; allowed: {rule} "
-                                 f"([{low[j]:g}, {high[j]:g}] for entry {j})")
+            raise invalid(f'{where}: {key}[{j}]', a[j],
+                          f'{rule} ([{low[j]:g}, {high[j]:g}] for entry {j})', error=ModelFileError)
         out.append(a.astype(np.float32))
     return out
 
@@ -174,10 +176,10 @@ def _read_final(fj):
         raise ModelFileError(f"{fj}: missing {missing}")
     task = _registered(meta["task_id"], fj)
     if meta["learner"] not in LEARNERS:
-        raise ModelFileError(f"{fj}: learner = {meta['learner']!r:.80} is invalid; allowed: {list(LEARNERS)}")
+        raise invalid(f'{fj}: learner', meta['learner'], f'{list(LEARNERS)}', width=80, error=ModelFileError)
     for k in ("behaviour", "dataset_id"):
         if not isinstance(meta[k], str):
-            raise ModelFileError(f"{fj}: {k} = {meta[k]!r:.80} is invalid; allowed: a string")
+            raise invalid(f'{fj}: {k}', meta[k], 'a string', width=80, error=ModelFileError)
     dim = _int(meta, "obs_dim", 1, 100_000, fj)
     _int(meta, "hidden", 1, MAX_HIDDEN, fj)
     _int(meta, "k", 1, 16, fj)

@@ -102,8 +102,9 @@ class Planner:
         hold = _int("hold", hold, 1)
         tail = _int("tail", tail, 0)
         if tail_policy is not None and not callable(getattr(tail_policy, "predict", None)):
-            raise ValueError(f"tail_policy = {tail_policy!r} is invalid; allowed: None or an agent with SB3's "
-                             f"predict(obs, state, episode_start, deterministic) built for the env's config")
+            raise invalid('tail_policy', tail_policy,
+                          "None or an agent with SB3's predict(obs, state, episode_start, deterministic) "
+                          "built for the env's config")
         candidates = _int("candidates", candidates, 1)
         futures = _int("futures", futures, 1)
         iterations = _int("iterations", iterations, 1)

@@ -155,3 +155,28 @@ def test_best_constants_are_written_whole_where_the_study_says(tmp_path):
     rows = {"toxicity": {"best_constant": [0.2], "chosen_on": "x", "command": "y"}}
     p = write_best_constants(rows, tmp_path / "best_constants.json")
     assert json.loads(p.read_text()) == rows and [q.name for q in tmp_path.iterdir()] == ["best_constants.json"]
+
+
+def _raised_texts(path):
+    """(line, text) of every exception raised in ``path`` whose message is a string built in place."""
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call) and node.exc.args:
+            arg = node.exc.args[0]
+            if isinstance(arg, (ast.JoinedStr, ast.Constant)):
+                yield node.lineno, ast.unparse(arg)
+
+
+def test_a_refused_value_is_worded_in_one_place():
+    """Every "<field> = <value> is invalid; allowed: ..." of the package is built by tissue_env._checks.invalid
+    (one format: the value shown the same way, long values cut the same way), none by hand."""
+    from tissue_env._checks import invalid
+    from tissue_env._files import ModelFileError
+
+    by_hand = [f"{path.relative_to(ROOT)}:{n}: {text[:100]}"
+               for folder in ("tissue_env", "agents") for path in sorted((ROOT / folder).rglob("*.py"))
+               if path.name != "_checks.py"
+               for n, text in _raised_texts(path) if re.search(r" = \{.*is invalid; allowed", text)]
+    assert by_hand == []
+    err = invalid("model.json: algo", "P" * 500, "one of ['PPO']", width=20, why="unknown", error=ModelFileError)
+    assert isinstance(err, ModelFileError)
+    assert str(err) == f"model.json: algo = {('P' * 500)!r:.20} (unknown) is invalid; allowed: one of ['PPO']"

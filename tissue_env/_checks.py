@@ -11,17 +11,23 @@ import numbers
 import numpy as np
 
 
-def invalid(field: str, value, allowed: str, width: int | None = None) -> ValueError:
+def invalid(field: str, value, allowed: str, width: int | None = None, why: str | None = None,
+            error: type[ValueError] = ValueError) -> ValueError:
     """The error for a refused value (the caller raises it).
 
-    :param field: the field's name as the user wrote it (``"TherapyConfig.sampler"``, ``"workers"``).
+    :param field: the field's name as the user wrote it (``"TherapyConfig.sampler"``, ``"workers"``); a
+        value read from a file names the file first (``"<file>: algo"``).
     :param value: the value given.
     :param allowed: what is allowed, in words.
     :param width: None, or the most characters of ``repr(value)`` shown (a long array).
-    :returns: the ValueError naming the field, the value and what is allowed.
+    :param why: None, or what is wrong with it, shown in parentheses after the value (``"dtype object"``).
+    :param error: the class raised: ValueError or a subclass (a file's own error, e.g.
+        :class:`tissue_env._files.ModelFileError`).
+    :returns: the error naming the field, the value and what is allowed.
     """
     shown = show(value) if width is None else f"{value!r:.{width}}"
-    return ValueError(f"{field} = {shown} is invalid; allowed: {allowed}")
+    because = "" if why is None else f" ({why})"
+    return error(f"{field} = {shown}{because} is invalid; allowed: {allowed}")
 
 
 def choice(field: str, value, choices):

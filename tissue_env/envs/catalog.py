@@ -39,8 +39,9 @@ def task_id(task: str) -> str:
     try:
         return env_id(task)
     except ValueError:
-        raise ValueError(f"task = {task!r} is invalid; allowed: {list(THERAPY_TASKS)}, another preset with an id "
-                         f"({sorted(set(ENV_IDS.values()) - set(THERAPY_TASKS))}) or a registered id") from None
+        raise invalid('task', task,
+                      f"{list(THERAPY_TASKS)}, another preset with an id "
+                      f"({sorted(set(ENV_IDS.values()) - set(THERAPY_TASKS))}) or a registered id") from None
 
 
 def task_name(task: str) -> str:

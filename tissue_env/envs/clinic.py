@@ -155,18 +155,16 @@ class Therapy:
         except TypeError:
             sh = ()
         if not sh or not all(isinstance(s, Shift) for s in sh):
-            raise ValueError(f"Therapy({self.name}).shifts = {self.shifts!r} is invalid; allowed: a non-empty "
-                             f"mapping {{param: max_shift}} or tuple of Shift")
+            raise invalid(f'Therapy({self.name}).shifts', self.shifts,
+                          'a non-empty mapping {param: max_shift} or tuple of Shift')
         object.__setattr__(self, "shifts", sh)
         _finite(f"Therapy({self.name}).selectivity", self.selectivity, 0.0, 1.0)
         _finite(f"Therapy({self.name}).cost", self.cost, 0.0, MAX_WEIGHT)
         if self.acts_on not in ("mutant", "resident"):
-            raise ValueError(f"Therapy({self.name}).acts_on = {self.acts_on!r} is invalid; allowed: "
-                             f"['mutant', 'resident']")
+            raise invalid(f'Therapy({self.name}).acts_on', self.acts_on, "['mutant', 'resident']")
         _finite(f"Therapy({self.name}).resistant_response", self.resistant_response, 0.0, 1.0)
         if self.target is not None and not isinstance(self.target, str):
-            raise ValueError(f"Therapy({self.name}).target = {self.target!r} is invalid; allowed: None or the "
-                             f"name of a Variant")
+            raise invalid(f'Therapy({self.name}).target', self.target, 'None or the name of a Variant')
         _finite(f"Therapy({self.name}).off_target", self.off_target, 0.0, 1.0)
         _finite(f"Therapy({self.name}).toxicity", self.toxicity, 0.0)
 
@@ -285,8 +283,7 @@ class Variant:
         if not (isinstance(self.name, str) and self.name.isidentifier()):
             raise invalid("Variant.name", self.name, "a Python identifier")
         if not hasattr(self.shifts, "items"):
-            raise ValueError(f"Variant({self.name}).shifts = {self.shifts!r} is invalid; allowed: a mapping "
-                             f"{{param: (low, high)}}")
+            raise invalid(f'Variant({self.name}).shifts', self.shifts, 'a mapping {param: (low, high)}')
         sh = {}
         for p, r in self.shifts.items():
             if p not in THERAPY_PARAMS:

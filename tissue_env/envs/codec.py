@@ -120,8 +120,8 @@ class ActionCodec:
                 return np.array(vals, dtype=np.float64).reshape(a.shape)
         if a.dtype.kind not in "iuf":
             kind = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes"}.get(a.dtype.kind, "")
-            raise ValueError(f"{where}action = {action!r} (dtype {a.dtype}{': ' + kind if kind else ''}) is "
-                             f"invalid; allowed: {self.allowed()}")
+            raise invalid(f'{where}action', action,
+                          self.allowed(), why=f"dtype {a.dtype}{(': ' + kind if kind else '')}")
         return a
 
     def allowed(self):
@@ -159,8 +159,7 @@ class ActionCodec:
             a = None
         if a is None or a.dtype.kind not in "iuf":
             if _scalar(actions):
-                raise ValueError(f"actions = {actions!r} is invalid; allowed: (n_envs, {self.k}), one row of doses "
-                                 f"per env")
+                raise invalid('actions', actions, f'(n_envs, {self.k}), one row of doses per env')
             rows = [self.doses(row, f"actions[{i}] (env {i}): ") for i, row in enumerate(actions)]
             if a is None:
                 raise ValueError(f"actions are ragged (rows of different lengths); allowed: (n_envs, {self.k}), one "

@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from types import MappingProxyType
 
+from tissue_env._checks import invalid
+
 from .._checks import choice, flag
 from ..sim.params import CellType
 from ..sim.scenes import CONVENTIONS
@@ -47,9 +49,9 @@ def _scene(cfg):
     _int("TherapyConfig.n0", cfg.n0, 2 * MIN_CELLS, MAX_N0)
     for k in ("resident", "mutant"):
         if not isinstance(getattr(cfg, k), CellType):
-            raise ValueError(f"TherapyConfig.{k} = {getattr(cfg, k)!r} is invalid; allowed: a CellType")
+            raise invalid(f'TherapyConfig.{k}', getattr(cfg, k), 'a CellType')
     if cfg.resistant is not None and not isinstance(cfg.resistant, CellType):
-        raise ValueError(f"TherapyConfig.resistant = {cfg.resistant!r} is invalid; allowed: None or a CellType")
+        raise invalid('TherapyConfig.resistant', cfg.resistant, 'None or a CellType')
     _finite("TherapyConfig.f0", cfg.f0, 0.0, 1.0, lo_open=True, hi_open=True)
     if round(cfg.f0 * cfg.n0) < 1:
         raise ValueError(f"TherapyConfig.f0 * n0 = {cfg.f0 * cfg.n0:g} gives no mutant; allowed: >= 0.5")
@@ -64,11 +66,9 @@ def _scene(cfg):
                          f"{cfg.mutation_rate!r} need a resistant cell type; allowed: 0 without "
                          f"TherapyConfig.resistant")
     if cfg.geometry not in ("droplet", "scattered"):
-        raise ValueError(f"TherapyConfig.geometry = {cfg.geometry!r} is invalid; allowed: "
-                         f"['droplet', 'scattered']")
+        raise invalid('TherapyConfig.geometry', cfg.geometry, "['droplet', 'scattered']")
     if cfg.growth_law not in ("area", "pressure"):
-        raise ValueError(f"TherapyConfig.growth_law = {cfg.growth_law!r} is invalid; allowed: "
-                         f"['area', 'pressure']")
+        raise invalid('TherapyConfig.growth_law', cfg.growth_law, "['area', 'pressure']")
     choice("TherapyConfig.sampler", cfg.sampler, ("exact", "bernoulli"))
     choice("TherapyConfig.convention", cfg.convention, CONVENTIONS)
 
@@ -80,8 +80,7 @@ def _therapies(cfg):
     except TypeError:
         th = ()
     if not th or not all(isinstance(t, Therapy) for t in th):
-        raise ValueError(f"TherapyConfig.therapies = {cfg.therapies!r} is invalid; allowed: a non-empty "
-                         f"tuple of Therapy")
+        raise invalid('TherapyConfig.therapies', cfg.therapies, 'a non-empty tuple of Therapy')
     if len({t.name for t in th}) != len(th):
         raise ValueError(f"TherapyConfig.therapies: names {[t.name for t in th]} repeat; allowed: unique names")
     if len(th) > 8:
@@ -95,8 +94,8 @@ def _clock(cfg):
     _finite("TherapyConfig.control_interval", cfg.control_interval, cfg.dt, 100.0)
     k = cfg.control_interval / cfg.dt
     if abs(k - round(k)) > 1e-9 * k:
-        raise ValueError(f"TherapyConfig.control_interval = {cfg.control_interval!r} is invalid; allowed: a "
-                         f"whole number of steps dt = {cfg.dt:g}")
+        raise invalid('TherapyConfig.control_interval', cfg.control_interval,
+                      f'a whole number of steps dt = {cfg.dt:g}')
     _int("TherapyConfig.horizon", cfg.horizon, 1, MAX_HORIZON)
     _finite("TherapyConfig.warmup", cfg.warmup, 0.0, 1000.0)
     _finite("TherapyConfig.warmup_dt_factor", cfg.warmup_dt_factor, 0.0, 4.0, lo_open=True)
@@ -125,7 +124,7 @@ def _ends(cfg):
     except TypeError:
         nb = ()
     if len(nb) != 2:
-        raise ValueError(f"TherapyConfig.n_bounds = {cfg.n_bounds!r} is invalid; allowed: (low, high)")
+        raise invalid('TherapyConfig.n_bounds', cfg.n_bounds, '(low, high)')
     nb = tuple(_plain(x) for x in nb)
     _finite("TherapyConfig.n_bounds[0]", nb[0], 0.0, 1.0, lo_open=True, hi_open=True)
     _finite("TherapyConfig.n_bounds[1]", nb[1], 1.0, 100.0, lo_open=True)
@@ -143,25 +142,24 @@ def _clinic(cfg):
     they need of each other and of the therapies."""
     th = cfg.therapies
     if not isinstance(cfg.reward, RewardWeights):
-        raise ValueError(f"TherapyConfig.reward = {cfg.reward!r} is invalid; allowed: a RewardWeights")
+        raise invalid('TherapyConfig.reward', cfg.reward, 'a RewardWeights')
     choice("TherapyConfig.observation", cfg.observation, OBS_MODES)
     for nm, cls in (("pk", PK), ("toxicity", Toxicity), ("biopsy", Biopsy), ("variation", Variation)):
         v = getattr(cfg, nm)
         if v is not None and not isinstance(v, cls):
-            raise ValueError(f"TherapyConfig.{nm} = {v!r} is invalid; allowed: None or a {cls.__name__}")
+            raise invalid(f'TherapyConfig.{nm}', v, f'None or a {cls.__name__}')
     if (cfg.observation == "biopsy") != (cfg.biopsy is not None):
         raise ValueError(f"TherapyConfig.observation = {cfg.observation!r} with biopsy = {cfg.biopsy!r}; "
                          f"allowed: observation 'biopsy' together with a Biopsy, and no Biopsy otherwise")
     if cfg.biopsy is not None and cfg.biopsy.cells > cfg.n0:
-        raise ValueError(f"Biopsy.cells = {cfg.biopsy.cells} is invalid; allowed: 1..n0 = {cfg.n0}")
+        raise invalid('Biopsy.cells', cfg.biopsy.cells, f'1..n0 = {cfg.n0}')
     if any(t.toxicity > 0 for t in th) and cfg.toxicity is None:
         raise ValueError("TherapyConfig: a therapy has toxicity > 0 but TherapyConfig.toxicity is None; allowed: "
                          "a Toxicity (its limit and recovery) or therapies without toxicity")
     names = {v.name for v in cfg.variation.variants} if cfg.variation is not None else set()
     for t in th:
         if t.target is not None and t.target not in names:
-            raise ValueError(f"Therapy({t.name}).target = {t.target!r} is invalid; allowed: one of the "
-                             f"variants {sorted(names)}")
+            raise invalid(f'Therapy({t.name}).target', t.target, f'one of the variants {sorted(names)}')
 
 
 def _modes(cfg):
@@ -170,8 +168,9 @@ def _modes(cfg):
     _finite("TherapyConfig.solidity_q", cfg.solidity_q, 3.0, 6.0)
     choice("TherapyConfig.relax", cfg.relax, ("lloyd", "template"))
     if cfg.patients is not None and cfg.patients not in SPLITS:
-        raise ValueError(f"TherapyConfig.patients = {cfg.patients!r} is invalid; allowed: None (the seed given "
-                         f"to reset is the patient) or a split of tissue_env.envs.patients: {sorted(SPLITS)}")
+        raise invalid('TherapyConfig.patients', cfg.patients,
+                      f"None (the seed given to reset is the patient) or a split of tissue_env.envs.patients: "
+                      f"{sorted(SPLITS)}")
     flag("TherapyConfig.privileged", cfg.privileged)
     if cfg.privileged and cfg.observation not in ("vector", "dict"):
         raise ValueError(f"TherapyConfig.privileged = True with observation = {cfg.observation!r}; allowed: "
@@ -189,7 +188,7 @@ def _tumour_shifts(cfg):
     """``tumour_shifts``: a mapping {param: bound >= 0} (kept as a read-only mapping)."""
     ts = cfg.tumour_shifts
     if not hasattr(ts, "items"):
-        raise ValueError(f"TherapyConfig.tumour_shifts = {ts!r} is invalid; allowed: a mapping {{param: bound}}")
+        raise invalid('TherapyConfig.tumour_shifts', ts, 'a mapping {param: bound}')
     for p, b in ts.items():
         if p not in THERAPY_PARAMS:
             raise ValueError(f"TherapyConfig.tumour_shifts: parameter {p!r} is invalid; allowed: "

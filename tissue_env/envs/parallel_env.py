@@ -196,15 +196,15 @@ class TherapyParallelEnv(ParallelEnv):
             if all(v is not None for v in vals):
                 a = np.array(vals, dtype=np.float64)
         if a.dtype.kind not in "iuf":
-            raise ValueError(f"action of {agent!r} = {action!r} (dtype {a.dtype}) is invalid; allowed: real numbers")
+            raise invalid(f'action of {agent!r}', action, 'real numbers', why=f'dtype {a.dtype}')
         a = a.astype(np.float64).reshape(-1)
         if a.shape != sp.shape:
             raise ValueError(f"action of {agent!r} has shape {a.shape}; allowed: {sp.shape}")
         for j, v in enumerate(a.tolist()):
             tol = tolerance(float(sp.low[j]), float(sp.high[j]))
             if not np.isfinite(v) or v < sp.low[j] - tol or v > sp.high[j] + tol:
-                raise ValueError(f"action of {agent!r}[{j}] = {v!r} is invalid; allowed: "
-                                 f"[{sp.low[j]:g}, {sp.high[j]:g}] (overshoots up to {tol:g} are clipped)")
+                raise invalid(f'action of {agent!r}[{j}]', v,
+                              f'[{sp.low[j]:g}, {sp.high[j]:g}] (overshoots up to {tol:g} are clipped)')
         return np.clip(a, sp.low, sp.high)
 
     def step(self, actions):

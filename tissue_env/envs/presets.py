@@ -57,8 +57,7 @@ def preset(name="default", fidelity="reference", **overrides) -> TherapyConfig:
         overrides = {"n0": n0, **overrides}
     name = ENV_IDS.get(name, name) if isinstance(name, str) else name
     if name not in p:
-        raise ValueError(f"preset = {name!r} is invalid; allowed: a preset name {list(p)} or a registered id "
-                         f"{list(ENV_IDS)}")
+        raise invalid('preset', name, f'a preset name {list(p)} or a registered id {list(ENV_IDS)}')
     if fidelity not in FIDELITY:
         raise invalid("fidelity", fidelity, f"{list(FIDELITY)}")
     check_fields(overrides)

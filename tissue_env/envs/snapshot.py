@@ -32,6 +32,8 @@ import copy
 
 import numpy as np
 
+from tissue_env._checks import invalid
+
 __all__ = ["copy_env"]
 
 _MASK = (1 << 32) - 1
@@ -42,8 +44,7 @@ def _base(env):
 
     base = getattr(env, "unwrapped", env)
     if not isinstance(base, TherapyEnv):
-        raise ValueError(f"env = {env!r} is invalid; allowed: a TherapyEnv or a Gymnasium wrapper of one "
-                         f"(gymnasium.make('tissue_env/...'))")
+        raise invalid('env', env, "a TherapyEnv or a Gymnasium wrapper of one (gymnasium.make('tissue_env/...'))")
     return base
 
 
@@ -51,8 +52,7 @@ def _check_seed(seed):
     if seed is None:
         return None
     if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed = {seed!r} is invalid; allowed: None (the original's random streams) or an "
-                         f"integer >= 0")
+        raise invalid('seed', seed, "None (the original's random streams) or an integer >= 0")
     return int(seed)
 
 

@@ -169,7 +169,7 @@ class TherapyEnv(gym.Env):
         """
         if seed is not None:
             if not _is_seed(seed):
-                raise ValueError(f"reset: seed = {seed!r:.80} is invalid; allowed: None or an integer >= 0")
+                raise invalid('reset: seed', seed, 'None or an integer >= 0', width=80)
             seed = int(seed)
         if self._draw is not None:   # a patient of the configured split: the episode is that patient's
             seed = self._draw.next(seed)

@@ -51,6 +51,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from tissue_env._checks import invalid
+
 from .config import TherapyConfig
 from .lanes import SPIN, STEP_TIMEOUT, Group, ProcessLane, ThreadLane
 from .therapy_env import TherapyEnv, _is_seed
@@ -347,7 +349,7 @@ class TherapyVectorEnv(VectorEnv):
             raise ValueError(f"commands: {len(commands)} given; allowed: one per env ({self.num_envs})")
         for i, c in enumerate(commands):
             if c is not None and c[0] == "reset" and c[1] is not None and not _is_seed(c[1]):
-                raise ValueError(f"commands[{i}]: seed = {c[1]!r:.80} is invalid; allowed: None or an integer >= 0")
+                raise invalid(f'commands[{i}]: seed', c[1], 'None or an integer >= 0', width=80)
         commands = [("reset", int(c[1])) if c is not None and c[0] == "reset" and c[1] is not None else c
                     for c in commands]
         return self._run("each", lambda ids: [commands[i] for i in ids])

@@ -48,8 +48,8 @@ def check_options(num_envs, config, overrides, autoreset_mode, workers, backend,
     try:
         autoreset_mode = AutoresetMode(autoreset_mode)
     except ValueError:
-        raise ValueError(f"autoreset_mode = {autoreset_mode!r} is invalid; allowed: an AutoresetMode or its value "
-                         f"{[m.value for m in AutoresetMode]}") from None
+        raise invalid('autoreset_mode', autoreset_mode,
+                      f'an AutoresetMode or its value {[m.value for m in AutoresetMode]}') from None
     num_envs = integer("num_envs", num_envs, 1)
     if workers is None:
         workers = min(num_envs, usable_cpus())
@@ -58,8 +58,7 @@ def check_options(num_envs, config, overrides, autoreset_mode, workers, backend,
     if backend not in BACKENDS:
         raise invalid("backend", backend, f"{BACKENDS}")
     if channel not in (None, "shm", "pipe"):
-        raise ValueError(f"channel = {channel!r} is invalid; allowed: None (shared memory on x86, else a pipe), "
-                         f"'shm' or 'pipe'")
+        raise invalid('channel', channel, "None (shared memory on x86, else a pipe), 'shm' or 'pipe'")
     if channel == "shm" and not transport.SHARED_MEMORY:
         raise ValueError(f"channel = 'shm' needs x86 (its stores stay in order); this machine is "
                          f"{platform.machine()}: allowed: None or 'pipe'")
@@ -95,13 +94,13 @@ def check_seeds(seed, n, where="seed"):
         return [int(seed) + i for i in range(n)]
     if isinstance(seed, (str, bytes, dict)) or not isinstance(seed, (list, tuple, np.ndarray)) or (
             isinstance(seed, np.ndarray) and seed.ndim != 1):
-        raise ValueError(f"{where} = {seed!r:.80} is invalid; allowed: {allowed}")
+        raise invalid(where, seed, allowed, width=80)
     seeds = list(seed)
     if len(seeds) != n:
         raise ValueError(f"{where}: {len(seeds)} seeds for {n} envs ({seed!r:.80}); allowed: {allowed}")
     for i, s in enumerate(seeds):
         if s is not None and not _is_seed(s):
-            raise ValueError(f"{where}[{i}] = {s!r:.80} is invalid; allowed: {allowed}")
+            raise invalid(f'{where}[{i}]', s, allowed, width=80)
     return [None if s is None else int(s) for s in seeds]
 
 
@@ -114,8 +113,7 @@ def check_reset_mask(mask, n):
     :raises ValueError: for another type, dtype or shape, or a mask without a True entry.
     """
     if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (n,):
-        raise ValueError(f"options['reset_mask'] = {mask!r} is invalid; allowed: a numpy bool array of shape "
-                         f"({n},)")
+        raise invalid("options['reset_mask']", mask, f'a numpy bool array of shape ({n},)')
     if not mask.any():
         raise ValueError("options['reset_mask'] has no True entry; allowed: at least one env to reset")
     return mask.tolist()

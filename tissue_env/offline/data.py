@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tissue_env._checks import invalid
+
 from ..envs.catalog import THERAPY_TASKS as TASKS  # noqa: F401  (the one task list)
 from ..envs.catalog import task_id, task_name  # noqa: F401
 
@@ -157,8 +159,8 @@ def generate(task: str, make_policy, episodes: int = 1000, workers: int = 2, fid
     from tqdm import tqdm
 
     if not callable(make_policy):
-        raise ValueError(f"make_policy = {make_policy!r} is invalid; allowed: a callable config -> policy "
-                         f"(e.g. lambda cfg: agents.behaviour_policy(task_id, 'mixture', cfg))")
+        raise invalid('make_policy', make_policy,
+                      "a callable config -> policy (e.g. lambda cfg: agents.behaviour_policy(task_id, 'mixture', cfg))")
     seeds = list(range(first_seed, first_seed + episodes))
     chunk = 10
     chunks = [seeds[i:i + chunk] for i in range(0, len(seeds), chunk)]

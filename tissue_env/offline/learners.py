@@ -69,8 +69,9 @@ def check_data(data, n_actions, k, where="fit"):
         reward, a dose outside [0, 1], an action index outside the grid, or a negative episode index
     """
     if not hasattr(data, "keys"):
-        raise ValueError(f"{where}: data = {type(data).__name__} is invalid; allowed: a mapping of arrays "
-                         f"{list(FIELDS)} (tissue_env.offline.data.transitions)")
+        raise invalid(f"{where}: data", data,
+                      f"a mapping of arrays {list(FIELDS)} (tissue_env.offline.data.transitions)", width=60,
+                      why=f"a {type(data).__name__}")
     missing = [f for f in FIELDS if f not in data]
     if missing:
         raise ValueError(f"{where}: data has no field(s) {missing}; allowed: a mapping with {list(FIELDS)} "

@@ -21,6 +21,8 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from tissue_env._checks import invalid
+
 from .learners import obs_stats, reward_scale
 
 
@@ -57,8 +59,8 @@ def check_episodes(eps, where, prob=True):
     try:
         n = len(eps)
     except TypeError:
-        raise ValueError(f"{where}: eps = {type(eps).__name__} is invalid; allowed: a list of logged episodes "
-                         f"(tissue_env.offline.ope.episodes)") from None
+        raise invalid(f"{where}: eps", eps, "a list of logged episodes (tissue_env.offline.ope.episodes)",
+                      width=60, why=f"a {type(eps).__name__}") from None
     if n == 0:
         raise ValueError(f"{where}: no episodes (empty data); allowed: at least one logged episode")
     need = ("obs", "action", "reward") + (("prob",) if prob else ())

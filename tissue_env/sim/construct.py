@@ -158,7 +158,7 @@ def hexagonal_start(nx, ny, area):
         if not isinstance(v, (int, np.integer)) or v < 3:
             raise invalid(f"{name}", v, "an integer >= 3")
     if ny % 2:
-        raise ValueError(f"ny = {ny} is invalid; allowed: an even integer (rows alternate)")
+        raise invalid('ny', ny, 'an even integer (rows alternate)')
     area = float(area)
     if not (math.isfinite(area) and area > 0):
         raise invalid("area", area, "(0, inf)")

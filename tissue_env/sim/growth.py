@@ -121,8 +121,7 @@ class Growth:
         except TypeError:
             rules = None
         if rules is None or any(len(r) != 3 for r in rules):
-            raise ValueError(f"Growth.mutation = {self.mutation!r} is invalid; allowed: a tuple of "
-                             f"(from_type, to_type, probability) triples")
+            raise invalid('Growth.mutation', self.mutation, 'a tuple of (from_type, to_type, probability) triples')
         seen = set()
         for i, (a, b, p) in enumerate(rules):
             for nm, v in (("from_type", a), ("to_type", b)):

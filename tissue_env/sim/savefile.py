@@ -26,6 +26,8 @@ import os
 
 import numpy as np
 
+from tissue_env._checks import invalid
+
 from . import state
 from .growth import Growth
 from .params import FIELDS, CellType, pack_types
@@ -42,18 +44,26 @@ AREA_RTOL = 1e-9    # triangle areas must sum to Lx * Ly within this relative er
 DELAUNAY_RTOL = 1e-6  # a far vertex may sit inside a circumcircle by this fraction of r^2 (round-off, ties)
 
 
-def _fail(field, value, allowed):
-    raise ValueError(f"save file: {field} = {value} is invalid; allowed: {allowed}")
+def _fail(field, value, allowed, width=None):
+    raise invalid(f"save file: {field}", value, allowed, width=width)
+
+
+def _wrong(field, what, allowed):
+    raise ValueError(f"save file: {field} holds {what}, which is invalid; allowed: {allowed}")
+
+
+def _missing(field, allowed):
+    raise ValueError(f"save file: {field} is missing; allowed: {allowed}")
 
 
 def _num(field, v, lo, hi, integer=False, lo_open=False):
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        _fail(field, repr(v), f"a number in {'(' if lo_open else '['}{lo}, {hi}]")
+        _fail(field, v, f"a number in {'(' if lo_open else '['}{lo}, {hi}]")
     if integer and not isinstance(v, int):
-        _fail(field, repr(v), f"an integer in [{lo}, {hi}]")
+        _fail(field, v, f"an integer in [{lo}, {hi}]")
     if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
         close = "]" if math.isfinite(hi) else ")"
-        _fail(field, repr(v), f"{'(' if lo_open else '['}{lo}, {hi}{close}{', an integer' if integer else ', finite'}")
+        _fail(field, v, f"{'(' if lo_open else '['}{lo}, {hi}{close}{', an integer' if integer else ', finite'}")
     return v
 
 
@@ -76,55 +86,55 @@ def _int_range(name, a, lo, hi):
 def check_meta(meta):
     """The JSON part: returns the parsed types and growth."""
     if not isinstance(meta, dict):
-        _fail("meta", type(meta).__name__, "a JSON object")
+        _fail("meta", meta, f"a JSON object (got a {type(meta).__name__})", width=80)
     for k in META_KEYS:
         if k not in meta:
-            _fail(f"meta['{k}']", "missing", f"present (keys {list(META_KEYS)})")
+            _missing(f"meta['{k}']", f"present (keys {list(META_KEYS)})")
     if meta["version"] not in VERSIONS or isinstance(meta["version"], bool):
-        _fail("version", repr(meta["version"]), f"one of {list(VERSIONS)}")
+        _fail("version", meta["version"], f"one of {list(VERSIONS)}")
     box = meta["box"]
     if not isinstance(box, list) or len(box) != 2:
-        _fail("box", repr(box), "a list [Lx, Ly]")
+        _fail("box", box, "a list [Lx, Ly]")
     for i, b in enumerate(box):
         _num(f"box[{i}]", b, 0, 1e12, lo_open=True)
     _num("mu", meta["mu"], 0, math.inf, lo_open=True)
     key = meta["key"]
     if not isinstance(key, str) or not key.isdigit() or not 0 <= int(key) < 2 ** 64:
-        _fail("key", repr(key), "a decimal string of an integer in [0, 2**64)")
+        _fail("key", key, "a decimal string of an integer in [0, 2**64)")
     _num("step", meta["step"], 0, 2 ** 62, integer=True)
     types = meta["types"]
     if not isinstance(types, list) or not types:
-        _fail("types", repr(types)[:80], "a non-empty list of cell types")
+        _fail("types", types, "a non-empty list of cell types", width=80)
     parsed = []
     for i, t in enumerate(types):
         if not isinstance(t, dict) or set(t) != set(FIELDS):
-            _fail(f"types[{i}]", repr(t)[:120], f"an object with exactly the fields {list(FIELDS)}")
+            _fail(f"types[{i}]", t, f"an object with exactly the fields {list(FIELDS)}", width=120)
         for f in FIELDS:
             if isinstance(t[f], bool) or not isinstance(t[f], (int, float)):
-                _fail(f"types[{i}].{f}", repr(t[f]), "a number")
+                _fail(f"types[{i}].{f}", t[f], "a number")
         try:
             parsed.append(CellType(**t))
         except ValueError as e:
             raise ValueError(f"save file: types[{i}]: {e}") from None
     st = meta["stats"]
     if not isinstance(st, dict):
-        _fail("stats", repr(st)[:80], "an object")
+        _fail("stats", st, "an object", width=80)
     for k in STAT_INTS:
         if k in st:
             _num(f"stats['{k}']", st[k], 0, 2 ** 62, integer=True)
     rr = st.get("rebuild_reasons", [])
     if not isinstance(rr, list) or not all(isinstance(r, list) and len(r) == 2 and isinstance(r[0], int)
                                            and not isinstance(r[0], bool) and isinstance(r[1], str) for r in rr):
-        _fail("stats['rebuild_reasons']", repr(rr)[:80], "a list of [step, reason] pairs")
+        _fail("stats['rebuild_reasons']", rr, "a list of [step, reason] pairs", width=80)
     g = meta["growth"]
     growth = None
     if g is not None:
         if not isinstance(g, dict):
-            _fail("growth", repr(g)[:80], "null or an object of Growth fields")
+            _fail("growth", g, "null or an object of Growth fields", width=80)
         try:
             growth = Growth(**g)
         except TypeError as e:
-            _fail("growth", repr(g)[:120], f"the fields of Growth ({e})")
+            _fail("growth", g, f"the fields of Growth ({e})", width=120)
         except ValueError as e:
             raise ValueError(f"save file: growth: {e}") from None
     return parsed, growth
@@ -137,7 +147,7 @@ def check_state(meta, arrays, min_cells):
     types, growth = check_meta(meta)
     for k in ARRAYS:
         if k not in arrays:
-            _fail(f"array '{k}'", "missing", f"present (arrays {list(ARRAYS)})")
+            _missing(f"array '{k}'", f"present (arrays {list(ARRAYS)})")
     pos = arrays["pos"]
     if pos.ndim != 2 or pos.shape[1:] != (2,):
         _fail("pos.shape", pos.shape, "(n, 2)")
@@ -147,15 +157,15 @@ def check_state(meta, arrays, min_cells):
     Lx, Ly = float(meta["box"][0]), float(meta["box"][1])
     pos = _array(arrays, "pos", (n, 2), "f").astype(np.float64)
     if not np.all(np.isfinite(pos)):
-        _fail("pos", "non-finite values", "finite coordinates")
+        _wrong("pos", "non-finite values", "finite coordinates")
     for d, L in ((0, Lx), (1, Ly)):
         c = pos[:, d]
         if c.min() < -POS_BOUND * L or c.max() > (POS_BOUND + 1) * L:
-            _fail(f"pos[:, {d}]", f"range [{c.min():.6g}, {c.max():.6g}]",
+            _wrong(f"pos[:, {d}]", f"range [{c.min():.6g}, {c.max():.6g}]",
                   f"[-{POS_BOUND} L, {POS_BOUND + 1} L] with L = {L:g} (unwrapped positions stay near the box)")
     pol = _array(arrays, "pol", (n, 2), "f").astype(np.float64)
     if not np.all(np.isfinite(pol)):
-        _fail("pol", "non-finite values", "finite unit vectors")
+        _wrong("pol", "non-finite values", "finite unit vectors")
     nrm = np.hypot(pol[:, 0], pol[:, 1])
     if np.any(np.abs(nrm - 1.0) > 1e-6):
         i = int(np.argmax(np.abs(nrm - 1.0)))
@@ -265,7 +275,7 @@ def _check_rings(tri, adj, cc, n):
             break
     if np.any(ring_len != deg):
         v = int(np.nonzero(ring_len != deg)[0][0])
-        _fail(f"ring of cell {v}", f"{ring_len[v]} of its {deg[v]} corners",
+        _wrong(f"ring of cell {v}", f"{ring_len[v]} of its {deg[v]} corners",
               "one closed ring through all corners of the cell (a torus triangulation)")
 
 
@@ -286,11 +296,11 @@ def _check_tiling(pos, tri, off, n, Lx, Ly):
           - (P[:, 1, 1] - P[:, 0, 1]) * (P[:, 2, 0] - P[:, 0, 0]))
     if not np.all(cr > 0):
         r = int(np.nonzero(~(cr > 0))[0][0])
-        _fail(f"triangle {r}", f"cells {tri[r].tolist()} with signed area {cr[r] / 2:.3g}",
+        _wrong(f"triangle {r}", f"cells {tri[r].tolist()} with signed area {cr[r] / 2:.3g}",
               "counter-clockwise triangles of positive area (positions, offsets and box consistent)")
     total = 0.5 * float(np.sum(cr))
     if abs(total - Lx * Ly) > AREA_RTOL * Lx * Ly * max(1.0, math.sqrt(n)):
-        _fail("triangulation", f"triangles of total area {total:.12g}",
+        _wrong("triangulation", f"triangles of total area {total:.12g}",
               f"total area = box area {Lx * Ly:.12g} (the triangles tile the box once)")
     return P, box
 
@@ -323,7 +333,7 @@ def _check_delaunay(pos, tri, off, at, am, t, j, P, box):
     inside = dist2 < r2[:, None] * (1.0 - DELAUNAY_RTOL)
     if inside.any() or not np.all(np.isfinite(dist2)):
         r, k = (int(x[0]) for x in np.nonzero(inside | ~np.isfinite(dist2)))
-        _fail(f"triangle {r}", f"cells {tri[r].tolist()} with cell {int(s[r, k])} inside its circumcircle",
+        _wrong(f"triangle {r}", f"cells {tri[r].tolist()} with cell {int(s[r, k])} inside its circumcircle",
               "a Delaunay triangulation of the saved positions in the saved box (as every save is)")
 
 
