@@ -1,0 +1,157 @@
+"""Headroom per task: how far the reference policy and the protocol's agent are
+from the planner's ceiling, on the same test patients.
+
+    python -m studies.benchmark.headroom [--ceiling results/ceiling.json] [--leaderboard-runs runs/leaderboard]
+        [--family-choice results/family_choice.json] [--out results]
+
+Reads the ceiling study's test records (``python -m studies.benchmark.ceiling
+--split test``: the planner at its largest budget, the reference and the best
+constant on the first ``n`` test patients) and the leaderboard's records of
+the same patients (``runs/leaderboard/``: no therapy, and the protocol's
+agent, the family chosen on validation trained long, its return per patient
+the mean over its training seeds).  Nothing is run and nothing is chosen here:
+the patients, the budget and the agent were fixed before.  Writes
+``<out>/headroom.md`` and ``.json``: per task the ceiling, the reference and
+the agent (mean [95 % t interval]), ceiling - reference and ceiling - agent
+(paired, patient by patient), the normalised scores with the ceiling as the
+top (0 = no therapy, 1 = ceiling) beside the reference-based one (1 = the
+reference), and the share of the reference-to-ceiling gap the agent closes.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from studies import report
+from tissue_env import cli
+from tissue_env.evaluation import paired, returns, t_interval
+
+SCRIPT = "-m studies.benchmark.headroom"
+
+
+def _read(path, what):
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"{path}: {what} unreadable ({e}); run the study that writes it first") from None
+
+
+def agent_records(folder, task, family, seeds):
+    """The protocol agent's record per patient: the mean return over its long training seeds.
+
+    :param folder: the leaderboard's runs (``runs/leaderboard``).
+    :param task: the task name.
+    :param family: the family chosen on validation (``results/family_choice.json``).
+    :param seeds: the patients wanted.
+    :returns: ``(records, n_seeds)``: one ``{"seed", "return"}`` per patient, and how many training seeds.
+    """
+    files = sorted(Path(folder).glob(f"{task}-{family}-long_s*-n*.json"))
+    per = [{r["seed"]: r["return"] for r in _read(f, "a leaderboard run")["result"]["records"]} for f in files]
+    per = [p for p in per if all(s in p for s in seeds)]
+    if not per:
+        raise SystemExit(f"{folder}: no run of {family}-long on {task} covers the test patients {seeds[0]}..")
+    return [{"seed": s, "return": float(np.mean([p[s] for p in per]))} for s in seeds], len(per)
+
+
+def baseline_records(folder, task, name, seeds):
+    """A leaderboard baseline's records (``no_therapy``, ``reference``) on ``seeds``.
+
+    :param folder: the leaderboard's runs.
+    :param task: the task name.
+    :param name: the baseline's name in the run key.
+    :param seeds: the patients wanted.
+    :returns: its records on those patients.
+    """
+    files = sorted(Path(folder).glob(f"{task}-{name}-n*.json"))
+    if not files:
+        raise SystemExit(f"{folder}: no leaderboard run {task}-{name}; run python -m studies.benchmark.leaderboard")
+    got = {r["seed"]: r for r in _read(files[-1], "a leaderboard run")["result"]["records"]}
+    missing = [s for s in seeds if s not in got]
+    if missing:
+        raise SystemExit(f"{files[-1]}: no record of the patients {missing}")
+    return [got[s] for s in seeds]
+
+
+def task_row(task, rec, folder, family):
+    """One task's headroom row and its numbers.
+
+    :param task: the task name.
+    :param rec: the ceiling study's records of the task (``ceiling.json``'s ``tasks[task]``).
+    :param folder: the leaderboard's runs.
+    :param family: the protocol's family for the task.
+    :returns: ``(row, numbers)``.
+    """
+    planner, plan = max(rec["planner"].items(), key=lambda kv: kv[1]["budget"])
+    ceil, ref = plan["records"], rec["reference"]
+    seeds = [r["seed"] for r in ceil]
+    none = baseline_records(folder, task, "no_therapy", seeds)
+    agent, n_train = agent_records(folder, task, family, seeds)
+    zero = float(np.mean(returns(none)))
+    top, mid = float(np.mean(returns(ceil))) - zero, float(np.mean(returns(ref))) - zero
+    a_mean = float(np.mean(returns(agent)))
+    gap = paired(ceil, ref)
+    closed = (a_mean - zero - mid) / (top - mid) if gap.lo > 0 else float("nan")
+    nums = {"planner": planner, "budget": plan["budget"], "n": len(seeds), "ceiling": top + zero,
+            "reference": mid + zero, "agent": a_mean, "no_therapy": zero,
+            "ceiling_minus_reference": list(_iv(gap)),
+            "ceiling_minus_agent": list(_iv(paired(ceil, agent))),
+            "agent_minus_reference": list(_iv(paired(agent, ref))),
+            "score_ceiling_reference": mid / top, "score_ceiling_agent": (a_mean - zero) / top,
+            "score_reference_agent": (a_mean - zero) / mid, "gap_closed": closed, "agent_family": f"{family}-long",
+            "agent_training_seeds": n_train}
+    row = [task, len(seeds), str(t_interval(returns(ceil))), str(t_interval(returns(ref))),
+           f"{t_interval(returns(agent))} ({family}-long, {n_train} seeds)", str(gap), str(paired(ceil, agent)),
+           str(paired(agent, ref)), f"{mid / top:.2f}", f"{(a_mean - zero) / top:.2f}", f"{(a_mean - zero) / mid:.2f}",
+           "-" if closed != closed else f"{closed:.2f}"]
+    return row, nums
+
+
+def _iv(iv):
+    return iv.mean, iv.lo, iv.hi
+
+
+def parse_args(argv=None):
+    ap = cli.parser(__doc__)
+    ap.add_argument("--ceiling", default="results/ceiling.json", help="the ceiling study's test records")
+    ap.add_argument("--leaderboard-runs", default="runs/leaderboard", help="the leaderboard's runs")
+    ap.add_argument("--family-choice", default="results/family_choice.json", help="the family chosen per task")
+    return cli.parse(ap, SCRIPT, argv)
+
+
+def run_study(args):
+    ceiling = _read(args.ceiling, "the ceiling study's records")
+    chosen = _read(args.family_choice, "the family choice")["chosen"]
+    rows, dump = [], {}
+    for task, rec in ceiling["tasks"].items():
+        row, dump[task] = task_row(task, rec, args.leaderboard_runs, chosen[task])
+        rows.append(row)
+    lines = report.header(
+        "Headroom: the reference and the protocol's agent against the planner's ceiling", args.command,
+        f"Patients: the ceiling study's test patients ({args.ceiling}: {ceiling['command']}), the same in every "
+        f"column; no therapy and the agent from the leaderboard's records of those patients "
+        f"({args.leaderboard_runs}; "
+        f"the agent = the family chosen on validation, trained long, its return per patient the mean over its "
+        f"training seeds). Ceiling = the planner at the study's largest budget. Returns: mean [95 % t interval]; "
+        f"differences paired patient by patient. Scores: (return - no therapy) / (top - no therapy), the top "
+        f"being the ceiling ('/ ceiling') or the reference ('/ reference', the leaderboard's). Gap closed: "
+        f"(agent - reference) / (ceiling - reference), shown where the ceiling is above the reference (paired "
+        f"interval above 0).")
+    lines += report.table(["task", "n", "ceiling", "reference", "agent", "ceiling - reference", "ceiling - agent",
+                           "agent - reference", "reference / ceiling", "agent / ceiling", "agent / reference",
+                           "gap closed"], rows)
+    out = Path(args.out)
+    report.write(out / "headroom.md", lines, echo=True)
+    from tissue_env._files import write_json
+
+    write_json(out / "headroom.json", {"command": args.command, "ceiling": ceiling["command"], "tasks": dump})
+    return dump
+
+
+def main(argv=None):
+    return run_study(parse_args(argv))
+
+
+if __name__ == "__main__":
+    main()
