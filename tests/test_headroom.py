@@ -54,3 +54,13 @@ def test_headroom_refuses_an_agent_missing_the_patients(tmp_path):
     argv = _files(tmp_path, [])
     with pytest.raises(SystemExit, match="no run of PPO-norm-long on toxicity"):
         headroom.main(argv)
+
+
+def test_the_leaderboard_carries_the_headroom_once_it_is_measured(tmp_path):
+    from studies.benchmark import leaderboard
+
+    assert leaderboard.report_headroom(tmp_path) == []          # no ceiling measured: no section
+    headroom.main(_files(tmp_path, [[-15.0] * 4]))
+    text = "\n".join(leaderboard.report_headroom(tmp_path))
+    assert "## Headroom: against the planner's ceiling" in text
+    assert "| toxicity | 4 | +10.00 [" in text and "| 0.89 | 0.94 | 0.50 |" in text

@@ -610,6 +610,36 @@ def report_task(t, rows, raw, zoo_models):
                                       if a.endswith(LONG_SUFFIX) for d in ds])
 
 
+def report_headroom(out):
+    """The headroom section: per task, the reference and the protocol's agent against the planner's ceiling
+    (``<out>/headroom.json``, written by ``python -m studies.benchmark.headroom`` from the ceiling study's test
+    patients); none while that file is absent.
+
+    :param out: the results folder.
+    :returns: the section's lines.
+    """
+    path = Path(out) / "headroom.json"
+    if not path.exists():
+        return []
+    got = json.loads(path.read_text())
+
+    def iv(x):
+        return f"{x[0]:+.2f} [{x[1]:.2f}, {x[2]:.2f}]"
+
+    rows = [[t, h["n"], iv(h["ceiling_minus_reference"]), iv(h["ceiling_minus_agent"]),
+             f"{h['score_ceiling_reference']:.2f}", f"{h['score_ceiling_agent']:.2f}",
+             "-" if h["gap_closed"] != h["gap_closed"] else f"{h['gap_closed']:.2f}"]
+            for t, h in got["tasks"].items()]
+    return (["", "## Headroom: against the planner's ceiling", "",
+             f"From [headroom.md](headroom.md) (`{got['command']}`): the planner's ceiling on the first test "
+             f"patients (`{got['ceiling']}`), paired patient by patient with the reference and the protocol's "
+             f"agent (the chosen family trained long, mean over its seeds); scores with the ceiling as the top "
+             f"(0 = no therapy, 1 = ceiling); gap closed = (agent - reference) / (ceiling - reference) where the "
+             f"ceiling is above the reference.", ""]
+            + report.table(["task", "n", "ceiling - reference", "ceiling - agent", "reference / ceiling",
+                            "agent / ceiling", "gap closed"], rows))
+
+
 def main(argv=None):
     from tissue_env.sweep import backend_kwargs, run_sweep
 
@@ -631,6 +661,7 @@ def main(argv=None):
     lines = report_head(args, tasks, rows, wall, zoo_models) + report_aggregates(scores, out)
     for t in tasks:
         lines += report_task(t, rows, raw, zoo_models)
+    lines += report_headroom(out)
     lines += ["", "## Reading (generated from the rows above)", ""] + reading(rows, tasks)
     if failed:
         lines += ["", "Runs that failed: " + "; ".join(f"{k}: {e.splitlines()[-1]}" for k, e in failed)]
