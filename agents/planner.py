@@ -93,11 +93,16 @@ class Planner:
         more candidate at every decision (followed for the block when it scores best), so the planner improves on
         it when the futures are enough.  Its memory follows the live episode (it sees every observation of it
         and of each rollout) and is copied into each rollout.
+    :param switch_z: how sure the planner must be before it leaves ``tail_policy`` (>= 0; default 0): the best
+        candidate replaces the base policy only when its advantage over it, paired future by future (common
+        random numbers), exceeds ``switch_z`` standard errors (0: any advantage of the means, as before).  The
+        best of many candidates judged on a few futures is the luckiest one (the optimiser's curse); a
+        one-sided 95 % rule (``switch_z=1.645``) keeps the base policy unless the futures show it beaten.
     :raises ValueError: any parameter outside what is allowed (named, with its value), before anything is set.
     """
 
     def __init__(self, horizon=4, hold=5, candidates=16, futures=2, iterations=2, method="cem", elite_frac=0.25,
-                 fidelity="fast", seed=0, tail=0, tail_policy=None):
+                 fidelity="fast", seed=0, tail=0, tail_policy=None, switch_z=0.0):
         horizon = _int("horizon", horizon, 1)
         hold = _int("hold", hold, 1)
         tail = _int("tail", tail, 0)
@@ -122,9 +127,13 @@ class Planner:
             raise invalid("elite_frac", elite_frac, "a number in (0, 1]")
         if fidelity not in FIDELITY:
             raise invalid("fidelity", fidelity, f"{list(FIDELITY)}")
+        if isinstance(switch_z, (bool, np.bool_)) or not isinstance(switch_z, (int, float, np.floating)) or \
+                not (math.isfinite(switch_z) and switch_z >= 0):
+            raise invalid("switch_z", switch_z, "a finite number >= 0")
         self.horizon, self.hold, self.candidates, self.futures = horizon, hold, candidates, futures
         self.iterations, self.tail, self.tail_policy = iterations, tail, tail_policy
         self.method, self.elite_frac, self.fidelity, self.seed = method, float(elite_frac), fidelity, seed
+        self.switch_z = float(switch_z)
         self.n_elite = max(1, int(math.ceil(self.elite_frac * candidates)))
         self._future_seeds = [int(np.random.SeedSequence([seed, 1, j]).generate_state(1)[0]) for j in
                               range(futures)]
@@ -160,10 +169,10 @@ class Planner:
         return pc[1]
 
     def _rollouts(self, base, plan_cfg, seqs):
-        """Mean return over the futures of each dose sequence (C, H, k), on common random numbers; an entry
+        """The return of each dose sequence (C, H, k) on each future, (F, C), on common random numbers; an entry
         None is the tail policy itself from now on (for ``horizon x hold + tail`` steps)."""
-        scores = np.zeros(len(seqs))
-        for s in self._future_seeds:
+        scores = np.zeros((len(self._future_seeds), len(seqs)))
+        for f, s in enumerate(self._future_seeds):
             for c, seq in enumerate(seqs):
                 e = copy_env(base, seed=s)
                 if plan_cfg is not base.config:
@@ -198,8 +207,8 @@ class Planner:
                     ret += r
                     if term or trunc:
                         break
-                scores[c] += ret
-        return scores / len(self._future_seeds)
+                scores[f, c] = ret
+        return scores
 
     @staticmethod
     def _follow(pol, obs, state, start):
@@ -266,18 +275,20 @@ class Planner:
                 for i, f in enumerate(fixed[: C - 1] if C > 1 else fixed[:1]):
                     seqs[i] = f
             seqs = self._grid(codec, seqs)
-            scores = self._rollouts(base, plan_cfg, seqs)
+            per_future = self._rollouts(base, plan_cfg, seqs)
+            scores = per_future.sum(axis=0) / len(self._future_seeds)
             i = int(np.argmax(scores))
             if scores[i] > best_score:
-                best, best_score = seqs[i].copy(), float(scores[i])
+                best, best_score, best_futures = seqs[i].copy(), float(scores[i]), per_future[:, i]
             if self.method == "cem":
                 elite = seqs[np.argsort(-scores, kind="stable")[: self.n_elite]]
                 mean = elite.mean(axis=0)
                 std = np.maximum(elite.std(axis=0), _STD_MIN)
         t = base.core.t
         if self.tail_policy is not None:   # the base policy itself is a candidate: a rollout planner improves on it
-            own = float(self._rollouts(base, plan_cfg, [None])[0])
-            if own >= best_score:
+            own_futures = self._rollouts(base, plan_cfg, [None])[:, 0]
+            own = float(own_futures.sum() / len(self._future_seeds))
+            if own >= best_score or not self._sure(best_futures - own_futures):
                 self._warm = (base.core.tissue, t + self.hold, best)
                 self._now = (base.core.tissue, range(t, t + self.hold), None)   # follow the policy for the block
                 self.last_score = own
@@ -286,6 +297,13 @@ class Planner:
         self._now = (base.core.tissue, range(t, t + self.hold), best[0].copy())
         self.last_score = best_score
         return best[0].copy()
+
+    def _sure(self, gain):
+        """Whether a candidate's paired gain over the base policy, one per future, is ``switch_z`` standard errors
+        above 0 (always, with ``switch_z`` 0 or a single future)."""
+        if self.switch_z == 0 or len(gain) < 2:
+            return True
+        return float(gain.mean()) > self.switch_z * float(gain.std(ddof=1)) / math.sqrt(len(gain))
 
     def act(self, env):
         """The action to take now (what ``env.step`` takes): :meth:`plan`'s doses, planned afresh every ``hold``

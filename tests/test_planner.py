@@ -87,7 +87,8 @@ def test_hold_and_budget():
                                       ({"iterations": 0}, "iterations"), ({"method": "ga"}, "method"),
                                       ({"method": "shooting", "iterations": 2}, "iterations"),
                                       ({"elite_frac": 0}, "elite_frac"), ({"fidelity": "slow"}, "fidelity"),
-                                      ({"seed": -1}, "seed")])
+                                      ({"seed": -1}, "seed"), ({"switch_z": -1.0}, "switch_z"),
+                                      ({"switch_z": float("nan")}, "switch_z"), ({"switch_z": True}, "switch_z")])
 def test_bad_parameters_are_refused(kw, field):
     with pytest.raises(ValueError, match=f"{field} = "):
         Planner(**kw)
@@ -153,3 +154,35 @@ def test_the_tail_policy_itself_is_a_candidate():
         if term or trunc:
             break
     assert followed > 0
+
+
+class _Worst:
+    """A scripted tail policy that doses nothing (the easy scene's worst choice)."""
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.array([0.0, 0.0], np.float32), state
+
+
+def test_switch_z_leaves_the_base_policy_only_when_the_futures_are_sure():
+    """The optimiser's curse: with ``switch_z`` the best candidate replaces the base policy only when its gain,
+    paired future by future, is that many standard errors above 0.  A base policy that doses nothing is left
+    at once under the plain rule (and at a modest z, the easy scene's better plans being clear); an unreachable
+    z keeps it for the whole episode; ``switch_z=0`` is the plain rule."""
+    def followed(z):
+        env = make_registered("easy")
+        planner = Planner(horizon=1, hold=5, candidates=4, futures=4, iterations=1, method="shooting", seed=3,
+                          tail=5, tail_policy=_Worst(), switch_z=z)
+        planner.reset()
+        env.reset(seed=0)
+        blocks = []
+        while True:
+            a = planner.act(env)
+            blocks.append(planner._now[2] is None)
+            *_, term, trunc, _ = env.step(a)
+            if term or trunc:
+                return blocks
+
+    plain, modest, never = followed(0.0), followed(1.645), followed(1e9)
+    assert all(never)                            # never sure enough: the base policy throughout
+    assert not all(plain) and not all(modest)    # a clearly better plan is taken
+    assert sum(modest) >= sum(plain)             # a stricter rule leaves the base policy no more often

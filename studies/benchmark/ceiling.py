@@ -48,9 +48,12 @@ PLANNER_KEYS = ("horizon", "hold", "candidates", "futures", "iterations", "metho
 
 def planner_settings(args, scale):
     """The planner's keyword arguments at budget ``scale`` (``scale x --candidates`` candidates)."""
-    return {"horizon": args.horizon, "hold": args.hold, "candidates": args.candidates * scale,
-            "futures": args.futures, "iterations": args.iterations, "method": args.method,
-            "fidelity": args.fidelity, "seed": args.planner_seed, "tail": args.tail, "tail_policy": args.tail_policy}
+    kw = {"horizon": args.horizon, "hold": args.hold, "candidates": args.candidates * scale,
+          "futures": args.futures, "iterations": args.iterations, "method": args.method,
+          "fidelity": args.fidelity, "seed": args.planner_seed, "tail": args.tail, "tail_policy": args.tail_policy}
+    if args.switch_z:   # absent at 0: the runs from before the option keep their keys and configs
+        kw["switch_z"] = args.switch_z
+    return kw
 
 
 def label(kw):
@@ -60,6 +63,8 @@ def label(kw):
     tail = f"-t{kw['tail']}{kw['tail_policy']}" if kw.get("tail") else ""
     if kw.get("tail") and kw.get("tail_policy") == "reference":
         tail += "+base"
+    if kw.get("switch_z"):
+        tail += f"-z{kw['switch_z']:g}"
     return (f"h{kw['horizon']}x{kw['hold']}-c{kw['candidates']}-f{kw['futures']}-i{kw['iterations']}-{kw['method']}-"
             f"{kw['fidelity']}-p{kw['seed']}{tail}")
 
@@ -175,6 +180,9 @@ def parse_args(argv=None):
     ap.add_argument("--planner-seed", type=int, default=0, help="the planner's own random stream")
     ap.add_argument("--tail", type=int, default=0,
                     help="control steps each rollout goes on after its plan (0: none), dosed by --tail-policy")
+    ap.add_argument("--switch-z", type=float, default=0.0,
+                    help="leave the tail policy only for a candidate this many standard errors better, paired over "
+                         "the futures (0: any better mean; 1.645: one-sided 95 %%)")
     ap.add_argument("--tail-policy", choices=("hold", "reference"), default="hold",
                     help="who doses the tail: the plan's last dose held, or the task's reference policy (a "
                          "rollout planner on the reference)")
@@ -222,7 +230,7 @@ def run_study(args):
         f"sees whole; its copies at fidelity {args.fidelity!r}, reseeded: it knows the dynamics, not the future's "
         f"noise). Budget = simulated control steps per episode step (horizon x candidates x futures x "
         f"iterations; a tail of T steps adds T x candidates x futures x iterations per decision); a label "
-        f"h<horizon>x<hold>-c<candidates>-f<futures>-i<iterations>[-t<tail><tail policy>]. Returns: mean [95 % t "
+        f"h<horizon>x<hold>-c<candidates>-f<futures>-i<iterations>[-t<tail><tail policy>[+base]][-z<switch z>]. Returns: mean [95 % t "
         f"interval]; paired differences seed by seed; 'change' = this budget - the previous one (paired), "
         f"converged when smaller than the half-width of this row's interval. Wall time: seconds per episode, "
         f"one core, shared machine.")
