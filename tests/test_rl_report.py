@@ -63,3 +63,22 @@ def test_the_long_runs_of_the_families_chosen_per_task_aggregate_as_one_agent():
     assert "PPO-norm-long" not in g and "SAC-long" not in g
     assert g[rl_report.CHOSEN_LONG]["runs"] == 1                 # seed 1 has no run on task c
     assert g[rl_report.CHOSEN_LONG]["iqm"] == pytest.approx(0.8)
+
+
+def test_the_bootstrap_intervals_are_the_same_for_the_same_seed():
+    """rliable draws from numpy's global generator: aggregates seeds it, so a report made twice is the same, and
+    the caller's generator is left as it was."""
+    import numpy as np
+
+    rng = np.random.default_rng(1)
+    s = _scores({"reference": [10, 10, 10, 10], "best_constant": [5, 5, 5, 5],
+                 "noisy": [list(rng.uniform(2, 12, 4)) for _ in range(4)]})
+    np.random.seed(123)
+    before = np.random.random()
+    np.random.seed(123)
+    one = rl_report.aggregates(s, TASKS, reps=300)
+    after = np.random.random()
+    two = rl_report.aggregates(s, TASKS, reps=300)
+    assert one == two and one["noisy"]["iqm_ci"][0] < one["noisy"]["iqm_ci"][1]
+    assert after == before
+    assert rl_report.aggregates(s, TASKS, reps=300, seed=1)["noisy"]["iqm_ci"] != one["noisy"]["iqm_ci"]

@@ -73,7 +73,18 @@ def rliable_matrix(scores, algorithm, tasks):
 
 def aggregates(scores, tasks, plot=None, reps=REPS, seed=0):
     """IQM, optimality gap and probabilities of improvement per algorithm (dict), and the performance profile
-    plot written to ``plot``."""
+    plot written to ``plot``; the same for the same ``seed``.  rliable (1.2) draws its bootstrap indices from
+    numpy's global generator, whatever ``random_state`` it is given (arch 7 deprecates that argument), so the
+    global generator is seeded for the call and given back as it was."""
+    saved = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        return _aggregates(scores, tasks, plot, reps, seed)
+    finally:
+        np.random.set_state(saved)
+
+
+def _aggregates(scores, tasks, plot, reps, seed):
     from rliable import library as rly
     from rliable import metrics
 
