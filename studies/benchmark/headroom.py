@@ -103,7 +103,8 @@ def task_row(task, rec, folder, family):
             "agent_training_seeds": n_train}
     row = [task, len(seeds), str(t_interval(returns(ceil))), str(t_interval(returns(ref))),
            f"{t_interval(returns(agent))} ({family}-long, {n_train} seeds)", str(gap), str(paired(ceil, agent)),
-           str(paired(agent, ref)), f"{mid / top:.2f}", f"{(a_mean - zero) / top:.2f}", f"{(a_mean - zero) / mid:.2f}",
+           str(paired(agent, ref)), f"{mid / top:.3f}", f"{(a_mean - zero) / top:.3f}",
+           f"{(a_mean - zero) / mid:.3f}",
            "-" if closed != closed else f"{closed:.2f}"]
     return row, nums
 

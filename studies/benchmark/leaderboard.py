@@ -627,7 +627,7 @@ def report_headroom(out):
         return f"{x[0]:+.2f} [{x[1]:.2f}, {x[2]:.2f}]"
 
     rows = [[t, h["n"], iv(h["ceiling_minus_reference"]), iv(h["ceiling_minus_agent"]),
-             f"{h['score_ceiling_reference']:.2f}", f"{h['score_ceiling_agent']:.2f}",
+             f"{h['score_ceiling_reference']:.3f}", f"{h['score_ceiling_agent']:.3f}",
              "-" if h["gap_closed"] != h["gap_closed"] else f"{h['gap_closed']:.2f}"]
             for t, h in got["tasks"].items()]
     return (["", "## Headroom: against the planner's ceiling", "",
