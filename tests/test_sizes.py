@@ -105,6 +105,35 @@ def test_the_size_study_scores_trained_agents_at_every_size(tmp_path):
     assert len(saved["records"]["toxicity-n400"]["trained"]) == 1
 
 
+def test_the_leaderboard_carries_the_transfer_table_once_the_test_sizes_are_run(tmp_path):
+    """report_transfer reads sizes.json (the test split): one row per task and size, the trained agents' return
+    the mean over their seeds patient by patient, paired with that size's best constant and reference, and the
+    extinct / failed rates over every episode."""
+    import json
+
+    from studies.benchmark import leaderboard
+
+    assert leaderboard.report_transfer(tmp_path) == []          # not measured: no section
+    rec = lambda rets, oc: [{"seed": s, "return": r, "outcome": o, "steps": 10, "dose": 1.0}  # noqa: E731
+                            for s, r, o in zip((7, 8, 9), rets, oc)]
+    ext, fix = ["extinct"] * 3, ["fixed", "extinct", "horizon"]
+    cell = {"no_therapy": rec([-90.0] * 3, ["fixed"] * 3), "best_constant": rec([-30.0, -40.0, -50.0], fix),
+            "reference": rec([-10.0, -12.0, -14.0], ext),
+            "trained": [rec([-20.0, -20.0, -20.0], ext), rec([-10.0, -14.0, -18.0], fix)]}
+    (tmp_path / "sizes.json").write_text(json.dumps({"command": "python -m studies.tasks.sizes --split test",
+                                                      "seeds": [7, 8, 9], "records": {"toxicity-n400": cell}}))
+    text = "\n".join(leaderboard.report_transfer(tmp_path))
+    assert "## Transfer across lesion sizes" in text and "the first 3 test patients" in text
+    row = next(line for line in text.splitlines() if line.startswith("| toxicity | 400 | 3 |"))
+    cols = [c.strip() for c in row.strip("|").split("|")]
+    assert cols[3].startswith("-40.00 [") and cols[4].startswith("-12.00 [")
+    assert cols[5].startswith("28.00 [")                        # reference - best constant, paired
+    assert cols[6] == "1/3 / 1/3" and cols[7] == "3/3 / 0/3"
+    assert cols[8].startswith("-17.00 [") and "(2 seeds)" in cols[8]   # mean of -15, -17, -19
+    assert cols[9].startswith("23.00 [") and cols[10].startswith("-5.00 [")
+    assert cols[11] == "4/6 / 1/6"
+
+
 def test_the_speed_at_size_study_runs(tmp_path):
     """studies.speed.size_speed on two small sizes, one level, one round: its table is written, env and bare
     simulator rates are positive (the timings themselves are the study's, not this test's)."""

@@ -18,8 +18,9 @@ reference fidelity, the planner's copies at ``--fidelity``.  Each (task,
 policy or budget, seed) is one run of ``tissue_env.sweep`` (one file in
 ``runs/ceiling/`` (``--runs``), its key naming every planner setting): an
 interrupted study resumes, and a changed setting is a new run.  Writes
-``<out>/ceiling.md`` (split ``test``) or ``<out>/ceiling_valid.md``, and the
-records beside it (``.json``): per task and budget the planner's mean return
+``<out>/ceiling.md`` (split ``test``) or ``<out>/ceiling_valid.md`` (with
+``_z<z>`` before the suffix when ``--switch-z`` is set), and the records beside
+it (``.json``): per task and budget the planner's mean return
 [95 % t interval], planner - reference and planner - best constant (paired,
 seed by seed), the change from the previous budget (paired; converged when
 it is smaller than the half-width of the planner's interval, as issue 35
@@ -222,7 +223,7 @@ def run_study(args):
     res = run_sweep(todo, episode, Path(args.runs), workers=args.workers, desc="ceiling episodes",
                     **backend_kwargs(args))
     rows, dump = table_rows(args, res, todo)
-    name = "ceiling" if args.split == "test" else "ceiling_valid"
+    name = ("ceiling" if args.split == "test" else "ceiling_valid") + (f"_z{args.switch_z:g}" if args.switch_z else "")
     lines = report.header(
         "How good can a therapy be: the planner's ceiling per task", args.command,
         f"Patients: the first {args.n} of the {args.split} seeds (the same patients in every row), episodes at the "

@@ -45,7 +45,7 @@ from studies import report
 from studies.benchmark import rl_report
 from tissue_env import cli
 from tissue_env.envs.catalog import THERAPY_TASKS, best_constant, task_id
-from tissue_env.evaluation import Interval, evaluate, outcomes, paired, summary, wilson
+from tissue_env.evaluation import Interval, evaluate, outcomes, paired, returns, summary, t_interval, wilson
 from tissue_env.training.zoo import LONG_SUFFIX
 
 SCRIPT = "-m studies.benchmark.leaderboard"
@@ -640,6 +640,51 @@ def report_headroom(out):
                             "agent / ceiling", "gap closed"], rows))
 
 
+def report_transfer(out):
+    """The transfer section: every task at 100, 400 and 1,600 cells on the test patients, scored by the policies
+    set at 100 cells (``<out>/sizes.json``, written by ``python -m studies.tasks.sizes --split test``); none while
+    that file is absent.
+
+    :param out: the results folder.
+    :returns: the section's lines.
+    """
+    path = Path(out) / "sizes.json"
+    if not path.exists():
+        return []
+    got = json.loads(path.read_text())
+
+    def rate(recs):
+        n = len(recs)
+        ext = sum(r["outcome"] == "extinct" for r in recs)
+        bad = sum(r["outcome"] in FAILED for r in recs)
+        return f"{ext}/{n} / {bad}/{n}"
+
+    rows = []
+    for key, recs in got["records"].items():
+        task, n0 = key.rsplit("-n", 1)
+        ref, const = recs["reference"], recs["best_constant"]
+        row = [task, n0, len(ref), str(t_interval(returns(const))), str(t_interval(returns(ref))),
+               str(paired(ref, const)), rate(const), rate(ref)]
+        per = recs.get("trained")
+        if per:
+            mean = algo_mean(per)
+            row += [f"{t_interval(returns(mean))} ({len(per)} seeds)", str(paired(mean, const)),
+                    str(paired(mean, ref)), rate([r for rs in per for r in rs])]
+        else:
+            row += ["-"] * 4
+        rows.append(row)
+    return (["", "## Transfer across lesion sizes", "",
+             f"From [sizes.md](sizes.md) (`{got['command']}`): the first {len(got['seeds'])} test patients, the same "
+             f"patient seeds at every size, reference fidelity. Every policy is the one set at 100 cells: the best "
+             f"constant dose chosen at 100 cells on validation patients, the reference policy (built for each size's "
+             f"configuration), and the protocol's agents trained at 100 cells (mean over their training seeds, seed "
+             f"by seed; rates over all their episodes). Differences paired patient by patient; rates: extinct / "
+             f"failed episodes.", ""]
+            + report.table(["task", "n0", "n", "best constant", "reference", "reference - best constant",
+                            "best constant: extinct / failed", "reference: extinct / failed", "trained",
+                            "trained - best constant", "trained - reference", "trained: extinct / failed"], rows))
+
+
 def main(argv=None):
     from tissue_env.sweep import backend_kwargs, run_sweep
 
@@ -661,7 +706,7 @@ def main(argv=None):
     lines = report_head(args, tasks, rows, wall, zoo_models) + report_aggregates(scores, out)
     for t in tasks:
         lines += report_task(t, rows, raw, zoo_models)
-    lines += report_headroom(out)
+    lines += report_headroom(out) + report_transfer(out)
     lines += ["", "## Reading (generated from the rows above)", ""] + reading(rows, tasks)
     if failed:
         lines += ["", "Runs that failed: " + "; ".join(f"{k}: {e.splitlines()[-1]}" for k, e in failed)]
