@@ -144,3 +144,14 @@ def test_the_speed_at_size_study_runs(tmp_path):
     assert set(res) == {(100, "faster"), (400, "faster")}
     assert all(r["env"][0] > 0 and r["bare"][0] > 0 for r in res.values())
     assert "env / bare" in (tmp_path / "size_speed.md").read_text()
+
+
+def test_the_speed_at_size_study_times_the_vector_env_at_size(tmp_path):
+    """--vector 2: the native vector env of the size id, beside one env at the same size, in a second table."""
+    from studies.speed import size_speed
+
+    res = size_speed.main(["--sizes", "400", "--fidelities", "faster", "--rounds", "1", "--steps", "4",
+                           "--vector", "2", "--out", str(tmp_path)])
+    rec = res["vector"][(400, "faster")]
+    assert rec["single"][0] > 0 and rec["vector"][0] > 0 and rec["ratio"][0] == rec["vector"][0] / rec["single"][0]
+    assert "vector env (2 envs): env steps/s" in (tmp_path / "size_speed.md").read_text()

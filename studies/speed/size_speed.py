@@ -3,6 +3,7 @@ n0 = 100, 400 and 1,600 cells and each fidelity level, beside the bare simulator
 on the same tissue.
 
     python -m studies.speed.size_speed [--task toxicity] [--sizes 100,400,1600] [--rounds 5] [--steps 40]
+        [--vector 2]
 
 Env: the task's size id (``tissue_env.envs.size_id``) with the episode kept running (horizon, bounds,
 progression and the toxicity limit lifted: ``studies.speed.throughput._open``), a constant dose of 0.5,
@@ -14,6 +15,12 @@ no observation, reward or dose: the same work the env asks of the simulator.  En
 round by round (order reversed every other round); rates are medians (min-max) over rounds, the ratio the
 median of the per-round ratios.  One process, one numba thread.  Nothing else should run meanwhile; the
 report states the machine's load as measured (``studies.speed.throughput.load_note``).
+
+With ``--vector K`` a second table: the ids' native vector env (``gym.make_vec(id, num_envs=K)``, env i on
+lane i % workers, as many workers as envs up to the usable cores) against one env in this process, both
+built with the same overrides and stepped at the same dose, interleaved round by round, at each size and
+fidelity; env steps/s count vector steps x envs.  That table runs after the first, with every core the
+vector env's.
 """
 from __future__ import annotations
 
@@ -105,6 +112,77 @@ def run(task, sizes, fidelities, rounds, steps):
     return out
 
 
+def vector_block(env, steps):
+    """``steps`` vector steps at a constant 0.5 dose (the vector env resets its own lanes).
+
+    :param env: the vector env.
+    :param steps: vector steps.
+    :returns: env steps per second (vector steps x envs / wall time).
+    """
+    a = np.full(env.action_space.shape, 0.5, env.action_space.dtype)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        env.step(a)
+    return steps * env.num_envs / (time.perf_counter() - t0)
+
+
+def run_vector(task, sizes, fidelities, rounds, steps, n_envs):
+    """The native vector env against one env, interleaved round by round.
+
+    :param task: a therapy task's name.
+    :param sizes: the n0 values.
+    :param fidelities: the fidelity levels.
+    :param rounds: rounds per (size, level).
+    :param steps: vector steps per block (the single env does ``steps x n_envs`` env steps).
+    :param n_envs: envs in the vector env.
+    :returns: ``{(n0, fidelity): {"single", "vector", "ratio"}}`` (env steps/s; ratio per round).
+    """
+    import gymnasium as gym
+
+    from tissue_env.envs import size_id
+
+    out = {}
+    for n0 in sizes:
+        for fid in fidelities:
+            sid = size_id(task, n0)
+            one = _env(task, n0, fid)
+            vec = gym.make_vec(sid, num_envs=n_envs, fidelity=fid, **_open(sid))
+            vec.reset(seed=0)
+            env_block(one, 5)
+            vector_block(vec, 5)
+            rec = {"single": [], "vector": [], "ratio": []}
+            for r in range(rounds):
+                got = {}
+                for what in (("single", "vector") if r % 2 == 0 else ("vector", "single")):
+                    if what == "single":
+                        sec, _ = env_block(one, steps * n_envs)
+                        got["single"] = steps * n_envs / sec
+                    else:
+                        got["vector"] = vector_block(vec, steps)
+                rec["single"].append(got["single"])
+                rec["vector"].append(got["vector"])
+                rec["ratio"].append(got["vector"] / got["single"])
+            out[(n0, fid)] = rec
+            one.close()
+            vec.close()
+    return out
+
+
+def vector_lines(res, n_envs):
+    """The vector table's lines.
+
+    :param res: :func:`run_vector`'s result.
+    :param n_envs: envs in the vector env.
+    :returns: the lines.
+    """
+    rows = [[n0, fid, med(rec["single"]), med(rec["vector"]), med(rec["ratio"], "{:.2f}") + "x"]
+            for (n0, fid), rec in res.items()]
+    return (["", f"Native vector env, {n_envs} envs (`gym.make_vec`), against one env in this process, "
+                 f"interleaved; medians (min-max) over rounds; speed-up = median of the per-round ratios.", ""]
+            + report.table(["n0", "fidelity", "one env: env steps/s", f"vector env ({n_envs} envs): env steps/s",
+                            "speed-up"], rows))
+
+
 def main(argv=None):
     ap = cli.parser(__doc__)
     ap.add_argument("--task", default="toxicity")
@@ -112,6 +190,7 @@ def main(argv=None):
     ap.add_argument("--fidelities", default="reference,fast,faster")
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--steps", type=int, default=40, help="env steps per block")
+    ap.add_argument("--vector", type=int, default=0, help="also the native vector env with this many envs (0: not)")
     args = cli.parse(ap, SCRIPT, argv)
     sizes = [int(x) for x in args.sizes.split(",")]
     fids = args.fidelities.split(",")
@@ -134,6 +213,12 @@ def main(argv=None):
     lines += report.table(["n0", "fidelity", "cells at the end", "env steps/s", "ms / env step",
                            "cost vs the smallest size", "env M cell-steps/s", "bare simulator M cell-steps/s",
                            "env / bare"], rows)
+    if args.vector:
+        vres = run_vector(args.task, sizes, fids, args.rounds, max(1, args.steps // args.vector), args.vector)
+        lines += vector_lines(vres, args.vector)
+        note = load_note(load0, os.getloadavg()[0], ticks0, cpu_ticks())
+        lines += ["", f"Both tables: {note} Wall time {time.perf_counter() - c0:.0f} s."]
+        res = {"single": res, "vector": vres}
     report.write(os.path.join(args.out, "size_speed.md"), lines, echo=True)
     return res
 
