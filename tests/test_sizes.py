@@ -155,3 +155,25 @@ def test_the_speed_at_size_study_times_the_vector_env_at_size(tmp_path):
     rec = res["vector"][(400, "faster")]
     assert rec["single"][0] > 0 and rec["vector"][0] > 0 and rec["ratio"][0] == rec["vector"][0] / rec["single"][0]
     assert "vector env (2 envs): env steps/s" in (tmp_path / "size_speed.md").read_text()
+
+
+def test_the_fidelity_study_runs_at_a_lesion_size(tmp_path, capsys):
+    """--n0 400: the fidelity levels compared on the size id (its reference-fidelity episodes are the size
+    id's own), written beside the 100-cell report, not over it; a size without an id is refused by name."""
+    import json
+
+    from agents import reference_policy
+    from studies.tasks import fidelity
+    from tissue_env.evaluation import VALID_SEEDS, evaluate
+
+    fidelity.main(["--tasks", "collateral", "--n", "2", "--n0", "400", "--out", str(tmp_path)])
+    got = json.loads((tmp_path / "fidelity_n400.json").read_text())
+    assert got["n0"] == 400 and not (tmp_path / "fidelity.json").exists()
+    sid = size_id("collateral", 400)
+    direct = evaluate(lambda cfg: reference_policy(sid, cfg), sid, list(VALID_SEEDS[:2]))
+    assert [r["return"] for r in got["records"]["collateral/reference"]["reference"]] == \
+        [r["return"] for r in direct]
+    assert set(got["records"]["collateral/reference"]) == {"reference", "fast", "faster"}
+    with pytest.raises(SystemExit):
+        fidelity.parse_args(["--n0", "300"])
+    assert "--n0 = 300 is invalid" in capsys.readouterr().err

@@ -18,6 +18,11 @@ python -m studies.speed.bench_env).  Writes results/fidelity.md and
 results/fidelity.json.
 
     python -m studies.tasks.fidelity [--split valid] [--n 100] [--tasks resistance,toxicity,collateral,hidden]
+        [--n0 100]
+
+``--n0 400`` or ``1600``: the same comparison on the tasks' size ids (``tissue_env.envs.size_id``), the
+best constant the one set at 100 cells (``tissue_env.envs.catalog.best_constant``), written to
+``fidelity_n<n0>.md`` / ``.json``.
 """
 from __future__ import annotations
 
@@ -31,7 +36,9 @@ import numpy as np
 from agents import ConstantDose, reference_policy
 from studies import report
 from tissue_env import cli
-from tissue_env.envs import env_id
+from tissue_env._files import write_json
+from tissue_env.envs import TASK_SIZES, env_id, size_id
+from tissue_env.envs.catalog import best_constant
 from tissue_env.envs.config import FIDELITY
 from tissue_env.envs.therapy_env import make_registered
 from tissue_env.evaluation import TEST_SEEDS, VALID_SEEDS, evaluate, outcomes, paired, returns, t_interval
@@ -101,9 +108,12 @@ def parse_args(argv=None):
     ap.add_argument("--split", default="valid", choices=sorted(SPLITS),
                     help="patients: validation seeds (default; where choices are made) or test seeds")
     ap.add_argument("--n", type=int, default=100, help="patients: the first N of the split")
+    ap.add_argument("--n0", type=int, default=TASK_SIZES[0], help=f"lesion size, one of {list(TASK_SIZES)}")
     args = cli.parse(ap, "-m studies.tasks.fidelity", argv)
     if not 2 <= args.n <= len(SPLITS[args.split]):
         ap.error(f"--n: {args.n}; allowed 2..{len(SPLITS[args.split])} (the size of the split)")
+    if args.n0 not in TASK_SIZES:
+        ap.error(f"--n0 = {args.n0} is invalid; allowed: one of {list(TASK_SIZES)}")
     return args
 
 
@@ -116,12 +126,13 @@ def fmt(iv, flag=True):
 def run_study(args):
     out = Path(args.out)
     load0, c0 = os.getloadavg()[0], time.time()
-    disc = json.loads((out / "discrimination.json").read_text())
+    small = args.n0 == TASK_SIZES[0]
+    disc = json.loads((out / "discrimination.json").read_text()) if small else {}
     seeds = list(SPLITS[args.split][: args.n])
     rows, ranks, dump, costs = [], [], {}, {}
     for name in report.progress(args.tasks.split(","), "tasks", unit="task"):
-        task = env_id(name)
-        best = disc[name]["row"]["best_constant"]
+        task = env_id(name) if small else size_id(name, args.n0)
+        best = disc[name]["row"]["best_constant"] if small else best_constant(name)
         pols = {"reference": (lambda cfg, task=task: reference_policy(task, cfg), "reference"),
                 f"constant {tuple(round(x, 2) for x in best)}": (lambda cfg, d=best: ConstantDose(cfg, list(d)),
                                                                  "constant")}
@@ -129,7 +140,7 @@ def run_study(args):
         for pname, (fac, key) in pols.items():
             recs = {}
             for lv in FIDELITY:
-                known = disc[name].get(key) or []
+                known = (disc[name].get(key) or []) if small else []
                 if lv == "reference" and [r["seed"] for r in known] == seeds:
                     recs[lv] = known      # the discrimination study ran exactly these episodes already
                 else:
@@ -157,7 +168,8 @@ def run_study(args):
                           "-" if lv == "reference" else ("yes" if same else "**no**")])
             report.say(" | ".join(str(x) for x in ranks[-1]))
     split = {"valid": "VALID_SEEDS (validation patients)", "test": "TEST_SEEDS (test patients)"}[args.split]
-    lines = report.header("Fidelity levels against the reference, per task", args.command,
+    title = "Fidelity levels against the reference, per task" + ("" if small else f", at {args.n0} cells")
+    lines = report.header(title, args.command,
                           f"Patients: the first {args.n} of {split}, the same patients at every level. "
                           f"Levels: {json.dumps(FIDELITY)}.  Difference from reference = the level's return - "
                           "the reference fidelity's, paired seed by seed (95 % t interval).  Speed: one env, this "
@@ -172,9 +184,10 @@ def run_study(args):
               "change = the advantage at the level - at the reference fidelity, seed by seed (95 % t).", ""]
     lines += report.table(["task", "fidelity", "advantage (reference policy - constant)", "ranking",
                            "change from reference fidelity", "same ranking"], ranks)
-    report.write(out / "fidelity.md", lines, echo=True)
-    (out / "fidelity.json").write_text(json.dumps({"split": args.split, "n": args.n, "seeds": seeds,
-                                                   "records": dump}))
+    name = "fidelity" if small else f"fidelity_n{args.n0}"
+    report.write(out / f"{name}.md", lines, echo=True)
+    write_json(out / f"{name}.json", {"split": args.split, "n": args.n, "n0": args.n0, "seeds": seeds,
+                                      "records": dump})
 
 
 def main(argv=None):
