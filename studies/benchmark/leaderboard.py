@@ -610,6 +610,17 @@ def report_task(t, rows, raw, zoo_models):
                                       if a.endswith(LONG_SUFFIX) for d in ds])
 
 
+def _measured(out, name):
+    """A study's records in the results folder, or None where that study has not run.
+
+    :param out: the results folder.
+    :param name: the file's name.
+    :returns: the parsed JSON or None.
+    """
+    path = Path(out) / name
+    return json.loads(path.read_text()) if path.exists() else None
+
+
 def report_headroom(out):
     """The headroom section: per task, the reference and the protocol's agent against the planner's ceiling
     (``<out>/headroom.json``, written by ``python -m studies.benchmark.headroom`` from the ceiling study's test
@@ -618,10 +629,9 @@ def report_headroom(out):
     :param out: the results folder.
     :returns: the section's lines.
     """
-    path = Path(out) / "headroom.json"
-    if not path.exists():
+    got = _measured(out, "headroom.json")
+    if got is None:
         return []
-    got = json.loads(path.read_text())
 
     def iv(x):
         return f"{x[0]:+.2f} [{x[1]:.2f}, {x[2]:.2f}]"
@@ -648,10 +658,9 @@ def report_transfer(out):
     :param out: the results folder.
     :returns: the section's lines.
     """
-    path = Path(out) / "sizes.json"
-    if not path.exists():
+    got = _measured(out, "sizes.json")
+    if got is None:
         return []
-    got = json.loads(path.read_text())
 
     def rate(recs):
         n = len(recs)
