@@ -1,11 +1,14 @@
 """Headroom per task: how far the reference policy and the protocol's agent are
 from the planner's ceiling, on the same test patients.
 
-    python -m studies.benchmark.headroom [--ceiling results/ceiling.json] [--leaderboard-runs runs/leaderboard]
+    python -m studies.benchmark.headroom [--ceiling results/ceiling_z1.645.json] [--leaderboard-runs runs/leaderboard]
         [--family-choice results/family_choice.json] [--out results]
 
 Reads the ceiling study's test records (``python -m studies.benchmark.ceiling
---split test``: the planner at its largest budget, the reference and the best
+--split test``; by default the planner chosen on validation patients,
+``--switch-z 1.645``, which is never below the reference there while z = 0
+collapses a collateral patient at the doubled budget: results/ceiling_valid*.md;
+the planner at its largest budget, the reference and the best
 constant on the first ``n`` test patients) and the leaderboard's records of
 the same patients (``runs/leaderboard/``: no therapy, and the protocol's
 agent, the family chosen on validation trained long, its return per patient
@@ -115,7 +118,8 @@ def _iv(iv):
 
 def parse_args(argv=None):
     ap = cli.parser(__doc__)
-    ap.add_argument("--ceiling", default="results/ceiling.json", help="the ceiling study's test records")
+    ap.add_argument("--ceiling", default="results/ceiling_z1.645.json",
+                    help="the ceiling study's test records (default: the planner chosen on validation patients)")
     ap.add_argument("--leaderboard-runs", default="runs/leaderboard", help="the leaderboard's runs")
     ap.add_argument("--family-choice", default="results/family_choice.json", help="the family chosen per task")
     return cli.parse(ap, SCRIPT, argv)
