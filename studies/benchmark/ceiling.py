@@ -231,7 +231,7 @@ def run_study(args):
         f"sees whole; its copies at fidelity {args.fidelity!r}, reseeded: it knows the dynamics, not the future's "
         f"noise). Budget = simulated control steps per episode step (horizon x candidates x futures x "
         f"iterations; a tail of T steps adds T x candidates x futures x iterations per decision); a label "
-        f"h<horizon>x<hold>-c<candidates>-f<futures>-i<iterations>[-t<tail><tail policy>[+base]][-z<switch z>]. "
+        f"`h<horizon>x<hold>-c<candidates>-f<futures>-i<iterations>[-t<tail><tail policy>[+base]][-z<switch z>]`. "
         f"Returns: mean [95 % t interval]; paired differences seed by seed; 'change' = this budget - the previous "
         f"one (paired), converged when smaller than the half-width of this row's interval. Wall time: seconds per "
         f"episode, one core, shared machine.")
