@@ -24,12 +24,12 @@ def test_the_choice_uses_training_patients_and_the_check_validation_ones(tmp_pat
     valid = dump["valid"]
     assert [r["seed"] for r in valid["best_constant"]] == list(sr.SPLITS["valid"][:2])
     assert [r["seed"] for r in valid["transferred"]] == [r["seed"] for r in valid["chosen"]]
-    md = (tmp_path / "size_reference.md").read_text()
+    md = (tmp_path / "size_reference_n400.md").read_text()
     assert "| toxicity | 400 |" in md
     stamp = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "runs").glob("*.json")}
     assert sr.main(argv)["toxicity-n400"]["chosen"] == dump["chosen"]   # read back, nothing recomputed
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "runs").glob("*.json")} == stamp
-    assert json.loads((tmp_path / "size_reference.json").read_text())["tasks"]["toxicity-n400"]
+    assert json.loads((tmp_path / "size_reference_n400.json").read_text())["tasks"]["toxicity-n400"]
 
 
 @pytest.mark.parametrize("argv,what", [(["--tasks", "easy"], "--tasks"), (["--sizes", "100"], "--sizes"),
@@ -39,3 +39,34 @@ def test_bad_arguments_are_refused(argv, what, capsys):
     with pytest.raises(SystemExit):
         sr.parse_args(argv)
     assert what in capsys.readouterr().err
+
+
+def test_the_size_constant_is_set_on_training_and_validation_patients_then_carded_on_test(tmp_path,
+                                                                                          monkeypatch):
+    """--constants: the grid on the training patients, its --top best on the validation patients, the best
+    mean there is the size's constant; --test: the choices then run on test patients, none chosen there."""
+    from studies.tasks import discrimination
+
+    monkeypatch.setitem(sr.GRIDS, "toxicity", ({},))
+    monkeypatch.setattr(discrimination, "levels_for", lambda k: 3)          # doses 0, 0.5, 1
+    argv = ["--tasks", "toxicity", "--sizes", "400", "--choose", "2", "--n", "2", "--constants", "--top", "2",
+            "--test", "2", "--out", str(tmp_path), "--runs", str(tmp_path / "runs")]
+    args = sr.parse_args(argv)
+    grid = sr.constant_runs(args)
+    assert [r.config["doses"] for r in grid] == [[0.0], [0.5], [1.0]]
+    assert {tuple(r.config["seeds"]) for r in grid} == {tuple(sr.SPLITS["train"][:2])}
+    dump = sr.main(argv)["toxicity-n400"]
+    runs = {p.stem: json.loads(p.read_text()) for p in (tmp_path / "runs").glob("*.json")}
+    train = {tuple(r["config"]["doses"]): float(sum(x["return"] for x in r["result"]["records"]))
+             for k, r in runs.items() if "-train2-constant" in k}
+    top = sorted(train, key=lambda d: -train[d])[:2]
+    assert [tuple(d) for d in dump["top_constants"]] == top                 # the grid's best on training patients
+    valid = {tuple(d): sum(x["return"] for x in runs[f"toxicity-n400-valid2-{sr.dose_tag(d)}"]["result"]
+                           ["records"]) for d in top}
+    assert tuple(dump["size_constant"]) == max(top, key=lambda d: valid[d])  # the best of those on validation
+    assert [r["seed"] for r in dump["valid"]["size_constant"]] == list(sr.SPLITS["valid"][:2])
+    assert [r["seed"] for r in dump["test"]["size_constant"]] == list(sr.SPLITS["test"][:2])
+    on_test = {k.split("-test2-", 1)[1] for k in runs if "-test2-constant" in k}
+    assert on_test == {sr.dose_tag(dump["size_constant"]), sr.dose_tag(sr.best_constant("toxicity"))}  # no other
+    md = (tmp_path / "size_reference_n400.md").read_text()
+    assert "chosen - size constant" in md and "on the first 2 test patients" in md

@@ -3,7 +3,7 @@ size on training patients, then checked on validation patients beside the
 reference transferred from 100 cells and the best constant dose.
 
     python -m studies.tasks.size_reference [--tasks hidden] [--sizes 400,1600] [--choose 20] [--n 20]
-        [--workers 1]
+        [--constants] [--top 5] [--test 0] [--workers 1]
 
 Choice: per (task, size) every setting of :data:`GRIDS` (options of the task's
 reference agent, ``agents.reference_policy``; the first setting is the
@@ -14,9 +14,19 @@ the chosen setting, the transferred default and the best constant dose
 (``tissue_env.envs.catalog.best_constant``, set at 100 cells) on the first
 ``--n`` validation patients, paired seed by seed: chosen - transferred, and
 chosen - best constant (does the task discriminate at that size once its
-reference is set for it?).  The test patients are not used.  One sweep run per
+reference is set for it?).  The choice uses no test patient.  One sweep run per
 (task, size, split, setting) in ``runs/size_reference/`` (``--runs``),
-resumable.  Writes ``<out>/size_reference.md`` and ``.json``.
+resumable.  Writes ``<out>/size_reference.md`` and ``.json`` (``size_reference_n<sizes>``
+when ``--sizes`` is not the default).
+
+``--constants``: the best constant dose set for the size as well, by the
+protocol's rule (``studies.tasks.discrimination``): the constant grid (11
+levels for one therapy, 6 per therapy otherwise) on the ``--choose`` training
+patients, its ``--top`` best on the ``--n`` validation patients, the best mean
+there chosen; the check then pairs the chosen reference with it too.
+``--test N``: once the choices are made, the chosen reference, the transferred
+one, the size's constant (with ``--constants``) and the transferred constant on
+the first N test patients, paired: the task card at that size.
 """
 from __future__ import annotations
 
@@ -48,6 +58,46 @@ GRIDS = {
 def tag(setting):
     """A setting as a run-key fragment (``default`` for the 100-cell one)."""
     return "_".join(f"{k}{v}" for k, v in sorted(setting.items())) or "default"
+
+
+def dose_tag(doses):
+    """A constant dose vector as a run-key fragment."""
+    return "constant" + "_".join(f"{x:g}" for x in doses)
+
+
+def constant_runs(args):
+    """The runs that choose the size's constant: the protocol's grid on the training patients.
+
+    :param args: the parsed command line.
+    :returns: the list of :class:`tissue_env.sweep.Run`.
+    """
+    from studies.tasks.discrimination import levels_for
+    from tissue_env.evaluation import constant_grid
+
+    seeds = list(SPLITS["train"][: args.choose])
+    out = []
+    for t in args.tasks:
+        k = len(best_constant(t))
+        for n in args.sizes:
+            out += [Run(f"{t}-n{n}-train{args.choose}-{dose_tag(d)}", {"task": t, "n0": n, "seeds": seeds,
+                                                                         "doses": [round(x, 6) for x in d]})
+                    for d in constant_grid(k, levels_for(k))]
+    return out
+
+
+def top_constants(args, res):
+    """The ``--top`` constants of each (task, size) by mean return on the training patients.
+
+    :returns: ``{(task, n0): [doses, ...]}``, best first (a tie goes to the earlier grid point).
+    """
+    out = {}
+    for r in constant_runs(args):
+        got = res[r.key]
+        if not got["ok"]:
+            raise RuntimeError(f"run {r.key} failed: {got.get('error')}; rerun the study to retry it")
+        mean = float(np.mean(returns(got["result"]["records"])))
+        out.setdefault((r.config["task"], r.config["n0"]), []).append((mean, r.config["doses"]))
+    return {key: [d for _, d in sorted(v, key=lambda x: -x[0])[: args.top]] for key, v in out.items()}
 
 
 def episodes(config, seed):
@@ -96,19 +146,32 @@ def chosen(args, res):
     return out
 
 
-def check_runs(args, picks):
-    """The runs that check: chosen, transferred and best constant on the validation patients."""
-    seeds = list(SPLITS["valid"][: args.n])
-    out = []
-    for (t, n), (best, _) in picks.items():
-        base = {"task": t, "n0": n, "seeds": seeds}
-        out.append(Run(f"{t}-n{n}-valid{args.n}-{tag({})}", {**base, "setting": {}}))
-        if best:
-            out.append(Run(f"{t}-n{n}-valid{args.n}-{tag(best)}", {**base, "setting": best}))
-        doses = [round(float(x), 6) for x in best_constant(t)]
-        out.append(Run(f"{t}-n{n}-valid{args.n}-constant{'_'.join(f'{x:g}' for x in doses)}",
-                       {**base, "doses": doses}))
-    return out
+def policy_runs(picks, tops, split, n):
+    """The runs of the chosen and transferred reference and of the constants on ``n`` patients of ``split``.
+
+    :param picks: :func:`chosen`'s result.
+    :param tops: ``{(task, n0): [doses]}``: the constants set for the size to run too (none: ``{}``).
+    :param split: ``"valid"`` or ``"test"``.
+    :param n: the first ``n`` patients of the split.
+    :returns: the list of :class:`tissue_env.sweep.Run` (no key twice).
+    """
+    seeds = list(SPLITS[split][:n])
+    out = {}
+    for (t, n0), (best, _) in picks.items():
+        base = {"task": t, "n0": n0, "seeds": seeds}
+        for setting in ({}, best):
+            key = f"{t}-n{n0}-{split}{n}-{tag(setting)}"
+            out[key] = Run(key, {**base, "setting": setting})
+        for doses in [[round(float(x), 6) for x in best_constant(t)]] + tops.get((t, n0), []):
+            key = f"{t}-n{n0}-{split}{n}-{dose_tag(doses)}"
+            out[key] = Run(key, {**base, "doses": doses})
+    return list(out.values())
+
+
+def check_runs(args, picks, tops=None):
+    """The runs that check: chosen, transferred and best constant (and the size's top constants) on the
+    validation patients."""
+    return policy_runs(picks, tops or {}, "valid", args.n)
 
 
 def parse_args(argv=None):
@@ -118,6 +181,9 @@ def parse_args(argv=None):
     ap.add_argument("--sizes", default=",".join(map(str, SIZES)), help="comma-separated n0 (registered sizes)")
     ap.add_argument("--choose", type=int, default=20, help="training patients the setting is chosen on")
     ap.add_argument("--n", type=int, default=20, help="validation patients the choice is checked on")
+    ap.add_argument("--constants", action="store_true", help="also set the best constant dose for each size")
+    ap.add_argument("--top", type=int, default=5, help="with --constants: the grid's best re-run on validation")
+    ap.add_argument("--test", type=int, default=0, help="then the choices on the first N test patients (0: not)")
     args = cli.parse(ap, SCRIPT, argv)
     args.backend, args.address, args.cpus_per_run = "local", None, 1
     args.tasks = [t for t in args.tasks.split(",") if t]
@@ -134,44 +200,125 @@ def parse_args(argv=None):
     for name, n, split in (("--choose", args.choose, "train"), ("--n", args.n, "valid")):
         if not 1 <= n <= len(SPLITS[split]):
             ap.error(f"{name} = {n} is invalid; allowed: 1..{len(SPLITS[split])} ({split} patients)")
+    if not 0 <= args.test <= len(SPLITS["test"]):
+        ap.error(f"--test = {args.test} is invalid; allowed: 0..{len(SPLITS['test'])} (test patients)")
+    if args.top < 1:
+        ap.error(f"--top = {args.top} is invalid; allowed: an integer >= 1")
     if args.workers < 1:
         ap.error(f"--workers = {args.workers} is invalid; allowed: an integer >= 1")
     return args
 
 
+def _frag(config):
+    """A policy run's key fragment: the reference setting's tag or the constant's."""
+    return tag(config["setting"]) if "setting" in config else dose_tag(config["doses"])
+
+
+def _records(todo, res):
+    """``{(task, n0): {fragment: records}}`` of finished policy runs; a failed run is an error (named)."""
+    out = {}
+    for r in todo:
+        got = res.get(r.key)
+        if got is None or not got["ok"]:
+            raise RuntimeError(f"run {r.key} failed: {None if got is None else got.get('error')}; rerun the study "
+                               f"to retry it")
+        out.setdefault((r.config["task"], r.config["n0"]), {})[_frag(r.config)] = got["result"]["records"]
+    return out
+
+
+def _mean(recs):
+    return float(np.mean(returns(recs)))
+
+
+def _flag(d):
+    return str(d) + (" **discriminates**" if d.lo > 0 else "")
+
+
+def card_rows(args, picks, size_const, sweep):
+    """The task card at each size on the first ``--test`` test patients (the choices already made).
+
+    :returns: ``(rows, {(task, n0): {name: records}})``.
+    """
+    todo = policy_runs(picks, {k: [v] for k, v in size_const.items()}, "test", args.test)
+    got = _records(todo, run_sweep(todo, episodes, Path(args.runs), desc="test", **sweep))
+    rows, dump = [], {}
+    for (t, n), (best, _) in picks.items():
+        by = got[(t, n)]
+        moved_c = by[dose_tag([round(float(x), 6) for x in best_constant(t)])]
+        rec = {"chosen": by[tag(best)], "transferred": by[tag({})], "best_constant": moved_c}
+        row = [t, n, str(t_interval(returns(rec["chosen"]))), str(t_interval(returns(rec["transferred"]))),
+               str(t_interval(returns(moved_c)))]
+        if (t, n) in size_const:
+            rec["size_constant"] = by[dose_tag(size_const[(t, n)])]
+            row += [str(t_interval(returns(rec["size_constant"]))), _flag(paired(rec["chosen"], rec["size_constant"]))]
+        else:
+            row += ["-", "-"]
+        row += [_flag(paired(rec["chosen"], moved_c)), str(paired(rec["chosen"], rec["transferred"])),
+                outcomes(rec["chosen"])]
+        rows.append(row)
+        dump[(t, n)] = rec
+    return rows, dump
+
+
 def run_study(args):
     c0 = time.time()
     sweep = dict(workers=args.workers, **backend_kwargs(args))
-    picks = chosen(args, run_sweep(choice_runs(args), episodes, Path(args.runs), desc="choice", **sweep))
-    todo = check_runs(args, picks)
-    res = run_sweep(todo, episodes, Path(args.runs), desc="check", **sweep)
+    choose = choice_runs(args) + (constant_runs(args) if args.constants else [])
+    res = run_sweep(choose, episodes, Path(args.runs), desc="choice", **sweep)
+    picks = chosen(args, res)
+    tops = top_constants(args, res) if args.constants else {}
+    todo = check_runs(args, picks, tops)
+    valid = _records(todo, run_sweep(todo, episodes, Path(args.runs), desc="check", **sweep))
+    size_const = {key: max(ds, key=lambda d: (_mean(valid[key][dose_tag(d)]), -ds.index(d)))
+                  for key, ds in tops.items()}
     rows, dump = [], {}
     for (t, n), (best, means) in picks.items():
-        by = {r.key.split(f"valid{args.n}-", 1)[1]: res[r.key]["result"] for r in todo
-              if r.config["task"] == t and r.config["n0"] == n}
-        const = next(v for k, v in by.items() if k.startswith("constant"))["records"]
-        moved, own = by[tag({})]["records"], by[tag(best)]["records"]
-        d = paired(own, const)
-        rows.append([t, n, tag(best), ", ".join(f"{k} {v:.1f}" for k, v in means.items()),
-                     str(t_interval(returns(own))), str(t_interval(returns(moved))), str(t_interval(returns(const))),
-                     str(paired(own, moved)), str(d) + (" **discriminates**" if d.lo > 0 else ""), outcomes(own)])
-        dump[f"{t}-n{n}"] = {"chosen": best, "train_means": means, "valid": {"chosen": own, "transferred": moved,
-                                                                              "best_constant": const}}
+        by = valid[(t, n)]
+        const = by[dose_tag([round(float(x), 6) for x in best_constant(t)])]
+        moved, own = by[tag({})], by[tag(best)]
+        row = [t, n, tag(best), ", ".join(f"{k} {v:.1f}" for k, v in means.items()),
+               str(t_interval(returns(own))), str(t_interval(returns(moved))), str(t_interval(returns(const))),
+               str(paired(own, moved)), _flag(paired(own, const)), outcomes(own)]
+        entry = {"chosen": best, "train_means": means,
+                 "valid": {"chosen": own, "transferred": moved, "best_constant": const}}
+        if (t, n) in size_const:
+            sc = by[dose_tag(size_const[(t, n)])]
+            row += [str(tuple(size_const[(t, n)])), str(t_interval(returns(sc))), _flag(paired(own, sc))]
+            entry["size_constant"] = size_const[(t, n)]
+            entry["top_constants"] = tops[(t, n)]
+            entry["valid"]["size_constant"] = sc
+        rows.append(row)
+        dump[f"{t}-n{n}"] = entry
+    head = ["task", "n0", "chosen", "training means per setting", "chosen (valid)", "transferred (valid)",
+            "best constant (valid)", "chosen - transferred", "chosen - best constant", "outcomes (chosen)"]
+    if args.constants:
+        head += ["constant set for the size", "its return (valid)", "chosen - size constant"]
     lines = report.header(
         "The reference policy set for each lesion size", args.command,
         f"Choice: every setting of the task's grid (studies.tasks.size_reference.GRIDS; 'default' = the setting "
         f"set at 100 cells) on the first {args.choose} training patients at the size; the best mean return "
         f"chosen. Check: on the first {args.n} validation patients (the same seeds in every column), reference "
-        f"fidelity. Returns: mean [95 % t interval]; differences paired seed by seed. The test patients are not "
-        f"used. This call {time.time() - c0:.0f} s.")
-    lines += report.table(["task", "n0", "chosen", "training means per setting", "chosen (valid)",
-                           "transferred (valid)", "best constant (valid)", "chosen - transferred",
-                           "chosen - best constant", "outcomes (chosen)"], rows)
+        f"fidelity. 'best constant' = the one set at 100 cells"
+        + (f"; 'size constant' = the protocol's constant grid on the same training patients, its {args.top} best "
+           f"on the validation patients, the best there" if args.constants else "")
+        + f". Returns: mean [95 % t interval]; differences paired seed by seed. The choices use no test patient. "
+        f"This call {time.time() - c0:.0f} s.")
+    lines += report.table(head, rows)
+    if args.test:
+        trows, tdump = card_rows(args, picks, size_const, sweep)
+        for (t, n), rec in tdump.items():
+            dump[f"{t}-n{n}"]["test"] = rec
+        lines += ["", f"The task card at each size on the first {args.test} test patients, once the choices were "
+                      f"made (all times: this call {time.time() - c0:.0f} s).", ""]
+        lines += report.table(["task", "n0", "chosen reference", "transferred reference", "best constant (100)",
+                               "size constant", "chosen - size constant", "chosen - best constant (100)",
+                               "chosen - transferred", "outcomes (chosen)"], trows)
     out = Path(args.out)
-    report.write(out / "size_reference.md", lines, echo=True)
+    name = "size_reference" + ("" if args.sizes == list(SIZES) else "_n" + "_".join(map(str, args.sizes)))
+    report.write(out / f"{name}.md", lines, echo=True)
     from tissue_env._files import write_json
 
-    write_json(out / "size_reference.json", {"command": args.command, "tasks": dump})
+    write_json(out / f"{name}.json", {"command": args.command, "tasks": dump})
     return dump
 
 
