@@ -132,6 +132,13 @@ def test_the_leaderboard_carries_the_transfer_table_once_the_test_sizes_are_run(
     assert cols[8].startswith("-17.00 [") and "(2 seeds)" in cols[8]   # mean of -15, -17, -19
     assert cols[9].startswith("23.00 [") and cols[10].startswith("-5.00 [")
     assert cols[11] == "4/6 / 1/6"
+    assert cols[12:] == ["-", "-", "-"]                          # no constant set for the size yet
+    card = {"tasks": {"toxicity-n400": {"test": {"size_constant": rec([-11.0, -13.0, -15.0], ext)}}}}
+    (tmp_path / "size_reference_n400.json").write_text(json.dumps(card))
+    text = "\n".join(leaderboard.report_transfer(tmp_path))
+    row = next(line for line in text.splitlines() if line.startswith("| toxicity | 400 | 3 |"))
+    cols = [c.strip() for c in row.strip("|").split("|")]
+    assert cols[12].startswith("-13.00 [") and cols[13].startswith("1.00 [") and cols[14].startswith("-4.00 [")
 
 
 def test_the_speed_at_size_study_runs(tmp_path):

@@ -662,6 +662,8 @@ def report_transfer(out):
     if got is None:
         return []
 
+    size_set = size_constants(out)
+
     def rate(recs):
         n = len(recs)
         ext = sum(r["outcome"] == "extinct" for r in recs)
@@ -681,6 +683,11 @@ def report_transfer(out):
                     str(paired(mean, ref)), rate([r for rs in per for r in rs])]
         else:
             row += ["-"] * 4
+        own = size_set.get((task, int(n0)))
+        if own:
+            row += [str(t_interval(returns(own))), str(paired(ref, own)), str(paired(mean, own)) if per else "-"]
+        else:
+            row += ["-"] * 3
         rows.append(row)
     return (["", "## Transfer across lesion sizes", "",
              f"From [sizes.md](sizes.md) (`{got['command']}`): the first {len(got['seeds'])} test patients, the same "
@@ -688,10 +695,29 @@ def report_transfer(out):
              f"constant dose chosen at 100 cells on validation patients, the reference policy (built for each size's "
              f"configuration), and the protocol's agents trained at 100 cells (mean over their training seeds, seed "
              f"by seed; rates over all their episodes). Differences paired patient by patient; rates: extinct / "
-             f"failed episodes.", ""]
+             f"failed episodes. 'Size constant': the best constant set at that size on training and validation "
+             f"patients (`python -m studies.tasks.size_reference --constants --test`, size_reference_n*.json), on "
+             f"the same test patients.", ""]
             + report.table(["task", "n0", "n", "best constant", "reference", "reference - best constant",
                             "best constant: extinct / failed", "reference: extinct / failed", "trained",
-                            "trained - best constant", "trained - reference", "trained: extinct / failed"], rows))
+                            "trained - best constant", "trained - reference", "trained: extinct / failed",
+                            "size constant", "reference - size constant", "trained - size constant"], rows))
+
+
+def size_constants(out):
+    """The test records of the best constants set per size (``<out>/size_reference*.json`` with a test card).
+
+    :param out: the results folder.
+    :returns: ``{(task, n0): records}``.
+    """
+    found = {}
+    for path in sorted(Path(out).glob("size_reference*.json")):
+        for key, entry in json.loads(path.read_text()).get("tasks", {}).items():
+            recs = entry.get("test", {}).get("size_constant")
+            if recs:
+                task, n0 = key.rsplit("-n", 1)
+                found[(task, int(n0))] = recs
+    return found
 
 
 def main(argv=None):
