@@ -36,9 +36,10 @@ from pathlib import Path
 import numpy as np
 
 from studies import report
+from studies.tasks.sizes import tasks_and_sizes
 from tissue_env import cli
 from tissue_env.envs import size_id
-from tissue_env.envs.catalog import THERAPY_TASKS, best_constant
+from tissue_env.envs.catalog import best_constant
 from tissue_env.evaluation import SPLITS, outcomes, paired, returns, t_interval
 from tissue_env.sweep import Run, backend_kwargs, run_sweep
 
@@ -186,17 +187,7 @@ def parse_args(argv=None):
     ap.add_argument("--test", type=int, default=0, help="then the choices on the first N test patients (0: not)")
     args = cli.parse(ap, SCRIPT, argv)
     args.backend, args.address, args.cpus_per_run = "local", None, 1
-    args.tasks = [t for t in args.tasks.split(",") if t]
-    bad = [t for t in args.tasks if t not in THERAPY_TASKS]
-    if bad or not args.tasks:
-        ap.error(f"--tasks = {bad or args.tasks} is invalid; allowed: a comma-separated subset of "
-                 f"{list(THERAPY_TASKS)}")
-    try:
-        args.sizes = [int(x) for x in args.sizes.split(",")]
-    except ValueError:
-        ap.error(f"--sizes = {args.sizes!r} is invalid; allowed: comma-separated integers among {list(SIZES)}")
-    if not args.sizes or any(n not in SIZES for n in args.sizes):
-        ap.error(f"--sizes = {args.sizes} is invalid; allowed: a subset of {list(SIZES)}")
+    tasks_and_sizes(ap, args, SIZES)
     for name, n, split in (("--choose", args.choose, "train"), ("--n", args.n, "valid")):
         if not 1 <= n <= len(SPLITS[split]):
             ap.error(f"{name} = {n} is invalid; allowed: 1..{len(SPLITS[split])} ({split} patients)")

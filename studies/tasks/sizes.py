@@ -135,6 +135,26 @@ def table_rows(args, res, todo):
     return rows, dump
 
 
+def tasks_and_sizes(ap, args, sizes):
+    """Parse ``args.tasks`` and ``args.sizes`` (comma-separated) in place, refusing what is not allowed.
+
+    :param ap: the argument parser (its ``error`` names the option, the value and what is allowed).
+    :param args: the parsed namespace, with ``tasks`` and ``sizes`` still strings.
+    :param sizes: the allowed sizes.
+    """
+    args.tasks = [t for t in args.tasks.split(",") if t]
+    bad = [t for t in args.tasks if t not in THERAPY_TASKS]
+    if bad or not args.tasks:
+        ap.error(f"--tasks = {bad or args.tasks} is invalid; allowed: a comma-separated subset of "
+                 f"{list(THERAPY_TASKS)}")
+    try:
+        args.sizes = [int(x) for x in args.sizes.split(",")]
+    except ValueError:
+        ap.error(f"--sizes = {args.sizes!r} is invalid; allowed: comma-separated integers among {list(sizes)}")
+    if not args.sizes or any(n not in sizes for n in args.sizes):
+        ap.error(f"--sizes = {args.sizes} is invalid; allowed: a subset of {list(sizes)}")
+
+
 def parse_args(argv=None):
     ap = cli.parser(__doc__, workers=True, runs="runs/sizes")
     ap.set_defaults(workers=1)
@@ -146,16 +166,7 @@ def parse_args(argv=None):
     ap.add_argument("--models", default="models/zoo", help="the trained models (python -m tissue_env.training.zoo)")
     args = cli.parse(ap, SCRIPT, argv)
     args.backend, args.address, args.cpus_per_run = "local", None, 1
-    args.tasks = args.tasks.split(",")
-    bad = [t for t in args.tasks if t not in THERAPY_TASKS]
-    if bad:
-        ap.error(f"--tasks: {bad} unknown; allowed: {list(THERAPY_TASKS)}")
-    try:
-        args.sizes = [int(x) for x in args.sizes.split(",")]
-    except ValueError:
-        ap.error(f"--sizes = {args.sizes!r} is invalid; allowed: comma-separated sizes of {list(TASK_SIZES)}")
-    if not args.sizes or any(n not in TASK_SIZES for n in args.sizes):
-        ap.error(f"--sizes = {args.sizes} is invalid; allowed: sizes of {list(TASK_SIZES)}")
+    tasks_and_sizes(ap, args, TASK_SIZES)
     if not 1 <= args.n <= len(SPLITS[args.split]):
         ap.error(f"--n = {args.n} is invalid; allowed: 1..{len(SPLITS[args.split])} ({args.split} patients)")
     if args.workers < 1:
