@@ -70,3 +70,30 @@ def test_the_size_constant_is_set_on_training_and_validation_patients_then_carde
     assert on_test == {sr.dose_tag(dump["size_constant"]), sr.dose_tag(sr.best_constant("toxicity"))}  # no other
     md = (tmp_path / "size_reference_n400.md").read_text()
     assert "chosen - size constant" in md and "on the first 2 test patients" in md
+
+
+def test_a_shortlist_cuts_the_grid_at_1600_to_the_best_at_400_on_the_same_training_patients(monkeypatch,
+                                                                                             capsys):
+    """--shortlist K: the 1,600-cell grid is the K best of the 400-cell one (training patients, best first);
+    a grid of K points or fewer, or a size without a smaller one, is run whole."""
+    from studies.tasks import discrimination
+
+    monkeypatch.setattr(discrimination, "levels_for", lambda k: 3)          # doses 0, 0.5, 1
+    args = sr.parse_args(["--tasks", "toxicity", "--sizes", "1600", "--choose", "2", "--constants",
+                          "--shortlist", "2", "--top", "1"])
+    src = sr.source_runs(args)
+    assert [(r.config["n0"], r.config["doses"]) for r in src] == [(400, [0.0]), (400, [0.5]), (400, [1.0])]
+    with pytest.raises(ValueError, match="toxicity at 1600"):
+        sr.constant_runs(args)
+    score = {0.0: -3.0, 0.5: -1.0, 1.0: -2.0}
+    res = {r.key: {"ok": True, "result": {"records": [{"return": score[r.config["doses"][0]]}] * 2}} for r in src}
+    cut = sr.constant_runs(args, res)
+    assert [(r.config["n0"], r.config["doses"]) for r in cut] == [(1600, [0.5]), (1600, [1.0])]
+    assert {tuple(r.config["seeds"]) for r in cut} == {tuple(sr.SPLITS["train"][:2])}
+    whole = sr.parse_args(["--tasks", "toxicity", "--sizes", "1600", "--constants", "--shortlist", "3", "--top", "1"])
+    assert sr.source_runs(whole) == [] and len(sr.constant_runs(whole)) == 3
+    small = sr.parse_args(["--tasks", "toxicity", "--sizes", "400", "--constants", "--shortlist", "2", "--top", "1"])
+    assert sr.source_runs(small) == [] and len(sr.constant_runs(small)) == 3
+    with pytest.raises(SystemExit):
+        sr.parse_args(["--constants", "--shortlist", "2", "--top", "5"])
+    assert "--shortlist" in capsys.readouterr().err

@@ -24,6 +24,11 @@ protocol's rule (``studies.tasks.discrimination``): the constant grid (11
 levels for one therapy, 6 per therapy otherwise) on the ``--choose`` training
 patients, its ``--top`` best on the ``--n`` validation patients, the best mean
 there chosen; the check then pairs the chosen reference with it too.
+``--shortlist K`` (with ``--constants``): at a size with a smaller registered
+one (1,600 after 400), a grid of more than K points is cut to the K best of the
+smaller size's grid on the same training patients (run first, or read back),
+so that collateral's 216-dose grid costs 32 runs at 1,600 cells, not 216; a
+coarse-to-fine choice, reported in the page's header.
 ``--test N``: once the choices are made, the chosen reference, the transferred
 one, the size's constant (with ``--constants``) and the transferred constant on
 the first N test patients, paired: the task card at that size.
@@ -66,39 +71,89 @@ def dose_tag(doses):
     return "constant" + "_".join(f"{x:g}" for x in doses)
 
 
-def constant_runs(args):
-    """The runs that choose the size's constant: the protocol's grid on the training patients.
-
-    :param args: the parsed command line.
-    :returns: the list of :class:`tissue_env.sweep.Run`.
-    """
+def _grid(task):
     from studies.tasks.discrimination import levels_for
     from tissue_env.evaluation import constant_grid
 
+    k = len(best_constant(task))
+    return [[round(x, 6) for x in d] for d in constant_grid(k, levels_for(k))]
+
+
+def _grid_runs(args, task, n, grid):
     seeds = list(SPLITS["train"][: args.choose])
+    return [Run(f"{task}-n{n}-train{args.choose}-{dose_tag(d)}", {"task": task, "n0": n, "seeds": seeds,
+                                                                  "doses": d}) for d in grid]
+
+
+def shortlist_source(args, task, n):
+    """The smaller registered size whose grid ranking cuts ``task``'s grid at ``n`` (``--shortlist``), or None.
+
+    :param args: the parsed command line.
+    :param task: the task name.
+    :param n: the size.
+    :returns: the smaller size, or None when the grid is run whole there.
+    """
+    if not args.shortlist or len(_grid(task)) <= args.shortlist or n not in SIZES or SIZES.index(n) == 0:
+        return None
+    return SIZES[SIZES.index(n) - 1]
+
+
+def source_runs(args):
+    """The whole grid at each shortlist's source size (the runs :func:`constant_runs` ranks; ``[]`` without
+    ``--shortlist``)."""
+    out = {}
+    for t in args.tasks:
+        for n in args.sizes:
+            m = shortlist_source(args, t, n)
+            if m is not None:
+                out.update({r.key: r for r in _grid_runs(args, t, m, _grid(t))})
+    return list(out.values())
+
+
+def _ranked(runs, res):
+    """``[(mean return, doses)]`` of finished grid runs, best first (a tie goes to the earlier grid point)."""
+    got = []
+    for r in runs:
+        one = res[r.key]
+        if not one["ok"]:
+            raise RuntimeError(f"run {r.key} failed: {one.get('error')}; rerun the study to retry it")
+        got.append((float(np.mean(returns(one["result"]["records"]))), r.config["doses"]))
+    return sorted(got, key=lambda x: -x[0])
+
+
+def constant_runs(args, res=None):
+    """The runs that choose the size's constant: the protocol's grid on the training patients.
+
+    :param args: the parsed command line.
+    :param res: the finished runs by key (:func:`tissue_env.sweep.run_sweep`); needed only where
+        ``--shortlist`` cuts a grid (the source size's runs must be among them).
+    :returns: the list of :class:`tissue_env.sweep.Run`.
+    """
     out = []
     for t in args.tasks:
-        k = len(best_constant(t))
         for n in args.sizes:
-            out += [Run(f"{t}-n{n}-train{args.choose}-{dose_tag(d)}", {"task": t, "n0": n, "seeds": seeds,
-                                                                         "doses": [round(x, 6) for x in d]})
-                    for d in constant_grid(k, levels_for(k))]
+            grid, m = _grid(t), shortlist_source(args, t, n)
+            if m is not None:
+                if res is None:
+                    raise ValueError(f"the grid of {t} at {n} cells is cut by the one at {m}: pass its results")
+                grid = [d for _, d in _ranked(_grid_runs(args, t, m, grid), res)[: args.shortlist]]
+            out += _grid_runs(args, t, n, grid)
     return out
 
 
 def top_constants(args, res):
     """The ``--top`` constants of each (task, size) by mean return on the training patients.
 
+    :param args: the parsed command line.
+    :param res: the finished runs by key.
     :returns: ``{(task, n0): [doses, ...]}``, best first (a tie goes to the earlier grid point).
     """
     out = {}
-    for r in constant_runs(args):
-        got = res[r.key]
-        if not got["ok"]:
-            raise RuntimeError(f"run {r.key} failed: {got.get('error')}; rerun the study to retry it")
-        mean = float(np.mean(returns(got["result"]["records"])))
-        out.setdefault((r.config["task"], r.config["n0"]), []).append((mean, r.config["doses"]))
-    return {key: [d for _, d in sorted(v, key=lambda x: -x[0])[: args.top]] for key, v in out.items()}
+    for t in args.tasks:
+        for n in args.sizes:
+            runs = [r for r in constant_runs(args, res) if r.config["task"] == t and r.config["n0"] == n]
+            out[(t, n)] = [d for _, d in _ranked(runs, res)[: args.top]]
+    return out
 
 
 def episodes(config, seed):
@@ -184,6 +239,8 @@ def parse_args(argv=None):
     ap.add_argument("--n", type=int, default=20, help="validation patients the choice is checked on")
     ap.add_argument("--constants", action="store_true", help="also set the best constant dose for each size")
     ap.add_argument("--top", type=int, default=5, help="with --constants: the grid's best re-run on validation")
+    ap.add_argument("--shortlist", type=int, default=0,
+                    help="with --constants: cut a grid of more than K points at 1600 to the K best at 400 (0: not)")
     ap.add_argument("--test", type=int, default=0, help="then the choices on the first N test patients (0: not)")
     args = cli.parse(ap, SCRIPT, argv)
     args.backend, args.address, args.cpus_per_run = "local", None, 1
@@ -195,6 +252,9 @@ def parse_args(argv=None):
         ap.error(f"--test = {args.test} is invalid; allowed: 0..{len(SPLITS['test'])} (test patients)")
     if args.top < 1:
         ap.error(f"--top = {args.top} is invalid; allowed: an integer >= 1")
+    if args.shortlist < 0 or (args.shortlist and args.shortlist < args.top):
+        ap.error(f"--shortlist = {args.shortlist} is invalid; allowed: 0 (the whole grid) or an integer >= --top "
+                 f"({args.top})")
     if args.workers < 1:
         ap.error(f"--workers = {args.workers} is invalid; allowed: an integer >= 1")
     return args
@@ -254,8 +314,11 @@ def card_rows(args, picks, size_const, sweep):
 def run_study(args):
     c0 = time.time()
     sweep = dict(workers=args.workers, **backend_kwargs(args))
-    choose = choice_runs(args) + (constant_runs(args) if args.constants else [])
-    res = run_sweep(choose, episodes, Path(args.runs), desc="choice", **sweep)
+    choose, src = choice_runs(args), {}
+    if args.constants:   # the shortlists' source grids first (none without --shortlist), then the cut grids
+        src = run_sweep(source_runs(args), episodes, Path(args.runs), desc="grid", **sweep)
+        choose += constant_runs(args, src)
+    res = {**src, **run_sweep(choose, episodes, Path(args.runs), desc="choice", **sweep)}
     picks = chosen(args, res)
     tops = top_constants(args, res) if args.constants else {}
     todo = check_runs(args, picks, tops)
@@ -292,6 +355,8 @@ def run_study(args):
         f"fidelity. 'best constant' = the one set at 100 cells"
         + (f"; 'size constant' = the protocol's constant grid on the same training patients, its {args.top} best "
            f"on the validation patients, the best there" if args.constants else "")
+        + (f" (a grid of more than {args.shortlist} points is cut at 1,600 cells to its {args.shortlist} best at "
+           f"400 on the same training patients)" if args.constants and args.shortlist else "")
         + f". Returns: mean [95 % t interval]; differences paired seed by seed. The choices use no test patient. "
         f"This call {time.time() - c0:.0f} s.")
     lines += report.table(head, rows)
