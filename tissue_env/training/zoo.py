@@ -178,7 +178,7 @@ def train_one(config, seed):
     checkpoints are removed, so a kill at any point leaves a run that resumes or is finished.
 
     :param config: the sweep run's config (task, algo, timesteps, out; label, hyper, min_steps, every,
-        rescore, fidelity optional).
+        rescore, fidelity, n0 (a lesion size's id, ``tissue_env.envs.size_id``) optional).
     :param seed: the training seed.
     :returns: the sweep result (algorithm, task, seed, env steps, wall time, curve, the model's folder).
     """
@@ -223,26 +223,36 @@ def _run_spec(config, seed):
     :param seed: the training seed.
     :returns: a dict of those.
     """
+    from tissue_env.envs import size_id
+
     task, algo, budget = config["task"], config["algo"], int(config["timesteps"])
     Algo, policy = algorithm(algo)
     hyper = config.get("hyper") or HYPER[algo.removesuffix(NORM)]   # a tuning trial brings its own
+    n0 = config.get("n0")   # a lesion size's variant (tissue_env.envs.size_id), None: the task's own id
+    env_id = task_id(task) if n0 is None else size_id(task, int(n0))
     spec = {"task": task, "algo": algo, "budget": budget, "min_steps": int(config.get("min_steps", budget)),
-            "every": int(config.get("every", max(1, budget // CURVE_POINTS))), "env_id": task_id(task),
+            "every": int(config.get("every", max(1, budget // CURVE_POINTS))), "env_id": env_id,
             "label": config.get("label", algo), "fidelity": config.get("fidelity", TRAIN_FIDELITY),
             "norm": algo.endswith(NORM), "Algo": Algo, "policy": policy, "hyper": hyper}
     spec["want"] = {"algo": algo, "label": spec["label"], "seed": seed, "budget": budget,
                     "min_steps": spec["min_steps"], "train_fidelity": spec["fidelity"], "curve_split": "valid",
                     "hyper": json.loads(json.dumps(hyper))}
+    if n0 is not None:
+        spec["want"]["env"] = env_id
     return spec
 
 
-def _learn(run, spec, seed):
+def _learn(run, spec, seed, wrap=None, point_at_start=False):
     """Train the run to its budget (or until its validation curve is flat), resuming from its newest
     checkpoint that loads; every curve point is a checkpoint (:meth:`ZooRun.point`).
 
     :param run: the :class:`ZooRun`.
     :param spec: :func:`_run_spec`'s dict.
     :param seed: the training seed.
+    :param wrap: None, or ``wrap(env) -> env`` applied to each training env inside its Monitor (which
+        keeps logging the task's own returns), e.g. a residual learner's action map.
+    :param point_at_start: score the untrained model as the curve's first point (steps 0), so that the
+        checkpoint choice can keep it (a residual learner's start is its base policy).
     :returns: ``(model, stop)``: the trained model and the flat-curve rule.
     """
     from stable_baselines3.common.monitor import Monitor
@@ -254,8 +264,8 @@ def _learn(run, spec, seed):
     env_id, fidelity, budget, min_steps = spec["env_id"], spec["fidelity"], spec["budget"], spec["min_steps"]
 
     def make():   # the monitor logs unscaled returns
-        return ScaleReward(Monitor(make_registered(env_id, fidelity=fidelity, patients="train")),
-                           REWARD_SCALE)
+        env = Monitor(make_registered(env_id, fidelity=fidelity, patients="train"))
+        return ScaleReward(env if wrap is None else wrap(env), REWARD_SCALE)
 
     venv = DummyVecEnv([make for _ in range(N_ENVS)])
     model = run.resume(venv) if run.curve else None
@@ -266,6 +276,8 @@ def _learn(run, spec, seed):
             venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=CLIP_OBS)
         venv.seed(seed)
         model = spec["Algo"](spec["policy"], venv, seed=seed, device="cpu", verbose=0, **spec["hyper"])
+        if point_at_start:
+            run.point(model)
     stop = (lambda curve: flat(curve, min_steps)) if min_steps < budget else (lambda curve: False)
     if model.num_timesteps < budget and not stop(run.curve):
         model.learn(total_timesteps=budget - model.num_timesteps, reset_num_timesteps=False,
@@ -297,10 +309,12 @@ def _select(run, config):
     return selected, stem
 
 
-def _finish(run, out, spec, seed, model, stop, selected, stem, threads):
+def _finish(run, out, spec, seed, model, stop, selected, stem, threads, extra=None):
     """Write the finished run: ``last.zip``, ``final.zip`` (+ ``vecnormalize.pkl``), then ``final.json``
     (from then on the run is finished), then remove ``progress.json`` and the checkpoints.
 
+    :param extra: entries written into ``final.json`` over the usual ones (a residual run's ``residual`` and
+        its own spaces), or None.
     :returns: the sweep result (algorithm, task, seed, env steps, wall time, curve, the model's folder).
     """
     from tissue_env._files import copy_file, write_json
@@ -323,7 +337,7 @@ def _finish(run, out, spec, seed, model, stop, selected, stem, threads):
             "n_envs": N_ENVS, "reward_scale": REWARD_SCALE, "hyper": spec["hyper"], "obs_norm": stats,
             "wall_s": run.wall, "commit": commit(), "torch_threads": threads,
             "curve_seeds": [run.seeds[0], run.seeds[-1]], "curve_split": "valid", "curve": run.curve,
-            "resumes": run.resumes}
+            "resumes": run.resumes} | dict(extra or {})
     write_json(out / "final.json", meta, indent=1)   # the run is finished from here on (_finished)
     run.progress.unlink(missing_ok=True)
     shutil.rmtree(run.ckpt, ignore_errors=True)

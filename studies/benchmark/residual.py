@@ -1,0 +1,287 @@
+"""Residual agents on the reference policy: PPO learns a correction to the
+task's reference doses (``agents.residual``), trained and chosen like the zoo's
+agents, then scored on the test patients beside the reference, the best
+constant and the planner's ceiling.
+
+    python -m studies.benchmark.residual [--tasks hidden,toxicity] [--seeds 0,1,2] [--steps 150000]
+        [--scale 1.0] [--workers 2] [--test 100] [--out results] [--models models/residual] [--state runs/residual]
+
+Training (one sweep run per (task, seed), resumable from its last
+checkpoint: the zoo's :class:`tissue_env.training.zoo_run.ZooRun`): PPO behind
+VecNormalize (the protocol's PPO-norm family, its hyper-parameters, the action
+noise started at ``exp(LOG_STD)``), on training patients at the zoo's training
+fidelity, ``--steps`` env steps; the validation curve (the first 30
+validation patients, reference fidelity) every ``--every`` steps *and before
+the first update* (the untrained correction is ~0: the reference itself), the
+curve's 5 best points scored again on all 100 validation patients and the best
+mean there kept as ``final.zip`` (the long runs' rule).  So the choice can keep
+the reference where nothing better is found on validation patients; no test
+patient is used.  Models: ``<models>/<task>/PPO-norm-residual_s<seed>/`` (default
+``models/residual``), unfinished state in ``runs/residual``.
+
+``--test N``: every seed's chosen model on the first N test patients at the
+reference fidelity, the mean over seeds per patient paired with the reference
+and the best constant on the same patients, and on the ceiling's patients
+(results/ceiling_z1.645.json) with the ceiling: the gap closed is
+(residual - reference) / (ceiling - reference) where the ceiling is above the
+reference.  Writes ``<out>/residual.md`` and ``.json``.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from studies import report
+from tissue_env import cli
+from tissue_env.envs import env_id as task_id
+from tissue_env.envs.catalog import THERAPY_TASKS, best_constant
+from tissue_env.evaluation import TEST_SEEDS, VALID_SEEDS, outcomes, paired, returns, t_interval
+from tissue_env.sweep import Run, run_sweep
+
+SCRIPT = "-m studies.benchmark.residual"
+LABEL = "PPO-norm-residual"
+LOG_STD = -1.5          # the correction's starting noise: std 0.22 in dose units (at scale 1)
+EVERY = 25_000
+CEILING = Path("results") / "ceiling_z1.645.json"
+
+
+def hyper():
+    """The learner's hyper-parameters: the zoo's PPO ones, the action noise started lower (a correction)."""
+    from tissue_env.training.zoo import HYPER
+
+    h = json.loads(json.dumps(HYPER["PPO"]))
+    h["policy_kwargs"]["log_std_init"] = LOG_STD
+    return h
+
+
+def train_runs(args):
+    """The sweep's training runs, seed-major (every task gets its first seed early).
+
+    :param args: the parsed command line.
+    :returns: the list of :class:`tissue_env.sweep.Run`.
+    """
+    return [Run(f"{t}-{LABEL}-s{s}", {"task": t, "algo": "PPO-norm", "label": LABEL, "timesteps": args.steps,
+                                      "every": args.every, "rescore": 5, "hyper": hyper(), "scale": args.scale,
+                                      "out": str(args.models), "state": str(args.state)}, s)
+            for s in args.seeds for t in args.tasks]
+
+
+def _run_class():
+    from agents.residual import ResidualAgent, reference_base
+    from tissue_env.training.zoo_run import ZooRun
+
+    class ResidualRun(ZooRun):
+        """A zoo run whose checkpoints act through the reference (scored as residual agents)."""
+
+        scale = 1.0
+
+        def _wrap(self, pol):
+            return lambda cfg: ResidualAgent(cfg, pol, reference_base(self.env_id), self.scale)
+
+        def agent(self, model, venv):
+            return self._wrap(super().agent(model, venv))
+
+        def load(self, stem):
+            return self._wrap(super().load(stem))
+
+    return ResidualRun
+
+
+def train_one(config, seed):
+    """One residual run (a sweep run): train from the last checkpoint if there is one, choose on validation
+    patients, write ``final.zip`` / ``final.json`` (with ``residual``: base, task, scale).
+
+    :param config: the run's config (:func:`train_runs`).
+    :param seed: the training seed.
+    :returns: the sweep result (algorithm, task, seed, env steps, wall time, curve, the model's folder).
+    """
+    from agents.residual import ResidualEnv, reference_base
+    from tissue_env._files import folder_lock
+    from tissue_env.envs.therapy_env import make_registered
+    from tissue_env.training import torch_threads, zoo
+    from tissue_env.training.zoo_run import _finished
+
+    name = Path(config["task"]) / f"{config['label']}_s{seed}"
+    out, state = Path(config["out"]) / name, Path(config["state"]) / name
+    scale = float(config["scale"])
+    with folder_lock(out, "the residual run"):
+        spec = zoo._run_spec(config, seed)
+        residual = {"base": "reference", "task": spec["env_id"], "options": {}, "scale": scale}
+        spec["want"]["residual"] = residual
+        done = _finished(out, config, seed, spec["want"], spec["norm"])
+        keys = ("algo", "task", "seed", "timesteps", "wall_s", "curve")
+        if done is not None:
+            return {k: done[k] for k in keys} | {"model": str(out)}
+        threads = torch_threads()
+        Run_ = _run_class()
+        run = Run_(out, spec["Algo"], spec["env_id"], list(VALID_SEEDS[:zoo.CURVE_SEEDS]), spec["norm"], state)
+        run.scale = scale
+        base = reference_base(spec["env_id"])
+        model, stop = zoo._learn(run, spec, seed, wrap=lambda env: ResidualEnv(env, base, scale),
+                                 point_at_start=True)
+        selected, stem = zoo._select(run, config)
+        probe = ResidualEnv(make_registered(spec["env_id"]), base, scale)
+        extra = {"residual": residual, "observation_space": repr(probe.observation_space),
+                 "action_space": repr(probe.action_space)}
+        return zoo._finish(run, out, spec, seed, model, stop, selected, stem, threads, extra)
+
+
+def parse_args(argv=None):
+    ap = cli.parser(__doc__, workers=True, out="results")
+    ap.add_argument("--tasks", default="hidden,toxicity", help="comma-separated task names")
+    ap.add_argument("--seeds", default="0,1,2", help="comma-separated training seeds")
+    ap.add_argument("--steps", type=int, default=150_000, help="env steps per training run")
+    ap.add_argument("--every", type=int, default=EVERY, help="env steps between validation points")
+    ap.add_argument("--scale", type=float, default=1.0, help="the correction's reach in dose units, (0, 1]")
+    ap.add_argument("--test", type=int, default=0, help="then the chosen models on the first N test patients")
+    ap.add_argument("--models", default="models/residual", help="the models' folder (apart from the zoo's: "
+                    "the leaderboard's rows are the zoo's agents)")
+    ap.add_argument("--state", default="runs/residual", help="the unfinished runs' folder")
+    args = cli.parse(ap, SCRIPT, argv)
+    args.tasks = [t for t in args.tasks.split(",") if t]
+    bad = [t for t in args.tasks if t not in THERAPY_TASKS]
+    if not args.tasks or bad:
+        ap.error(f"--tasks = {bad or args.tasks} is invalid; allowed: a comma-separated subset of "
+                 f"{list(THERAPY_TASKS)}")
+    try:
+        args.seeds = [int(s) for s in args.seeds.split(",") if s]
+    except ValueError:
+        ap.error(f"--seeds = {args.seeds!r} is invalid; allowed: comma-separated integers >= 0")
+    if not args.seeds or min(args.seeds) < 0:
+        ap.error(f"--seeds = {args.seeds} is invalid; allowed: comma-separated integers >= 0")
+    if args.steps < 1 or args.every < 1 or args.every > args.steps:
+        ap.error(f"--steps = {args.steps} / --every = {args.every} is invalid; allowed: 1 <= --every <= --steps")
+    if not 0.0 < args.scale <= 1.0:
+        ap.error(f"--scale = {args.scale} is invalid; allowed: a real number in (0, 1]")
+    if not 0 <= args.test <= len(TEST_SEEDS):
+        ap.error(f"--test = {args.test} is invalid; allowed: 0..{len(TEST_SEEDS)} (test patients)")
+    if args.workers < 1:
+        ap.error(f"--workers = {args.workers} is invalid; allowed: an integer >= 1")
+    args.models, args.state = Path(args.models), Path(args.state)
+    return args
+
+
+def _seed_mean(per_seed):
+    """Records of several models on the same patients -> one record per patient, its return the mean."""
+    out = []
+    for recs in zip(*per_seed):
+        assert len({r["seed"] for r in recs}) == 1
+        out.append(dict(recs[0], **{"return": float(np.mean([r["return"] for r in recs]))}))
+    return out
+
+
+def _ceiling(task):
+    """The ceiling's records of ``task`` on its test patients (results/ceiling_z1.645.json: one planner
+    setting), or None."""
+    if not CEILING.is_file():
+        return None
+    try:
+        plans = json.loads(CEILING.read_text())["tasks"][task]["planner"]
+        (only,) = plans.values()
+        return list(only["records"])
+    except (ValueError, KeyError, TypeError):
+        return None
+
+
+def test_card(args, results):
+    """Every task's residual models (mean over seeds) on the first ``--test`` test patients.
+
+    :returns: ``(rows, headroom rows, dump)``.
+    """
+    from agents import ConstantDose, reference_policy
+    from agents.residual import load_residual
+    from tissue_env.evaluation import evaluate
+
+    seeds = list(TEST_SEEDS[: args.test])
+    rows, head, dump = [], [], {}
+    for t in args.tasks:
+        tid = task_id(t)
+        models = [Path(results[r.key]["result"]["model"]) for r in train_runs(args) if r.config["task"] == t]
+        per = [evaluate(load_residual(m), tid, seeds, workers=args.workers) for m in models]
+        res = _seed_mean(per)
+        ref = evaluate(lambda cfg, tid=tid: reference_policy(tid, cfg), tid, seeds, workers=args.workers)
+        const = evaluate(lambda cfg, t=t: ConstantDose(cfg, best_constant(t)), tid, seeds, workers=args.workers)
+        chosen = [json.loads((m / "final.json").read_text())["selected"]["steps"] for m in models]
+        d_ref, d_const = paired(res, ref), paired(res, const)
+        rows.append([t, len(seeds), f"{len(models)} seeds, chosen at {chosen} steps",
+                     str(t_interval(returns(res))), str(t_interval(returns(ref))), str(t_interval(returns(const))),
+                     str(d_ref) + (" **beats**" if d_ref.lo > 0 else ""),
+                     str(d_const) + (" **beats**" if d_const.lo > 0 else ""), outcomes([r for p in per for r in p])])
+        entry = {"models": [str(m) for m in models], "chosen_steps": chosen, "residual_per_seed": per,
+                 "residual": res, "reference": ref, "best_constant": const}
+        ceil = _ceiling(t)
+        if ceil is not None:
+            by = {r["seed"]: r for r in res}
+            rb = {r["seed"]: r for r in ref}
+            common = [r["seed"] for r in ceil if r["seed"] in by]
+            if common:
+                c = [r for r in ceil if r["seed"] in by]
+                mine, theirs = [by[s] for s in common], [rb[s] for s in common]
+                gap = paired(c, theirs)
+                closed = (paired(mine, theirs).mean / gap.mean) if gap.mean > 0 else None
+                head.append([t, len(common), str(gap), str(paired(c, mine)), str(paired(mine, theirs)),
+                             "-" if closed is None else f"{closed:.2f}"])
+                entry["ceiling_patients"] = common
+        dump[t] = entry
+    return rows, head, dump
+
+
+def run_study(args):
+    c0 = time.time()
+    todo = train_runs(args)
+    res = run_sweep(todo, train_one, args.state / "records", workers=args.workers, desc="residual")
+    failed = [k for k, r in res.items() if not r["ok"]]
+    if failed:
+        raise RuntimeError(f"runs {failed} failed: {[res[k].get('error', '')[-200:] for k in failed]}; rerun to "
+                           f"retry them")
+    rows = []
+    for r in todo:
+        got = res[r.key]["result"]
+        meta = json.loads((Path(got["model"]) / "final.json").read_text())
+        sel = meta["selected"]
+        start = next(c for c in got["curve"] if c["steps"] == 0)
+        at0 = next((e for e in sel["rescored"] if e["steps"] == 0), None)
+        best = next(e for e in sel["rescored"] if e["steps"] == sel["steps"])
+        rows.append([r.config["task"], r.seed, got["timesteps"], f"{got['wall_s'] / 60:.1f}",
+                     f"{start['mean']:.2f}", "-" if at0 is None else f"{at0['mean']:.2f}", sel["steps"],
+                     f"{best['mean']:.2f} [{best['lo']:.2f}, {best['hi']:.2f}]"])
+    lines = report.header(
+        "Residual agents on the reference policy", args.command,
+        f"PPO-norm learns a correction a in [-1, 1] to the reference's doses (doses = clip(reference + "
+        f"{args.scale:g} a, 0, 1); agents.residual), on training patients; validation curve every {args.every} env "
+        f"steps and before the first update (step 0: the reference itself, up to the untrained network's ~0.01 "
+        f"output); the curve's 5 best points on all 100 validation patients, the best kept. This call "
+        f"{time.time() - c0:.0f} s.")
+    lines += report.table(["task", "seed", "env steps", "wall min", "curve at step 0 (30 valid)",
+                           "step 0 on 100 valid", "chosen steps", "chosen on 100 valid"], rows)
+    dump = {"command": args.command, "runs": {r.key: res[r.key]["result"] for r in todo}}
+    if args.test:
+        trows, head, tdump = test_card(args, res)
+        lines += ["", f"On the first {args.test} test patients (reference fidelity; the residual row is the mean "
+                      f"over its seeds, patient by patient; differences paired patient by patient; outcomes over "
+                      f"all the seeds' episodes):", ""]
+        lines += report.table(["task", "n", "residual", "residual return", "reference", "best constant",
+                               "residual - reference", "residual - best constant", "outcomes (residual)"], trows)
+        if head:
+            lines += ["", f"Against the planner's ceiling ({CEILING}) on its test patients; gap closed = "
+                          f"(residual - reference) / (ceiling - reference) where the ceiling is above the "
+                          f"reference:", ""]
+            lines += report.table(["task", "n", "ceiling - reference", "ceiling - residual", "residual - reference",
+                                   "gap closed"], head)
+        dump["test"] = tdump
+    report.write(Path(args.out) / "residual.md", lines, echo=True)
+    from tissue_env._files import write_json
+
+    write_json(Path(args.out) / "residual.json", dump)
+    return dump
+
+
+def main(argv=None):
+    return run_study(parse_args(argv))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,103 @@
+"""Residual agents on the reference: a zero correction is the reference itself (the same episode), the
+correction reaches every dose, bad actions are refused before the env moves, and a residual run scores the
+reference before training, chooses on validation patients only and reloads as the agent it scored."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents import reference_policy
+from agents.residual import ResidualAgent, ResidualEnv, combine, load_residual, reference_base
+from tissue_env import evaluation as bench
+from tissue_env.envs import env_id
+from tissue_env.envs.therapy_env import make_registered
+
+TOX = env_id("toxicity")
+
+
+class Zero:
+    """A policy that always outputs the zero correction."""
+
+    def __init__(self, k):
+        self.k = k
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.zeros(self.k, np.float32), None
+
+
+@pytest.mark.parametrize("task", ["toxicity", "hidden"])
+def test_a_zero_correction_gives_the_reference_episode(task):
+    tid = env_id(task)
+    seeds = list(bench.VALID_SEEDS[:2])
+    ref = bench.evaluate(lambda cfg: reference_policy(tid, cfg), tid, seeds, overrides={"fidelity": "faster"})
+    k = len(make_registered(tid).unwrapped.config.therapies)
+    res = bench.evaluate(lambda cfg: ResidualAgent(cfg, Zero(k), reference_base(tid)), tid, seeds,
+                         overrides={"fidelity": "faster"})
+    assert [(r["return"], r["steps"], r["dose"]) for r in res] == [(r["return"], r["steps"], r["dose"]) for r in ref]
+
+
+def test_the_residual_env_appends_the_reference_doses_and_reaches_every_dose():
+    env = ResidualEnv(make_registered(TOX, fidelity="faster"), reference_base(TOX))
+    obs, _ = env.reset(seed=3)
+    inner = make_registered(TOX).observation_space.shape[0]
+    assert obs.shape == (inner + 1,) and env.observation_space.contains(obs)
+    ref = reference_policy(TOX, env.unwrapped.config)
+    assert obs[-1] == pytest.approx(ref.doses(obs[:-1].astype(np.float64))[0])
+    _, _, _, _, info = env.step(np.array([1.0], np.float32))
+    assert info["doses_given"][0] == 1.0
+    _, _, _, _, info = env.step(np.array([-1.0], np.float32))
+    assert info["doses_given"][0] == 0.0
+    assert combine(np.array([0.4]), np.array([0.25]), 0.5)[0] == pytest.approx(0.525)
+
+
+def test_a_bad_correction_or_scale_is_refused_naming_it_before_the_env_moves():
+    env = ResidualEnv(make_registered(TOX, fidelity="faster"), reference_base(TOX))
+    env.reset(seed=3)
+    t = env.unwrapped.core.t
+    with pytest.raises(ValueError, match="residual action"):
+        env.step(np.array([np.nan], np.float32))
+    with pytest.raises(ValueError, match="residual action"):
+        env.step(np.array([0.1, 0.2], np.float32))
+    assert env.unwrapped.core.t == t
+    for bad in (0.0, 1.5, float("nan"), True):
+        with pytest.raises(ValueError, match="scale"):
+            ResidualEnv(make_registered(TOX), reference_base(TOX), scale=bad)
+
+
+def test_a_residual_run_scores_the_reference_first_chooses_on_validation_and_reloads(tmp_path, monkeypatch):
+    from studies.benchmark import residual
+    from tissue_env.training import zoo
+
+    monkeypatch.setattr(zoo, "CURVE_SEEDS", 2)
+    hyper = dict(residual.hyper(), n_steps=32, batch_size=64, n_epochs=1)
+    cfg = {"task": "toxicity", "algo": "PPO-norm", "label": residual.LABEL, "timesteps": 256, "every": 128,
+           "rescore": 2, "rescore_seeds": 3, "hyper": hyper, "scale": 1.0, "out": str(tmp_path / "m"),
+           "state": str(tmp_path / "s")}
+    got = residual.train_one(cfg, 0)
+    d = tmp_path / "m" / "toxicity" / f"{residual.LABEL}_s0"
+    meta = json.loads((d / "final.json").read_text())
+    assert [c["steps"] for c in meta["curve"]] == [0, 128, 256] == [c["steps"] for c in got["curve"]]
+    ref = bench.evaluate(lambda c: reference_policy(TOX, c), TOX, list(bench.VALID_SEEDS[:2]))
+    # the untrained correction (~0.01 in dose) scores as the reference does, up to that nudge
+    assert meta["curve"][0]["mean"] == pytest.approx(np.mean([r["return"] for r in ref]), abs=0.5)
+    sel = meta["selected"]
+    assert sel["rescore_seeds"] == [bench.VALID_SEEDS[0], bench.VALID_SEEDS[2]]
+    assert meta["residual"] == {"base": "reference", "task": TOX, "options": {}, "scale": 1.0}
+    agent = load_residual(d)
+    recs = bench.evaluate(agent, TOX, list(bench.VALID_SEEDS[:3]))
+    chosen = next(e for e in sel["rescored"] if e["steps"] == sel["steps"])
+    assert np.mean([r["return"] for r in recs]) == pytest.approx(chosen["mean"])
+    stamp = (d / "final.json").stat().st_mtime_ns
+    again = residual.train_one(cfg, 0)                                   # finished: read back, not retrained
+    assert again["curve"] == got["curve"] and (d / "final.json").stat().st_mtime_ns == stamp
+
+
+def test_a_folder_without_a_residual_entry_is_refused_naming_the_file(tmp_path):
+    (tmp_path / "final.zip").write_bytes(b"PK")
+    (tmp_path / "final.json").write_text(json.dumps({"algo": "PPO"}))
+    with pytest.raises(ValueError, match="final.json"):
+        load_residual(tmp_path)
+    with pytest.raises(ValueError, match="final.json and final.zip"):
+        load_residual(tmp_path / "nothing")
