@@ -101,3 +101,19 @@ def test_a_folder_without_a_residual_entry_is_refused_naming_the_file(tmp_path):
         load_residual(tmp_path)
     with pytest.raises(ValueError, match="final.json and final.zip"):
         load_residual(tmp_path / "nothing")
+
+
+def test_the_leaderboard_shows_the_residual_card_only_once_it_is_measured(tmp_path):
+    from studies.benchmark import leaderboard
+
+    assert leaderboard.report_residual(tmp_path) == []                  # not measured: no section
+    (tmp_path / "residual.json").write_text(json.dumps({"command": "python -m studies.benchmark.residual",
+                                                        "runs": {}}))
+    assert leaderboard.report_residual(tmp_path) == []                  # trained, not yet on test patients
+    card = {"command": "python -m studies.benchmark.residual --test 100", "runs": {},
+            "table": {"head": ["task", "residual - reference"], "rows": [["hidden", "+1.0 [0.2, 1.8] **beats**"]]},
+            "ceiling_table": {"head": ["task", "gap closed"], "rows": [["hidden", "0.45"]]}}
+    (tmp_path / "residual.json").write_text(json.dumps(card))
+    text = "\n".join(leaderboard.report_residual(tmp_path))
+    assert "| hidden | +1.0 [0.2, 1.8] **beats** |" in text and "| hidden | 0.45 |" in text
+    assert "--test 100" in text

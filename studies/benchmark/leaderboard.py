@@ -650,6 +650,30 @@ def report_headroom(out):
                             "agent / ceiling", "gap closed"], rows))
 
 
+def report_residual(out):
+    """The residual agents' section: PPO correcting the reference's doses, on the test patients beside the
+    reference, the best constant, the protocol's agent and the ceiling (``<out>/residual.json``, written by
+    ``python -m studies.benchmark.residual --test N``); none while that file or its test card is absent.
+
+    :param out: the results folder.
+    :returns: the section's lines.
+    """
+    got = _measured(out, "residual.json")
+    if got is None or "table" not in got:
+        return []
+    lines = ["", "## Residual agents: learning a correction to the reference", "",
+             f"From [residual.md](residual.md) (`{got['command']}`): PPO-norm learns a correction to the reference "
+             f"policy's doses (agents.residual), trained on training patients, its checkpoint chosen on validation "
+             f"patients among points that include the untrained correction (the reference itself); the row is the "
+             f"mean over its training seeds, patient by patient; differences paired patient by patient.", ""]
+    lines += report.table(got["table"]["head"], got["table"]["rows"])
+    if got.get("ceiling_table"):
+        lines += ["", "On the planner's ceiling's patients (gap closed = (residual - reference) / (ceiling - "
+                      "reference) where the ceiling is above the reference):", ""]
+        lines += report.table(got["ceiling_table"]["head"], got["ceiling_table"]["rows"])
+    return lines
+
+
 def report_transfer(out):
     """The transfer section: every task at 100, 400 and 1,600 cells on the test patients, scored by the policies
     set at 100 cells (``<out>/sizes.json``, written by ``python -m studies.tasks.sizes --split test``); none while
@@ -741,7 +765,7 @@ def main(argv=None):
     lines = report_head(args, tasks, rows, wall, zoo_models) + report_aggregates(scores, out)
     for t in tasks:
         lines += report_task(t, rows, raw, zoo_models)
-    lines += report_headroom(out) + report_transfer(out)
+    lines += report_headroom(out) + report_residual(out) + report_transfer(out)
     lines += ["", "## Reading (generated from the rows above)", ""] + reading(rows, tasks)
     if failed:
         lines += ["", "Runs that failed: " + "; ".join(f"{k}: {e.splitlines()[-1]}" for k, e in failed)]

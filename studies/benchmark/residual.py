@@ -20,11 +20,13 @@ patient is used.  Models: ``<models>/<task>/PPO-norm-residual_s<seed>/`` (defaul
 ``models/residual``), unfinished state in ``runs/residual``.
 
 ``--test N``: every seed's chosen model on the first N test patients at the
-reference fidelity, the mean over seeds per patient paired with the reference
-and the best constant on the same patients, and on the ceiling's patients
-(results/ceiling_z1.645.json) with the ceiling: the gap closed is
-(residual - reference) / (ceiling - reference) where the ceiling is above the
-reference.  Writes ``<out>/residual.md`` and ``.json``.
+reference fidelity (sweep runs in ``<state>/test``), the mean over seeds per
+patient paired with the reference, the best constant and the protocol's agent
+on the same patients (the leaderboard's records, ``runs/leaderboard``), and on
+the ceiling's patients (results/ceiling_z1.645.json) with the ceiling: the gap
+closed is (residual - reference) / (ceiling - reference) where the ceiling is
+above the reference (told apart).  Writes ``<out>/residual.md`` and ``.json``
+(the tables too: the leaderboard's "Residual agents" section).
 """
 from __future__ import annotations
 
@@ -37,7 +39,7 @@ import numpy as np
 from studies import report
 from tissue_env import cli
 from tissue_env.envs import env_id as task_id
-from tissue_env.envs.catalog import THERAPY_TASKS, best_constant
+from tissue_env.envs.catalog import THERAPY_TASKS
 from tissue_env.evaluation import TEST_SEEDS, VALID_SEEDS, outcomes, paired, returns, t_interval
 from tissue_env.sweep import Run, run_sweep
 
@@ -46,6 +48,7 @@ LABEL = "PPO-norm-residual"
 LOG_STD = -1.5          # the correction's starting noise: std 0.22 in dose units (at scale 1)
 EVERY = 25_000
 CEILING = Path("results") / "ceiling_z1.645.json"
+LEADERBOARD = Path("runs") / "leaderboard"   # the leaderboard's runs: the baselines' and agents' test records
 
 
 def hyper():
@@ -186,47 +189,73 @@ def _ceiling(task):
         return None
 
 
-def test_card(args, results):
-    """Every task's residual models (mean over seeds) on the first ``--test`` test patients.
+def score_one(config, seed):
+    """One sweep run of the test card: a residual model on the test patients -> ``{"records"}``.
 
-    :returns: ``(rows, headroom rows, dump)``.
+    :param config: ``{"model", "task", "seeds"}``.
+    :param seed: unused.
+    :returns: the records.
     """
-    from agents import ConstantDose, reference_policy
     from agents.residual import load_residual
     from tissue_env.evaluation import evaluate
 
+    return {"records": evaluate(load_residual(config["model"]), task_id(config["task"]), config["seeds"])}
+
+
+def test_card(args, results):
+    """Every task's residual models (mean over seeds) on the first ``--test`` test patients, paired with the
+    reference, the best constant and the protocol's agent on the same patients (the leaderboard's runs,
+    ``runs/leaderboard``), and with the planner's ceiling on its patients.  The models' scores are sweep runs in
+    ``<state>/test`` (resumable).
+
+    :returns: ``(rows, ceiling rows, dump)``.
+    """
+    from studies.benchmark.headroom import agent_records, baseline_records
+
     seeds = list(TEST_SEEDS[: args.test])
+    family = json.loads(Path("results/family_choice.json").read_text())["chosen"]
+    todo = [Run(f"{r.config['task']}-{Path(results[r.key]['result']['model']).name}-test{args.test}",
+                {"model": results[r.key]["result"]["model"], "task": r.config["task"], "seeds": seeds})
+            for r in train_runs(args)]
+    got = run_sweep(todo, score_one, args.state / "test", workers=args.workers, desc="test")
     rows, head, dump = [], [], {}
     for t in args.tasks:
-        tid = task_id(t)
-        models = [Path(results[r.key]["result"]["model"]) for r in train_runs(args) if r.config["task"] == t]
-        per = [evaluate(load_residual(m), tid, seeds, workers=args.workers) for m in models]
+        mine = [r for r in todo if r.config["task"] == t]
+        bad = [r.key for r in mine if not got[r.key]["ok"]]
+        if bad:
+            raise RuntimeError(f"test runs {bad} failed; rerun to retry them")
+        per = [got[r.key]["result"]["records"] for r in mine]
+        models = [Path(r.config["model"]) for r in mine]
         res = _seed_mean(per)
-        ref = evaluate(lambda cfg, tid=tid: reference_policy(tid, cfg), tid, seeds, workers=args.workers)
-        const = evaluate(lambda cfg, t=t: ConstantDose(cfg, best_constant(t)), tid, seeds, workers=args.workers)
+        ref = baseline_records(LEADERBOARD, t, "reference", seeds)
+        const = baseline_records(LEADERBOARD, t, "best_constant", seeds)
+        agent, n_agent = agent_records(LEADERBOARD, t, family[t], seeds)
         chosen = [json.loads((m / "final.json").read_text())["selected"]["steps"] for m in models]
-        d_ref, d_const = paired(res, ref), paired(res, const)
+        d_ref, d_const, d_agent = paired(res, ref), paired(res, const), paired(res, agent)
         rows.append([t, len(seeds), f"{len(models)} seeds, chosen at {chosen} steps",
                      str(t_interval(returns(res))), str(t_interval(returns(ref))), str(t_interval(returns(const))),
-                     str(d_ref) + (" **beats**" if d_ref.lo > 0 else ""),
-                     str(d_const) + (" **beats**" if d_const.lo > 0 else ""), outcomes([r for p in per for r in p])])
+                     f"{t_interval(returns(agent))} ({family[t]}-long, {n_agent} seeds)",
+                     _beats(d_ref), _beats(d_const), _beats(d_agent), outcomes([r for p in per for r in p])])
         entry = {"models": [str(m) for m in models], "chosen_steps": chosen, "residual_per_seed": per,
-                 "residual": res, "reference": ref, "best_constant": const}
+                 "residual": res, "reference": ref, "best_constant": const, "agent": agent}
         ceil = _ceiling(t)
-        if ceil is not None:
-            by = {r["seed"]: r for r in res}
+        by = {r["seed"]: r for r in res}
+        if ceil is not None and all(r["seed"] in by for r in ceil):
             rb = {r["seed"]: r for r in ref}
-            common = [r["seed"] for r in ceil if r["seed"] in by]
-            if common:
-                c = [r for r in ceil if r["seed"] in by]
-                mine, theirs = [by[s] for s in common], [rb[s] for s in common]
-                gap = paired(c, theirs)
-                closed = (paired(mine, theirs).mean / gap.mean) if gap.mean > 0 else None
-                head.append([t, len(common), str(gap), str(paired(c, mine)), str(paired(mine, theirs)),
-                             "-" if closed is None else f"{closed:.2f}"])
-                entry["ceiling_patients"] = common
+            common = [r["seed"] for r in ceil]
+            mine_c, theirs = [by[s] for s in common], [rb[s] for s in common]
+            gap = paired(ceil, theirs)
+            closed = paired(mine_c, theirs).mean / gap.mean if gap.lo > 0 else None
+            head.append([t, len(common), str(gap), str(paired(ceil, mine_c)), _beats(paired(mine_c, theirs)),
+                         "-" if closed is None else f"{closed:.2f}"])
+            entry["ceiling_patients"] = common
+            entry["gap_closed"] = closed
         dump[t] = entry
     return rows, head, dump
+
+
+def _beats(d):
+    return str(d) + (" **beats**" if d.lo > 0 else "")
 
 
 def run_study(args):
@@ -263,14 +292,17 @@ def run_study(args):
         lines += ["", f"On the first {args.test} test patients (reference fidelity; the residual row is the mean "
                       f"over its seeds, patient by patient; differences paired patient by patient; outcomes over "
                       f"all the seeds' episodes):", ""]
-        lines += report.table(["task", "n", "residual", "residual return", "reference", "best constant",
-                               "residual - reference", "residual - best constant", "outcomes (residual)"], trows)
+        thead = ["task", "n", "residual", "residual return", "reference", "best constant", "protocol's agent",
+                 "residual - reference", "residual - best constant", "residual - agent", "outcomes (residual)"]
+        lines += report.table(thead, trows)
+        dump["table"] = {"head": thead, "rows": trows}
         if head:
             lines += ["", f"Against the planner's ceiling ({CEILING}) on its test patients; gap closed = "
                           f"(residual - reference) / (ceiling - reference) where the ceiling is above the "
                           f"reference:", ""]
-            lines += report.table(["task", "n", "ceiling - reference", "ceiling - residual", "residual - reference",
-                                   "gap closed"], head)
+            chead = ["task", "n", "ceiling - reference", "ceiling - residual", "residual - reference", "gap closed"]
+            lines += report.table(chead, head)
+            dump["ceiling_table"] = {"head": chead, "rows": head}
         dump["test"] = tdump
     report.write(Path(args.out) / "residual.md", lines, echo=True)
     from tissue_env._files import write_json
