@@ -37,7 +37,8 @@ def test_a_size_trained_agent_trains_at_the_size_and_is_paired_with_the_transfer
 
 
 @pytest.mark.parametrize("argv,what", [(["--n0", "100"], "--n0"), (["--tasks", "easy"], "--tasks"),
-                                       (["--algo", "SelfPlayPPO"], "--algo"), (["--test", "0"], "--test")])
+                                       (["--algo", "SelfPlayPPO"], "--algo"), (["--test", "0"], "--test"),
+                                       (["--seeds", "x"], "--seeds"), (["--seeds", "-1"], "--seeds")])
 def test_bad_arguments_are_refused(argv, what, capsys):
     with pytest.raises(SystemExit):
         st.parse_args(argv)

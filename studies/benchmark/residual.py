@@ -34,12 +34,10 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-
 from studies import report
+from studies.tasks.sizes import parse_seeds, parse_tasks
 from tissue_env import cli
 from tissue_env.envs import env_id as task_id
-from tissue_env.envs.catalog import THERAPY_TASKS
 from tissue_env.evaluation import TEST_SEEDS, VALID_SEEDS, outcomes, paired, returns, t_interval
 from tissue_env.sweep import Run, run_sweep
 
@@ -144,17 +142,8 @@ def parse_args(argv=None):
                     "the leaderboard's rows are the zoo's agents)")
     ap.add_argument("--state", default="runs/residual", help="the unfinished runs' folder")
     args = cli.parse(ap, SCRIPT, argv)
-    args.tasks = [t for t in args.tasks.split(",") if t]
-    bad = [t for t in args.tasks if t not in THERAPY_TASKS]
-    if not args.tasks or bad:
-        ap.error(f"--tasks = {bad or args.tasks} is invalid; allowed: a comma-separated subset of "
-                 f"{list(THERAPY_TASKS)}")
-    try:
-        args.seeds = [int(s) for s in args.seeds.split(",") if s]
-    except ValueError:
-        ap.error(f"--seeds = {args.seeds!r} is invalid; allowed: comma-separated integers >= 0")
-    if not args.seeds or min(args.seeds) < 0:
-        ap.error(f"--seeds = {args.seeds} is invalid; allowed: comma-separated integers >= 0")
+    args.tasks = parse_tasks(ap, args.tasks)
+    args.seeds = parse_seeds(ap, args.seeds)
     if args.steps < 1 or args.every < 1 or args.every > args.steps:
         ap.error(f"--steps = {args.steps} / --every = {args.every} is invalid; allowed: 1 <= --every <= --steps")
     if not 0.0 < args.scale <= 1.0:
@@ -165,15 +154,6 @@ def parse_args(argv=None):
         ap.error(f"--workers = {args.workers} is invalid; allowed: an integer >= 1")
     args.models, args.state = Path(args.models), Path(args.state)
     return args
-
-
-def _seed_mean(per_seed):
-    """Records of several models on the same patients -> one record per patient, its return the mean."""
-    out = []
-    for recs in zip(*per_seed):
-        assert len({r["seed"] for r in recs}) == 1
-        out.append(dict(recs[0], **{"return": float(np.mean([r["return"] for r in recs]))}))
-    return out
 
 
 def _ceiling(task):
@@ -211,6 +191,7 @@ def test_card(args, results):
     :returns: ``(rows, ceiling rows, dump)``.
     """
     from studies.benchmark.headroom import agent_records, baseline_records
+    from studies.benchmark.leaderboard import algo_mean
 
     seeds = list(TEST_SEEDS[: args.test])
     family = json.loads(Path("results/family_choice.json").read_text())["chosen"]
@@ -226,7 +207,7 @@ def test_card(args, results):
             raise RuntimeError(f"test runs {bad} failed; rerun to retry them")
         per = [got[r.key]["result"]["records"] for r in mine]
         models = [Path(r.config["model"]) for r in mine]
-        res = _seed_mean(per)
+        res = algo_mean(per)
         ref = baseline_records(LEADERBOARD, t, "reference", seeds)
         const = baseline_records(LEADERBOARD, t, "best_constant", seeds)
         agent, n_agent = agent_records(LEADERBOARD, t, family[t], seeds)

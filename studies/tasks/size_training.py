@@ -26,9 +26,9 @@ import time
 from pathlib import Path
 
 from studies import report
+from studies.tasks.sizes import parse_seeds, parse_tasks
 from tissue_env import cli
 from tissue_env.envs import TASK_SIZES, size_id
-from tissue_env.envs.catalog import THERAPY_TASKS
 from tissue_env.evaluation import SPLITS, outcomes, paired, returns, t_interval
 from tissue_env.sweep import Run, run_sweep
 
@@ -63,22 +63,13 @@ def parse_args(argv=None):
     ap.add_argument("--zoo", default="models/zoo", help="the models trained at 100 cells")
     ap.add_argument("--state", default="runs/size_training", help="the unfinished runs' folder")
     args = cli.parse(ap, SCRIPT, argv)
-    args.tasks = [t for t in args.tasks.split(",") if t]
-    bad = [t for t in args.tasks if t not in THERAPY_TASKS]
-    if not args.tasks or bad:
-        ap.error(f"--tasks = {bad or args.tasks} is invalid; allowed: a comma-separated subset of "
-                 f"{list(THERAPY_TASKS)}")
+    args.tasks = parse_tasks(ap, args.tasks)
+    args.seeds = parse_seeds(ap, args.seeds)
     sizes = [n for n in TASK_SIZES if n != 100]
     if args.n0 not in sizes:
         ap.error(f"--n0 = {args.n0} is invalid; allowed: {sizes}")
     if args.algo not in BUDGET or args.algo == "SelfPlayPPO":
         ap.error(f"--algo = {args.algo!r} is invalid; allowed: {[a for a in BUDGET if a != 'SelfPlayPPO']}")
-    try:
-        args.seeds = [int(s) for s in args.seeds.split(",") if s]
-    except ValueError:
-        ap.error(f"--seeds = {args.seeds!r} is invalid; allowed: comma-separated integers >= 0")
-    if not args.seeds or min(args.seeds) < 0:
-        ap.error(f"--seeds = {args.seeds} is invalid; allowed: comma-separated integers >= 0")
     if not 1 <= args.test <= len(SPLITS["test"]):
         ap.error(f"--test = {args.test} is invalid; allowed: 1..{len(SPLITS['test'])} (test patients)")
     if args.workers < 1:

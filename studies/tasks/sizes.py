@@ -135,6 +135,36 @@ def table_rows(args, res, todo):
     return rows, dump
 
 
+def parse_tasks(ap, value):
+    """A comma-separated ``--tasks`` as a list of therapy task names; anything else refused by ``ap.error``.
+
+    :param ap: the argument parser.
+    :param value: the option's string.
+    :returns: the task names, in the order given.
+    """
+    tasks = [t for t in value.split(",") if t]
+    bad = [t for t in tasks if t not in THERAPY_TASKS]
+    if bad or not tasks:
+        ap.error(f"--tasks = {bad or tasks} is invalid; allowed: a comma-separated subset of {list(THERAPY_TASKS)}")
+    return tasks
+
+
+def parse_seeds(ap, value):
+    """A comma-separated ``--seeds`` as a list of training seeds (integers >= 0); anything else refused.
+
+    :param ap: the argument parser.
+    :param value: the option's string.
+    :returns: the seeds.
+    """
+    try:
+        seeds = [int(x) for x in value.split(",") if x]
+    except ValueError:
+        seeds = []
+    if not seeds or min(seeds) < 0:
+        ap.error(f"--seeds = {value!r} is invalid; allowed: comma-separated integers >= 0")
+    return seeds
+
+
 def tasks_and_sizes(ap, args, sizes):
     """Parse ``args.tasks`` and ``args.sizes`` (comma-separated) in place, refusing what is not allowed.
 
@@ -142,11 +172,7 @@ def tasks_and_sizes(ap, args, sizes):
     :param args: the parsed namespace, with ``tasks`` and ``sizes`` still strings.
     :param sizes: the allowed sizes.
     """
-    args.tasks = [t for t in args.tasks.split(",") if t]
-    bad = [t for t in args.tasks if t not in THERAPY_TASKS]
-    if bad or not args.tasks:
-        ap.error(f"--tasks = {bad or args.tasks} is invalid; allowed: a comma-separated subset of "
-                 f"{list(THERAPY_TASKS)}")
+    args.tasks = parse_tasks(ap, args.tasks)
     try:
         args.sizes = [int(x) for x in args.sizes.split(",")]
     except ValueError:
