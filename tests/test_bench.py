@@ -197,6 +197,10 @@ def test_the_fresh_test_study_plans_the_long_runs_and_baselines_on_test2_only(ca
     long = [r for r in plan if "model" in r.config]
     assert long and all(r.config["label"].endswith("-long") and len(r.config["model_sha"]) == 16 for r in long)
     assert all(r.config["n"] == 3 and "test2" in r.key for r in plan)
+    both = fresh_test.runs(["toxicity"], 3, "results", "models/zoo", "models/residual")   # the protocol's candidates
+    res = [r for r in both if r.config.get("residual")]
+    assert res and all(r.config["label"] == "PPO-norm-residual" for r in res)
+    assert [r.key for r in both if not r.config.get("residual")] == [r.key for r in plan]
     for bad, what in ((["--tasks", "toxcity"], "--tasks"), (["--n", "0"], "--n"), (["--n", "201"], "--n")):
         with pytest.raises(SystemExit):
             fresh_test.parse_args(bad)

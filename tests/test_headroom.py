@@ -63,4 +63,4 @@ def test_the_leaderboard_carries_the_headroom_once_it_is_measured(tmp_path):
     headroom.main(_files(tmp_path, [[-15.0] * 4]))
     text = "\n".join(leaderboard.report_headroom(tmp_path))
     assert "## Headroom: against the planner's ceiling" in text
-    assert "| toxicity | 4 | +10.00 [" in text and "| 0.889 | 0.944 | 0.50 |" in text
+    assert "| toxicity | 4 | PPO-norm-long | +10.00 [" in text and "| 0.889 | 0.944 | 0.50 |" in text

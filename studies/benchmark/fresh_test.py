@@ -2,6 +2,7 @@
 beside its result on the first (results/leaderboard.json).
 
     python -m studies.benchmark.fresh_test [--tasks toxicity] [--n 100] [--workers 2] [--models models/zoo]
+        [--residual models/residual]
 
 Why: the long toxicity runs were first scored on ``TEST_SEEDS`` with their
 checkpoints chosen on 30 validation patients (2026-12-22, commit 688dcdf:
@@ -11,8 +12,10 @@ changed after its test result was seen is checked on patients no choice has
 met: ``TEST2_SEEDS`` (tissue_env/envs/patients.py, drawn 2026-12-24,
 frozen; docs/benchmark.md, "Protocol").  Nothing here chooses anything:
 the agents are the leaderboard's (per task the long runs of the family
-chosen on validation, ``<family>-long``, every training seed and their mean
-seed by seed) with the no-therapy, best-constant (results/discrimination.json)
+chosen on validation, ``<family>-long``, and the residual agents of
+``--residual``, ``PPO-norm-residual``: the protocol's two candidates,
+results/protocol_choice.md; every training seed and their mean seed by seed)
+with the no-therapy, best-constant (results/discrimination.json)
 and reference baselines, each run once on the first ``--n`` of
 ``TEST2_SEEDS`` at the reference fidelity.  Paired differences against the
 best constant and the reference are seed by seed (95 % t intervals), as the
@@ -28,7 +31,7 @@ import time
 from pathlib import Path
 
 from studies import report
-from studies.benchmark.leaderboard import TASKS, model_sha, models, rows_for, scripted_agent, task_records
+from studies.benchmark.leaderboard import TASKS, model_config, models, rows_for, scripted_agent, task_records
 from tissue_env import cli
 from tissue_env.envs import env_id as task_id
 from tissue_env.envs.patients import TEST2_SEEDS
@@ -53,7 +56,12 @@ def evaluate_one(config, seed):
         from tissue_env.training import torch_threads
 
         torch_threads()
-        model = load_sb3(Path(config["model"]) / "final.zip", env=tid)
+        if config.get("residual"):
+            from agents.residual import load_residual
+
+            model = load_residual(config["model"])
+        else:
+            model = load_sb3(Path(config["model"]) / "final.zip", env=tid)
         rec = evaluate(model, tid, seeds, n_envs=4, workers=1)
     else:
         fac, over = scripted_agent(task, config["agent"], config["results"])
@@ -61,22 +69,31 @@ def evaluate_one(config, seed):
     return {"records": rec, "seconds": time.perf_counter() - c0}
 
 
-def runs(tasks, n, results, model_root):
-    """The sweep's runs: the baselines and every long run of each task."""
+def runs(tasks, n, results, model_root, residual_root=None):
+    """The sweep's runs: the baselines, every long run of each task and, where ``residual_root`` is given,
+    every residual agent under it (the protocol's two candidates, results/protocol_choice.md).
+
+    :param tasks: the task names.
+    :param n: how many of TEST2_SEEDS.
+    :param results: the folder of discrimination.json (the best constants).
+    :param model_root: the zoo's models.
+    :param residual_root: the residual agents' models, or None.
+    :returns: the list of :class:`tissue_env.sweep.Run`.
+    """
     from tissue_env.sweep import Run
 
-    zoo = models(model_root)
+    found = [(models(model_root), False)] + ([(models(residual_root), True)] if residual_root else [])
     out = []
     for t in tasks:
         for a in BASELINES:
             out.append(Run(f"{t}-{a}-test2-n{n}", {"task": t, "agent": a, "n": n, "results": results}))
-        for label, dirs in sorted(zoo.get(t, {}).items()):
-            if not label.endswith(LONG_SUFFIX):
-                continue
-            for d in dirs:
-                out.append(Run(f"{t}-{Path(d).name}-test2-n{n}",
-                               {"task": t, "agent": Path(d).name, "label": label, "model": d,
-                                "model_sha": model_sha(d), "n": n, "results": results}))
+        for zoo, is_residual in found:
+            for label, dirs in sorted(zoo.get(t, {}).items()):
+                if not is_residual and not label.endswith(LONG_SUFFIX):
+                    continue
+                for d in dirs:
+                    out.append(Run(f"{t}-{Path(d).name}-test2-n{n}",
+                                   model_config(t, label, d, is_residual, n=n, results=results)))
     return out
 
 
@@ -97,6 +114,8 @@ def parse_args(argv=None):
     ap.add_argument("--tasks", default="toxicity", help=f"comma-separated, of {','.join(TASKS)} (default: toxicity)")
     ap.add_argument("--n", type=int, default=100, help=f"patients: the first N of TEST2_SEEDS (1..{len(TEST2_SEEDS)})")
     ap.add_argument("--models", default="models/zoo", help="trained models (python -m tissue_env.training.zoo)")
+    ap.add_argument("--residual", default="models/residual",
+                    help="residual agents (python -m studies.benchmark.residual); '' for none")
     ap.add_argument("--discrimination", default="results", help="folder of discrimination.json (the best constants) "
                     "and of leaderboard.json (the first test set's rows)")
     args = cli.parse(ap, SCRIPT, argv)
@@ -114,7 +133,7 @@ def main(argv=None):
 
     args = parse_args(argv)
     out = Path(args.out)
-    todo = runs(args.tasks, args.n, args.discrimination, args.models)
+    todo = runs(args.tasks, args.n, args.discrimination, args.models, args.residual or None)
     c0 = time.time()
     res = run_sweep(todo, evaluate_one, Path(args.runs), workers=args.workers, desc="fresh test",
                     match=("model_sha",), **backend_kwargs(args))

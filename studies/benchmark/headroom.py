@@ -2,7 +2,7 @@
 from the planner's ceiling, on the same test patients.
 
     python -m studies.benchmark.headroom [--ceiling results/ceiling_z1.645.json] [--leaderboard-runs runs/leaderboard]
-        [--family-choice results/family_choice.json] [--out results]
+        [--family-choice results/family_choice.json] [--protocol-choice results/protocol_choice.json] [--out results]
 
 Reads the ceiling study's test records (``python -m studies.benchmark.ceiling
 --split test``; by default the planner chosen on validation patients,
@@ -11,7 +11,8 @@ collapses a collateral patient at the doubled budget: results/ceiling_valid*.md;
 the planner at its largest budget, the reference and the best
 constant on the first ``n`` test patients) and the leaderboard's records of
 the same patients (``runs/leaderboard/``: no therapy, and the protocol's
-agent, the family chosen on validation trained long, its return per patient
+agent, results/protocol_choice.json's: the family chosen on validation trained
+long or the residual agents, whichever won on validation; its return per patient
 the mean over its training seeds).  Nothing is run and nothing is chosen here:
 the patients, the budget and the agent were fixed before.  Writes
 ``<out>/headroom.md`` and ``.json``: per task the ceiling, the reference and
@@ -30,6 +31,7 @@ import numpy as np
 from studies import report
 from tissue_env import cli
 from tissue_env.evaluation import paired, returns, t_interval
+from tissue_env.training.zoo import LONG_SUFFIX
 
 SCRIPT = "-m studies.benchmark.headroom"
 
@@ -41,20 +43,21 @@ def _read(path, what):
         raise SystemExit(f"{path}: {what} unreadable ({e}); run the study that writes it first") from None
 
 
-def agent_records(folder, task, family, seeds):
-    """The protocol agent's record per patient: the mean return over its long training seeds.
+def agent_records(folder, task, label, seeds):
+    """The protocol agent's record per patient: the mean return over its training seeds.
 
     :param folder: the leaderboard's runs (``runs/leaderboard``).
     :param task: the task name.
-    :param family: the family chosen on validation (``results/family_choice.json``).
+    :param label: the protocol's agent (``results/protocol_choice.json``, or the chosen family's long runs,
+        ``<family>-long``).
     :param seeds: the patients wanted.
     :returns: ``(records, n_seeds)``: one ``{"seed", "return"}`` per patient, and how many training seeds.
     """
-    files = sorted(Path(folder).glob(f"{task}-{family}-long_s*-n*.json"))
+    files = sorted(Path(folder).glob(f"{task}-{label}_s*-n*.json"))
     per = [{r["seed"]: r["return"] for r in _read(f, "a leaderboard run")["result"]["records"]} for f in files]
     per = [p for p in per if all(s in p for s in seeds)]
     if not per:
-        raise SystemExit(f"{folder}: no run of {family}-long on {task} covers the test patients {seeds[0]}..")
+        raise SystemExit(f"{folder}: no run of {label} on {task} covers the test patients {seeds[0]}..")
     return [{"seed": s, "return": float(np.mean([p[s] for p in per]))} for s in seeds], len(per)
 
 
@@ -77,20 +80,20 @@ def baseline_records(folder, task, name, seeds):
     return [got[s] for s in seeds]
 
 
-def task_row(task, rec, folder, family):
+def task_row(task, rec, folder, label):
     """One task's headroom row and its numbers.
 
     :param task: the task name.
     :param rec: the ceiling study's records of the task (``ceiling.json``'s ``tasks[task]``).
     :param folder: the leaderboard's runs.
-    :param family: the protocol's family for the task.
+    :param label: the protocol's agent for the task (see :func:`agent_records`).
     :returns: ``(row, numbers)``.
     """
     planner, plan = max(rec["planner"].items(), key=lambda kv: kv[1]["budget"])
     ceil, ref = plan["records"], rec["reference"]
     seeds = [r["seed"] for r in ceil]
     none = baseline_records(folder, task, "no_therapy", seeds)
-    agent, n_train = agent_records(folder, task, family, seeds)
+    agent, n_train = agent_records(folder, task, label, seeds)
     zero = float(np.mean(returns(none)))
     top, mid = float(np.mean(returns(ceil))) - zero, float(np.mean(returns(ref))) - zero
     a_mean = float(np.mean(returns(agent)))
@@ -102,10 +105,10 @@ def task_row(task, rec, folder, family):
             "ceiling_minus_agent": list(_iv(paired(ceil, agent))),
             "agent_minus_reference": list(_iv(paired(agent, ref))),
             "score_ceiling_reference": mid / top, "score_ceiling_agent": (a_mean - zero) / top,
-            "score_reference_agent": (a_mean - zero) / mid, "gap_closed": closed, "agent_family": f"{family}-long",
+            "score_reference_agent": (a_mean - zero) / mid, "gap_closed": closed, "agent_family": label,
             "agent_training_seeds": n_train}
     row = [task, len(seeds), str(t_interval(returns(ceil))), str(t_interval(returns(ref))),
-           f"{t_interval(returns(agent))} ({family}-long, {n_train} seeds)", str(gap), str(paired(ceil, agent)),
+           f"{t_interval(returns(agent))} ({label}, {n_train} seeds)", str(gap), str(paired(ceil, agent)),
            str(paired(agent, ref)), f"{mid / top:.3f}", f"{(a_mean - zero) / top:.3f}",
            f"{(a_mean - zero) / mid:.3f}",
            "-" if closed != closed else f"{closed:.2f}"]
@@ -122,12 +125,18 @@ def parse_args(argv=None):
                     help="the ceiling study's test records (default: the planner chosen on validation patients)")
     ap.add_argument("--leaderboard-runs", default="runs/leaderboard", help="the leaderboard's runs")
     ap.add_argument("--family-choice", default="results/family_choice.json", help="the family chosen per task")
+    ap.add_argument("--protocol-choice", default=None,
+                    help="the protocol's agent per task, long runs or residual (default: protocol_choice.json beside "
+                         "--family-choice); where absent, the family's long runs")
     return cli.parse(ap, SCRIPT, argv)
 
 
 def run_study(args):
     ceiling = _read(args.ceiling, "the ceiling study's records")
-    chosen = _read(args.family_choice, "the family choice")["chosen"]
+    chosen = {t: f + LONG_SUFFIX for t, f in _read(args.family_choice, "the family choice")["chosen"].items()}
+    protocol = Path(args.protocol_choice or Path(args.family_choice).parent / "protocol_choice.json")
+    if protocol.exists():
+        chosen.update(_read(protocol, "the protocol choice")["chosen"])
     rows, dump = [], {}
     for task, rec in ceiling["tasks"].items():
         row, dump[task] = task_row(task, rec, args.leaderboard_runs, chosen[task])
@@ -137,8 +146,9 @@ def run_study(args):
         f"Patients: the ceiling study's test patients ({args.ceiling}: {ceiling['command']}), the same in every "
         f"column; no therapy and the agent from the leaderboard's records of those patients "
         f"({args.leaderboard_runs}; "
-        f"the agent = the family chosen on validation, trained long, its return per patient the mean over its "
-        f"training seeds). Ceiling = the planner at the study's largest budget. Returns: mean [95 % t interval]; "
+        f"the agent = the protocol's (results/protocol_choice.md: the chosen family's long runs or the residual "
+        f"agents, chosen on validation), its return per patient the mean over its training seeds). Ceiling = "
+        f"the planner at the study's largest budget. Returns: mean [95 % t interval]; "
         f"differences paired patient by patient. Scores: (return - no therapy) / (top - no therapy), the top "
         f"being the ceiling ('/ ceiling') or the reference ('/ reference', the leaderboard's). Gap closed: "
         f"(agent - reference) / (ceiling - reference), shown where the ceiling is above the reference (paired "

@@ -121,9 +121,11 @@ def split_note(zoo):
             f"learning curves scored test seeds; docs/benchmark.md): {names}.")
 
 
-TEST_NOTE = ("These test patients were scored before one change of protocol: the long toxicity runs' two-stage "
-             "checkpoint choice was adopted after their first scores here (docs/benchmark.md, protocol changelog); "
-             "the second test set, TEST2_SEEDS, has met no choice (python -m studies.benchmark.fresh_test).")
+TEST_NOTE = ("These test patients were scored before two changes of protocol: the long toxicity runs' two-stage "
+             "checkpoint choice was adopted after their first scores here, and the residual agents (with the choice "
+             "between them and the long runs) were built after the long runs fell below the reference here "
+             "(docs/benchmark.md, protocol changelog); the second test set, TEST2_SEEDS, has met no choice "
+             "(python -m studies.benchmark.fresh_test).")
 
 
 def fresh_note(results, tasks):
@@ -138,7 +140,7 @@ def fresh_note(results, tasks):
     out = []
     for r in got["rows"]:
         agent = str(r.get("agent", ""))
-        if r.get("task") in tasks and agent.split(" ")[0].endswith(LONG_SUFFIX) and "(mean of" in agent:
+        if r.get("task") in tasks and "(mean of" in agent:   # the study scores only candidates of the protocol
             out.append(f"- {task_id(r['task'])}, fresh test set (TEST2_SEEDS[:{got.get('n')}]): {agent} "
                        f"{r.get('paired')} against the best constant, {r.get('minus_reference')} against the "
                        f"reference (results/fresh_test.md).")
@@ -166,6 +168,10 @@ def evaluate_one(config, seed):
             meta = json.loads((Path(config["model"]) / "final.json").read_text())
             model = SelfPlayClinician(PPO.load(Path(config["model"]) / "final.zip", device="cpu"),
                                       len(meta["tumour_shifts"]))
+        elif config.get("residual"):   # a correction to the reference's doses (agents.residual)
+            from agents.residual import load_residual
+
+            model = load_residual(config["model"])
         else:
             model = load_sb3(Path(config["model"]) / "final.zip", env=tid)
         rec = evaluate(model, tid, seeds, n_envs=config.get("n_envs", 4), workers=1)
@@ -184,21 +190,52 @@ def model_sha(folder):
     return hashlib.sha256((Path(folder) / "final.zip").read_bytes()).hexdigest()[:16]
 
 
-def runs(tasks, test, results, model_root, scripted_only):
+def runs(tasks, test, results, model_root, scripted_only, residual_root=None):
+    """The leaderboard's sweep runs: every baseline that applies, every model of the zoo and, where
+    ``residual_root`` is given, every residual agent (``agents.residual``) under it.
+
+    :param tasks: the task names.
+    :param test: how many test seeds.
+    :param results: the folder of discrimination.json (the best constants).
+    :param model_root: the zoo's models.
+    :param scripted_only: baselines only.
+    :param residual_root: the residual agents' models, or None.
+    :returns: the list of :class:`tissue_env.sweep.Run`.
+    """
     from tissue_env.sweep import Run
 
     out = []
-    zoo = {} if scripted_only else models(model_root)
+    trained = [] if scripted_only else [(models(model_root), False)]
+    if residual_root is not None and not scripted_only:
+        trained.append((models(residual_root), True))
     for t in tasks:
         for a in SCRIPTED:
             if scripted_agent(t, a, results) is not None:
                 out.append(Run(f"{t}-{a}-n{test}", {"task": t, "agent": a, "test": test, "results": results}))
-        for algo, dirs in sorted(zoo.get(t, {}).items()):
-            for d in dirs:
-                out.append(Run(f"{t}-{Path(d).name}-n{test}", {"task": t, "agent": Path(d).name, "label": algo,
-                                                             "model": d, "model_sha": model_sha(d), "test": test,
-                                                             "results": results}))
+        for found, is_residual in trained:
+            for algo, dirs in sorted(found.get(t, {}).items()):
+                for d in dirs:
+                    out.append(Run(f"{t}-{Path(d).name}-n{test}",
+                                   model_config(t, algo, d, is_residual, test=test, results=results)))
     return out
+
+
+def model_config(task, label, folder, residual, **extra):
+    """A trained model's sweep config: its task, label, folder and fingerprint (:func:`model_sha`), and
+    ``residual: True`` for a residual agent (loaded by ``agents.residual.load_residual``).
+
+    :param task: the task name.
+    :param label: the model's label (its family).
+    :param folder: the model's folder.
+    :param residual: whether it is a residual agent.
+    :param extra: more config entries (the patients, say).
+    :returns: the config dict.
+    """
+    cfg = {"task": task, "agent": Path(folder).name, "label": label, "model": folder, "model_sha": model_sha(folder),
+           **extra}
+    if residual:
+        cfg["residual"] = True
+    return cfg
 
 
 def add_scores(scores, task, todo, res, per):
@@ -277,17 +314,26 @@ def algo_mean(records_by_seed):
     return out
 
 
-def headline(rows, tasks):
-    """One row per task: the baselines and the protocol's agent, the family chosen on validation patients
-    trained long (``<algo>-long``, mean over its training seeds); where a task has no long run yet, the
-    best stated-budget algorithm by its test mean, marked as chosen on test (not a result)."""
+def headline(rows, tasks, chosen=None):
+    """One row per task: the baselines and the protocol's agent (mean over its training seeds).
+
+    :param rows: the leaderboard's rows.
+    :param tasks: the task names.
+    :param chosen: ``{task: label}`` of the protocol's agent chosen on validation patients
+        (results/protocol_choice.json: the long runs of the chosen family or the residual agents); a task
+        without an entry takes its long runs (``<algo>-long``), and a task without those the best
+        stated-budget algorithm by its test mean, marked as chosen on test (not a result).
+    :returns: the table's lines.
+    """
+    chosen = chosen or {}
     out = []
     for t in tasks:
         rs = {r["agent"]: r for r in rows if r["task"] == t}
         if not rs:
             continue
         algos = [r for a, r in rs.items() if "(mean of" in a]
-        long = [r for r in algos if r["agent"].split(" ")[0].endswith(LONG_SUFFIX)]
+        pick = [r for r in algos if r["agent"].split(" ")[0] == chosen.get(t)]
+        long = pick or [r for r in algos if r["agent"].split(" ")[0].endswith(LONG_SUFFIX)]
         best = max(long or algos, key=lambda r: r["mean"]) if algos else None
         name = "-"
         if best:
@@ -296,9 +342,10 @@ def headline(rows, tasks):
         out.append([task_id(t).split("/")[-1], rs["no_therapy"]["return"], rs["best_constant"]["return"],
                     rs["reference"]["return"], rs["oracle"]["return"] if "oracle" in rs else "-", name,
                     best["paired"] + (" **beats**" if best["paired_lo"] > 0 else "") if best else "-",
-                    best["minus_reference"] if best else "-"])
+                    best["minus_reference"] + (" **beats**" if best.get("ref_lo", math.nan) > 0 else "")
+                    if best else "-"])
     return report.table(["task", "no therapy", "best constant", "reference", "oracle",
-                         "trained: family chosen on validation, long runs (mean of seeds)",
+                         "trained: the protocol's agent (mean of seeds)",
                          "trained - constant", "trained - reference"], out)
 
 
@@ -488,6 +535,8 @@ def parse_args(argv=None):
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--test", type=int, default=100, help="test seeds (the first N of TEST_SEEDS)")
     ap.add_argument("--models", default="models/zoo", help="trained models (python -m tissue_env.training.zoo)")
+    ap.add_argument("--residual", default="models/residual",
+                    help="residual agents (python -m studies.benchmark.residual); '' for none")
     ap.add_argument("--train", action="store_true", help="train the zoo first (resumable)")
     ap.add_argument("--scripted-only", action="store_true", help="baselines only, no trained agents")
     ap.add_argument("--discrimination", default="results", help="folder of discrimination.json (the best constants)")
@@ -561,11 +610,14 @@ def report_head(args, tasks, rows, wall, zoo_models):
         f"Evaluation wall time of the runs done in this call: {wall / 60:.1f} min; each run's own in "
         "runs/leaderboard/. Training wall times come from the training runs (models/zoo/*/*/final.json), "
         "which shared the 2 cores with other runs: they state the budget, they are not benchmarks.")
+    chosen = (_measured(args.discrimination, "protocol_choice.json") or {}).get("chosen", {})
     return lines + ["", "## Headline", "",
                     "The trained row is the protocol's agent: per task the family chosen on validation patients "
                     "(results/family_choice.md), trained until its validation curve is flat, its checkpoint chosen "
-                    f"on validation patients. {TEST_NOTE} " + split_note(zoo_models), ""] \
-        + headline(rows, tasks) + fresh_note(args.discrimination, tasks)
+                    "on validation patients; then, on all 100 validation patients, those long runs or the residual "
+                    "agents (a learned correction to the reference, below), whichever scores higher "
+                    f"(results/protocol_choice.md). {TEST_NOTE} " + split_note(zoo_models), ""] \
+        + headline(rows, tasks, chosen) + fresh_note(args.discrimination, tasks)
 
 
 def report_aggregates(scores, out):
@@ -636,17 +688,17 @@ def report_headroom(out):
     def iv(x):
         return f"{x[0]:+.2f} [{x[1]:.2f}, {x[2]:.2f}]"
 
-    rows = [[t, h["n"], iv(h["ceiling_minus_reference"]), iv(h["ceiling_minus_agent"]),
+    rows = [[t, h["n"], h.get("agent_family", "-"), iv(h["ceiling_minus_reference"]), iv(h["ceiling_minus_agent"]),
              f"{h['score_ceiling_reference']:.3f}", f"{h['score_ceiling_agent']:.3f}",
              "-" if h["gap_closed"] != h["gap_closed"] else f"{h['gap_closed']:.2f}"]
             for t, h in got["tasks"].items()]
     return (["", "## Headroom: against the planner's ceiling", "",
              f"From [headroom.md](headroom.md) (`{got['command']}`): the planner's ceiling on the first test "
              f"patients (`{got['ceiling']}`), paired patient by patient with the reference and the protocol's "
-             f"agent (the chosen family trained long, mean over its seeds); scores with the ceiling as the top "
+             f"agent (results/protocol_choice.md, mean over its seeds); scores with the ceiling as the top "
              f"(0 = no therapy, 1 = ceiling); gap closed = (agent - reference) / (ceiling - reference) where the "
              f"ceiling is above the reference.", ""]
-            + report.table(["task", "n", "ceiling - reference", "ceiling - agent", "reference / ceiling",
+            + report.table(["task", "n", "agent", "ceiling - reference", "ceiling - agent", "reference / ceiling",
                             "agent / ceiling", "gap closed"], rows))
 
 
@@ -717,7 +769,8 @@ def report_transfer(out):
              f"From [sizes.md](sizes.md) (`{got['command']}`): the first {len(got['seeds'])} test patients, the same "
              f"patient seeds at every size, reference fidelity. Every policy is the one set at 100 cells: the best "
              f"constant dose chosen at 100 cells on validation patients, the reference policy (built for each size's "
-             f"configuration), and the protocol's agents trained at 100 cells (mean over their training seeds, seed "
+             f"configuration), and the long runs of the family chosen on validation, trained at 100 cells (mean over "
+             f"their training seeds, seed "
              f"by seed; rates over all their episodes). Differences paired patient by patient; rates: extinct / "
              f"failed episodes. 'Size constant': the best constant set at that size on training and validation "
              f"patients (`python -m studies.tasks.size_reference --constants --test`, size_reference_n*.json), on "
@@ -754,7 +807,7 @@ def main(argv=None):
 
         zoo.main(["--tasks", ",".join(tasks), "--workers", str(args.workers), "--out", args.models])
     out = Path(args.out)
-    todo = runs(tasks, args.test, args.discrimination, args.models, args.scripted_only)
+    todo = runs(tasks, args.test, args.discrimination, args.models, args.scripted_only, args.residual or None)
     c0 = time.time()
     res = run_sweep(todo, evaluate_one, Path(args.runs), workers=args.workers, desc="leaderboard",
                     match=("model_sha",), **backend_kwargs(args))

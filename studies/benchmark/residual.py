@@ -21,8 +21,9 @@ patient is used.  Models: ``<models>/<task>/PPO-norm-residual_s<seed>/`` (defaul
 
 ``--test N``: every seed's chosen model on the first N test patients at the
 reference fidelity (sweep runs in ``<state>/test``), the mean over seeds per
-patient paired with the reference, the best constant and the protocol's agent
-on the same patients (the leaderboard's records, ``runs/leaderboard``), and on
+patient paired with the reference, the best constant and the long runs of the
+family chosen on validation (the protocol's other candidate,
+``studies.benchmark.choose_protocol``) on the same patients (the leaderboard's records, ``runs/leaderboard``), and on
 the ceiling's patients (results/ceiling_z1.645.json) with the ceiling: the gap
 closed is (residual - reference) / (ceiling - reference) where the ceiling is
 above the reference (told apart).  Writes ``<out>/residual.md`` and ``.json``
@@ -184,7 +185,7 @@ def score_one(config, seed):
 
 def test_card(args, results):
     """Every task's residual models (mean over seeds) on the first ``--test`` test patients, paired with the
-    reference, the best constant and the protocol's agent on the same patients (the leaderboard's runs,
+    reference, the best constant and the chosen family's long runs on the same patients (the leaderboard's runs,
     ``runs/leaderboard``), and with the planner's ceiling on its patients.  The models' scores are sweep runs in
     ``<state>/test`` (resumable).
 
@@ -192,6 +193,7 @@ def test_card(args, results):
     """
     from studies.benchmark.headroom import agent_records, baseline_records
     from studies.benchmark.leaderboard import algo_mean
+    from tissue_env.training.zoo import LONG_SUFFIX
 
     seeds = list(TEST_SEEDS[: args.test])
     family = json.loads(Path("results/family_choice.json").read_text())["chosen"]
@@ -210,12 +212,12 @@ def test_card(args, results):
         res = algo_mean(per)
         ref = baseline_records(LEADERBOARD, t, "reference", seeds)
         const = baseline_records(LEADERBOARD, t, "best_constant", seeds)
-        agent, n_agent = agent_records(LEADERBOARD, t, family[t], seeds)
+        agent, n_agent = agent_records(LEADERBOARD, t, family[t] + LONG_SUFFIX, seeds)
         chosen = [json.loads((m / "final.json").read_text())["selected"]["steps"] for m in models]
         d_ref, d_const, d_agent = paired(res, ref), paired(res, const), paired(res, agent)
         rows.append([t, len(seeds), f"{len(models)} seeds, chosen at {chosen} steps",
                      str(t_interval(returns(res))), str(t_interval(returns(ref))), str(t_interval(returns(const))),
-                     f"{t_interval(returns(agent))} ({family[t]}-long, {n_agent} seeds)",
+                     f"{t_interval(returns(agent))} ({family[t]}{LONG_SUFFIX}, {n_agent} seeds)",
                      _beats(d_ref), _beats(d_const), _beats(d_agent), outcomes([r for p in per for r in p])])
         entry = {"models": [str(m) for m in models], "chosen_steps": chosen, "residual_per_seed": per,
                  "residual": res, "reference": ref, "best_constant": const, "agent": agent}
@@ -273,8 +275,8 @@ def run_study(args):
         lines += ["", f"On the first {args.test} test patients (reference fidelity; the residual row is the mean "
                       f"over its seeds, patient by patient; differences paired patient by patient; outcomes over "
                       f"all the seeds' episodes):", ""]
-        thead = ["task", "n", "residual", "residual return", "reference", "best constant", "protocol's agent",
-                 "residual - reference", "residual - best constant", "residual - agent", "outcomes (residual)"]
+        thead = ["task", "n", "residual", "residual return", "reference", "best constant", "long runs",
+                 "residual - reference", "residual - best constant", "residual - long runs", "outcomes (residual)"]
         lines += report.table(thead, trows)
         dump["table"] = {"head": thead, "rows": trows}
         if head:

@@ -1,0 +1,168 @@
+"""The protocol's agent per task: the long runs of the chosen family or the
+residual agents, whichever does better on all the validation patients.
+
+    python -m studies.benchmark.choose_protocol [--models models/zoo] [--residual models/residual]
+        [--family-choice results/family_choice.json] [--workers 2]
+
+Candidates per task: ``<family>-long`` (models/zoo, the family chosen by
+``studies.benchmark.choose_family``) and ``PPO-norm-residual``
+(models/residual, ``studies.benchmark.residual``).  Each training seed's kept
+model (``final.zip``) is scored on all 100 ``VALID_SEEDS`` at the reference
+fidelity, deterministic actions; a candidate's score is the mean over its
+training seeds of those 100-patient means, and the higher one is the task's
+protocol agent (a tie keeps the long runs).  Where a model's ``final.json`` already holds that number (the
+second stage of its checkpoint choice scored the kept checkpoint on the same
+100 patients: ``selected.rescored``, the entry at ``selected.steps``) it is
+read; the others are evaluated here, one episode at a time as that stage
+does (a policy network's batched ``predict`` rounds differently: the toxicity
+long run s3 scores -3.0025 batched four at a time against -3.0340 one at a
+time on the same 100 patients), in ``tissue_env.sweep`` runs in
+``runs/protocol_choice``, keyed by the model's fingerprint, so the study
+resumes and a retrained model is scored again).  The column "source" says
+which.  No test patient is used.  Writes results/protocol_choice.{md,json};
+the leaderboard's headline row follows ``chosen``.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from studies import report
+from studies.benchmark.leaderboard import TASKS, evaluate_one, model_sha, models
+from tissue_env import cli
+from tissue_env.training.zoo import LONG_SUFFIX
+
+SCRIPT = "-m studies.benchmark.choose_protocol"
+RESIDUAL = "PPO-norm-residual"
+
+
+def stored_score(folder, seeds):
+    """The kept checkpoint's mean on ``seeds`` as the model's ``final.json`` records it, or None.
+
+    :param folder: a trained model's folder.
+    :param seeds: the validation patients (the first and last must be the ``rescore_seeds`` recorded).
+    :returns: the mean return, or None where final.json has no rescored entry for the kept checkpoint on
+        those patients.
+    """
+    try:
+        meta = json.loads((Path(folder) / "final.json").read_text())
+        sel = meta["selected"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise SystemExit(f"{folder}/final.json: unreadable ({type(e).__name__}: {e})") from None
+    if not isinstance(sel, dict) or list(sel.get("rescore_seeds") or []) != [seeds[0], seeds[-1]]:
+        return None
+    hit = [e for e in sel.get("rescored") or [] if isinstance(e, dict) and e.get("steps") == sel.get("steps")]
+    return float(hit[0]["mean"]) if hit else None
+
+
+def candidates(task, family, zoo, residual):
+    """``{label: [model folders]}`` of the task's two candidates (a label without models is left out).
+
+    :param task: the task name.
+    :param family: the family chosen on validation for the task.
+    :param zoo: :func:`~studies.benchmark.leaderboard.models` of the zoo.
+    :param residual: the same of the residual models.
+    :returns: the candidates.
+    """
+    out = {}
+    long = zoo.get(task, {}).get(family + LONG_SUFFIX)
+    if long:
+        out[family + LONG_SUFFIX] = long
+    if residual.get(task, {}).get(RESIDUAL):
+        out[RESIDUAL] = residual[task][RESIDUAL]
+    return out
+
+
+def choose(scores):
+    """The candidate with the highest mean over its seeds (a tie keeps the first: the long runs, the incumbent).
+
+    :param scores: ``{label: [per-seed means]}``.
+    :returns: ``(label, {label: mean})``; label None where nothing was scored.
+    """
+    means = {lab: float(np.mean(v)) for lab, v in scores.items() if v}
+    return (max(means, key=means.get) if means else None), means
+
+
+def parse_args(argv=None):
+    ap = cli.parser(__doc__, workers=True, sweep=True, runs="runs/protocol_choice")
+    ap.add_argument("--models", default="models/zoo", help="the zoo's models (the long runs)")
+    ap.add_argument("--residual", default="models/residual", help="the residual agents' models")
+    ap.add_argument("--family-choice", default="results/family_choice.json", help="the family chosen per task")
+    ap.add_argument("--tasks", default=",".join(TASKS))
+    args = cli.parse(ap, SCRIPT, argv)
+    args.tasks = [t for t in args.tasks.split(",") if t]
+    bad = [t for t in args.tasks if t not in TASKS]
+    if bad:
+        ap.error(f"--tasks: {bad} unknown; allowed: {list(TASKS)}")
+    return args
+
+
+def main(argv=None):
+    from tissue_env.evaluation import VALID_SEEDS
+    from tissue_env.sweep import Run, backend_kwargs, run_sweep
+
+    args = parse_args(argv)
+    try:
+        family = json.loads(Path(args.family_choice).read_text())["chosen"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise SystemExit(f"{args.family_choice}: the family choice is unreadable ({e}); "
+                         "run python -m studies.benchmark.choose_family first") from None
+    seeds = list(VALID_SEEDS)
+    zoo, residual = models(args.models), models(args.residual)
+    cands = {t: candidates(t, family.get(t, ""), zoo, residual) for t in args.tasks}
+    stored, todo = {}, []
+    for t, by in cands.items():
+        for lab, dirs in by.items():
+            for d in dirs:
+                s = stored_score(d, seeds)
+                if s is not None:
+                    stored[d] = s
+                    continue
+                cfg = {"task": t, "agent": Path(d).name, "label": lab, "model": d, "model_sha": model_sha(d),
+                       "test": len(seeds), "split": "valid", "n_envs": None}   # serial, as final.json's scores
+                if lab == RESIDUAL:
+                    cfg["residual"] = True
+                todo.append(Run(f"{t}-{Path(d).name}-valid{len(seeds)}", cfg))
+    res = run_sweep(todo, evaluate_one, Path(args.runs), workers=args.workers, desc="validation",
+                    match=("model_sha",), **backend_kwargs(args))
+    evaluated = {r.config["model"]: float(np.mean([x["return"] for x in res[r.key]["result"]["records"]]))
+                 for r in todo if res.get(r.key, {}).get("ok")}
+    missing = [r.key for r in todo if r.config["model"] not in evaluated]
+    if missing:
+        raise SystemExit(f"validation runs {missing} failed; rerun to retry them")
+    rows, js = [], {"command": args.command, "valid_seeds": [seeds[0], seeds[-1]], "scores": {}, "chosen": {}}
+    for t, by in cands.items():
+        per = {lab: [stored.get(d, evaluated.get(d)) for d in dirs] for lab, dirs in by.items()}
+        best, means = choose(per)
+        if best is None:
+            continue
+        js["chosen"][t] = best
+        js["scores"][t] = {lab: {"mean": means[lab], "per_seed": per[lab],
+                                 "source": ["final.json" if d in stored else "evaluated" for d in by[lab]]}
+                           for lab in by}
+        for lab in sorted(by, key=lambda k: -means[k]):
+            src = [("final.json" if d in stored else "evaluated") for d in by[lab]]
+            rows.append([t, lab, len(by[lab]), f"{means[lab]:.2f}", " ".join(f"{x:.2f}" for x in per[lab]),
+                         ", ".join(f"{src.count(k)} {k}" for k in ("final.json", "evaluated") if src.count(k)),
+                         "**chosen**" if lab == best else ""])
+    out = Path(args.out)
+    tmp = out / "protocol_choice.json.tmp"
+    tmp.write_text(json.dumps(js, indent=1))
+    tmp.replace(out / "protocol_choice.json")
+    lines = report.header(
+        "The protocol's agent per task, chosen on validation patients", args.command,
+        f"Candidates: the long runs of the family chosen on validation ({args.family_choice}) and the residual "
+        f"agents ({args.residual}). Each training seed's kept model on all {len(seeds)} validation patients "
+        f"(VALID_SEEDS {seeds[0]}..{seeds[-1]}), reference fidelity, deterministic actions; the candidate's "
+        "score is the mean over its seeds. Source: the kept checkpoint's score as its final.json records it (the "
+        "second stage of its checkpoint choice, same patients), or evaluated here. No test patient is used.")
+    lines += report.table(["task", "agent", "training seeds", "validation mean", "per seed", "source", ""], rows)
+    lines += ["", "Chosen: " + ", ".join(f"{t}: {a}" for t, a in js["chosen"].items())]
+    report.write(out / "protocol_choice.md", lines, echo=True)
+    return js
+
+
+if __name__ == "__main__":
+    main()
