@@ -99,3 +99,21 @@ def test_the_headline_and_the_headroom_follow_the_protocol_choice(tmp_path):
     (tmp_path / "protocol_choice.json").write_text(json.dumps({"chosen": {"toxicity": "PPO-norm-residual"}}))
     got = headroom.main(argv)["toxicity"]
     assert got["agent"] == pytest.approx(-13.0) and got["agent_family"] == "PPO-norm-residual"
+
+
+def test_the_leaderboard_scores_a_residual_agent_as_the_residual_study_does():
+    """The leaderboard plans every residual model as a trained row (flagged, so it is loaded as a residual
+    agent) only when given their folder, and its evaluation of one is the residual study's, episode for
+    episode (one validation patient)."""
+    from agents.residual import load_residual
+    from studies.benchmark.leaderboard import evaluate_one, runs
+    from tissue_env.evaluation import evaluate
+
+    plan = runs(["toxicity"], 1, "results", "models/zoo", False, "models/residual")
+    res = [r for r in plan if r.config.get("residual")]
+    assert sorted(r.config["agent"] for r in res) == [f"PPO-norm-residual_s{i}" for i in range(3)]
+    assert not any(r.config.get("residual") for r in runs(["toxicity"], 1, "results", "models/zoo", False))
+    cfg = dict(res[0].config, split="valid")
+    got = evaluate_one(cfg, 0)["records"]
+    want = evaluate(load_residual(cfg["model"]), "tissue_env/TherapyToxicity-v0", [VALID_SEEDS[0]])
+    assert [r["return"] for r in got] == [r["return"] for r in want]
