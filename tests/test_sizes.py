@@ -98,11 +98,13 @@ def test_the_size_study_scores_trained_agents_at_every_size(tmp_path):
     (d / "final.json").write_text(json.dumps({"algo": "PPO", "label": "PPO-long", "task": "toxicity",
                                               "env": size_id("toxicity", 100)}))
     rows = sizes.main(["--tasks", "toxicity", "--sizes", "100,400", "--n", "1", "--trained", "--models",
-                       str(tmp_path / "zoo"), "--out", str(tmp_path / "r"),
+                       str(tmp_path / "zoo"), "--out", str(tmp_path / "r"), "--residual", "models/residual",
                        "--runs", str(tmp_path / "r" / "sizes_runs")])
-    assert [len(r) for r in rows] == [12, 12] and all("(1 seeds)" in r[9] for r in rows)
+    assert [len(r) for r in rows] == [15, 15] and all("(1 seeds)" in r[9] for r in rows)
+    assert all("(3 seeds)" in r[12] for r in rows)          # the residual agents, the reference built per size
     saved = json.loads((tmp_path / "r" / "sizes_valid.json").read_text())
     assert len(saved["records"]["toxicity-n400"]["trained"]) == 1
+    assert len(saved["records"]["toxicity-n400"]["residual"]) == 3
 
 
 def test_the_leaderboard_carries_the_transfer_table_once_the_test_sizes_are_run(tmp_path):
@@ -132,13 +134,18 @@ def test_the_leaderboard_carries_the_transfer_table_once_the_test_sizes_are_run(
     assert cols[8].startswith("-17.00 [") and "(2 seeds)" in cols[8]   # mean of -15, -17, -19
     assert cols[9].startswith("23.00 [") and cols[10].startswith("-5.00 [")
     assert cols[11] == "4/6 / 1/6"
-    assert cols[12:] == ["-", "-", "-"]                          # no constant set for the size yet
+    assert cols[12:] == ["-"] * 7                                # no constant set for the size, no residual yet
     card = {"tasks": {"toxicity-n400": {"test": {"size_constant": rec([-11.0, -13.0, -15.0], ext)}}}}
     (tmp_path / "size_reference_n400.json").write_text(json.dumps(card))
+    cell["residual"] = [rec([-9.0, -11.0, -13.0], ext)]
+    (tmp_path / "sizes.json").write_text(json.dumps({"command": "python -m studies.tasks.sizes --split test",
+                                                      "seeds": [7, 8, 9], "records": {"toxicity-n400": cell}}))
     text = "\n".join(leaderboard.report_transfer(tmp_path))
     row = next(line for line in text.splitlines() if line.startswith("| toxicity | 400 | 3 |"))
     cols = [c.strip() for c in row.strip("|").split("|")]
     assert cols[12].startswith("-13.00 [") and cols[13].startswith("1.00 [") and cols[14].startswith("-4.00 [")
+    assert cols[15].startswith("-11.00 [") and "(1 seeds)" in cols[15] and cols[16].startswith("29.00 [")
+    assert cols[17].startswith("1.00 [") and cols[18] == "3/3 / 0/3"   # residual - reference; its rates
 
 
 def test_the_speed_at_size_study_runs(tmp_path):

@@ -764,21 +764,30 @@ def report_transfer(out):
             row += [str(t_interval(returns(own))), str(paired(ref, own)), str(paired(mean, own)) if per else "-"]
         else:
             row += ["-"] * 3
+        res = recs.get("residual")
+        if res:
+            rmean = algo_mean(res)
+            row += [f"{t_interval(returns(rmean))} ({len(res)} seeds)", str(paired(rmean, const)),
+                    str(paired(rmean, ref)), rate([r for rs in res for r in rs])]
+        else:
+            row += ["-"] * 4
         rows.append(row)
     return (["", "## Transfer across lesion sizes", "",
              f"From [sizes.md](sizes.md) (`{got['command']}`): the first {len(got['seeds'])} test patients, the same "
              f"patient seeds at every size, reference fidelity. Every policy is the one set at 100 cells: the best "
              f"constant dose chosen at 100 cells on validation patients, the reference policy (built for each size's "
              f"configuration), and the long runs of the family chosen on validation, trained at 100 cells (mean over "
-             f"their training seeds, seed "
-             f"by seed; rates over all their episodes). Differences paired patient by patient; rates: extinct / "
+             f"their training seeds, seed by seed; rates over all their episodes), and the residual agents (the "
+             f"protocol's agent, trained at 100 cells, the reference inside them built for the size). "
+             f"Differences paired patient by patient; rates: extinct / "
              f"failed episodes. 'Size constant': the best constant set at that size on training and validation "
              f"patients (`python -m studies.tasks.size_reference --constants --test`, size_reference_n*.json), on "
              f"the same test patients.", ""]
             + report.table(["task", "n0", "n", "best constant", "reference", "reference - best constant",
                             "best constant: extinct / failed", "reference: extinct / failed", "trained",
                             "trained - best constant", "trained - reference", "trained: extinct / failed",
-                            "size constant", "reference - size constant", "trained - size constant"], rows))
+                            "size constant", "reference - size constant", "trained - size constant", "residual",
+                            "residual - best constant", "residual - reference", "residual: extinct / failed"], rows))
 
 
 def size_constants(out):

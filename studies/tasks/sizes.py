@@ -4,10 +4,12 @@ transferred as they are: no therapy, the task's best constant dose (chosen at 10
 validation patients, ``tissue_env.envs.catalog.best_constant``), the reference policy
 (``agents.reference_policy``, built for each size's configuration) and, with ``--trained``, the
 protocol's trained agents (the long runs of ``--models``, trained at 100 cells; the row is the
-mean over their training seeds, seed by seed).
+mean over their training seeds, seed by seed) and, with ``--residual``, the
+residual agents (``agents.residual``, trained at 100 cells, the reference
+inside them built for each size).
 
     python -m studies.tasks.sizes [--tasks resistance,toxicity,collateral,hidden] [--sizes 100,400,1600]
-        [--split valid] [--n 20] [--trained] [--models models/zoo] [--workers 1]
+        [--split valid] [--n 20] [--trained] [--models models/zoo] [--residual models/residual] [--workers 1]
 
 Patients: the first ``--n`` of the split's seeds, the same patient seeds at every size
 (``valid`` while the tasks' sizes are examined; ``test`` once, for the task cards).  One sweep
@@ -45,6 +47,14 @@ def episodes(config, seed):
     from tissue_env.evaluation import evaluate
 
     task, sid = config["task"], size_id(config["task"], config["n0"])
+    if config["policy"] == "residual":   # a correction to the reference, the reference built for the size
+        from agents.residual import load_residual
+        from tissue_env.envs.therapy_env import make_registered
+
+        agent = load_residual(config["model"], config=make_registered(sid).unwrapped.config)
+        c0 = time.perf_counter()
+        recs = evaluate(agent, sid, config["seeds"])
+        return {"records": recs, "seconds": (time.perf_counter() - c0) / len(recs)}
     if config["policy"] == "trained":
         from agents import load_sb3
 
@@ -76,7 +86,25 @@ def runs(args):
             out += [Run(f"{task}-n{n}-{Path(d).name}-{args.split}{args.n}",
                         {"task": task, "n0": n, "policy": "trained", "model": d, "seeds": seeds})
                     for n in args.sizes for d in dirs]
+        for task, dirs in residual_models(args.residual, args.tasks).items():
+            out += [Run(f"{task}-n{n}-{Path(d).name}-{args.split}{args.n}",
+                        {"task": task, "n0": n, "policy": "residual", "model": d, "seeds": seeds})
+                    for n in args.sizes for d in dirs]
     return out
+
+
+def residual_models(root, tasks):
+    """The residual agents per task (``agents.residual``, trained at 100 cells) under ``root``.
+
+    :param root: their models' folder ('' or None: none).
+    :param tasks: task names.
+    :returns: ``{task: [model folders]}`` (tasks without them left out).
+    """
+    from studies.benchmark.leaderboard import models
+
+    if not root:
+        return {}
+    return {t: [d for ds in labels.values() for d in ds] for t, labels in models(root).items() if t in tasks}
 
 
 def trained_models(root, tasks):
@@ -103,14 +131,15 @@ def table_rows(args, res, todo):
     :returns: ``(rows, dump)``.
     :raises RuntimeError: a run failed (named, with where its file is).
     """
-    got, trained = {}, {}
+    got, trained, residual = {}, {}, {}
     for r in todo:
         out = res.get(r.key)
         if out is None or not out["ok"]:
             raise RuntimeError(f"run {r.key} failed: {None if out is None else out.get('error')}; see its file in "
                                f"runs/sizes/ (rerun the study to retry it)")
-        if r.config["policy"] == "trained":
-            trained.setdefault((r.config["task"], r.config["n0"]), []).append(out["result"]["records"])
+        if r.config["policy"] in ("trained", "residual"):
+            (trained if r.config["policy"] == "trained" else residual).setdefault(
+                (r.config["task"], r.config["n0"]), []).append(out["result"]["records"])
         else:
             got[(r.config["task"], r.config["n0"], r.config["policy"])] = out["result"]
     rows, dump = [], {}
@@ -122,11 +151,11 @@ def table_rows(args, res, todo):
             row = [task, n] + [str(t_interval(returns(recs[p]))) for p in POLICIES] + [
                 str(d) + (" **discriminates**" if d.lo > 0 else ""), outcomes(recs["reference"]),
                 outcomes(recs["best_constant"]), " / ".join(f"{got[(task, n, p)]['seconds']:.2f}" for p in POLICIES)]
-            if args.trained:
-                per = trained.get((task, n))
+            for kind, found in (("trained", trained), ("residual", residual)) if args.trained else ():
+                per = found.get((task, n))
                 if per:
                     mean = algo_mean(per)
-                    dump[f"{task}-n{n}"]["trained"] = per
+                    dump[f"{task}-n{n}"][kind] = per
                     row += [f"{t_interval(returns(mean))} ({len(per)} seeds)", str(paired(mean, recs["best_constant"])),
                             str(paired(mean, recs["reference"]))]
                 else:
@@ -190,6 +219,8 @@ def parse_args(argv=None):
     ap.add_argument("--n", type=int, default=20, help="patients: the first N of the split's seeds")
     ap.add_argument("--trained", action="store_true", help="also the protocol's trained agents (the long runs)")
     ap.add_argument("--models", default="models/zoo", help="the trained models (python -m tissue_env.training.zoo)")
+    ap.add_argument("--residual", default="", help="with --trained, also the residual agents under this folder "
+                    "(e.g. models/residual; python -m studies.benchmark.residual)")
     args = cli.parse(ap, SCRIPT, argv)
     args.backend, args.address, args.cpus_per_run = "local", None, 1
     tasks_and_sizes(ap, args, TASK_SIZES)
@@ -219,7 +250,8 @@ def main(argv=None):
     head = ["task", "n0", "no therapy", "best constant", "reference", "reference - best constant",
             "outcomes (reference)", "outcomes (best constant)", "s / episode"]
     if args.trained:
-        head += ["trained (mean over seeds)", "trained - best constant", "trained - reference"]
+        head += ["trained (mean over seeds)", "trained - best constant", "trained - reference",
+                 "residual (mean over seeds)", "residual - best constant", "residual - reference"]
     lines += report.table(head, rows)
     report.write(out / f"{name}.md", lines, echo=True)
     from tissue_env._files import write_json
