@@ -253,23 +253,30 @@ class PhenotypeInference(Agent):
     mutants larger (their shape index gap is within the biopsy noise).  The
     agent averages the mutant-minus-resident area gap of the biopsies taken
     before it first doses and calls the phenotype "a0" below ``cut``;
-    before the first biopsy with mutant cells it doses nothing.
+    before the first biopsy with mutant cells it doses nothing.  ``skip``
+    ignores the first biopsies with mutant cells (dosing nothing until one
+    is read): the one taken at reset comes before an a0 mutant has shrunk
+    (its gap is near 0 at every size, and a p0 mutant's shrinks with the
+    lesion's size), so at 1,600 cells the default reading calls 6 of the
+    first 20 training patients wrong and the second biopsy's (``skip=1``,
+    ``cut=-0.05``) none (python -m studies.tasks.biopsy_gaps, docs/tasks.md).
     ``oracle=True`` reads the phenotype from a privileged observation instead.
 
     :param config: the env's TherapyConfig, with variants "a0" and "p0" and a therapy targeting each.
     :param cut: the mean area gap (mutant minus resident) below which the phenotype is called "a0".
     :param predictor: ``"mixture"`` (the no-growth-mixture's dose) or ``"full"`` (full dose).
     :param margin: the s the mixture's dose must reach below 0.
+    :param skip: how many of the first biopsies with mutant cells to ignore (an integer >= 0).
     :param oracle: read the phenotype from a privileged observation.
     :param cache_dir: the mixture predictor's cache (None: its default).
     :param mixture_kwargs: further options of :func:`~agents.mixture.predicted_s`, or None.
     :raises ValueError: for a config without those variants and therapies, ``oracle`` without a privileged
-        observation, or an unknown predictor.
+        observation, an unknown predictor, or a ``skip`` that is not an integer >= 0.
     """
 
     name = "phenotype_inference"
 
-    def __init__(self, config: TherapyConfig, cut=0.06, predictor="mixture", margin=0.1,
+    def __init__(self, config: TherapyConfig, cut=0.06, predictor="mixture", margin=0.1, skip=0,
                  oracle=False, cache_dir=None, mixture_kwargs=None):
         super().__init__(config)
         var = config.variation
@@ -283,7 +290,9 @@ class PhenotypeInference(Agent):
             raise ValueError("oracle=True needs a privileged observation (TherapyConfig.privileged=True)")
         if predictor not in ("mixture", "full"):
             raise invalid("predictor", predictor, "'mixture', 'full'")
-        self.cut, self.oracle = float(cut), bool(oracle)
+        if isinstance(skip, bool) or not isinstance(skip, (int, np.integer)) or skip < 0:
+            raise invalid("skip", skip, "an integer >= 0")
+        self.cut, self.oracle, self.skip = float(cut), bool(oracle), int(skip)
         self.level = {"a0": 1.0, "p0": 1.0}
         if predictor == "mixture":
             self.level = self._mixture_levels(margin, cache_dir, mixture_kwargs or {})
@@ -318,13 +327,16 @@ class PhenotypeInference(Agent):
         ix = self.ix
         if self.oracle:
             return "a0" if obs[ix["variant_a0"]] > 0.5 else "p0"
-        st = self._state or {"ga": [], "dosed": False, "call": None}
+        st = self._state or {"ga": [], "dosed": False, "call": None, "skipped": 0}
         # evidence only from biopsies of the untreated tumour: a therapy changes the mutant's morphology
         # (lowering a p0 mutant's p0 also shrinks it), so the first decision is kept once treatment starts
         if obs[ix["biopsy_new"]] > 0.5 and obs[ix["biopsy_f_m"]] > 0 and obs[ix["biopsy_area_r"]] > 0 \
                 and not st["dosed"]:
-            st["ga"].append(float(obs[ix["biopsy_area_m"]] - obs[ix["biopsy_area_r"]]))
-            st["call"] = "a0" if float(np.mean(st["ga"])) < self.cut else "p0"
+            if st["skipped"] < self.skip:
+                st["skipped"] += 1
+            else:
+                st["ga"].append(float(obs[ix["biopsy_area_m"]] - obs[ix["biopsy_area_r"]]))
+                st["call"] = "a0" if float(np.mean(st["ga"])) < self.cut else "p0"
         self._state = st
         return st["call"]
 

@@ -215,3 +215,35 @@ def test_supersuit_truncation_is_restored_for_sb3():
     assert dones.all() and all(i["TimeLimit.truncated"] for i in infos)  # the horizon: bootstrap, not an end
     assert all("terminal_observation" in i for i in infos)
     assert rew[-1] == -rew[0]  # the tumour (last agent) is zero-sum against the clinicians
+
+
+def test_phenotype_inference_skips_the_first_biopsies_it_is_told_to():
+    from agents import PhenotypeInference
+
+    def first_doses(skip, seed=1000, steps=12):
+        env = gym.make("tissue_env/TherapyHidden-v0")
+        agent = PhenotypeInference(env.unwrapped.config, predictor="full", skip=skip, cut=-0.05)
+        ix = agent.ix
+        obs, _ = env.reset(seed=seed)
+        state, start, read, dosed_at = None, True, [], None
+        for t in range(steps):
+            if obs[ix["biopsy_new"]] > 0.5 and obs[ix["biopsy_f_m"]] > 0:
+                read.append((t, float(obs[ix["biopsy_area_m"]] - obs[ix["biopsy_area_r"]])))
+            action, state = agent.predict(obs, state, np.array([start]))
+            start = False
+            obs, _, _, _, info = env.step(action)
+            if dosed_at is None and np.max(info["doses"]) > 0:     # the doses the env gave, not the action
+                dosed_at = (t, np.asarray(info["doses"], float))
+        return read, dosed_at, agent
+
+    read, dosed, _ = first_doses(0)
+    assert dosed[0] == read[0][0]              # the default reads the biopsy taken at reset and doses at once
+    read, dosed, agent = first_doses(1)
+    assert len(read) >= 2 and dosed[0] == read[1][0]   # skip=1 waits for the next biopsy with mutant cells
+    # and calls the phenotype from that biopsy's gap alone: the therapy targeting the call, fully
+    call = "a0" if read[1][1] < -0.05 else "p0"
+    target = agent.target[call]
+    assert dosed[1][target] > 0 and dosed[1][1 - target] == 0
+    for bad in (-1, 0.5, True, "1"):
+        with pytest.raises(ValueError, match="skip"):
+            PhenotypeInference(gym.make("tissue_env/TherapyHidden-v0").unwrapped.config, skip=bad)
