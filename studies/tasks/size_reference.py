@@ -57,7 +57,13 @@ GRIDS = {
     "collateral": ({}, {"margin": 0.1}, {"protect": 0.9}, {"margin": 0.1, "protect": 0.9}),
     "hidden": ({}, {"cut": 0.03}, {"cut": 0.09}, {"margin": 0.3}, {"margin": 0.3, "cut": 0.03},
                {"margin": 0.3, "cut": 0.09}, {"predictor": "full"}, {"predictor": "full", "cut": 0.03},
-               {"predictor": "full", "cut": 0.09}),
+               {"predictor": "full", "cut": 0.09},
+               # the reading from the second biopsy with mutant cells on (PhenotypeInference's skip): the one
+               # taken at reset comes before an a0 mutant has shrunk; in the next one the gaps of the first 20
+               # training patients are at most -0.09 (a0) and at least 0.00 (p0) at 100, 400 and 1,600 cells
+               # (python -m studies.tasks.biopsy_gaps, results/biopsy_gaps.md)
+               {"skip": 1, "cut": -0.05}, {"skip": 1, "cut": -0.05, "margin": 0.3}, {"skip": 1, "cut": -0.02},
+               {"skip": 1, "cut": -0.02, "margin": 0.3}),
 }
 
 
