@@ -134,8 +134,11 @@ def test_the_leaderboard_carries_the_transfer_table_once_the_test_sizes_are_run(
     assert cols[8].startswith("-17.00 [") and "(2 seeds)" in cols[8]   # mean of -15, -17, -19
     assert cols[9].startswith("23.00 [") and cols[10].startswith("-5.00 [")
     assert cols[11] == "4/6 / 1/6"
-    assert cols[12:] == ["-"] * 7                                # no constant set for the size, no residual yet
-    card = {"tasks": {"toxicity-n400": {"test": {"size_constant": rec([-11.0, -13.0, -15.0], ext)}}}}
+    assert cols[12:] == ["-"] * 12                               # nothing set for the size, no residual yet
+    # a card on more test patients than the table's: only the table's patients are read
+    card = {"tasks": {"toxicity-n400": {"test": {
+        "size_constant": rec([-11.0, -13.0, -15.0], ext) + [{"seed": 10, "return": -99.0, "outcome": "fixed"}],
+        "chosen": rec([-8.0, -12.0, -10.0], ["extinct", "extinct", "fixed"])}}}}
     (tmp_path / "size_reference_n400.json").write_text(json.dumps(card))
     cell["residual"] = [rec([-9.0, -11.0, -13.0], ext)]
     (tmp_path / "sizes.json").write_text(json.dumps({"command": "python -m studies.tasks.sizes --split test",
@@ -146,6 +149,9 @@ def test_the_leaderboard_carries_the_transfer_table_once_the_test_sizes_are_run(
     assert cols[12].startswith("-13.00 [") and cols[13].startswith("1.00 [") and cols[14].startswith("-4.00 [")
     assert cols[15].startswith("-11.00 [") and "(1 seeds)" in cols[15] and cols[16].startswith("29.00 [")
     assert cols[17].startswith("1.00 [") and cols[18] == "3/3 / 0/3"   # residual - reference; its rates
+    assert cols[19].startswith("-10.00 [") and cols[20].startswith("3.00 [")   # size reference; - size constant
+    assert cols[21] == "2/3 / 1/3"                                     # its rates: one patient fixed
+    assert cols[22].startswith("-7.00 [") and cols[23].startswith("-1.00 [")   # trained / residual - it
 
 
 def test_the_speed_at_size_study_runs(tmp_path):

@@ -739,6 +739,7 @@ def report_transfer(out):
         return []
 
     size_set = size_constants(out)
+    size_ref = size_constants(out, "chosen")
 
     def rate(recs):
         n = len(recs)
@@ -759,18 +760,25 @@ def report_transfer(out):
                     str(paired(mean, ref)), rate([r for rs in per for r in rs])]
         else:
             row += ["-"] * 4
-        own = size_set.get((task, int(n0)))
+        seeds = {r["seed"] for r in ref}       # a size's card covers more test patients: the table's alone
+        own = [r for r in size_set.get((task, int(n0)), []) if r["seed"] in seeds]
         if own:
             row += [str(t_interval(returns(own))), str(paired(ref, own)), str(paired(mean, own)) if per else "-"]
         else:
             row += ["-"] * 3
         res = recs.get("residual")
+        rmean = algo_mean(res) if res else None
         if res:
-            rmean = algo_mean(res)
             row += [f"{t_interval(returns(rmean))} ({len(res)} seeds)", str(paired(rmean, const)),
                     str(paired(rmean, ref)), rate([r for rs in res for r in rs])]
         else:
             row += ["-"] * 4
+        sref = [r for r in size_ref.get((task, int(n0)), []) if r["seed"] in seeds]
+        if sref:
+            row += [str(t_interval(returns(sref))), str(paired(sref, own)) if own else "-", rate(sref),
+                    str(paired(mean, sref)) if per else "-", str(paired(rmean, sref)) if res else "-"]
+        else:
+            row += ["-"] * 5
         rows.append(row)
     return (["", "## Transfer across lesion sizes", "",
              f"From [sizes.md](sizes.md) (`{got['command']}`): the first {len(got['seeds'])} test patients, the same "
@@ -780,26 +788,30 @@ def report_transfer(out):
              f"their training seeds, seed by seed; rates over all their episodes), and the residual agents (the "
              f"protocol's agent, trained at 100 cells, the reference inside them built for the size). "
              f"Differences paired patient by patient; rates: extinct / "
-             f"failed episodes. 'Size constant': the best constant set at that size on training and validation "
-             f"patients (`python -m studies.tasks.size_reference --constants --test`, size_reference_n*.json), on "
-             f"the same test patients.", ""]
+             f"failed episodes. 'Size constant' and 'size reference': the best constant and the reference's "
+             f"options set at that size on training and validation patients (`python -m studies.tasks."
+             f"size_reference --constants --test`, size_reference_n*.json), on the same test patients.", ""]
             + report.table(["task", "n0", "n", "best constant", "reference", "reference - best constant",
                             "best constant: extinct / failed", "reference: extinct / failed", "trained",
                             "trained - best constant", "trained - reference", "trained: extinct / failed",
                             "size constant", "reference - size constant", "trained - size constant", "residual",
-                            "residual - best constant", "residual - reference", "residual: extinct / failed"], rows))
+                            "residual - best constant", "residual - reference", "residual: extinct / failed",
+                            "size reference", "size reference - size constant", "size reference: extinct / failed",
+                            "trained - size reference", "residual - size reference"], rows))
 
 
-def size_constants(out):
-    """The test records of the best constants set per size (``<out>/size_reference*.json`` with a test card).
+def size_constants(out, policy="size_constant"):
+    """The test records of a policy set per size (``<out>/size_reference*.json`` with a test card).
 
     :param out: the results folder.
+    :param policy: ``"size_constant"`` (the best constant set for the size) or ``"chosen"`` (the reference's
+        options set for it).
     :returns: ``{(task, n0): records}``.
     """
     found = {}
     for path in sorted(Path(out).glob("size_reference*.json")):
         for key, entry in json.loads(path.read_text()).get("tasks", {}).items():
-            recs = entry.get("test", {}).get("size_constant")
+            recs = entry.get("test", {}).get(policy)
             if recs:
                 task, n0 = key.rsplit("-n", 1)
                 found[(task, int(n0))] = recs
