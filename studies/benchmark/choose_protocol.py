@@ -30,8 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from studies import report
-from studies.benchmark.leaderboard import TASKS, evaluate_one, model_sha, models
+from studies.benchmark.leaderboard import TASKS, evaluate_one, model_config, models
 from tissue_env import cli
+from tissue_env._files import write_json
 from tissue_env.training.zoo import LONG_SUFFIX
 
 SCRIPT = "-m studies.benchmark.choose_protocol"
@@ -120,10 +121,8 @@ def main(argv=None):
                 if s is not None:
                     stored[d] = s
                     continue
-                cfg = {"task": t, "agent": Path(d).name, "label": lab, "model": d, "model_sha": model_sha(d),
-                       "test": len(seeds), "split": "valid", "n_envs": None}   # serial, as final.json's scores
-                if lab == RESIDUAL:
-                    cfg["residual"] = True
+                cfg = model_config(t, lab, d, lab == RESIDUAL, test=len(seeds), split="valid",
+                                   n_envs=None)   # serial, as final.json's scores
                 todo.append(Run(f"{t}-{Path(d).name}-valid{len(seeds)}", cfg))
     res = run_sweep(todo, evaluate_one, Path(args.runs), workers=args.workers, desc="validation",
                     match=("model_sha",), **backend_kwargs(args))
@@ -138,19 +137,16 @@ def main(argv=None):
         best, means = choose(per)
         if best is None:
             continue
+        src = {lab: ["final.json" if d in stored else "evaluated" for d in dirs] for lab, dirs in by.items()}
         js["chosen"][t] = best
-        js["scores"][t] = {lab: {"mean": means[lab], "per_seed": per[lab],
-                                 "source": ["final.json" if d in stored else "evaluated" for d in by[lab]]}
-                           for lab in by}
+        js["scores"][t] = {lab: {"mean": means[lab], "per_seed": per[lab], "source": src[lab]} for lab in by}
         for lab in sorted(by, key=lambda k: -means[k]):
-            src = [("final.json" if d in stored else "evaluated") for d in by[lab]]
             rows.append([t, lab, len(by[lab]), f"{means[lab]:.2f}", " ".join(f"{x:.2f}" for x in per[lab]),
-                         ", ".join(f"{src.count(k)} {k}" for k in ("final.json", "evaluated") if src.count(k)),
+                         ", ".join(f"{src[lab].count(k)} {k}" for k in ("final.json", "evaluated")
+                                   if src[lab].count(k)),
                          "**chosen**" if lab == best else ""])
     out = Path(args.out)
-    tmp = out / "protocol_choice.json.tmp"
-    tmp.write_text(json.dumps(js, indent=1))
-    tmp.replace(out / "protocol_choice.json")
+    write_json(out / "protocol_choice.json", js, indent=1)
     lines = report.header(
         "The protocol's agent per task, chosen on validation patients", args.command,
         f"Candidates: the long runs of the family chosen on validation ({args.family_choice}) and the residual "

@@ -31,7 +31,15 @@ import time
 from pathlib import Path
 
 from studies import report
-from studies.benchmark.leaderboard import TASKS, model_config, models, rows_for, scripted_agent, task_records
+from studies.benchmark.leaderboard import (
+    TASKS,
+    load_trained,
+    model_config,
+    models,
+    rows_for,
+    scripted_agent,
+    task_records,
+)
 from tissue_env import cli
 from tissue_env.envs import env_id as task_id
 from tissue_env.envs.patients import TEST2_SEEDS
@@ -52,17 +60,7 @@ def evaluate_one(config, seed):
     tid = task_id(task)
     c0 = time.perf_counter()
     if "model" in config:
-        from agents import load_sb3
-        from tissue_env.training import torch_threads
-
-        torch_threads()
-        if config.get("residual"):
-            from agents.residual import load_residual
-
-            model = load_residual(config["model"])
-        else:
-            model = load_sb3(Path(config["model"]) / "final.zip", env=tid)
-        rec = evaluate(model, tid, seeds, n_envs=4, workers=1)
+        rec = evaluate(load_trained(config, tid), tid, seeds, n_envs=4, workers=1)
     else:
         fac, over = scripted_agent(task, config["agent"], config["results"])
         rec = evaluate(fac, tid, seeds, overrides=over)

@@ -156,30 +156,44 @@ def evaluate_one(config, seed):
     tid = task_id(task)
     c0 = time.perf_counter()
     if "model" in config:
-        from agents import load_sb3
-        from tissue_env.training import torch_threads
-
-        torch_threads()
-        if config.get("label", "").startswith("SelfPlayPPO"):   # the clinician of the zero-sum game, on the plain task
-            from stable_baselines3 import PPO
-
-            from tissue_env.training.zoo import SelfPlayClinician
-
-            meta = json.loads((Path(config["model"]) / "final.json").read_text())
-            model = SelfPlayClinician(PPO.load(Path(config["model"]) / "final.zip", device="cpu"),
-                                      len(meta["tumour_shifts"]))
-        elif config.get("residual"):   # a correction to the reference's doses (agents.residual)
-            from agents.residual import load_residual
-
-            model = load_residual(config["model"])
-        else:
-            model = load_sb3(Path(config["model"]) / "final.zip", env=tid)
+        model = load_trained(config, tid)
         rec = evaluate(model, tid, seeds, n_envs=config.get("n_envs", 4), workers=1)
     else:
         spec = scripted_agent(task, agent, config["results"])
         fac, over = spec
         rec = evaluate(fac, tid, seeds, overrides=over)
     return {"records": rec, "seconds": time.perf_counter() - c0}
+
+
+def load_trained(config, env, base_config=None):
+    """A trained model of a sweep config (:func:`model_config`), ready to ``predict``, torch held to its threads
+    (``tissue_env.training.torch_threads``: the env lanes keep their cores).
+
+    :param config: ``{"model": folder, "label", "residual"}``: a residual agent (``agents.residual``), the
+        clinician of a ``SelfPlayPPO`` run, or any other zoo model (``agents.load_sb3``, checked against ``env``).
+    :param env: the env id the model is scored on.
+    :param base_config: a residual agent's TherapyConfig for its reference (None: its own task's, from its
+        ``final.json``; a lesion size's config builds the reference for that size).
+    :returns: the model.
+    """
+    from tissue_env.training import torch_threads
+
+    torch_threads()
+    folder = Path(config["model"])
+    if config.get("residual"):   # a correction to the reference's doses
+        from agents.residual import load_residual
+
+        return load_residual(folder, config=base_config)
+    if config.get("label", "").startswith("SelfPlayPPO"):   # the clinician of the zero-sum game, on the plain task
+        from stable_baselines3 import PPO
+
+        from tissue_env.training.zoo import SelfPlayClinician
+
+        meta = json.loads((folder / "final.json").read_text())
+        return SelfPlayClinician(PPO.load(folder / "final.zip", device="cpu"), len(meta["tumour_shifts"]))
+    from agents import load_sb3
+
+    return load_sb3(folder / "final.zip", env=env)
 
 
 def model_sha(folder):
@@ -738,8 +752,8 @@ def report_transfer(out):
     if got is None:
         return []
 
-    size_set = size_constants(out)
-    size_ref = size_constants(out, "chosen")
+    size_set = size_cards(out)
+    size_ref = size_cards(out, "chosen")
 
     def rate(recs):
         n = len(recs)
@@ -800,7 +814,7 @@ def report_transfer(out):
                             "trained - size reference", "residual - size reference"], rows))
 
 
-def size_constants(out, policy="size_constant"):
+def size_cards(out, policy="size_constant"):
     """The test records of a policy set per size (``<out>/size_reference*.json`` with a test card).
 
     :param out: the results folder.

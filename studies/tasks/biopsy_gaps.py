@@ -36,8 +36,10 @@ from pathlib import Path
 import numpy as np
 
 from studies import report
+from studies.tasks.sizes import parse_sizes
 from tissue_env import cli
 from tissue_env._files import write_json
+from tissue_env.envs import TASK_SIZES
 
 SCRIPT = "-m studies.tasks.biopsy_gaps"
 # the reading studies.tasks.size_reference chose for 400 and 1,600 cells (results/size_reference.md)
@@ -63,9 +65,9 @@ def patient(env, seed, biopsies, steps):
     :param steps: control steps of exact gaps (after the one at reset).
     :returns: ``{"seed", "variant", "biopsies", "exact"}``.
     """
-    from agents import ConstantDose
+    from tissue_env.envs.layout import obs_layout
 
-    ix = ConstantDose(env.unwrapped.config, [0.0, 0.0]).ix
+    ix = obs_layout(env.unwrapped.config).index
     obs, info = env.reset(seed=int(seed))
     core = env.unwrapped.core
     read, exact, t = [], [exact_gap(core.tissue)], 0
@@ -95,18 +97,6 @@ def calls(pats, skip, cut):
     return sum(got), len(got)
 
 
-def _sizes(ap, value):
-    from tissue_env.envs import TASK_SIZES
-
-    try:
-        out = [int(x) for x in value.split(",")]
-    except ValueError:
-        ap.error(f"--sizes = {value!r}: allowed: comma-separated sizes of {list(TASK_SIZES)}")
-    if any(n not in TASK_SIZES for n in out):
-        ap.error(f"--sizes = {value!r}: allowed: comma-separated sizes of {list(TASK_SIZES)}")
-    return out
-
-
 def parse_args(argv=None):
     """The command line.
 
@@ -121,7 +111,7 @@ def parse_args(argv=None):
     ap.add_argument("--cuts", default="-0.05,-0.02,0.03,0.06", help="comma-separated cuts of the readings")
     ap.add_argument("--valid", type=int, default=0, help="validation patients of the return check at 100 cells")
     args = cli.parse(ap, SCRIPT, argv)
-    args.sizes = _sizes(ap, args.sizes)
+    args.sizes = parse_sizes(ap, args.sizes, TASK_SIZES)
     for name, lo in (("n", 1), ("biopsies", 2), ("steps", 1), ("valid", 0)):
         if getattr(args, name) < lo:
             ap.error(f"--{name} = {getattr(args, name)}: allowed: an integer >= {lo}")

@@ -47,22 +47,14 @@ def episodes(config, seed):
     from tissue_env.evaluation import evaluate
 
     task, sid = config["task"], size_id(config["task"], config["n0"])
-    if config["policy"] == "residual":   # a correction to the reference, the reference built for the size
-        from agents.residual import load_residual
+    if config["policy"] in ("trained", "residual"):   # the spaces of every size are one
+        from studies.benchmark.leaderboard import load_trained
         from tissue_env.envs.therapy_env import make_registered
 
-        agent = load_residual(config["model"], config=make_registered(sid).unwrapped.config)
-        c0 = time.perf_counter()
-        recs = evaluate(agent, sid, config["seeds"])
-        return {"records": recs, "seconds": (time.perf_counter() - c0) / len(recs)}
-    if config["policy"] == "trained":
-        from agents import load_sb3
-
-        model = load_sb3(Path(config["model"]) / "final.zip", env=sid)   # the spaces of every size are one
-        c0 = time.perf_counter()
-        recs = evaluate(model, sid, config["seeds"])
-        return {"records": recs, "seconds": (time.perf_counter() - c0) / len(recs)}
-    if config["policy"] == "reference":
+        # a residual agent's reference is built for the size, as the reference row's is
+        fac = load_trained({"model": config["model"], "residual": config["policy"] == "residual"}, sid,
+                           base_config=make_registered(sid).unwrapped.config)
+    elif config["policy"] == "reference":
         fac = lambda cfg: reference_policy(sid, cfg)   # noqa: E731
     else:
         dose = best_constant(task) if config["policy"] == "best_constant" else [0.0] * len(best_constant(task))
@@ -202,12 +194,24 @@ def tasks_and_sizes(ap, args, sizes):
     :param sizes: the allowed sizes.
     """
     args.tasks = parse_tasks(ap, args.tasks)
+    args.sizes = parse_sizes(ap, args.sizes, sizes)
+
+
+def parse_sizes(ap, value, sizes):
+    """``--sizes`` (comma-separated) as a list of ints, each one of ``sizes``; anything else is the parser's error.
+
+    :param ap: the argument parser.
+    :param value: the option's string.
+    :param sizes: the allowed sizes.
+    :returns: the sizes asked for, in order.
+    """
     try:
-        args.sizes = [int(x) for x in args.sizes.split(",")]
+        out = [int(x) for x in value.split(",")]
     except ValueError:
-        ap.error(f"--sizes = {args.sizes!r} is invalid; allowed: comma-separated integers among {list(sizes)}")
-    if not args.sizes or any(n not in sizes for n in args.sizes):
-        ap.error(f"--sizes = {args.sizes} is invalid; allowed: a subset of {list(sizes)}")
+        ap.error(f"--sizes = {value!r} is invalid; allowed: comma-separated integers among {list(sizes)}")
+    if not out or any(n not in sizes for n in out):
+        ap.error(f"--sizes = {out} is invalid; allowed: a subset of {list(sizes)}")
+    return out
 
 
 def parse_args(argv=None):
