@@ -14,6 +14,7 @@ from tissue_env.evaluation import NormalizedObservations
 
 from .base import Agent, ParallelAdapter, action_from_doses
 from .behaviour import BEHAVIOURS, Behaviour, behaviour_policy
+from .belief import BeliefPlanner
 from .loading import ModelFileError, load_sb3
 from .mixture import MixturePredictor
 from .offline import OfflineAgent, load_offline
@@ -25,7 +26,7 @@ __all__ = ["Agent", "ParallelAdapter", "action_from_doses", "NoTherapy", "Consta
            "MixturePredictor", "AdaptiveTherapy", "ToxicityAware", "ResidentLossFeedback", "PhenotypeInference",
            "reference_policy", "load_sb3", "behaviour_policy", "Behaviour", "BEHAVIOURS",
            "load_offline", "OfflineAgent", "ModelFileError", "check_spaces", "NormalizedObservations", "SCRIPTED",
-           "Planner"]
+           "Planner", "BeliefPlanner"]
 
 SCRIPTED = {"no_therapy": NoTherapy, "constant": ConstantDose, "threshold": Threshold, "mean_field": MeanField,
             "mixture": MixturePredictor}

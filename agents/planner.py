@@ -174,7 +174,7 @@ class Planner:
         scores = np.zeros((len(self._future_seeds), len(seqs)))
         for f, s in enumerate(self._future_seeds):
             for c, seq in enumerate(seqs):
-                e = copy_env(base, seed=s)
+                e = self._start(base, f, s)
                 if plan_cfg is not base.config:
                     e.config = e.core.cfg = plan_cfg
                 core, ret, end = e.core, 0.0, False
@@ -209,6 +209,10 @@ class Planner:
                         break
                 scores[f, c] = ret
         return scores
+
+    def _start(self, base, future, seed):
+        """Where future ``future`` starts: a copy of the live env with the future's random streams (``seed``)."""
+        return copy_env(base, seed=seed)
 
     @staticmethod
     def _follow(pol, obs, state, start):

@@ -64,3 +64,27 @@ def test_the_leaderboard_carries_the_headroom_once_it_is_measured(tmp_path):
     text = "\n".join(leaderboard.report_headroom(tmp_path))
     assert "## Headroom: against the planner's ceiling" in text
     assert "| toxicity | 4 | PPO-norm-long | +10.00 [" in text and "| 0.889 | 0.944 | 0.50 |" in text
+
+
+def test_the_observation_only_ceiling_is_read_beside_the_full_one(tmp_path):
+    """A ``<ceiling>_obs<K>.json`` beside the ceiling adds its table: observed - reference, full - observed and the
+    gap the agent closes to it, on the same patients; other patients are refused."""
+    from studies.benchmark import leaderboard
+
+    argv = _files(tmp_path, [[-15.0] * 4])
+    rec = lambda rets: [{"seed": s, "return": r} for s, r in zip(SEEDS, rets)]  # noqa: E731
+    seen = {"command": "python -m studies.benchmark.ceiling --split test --n 4 --particles 8",
+            "tasks": {"toxicity": {"reference": rec([-20.0, -22.0, -18.0, -20.0]),
+                                   "planner": {"obs": {"budget": 16, "records": rec([-12.0, -13.0, -11.0, -12.0])}}}}}
+    (tmp_path / "ceiling_obs8.json").write_text(json.dumps(seen))
+    got = headroom.main(argv)["toxicity"]["observed"]
+    assert got["observed_ceiling"] == pytest.approx(-12.0)
+    assert got["observed_minus_reference"][0] == pytest.approx(8.0)
+    assert got["full_minus_observed"][0] == pytest.approx(2.0)
+    assert got["gap_closed_observed"] == pytest.approx(5 / 8)
+    assert "what a learner could reach" in (tmp_path / "headroom.md").read_text()
+    assert "| toxicity | 4 | +8.00 [" in "\n".join(leaderboard.report_headroom(tmp_path))
+    seen["tasks"]["toxicity"]["planner"]["obs"]["records"] = rec([-12.0] * 3)[:3]
+    (tmp_path / "ceiling_obs8.json").write_text(json.dumps(seen))
+    with pytest.raises(SystemExit, match="not the full ceiling's"):
+        headroom.main(argv)

@@ -7,7 +7,8 @@ the same patients.
 
     python -m studies.benchmark.ceiling [--tasks resistance,toxicity,collateral,hidden] [--split valid]
         [--n 20] [--scales 1,2,4] [--horizon 3] [--hold 5] [--candidates 8] [--futures 2] [--iterations 1]
-        [--method cem] [--fidelity fast] [--tail 0] [--tail-policy hold|reference] [--workers 1]
+        [--method cem] [--fidelity fast] [--tail 0] [--tail-policy hold|reference] [--switch-z 0]
+        [--particles 0] [--workers 1]
 
 Patients: the first ``--n`` of the split's seeds (``valid`` while choosing the
 budget and the planner's settings; ``test`` once, for the final figure).
@@ -19,7 +20,8 @@ policy or budget, seed) is one run of ``tissue_env.sweep`` (one file in
 ``runs/ceiling/`` (``--runs``), its key naming every planner setting): an
 interrupted study resumes, and a changed setting is a new run.  Writes
 ``<out>/ceiling.md`` (split ``test``) or ``<out>/ceiling_valid.md`` (with
-``_z<z>`` before the suffix when ``--switch-z`` is set), and the records beside
+``_z<z>`` before the suffix when ``--switch-z`` is set, then ``_obs<K>`` for the
+observation-only planner, ``--particles K``: ``agents.BeliefPlanner``), and the records beside
 it (``.json``): per task and budget the planner's mean return
 [95 % t interval], planner - reference and planner - best constant (paired,
 seed by seed), the change from the previous budget (paired; converged when
@@ -54,6 +56,8 @@ def planner_settings(args, scale):
           "fidelity": args.fidelity, "seed": args.planner_seed, "tail": args.tail, "tail_policy": args.tail_policy}
     if args.switch_z:   # absent at 0: the runs from before the option keep their keys and configs
         kw["switch_z"] = args.switch_z
+    if args.particles:  # the observation-only planner (absent: the full-information one, as before)
+        kw["particles"] = args.particles
     return kw
 
 
@@ -66,6 +70,8 @@ def label(kw):
         tail += "+base"
     if kw.get("switch_z"):
         tail += f"-z{kw['switch_z']:g}"
+    if kw.get("particles"):
+        tail += f"-obs{kw['particles']}"
     return (f"h{kw['horizon']}x{kw['hold']}-c{kw['candidates']}-f{kw['futures']}-i{kw['iterations']}-{kw['method']}-"
             f"{kw['fidelity']}-p{kw['seed']}{tail}")
 
@@ -76,13 +82,14 @@ def episode(config, seed):
     tid = env_id(task)
     c0 = time.perf_counter()
     if config["agent"] == "planner":
-        from agents import Planner, reference_policy
+        from agents import BeliefPlanner, Planner, reference_policy
         from tissue_env.envs.therapy_env import make_registered
 
         kw = dict(config["planner"])
         env = make_registered(tid)
         kw["tail_policy"] = reference_policy(tid, env.config) if kw.get("tail_policy") == "reference" else None
-        rec = Planner(**kw).episode(env, seed)
+        planner = BeliefPlanner(**kw) if kw.get("particles") else Planner(**kw)
+        rec = planner.episode(env, seed)
     else:
         from agents import ConstantDose, reference_policy
         from tissue_env.evaluation import evaluate
@@ -184,6 +191,9 @@ def parse_args(argv=None):
     ap.add_argument("--switch-z", type=float, default=0.0,
                     help="leave the tail policy only for a candidate this many standard errors better, paired over "
                          "the futures (0: any better mean; 1.645: one-sided 95 %%)")
+    ap.add_argument("--particles", type=int, default=0,
+                    help="0: the full-information planner; K >= 2: the observation-only one (agents.BeliefPlanner: "
+                         "a belief of K training patients, weighed by the observations; biopsy tasks only)")
     ap.add_argument("--tail-policy", choices=("hold", "reference"), default="hold",
                     help="who doses the tail: the plan's last dose held, or the task's reference policy (a "
                          "rollout planner on the reference)")
@@ -206,11 +216,19 @@ def parse_args(argv=None):
         ap.error(f"--n = {args.n} is invalid; allowed: 1..{len(SPLITS[args.split])} ({args.split} patients)")
     if args.workers < 1:
         ap.error(f"--workers = {args.workers} is invalid; allowed: an integer >= 1")
-    from agents import Planner
+    from agents import BeliefPlanner, Planner
 
+    if args.particles:
+        from tissue_env.envs.therapy_env import make_registered
+
+        exact = [t for t in tasks if make_registered(env_id(t)).unwrapped.config.observation != "biopsy"]
+        if exact:
+            ap.error(f"--particles: tasks {exact} have exact observations (the planner that sees them is the "
+                     f"full-information one); allowed: biopsy tasks only")
     for sc in scales:   # every planner setting checked before any run starts
         try:
-            Planner(**{**planner_settings(args, sc), "tail_policy": None})   # the policy is built per env
+            kw = {**planner_settings(args, sc), "tail_policy": None}   # the policy is built per env
+            BeliefPlanner(**kw) if kw.get("particles") else Planner(**kw)
         except ValueError as e:
             ap.error(str(e))
     return args
@@ -223,7 +241,8 @@ def run_study(args):
     res = run_sweep(todo, episode, Path(args.runs), workers=args.workers, desc="ceiling episodes",
                     **backend_kwargs(args))
     rows, dump = table_rows(args, res, todo)
-    name = ("ceiling" if args.split == "test" else "ceiling_valid") + (f"_z{args.switch_z:g}" if args.switch_z else "")
+    name = ("ceiling" if args.split == "test" else "ceiling_valid") \
+        + (f"_z{args.switch_z:g}" if args.switch_z else "") + (f"_obs{args.particles}" if args.particles else "")
     lines = report.header(
         "How good can a therapy be: the planner's ceiling per task", args.command,
         f"Patients: the first {args.n} of the {args.split} seeds (the same patients in every row), episodes at the "

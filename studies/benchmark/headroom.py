@@ -2,7 +2,8 @@
 from the planner's ceiling, on the same test patients.
 
     python -m studies.benchmark.headroom [--ceiling results/ceiling_z1.645.json] [--leaderboard-runs runs/leaderboard]
-        [--family-choice results/family_choice.json] [--protocol-choice results/protocol_choice.json] [--out results]
+        [--family-choice results/family_choice.json] [--protocol-choice results/protocol_choice.json]
+        [--observed results/ceiling_z1.645_obs32.json] [--out results]
 
 Reads the ceiling study's test records (``python -m studies.benchmark.ceiling
 --split test``; by default the planner chosen on validation patients,
@@ -20,6 +21,11 @@ the agent (mean [95 % t interval]), ceiling - reference and ceiling - agent
 (paired, patient by patient), the normalised scores with the ceiling as the
 top (0 = no therapy, 1 = ceiling) beside the reference-based one (1 = the
 reference), and the share of the reference-to-ceiling gap the agent closes.
+Where the observation-only ceiling was measured on the same patients
+(``ceiling --particles K``, ``agents.BeliefPlanner``; ``--observed``, by
+default the ``<ceiling>_obs<K>.json`` beside ``--ceiling``), a second table
+sets the agent against it: observed - reference, full - observed (what
+seeing the whole patient is worth) and the gap the agent closes to it.
 """
 from __future__ import annotations
 
@@ -106,7 +112,7 @@ def task_row(task, rec, folder, label):
             "agent_minus_reference": list(_iv(paired(agent, ref))),
             "score_ceiling_reference": mid / top, "score_ceiling_agent": (a_mean - zero) / top,
             "score_reference_agent": (a_mean - zero) / mid, "gap_closed": closed, "agent_family": label,
-            "agent_training_seeds": n_train}
+            "agent_training_seeds": n_train, "seeds": seeds, "ceiling_records": ceil}
     row = [task, len(seeds), str(t_interval(returns(ceil))), str(t_interval(returns(ref))),
            f"{t_interval(returns(agent))} ({label}, {n_train} seeds)", str(gap), str(paired(ceil, agent)),
            str(paired(agent, ref)), f"{mid / top:.3f}", f"{(a_mean - zero) / top:.3f}",
@@ -119,6 +125,40 @@ def _iv(iv):
     return iv.mean, iv.lo, iv.hi
 
 
+def observed_row(task, rec, nums, folder, label):
+    """One task's row for the observation-only ceiling (``agents.BeliefPlanner``), on the full ceiling's patients.
+
+    :param task: the task name.
+    :param rec: the observation-only ceiling study's records of the task (its ``tasks[task]``).
+    :param nums: the task's full-information numbers (:func:`task_row`'s), for its patients.
+    :param folder: the leaderboard's runs.
+    :param label: the protocol's agent for the task.
+    :returns: ``(row, numbers)``.
+    :raises SystemExit: the two studies' patients differ.
+    """
+    planner, plan = max(rec["planner"].items(), key=lambda kv: kv[1]["budget"])
+    obs, ref = plan["records"], rec["reference"]
+    seeds = [r["seed"] for r in obs]
+    if len(seeds) != nums["n"] or seeds != nums["seeds"]:
+        raise SystemExit(f"{task}: the observation-only ceiling's patients ({seeds[0]}.., {len(seeds)}) are not "
+                         f"the full ceiling's ({nums['seeds'][0]}.., {nums['n']}); run both on the same")
+    full = nums["ceiling_records"]
+    agent, _ = agent_records(folder, task, label, seeds)
+    zero = nums["no_therapy"]
+    top, mid = float(np.mean(returns(obs))) - zero, float(np.mean(returns(ref))) - zero
+    a_mean = float(np.mean(returns(agent)))
+    gap = paired(obs, ref)
+    closed = (a_mean - zero - mid) / (top - mid) if gap.lo > 0 else float("nan")
+    out = {"planner": planner, "budget": plan["budget"], "n": len(seeds), "observed_ceiling": top + zero,
+           "observed_minus_reference": list(_iv(gap)), "full_minus_observed": list(_iv(paired(full, obs))),
+           "observed_minus_agent": list(_iv(paired(obs, agent))), "score_observed_agent": (a_mean - zero) / top,
+           "gap_closed_observed": closed}
+    row = [task, len(seeds), str(t_interval(returns(obs))), f"{nums['ceiling']:.2f}", f"{nums['reference']:.2f}",
+           f"{a_mean:.2f}", str(gap), str(paired(full, obs)), str(paired(obs, agent)), f"{(a_mean - zero) / top:.3f}",
+           "-" if closed != closed else f"{closed:.2f}"]
+    return row, out
+
+
 def parse_args(argv=None):
     ap = cli.parser(__doc__)
     ap.add_argument("--ceiling", default="results/ceiling_z1.645.json",
@@ -128,7 +168,17 @@ def parse_args(argv=None):
     ap.add_argument("--protocol-choice", default=None,
                     help="the protocol's agent per task, long runs or residual (default: protocol_choice.json beside "
                          "--family-choice); where absent, the family's long runs")
+    ap.add_argument("--observed", default=None,
+                    help="the observation-only ceiling's test records (ceiling --particles K; default: the "
+                         "<ceiling>_obs<K>.json beside --ceiling, if there is one)")
     return cli.parse(ap, SCRIPT, argv)
+
+
+def _observed_path(args):
+    if args.observed:
+        return Path(args.observed)
+    found = sorted(Path(args.ceiling).parent.glob(Path(args.ceiling).stem + "_obs*.json"))
+    return found[-1] if found else None
 
 
 def run_study(args):
@@ -156,11 +206,30 @@ def run_study(args):
     lines += report.table(["task", "n", "ceiling", "reference", "agent", "ceiling - reference", "ceiling - agent",
                            "agent - reference", "reference / ceiling", "agent / ceiling", "agent / reference",
                            "gap closed"], rows)
+    observed = _observed_path(args)
+    if observed is not None:
+        seen = _read(observed, "the observation-only ceiling's records")
+        rows2 = []
+        for task, rec in seen["tasks"].items():
+            row, dump[task]["observed"] = observed_row(task, rec, dump[task], args.leaderboard_runs, chosen[task])
+            rows2.append(row)
+        lines += ["", "## The observation-only ceiling: what a learner could reach", "",
+                  f"`agents.BeliefPlanner` ({observed}: {seen['command']}): the same planner, its futures "
+                  f"started from a particle belief of training patients weighed by the observations alone, not "
+                  f"from the live patient. On the full ceiling's patients; the agent as above. Full - observed: "
+                  f"what seeing the whole patient is worth. Gap closed: (agent - reference) / (observed - "
+                  f"reference), where the observed ceiling is above the reference.", ""]
+        lines += report.table(["task", "n", "observed ceiling", "full ceiling", "reference", "agent",
+                               "observed - reference", "full - observed", "observed - agent",
+                               "agent / observed", "gap closed"], rows2)
+    for nums in dump.values():   # what the tables were built from, not what they report
+        nums.pop("ceiling_records")
     out = Path(args.out)
     report.write(out / "headroom.md", lines, echo=True)
     from tissue_env._files import write_json
 
-    write_json(out / "headroom.json", {"command": args.command, "ceiling": ceiling["command"], "tasks": dump})
+    write_json(out / "headroom.json", {"command": args.command, "ceiling": ceiling["command"],
+                                       "observed": None if observed is None else str(observed), "tasks": dump})
     return dump
 
 

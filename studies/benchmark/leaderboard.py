@@ -713,7 +713,22 @@ def report_headroom(out):
              f"(0 = no therapy, 1 = ceiling); gap closed = (agent - reference) / (ceiling - reference) where the "
              f"ceiling is above the reference.", ""]
             + report.table(["task", "n", "agent", "ceiling - reference", "ceiling - agent", "reference / ceiling",
-                            "agent / ceiling", "gap closed"], rows))
+                            "agent / ceiling", "gap closed"], rows) + _observed_lines(got, iv))
+
+
+def _observed_lines(got, iv):
+    """The headroom section's observation-only ceiling rows (agents.BeliefPlanner), where it was measured."""
+    seen = {t: h["observed"] for t, h in got["tasks"].items() if h.get("observed")}
+    if not seen:
+        return []
+    rows = [[t, o["n"], iv(o["observed_minus_reference"]), iv(o["full_minus_observed"]), iv(o["observed_minus_agent"]),
+             f"{o['score_observed_agent']:.3f}",
+             "-" if o["gap_closed_observed"] != o["gap_closed_observed"] else f"{o['gap_closed_observed']:.2f}"]
+            for t, o in seen.items()]
+    return (["", "The observation-only ceiling (`agents.BeliefPlanner`: the planner on a belief built from the "
+                 "observations alone; the honest ceiling for a learner), same patients:", ""]
+            + report.table(["task", "n", "observed - reference", "full - observed", "observed - agent",
+                            "agent / observed", "gap closed"], rows))
 
 
 def report_residual(out):
