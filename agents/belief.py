@@ -102,6 +102,7 @@ class BeliefPlanner(Planner):
         self._n_copies = 0
         self.resampled = 0      # resampling events in this episode
         self.lost = 0           # steps at which no particle could explain the observation (weights reset)
+        self.stranded = 0       # decisions with no particle alive (the base policy's dose, or the last one, given)
 
     # ------------------------------------------------------------ the belief
     def _prior_envs(self, cfg):
@@ -203,8 +204,8 @@ class BeliefPlanner(Planner):
                     continue
                 try:
                     _, term, trunc, _, _ = e.core.step(doses)
-                except RuntimeError:
-                    term = True
+                except (RuntimeError, ValueError):   # a particle that cannot go on explains nothing more
+                    term, trunc = True, False
                 if term or trunc:
                     self._logw[i] = -math.inf
         taken = None
@@ -303,7 +304,8 @@ class BeliefPlanner(Planner):
         """As :meth:`Planner.plan <agents.planner.Planner.plan>`, its futures starting from the belief.
 
         :param env: the live env; only its observation, control step and action codec are read.
-        :returns: k doses, one per therapy.
+        :returns: k doses, one per therapy; where no particle is alive any more (each has ended while the patient
+            goes on; counted in ``stranded``), the base policy's doses (``tail_policy``), else the last ones given.
         :raises ValueError: ``env`` is not a TherapyEnv with biopsy observations.
         :raises RuntimeError: the env cannot step.
         """
@@ -311,12 +313,22 @@ class BeliefPlanner(Planner):
         base.core.check_steppable()
         self._track(base)
         w = self.weights
-        self._draw = [] if not w.any() else [self._envs[int(i)] for i in self._systematic(w, len(self._future_seeds))]
+        t = base.core.t
+        if not w.any():   # every particle has ended while the patient goes on: nothing to plan on
+            self.stranded += 1
+            self._warm = None
+            if self.tail_policy is not None:
+                self._now = (base.core.tissue, range(t, t + self.hold), None)
+                return base.codec.doses(self._tail_action)
+            cfg, obs = base.config, base.observation()
+            ix = self._index(cfg)
+            doses = np.array([obs[ix[f"dose_{th.name}"]] for th in cfg.therapies], float)
+            self._now = (base.core.tissue, range(t, t + self.hold), doses)
+            return doses.copy()
+        self._draw = [self._envs[int(i)] for i in self._systematic(w, len(self._future_seeds))]
         return super().plan(env)
 
     def _start(self, base, future, seed):
-        if not self._draw:   # no particle left alive: the futures have nowhere to start
-            raise RuntimeError(f"the belief planner has no particle alive at control step {base.core.t}")
         e = copy_env(self._draw[future], seed=seed)
         e.config = e.core.cfg = self._draw[future].config
         return e

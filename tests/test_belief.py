@@ -83,3 +83,24 @@ def test_an_env_with_exact_observations_is_refused():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="biopsy"):
         BeliefPlanner(particles=2).act(env)
+
+
+def test_with_no_particle_alive_it_falls_back_to_the_base_policy():
+    """Every particle ended while the patient goes on: no belief to plan on, so the decision is the base policy's
+    (counted in ``stranded``) instead of a failure mid-episode."""
+    from agents import reference_policy
+
+    env = make_registered(HIDDEN, horizon=12)
+    pl = BeliefPlanner(particles=3, horizon=1, hold=1, candidates=2, futures=2, tail=1,
+                       tail_policy=reference_policy(HIDDEN, env.config))
+    twin = reference_policy(HIDDEN, env.config)   # the base policy on the same observations
+    pl.reset()
+    obs, _ = env.reset(seed=VALID_SEEDS[1])
+    twin.predict(obs, episode_start=np.array([True]))
+    obs, *_ = env.step(pl.act(env))
+    assert pl.stranded == 0
+    for e in pl._envs:   # every particle's episode over
+        e.core.ended = "extinct"
+    a = pl.act(env)
+    assert pl.stranded == 1 and pl.lost == 1
+    np.testing.assert_array_equal(a, twin.predict(obs)[0])
