@@ -28,7 +28,8 @@ def test_runs_name_every_setting_and_pair_the_patients(tmp_path):
                                        (["--split", "test", "--n", "201"], "--n"), (["--hold", "0"], "hold"),
                                        (["--candidates", "1"], "candidates"), (["--workers", "0"], "--workers"),
                                        (["--tasks", "toxicity", "--particles", "8"], "--particles"),
-                                       (["--tasks", "hidden", "--particles", "1"], "particles")])
+                                       (["--tasks", "hidden", "--particles", "1"], "particles"),
+                                       (["--tag", "../x"], "--tag")])
 def test_bad_arguments_are_refused(argv, what, capsys):
     with pytest.raises(SystemExit):
         ceiling.parse_args(argv)
@@ -72,7 +73,7 @@ def test_a_tail_names_its_runs_and_plays_the_reference(tmp_path):
 
 def test_particles_run_the_observation_only_planner(tmp_path):
     """--particles K: new run keys ending in -obs<K> (the full-information runs keep theirs), a report named
-    ..._obs<K>, and each run's planner is agents.BeliefPlanner with K training patients."""
+    ..._obs<K> (then _<tag>), and each run's planner is agents.BeliefPlanner with K training patients."""
     base = ["--tasks", "hidden", "--n", "1", "--scales", "1", "--horizon", "1", "--hold", "150",
             "--candidates", "2", "--futures", "1", "--out", str(tmp_path), "--runs", str(tmp_path / "ceiling_runs")]
     full = {r.key for r in ceiling.runs(ceiling.parse_args(base), [50_000])}
@@ -80,7 +81,7 @@ def test_particles_run_the_observation_only_planner(tmp_path):
     planner = [r for r in seen if r.config["agent"] == "planner"]
     assert [r.key.endswith("-obs4-s50000") for r in planner] == [True] and planner[0].key not in full
     assert planner[0].config["planner"]["particles"] == 4
-    ceiling.main(base + ["--particles", "4"])
-    data = json.loads((tmp_path / "ceiling_valid_obs4.json").read_text())
+    ceiling.main(base + ["--particles", "4", "--tag", "t1"])   # --tag: the report's name, not the runs'
+    data = json.loads((tmp_path / "ceiling_valid_obs4_t1.json").read_text())
     (plan,) = data["tasks"]["hidden"]["planner"].values()
     assert plan["settings"]["particles"] == 4 and plan["records"][0]["seed"] == 50_000

@@ -8,7 +8,7 @@ the same patients.
     python -m studies.benchmark.ceiling [--tasks resistance,toxicity,collateral,hidden] [--split valid]
         [--n 20] [--scales 1,2,4] [--horizon 3] [--hold 5] [--candidates 8] [--futures 2] [--iterations 1]
         [--method cem] [--fidelity fast] [--tail 0] [--tail-policy hold|reference] [--switch-z 0]
-        [--particles 0] [--workers 1]
+        [--particles 0] [--tag TEXT] [--workers 1]
 
 Patients: the first ``--n`` of the split's seeds (``valid`` while choosing the
 budget and the planner's settings; ``test`` once, for the final figure).
@@ -21,7 +21,8 @@ policy or budget, seed) is one run of ``tissue_env.sweep`` (one file in
 interrupted study resumes, and a changed setting is a new run.  Writes
 ``<out>/ceiling.md`` (split ``test``) or ``<out>/ceiling_valid.md`` (with
 ``_z<z>`` before the suffix when ``--switch-z`` is set, then ``_obs<K>`` for the
-observation-only planner, ``--particles K``: ``agents.BeliefPlanner``), and the records beside
+observation-only planner, ``--particles K``: ``agents.BeliefPlanner``, then ``_<tag>`` with
+``--tag``), and the records beside
 it (``.json``): per task and budget the planner's mean return
 [95 % t interval], planner - reference and planner - best constant (paired,
 seed by seed), the change from the previous budget (paired; converged when
@@ -194,6 +195,9 @@ def parse_args(argv=None):
     ap.add_argument("--particles", type=int, default=0,
                     help="0: the full-information planner; K >= 2: the observation-only one (agents.BeliefPlanner: "
                          "a belief of K training patients, weighed by the observations; biopsy tasks only)")
+    ap.add_argument("--tag", default="",
+                    help="appended to the report's name (_<tag>), so that a study of other settings (a longer "
+                         "--tail, say) does not overwrite the report of the same split, z and particles")
     ap.add_argument("--tail-policy", choices=("hold", "reference"), default="hold",
                     help="who doses the tail: the plan's last dose held, or the task's reference policy (a "
                          "rollout planner on the reference)")
@@ -205,6 +209,8 @@ def parse_args(argv=None):
     if bad:
         ap.error(f"--tasks: {bad} unknown; allowed: {list(TASKS)}")
     args.tasks = tasks
+    if args.tag and not all(c.isalnum() or c in "-." for c in args.tag):
+        ap.error(f"--tag = {args.tag!r} is invalid; allowed: letters, digits, '-' and '.'")
     try:
         scales = [int(x) for x in args.scales.split(",")]
     except ValueError:
@@ -242,7 +248,8 @@ def run_study(args):
                     **backend_kwargs(args))
     rows, dump = table_rows(args, res, todo)
     name = ("ceiling" if args.split == "test" else "ceiling_valid") \
-        + (f"_z{args.switch_z:g}" if args.switch_z else "") + (f"_obs{args.particles}" if args.particles else "")
+        + (f"_z{args.switch_z:g}" if args.switch_z else "") + (f"_obs{args.particles}" if args.particles else "") \
+        + (f"_{args.tag}" if args.tag else "")
     lines = report.header(
         "How good can a therapy be: the planner's ceiling per task", args.command,
         f"Patients: the first {args.n} of the {args.split} seeds (the same patients in every row), episodes at the "
