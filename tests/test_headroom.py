@@ -82,7 +82,7 @@ def test_the_observation_only_ceiling_is_read_beside_the_full_one(tmp_path):
     assert got["observed_minus_reference"][0] == pytest.approx(8.0)
     assert got["full_minus_observed"][0] == pytest.approx(2.0)
     assert got["gap_closed_observed"] == pytest.approx(5 / 8)
-    assert "what a learner could reach" in (tmp_path / "headroom.md").read_text()
+    assert "what the agent's information allows" in (tmp_path / "headroom.md").read_text()
     assert "| toxicity | 4 | +8.00 [" in "\n".join(leaderboard.report_headroom(tmp_path))
     seen["tasks"]["toxicity"]["planner"]["obs"]["records"] = rec([-12.0] * 3)[:3]
     (tmp_path / "ceiling_obs8.json").write_text(json.dumps(seen))

@@ -213,7 +213,7 @@ def run_study(args):
         for task, rec in seen["tasks"].items():
             row, dump[task]["observed"] = observed_row(task, rec, dump[task], args.leaderboard_runs, chosen[task])
             rows2.append(row)
-        lines += ["", "## The observation-only ceiling: what a learner could reach", "",
+        lines += ["", "## The observation-only planner: what the agent's information allows", "",
                   f"`agents.BeliefPlanner` ({observed}: {seen['command']}): the same planner, its futures "
                   f"started from a particle belief of training patients weighed by the observations alone, not "
                   f"from the live patient. On the full ceiling's patients; the agent as above. Full - observed: "

@@ -725,8 +725,8 @@ def _observed_lines(got, iv):
              f"{o['score_observed_agent']:.3f}",
              "-" if o["gap_closed_observed"] != o["gap_closed_observed"] else f"{o['gap_closed_observed']:.2f}"]
             for t, o in seen.items()]
-    return (["", "The observation-only ceiling (`agents.BeliefPlanner`: the planner on a belief built from the "
-                 "observations alone; the honest ceiling for a learner), same patients:", ""]
+    return (["", "The observation-only planner (`agents.BeliefPlanner`: the planner on a belief built from the "
+                 "observations alone, what a planner reaches from the agent's information), same patients:", ""]
             + report.table(["task", "n", "observed - reference", "full - observed", "observed - agent",
                             "agent / observed", "gap closed"], rows))
 
