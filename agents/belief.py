@@ -63,13 +63,12 @@ def _log_binom(k, n, p):
 class BeliefPlanner(Planner):
     """Model-predictive control on a particle belief about the patient, built from the observations alone.
 
-    Every keyword of :class:`~agents.planner.Planner` (horizon, hold, candidates, futures, iterations, method,
-    elite_frac, fidelity, seed, tail, tail_policy, switch_z) means what it means there, plus:
-
     :param particles: patients in the belief (>= 2).
     :param prior_seeds: where the prior's patients come from: a sequence of at least ``particles`` episode seeds
         (None: :data:`~tissue_env.evaluation.TRAIN_SEEDS`, the training patients); the first ``particles`` are used.
     :param resample: resample when the effective sample size is below this fraction of ``particles``, in (0, 1].
+    :param planner: every keyword of :class:`~agents.planner.Planner` (horizon, hold, candidates, futures,
+        iterations, method, elite_frac, fidelity, seed, tail, tail_policy, switch_z), meaning what it means there.
     :raises ValueError: any parameter outside what is allowed (named, with its value), before anything is set.
     """
 
