@@ -89,6 +89,7 @@ class BeliefPlanner(Planner):
             raise invalid("resample", resample, "a number in (0, 1]")
         self.particles, self.prior_seeds, self.resample = particles, seeds, float(resample)
         self._prior = {}   # live config -> the prior's envs at reset (copied at every episode's start)
+        self._ix = None    # (live config, its observation index)
         super().__init__(**planner)
 
     def reset(self):
@@ -118,16 +119,21 @@ class BeliefPlanner(Planner):
         return got[1]
 
     def _index(self, cfg):
-        got = getattr(self, "_ix", None)
+        got = self._ix
         if got is None or got[0] is not cfg:
             from tissue_env.envs.layout import obs_layout
 
             got = self._ix = (cfg, obs_layout(cfg).index)
         return got[1]
 
+    def _given(self, cfg, obs):
+        """The doses the live env was last given, as its observation shows them."""
+        ix = self._index(cfg)
+        return np.array([obs[ix[f"dose_{th.name}"]] for th in cfg.therapies], float)
+
     def _snapshot(self, env):
-        """What a biopsy of this particle would be drawn from, now: (cells, mutant cells, per type (count, mean area,
-        variance of area))."""
+        """What a biopsy of this particle would be drawn from, now: (cells, per type (count, mean area, variance of
+        area))."""
         tis = env.core.tissue
         ct, a = tis.cell_types, tis.areas()
         per = []
@@ -135,7 +141,7 @@ class BeliefPlanner(Planner):
             sel = ct == j
             m = int(sel.sum())
             per.append((m, float(a[sel].mean()) if m else 0.0, float(a[sel].var()) if m > 1 else 0.0))
-        return tis.n, tis.n - per[0][0], per
+        return tis.n, per
 
     def _loglik(self, env, obs, ix, bio, biopsy_at):
         """log p(observation | particle): the marker, and the new biopsy's result when there is one."""
@@ -148,7 +154,7 @@ class BeliefPlanner(Planner):
             ll = -0.5 * ((math.log(m) - math.log(burden)) / max(bio.marker_noise, 1e-6)) ** 2
         if biopsy_at is None or not math.isfinite(ll):
             return ll
-        n, _, per = biopsy_at
+        n, per = biopsy_at
         drawn = min(bio.cells, n)
         names = cfg.type_names
         counts = [0] * len(names)
@@ -197,7 +203,7 @@ class BeliefPlanner(Planner):
             self._logw = np.zeros(len(self._envs))
             self._stats = [{} for _ in self._envs]
         else:
-            doses = np.array([obs[ix[f"dose_{th.name}"]] for th in cfg.therapies], float)
+            doses = self._given(cfg, obs)
             for i, e in enumerate(self._envs):
                 if not math.isfinite(self._logw[i]):
                     continue
@@ -252,12 +258,10 @@ class BeliefPlanner(Planner):
     @property
     def weights(self) -> np.ndarray:
         """The belief's normalised weights, one per particle (all 0 when no particle is alive)."""
-        if self._logw is None:
-            return np.zeros(0)
-        w = np.where(np.isfinite(self._logw), np.exp(self._logw - (self._logw[np.isfinite(self._logw)].max()
-                                                                   if np.isfinite(self._logw).any() else 0.0)), 0.0)
-        s = w.sum()
-        return w / s if s > 0 else w
+        if self._logw is None or not np.isfinite(self._logw).any():
+            return np.zeros(0 if self._logw is None else len(self._logw))
+        w = np.exp(self._logw - self._logw.max())   # exp(-inf) = 0: an ended particle weighs nothing
+        return w / w.sum()
 
     def belief(self, key):
         """The belief's probability of a patient property: the weights summed by ``key(patient)``.
@@ -282,8 +286,7 @@ class BeliefPlanner(Planner):
         for i in picks:
             i = int(i)
             if i in seen:
-                e = copy_env(self._envs[i], seed=self._fresh_seed())
-                e.config = e.core.cfg = self._envs[i].config
+                e = copy_env(self._envs[i], seed=self._fresh_seed())   # a copy shares its source's config
             else:
                 e = self._envs[i]
                 seen.add(i)
@@ -319,15 +322,11 @@ class BeliefPlanner(Planner):
             if self.tail_policy is not None:
                 self._now = (base.core.tissue, range(t, t + self.hold), None)
                 return base.codec.doses(self._tail_action)
-            cfg, obs = base.config, base.observation()
-            ix = self._index(cfg)
-            doses = np.array([obs[ix[f"dose_{th.name}"]] for th in cfg.therapies], float)
+            doses = self._given(base.config, base.observation())
             self._now = (base.core.tissue, range(t, t + self.hold), doses)
             return doses.copy()
         self._draw = [self._envs[int(i)] for i in self._systematic(w, len(self._future_seeds))]
         return super().plan(env)
 
     def _start(self, base, future, seed):
-        e = copy_env(self._draw[future], seed=seed)
-        e.config = e.core.cfg = self._draw[future].config
-        return e
+        return copy_env(self._draw[future], seed=seed)

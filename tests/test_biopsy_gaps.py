@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 
 from studies.tasks import biopsy_gaps as bg
+from tissue_env.evaluation import TRAIN_SEEDS
 
 
 def test_the_gaps_are_the_agents_own_readings_on_training_patients(tmp_path):
     got = bg.main(["--sizes", "100", "--n", "2", "--biopsies", "2", "--steps", "2", "--valid", "1",
                    "--out", str(tmp_path)])
     pats = got[100]
-    assert [p["seed"] for p in pats] == [int(s) for s in bg_train()[:2]]
+    assert [p["seed"] for p in pats] == [int(s) for s in TRAIN_SEEDS[:2]]
     for p in pats:
         assert p["variant"] in ("a0", "p0") and len(p["biopsies"]) == 2 and len(p["exact"]) == 3
         steps = [t for t, _ in p["biopsies"]]
@@ -43,12 +44,6 @@ def test_the_exact_gap_is_the_mutants_mean_area_minus_the_residents():
     assert bg.exact_gap(T()) == pytest.approx(0.9 - 1.1)
     T.cell_types = np.zeros(5, int)
     assert np.isnan(bg.exact_gap(T()))
-
-
-def bg_train():
-    from tissue_env.evaluation import SPLITS
-
-    return SPLITS["train"]
 
 
 @pytest.mark.parametrize("argv,what", [(["--sizes", "200"], "--sizes"), (["--sizes", "x"], "--sizes"),
