@@ -82,17 +82,33 @@ def _record(seed, ret, steps, dose, tox_max, info):
             "toxicity_max": tox_max, "variant": info.get("variant", "")}
 
 
-def run_episode(env, agent, seed):
+def run_episode(env, agent, seed, replicate=0):
     """One episode, the agent acting deterministically.
 
-    :param env: a :class:`~tissue_env.envs.TherapyEnv` (or an env with its reset, step and infos).
+    A noise replicate (``replicate >= 1``) is the same patient from the same starting tissue with other luck:
+    the env is reset with ``seed``, then the episode runs on
+    :func:`copy_env(env, seed=replicate) <tissue_env.envs.copy_env>`, whose births, deaths, mutations,
+    polarity noise and clinic draws come from streams of ``replicate`` (the same for every agent, so two
+    agents' replicates start from common random numbers).  Replicate 0 is the seed's own episode.
+
+    :param env: a :class:`~tissue_env.envs.TherapyEnv` (or an env with its reset, step and infos; replicates
+        need a TherapyEnv or a wrapper of one).
     :param agent: anything with SB3's ``predict(obs, state, episode_start, deterministic)``.
     :param seed: the episode's seed (an integer >= 0).
+    :param replicate: 0 (the seed's own episode), or an integer >= 1: that noise replicate of it.
     :returns: the record: ``seed``, ``return``, ``outcome`` (the reason it ended), ``steps`` and ``sim_time``
         (time to outcome), ``dose`` (sum of the doses given), ``toxicity`` (final) and ``toxicity_max``, the
-        patient's ``variant``.
+        patient's ``variant``; a replicate's also ``replicate``.
+    :raises ValueError: for a replicate that is not an integer >= 0 (before the env is reset).
     """
+    from .._checks import integer
+
+    replicate = integer("replicate", replicate, 0)
     obs, info = env.reset(seed=int(seed))
+    if replicate:
+        from ..envs.snapshot import copy_env
+
+        env = copy_env(env, seed=replicate)
     state, start, ret, dose, tox = None, True, 0.0, 0.0, 0.0
     steps = 0
     while True:
@@ -105,7 +121,10 @@ def run_episode(env, agent, seed):
         tox = max(tox, float(info.get("toxicity", 0.0)))
         if term or trunc:
             break
-    return _record(seed, ret, steps, dose, tox, info)
+    rec = _record(seed, ret, steps, dose, tox, info)
+    if replicate:
+        rec["replicate"] = replicate
+    return rec
 
 
 def _agent(agent_or_factory, config):

@@ -1,0 +1,115 @@
+"""Noise replicates: run_episode's replicate (the same patient with other luck) and the study built on it."""
+import json
+
+import numpy as np
+import pytest
+
+from agents import ConstantDose, reference_policy
+from tissue_env.envs.therapy_env import make_registered
+from tissue_env.evaluation import VALID_SEEDS, run_episode
+
+
+class _Seen:
+    """An agent that records what it is shown and doses by a policy underneath."""
+
+    def __init__(self, inner):
+        self.inner, self.obs = inner, []
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        self.obs.append(np.array(obs, copy=True))
+        return self.inner.predict(obs, state, episode_start, deterministic)
+
+
+def test_a_replicate_is_the_same_patient_with_other_luck():
+    env = make_registered("tissue_env/TherapyResistance-v0", horizon=40).unwrapped
+    seed = VALID_SEEDS[0]
+    plain = run_episode(env, reference_policy("resistance", env.config), seed)
+    # replicate 0 is the seed's own episode, record and all
+    assert run_episode(env, reference_policy("resistance", env.config), seed, replicate=0) == plain
+    seen = {}
+    for r in (1, 2, 1):
+        a = _Seen(reference_policy("resistance", env.config))
+        rec = run_episode(env, a, seed, replicate=r)
+        assert rec["replicate"] == r and rec["seed"] == seed and rec["variant"] == plain["variant"]
+        if r in seen:   # the same replicate twice: the same episode, bit for bit
+            assert rec == seen[r][0]
+            assert all(np.array_equal(x, y) for x, y in zip(a.obs, seen[r][1]))
+        seen[r] = (rec, a.obs)
+    first = _Seen(reference_policy("resistance", env.config))
+    run_episode(env, first, seed)
+    # the same patient and starting tissue: the first observation is the seed's
+    assert all(np.array_equal(seen[r][1][0], first.obs[0]) for r in (1, 2))
+    # other luck: the tumour fractions part within the episode
+    assert not np.array_equal(seen[1][1][-1], seen[2][1][-1])
+    assert not np.array_equal(seen[1][1][-1], first.obs[-1])
+
+
+def test_replicates_are_common_random_numbers_for_two_policies():
+    """Two policies' replicate r starts from the same state and the same noise stream: an agent that doses as
+    another does gets its episode exactly."""
+    env = make_registered("tissue_env/TherapyResistance-v0", horizon=30).unwrapped
+    a = run_episode(env, ConstantDose(env.config, [0.4]), VALID_SEEDS[1], replicate=3)
+    b = run_episode(env, _Seen(ConstantDose(env.config, [0.4])), VALID_SEEDS[1], replicate=3)
+    assert a == b
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, True, "1", None])
+def test_a_bad_replicate_is_refused_before_the_env_is_reset(bad):
+    env = make_registered("tissue_env/TherapyResistance-v0", horizon=10).unwrapped
+    env.reset(seed=5)
+    before = env.core.tissue.positions.copy()
+    t0, patient = env.core.t, env.patient
+    with pytest.raises(ValueError, match="replicate"):
+        run_episode(env, ConstantDose(env.config, [0.0]), 7, replicate=bad)
+    assert env.patient == patient and env.core.t == t0
+    assert np.array_equal(env.core.tissue.positions, before)
+
+
+def test_variance_components_recover_known_spreads():
+    from studies.benchmark.replicates import components, counts
+
+    rng = np.random.default_rng(0)
+    patients = rng.normal(0.0, 2.0, size=(4000, 1))
+    x = patients + rng.normal(0.0, 3.0, size=(4000, 6))
+    within, between = components(x)
+    assert abs(within - 3.0) < 0.05 and abs(between - 2.0) < 0.1
+    # no patient effect: between floors at 0 rather than going imaginary
+    assert components(rng.normal(0.0, 1.0, size=(50, 2)))[1] >= 0.0
+    assert counts(10) == [1, 2, 4, 8, 10] and counts(8) == [1, 2, 4, 8] and counts(2) == [1, 2]
+
+
+def test_the_study_runs_resumes_and_reports(tmp_path):
+    from studies.benchmark import replicates
+
+    argv = ["--n", "2", "--replicates", "2", "--workers", "1", "--out", str(tmp_path / "out"),
+            "--runs", str(tmp_path / "runs")]
+    js = replicates.main(argv)["resistance"]
+    env = make_registered("tissue_env/TherapyResistance-v0").unwrapped
+    ref = js["returns"]["reference"]
+    assert np.array(ref).shape == (2, 2)
+    # replicate 0 is the benchmark's episode: the reference's own record of the patient
+    for i, s in enumerate(VALID_SEEDS[:2]):
+        assert ref[i][0] == run_episode(env, reference_policy("resistance", env.config), s)["return"]
+    assert ref[0][1] == run_episode(env, reference_policy("resistance", env.config), VALID_SEEDS[0],
+                                    replicate=1)["return"]
+    assert js["agent"] == json.loads(open("results/protocol_choice.json").read())["chosen"]["resistance"]
+    md = (tmp_path / "out" / "replicates_valid.md").read_text()
+    assert not list((tmp_path / "out").glob("replicates_valid_*"))
+    assert "| resistance | 1 |" in md and "| resistance | 2 |" in md and "replicate 0 - the rest" in md
+    n_files = len(list((tmp_path / "runs").glob("*.json")))
+    assert n_files == 2 * (2 + len(js["agent_seeds"]))
+    # a second call resumes: nothing is run again, the same numbers come back
+    mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").glob("*.json")}
+    assert replicates.main(argv)["resistance"]["returns"] == js["returns"]
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").glob("*.json")} == mtimes
+
+
+@pytest.mark.parametrize("argv, field", [(["--replicates", "1"], "--replicates"), (["--n", "1"], "--n"),
+                                         (["--tasks", "nope"], "--tasks"), (["--n", "101"], "--n"),
+                                         (["--tag", "a/b"], "--tag")])
+def test_bad_study_arguments_are_refused(argv, field, capsys):
+    from studies.benchmark import replicates
+
+    with pytest.raises(SystemExit):
+        replicates.parse_args(argv)
+    assert field in capsys.readouterr().err
