@@ -98,6 +98,19 @@ def test_the_study_runs_resumes_and_reports(tmp_path):
     assert "| resistance | 1 |" in md and "| resistance | 2 |" in md and "replicate 0 - the rest" in md
     n_files = len(list((tmp_path / "runs").glob("*.json")))
     assert n_files == 2 * (2 + len(js["agent_seeds"]))
+    sm = js["summary"]
+    assert sm["replicates"] == 2 and sm["n"] == 2 and sm["agent"] == js["agent"]
+    agent = np.array(js["returns"][next(k for k in js["returns"] if k.endswith("seeds)"))])
+    assert sm["minus_reference"][0] == pytest.approx(np.mean(agent.mean(axis=1) - np.array(ref).mean(axis=1)))
+    assert sm["minus_reference_one"][0] == pytest.approx(np.mean(agent[:, 0] - np.array(ref)[:, 0]))
+    # the leaderboard's section reads the test split's reports only
+    from studies.benchmark import leaderboard
+
+    out = tmp_path / "out"
+    assert leaderboard.report_replicates(out) == []
+    (out / "replicates_test_x.json").write_text((out / "replicates_valid.json").read_text())
+    text = "\n".join(leaderboard.report_replicates(out))
+    assert f"| resistance | 2 | {js['agent']} | {sm['minus_reference_one'][0]:+.2f} [" in text
     # a second call resumes: nothing is run again, the same numbers come back
     mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").glob("*.json")}
     assert replicates.main(argv)["resistance"]["returns"] == js["returns"]
@@ -113,3 +126,24 @@ def test_bad_study_arguments_are_refused(argv, field, capsys):
     with pytest.raises(SystemExit):
         replicates.parse_args(argv)
     assert field in capsys.readouterr().err
+
+
+def test_the_docs_quote_the_replicate_figures_as_measured():
+    """docs/benchmark.md's luck section quotes, per task, the agent minus the reference on one episode and on every
+    replicate of the test patients; a rerun that moves them fails here with the figure the file gives now."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    page = " ".join((root / "docs" / "benchmark.md").read_text().split())
+    files = sorted((root / "results").glob("replicates_test*.json"))
+    assert files, "results/replicates_test*.json: run python -m studies.benchmark.replicates --split test"
+    seen = set()
+    for path in files:
+        for task, v in json.loads(path.read_text())["tasks"].items():
+            sm = v["summary"]
+            for key in ("minus_reference_one", "minus_reference"):
+                m, lo, hi = sm[key]
+                phrase = f"{m:+.2f} [{lo:.2f}, {hi:.2f}]"
+                assert phrase in page, (path.name, task, key, phrase)
+            seen.add(task)
+    assert seen == {"resistance", "toxicity", "collateral", "hidden"}

@@ -755,6 +755,39 @@ def report_residual(out):
     return lines
 
 
+def report_replicates(out):
+    """The noise-replicates section: per task, the protocol's agent against the reference on the leaderboard's
+    single episode per patient and on several replicates of the same test patients (``<out>/replicates_test*.json``,
+    written by ``python -m studies.benchmark.replicates --split test``); none while no such file is present.
+
+    :param out: the results folder.
+    :returns: the section's lines.
+    """
+    rows, commands = [], []
+    for path in sorted(Path(out).glob("replicates_test*.json")):
+        got = json.loads(path.read_text())
+        commands.append(f"[{path.stem}.md]({path.stem}.md) (`{got['command']}`)")
+        for t, v in got["tasks"].items():
+            sm = v.get("summary")
+            if sm:
+                rows.append([t, sm["n"], sm["agent"], _fmt_list(sm["minus_reference_one"]), sm["replicates"],
+                             _fmt_list(sm["minus_reference"]), _fmt_list(sm["minus_best_constant"]),
+                             f"{sm['within_sd_reference']:.2f}", f"{sm['between_sd_reference']:.2f}"])
+    if not rows:
+        return []
+    return (["", "## Noise replicates: the agent against the reference with the luck averaged out", "",
+             "From " + ", ".join(commands) + ": every test patient run several times per policy (the same patient "
+             "and starting tissue, other births, deaths and mutations; replicate 0 is the episode above), paired "
+             "patient by patient on each patient's mean; within / between: the reference's spread of one episode "
+             "around its patient's mean, and of the patients' own means.", ""]
+            + report.table(["task", "n", "agent", "agent - reference, 1 episode", "replicates",
+                            "agent - reference", "agent - best constant", "within sd", "between sd"], rows))
+
+
+def _fmt_list(x):
+    return f"{x[0]:+.2f} [{x[1]:.2f}, {x[2]:.2f}]"
+
+
 def report_transfer(out):
     """The transfer section: every task at 100, 400 and 1,600 cells on the test patients, scored by the policies
     set at 100 cells (``<out>/sizes.json``, written by ``python -m studies.tasks.sizes --split test``); none while
@@ -868,7 +901,7 @@ def main(argv=None):
     lines = report_head(args, tasks, rows, wall, zoo_models) + report_aggregates(scores, out)
     for t in tasks:
         lines += report_task(t, rows, raw, zoo_models)
-    lines += report_headroom(out) + report_residual(out) + report_transfer(out)
+    lines += report_headroom(out) + report_residual(out) + report_replicates(out) + report_transfer(out)
     lines += ["", "## Reading (generated from the rows above)", ""] + reading(rows, tasks)
     if failed:
         lines += ["", "Runs that failed: " + "; ".join(f"{k}: {e.splitlines()[-1]}" for k, e in failed)]

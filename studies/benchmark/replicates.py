@@ -183,6 +183,10 @@ def _recs(v):
     return [{"seed": i, "return": float(x)} for i, x in enumerate(v)]
 
 
+def _iv(iv):
+    return [float(iv.mean), float(iv.lo), float(iv.hi)]
+
+
 def counts(r_max):
     """The replicate counts the narrowing table shows: 1, 2, 4, ... up to ``r_max`` (and ``r_max`` itself).
 
@@ -204,7 +208,8 @@ def task_tables(task, res, todo, label, seeds_of_agent):
     :param todo: the runs.
     :param label: the protocol agent's label.
     :param seeds_of_agent: its training seeds' folder names.
-    :returns: ``(policy rows, difference rows, replicate-0 rows, {policy: returns per patient})``.
+    :returns: ``(policy rows, difference rows, replicate-0 rows, {"returns": {policy: returns per patient},
+        "summary": the agent against the baselines at one and at every replicate})``.
     """
     pols = {a: gather(res, todo, task, a) for a in BASELINES}
     per_seed = [gather(res, todo, task, s) for s in seeds_of_agent]
@@ -219,13 +224,17 @@ def task_tables(task, res, todo, label, seeds_of_agent):
         if r_max > 1:
             luck_rows.append([task, name, str(paired(_recs(x[:, 0]), _recs(x[:, 1:].mean(axis=1))))])
         js[name] = [list(map(float, row)) for row in x]
-    diff_rows = []
+    diff_rows, by_k = [], {}
     for k in counts(r_max):
         m = {n: x[:, :k].mean(axis=1) for n, x, _ in per}
         a = m[per[0][0]]
-        diff_rows.append([task, k, str(paired(_recs(a), _recs(m["reference"]))),
-                          str(paired(_recs(a), _recs(m["best_constant"])))])
-    return policy_rows, diff_rows, luck_rows, js
+        by_k[k] = (paired(_recs(a), _recs(m["reference"])), paired(_recs(a), _recs(m["best_constant"])))
+        diff_rows.append([task, k, str(by_k[k][0]), str(by_k[k][1])])
+    w, b = components(pols["reference"]) if r_max > 1 else (float("nan"), float("nan"))
+    summary = {"n": int(agent.shape[0]), "replicates": r_max, "agent": label,
+               "minus_reference_one": _iv(by_k[1][0]), "minus_reference": _iv(by_k[r_max][0]),
+               "minus_best_constant": _iv(by_k[r_max][1]), "within_sd_reference": w, "between_sd_reference": b}
+    return policy_rows, diff_rows, luck_rows, {"returns": js, "summary": summary}
 
 
 def parse_args(argv=None):
@@ -276,7 +285,7 @@ def main(argv=None):
         label, names = agents[task]
         p, d, lk, j = task_tables(task, res, todo, label, names)
         pol, diff, luck = pol + p, diff + d, luck + lk
-        js[task] = {"agent": label, "agent_seeds": names, "patients": seeds, "returns": j}
+        js[task] = {"agent": label, "agent_seeds": names, "patients": seeds, **j}
     secs = [x["result"]["seconds"] for x in res.values() if x.get("ok")]
     per_ep = np.sum(secs) / max(1, len(secs) * args.replicates)
     lines = report.header(
