@@ -5,10 +5,13 @@ A residual agent acts as ``doses = clip(base(obs) + scale * a, 0, 1)``: the
 base is a scripted agent (the task's reference, ``agents.reference_policy``)
 and ``a`` in ``[-1, 1]^k`` comes from a learned policy that sees the env's
 observation with the base's doses appended.  A policy that outputs zero is the
-reference itself, so training starts from the reference and the validation
-curve's first point (before any update) measures it; a choice of checkpoint on
-validation patients can then only keep the reference or something better there
-(Silver et al. 2018, "Residual policy learning"; Johannink et al. 2019).  The
+reference itself.  An SB3 policy's untrained output is small but not zero (its
+action layer starts with gain 0.01: about 0.01 in dose), so the validation
+curve's first point measures the reference nudged; :func:`zero_correction`
+starts the action layer at zero, so that the first point is the reference
+exactly and a choice of checkpoint on validation patients can keep it
+(Silver et al. 2018, "Residual policy learning"; Johannink et al. 2019).  On
+collateral the nudge matters: results/replicates_test_others.md.  The
 ceiling study (``studies.benchmark.ceiling``) says where there is room above the
 reference: the residual is how the benchmark's learners go after it.
 
@@ -65,6 +68,27 @@ def combine(base, action, scale):
     if a.shape != np.shape(base) or not np.all(np.isfinite(a)):
         raise invalid("residual action", action, f"{len(base)} finite numbers in [-1, 1]")
     return np.clip(np.asarray(base) + scale * np.clip(a, -1.0, 1.0), 0.0, 1.0)
+
+
+def zero_correction(model):
+    """Start a residual learner at its base policy exactly: the action layer's weights and bias set to zero, so
+    that the deterministic correction is 0 for every observation until the first update (the gradient still
+    reaches that layer, so learning is not blocked).
+
+    :param model: an SB3 on-policy model with a Gaussian policy (``model.policy.action_net``, e.g. PPO's).
+    :returns: the model, changed in place.
+    :raises ValueError: for a model without an ``action_net`` layer.
+    """
+    import torch
+
+    net = getattr(getattr(model, "policy", None), "action_net", None)
+    if net is None or not hasattr(net, "weight"):
+        raise invalid("model", model, "an SB3 model whose policy has an action_net layer (PPO, A2C)")
+    with torch.no_grad():
+        net.weight.zero_()
+        if net.bias is not None:
+            net.bias.zero_()
+    return model
 
 
 class ResidualEnv(gym.Wrapper):

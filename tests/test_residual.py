@@ -94,6 +94,35 @@ def test_a_residual_run_scores_the_reference_first_chooses_on_validation_and_rel
     assert again["curve"] == got["curve"] and (d / "final.json").stat().st_mtime_ns == stamp
 
 
+def test_a_zero_init_run_starts_at_the_reference_exactly(tmp_path, monkeypatch):
+    """With ``zero_init`` the curve's first point is the reference's own validation mean, bit for bit; without it
+    the untrained correction is not zero."""
+    from stable_baselines3 import PPO
+
+    from agents.residual import zero_correction
+    from studies.benchmark import residual
+    from tissue_env.training import zoo
+
+    monkeypatch.setattr(zoo, "CURVE_SEEDS", 2)
+    hyper = dict(residual.hyper(), n_steps=32, batch_size=64, n_epochs=1)
+    cfg = {"task": "toxicity", "algo": "PPO-norm", "label": residual.LABEL, "timesteps": 256, "every": 128,
+           "rescore": 2, "rescore_seeds": 3, "hyper": hyper, "scale": 1.0, "out": str(tmp_path / "m"),
+           "state": str(tmp_path / "s"), "zero_init": True}
+    residual.train_one(cfg, 0)
+    meta = json.loads((tmp_path / "m" / "toxicity" / f"{residual.LABEL}_s0" / "final.json").read_text())
+    ref = bench.evaluate(lambda c: reference_policy(TOX, c), TOX, list(bench.VALID_SEEDS[:2]))
+    assert meta["curve"][0]["mean"] == np.mean([r["return"] for r in ref])
+    assert meta["residual"]["zero_init"] is True
+    env = ResidualEnv(make_registered(TOX, fidelity="faster"), reference_base(TOX))
+    obs, _ = env.reset(seed=3)
+    model = PPO("MlpPolicy", env, seed=0, device="cpu")
+    assert np.any(model.predict(obs, deterministic=True)[0] != 0.0)   # SB3's own start: a nudge
+    zero_correction(model)
+    assert np.all(model.predict(obs, deterministic=True)[0] == 0.0)
+    with pytest.raises(ValueError, match="model"):
+        zero_correction(object())
+
+
 def test_a_folder_without_a_residual_entry_is_refused_naming_the_file(tmp_path):
     (tmp_path / "final.zip").write_bytes(b"PK")
     (tmp_path / "final.json").write_text(json.dumps({"algo": "PPO"}))

@@ -4,7 +4,8 @@ agents, then scored on the test patients beside the reference, the best
 constant and the planner's ceiling.
 
     python -m studies.benchmark.residual [--tasks hidden,toxicity] [--seeds 0,1,2] [--steps 150000]
-        [--scale 1.0] [--workers 2] [--test 100] [--out results] [--models models/residual] [--state runs/residual]
+        [--scale 1.0] [--workers 2] [--test 100] [--zero-init] [--out results] [--models models/residual]
+        [--state runs/residual]
 
 Training (one sweep run per (task, seed), resumable from its last
 checkpoint: the zoo's :class:`tissue_env.training.zoo_run.ZooRun`): PPO behind
@@ -12,10 +13,12 @@ VecNormalize (the protocol's PPO-norm family, its hyper-parameters, the action
 noise started at ``exp(LOG_STD)``), on training patients at the zoo's training
 fidelity, ``--steps`` env steps; the validation curve (the first 30
 validation patients, reference fidelity) every ``--every`` steps *and before
-the first update* (the untrained correction is ~0: the reference itself), the
-curve's 5 best points scored again on all 100 validation patients and the best
-mean there kept as ``final.zip`` (the long runs' rule).  So the choice can keep
-the reference where nothing better is found on validation patients; no test
+the first update* (the untrained correction is ~0.01 in dose: the reference
+nudged; with ``--zero-init`` exactly 0, ``agents.residual.zero_correction``:
+the reference itself), the curve's 5 best points scored again on all 100
+validation patients and the best mean there kept as ``final.zip`` (the long
+runs' rule).  So the choice can keep the reference (nudged, without
+``--zero-init``) where nothing better is found on validation patients; no test
 patient is used.  Models: ``<models>/<task>/PPO-norm-residual_s<seed>/`` (default
 ``models/residual``), unfinished state in ``runs/residual``.
 
@@ -65,9 +68,10 @@ def train_runs(args):
     :param args: the parsed command line.
     :returns: the list of :class:`tissue_env.sweep.Run`.
     """
+    extra = {"zero_init": True} if args.zero_init else {}   # absent by default: the runs before it keep their keys
     return [Run(f"{t}-{LABEL}-s{s}", {"task": t, "algo": "PPO-norm", "label": LABEL, "timesteps": args.steps,
                                       "every": args.every, "rescore": 5, "hyper": hyper(), "scale": args.scale,
-                                      "out": str(args.models), "state": str(args.state)}, s)
+                                      "out": str(args.models), "state": str(args.state), **extra}, s)
             for s in args.seeds for t in args.tasks]
 
 
@@ -100,7 +104,7 @@ def train_one(config, seed):
     :param seed: the training seed.
     :returns: the sweep result (algorithm, task, seed, env steps, wall time, curve, the model's folder).
     """
-    from agents.residual import ResidualEnv, reference_base
+    from agents.residual import ResidualEnv, reference_base, zero_correction
     from tissue_env._files import folder_lock
     from tissue_env.envs.therapy_env import make_registered
     from tissue_env.training import torch_threads, zoo
@@ -112,6 +116,8 @@ def train_one(config, seed):
     with folder_lock(out, "the residual run"):
         spec = zoo._run_spec(config, seed)
         residual = {"base": "reference", "task": spec["env_id"], "options": {}, "scale": scale}
+        if config.get("zero_init"):
+            residual["zero_init"] = True
         spec["want"]["residual"] = residual
         done = _finished(out, config, seed, spec["want"], spec["norm"])
         keys = ("algo", "task", "seed", "timesteps", "wall_s", "curve")
@@ -123,7 +129,7 @@ def train_one(config, seed):
         run.scale = scale
         base = reference_base(spec["env_id"])
         model, stop = zoo._learn(run, spec, seed, wrap=lambda env: ResidualEnv(env, base, scale),
-                                 point_at_start=True)
+                                 point_at_start=True, init=zero_correction if config.get("zero_init") else None)
         selected, stem = zoo._select(run, config)
         probe = ResidualEnv(make_registered(spec["env_id"]), base, scale)
         extra = {"residual": residual, "observation_space": repr(probe.observation_space),
@@ -139,6 +145,9 @@ def parse_args(argv=None):
     ap.add_argument("--every", type=int, default=EVERY, help="env steps between validation points")
     ap.add_argument("--scale", type=float, default=1.0, help="the correction's reach in dose units, (0, 1]")
     ap.add_argument("--test", type=int, default=0, help="then the chosen models on the first N test patients")
+    ap.add_argument("--zero-init", action="store_true",
+                    help="start the correction's action layer at zero (agents.residual.zero_correction), so that "
+                         "the curve's first point is the reference exactly, not the reference nudged by ~0.01")
     ap.add_argument("--models", default="models/residual", help="the models' folder (apart from the zoo's: "
                     "the leaderboard's rows are the zoo's agents)")
     ap.add_argument("--state", default="runs/residual", help="the unfinished runs' folder")

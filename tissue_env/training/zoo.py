@@ -242,7 +242,7 @@ def _run_spec(config, seed):
     return spec
 
 
-def _learn(run, spec, seed, wrap=None, point_at_start=False):
+def _learn(run, spec, seed, wrap=None, point_at_start=False, init=None):
     """Train the run to its budget (or until its validation curve is flat), resuming from its newest
     checkpoint that loads; every curve point is a checkpoint (:meth:`ZooRun.point`).
 
@@ -253,6 +253,8 @@ def _learn(run, spec, seed, wrap=None, point_at_start=False):
         keeps logging the task's own returns), e.g. a residual learner's action map.
     :param point_at_start: score the untrained model as the curve's first point (steps 0), so that the
         checkpoint choice can keep it (a residual learner's start is its base policy).
+    :param init: None, or ``init(model)`` applied to a new model before its first point (not on a resume),
+        e.g. ``agents.residual.zero_correction``.
     :returns: ``(model, stop)``: the trained model and the flat-curve rule.
     """
     from stable_baselines3.common.monitor import Monitor
@@ -276,6 +278,8 @@ def _learn(run, spec, seed, wrap=None, point_at_start=False):
             venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=CLIP_OBS)
         venv.seed(seed)
         model = spec["Algo"](spec["policy"], venv, seed=seed, device="cpu", verbose=0, **spec["hyper"])
+        if init is not None:
+            init(model)
         if point_at_start:
             run.point(model)
     stop = (lambda curve: flat(curve, min_steps)) if min_steps < budget else (lambda curve: False)
