@@ -111,6 +111,13 @@ def test_the_study_runs_resumes_and_reports(tmp_path):
     (out / "replicates_test_x.json").write_text((out / "replicates_valid.json").read_text())
     text = "\n".join(leaderboard.report_replicates(out))
     assert f"| resistance | 2 | {js['agent']} | {sm['minus_reference_one'][0]:+.2f} [" in text
+    assert js["models"] == "models/residual"
+    other = json.loads((out / "replicates_valid.json").read_text())
+    other["tasks"]["resistance"]["models"] = "models/residual_zero"
+    (out / "replicates_test_y.json").write_text(json.dumps(other))
+    text = "\n".join(leaderboard.report_replicates(out))   # a candidate from another folder is named as such
+    assert f"| resistance | 2 | {js['agent']} (models/residual_zero) |" in text
+    assert f"| resistance | 2 | {js['agent']} | " in text
     # a second call resumes: nothing is run again, the same numbers come back
     mtimes = {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").glob("*.json")}
     assert replicates.main(argv)["resistance"]["returns"] == js["returns"]

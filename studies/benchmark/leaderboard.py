@@ -770,7 +770,9 @@ def report_replicates(out):
         for t, v in got["tasks"].items():
             sm = v.get("summary")
             if sm:
-                rows.append([t, sm["n"], sm["agent"], _fmt_list(sm["minus_reference_one"]), sm["replicates"],
+                who = sm["agent"] + (f" ({v['models']})" if v.get("models", DEFAULT_RESIDUAL) != DEFAULT_RESIDUAL
+                                     else "")
+                rows.append([t, sm["n"], who, _fmt_list(sm["minus_reference_one"]), sm["replicates"],
                              _fmt_list(sm["minus_reference"]), _fmt_list(sm["minus_best_constant"]),
                              f"{sm['within_sd_reference']:.2f}", f"{sm['between_sd_reference']:.2f}"])
     if not rows:
@@ -782,6 +784,9 @@ def report_replicates(out):
              "around its patient's mean, and of the patients' own means.", ""]
             + report.table(["task", "n", "agent", "agent - reference, 1 episode", "replicates",
                             "agent - reference", "agent - best constant", "within sd", "between sd"], rows))
+
+
+DEFAULT_RESIDUAL = "models/residual"   # the protocol's residual agents: their rows need no folder named
 
 
 def _fmt_list(x):

@@ -122,6 +122,16 @@ def protocol_agent(task, choice, residual_root, model_root):
     return label, sorted(dirs), residual
 
 
+def agents_root(label, args):
+    """The folder the agent's models were read from (``--residual`` for a residual agent, else ``--models``).
+
+    :param label: the agent's label.
+    :param args: the parsed arguments.
+    :returns: the folder, as given.
+    """
+    return str(args.residual if label.endswith("-residual") else args.models)
+
+
 def runs(args, seeds):
     """The sweep's runs: per task the baselines and the protocol agent's seeds, one run per patient.
 
@@ -285,7 +295,8 @@ def main(argv=None):
         label, names = agents[task]
         p, d, lk, j = task_tables(task, res, todo, label, names)
         pol, diff, luck = pol + p, diff + d, luck + lk
-        js[task] = {"agent": label, "agent_seeds": names, "patients": seeds, **j}
+        js[task] = {"agent": label, "agent_seeds": names, "models": agents_root(label, args), "patients": seeds,
+                    **j}
     secs = [x["result"]["seconds"] for x in res.values() if x.get("ok")]
     per_ep = np.sum(secs) / max(1, len(secs) * args.replicates)
     lines = report.header(

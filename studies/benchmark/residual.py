@@ -4,8 +4,8 @@ agents, then scored on the test patients beside the reference, the best
 constant and the planner's ceiling.
 
     python -m studies.benchmark.residual [--tasks hidden,toxicity] [--seeds 0,1,2] [--steps 150000]
-        [--scale 1.0] [--workers 2] [--test 100] [--zero-init] [--out results] [--models models/residual]
-        [--state runs/residual]
+        [--scale 1.0] [--workers 2] [--test 100] [--zero-init] [--tag TEXT] [--out results]
+        [--models models/residual] [--state runs/residual]
 
 Training (one sweep run per (task, seed), resumable from its last
 checkpoint: the zoo's :class:`tissue_env.training.zoo_run.ZooRun`): PPO behind
@@ -29,7 +29,8 @@ family chosen on validation (the protocol's other candidate,
 ``studies.benchmark.choose_protocol``) on the same patients (the leaderboard's records, ``runs/leaderboard``), and on
 the ceiling's patients (results/ceiling_z1.645.json) with the ceiling: the gap
 closed is (residual - reference) / (ceiling - reference) where the ceiling is
-above the reference (told apart).  Writes ``<out>/residual.md`` and ``.json``
+above the reference (told apart).  Writes ``<out>/residual.md`` and ``.json`` (``residual_<tag>`` with
+``--tag``)
 (the tables too: the leaderboard's "Residual agents" section).
 """
 from __future__ import annotations
@@ -145,6 +146,9 @@ def parse_args(argv=None):
     ap.add_argument("--every", type=int, default=EVERY, help="env steps between validation points")
     ap.add_argument("--scale", type=float, default=1.0, help="the correction's reach in dose units, (0, 1]")
     ap.add_argument("--test", type=int, default=0, help="then the chosen models on the first N test patients")
+    ap.add_argument("--tag", default="",
+                    help="appended to the report's name (residual_<tag>.md), so that a run of other tasks, models or "
+                         "settings does not overwrite the benchmark's residual.md (which the leaderboard reads)")
     ap.add_argument("--zero-init", action="store_true",
                     help="start the correction's action layer at zero (agents.residual.zero_correction), so that "
                          "the curve's first point is the reference exactly, not the reference nudged by ~0.01")
@@ -162,6 +166,8 @@ def parse_args(argv=None):
         ap.error(f"--test = {args.test} is invalid; allowed: 0..{len(TEST_SEEDS)} (test patients)")
     if args.workers < 1:
         ap.error(f"--workers = {args.workers} is invalid; allowed: an integer >= 1")
+    if args.tag and not all(c.isalnum() or c in "-." for c in args.tag):
+        ap.error(f"--tag = {args.tag!r} is invalid; allowed: letters, digits, '-' and '.'")
     args.models, args.state = Path(args.models), Path(args.state)
     return args
 
@@ -273,8 +279,10 @@ def run_study(args):
         "Residual agents on the reference policy", args.command,
         f"PPO-norm learns a correction a in [-1, 1] to the reference's doses (doses = clip(reference + "
         f"{args.scale:g} a, 0, 1); agents.residual), on training patients; validation curve every {args.every} env "
-        f"steps and before the first update (step 0: the reference itself, up to the untrained network's ~0.01 "
-        f"output); the curve's 5 best points on all 100 validation patients, the best kept. This call "
+        f"steps and before the first update (step 0: the reference itself, "
+        + ("exactly: the correction's action layer started at zero, --zero-init" if args.zero_init else
+           "up to the untrained network's ~0.01 output")
+        + f"); the curve's 5 best points on all 100 validation patients, the best kept. This call "
         f"{time.time() - c0:.0f} s.")
     lines += report.table(["task", "seed", "env steps", "wall min", "curve at step 0 (30 valid)",
                            "step 0 on 100 valid", "chosen steps", "chosen on 100 valid"], rows)
@@ -296,10 +304,11 @@ def run_study(args):
             lines += report.table(chead, head)
             dump["ceiling_table"] = {"head": chead, "rows": head}
         dump["test"] = tdump
-    report.write(Path(args.out) / "residual.md", lines, echo=True)
     from tissue_env._files import write_json
 
-    write_json(Path(args.out) / "residual.json", dump)
+    name = "residual" + (f"_{args.tag}" if args.tag else "")
+    report.write(Path(args.out) / f"{name}.md", lines, echo=True)
+    write_json(Path(args.out) / f"{name}.json", dump)
     return dump
 
 
