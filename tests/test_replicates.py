@@ -65,6 +65,16 @@ def test_a_bad_replicate_is_refused_before_the_env_is_reset(bad):
     assert np.array_equal(env.core.tissue.positions, before)
 
 
+def test_a_replicate_of_a_wrapped_env_is_refused_before_the_reset():
+    import gymnasium as gym
+
+    env = gym.make("tissue_env/TherapyResistance-v0", horizon=10)
+    with pytest.raises(ValueError, match="bare TherapyEnv"):
+        run_episode(env, ConstantDose(env.unwrapped.config, [0.0]), 7, replicate=1)
+    assert env.unwrapped.core.t == 0 and env.unwrapped.patient is None
+    assert run_episode(env, ConstantDose(env.unwrapped.config, [0.0]), 7)["seed"] == 7   # replicate 0 as before
+
+
 def test_variance_components_recover_known_spreads():
     from studies.benchmark.replicates import components, counts
 

@@ -91,19 +91,24 @@ def run_episode(env, agent, seed, replicate=0):
     polarity noise and clinic draws come from streams of ``replicate`` (the same for every agent, so two
     agents' replicates start from common random numbers).  Replicate 0 is the seed's own episode.
 
-    :param env: a :class:`~tissue_env.envs.TherapyEnv` (or an env with its reset, step and infos; replicates
-        need a TherapyEnv or a wrapper of one).
+    :param env: a :class:`~tissue_env.envs.TherapyEnv` (or an env with its reset, step and infos; a replicate
+        needs a bare TherapyEnv: a copy carries no wrappers, so a wrapped env's observations would change form).
     :param agent: anything with SB3's ``predict(obs, state, episode_start, deterministic)``.
     :param seed: the episode's seed (an integer >= 0).
     :param replicate: 0 (the seed's own episode), or an integer >= 1: that noise replicate of it.
     :returns: the record: ``seed``, ``return``, ``outcome`` (the reason it ended), ``steps`` and ``sim_time``
         (time to outcome), ``dose`` (sum of the doses given), ``toxicity`` (final) and ``toxicity_max``, the
         patient's ``variant``; a replicate's also ``replicate``.
-    :raises ValueError: for a replicate that is not an integer >= 0 (before the env is reset).
+    :raises ValueError: for a replicate that is not an integer >= 0, or a replicate >= 1 of an env that is not a
+        bare TherapyEnv (before the env is reset).
     """
-    from .._checks import integer
+    from .._checks import integer, invalid
+    from ..envs.therapy_env import TherapyEnv
 
     replicate = integer("replicate", replicate, 0)
+    if replicate and not isinstance(env, TherapyEnv):
+        raise invalid("env", env, "a bare TherapyEnv (env.unwrapped) for a replicate >= 1: its copy carries no "
+                      "wrappers")
     obs, info = env.reset(seed=int(seed))
     if replicate:
         from ..envs.snapshot import copy_env
