@@ -44,13 +44,29 @@ def test_a_replicate_is_the_same_patient_with_other_luck():
     assert not np.array_equal(seen[1][1][-1], first.obs[-1])
 
 
+class _Switch:
+    """Doses ``d`` for the first ``k`` steps of an episode, then none."""
+
+    def __init__(self, config, d, k):
+        self.on, self.off, self.k, self.t = ConstantDose(config, [d]), ConstantDose(config, [0.0]), k, 0
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        self.t = 0 if episode_start is not None and episode_start[0] else self.t + 1
+        return (self.on if self.t < self.k else self.off).predict(obs, state, episode_start, deterministic)
+
+
 def test_replicates_are_common_random_numbers_for_two_policies():
-    """Two policies' replicate r starts from the same state and the same noise stream: an agent that doses as
-    another does gets its episode exactly."""
+    """Two policies' replicate r share its noise: while their doses agree their episodes agree bit for bit, and they
+    part once the doses do (the noise comes from the replicate and the state, not from the agent)."""
     env = make_registered("tissue_env/TherapyResistance-v0", horizon=30).unwrapped
-    a = run_episode(env, ConstantDose(env.config, [0.4]), VALID_SEEDS[1], replicate=3)
-    b = run_episode(env, _Seen(ConstantDose(env.config, [0.4])), VALID_SEEDS[1], replicate=3)
-    assert a == b
+    a, b = _Seen(ConstantDose(env.config, [0.4])), _Seen(_Switch(env.config, 0.4, 10))
+    run_episode(env, a, VALID_SEEDS[1], replicate=3)
+    run_episode(env, b, VALID_SEEDS[1], replicate=3)
+    assert all(np.array_equal(x, y) for x, y in zip(a.obs[:11], b.obs[:11]))
+    assert not np.array_equal(a.obs[-1], b.obs[-1])
+    other = _Seen(ConstantDose(env.config, [0.4]))
+    run_episode(env, other, VALID_SEEDS[1], replicate=4)   # another replicate: other luck from the first step
+    assert not np.array_equal(a.obs[1], other.obs[1])
 
 
 @pytest.mark.parametrize("bad", [-1, 1.5, True, "1", None])

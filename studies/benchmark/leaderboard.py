@@ -53,6 +53,7 @@ TASKS = THERAPY_TASKS
 SCRIPTED = ("no_therapy", "full_dose", "best_constant", "threshold", "mean_field", "mixture", "reference", "oracle")
 
 
+DEFAULT_RESIDUAL = "models/residual"   # the protocol's residual agents: their rows need no folder named
 FAILED = ("fixed", "progression", "toxicity", "collapse", "error")   # the outcomes the "failed" columns count
 
 
@@ -549,7 +550,7 @@ def parse_args(argv=None):
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--test", type=int, default=100, help="test seeds (the first N of TEST_SEEDS)")
     ap.add_argument("--models", default="models/zoo", help="trained models (python -m tissue_env.training.zoo)")
-    ap.add_argument("--residual", default="models/residual",
+    ap.add_argument("--residual", default=DEFAULT_RESIDUAL,
                     help="residual agents (python -m studies.benchmark.residual); '' for none")
     ap.add_argument("--train", action="store_true", help="train the zoo first (resumable)")
     ap.add_argument("--scripted-only", action="store_true", help="baselines only, no trained agents")
@@ -784,9 +785,6 @@ def report_replicates(out):
              "around its patient's mean, and of the patients' own means.", ""]
             + report.table(["task", "n", "agent", "agent - reference, 1 episode", "replicates",
                             "agent - reference", "agent - best constant", "within sd", "between sd"], rows))
-
-
-DEFAULT_RESIDUAL = "models/residual"   # the protocol's residual agents: their rows need no folder named
 
 
 def _fmt_list(x):

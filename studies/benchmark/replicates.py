@@ -49,7 +49,7 @@ from tissue_env import cli
 from tissue_env._files import write_json
 from tissue_env.envs import env_id
 from tissue_env.envs.catalog import THERAPY_TASKS
-from tissue_env.evaluation import SPLITS, paired, t_interval
+from tissue_env.evaluation import SPLITS, t_interval
 
 SCRIPT = "-m studies.benchmark.replicates"
 BASELINES = ("reference", "best_constant")
@@ -73,10 +73,7 @@ def _agent(config):
         if "model" in config:
             agent = load_trained(config, tid)
         else:
-            fac, over = scripted_agent(config["task"], config["agent"])
-            if over:
-                raise ValueError(f"{config['agent']}: a baseline with overrides {over} is not supported here")
-            agent = build(fac, env.config)
+            agent = build(scripted_agent(config["task"], config["agent"])[0], env.config)
         _AGENTS.clear()   # one at a time: a worker runs one policy's patients after another
         _AGENTS[key] = (env, agent)
     return _AGENTS[key]
@@ -107,7 +104,8 @@ def protocol_agent(task, choice, residual_root, model_root):
     :param choice: the parsed protocol_choice.json.
     :param residual_root: the residual agents' models.
     :param model_root: the zoo's models.
-    :returns: the label, its training seeds' folders (sorted), and whether they are residual agents.
+    :returns: the label, its training seeds' folders (sorted), whether they are residual agents, and the folder
+        they were read from.
     :raises SystemExit: when the choice names no agent for the task, or its models are missing.
     """
     from studies.benchmark.leaderboard import models
@@ -116,20 +114,11 @@ def protocol_agent(task, choice, residual_root, model_root):
     if not label:
         raise SystemExit(f"protocol_choice.json: no agent chosen for {task!r}; run studies.benchmark.choose_protocol")
     residual = label.endswith("-residual")
-    dirs = models(residual_root if residual else model_root).get(task, {}).get(label, [])
+    root = residual_root if residual else model_root
+    dirs = models(root).get(task, {}).get(label, [])
     if not dirs:
-        raise SystemExit(f"{label} ({task}): no models under {residual_root if residual else model_root}")
-    return label, sorted(dirs), residual
-
-
-def agents_root(label, args):
-    """The folder the agent's models were read from (``--residual`` for a residual agent, else ``--models``).
-
-    :param label: the agent's label.
-    :param args: the parsed arguments.
-    :returns: the folder, as given.
-    """
-    return str(args.residual if label.endswith("-residual") else args.models)
+        raise SystemExit(f"{label} ({task}): no models under {root}")
+    return label, sorted(dirs), residual, str(root)
 
 
 def runs(args, seeds):
@@ -137,7 +126,7 @@ def runs(args, seeds):
 
     :param args: the parsed arguments.
     :param seeds: the patients.
-    :returns: ``(runs, {task: (agent label, its seeds' names)})``.
+    :returns: ``(runs, {task: (agent label, its seeds' names, its models' folder)})``.
     """
     from studies.benchmark.leaderboard import model_config
     from tissue_env.sweep import Run
@@ -145,8 +134,8 @@ def runs(args, seeds):
     choice = json.loads(Path(args.protocol_choice).read_text())
     out, agents = [], {}
     for task in args.tasks:
-        label, dirs, residual = protocol_agent(task, choice, args.residual, args.models)
-        agents[task] = (label, [Path(d).name for d in dirs])
+        label, dirs, residual, root = protocol_agent(task, choice, args.residual, args.models)
+        agents[task] = (label, [Path(d).name for d in dirs], root)
         base = {"task": task, "split": args.split, "replicates": args.replicates}
         pols = [(a, {**base, "agent": a}) for a in BASELINES]
         pols += [(Path(d).name, {**base, **model_config(task, label, d, residual)}) for d in dirs]
@@ -189,10 +178,6 @@ def components(x):
     return within ** 0.5, max(between, 0.0) ** 0.5
 
 
-def _recs(v):
-    return [{"seed": i, "return": float(x)} for i, x in enumerate(v)]
-
-
 def _iv(iv):
     return [float(iv.mean), float(iv.lo), float(iv.hi)]
 
@@ -226,21 +211,20 @@ def task_tables(task, res, todo, label, seeds_of_agent):
     agent = np.mean(per_seed, axis=0)
     r_max = agent.shape[1]
     per = [(f"{label} ({len(per_seed)} seeds)", agent, per_seed)] + [(a, x, [x]) for a, x in pols.items()]
-    policy_rows, luck_rows, js = [], [], {}
-    for name, x, parts in per:
-        w, b = components(np.concatenate(parts, axis=0)) if r_max > 1 else (float("nan"), float("nan"))
+    policy_rows, luck_rows, js, spread = [], [], {}, {}
+    for name, x, parts in per:   # r_max >= 2 (parse_args)
+        w, b = spread[name] = components(np.concatenate(parts, axis=0))
         policy_rows.append([task, name, x.shape[0], str(t_interval(x[:, 0])), str(t_interval(x.mean(axis=1))),
                             f"{w:.1f}", f"{b:.1f}"])
-        if r_max > 1:
-            luck_rows.append([task, name, str(paired(_recs(x[:, 0]), _recs(x[:, 1:].mean(axis=1))))])
+        luck_rows.append([task, name, str(t_interval(x[:, 0] - x[:, 1:].mean(axis=1)))])
         js[name] = [list(map(float, row)) for row in x]
     diff_rows, by_k = [], {}
-    for k in counts(r_max):
+    for k in counts(r_max):   # paired patient by patient: the rows share the runs' patient order
         m = {n: x[:, :k].mean(axis=1) for n, x, _ in per}
         a = m[per[0][0]]
-        by_k[k] = (paired(_recs(a), _recs(m["reference"])), paired(_recs(a), _recs(m["best_constant"])))
+        by_k[k] = (t_interval(a - m["reference"]), t_interval(a - m["best_constant"]))
         diff_rows.append([task, k, str(by_k[k][0]), str(by_k[k][1])])
-    w, b = components(pols["reference"]) if r_max > 1 else (float("nan"), float("nan"))
+    w, b = spread["reference"]
     summary = {"n": int(agent.shape[0]), "replicates": r_max, "agent": label,
                "minus_reference_one": _iv(by_k[1][0]), "minus_reference": _iv(by_k[r_max][0]),
                "minus_best_constant": _iv(by_k[r_max][1]), "within_sd_reference": w, "between_sd_reference": b}
@@ -292,11 +276,10 @@ def main(argv=None):
     wall = time.time() - c0
     pol, diff, luck, js = [], [], [], {}
     for task in args.tasks:
-        label, names = agents[task]
+        label, names, root = agents[task]
         p, d, lk, j = task_tables(task, res, todo, label, names)
         pol, diff, luck = pol + p, diff + d, luck + lk
-        js[task] = {"agent": label, "agent_seeds": names, "models": agents_root(label, args), "patients": seeds,
-                    **j}
+        js[task] = {"agent": label, "agent_seeds": names, "models": root, "patients": seeds, **j}
     secs = [x["result"]["seconds"] for x in res.values() if x.get("ok")]
     per_ep = np.sum(secs) / max(1, len(secs) * args.replicates)
     lines = report.header(
