@@ -91,6 +91,58 @@ def test_a_replicate_of_a_wrapped_env_is_refused_before_the_reset():
     assert run_episode(env, ConstantDose(env.unwrapped.config, [0.0]), 7)["seed"] == 7   # replicate 0 as before
 
 
+def test_evaluate_plays_each_seed_r_times_seed_major_on_the_serial_and_forked_paths():
+    """evaluate(replicates=R): the records are run_episode's replicates 0..R-1 of every seed, seed-major, and the
+    forked workers give the same records as this process."""
+    from tissue_env.evaluation import evaluate
+
+    task = "tissue_env/TherapyResistance-v0"
+    env = make_registered(task, horizon=12)
+    seeds = list(VALID_SEEDS[:2])
+    want = [run_episode(env, ConstantDose(env.config, [0.3]), s, replicate=r) for s in seeds for r in range(3)]
+    agent = lambda c: ConstantDose(c, [0.3])   # noqa: E731
+    got = evaluate(agent, task, seeds, overrides={"horizon": 12}, replicates=3)
+    assert got == want and [r.get("replicate", 0) for r in got] == [0, 1, 2, 0, 1, 2]
+    assert evaluate(agent, task, seeds, overrides={"horizon": 12}, replicates=3, workers=2, chunk=1) == want
+    assert evaluate(agent, task, seeds, overrides={"horizon": 12}, replicates=1) == [want[0], want[3]]
+
+
+@pytest.mark.parametrize("kw, field", [({"replicates": 0}, "replicates"), ({"replicates": 2.0}, "replicates"),
+                                       ({"replicates": 2, "n_envs": 2}, "n_envs")])
+def test_evaluate_refuses_bad_replicates_before_any_episode(kw, field):
+    from tissue_env.evaluation import evaluate
+
+    calls = []
+
+    def factory(c):
+        calls.append(c)
+        return ConstantDose(c, [0.0])
+
+    with pytest.raises(ValueError, match=field):
+        evaluate(factory, "tissue_env/TherapyResistance-v0", VALID_SEEDS[:2], overrides={"horizon": 5}, **kw)
+    assert calls == []
+
+
+def test_a_failing_replicate_is_named_and_the_rest_kept():
+    from tissue_env.evaluation import EvaluationError, evaluate
+
+    class _Bad:
+        def __init__(self, c):
+            self.inner, self.n = ConstantDose(c, [0.2]), 0
+
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            self.n += 1
+            if self.n > 5 * 2 + 1:   # the third episode: seed 0's replicate 2
+                raise RuntimeError("boom")
+            return self.inner.predict(obs, state, episode_start, deterministic)
+
+    seeds = list(VALID_SEEDS[:2])
+    with pytest.raises(EvaluationError, match=rf"seed {seeds[0]}, replicate 2") as e:
+        evaluate(lambda c: _Bad(c), "tissue_env/TherapyResistance-v0", seeds, overrides={"horizon": 5}, replicates=3)
+    assert len(e.value.records) == 2 and e.value.seed == seeds[0]
+    assert e.value.pending == [(seeds[0], 2), (seeds[1], 0), (seeds[1], 1), (seeds[1], 2)]
+
+
 def test_variance_components_recover_known_spreads():
     from studies.benchmark.replicates import components, counts
 

@@ -123,6 +123,38 @@ def test_a_zero_init_run_starts_at_the_reference_exactly(tmp_path, monkeypatch):
         zero_correction(object())
 
 
+def test_the_checkpoint_choice_on_replicates_scores_every_patient_r_times(tmp_path, monkeypatch):
+    """``rescore_replicates`` R: each rescored point is played R times per validation patient (replicates 0..R-1,
+    the same luck for every point), the zero-init start scores the reference's own R-replicate mean bit for bit,
+    and a finished run chosen on another R is not read back as finished."""
+    from studies.benchmark import residual
+    from tissue_env.training import zoo
+    from tissue_env.training.zoo_run import _finished
+
+    monkeypatch.setattr(zoo, "CURVE_SEEDS", 2)
+    hyper = dict(residual.hyper(), n_steps=32, batch_size=64, n_epochs=1)
+    cfg = {"task": "toxicity", "algo": "PPO-norm", "label": residual.LABEL, "timesteps": 128, "every": 128,
+           "rescore": 2, "rescore_seeds": 3, "rescore_replicates": 2, "hyper": hyper, "scale": 1.0,
+           "out": str(tmp_path / "m"), "state": str(tmp_path / "s"), "zero_init": True}
+    residual.train_one(cfg, 0)
+    d = tmp_path / "m" / "toxicity" / f"{residual.LABEL}_s0"
+    meta = json.loads((d / "final.json").read_text())
+    sel = meta["selected"]
+    assert sel["rescore_replicates"] == 2 and "2 noise replicates" in sel["rule"]
+    assert all(e["replicates"] == 2 and sum(e["outcomes"].values()) == 6 for e in sel["rescored"])
+    ref = bench.evaluate(lambda c: reference_policy(TOX, c), TOX, list(bench.VALID_SEEDS[:3]), replicates=2)
+    at0 = next(e for e in sel["rescored"] if e["steps"] == 0)
+    assert at0["mean"] == pytest.approx(np.mean([r["return"] for r in ref]), rel=1e-12)
+    one = bench.evaluate(lambda c: reference_policy(TOX, c), TOX, list(bench.VALID_SEEDS[:3]))
+    assert at0["mean"] != pytest.approx(np.mean([r["return"] for r in one]), rel=1e-12)   # not one episode each
+    spec = zoo._run_spec(cfg, 0)
+    spec["want"]["residual"] = meta["residual"]
+    assert _finished(d, cfg, 0, spec["want"], spec["norm"]) is not None
+    assert _finished(d, dict(cfg, rescore_replicates=1), 0, spec["want"], spec["norm"]) is None
+    assert _finished(d, {k: v for k, v in cfg.items() if k != "rescore_replicates"}, 0, spec["want"],
+                     spec["norm"]) is None
+
+
 def test_a_folder_without_a_residual_entry_is_refused_naming_the_file(tmp_path):
     (tmp_path / "final.zip").write_bytes(b"PK")
     (tmp_path / "final.json").write_text(json.dumps({"algo": "PPO"}))
@@ -146,3 +178,27 @@ def test_the_leaderboard_shows_the_residual_card_only_once_it_is_measured(tmp_pa
     text = "\n".join(leaderboard.report_residual(tmp_path))
     assert "| hidden | +1.0 [0.2, 1.8] **beats** |" in text and "| hidden | 0.45 |" in text
     assert "--test 100" in text
+
+
+def _fake_train(config, seed):
+    return {"rescore_replicates": config.get("rescore_replicates"), "zero_init": config.get("zero_init")}
+
+
+def test_a_residual_training_record_counts_only_for_the_same_run(tmp_path):
+    """The study's training sweep reads a finished record back only when the run is the same: one trained
+    without --zero-init or on another --rescore-replicates is trained again (its record set aside)."""
+    from studies.benchmark import residual
+    from tissue_env.sweep import ResultFileWarning, run_sweep
+
+    plain = residual.parse_args(["--tasks", "toxicity", "--seeds", "0"])
+    new = residual.parse_args(["--tasks", "toxicity", "--seeds", "0", "--zero-init", "--rescore-replicates", "4"])
+    first = run_sweep(residual.train_runs(plain), _fake_train, tmp_path, match=residual.TRAIN_MATCH)
+    again = run_sweep(residual.train_runs(plain), _fake_train, tmp_path, match=residual.TRAIN_MATCH)
+    assert first == again
+    with pytest.warns(ResultFileWarning, match="rescore_replicates"):
+        got = run_sweep(residual.train_runs(new), _fake_train, tmp_path, match=residual.TRAIN_MATCH)
+    (key,) = got
+    assert got[key]["result"] == {"rescore_replicates": 4, "zero_init": True}
+    assert (tmp_path / f"{key}.json.bad-0").exists()
+    with pytest.raises(SystemExit):
+        residual.parse_args(["--rescore-replicates", "0"])

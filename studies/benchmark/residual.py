@@ -4,7 +4,8 @@ agents, then scored on the test patients beside the reference, the best
 constant and the planner's ceiling.
 
     python -m studies.benchmark.residual [--tasks hidden,toxicity] [--seeds 0,1,2] [--steps 150000]
-        [--scale 1.0] [--workers 2] [--test 100] [--zero-init] [--tag TEXT] [--out results]
+        [--scale 1.0] [--workers 2] [--test 100] [--zero-init] [--rescore-replicates R] [--tag TEXT]
+        [--out results]
         [--models models/residual] [--state runs/residual]
 
 Training (one sweep run per (task, seed), resumable from its last
@@ -16,8 +17,9 @@ validation patients, reference fidelity) every ``--every`` steps *and before
 the first update* (the untrained correction is ~0.01 in dose: the reference
 nudged; with ``--zero-init`` exactly 0, ``agents.residual.zero_correction``:
 the reference itself), the curve's 5 best points scored again on all 100
-validation patients and the best mean there kept as ``final.zip`` (the long
-runs' rule).  So the choice can keep the reference (nudged, without
+validation patients (``--rescore-replicates R``: each R times, noise
+replicates 0 to R-1, so the choice rides less on one draw of luck) and the
+best mean there kept as ``final.zip`` (the long runs' rule).  So the choice can keep the reference (nudged, without
 ``--zero-init``) where nothing better is found on validation patients; no test
 patient is used.  Models: ``<models>/<task>/PPO-norm-residual_s<seed>/`` (default
 ``models/residual``), unfinished state in ``runs/residual``.
@@ -52,6 +54,9 @@ LOG_STD = -1.5          # the correction's starting noise: std 0.22 in dose unit
 EVERY = 25_000
 CEILING = Path("results") / "ceiling_z1.645.json"
 LEADERBOARD = Path("runs") / "leaderboard"   # the leaderboard's runs: the baselines' and agents' test records
+# a training record counts only for the same run: another budget, start or choice (a config key absent in both
+# counts as equal) is trained again, and a test record only for the same model (its fingerprint)
+TRAIN_MATCH = ("timesteps", "every", "scale", "hyper", "out", "zero_init", "rescore_replicates")
 
 
 def hyper():
@@ -70,6 +75,8 @@ def train_runs(args):
     :returns: the list of :class:`tissue_env.sweep.Run`.
     """
     extra = {"zero_init": True} if args.zero_init else {}   # absent by default: the runs before it keep their keys
+    if args.rescore_replicates > 1:
+        extra["rescore_replicates"] = args.rescore_replicates
     return [Run(f"{t}-{LABEL}-s{s}", {"task": t, "algo": "PPO-norm", "label": LABEL, "timesteps": args.steps,
                                       "every": args.every, "rescore": 5, "hyper": hyper(), "scale": args.scale,
                                       "out": str(args.models), "state": str(args.state), **extra}, s)
@@ -152,6 +159,9 @@ def parse_args(argv=None):
     ap.add_argument("--zero-init", action="store_true",
                     help="start the correction's action layer at zero (agents.residual.zero_correction), so that "
                          "the curve's first point is the reference exactly, not the reference nudged by ~0.01")
+    ap.add_argument("--rescore-replicates", type=int, default=1,
+                    help="noise replicates per validation patient when the curve's best points are scored again "
+                         "(tissue_env.evaluation.run_episode's replicate): 1, each patient's own episode")
     ap.add_argument("--models", default="models/residual", help="the models' folder (apart from the zoo's: "
                     "the leaderboard's rows are the zoo's agents)")
     ap.add_argument("--state", default="runs/residual", help="the unfinished runs' folder")
@@ -164,6 +174,8 @@ def parse_args(argv=None):
         ap.error(f"--scale = {args.scale} is invalid; allowed: a real number in (0, 1]")
     if not 0 <= args.test <= len(TEST_SEEDS):
         ap.error(f"--test = {args.test} is invalid; allowed: 0..{len(TEST_SEEDS)} (test patients)")
+    if not 1 <= args.rescore_replicates <= 100:
+        ap.error(f"--rescore-replicates = {args.rescore_replicates} is invalid; allowed: an integer in [1, 100]")
     if args.workers < 1:
         ap.error(f"--workers = {args.workers} is invalid; allowed: an integer >= 1")
     if args.tag and not all(c.isalnum() or c in "-." for c in args.tag):
@@ -188,7 +200,8 @@ def _ceiling(task):
 def score_one(config, seed):
     """One sweep run of the test card: a residual model on the test patients -> ``{"records"}``.
 
-    :param config: ``{"model", "task", "seeds"}``.
+    :param config: ``{"model", "task", "seeds", "model_sha"}`` (the fingerprint: a retrained model's record is
+        not reused).
     :param seed: unused.
     :returns: the records.
     """
@@ -212,10 +225,13 @@ def test_card(args, results):
 
     seeds = list(TEST_SEEDS[: args.test])
     family = json.loads(Path("results/family_choice.json").read_text())["chosen"]
+    from studies.benchmark.leaderboard import model_sha
+
     todo = [Run(f"{r.config['task']}-{Path(results[r.key]['result']['model']).name}-test{args.test}",
-                {"model": results[r.key]["result"]["model"], "task": r.config["task"], "seeds": seeds})
+                {"model": results[r.key]["result"]["model"], "task": r.config["task"], "seeds": seeds,
+                 "model_sha": model_sha(results[r.key]["result"]["model"])})
             for r in train_runs(args)]
-    got = run_sweep(todo, score_one, args.state / "test", workers=args.workers, desc="test")
+    got = run_sweep(todo, score_one, args.state / "test", workers=args.workers, desc="test", match=("model_sha",))
     rows, head, dump = [], [], {}
     for t in args.tasks:
         mine = [r for r in todo if r.config["task"] == t]
@@ -259,7 +275,8 @@ def _beats(d):
 def run_study(args):
     c0 = time.time()
     todo = train_runs(args)
-    res = run_sweep(todo, train_one, args.state / "records", workers=args.workers, desc="residual")
+    res = run_sweep(todo, train_one, args.state / "records", workers=args.workers, desc="residual",
+                    match=TRAIN_MATCH)
     failed = [k for k, r in res.items() if not r["ok"]]
     if failed:
         raise RuntimeError(f"runs {failed} failed: {[res[k].get('error', '')[-200:] for k in failed]}; rerun to "
@@ -282,7 +299,9 @@ def run_study(args):
         f"steps and before the first update (step 0: the reference itself, "
         + ("exactly: the correction's action layer started at zero, --zero-init" if args.zero_init else
            "up to the untrained network's ~0.01 output")
-        + f"); the curve's 5 best points on all 100 validation patients, the best kept. This call "
+        + "); the curve's 5 best points on all 100 validation patients"
+        + (f" x {args.rescore_replicates} noise replicates" if args.rescore_replicates > 1 else "")
+        + f", the best kept. This call "
         f"{time.time() - c0:.0f} s.")
     lines += report.table(["task", "seed", "env steps", "wall min", "curve at step 0 (30 valid)",
                            "step 0 on 100 valid", "chosen steps", "chosen on 100 valid"], rows)

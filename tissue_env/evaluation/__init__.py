@@ -30,7 +30,9 @@ from .episodes import (  # noqa: F401  (_make_env, _record: used by tests and ag
     NormalizedObservations,
     _agent,
     _describe,
+    _episode,
     _failed,
+    _job_name,
     _keep,
     _make_env,
     _record,
@@ -46,15 +48,17 @@ __all__ = ["SPLITS", "TRAIN_SEEDS", "VALID_SEEDS", "TEST_SEEDS", "OUTCOMES", "No
 
 
 def _serial(task, overrides, factory, seeds):
-    """:func:`evaluate` in this process, one episode after another."""
+    """:func:`evaluate` in this process, one episode after another (``seeds``: seeds, or (seed, replicate)
+    pairs)."""
     env = _make_env(task, overrides)
     agent = _agent(factory, env.config)
     out = [None] * len(seeds)
-    for i, s in enumerate(seeds):
+    for i, job in enumerate(seeds):
+        s, r = _episode(job)
         try:
-            out[i] = run_episode(env, agent, s)
+            out[i] = run_episode(env, agent, s, replicate=r)
         except Exception as e:
-            raise _failed(f"the episode of seed {s} failed: {_describe(e)}", seeds, out, seed=s) from e
+            raise _failed(f"the episode of {_job_name(job)} failed: {_describe(e)}", seeds, out, seed=s) from e
         except BaseException as e:   # Ctrl-C (or sys.exit) in this process: the caller's, kept as it is
             _keep(e, seeds, out)
             raise
@@ -62,23 +66,27 @@ def _serial(task, overrides, factory, seeds):
 
 
 
-def evaluate(agent, task, seeds=TEST_SEEDS, overrides=None, workers=1, chunk=None, n_envs=None):
+def evaluate(agent, task, seeds=TEST_SEEDS, overrides=None, workers=1, chunk=None, n_envs=None, replicates=1):
     """Run ``agent`` (anything with SB3's ``predict``, or a factory
     ``agent(config)`` that builds one) on ``task`` (a registered id or a
     TherapyConfig) for every seed; returns the records (:func:`run_episode`)
     in seed order.  ``n_envs``: through the native vector env,
     :func:`evaluate_vector` (batched predict; ``workers`` lanes).  Otherwise
     ``workers > 1`` spreads the seeds over forked processes (where fork
-    exists; the agent is inherited, so a lambda will do).
+    exists; the agent is inherited, so a lambda will do).  ``replicates``
+    R > 1: every seed's patient R times, replicates 0 to R-1 of
+    :func:`run_episode` (the same luck for every agent), the records
+    seed-major (R per seed, replicate 0 first).
 
     Faults: the first episode that fails (an exception in the env or the
     agent; a worker that dies, e.g. SIGKILL by the OOM killer, ``sys.exit``
     or a ``KeyboardInterrupt`` raised in a worker) raises
     :class:`EvaluationError` naming its seed, with the episodes that had
     finished (``.records``) and the seeds still to run (``.pending``);
-    the other workers are stopped (and workers end with the evaluating
-    process, even a SIGKILLed one).  A Ctrl-C of the caller raises
-    KeyboardInterrupt as it is, with the same ``.records`` and ``.pending``.
+    (with ``replicates`` > 1: the ``(seed, replicate)`` pairs); the other
+    workers are stopped (and workers end with the evaluating process, even a
+    SIGKILLed one).  A Ctrl-C of the caller raises KeyboardInterrupt as it
+    is, with the same ``.records`` and ``.pending``.
 
     :param agent: anything with SB3's ``predict``, or ``agent(config)`` that builds one.
     :param task: a registered id or a :class:`~tissue_env.envs.TherapyConfig`.
@@ -87,11 +95,22 @@ def evaluate(agent, task, seeds=TEST_SEEDS, overrides=None, workers=1, chunk=Non
     :param workers: forked worker processes (1: this process), or with ``n_envs`` the vector env's lanes.
     :param chunk: seeds handed to a worker at a time (default: a quarter of its share).
     :param n_envs: None, or the episodes in flight at once in the native vector env.
-    :returns: the records (:func:`run_episode`), in seed order.
+    :param replicates: the noise replicates per seed (an integer >= 1; 1: the seed's own episode; more than one
+        is not taken with ``n_envs``: a vector env's lanes cannot be copied mid-episode).
+    :returns: the records (:func:`run_episode`), in seed order (a replicate's with ``replicate``).
     :raises EvaluationError: at the first episode that fails.
+    :raises ValueError: for ``replicates`` not an integer >= 1, or > 1 with ``n_envs`` (before any episode).
     """
+    from .._checks import integer, invalid
+
     factory = agent
     seeds = list(seeds)
+    replicates = integer("replicates", replicates, 1)
+    if replicates > 1:
+        if n_envs is not None:
+            raise invalid("n_envs", n_envs, "None with replicates > 1 (a vector env's lanes cannot be copied "
+                          "mid-episode)")
+        seeds = [(int(s), r) for s in seeds for r in range(replicates)]
     if n_envs is not None:
         return evaluate_vector(factory, task, seeds, overrides, n_envs=n_envs,
                                workers=None if workers <= 1 else workers)

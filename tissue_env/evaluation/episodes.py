@@ -132,6 +132,17 @@ def run_episode(env, agent, seed, replicate=0):
     return rec
 
 
+def _episode(job):
+    """An evaluation's job as ``(seed, replicate)``: a seed alone is its own episode (replicate 0)."""
+    return job if isinstance(job, tuple) else (job, 0)
+
+
+def _job_name(job):
+    """An evaluation's job in words: ``seed 5``, or ``seed 5, replicate 2``."""
+    s, r = _episode(job)
+    return f"seed {s}" + (f", replicate {r}" if isinstance(job, tuple) else "")
+
+
 def _agent(agent_or_factory, config):
     """An agent (anything with ``predict``) as given, or built by ``factory(config)``."""
     return agent_or_factory if hasattr(agent_or_factory, "predict") else agent_or_factory(config)

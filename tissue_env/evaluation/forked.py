@@ -7,7 +7,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 
-from .episodes import EvaluationError, _agent, _describe, _failed, _keep, _make_env
+from .episodes import EvaluationError, _agent, _describe, _episode, _failed, _job_name, _keep, _make_env
 
 _JOB = None  # (env, factory) of the evaluation in flight: forked workers inherit it unpickled
 STOP_GRACE = 2.0   # seconds a stopped worker gets to exit after SIGTERM before SIGKILL
@@ -22,8 +22,9 @@ def _die_with_parent(parent_pid):
 
 
 def _child(conn, parent_pid):
-    """A forked worker: run the chunks of (index, seed) the parent sends, reporting each episode's start and
-    record; an exception (any: KeyboardInterrupt and SystemExit too) is reported and ends the worker."""
+    """A forked worker: run the chunks of (index, seed or (seed, replicate)) the parent sends, reporting each
+    episode's start and record; an exception (any: KeyboardInterrupt and SystemExit too) is reported and ends
+    the worker."""
     from . import run_episode  # looked up on the package: what a caller patches there reaches the workers
 
     _die_with_parent(parent_pid)
@@ -35,9 +36,10 @@ def _child(conn, parent_pid):
             work = conn.recv()
             if work is None:
                 break
-            for i, s in work:
+            for i, job in work:
                 conn.send(("start", i))
-                rec = run_episode(env, agent, s)
+                s, r = _episode(job)
+                rec = run_episode(env, agent, s, replicate=r)
                 conn.send(("done", i, rec))
             i = None
             conn.send(("idle",))
@@ -157,9 +159,10 @@ class _Pool:
     def fail(self, w, what):
         """The :class:`~tissue_env.evaluation.EvaluationError` of worker ``w``, naming the seed it was running."""
         i = self.running[w]
-        s = self.seeds[i] if i is not None else None
-        where = f"the episode of seed {s}" if s is not None else "a worker between episodes"
-        return _failed(f"{where} failed in worker pid {self.procs[w].pid}: {what}", self.seeds, self.out, seed=s)
+        job = self.seeds[i] if i is not None else None
+        where = f"the episode of {_job_name(job)}" if job is not None else "a worker between episodes"
+        return _failed(f"{where} failed in worker pid {self.procs[w].pid}: {what}", self.seeds, self.out,
+                       seed=_episode(job)[0] if job is not None else None)
 
     def handle(self, w, msg):
         """One message of worker ``w``: an episode's start or record, its error, or that it is idle (it gets the

@@ -178,7 +178,7 @@ def train_one(config, seed):
     checkpoints are removed, so a kill at any point leaves a run that resumes or is finished.
 
     :param config: the sweep run's config (task, algo, timesteps, out; label, hyper, min_steps, every,
-        rescore, fidelity, n0 (a lesion size's id, ``tissue_env.envs.size_id``) optional).
+        rescore, rescore_replicates, fidelity, n0 (a lesion size's id, ``tissue_env.envs.size_id``) optional).
     :param seed: the training seed.
     :returns: the sweep result (algorithm, task, seed, env steps, wall time, curve, the model's folder).
     """
@@ -306,10 +306,14 @@ def _select(run, config):
     if config.get("rescore"):
         k = int(config["rescore"])
         seeds = list(VALID_SEEDS[:int(config.get("rescore_seeds", len(VALID_SEEDS)))])
-        stem, steps, scored = rescore(run, k, seeds)
+        reps = int(config.get("rescore_replicates", 1))
+        stem, steps, scored = rescore(run, k, seeds, replicates=reps)
+        on = f"{len(seeds)} validation seeds" + (f" x {reps} noise replicates" if reps > 1 else "")
         selected = {"steps": steps, "rule": f"the curve's {k} best points (on {len(run.seeds)} validation "
-                    f"seeds) scored again on {len(seeds)} validation seeds; the best mean there",
+                    f"seeds) scored again on {on}; the best mean there",
                     "rescore_seeds": [seeds[0], seeds[-1]], "rescored": scored}
+        if reps > 1:
+            selected["rescore_replicates"] = reps
     return selected, stem
 
 

@@ -9,6 +9,8 @@ import math
 import shutil
 import time
 
+import numpy as np
+
 from tissue_env.evaluation import evaluate, t_interval
 
 
@@ -237,14 +239,24 @@ class ZooRun:
                 old.unlink(missing_ok=True)
 
 
-def rescore(run, k, seeds):
+def rescore(run, k, seeds, replicates=1):
     """The second stage of a long run's checkpoint choice: the ``k`` curve points with the best means on the
     curve's validation seeds, each scored again on ``seeds`` (all the validation patients); the best mean there
     is chosen (ties: the earlier point).  A failure that ends one episode in 50 (toxicity's limit, ~-140 in one
     step) is seen by 30 patients less often than not; 100 see it in ~87 % of cases, and it shows in the mean.
-    Returns the chosen checkpoint's stem and steps, and every scored entry (``steps``, ``curve_mean``, ``mean``,
-    ``lo``, ``hi``, ``outcomes``).  A point whose checkpoint was not kept (a run resumed from before points
-    kept theirs) is scored from ``best.zip`` if it is the curve's best, else left out."""
+    With ``replicates`` R > 1 every patient is played R times (noise replicates 0 to R-1 of
+    :func:`tissue_env.evaluation.run_episode`, the same luck for every point), so the choice rides less on one
+    draw of each patient's births and deaths; the interval is then over the patients' means.
+    A point whose checkpoint was not kept (a run resumed from before points kept theirs) is scored from
+    ``best.zip`` if it is the curve's best, else left out.
+
+    :param run: the :class:`ZooRun` (its curve and checkpoints).
+    :param k: how many of the curve's best points are scored again.
+    :param seeds: the validation patients they are scored on.
+    :param replicates: the noise replicates per patient (1: each patient's own episode).
+    :returns: the chosen checkpoint's stem and steps, and every scored entry (``steps``, ``curve_mean``,
+        ``mean``, ``lo``, ``hi``, ``outcomes``; ``replicates`` where R > 1).
+    """
     from collections import Counter
 
     best = max(run.curve, key=lambda c: c["mean"])
@@ -255,10 +267,14 @@ def rescore(run, k, seeds):
             if c is not best or not (run.ckpt / "best.zip").exists():
                 continue
             stem = "best"
-        recs = evaluate(run.load(stem), run.env_id, seeds)
-        iv = t_interval([r["return"] for r in recs])
-        scored.append({"steps": c["steps"], "stem": stem, "curve_mean": c["mean"], "mean": iv.mean, "lo": iv.lo,
-                       "hi": iv.hi, "outcomes": dict(Counter(r["outcome"] for r in recs))})
+        recs = evaluate(run.load(stem), run.env_id, seeds, replicates=replicates)
+        per_patient = np.mean(np.reshape([r["return"] for r in recs], (len(seeds), replicates)), axis=1)
+        iv = t_interval(per_patient)
+        entry = {"steps": c["steps"], "stem": stem, "curve_mean": c["mean"], "mean": iv.mean, "lo": iv.lo,
+                 "hi": iv.hi, "outcomes": dict(Counter(r["outcome"] for r in recs))}
+        if replicates > 1:
+            entry["replicates"] = replicates
+        scored.append(entry)
     pick = max(scored, key=lambda e: (e["mean"], -e["steps"]))
     return pick["stem"], pick["steps"], [{k: v for k, v in e.items() if k != "stem"} for e in scored]
 
@@ -268,7 +284,8 @@ def _finished(out, config, seed, want, norm):
     budget, minimum, fidelity, hyper-parameters, protocol), its ``final.zip`` a whole zip; else None.
 
     :param out: the run's folder.
-    :param config: the sweep run's config (``rescore``: the finished run must have been rescored).
+    :param config: the sweep run's config (``rescore``: the finished run must have been rescored, on
+        ``rescore_replicates`` replicates per patient).
     :param seed: the training seed.
     :param want: the ``final.json`` entries that must match.
     :param norm: whether the run trains behind VecNormalize (its ``final.json`` then holds ``obs_norm``).
@@ -286,8 +303,9 @@ def _finished(out, config, seed, want, norm):
         return None
     if not isinstance(meta, dict) or any(meta.get(k) != v for k, v in want.items()):
         return None
-    if not _curve_ok(meta.get("curve")) or not meta["curve"] or (config.get("rescore") and not (
-            meta.get("selected") or {}).get("rescored")):
+    sel = meta.get("selected") if isinstance(meta.get("selected"), dict) else {}
+    if not _curve_ok(meta.get("curve")) or not meta["curve"] or (config.get("rescore") and (
+            not sel.get("rescored") or sel.get("rescore_replicates", 1) != config.get("rescore_replicates", 1))):
         return None
     try:
         _check_zip(out / "final.zip")
