@@ -34,7 +34,8 @@ def test_the_choice_reads_stored_scores_evaluates_the_rest_and_takes_the_higher_
     _model(zoo, "toxicity", "PPO-norm-long_s1", "PPO-norm-long", b"b", {"steps": 50})        # no rescoring
     _model(zoo, "toxicity", "SAC-long_s0", "SAC-long", b"c", _rescored(10, 0.0))            # not the family
     _model(zoo, "toxicity", "PPO-norm_s0", "PPO-norm", b"d", _rescored(10, 0.0))            # stated budget
-    _model(res, "toxicity", "PPO-norm-residual_s0", "PPO-norm-residual", b"e", _rescored(0, -2.5))
+    _model(res, "toxicity", "PPO-norm-residual_s0", "PPO-norm-residual", b"e",
+           dict(_rescored(0, -2.5), rescore_replicates=4))
     _model(res, "toxicity", "PPO-norm-residual_s1", "PPO-norm-residual", b"f", _rescored(0, -9.0, (1, 2)))
     (tmp_path / "family.json").write_text(json.dumps({"chosen": {"toxicity": "PPO-norm"}}))
     calls = []
@@ -55,7 +56,8 @@ def test_the_choice_reads_stored_scores_evaluates_the_rest_and_takes_the_higher_
     assert set(sc) == {"PPO-norm-long", "PPO-norm-residual"}
     assert sc["PPO-norm-long"]["per_seed"] == [-4.0, -2.0] and sc["PPO-norm-long"]["mean"] == pytest.approx(-3.0)
     assert sc["PPO-norm-residual"]["per_seed"] == [-2.5, -3.0]
-    assert sc["PPO-norm-residual"]["source"] == ["final.json", "evaluated"]
+    assert sc["PPO-norm-residual"]["source"] == ["final.json (4 replicates)", "evaluated"]
+    assert sc["PPO-norm-long"]["source"] == ["final.json", "evaluated"]
     assert js["chosen"] == {"toxicity": "PPO-norm-residual"}
     assert json.loads((tmp_path / "protocol_choice.json").read_text())["chosen"] == js["chosen"]
     assert "**chosen**" in (tmp_path / "protocol_choice.md").read_text()

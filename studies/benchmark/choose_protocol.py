@@ -13,7 +13,8 @@ training seeds of those 100-patient means, and the higher one is the task's
 protocol agent (a tie keeps the long runs).  Where a model's ``final.json`` already holds that number (the
 second stage of its checkpoint choice scored the kept checkpoint on the same
 100 patients: ``selected.rescored``, the entry at ``selected.steps``) it is
-read; the others are evaluated here, one episode at a time as that stage
+read (a model chosen on noise replicates, ``selected.rescore_replicates``:
+the mean over them, which the source column names); the others are evaluated here, one episode at a time as that stage
 does (a policy network's batched ``predict`` rounds differently: the toxicity
 long run s3 scores -3.0025 batched four at a time against -3.0340 one at a
 time on the same 100 patients), in ``tissue_env.sweep`` runs in
@@ -56,6 +57,18 @@ def stored_score(folder, seeds):
         return None
     hit = [e for e in sel.get("rescored") or [] if isinstance(e, dict) and e.get("steps") == sel.get("steps")]
     return float(hit[0]["mean"]) if hit else None
+
+
+def stored_source(folder):
+    """How a stored score was measured, for the table's source column: ``final.json``, or with the noise
+    replicates its choice played per patient, ``final.json (R replicates)``.
+
+    :param folder: a trained model's folder whose score was read by :func:`stored_score`.
+    :returns: the label.
+    """
+    sel = json.loads((Path(folder) / "final.json").read_text())["selected"]
+    reps = sel.get("rescore_replicates", 1)
+    return "final.json" + (f" ({reps} replicates)" if isinstance(reps, int) and reps > 1 else "")
 
 
 def candidates(task, family, zoo, residual):
@@ -137,13 +150,12 @@ def main(argv=None):
         best, means = choose(per)
         if best is None:
             continue
-        src = {lab: ["final.json" if d in stored else "evaluated" for d in dirs] for lab, dirs in by.items()}
+        src = {lab: [stored_source(d) if d in stored else "evaluated" for d in dirs] for lab, dirs in by.items()}
         js["chosen"][t] = best
         js["scores"][t] = {lab: {"mean": means[lab], "per_seed": per[lab], "source": src[lab]} for lab in by}
         for lab in sorted(by, key=lambda k: -means[k]):
             rows.append([t, lab, len(by[lab]), f"{means[lab]:.2f}", " ".join(f"{x:.2f}" for x in per[lab]),
-                         ", ".join(f"{src[lab].count(k)} {k}" for k in ("final.json", "evaluated")
-                                   if src[lab].count(k)),
+                         ", ".join(f"{src[lab].count(k)} {k}" for k in dict.fromkeys(src[lab])),
                          "**chosen**" if lab == best else ""])
     out = Path(args.out)
     write_json(out / "protocol_choice.json", js, indent=1)
@@ -153,7 +165,9 @@ def main(argv=None):
         f"agents ({args.residual}). Each training seed's kept model on all {len(seeds)} validation patients "
         f"(VALID_SEEDS {seeds[0]}..{seeds[-1]}), reference fidelity, deterministic actions; the candidate's "
         "score is the mean over its seeds. Source: the kept checkpoint's score as its final.json records it (the "
-        "second stage of its checkpoint choice, same patients), or evaluated here. No test patient is used.")
+        "second stage of its checkpoint choice, same patients; a choice made on noise replicates says how many, and "
+        "its score is the mean over them: the same expectation, less luck), or evaluated here. No test patient is "
+        "used.")
     lines += report.table(["task", "agent", "training seeds", "validation mean", "per seed", "source", ""], rows)
     lines += ["", "Chosen: " + ", ".join(f"{t}: {a}" for t, a in js["chosen"].items())]
     report.write(out / "protocol_choice.md", lines, echo=True)

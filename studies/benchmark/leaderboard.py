@@ -414,7 +414,9 @@ def checkpoint_choice(model_dirs):
         n = sel["rescore_seeds"][1] - sel["rescore_seeds"][0] + 1
         body.append([Path(d).name, f"{curve_best['steps'] // 1000}k ({curve_best['mean']:.2f})",
                      cell(first) if first else "-", cell(pick),
-                     f"{len(scored)} points on {n} validation seeds"])
+                     f"{len(scored)} points on {n} validation seeds"
+                     + (f" x {sel['rescore_replicates']} replicates" if sel.get("rescore_replicates", 1) > 1
+                        else "")])
     if not body:
         return []
     return (["", "Checkpoint choice of the long runs (validation patients only; final.json's `selected`): the "
