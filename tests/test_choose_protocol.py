@@ -119,3 +119,42 @@ def test_the_leaderboard_scores_a_residual_agent_as_the_residual_study_does():
     got = evaluate_one(cfg, 0)["records"]
     want = evaluate(load_residual(cfg["model"]), "tissue_env/TherapyToxicity-v0", [VALID_SEEDS[0]])
     assert [r["return"] for r in got] == [r["return"] for r in want]
+
+
+def test_the_choice_on_fresh_replicates_evaluates_every_model_on_them(tmp_path, monkeypatch):
+    """With --replicates R --first-replicate F no stored score is read (it rode the luck its checkpoint was
+    chosen on): every candidate's model is evaluated on replicates F..F+R-1 of the validation patients, and the
+    table and JSON say which."""
+    zoo, res = tmp_path / "zoo", tmp_path / "res"
+    _model(zoo, "toxicity", "PPO-norm-long_s0", "PPO-norm-long", b"a", _rescored(100, 5.0))
+    _model(res, "toxicity", "PPO-norm-residual_s0", "PPO-norm-residual", b"e",
+           dict(_rescored(0, -2.5), rescore_replicates=4))
+    (tmp_path / "family.json").write_text(json.dumps({"chosen": {"toxicity": "PPO-norm"}}))
+    calls = []
+
+    def fake(config, seed):
+        calls.append((config["agent"], config["replicates"], config["first_replicate"], config["n_envs"]))
+        value = {"PPO-norm-long_s0": -4.0, "PPO-norm-residual_s0": -3.0}[config["agent"]]
+        return {"records": [{"return": value}] * (2 * int(config["test"])), "seconds": 0.0}
+
+    monkeypatch.setattr(choose_protocol, "evaluate_one", fake)
+    argv = ["--models", str(zoo), "--residual", str(res), "--family-choice", str(tmp_path / "family.json"),
+            "--tasks", "toxicity", "--out", str(tmp_path), "--runs", str(tmp_path / "runs"), "--workers", "1",
+            "--replicates", "2", "--first-replicate", "4"]
+    js = choose_protocol.main(argv)
+    assert sorted(calls) == [("PPO-norm-long_s0", 2, 4, None), ("PPO-norm-residual_s0", 2, 4, None)]
+    assert js["chosen"] == {"toxicity": "PPO-norm-residual"} and js["replicates"] == [4, 5]
+    assert js["scores"]["toxicity"]["PPO-norm-long"]["source"] == ["evaluated (replicates 4-5)"]
+    assert "replicates 4-5 of every patient" in (tmp_path / "protocol_choice.md").read_text()
+    for bad in (["--replicates", "0"], ["--first-replicate", "-1"]):
+        with pytest.raises(SystemExit):
+            choose_protocol.parse_args(bad)
+
+
+def test_evaluate_one_plays_the_replicates_a_config_names():
+    from studies.benchmark.leaderboard import evaluate_one
+    from tissue_env.evaluation import VALID_SEEDS as V
+
+    recs = evaluate_one({"task": "toxicity", "agent": "reference", "test": 2, "split": "valid", "results": "results",
+                         "replicates": 2, "first_replicate": 3}, 0)["records"]
+    assert [(r["seed"], r["replicate"]) for r in recs] == [(V[0], 3), (V[0], 4), (V[1], 3), (V[1], 4)]

@@ -105,10 +105,15 @@ def test_evaluate_plays_each_seed_r_times_seed_major_on_the_serial_and_forked_pa
     assert got == want and [r.get("replicate", 0) for r in got] == [0, 1, 2, 0, 1, 2]
     assert evaluate(agent, task, seeds, overrides={"horizon": 12}, replicates=3, workers=2, chunk=1) == want
     assert evaluate(agent, task, seeds, overrides={"horizon": 12}, replicates=1) == [want[0], want[3]]
+    # replicates past those an earlier choice saw
+    assert evaluate(agent, task, seeds, overrides={"horizon": 12}, replicates=2, first_replicate=1) == [
+        want[1], want[2], want[4], want[5]]
 
 
 @pytest.mark.parametrize("kw, field", [({"replicates": 0}, "replicates"), ({"replicates": 2.0}, "replicates"),
-                                       ({"replicates": 2, "n_envs": 2}, "n_envs")])
+                                       ({"replicates": 2, "n_envs": 2}, "n_envs"),
+                                       ({"first_replicate": -1}, "first_replicate"),
+                                       ({"first_replicate": 1, "n_envs": 2}, "n_envs")])
 def test_evaluate_refuses_bad_replicates_before_any_episode(kw, field):
     from tissue_env.evaluation import evaluate
 

@@ -2,7 +2,7 @@
 residual agents, whichever does better on all the validation patients.
 
     python -m studies.benchmark.choose_protocol [--models models/zoo] [--residual models/residual]
-        [--family-choice results/family_choice.json] [--workers 2]
+        [--family-choice results/family_choice.json] [--replicates 1] [--first-replicate 0] [--workers 2]
 
 Candidates per task: ``<family>-long`` (models/zoo, the family chosen by
 ``studies.benchmark.choose_family``) and ``PPO-norm-residual``
@@ -14,7 +14,10 @@ protocol agent (a tie keeps the long runs).  Where a model's ``final.json`` alre
 second stage of its checkpoint choice scored the kept checkpoint on the same
 100 patients: ``selected.rescored``, the entry at ``selected.steps``) it is
 read (a model chosen on noise replicates, ``selected.rescore_replicates``:
-the mean over them, which the source column names); the others are evaluated here, one episode at a time as that stage
+the mean over them, which the source column names); the others are evaluated here,
+or with ``--replicates R --first-replicate F`` every model on noise replicates F..F+R-1 of
+every patient (luck past what the checkpoint choices saw: a stored score rode the luck its
+checkpoint was chosen for, which on resistance is worth ~8), one episode at a time as that stage
 does (a policy network's batched ``predict`` rounds differently: the toxicity
 long run s3 scores -3.0025 batched four at a time against -3.0340 one at a
 time on the same 100 patients), in ``tissue_env.sweep`` runs in
@@ -105,11 +108,22 @@ def parse_args(argv=None):
     ap.add_argument("--residual", default="models/residual", help="the residual agents' models")
     ap.add_argument("--family-choice", default="results/family_choice.json", help="the family chosen per task")
     ap.add_argument("--tasks", default=",".join(TASKS))
+    ap.add_argument("--replicates", type=int, default=1,
+                    help="noise replicates per validation patient (with --first-replicate F: replicates F..F+R-1); "
+                         "other than the default 1 and 0, every model is evaluated on them, no stored score read")
+    ap.add_argument("--first-replicate", type=int, default=0,
+                    help="the first replicate played: one past those the checkpoint choices saw gives luck no "
+                         "choice rode (the residual agents' saw 0-3, the long runs' 0)")
     args = cli.parse(ap, SCRIPT, argv)
     args.tasks = [t for t in args.tasks.split(",") if t]
     bad = [t for t in args.tasks if t not in TASKS]
     if bad:
         ap.error(f"--tasks: {bad} unknown; allowed: {list(TASKS)}")
+    if not 1 <= args.replicates <= 100:
+        ap.error(f"--replicates = {args.replicates} is invalid; allowed: an integer in [1, 100]")
+    if args.first_replicate < 0:
+        ap.error(f"--first-replicate = {args.first_replicate} is invalid; allowed: an integer >= 0")
+    args.fresh_luck = args.replicates > 1 or args.first_replicate > 0
     return args
 
 
@@ -130,13 +144,17 @@ def main(argv=None):
     for t, by in cands.items():
         for lab, dirs in by.items():
             for d in dirs:
-                s = stored_score(d, seeds)
+                s = None if args.fresh_luck else stored_score(d, seeds)
                 if s is not None:
                     stored[d] = s
                     continue
                 cfg = model_config(t, lab, d, lab == RESIDUAL, test=len(seeds), split="valid",
                                    n_envs=None)   # serial, as final.json's scores
-                todo.append(Run(f"{t}-{Path(d).name}-valid{len(seeds)}", cfg))
+                key = f"{t}-{Path(d).name}-valid{len(seeds)}"
+                if args.fresh_luck:
+                    cfg.update(replicates=args.replicates, first_replicate=args.first_replicate)
+                    key += f"-rep{args.first_replicate}-{args.first_replicate + args.replicates - 1}"
+                todo.append(Run(key, cfg))
     res = run_sweep(todo, evaluate_one, Path(args.runs), workers=args.workers, desc="validation",
                     match=("model_sha",), **backend_kwargs(args))
     evaluated = {r.config["model"]: float(np.mean([x["return"] for x in res[r.key]["result"]["records"]]))
@@ -145,12 +163,16 @@ def main(argv=None):
     if missing:
         raise SystemExit(f"validation runs {missing} failed; rerun to retry them")
     rows, js = [], {"command": args.command, "valid_seeds": [seeds[0], seeds[-1]], "scores": {}, "chosen": {}}
+    if args.fresh_luck:
+        js["replicates"] = [args.first_replicate, args.first_replicate + args.replicates - 1]
     for t, by in cands.items():
         per = {lab: [stored.get(d, evaluated.get(d)) for d in dirs] for lab, dirs in by.items()}
         best, means = choose(per)
         if best is None:
             continue
-        src = {lab: [stored_source(d) if d in stored else "evaluated" for d in dirs] for lab, dirs in by.items()}
+        here = "evaluated" + (f" (replicates {args.first_replicate}-{args.first_replicate + args.replicates - 1})"
+                              if args.fresh_luck else "")
+        src = {lab: [stored_source(d) if d in stored else here for d in dirs] for lab, dirs in by.items()}
         js["chosen"][t] = best
         js["scores"][t] = {lab: {"mean": means[lab], "per_seed": per[lab], "source": src[lab]} for lab in by}
         for lab in sorted(by, key=lambda k: -means[k]):
@@ -166,8 +188,11 @@ def main(argv=None):
         f"(VALID_SEEDS {seeds[0]}..{seeds[-1]}), reference fidelity, deterministic actions; the candidate's "
         "score is the mean over its seeds. Source: the kept checkpoint's score as its final.json records it (the "
         "second stage of its checkpoint choice, same patients; a choice made on noise replicates says how many, and "
-        "its score is the mean over them: the same expectation, less luck), or evaluated here. No test patient is "
-        "used.")
+        "its score is the mean over them: the same expectation, less luck), or evaluated here"
+        + (f" on noise replicates {args.first_replicate}-{args.first_replicate + args.replicates - 1} of every "
+           "patient (tissue_env.evaluation.run_episode's replicate; no stored score read: those rode the luck the "
+           "checkpoints were chosen on)" if args.fresh_luck else "")
+        + ". No test patient is used.")
     lines += report.table(["task", "agent", "training seeds", "validation mean", "per seed", "source", ""], rows)
     lines += ["", "Chosen: " + ", ".join(f"{t}: {a}" for t, a in js["chosen"].items())]
     report.write(out / "protocol_choice.md", lines, echo=True)

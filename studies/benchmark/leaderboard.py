@@ -149,20 +149,23 @@ def fresh_note(results, tasks):
 
 
 def evaluate_one(config, seed):
-    """One sweep run: an agent on a task's test seeds (``config["split"]``: another split's) -> its records."""
+    """One sweep run: an agent on a task's test seeds (``config["split"]``: another split's) -> its records
+    (``config["replicates"]`` R and ``config["first_replicate"]`` F where given: each patient's noise replicates F
+    to F+R-1, one episode at a time)."""
     from tissue_env.evaluation import SPLITS
 
     task, agent, n = config["task"], config["agent"], int(config["test"])
     seeds = list(SPLITS[config.get("split", "test")][:n])
     tid = task_id(task)
     c0 = time.perf_counter()
+    reps = {k: int(config[k]) for k in ("replicates", "first_replicate") if k in config}
     if "model" in config:
         model = load_trained(config, tid)
-        rec = evaluate(model, tid, seeds, n_envs=config.get("n_envs", 4), workers=1)
+        rec = evaluate(model, tid, seeds, n_envs=None if reps else config.get("n_envs", 4), workers=1, **reps)
     else:
         spec = scripted_agent(task, agent, config["results"])
         fac, over = spec
-        rec = evaluate(fac, tid, seeds, overrides=over)
+        rec = evaluate(fac, tid, seeds, overrides=over, **reps)
     return {"records": rec, "seconds": time.perf_counter() - c0}
 
 

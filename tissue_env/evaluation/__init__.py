@@ -66,7 +66,8 @@ def _serial(task, overrides, factory, seeds):
 
 
 
-def evaluate(agent, task, seeds=TEST_SEEDS, overrides=None, workers=1, chunk=None, n_envs=None, replicates=1):
+def evaluate(agent, task, seeds=TEST_SEEDS, overrides=None, workers=1, chunk=None, n_envs=None, replicates=1,
+             first_replicate=0):
     """Run ``agent`` (anything with SB3's ``predict``, or a factory
     ``agent(config)`` that builds one) on ``task`` (a registered id or a
     TherapyConfig) for every seed; returns the records (:func:`run_episode`)
@@ -76,7 +77,8 @@ def evaluate(agent, task, seeds=TEST_SEEDS, overrides=None, workers=1, chunk=Non
     exists; the agent is inherited, so a lambda will do).  ``replicates``
     R > 1: every seed's patient R times, replicates 0 to R-1 of
     :func:`run_episode` (the same luck for every agent), the records
-    seed-major (R per seed, replicate 0 first).
+    seed-major (R per seed, replicate 0 first); ``first_replicate`` F:
+    replicates F to F+R-1 instead (luck that an earlier choice did not see).
 
     Faults: the first episode that fails (an exception in the env or the
     agent; a worker that dies, e.g. SIGKILL by the OOM killer, ``sys.exit``
@@ -97,20 +99,23 @@ def evaluate(agent, task, seeds=TEST_SEEDS, overrides=None, workers=1, chunk=Non
     :param n_envs: None, or the episodes in flight at once in the native vector env.
     :param replicates: the noise replicates per seed (an integer >= 1; 1: the seed's own episode; more than one
         is not taken with ``n_envs``: a vector env's lanes cannot be copied mid-episode).
+    :param first_replicate: the first noise replicate played (an integer >= 0; 0: the seed's own episode first).
     :returns: the records (:func:`run_episode`), in seed order (a replicate's with ``replicate``).
     :raises EvaluationError: at the first episode that fails.
-    :raises ValueError: for ``replicates`` not an integer >= 1, or > 1 with ``n_envs`` (before any episode).
+    :raises ValueError: for ``replicates`` not an integer >= 1 or ``first_replicate`` not one >= 0, or either
+        with ``n_envs`` (before any episode).
     """
     from .._checks import integer, invalid
 
     factory = agent
     seeds = list(seeds)
     replicates = integer("replicates", replicates, 1)
-    if replicates > 1:
+    first = integer("first_replicate", first_replicate, 0)
+    if replicates > 1 or first > 0:
         if n_envs is not None:
-            raise invalid("n_envs", n_envs, "None with replicates > 1 (a vector env's lanes cannot be copied "
-                          "mid-episode)")
-        seeds = [(int(s), r) for s in seeds for r in range(replicates)]
+            raise invalid("n_envs", n_envs, "None with replicates > 1 or first_replicate > 0 (a vector env's lanes "
+                          "cannot be copied mid-episode)")
+        seeds = [(int(s), r) for s in seeds for r in range(first, first + replicates)]
     if n_envs is not None:
         return evaluate_vector(factory, task, seeds, overrides, n_envs=n_envs,
                                workers=None if workers <= 1 else workers)
