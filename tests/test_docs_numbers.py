@@ -145,8 +145,8 @@ FRESH_CLAIMS = [
     (BENCH, "hidden", f"PPO-norm-residual {MEAN3}", "the same agents score against the reference hidden {ref},"),
     (BENCH, "toxicity", f"PPO-norm-residual {MEAN3}", "toxicity {ref}, resistance"),
     (BENCH, "resistance", f"PPO-norm-residual {MEAN3}", "resistance {ref} and collateral"),
-    (BENCH, "collateral", f"PPO-norm-residual {MEAN3}", "and collateral {ref} (one collapse in {episodes} "
-     "episodes)"),
+    (BENCH, "collateral", f"PPO-norm-residual {MEAN3}", "and collateral {ref} (the reference bit for bit, "
+     "{n_collapse} collapses in {episodes} episodes)"),
     (BENCH, "toxicity", f"PPO-norm-long {MEAN5}", "the five seeds beat the best constant by {paired} and stay below "
      "the reference by {ref}, {n_toxicity} of {episodes} episodes ending on the toxicity limit."),
     (BENCH, "toxicity", f"PPO-norm-long {MEAN5}", "beats the best constant by {paired} and stays below the "
