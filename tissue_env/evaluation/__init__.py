@@ -56,7 +56,7 @@ def _serial(task, overrides, factory, seeds):
     for i, job in enumerate(seeds):
         s, r = _episode(job)
         try:
-            out[i] = run_episode(env, agent, s, replicate=r)
+            out[i] = run_episode(env, agent, s, replicate=r) if r else run_episode(env, agent, s)
         except Exception as e:
             raise _failed(f"the episode of {_job_name(job)} failed: {_describe(e)}", seeds, out, seed=s) from e
         except BaseException as e:   # Ctrl-C (or sys.exit) in this process: the caller's, kept as it is

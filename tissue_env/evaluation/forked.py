@@ -39,7 +39,7 @@ def _child(conn, parent_pid):
             for i, job in work:
                 conn.send(("start", i))
                 s, r = _episode(job)
-                rec = run_episode(env, agent, s, replicate=r)
+                rec = run_episode(env, agent, s, replicate=r) if r else run_episode(env, agent, s)
                 conn.send(("done", i, rec))
             i = None
             conn.send(("idle",))
