@@ -186,6 +186,11 @@ def test_the_study_runs_resumes_and_reports(tmp_path):
     agent = np.array(js["returns"][next(k for k in js["returns"] if k.endswith("seeds)"))])
     assert sm["minus_reference"][0] == pytest.approx(np.mean(agent.mean(axis=1) - np.array(ref).mean(axis=1)))
     assert sm["minus_reference_one"][0] == pytest.approx(np.mean(agent[:, 0] - np.array(ref)[:, 0]))
+    # how every episode ended: 2 patients x 2 replicates, the agent's over its seeds
+    assert sum(js["outcomes"]["reference"].values()) == 4
+    agent_name = next(k for k in js["returns"] if k.endswith("seeds)"))
+    assert sum(js["outcomes"][agent_name].values()) == 4 * len(js["agent_seeds"])
+    assert set(js["outcomes"]["reference"]) <= {"extinct", "progression", "horizon", "collapse"}
     # the leaderboard's section reads the test split's reports only
     from studies.benchmark import leaderboard
 
@@ -236,4 +241,14 @@ def test_the_docs_quote_the_replicate_figures_as_measured():
                 phrase = f"{m:+.2f} [{lo:.2f}, {hi:.2f}]"
                 assert phrase in page, (path.name, task, key, phrase)
             seen.add(task)
+            if path.name in ("replicates_test.json", "replicates_test_others.json"):   # the protocol's agents
+                oc = v["outcomes"]
+                agent = next(k for k in oc if k.endswith("seeds)"))
+                n_a, n_r = sum(oc[agent].values()), sum(oc["reference"].values())
+                fail = {"resistance": ("progressed", "progression"), "hidden": ("fixed", "fixed"),
+                        "collateral": ("collapsed", "collapse")}.get(task)
+                if fail:
+                    phrase = (f"{fail[0]} {oc[agent].get(fail[1], 0):,} of {n_a:,}; "
+                              f"{oc['reference'].get(fail[1], 0):,} of {n_r:,}")
+                    assert phrase in page, (path.name, task, "outcomes", phrase)
     assert seen == {"resistance", "toxicity", "collateral", "hidden"}

@@ -109,8 +109,8 @@ def parse_args(argv=None):
     ap.add_argument("--family-choice", default="results/family_choice.json", help="the family chosen per task")
     ap.add_argument("--tasks", default=",".join(TASKS))
     ap.add_argument("--replicates", type=int, default=1,
-                    help="noise replicates per validation patient (with --first-replicate F: replicates F..F+R-1); "
-                         "other than the default 1 and 0, every model is evaluated on them, no stored score read")
+                    help="noise replicates per validation patient, replicates F..F+R-1 (F: --first-replicate); "
+                         "unless R = 1 and F = 0, every model is evaluated on them and no stored score is read")
     ap.add_argument("--first-replicate", type=int, default=0,
                     help="the first replicate played: one past those the checkpoint choices saw gives luck no "
                          "choice rode (the residual agents' saw 0-3, the long runs' 0)")

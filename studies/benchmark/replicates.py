@@ -165,6 +165,23 @@ def gather(res, todo, task, name):
     return np.asarray(rows, dtype=float)
 
 
+def outcome_counts(res, todo, task, names):
+    """How the episodes of the policies ``names`` (one, or an agent's training seeds) ended, over every patient
+    and replicate: ``{outcome: episodes}``, most frequent first.
+
+    :param res: the sweep's results by key.
+    :param todo: the runs.
+    :param task: the task name.
+    :param names: the policies' names (a baseline's, or model folders').
+    :returns: the counts.
+    """
+    from collections import Counter
+
+    c = Counter(rec["outcome"] for r in todo if r.config["task"] == task and r.config["agent"] in names
+                for rec in res[r.key]["result"]["records"])
+    return dict(c.most_common())
+
+
 def components(x):
     """(within, between) standard deviations of returns ``x`` (patients, R): one episode around its patient's
     mean, and the patients' true means (floored at 0).
@@ -204,18 +221,21 @@ def task_tables(task, res, todo, label, seeds_of_agent):
     :param label: the protocol agent's label.
     :param seeds_of_agent: its training seeds' folder names.
     :returns: ``(policy rows, difference rows, replicate-0 rows, {"returns": {policy: returns per patient},
-        "summary": the agent against the baselines at one and at every replicate})``.
+        "summary": the agent against the baselines at one and at every replicate, "outcomes": {policy: how its
+        episodes ended}})``.
     """
     pols = {a: gather(res, todo, task, a) for a in BASELINES}
     per_seed = [gather(res, todo, task, s) for s in seeds_of_agent]
     agent = np.mean(per_seed, axis=0)
     r_max = agent.shape[1]
     per = [(f"{label} ({len(per_seed)} seeds)", agent, per_seed)] + [(a, x, [x]) for a, x in pols.items()]
-    policy_rows, luck_rows, js, spread = [], [], {}, {}
+    runs_of = dict(zip([n for n, _, _ in per], [list(seeds_of_agent)] + [[a] for a in pols]))
+    policy_rows, luck_rows, js, spread, ended = [], [], {}, {}, {}
     for name, x, parts in per:   # r_max >= 2 (parse_args)
         w, b = spread[name] = components(np.concatenate(parts, axis=0))
+        ended[name] = outcome_counts(res, todo, task, runs_of[name])
         policy_rows.append([task, name, x.shape[0], str(t_interval(x[:, 0])), str(t_interval(x.mean(axis=1))),
-                            f"{w:.1f}", f"{b:.1f}"])
+                            f"{w:.1f}", f"{b:.1f}", ", ".join(f"{o} {n:,}" for o, n in ended[name].items())])
         luck_rows.append([task, name, str(t_interval(x[:, 0] - x[:, 1:].mean(axis=1)))])
         js[name] = [list(map(float, row)) for row in x]
     diff_rows, by_k = [], {}
@@ -228,7 +248,7 @@ def task_tables(task, res, todo, label, seeds_of_agent):
     summary = {"n": int(agent.shape[0]), "replicates": r_max, "agent": label,
                "minus_reference_one": _iv(by_k[1][0]), "minus_reference": _iv(by_k[r_max][0]),
                "minus_best_constant": _iv(by_k[r_max][1]), "within_sd_reference": w, "between_sd_reference": b}
-    return policy_rows, diff_rows, luck_rows, {"returns": js, "summary": summary}
+    return policy_rows, diff_rows, luck_rows, {"returns": js, "summary": summary, "outcomes": ended}
 
 
 def parse_args(argv=None):
@@ -295,7 +315,7 @@ def main(argv=None):
               "Within: the standard deviation of one episode around its patient's mean; between: that of the "
               "patients' own means (what the patient decides)."]
     lines += report.table(["task", "policy", "patients", "replicate 0 (the benchmark's)", "all replicates",
-                           "within sd", "between sd"], pol)
+                           "within sd", "between sd", "episodes ended (every seed and replicate)"], pol)
     lines += ["", "## The agent against the baselines, by replicates per patient", "",
               "Each patient's mean over its first k replicates (k = 1: the benchmark's comparison)."]
     lines += report.table(["task", "replicates", "agent - reference", "agent - best constant"], diff)
