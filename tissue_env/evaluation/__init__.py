@@ -35,6 +35,7 @@ from .episodes import (  # noqa: F401  (_make_env, _record: used by tests and ag
     _job_name,
     _keep,
     _make_env,
+    _play,
     _record,
     run_episode,
 )
@@ -54,11 +55,11 @@ def _serial(task, overrides, factory, seeds):
     agent = _agent(factory, env.config)
     out = [None] * len(seeds)
     for i, job in enumerate(seeds):
-        s, r = _episode(job)
         try:
-            out[i] = run_episode(env, agent, s, replicate=r) if r else run_episode(env, agent, s)
+            out[i] = _play(run_episode, env, agent, job)
         except Exception as e:
-            raise _failed(f"the episode of {_job_name(job)} failed: {_describe(e)}", seeds, out, seed=s) from e
+            raise _failed(f"the episode of {_job_name(job)} failed: {_describe(e)}", seeds, out,
+                          seed=_episode(job)[0]) from e
         except BaseException as e:   # Ctrl-C (or sys.exit) in this process: the caller's, kept as it is
             _keep(e, seeds, out)
             raise

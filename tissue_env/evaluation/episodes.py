@@ -137,6 +137,14 @@ def _episode(job):
     return job if isinstance(job, tuple) else (job, 0)
 
 
+def _play(run, env, agent, job):
+    """One job of an evaluation through ``run`` (:func:`run_episode`, or what a caller patched in its place): a
+    seed's own episode is called ``run(env, agent, seed)``, as before replicates existed, a replicate with its
+    ``replicate`` keyword."""
+    s, r = _episode(job)
+    return run(env, agent, s, replicate=r) if r else run(env, agent, s)
+
+
 def _job_name(job):
     """An evaluation's job in words: ``seed 5``, or ``seed 5, replicate 2``."""
     s, r = _episode(job)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 
-from .episodes import EvaluationError, _agent, _describe, _episode, _failed, _job_name, _keep, _make_env
+from .episodes import EvaluationError, _agent, _describe, _episode, _failed, _job_name, _keep, _make_env, _play
 
 _JOB = None  # (env, factory) of the evaluation in flight: forked workers inherit it unpickled
 STOP_GRACE = 2.0   # seconds a stopped worker gets to exit after SIGTERM before SIGKILL
@@ -38,8 +38,7 @@ def _child(conn, parent_pid):
                 break
             for i, job in work:
                 conn.send(("start", i))
-                s, r = _episode(job)
-                rec = run_episode(env, agent, s, replicate=r) if r else run_episode(env, agent, s)
+                rec = _play(run_episode, env, agent, job)
                 conn.send(("done", i, rec))
             i = None
             conn.send(("idle",))
