@@ -1,6 +1,8 @@
 """The therapy tasks at other lesion sizes (issue 34): a registered id per task and size, the task with only
 n0 changed, its spaces those of the 100-cell task (every observation is per cell fraction), so one policy acts
 at every size."""
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -83,11 +85,14 @@ def test_the_size_study_runs_resumes_and_refuses_bad_arguments(tmp_path, capsys)
 
 def test_the_size_study_scores_trained_agents_at_every_size(tmp_path):
     """--trained: the long runs of --models (here a tiny PPO saved as one) act at 100 and 400 cells; the row
-    carries their seed-mean return and its paired differences from the best constant and the reference."""
+    carries their seed-mean return and its paired differences from the best constant and the reference.  A
+    model retrained since its record was made is scored again (the record matches on the model's fingerprint,
+    the old one set aside)."""
     import json
 
     import stable_baselines3 as sb3
 
+    from studies.benchmark.leaderboard import model_sha
     from studies.tasks import sizes
 
     d = tmp_path / "zoo" / "toxicity" / "PPO-long_s0"
@@ -97,14 +102,25 @@ def test_the_size_study_scores_trained_agents_at_every_size(tmp_path):
             policy_kwargs={"net_arch": [8]}).save(d / "final.zip")
     (d / "final.json").write_text(json.dumps({"algo": "PPO", "label": "PPO-long", "task": "toxicity",
                                               "env": size_id("toxicity", 100)}))
-    rows = sizes.main(["--tasks", "toxicity", "--sizes", "100,400", "--n", "1", "--trained", "--models",
-                       str(tmp_path / "zoo"), "--out", str(tmp_path / "r"), "--residual", "models/residual",
-                       "--runs", str(tmp_path / "r" / "sizes_runs")])
+    argv = ["--tasks", "toxicity", "--sizes", "100,400", "--n", "1", "--trained", "--models",
+            str(tmp_path / "zoo"), "--out", str(tmp_path / "r"), "--residual", "models/residual",
+            "--runs", str(tmp_path / "r" / "sizes_runs")]
+    rows = sizes.main(argv)
+    n_res = len(list(Path("models/residual/toxicity").glob("*/final.zip")))
+    assert n_res >= 1
     assert [len(r) for r in rows] == [15, 15] and all("(1 seeds)" in r[9] for r in rows)
-    assert all("(3 seeds)" in r[12] for r in rows)          # the residual agents, the reference built per size
+    assert all(f"({n_res} seeds)" in r[12] for r in rows)   # the residual agents, the reference built per size
     saved = json.loads((tmp_path / "r" / "sizes_valid.json").read_text())
     assert len(saved["records"]["toxicity-n400"]["trained"]) == 1
-    assert len(saved["records"]["toxicity-n400"]["residual"]) == 3
+    assert len(saved["records"]["toxicity-n400"]["residual"]) == n_res
+
+    key = tmp_path / "r" / "sizes_runs" / "toxicity-n400-PPO-long_s0-valid1.json"
+    sb3.PPO("MlpPolicy", env, n_steps=16, batch_size=16, device="cpu", seed=1,
+            policy_kwargs={"net_arch": [8]}).save(d / "final.zip")   # retrained: another final.zip
+    sizes.main(argv)
+    assert key.with_name(key.name + ".bad-0").exists()              # the old record set aside, not read back
+    assert json.loads(key.read_text())["config"]["model_sha"] == model_sha(d)
+    assert not (tmp_path / "r" / "sizes_runs" / "toxicity-n400-reference-valid1.json.bad-0").exists()
 
 
 def test_the_leaderboard_carries_the_transfer_table_once_the_test_sizes_are_run(tmp_path):

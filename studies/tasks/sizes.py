@@ -39,7 +39,8 @@ POLICIES = ("no_therapy", "best_constant", "reference")
 def episodes(config, seed):
     """One sweep run: a policy on one task at one size, every patient -> ``{"records", "seconds"}``.
 
-    :param config: ``{"task", "n0", "policy", "seeds"}``.
+    :param config: ``{"task", "n0", "policy", "seeds"}`` (a trained or residual policy also ``"model"``, its
+        folder, and ``"model_sha"``, its fingerprint).
     :param seed: unused (the patients are ``config["seeds"]``).
     :returns: the records (``tissue_env.evaluation.run_episode``) and the wall time per episode.
     """
@@ -74,14 +75,16 @@ def runs(args):
     out = [Run(f"{task}-n{n}-{pol}-{args.split}{args.n}", {"task": task, "n0": n, "policy": pol, "seeds": seeds})
            for task in args.tasks for n in args.sizes for pol in POLICIES]
     if args.trained:
-        for task, dirs in trained_models(args.models, args.tasks).items():
-            out += [Run(f"{task}-n{n}-{Path(d).name}-{args.split}{args.n}",
-                        {"task": task, "n0": n, "policy": "trained", "model": d, "seeds": seeds})
-                    for n in args.sizes for d in dirs]
-        for task, dirs in residual_models(args.residual, args.tasks).items():
-            out += [Run(f"{task}-n{n}-{Path(d).name}-{args.split}{args.n}",
-                        {"task": task, "n0": n, "policy": "residual", "model": d, "seeds": seeds})
-                    for n in args.sizes for d in dirs]
+        from studies.benchmark.leaderboard import model_sha
+
+        for kind, found in (("trained", trained_models(args.models, args.tasks)),
+                            ("residual", residual_models(args.residual, args.tasks))):
+            for task, dirs in found.items():
+                # the model's fingerprint: a record computed for a model since retrained is not reused
+                out += [Run(f"{task}-n{n}-{Path(d).name}-{args.split}{args.n}",
+                            {"task": task, "n0": n, "policy": kind, "model": d, "seeds": seeds,
+                             "model_sha": model_sha(d)})
+                        for n in args.sizes for d in dirs]
     return out
 
 
@@ -240,7 +243,7 @@ def main(argv=None):
     out = Path(args.out)
     todo = runs(args)
     res = run_sweep(todo, episodes, Path(args.runs), workers=args.workers, desc="size runs",
-                    **backend_kwargs(args))
+                    match=("model_sha",), **backend_kwargs(args))
     rows, dump = table_rows(args, res, todo)
     name = "sizes" if args.split == "test" else "sizes_valid"
     lines = report.header(
