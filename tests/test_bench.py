@@ -118,6 +118,23 @@ def test_paired_difference_uses_common_seeds_only():
         paired(a, [{"seed": 99, "return": 0.0}])
 
 
+def test_a_mean_over_seeds_that_agree_is_their_value_exactly():
+    """Seeds that all kept the base policy are that policy bit for bit: their mean must not turn a tie into
+    a told-apart difference by rounding (np.mean of five equal -6.79788674778359 is not that number)."""
+    from studies.benchmark.leaderboard import algo_mean
+
+    x = -6.79788674778359
+    assert np.mean([x] * 5) != x                      # what the plain mean did
+    assert bench.seed_mean([x] * 5) == x
+    got = bench.seed_mean([[x, 1.0], [x, 2.0]], axis=0)
+    assert got[0] == x and got[1] == 1.5               # a column where the seeds differ is their mean
+    assert list(bench.seed_mean([[x, x], [1.0, 2.0]], axis=1)) == [x, 1.5]
+    ref = [{"seed": s, "return": x + s, "steps": 10.0, "dose": 0.3} for s in range(6)]
+    agent = algo_mean([[dict(r) for r in ref] for _ in range(5)])   # five seeds, all the reference
+    d = paired(agent, ref)
+    assert d.mean == 0.0 and d.lo == 0.0 and d.hi == 0.0          # level, not "beats"
+
+
 def test_paired_difference_is_tighter_than_unpaired_on_common_patients():
     # two policies on the same 24 patients: patient-to-patient spread cancels in the paired difference
     seeds = TEST_SEEDS[:24]

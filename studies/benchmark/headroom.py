@@ -36,7 +36,7 @@ import numpy as np
 
 from studies import report
 from tissue_env import cli
-from tissue_env.evaluation import paired, returns, t_interval
+from tissue_env.evaluation import paired, returns, seed_mean, t_interval
 from tissue_env.training.zoo import LONG_SUFFIX
 
 SCRIPT = "-m studies.benchmark.headroom"
@@ -64,7 +64,8 @@ def agent_records(folder, task, label, seeds):
     per = [p for p in per if all(s in p for s in seeds)]
     if not per:
         raise SystemExit(f"{folder}: no run of {label} on {task} covers the test patients {seeds[0]}..")
-    return [{"seed": s, "return": float(np.mean([p[s] for p in per]))} for s in seeds], len(per)
+    # seed_mean: exact where the seeds agree (a residual agent that kept the reference on every seed)
+    return [{"seed": s, "return": float(seed_mean([p[s] for p in per]))} for s in seeds], len(per)
 
 
 def baseline_records(folder, task, name, seeds):

@@ -45,7 +45,7 @@ from studies import report
 from studies.benchmark import rl_report
 from tissue_env import cli
 from tissue_env.envs.catalog import THERAPY_TASKS, best_constant, task_id
-from tissue_env.evaluation import Interval, evaluate, outcomes, paired, returns, summary, t_interval, wilson
+from tissue_env.evaluation import Interval, evaluate, outcomes, paired, returns, seed_mean, summary, t_interval, wilson
 from tissue_env.training.zoo import LONG_SUFFIX
 
 SCRIPT = "-m studies.benchmark.leaderboard"
@@ -325,9 +325,8 @@ def algo_mean(records_by_seed):
     out = []
     for _, rs in sorted(by_seed.items()):
         r = dict(rs[0])
-        r["return"] = float(np.mean([x["return"] for x in rs]))
-        r["steps"] = float(np.mean([x["steps"] for x in rs]))
-        r["dose"] = float(np.mean([x["dose"] for x in rs]))
+        for k in ("return", "steps", "dose"):   # exact where the seeds agree (seeds that all kept a base policy)
+            r[k] = float(seed_mean([x[k] for x in rs]))
         out.append(r)
     return out
 

@@ -49,7 +49,7 @@ from tissue_env import cli
 from tissue_env._files import write_json
 from tissue_env.envs import env_id
 from tissue_env.envs.catalog import THERAPY_TASKS
-from tissue_env.evaluation import SPLITS, t_interval
+from tissue_env.evaluation import SPLITS, seed_mean, t_interval
 
 SCRIPT = "-m studies.benchmark.replicates"
 BASELINES = ("reference", "best_constant")
@@ -226,7 +226,7 @@ def task_tables(task, res, todo, label, seeds_of_agent):
     """
     pols = {a: gather(res, todo, task, a) for a in BASELINES}
     per_seed = [gather(res, todo, task, s) for s in seeds_of_agent]
-    agent = np.mean(per_seed, axis=0)
+    agent = seed_mean(per_seed, axis=0)   # exact where the seeds agree
     r_max = agent.shape[1]
     per = [(f"{label} ({len(per_seed)} seeds)", agent, per_seed)] + [(a, x, [x]) for a, x in pols.items()]
     runs_of = dict(zip([n for n, _, _ in per], [list(seeds_of_agent)] + [[a] for a in pols]))

@@ -40,12 +40,24 @@ from .episodes import (  # noqa: F401  (_make_env, _record: used by tests and ag
     run_episode,
 )
 from .forked import _evaluate_forked
-from .stats import Interval, bootstrap_interval, normalized, outcomes, paired, returns, summary, t_interval, wilson
+from .stats import (
+    Interval,
+    bootstrap_interval,
+    normalized,
+    outcomes,
+    paired,
+    returns,
+    seed_mean,
+    summary,
+    t_interval,
+    wilson,
+)
 from .vector import evaluate_vector
 
 __all__ = ["SPLITS", "TRAIN_SEEDS", "VALID_SEEDS", "TEST_SEEDS", "OUTCOMES", "NormalizedObservations", "run_episode",
            "EvaluationError", "evaluate", "evaluate_vector", "Interval", "t_interval", "returns", "paired",
-           "outcomes", "wilson", "bootstrap_interval", "normalized", "summary", "constant_grid", "best_constants"]
+           "outcomes", "wilson", "bootstrap_interval", "normalized", "summary", "seed_mean", "constant_grid",
+           "best_constants"]
 
 
 def _serial(task, overrides, factory, seeds):

@@ -27,6 +27,21 @@ class Interval:
         return f"{self.mean:.2f} [{self.lo:.2f}, {self.hi:.2f}]"
 
 
+def seed_mean(values, axis=0) -> np.ndarray:
+    """The mean over training seeds, exact where the seeds agree: where every seed has the same value (e.g. a
+    residual agent whose seeds all kept its base policy), that value itself, not the mean's rounding of it, so
+    a policy equal to another bit for bit stays equal (a paired difference of exactly 0, not told apart).
+
+    :param values: an array-like with the seeds along ``axis``.
+    :param axis: the seeds' axis.
+    :returns: the mean along ``axis`` (a float array; a 0-d array for 1-d input).
+    """
+    x = np.asarray(values, dtype=float)
+    first = np.take(x, [0], axis=axis)
+    same = np.all(x == first, axis=axis)
+    return np.where(same, np.squeeze(first, axis=axis), np.mean(x, axis=axis))
+
+
 def t_interval(x, level=0.95) -> Interval:
     """Mean and its t interval.
 
