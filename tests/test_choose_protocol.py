@@ -1,6 +1,7 @@
 """The protocol's agent per task (python -m studies.benchmark.choose_protocol): the long runs or the residual
 agents, whichever scores higher on all the validation patients; and the tables that follow that choice."""
 import json
+from pathlib import Path
 
 import pytest
 
@@ -113,7 +114,8 @@ def test_the_leaderboard_scores_a_residual_agent_as_the_residual_study_does():
 
     plan = runs(["toxicity"], 1, "results", "models/zoo", False, "models/residual")
     res = [r for r in plan if r.config.get("residual")]
-    assert sorted(r.config["agent"] for r in res) == [f"PPO-norm-residual_s{i}" for i in range(3)]
+    kept = sorted(d.name for d in Path("models/residual/toxicity").iterdir() if (d / "final.zip").exists())
+    assert kept and sorted(r.config["agent"] for r in res) == kept
     assert not any(r.config.get("residual") for r in runs(["toxicity"], 1, "results", "models/zoo", False))
     cfg = dict(res[0].config, split="valid")
     got = evaluate_one(cfg, 0)["records"]

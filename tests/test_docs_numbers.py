@@ -32,15 +32,16 @@ BENCH = "docs/benchmark.md"
 # (page, task, agent, phrase as the page writes it)
 CLAIMS = [
     # the protocol's agent since 2026-12-24: the residual agents (results/protocol_choice.md)
-    (BENCH, "resistance", f"PPO-norm-residual {MEAN3}", "beats the best constant ({paired}) and is level with "
+    (BENCH, "resistance", f"PPO-norm-residual {MEAN5}", "beats the best constant ({paired}) and is level with "
      "the reference ({ref}); seed 2"),
-    (BENCH, "resistance", "PPO-norm-residual_s2", "seed 2 alone beats it ({ref});"),
-    (BENCH, "resistance", f"PPO-norm-residual {MEAN3}", "{n_progression} of {episodes} episodes progress"),
-    (BENCH, "toxicity", f"PPO-norm-residual {MEAN3}", "beats the best constant ({paired}) and is level with "
+    (BENCH, "resistance", "PPO-norm-residual_s2", "seed 2 alone beats it ({ref}),"),
+    (BENCH, "resistance", "PPO-norm-residual_s4", "seed 4 alone is level with it ({ref})"),
+    (BENCH, "resistance", f"PPO-norm-residual {MEAN5}", "{n_progression} of {episodes} episodes progress"),
+    (BENCH, "toxicity", f"PPO-norm-residual {MEAN5}", "beats the best constant ({paired}) and is level with "
      "the reference ({ref}), no episode on the toxicity limit in {episodes}"),
-    (BENCH, "collateral", f"PPO-norm-residual {MEAN3}", "{ref} against the reference, {n_extinct} cures in "
+    (BENCH, "collateral", f"PPO-norm-residual {MEAN5}", "{ref} against the reference, {n_extinct} cures in "
      "{episodes}."),
-    (BENCH, "hidden", f"PPO-norm-residual {MEAN3}", "beats the reference ({ref}), the one task where it does, "
+    (BENCH, "hidden", f"PPO-norm-residual {MEAN5}", "beats the reference ({ref}), the one task where it does, "
      "and the best constant ({paired}); {n_fixed} of {episodes} episodes fix"),
     # resistance
     (BENCH, "resistance", f"PPO-norm-long {MEAN5}", "beats the best constant ({paired}) and is not told apart "
@@ -142,10 +143,10 @@ def _rows():
 FRESH = ROOT / "results" / "fresh_test.json"
 # the same phrases, from the fresh test set's rows (results/fresh_test.json, python -m studies.benchmark.fresh_test)
 FRESH_CLAIMS = [
-    (BENCH, "hidden", f"PPO-norm-residual {MEAN3}", "the same agents score against the reference hidden {ref},"),
-    (BENCH, "toxicity", f"PPO-norm-residual {MEAN3}", "toxicity {ref}, resistance"),
-    (BENCH, "resistance", f"PPO-norm-residual {MEAN3}", "resistance {ref} and collateral"),
-    (BENCH, "collateral", f"PPO-norm-residual {MEAN3}", "and collateral {ref} (the reference bit for bit, "
+    (BENCH, "hidden", f"PPO-norm-residual {MEAN5}", "the same agents score against the reference hidden {ref},"),
+    (BENCH, "toxicity", f"PPO-norm-residual {MEAN5}", "toxicity {ref}, resistance"),
+    (BENCH, "resistance", f"PPO-norm-residual {MEAN5}", "resistance {ref} and collateral"),
+    (BENCH, "collateral", f"PPO-norm-residual {MEAN5}", "and collateral {ref} (the reference bit for bit, "
      "{n_collapse} collapses in {episodes} episodes)"),
     (BENCH, "toxicity", f"PPO-norm-long {MEAN5}", "the five seeds beat the best constant by {paired} and stay below "
      "the reference by {ref}, {n_toxicity} of {episodes} episodes ending on the toxicity limit."),
