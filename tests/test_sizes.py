@@ -117,7 +117,10 @@ def test_the_size_study_scores_trained_agents_at_every_size(tmp_path):
     key = tmp_path / "r" / "sizes_runs" / "toxicity-n400-PPO-long_s0-valid1.json"
     sb3.PPO("MlpPolicy", env, n_steps=16, batch_size=16, device="cpu", seed=1,
             policy_kwargs={"net_arch": [8]}).save(d / "final.zip")   # retrained: another final.zip
-    sizes.main(argv)
+    from tissue_env.sweep import ResultFileWarning
+
+    with pytest.warns(ResultFileWarning, match="computed for another model_sha"):
+        sizes.main(argv)
     assert key.with_name(key.name + ".bad-0").exists()              # the old record set aside, not read back
     assert json.loads(key.read_text())["config"]["model_sha"] == model_sha(d)
     assert not (tmp_path / "r" / "sizes_runs" / "toxicity-n400-reference-valid1.json.bad-0").exists()
